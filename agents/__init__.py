@@ -1,0 +1,1 @@
+"""The learners: shared parts (competence, motivation, selectors, skills) and the systems."""

@@ -1,0 +1,34 @@
+"""The button world: task logic, backends and the Gymnasium environments."""
+
+from gymnasium.envs.registration import register, registry
+
+from .gym_env import ButtonsEnv, make_world
+from .kinematic import KinematicWorld
+from .task import PRESET_GRAPHS, ButtonTask, Graph, GraphError, Schedule, apply_presses
+from .world import Perception, World, observation_size
+
+EPOCH_STEPS = 8 * 70  # K trials of T steps: one epoch of the protocol
+
+for _env_id, _backend in (("Buttons-v0", "kinematic"), ("BaxterButtons-v0", "robosuite")):
+    if f"hgrail_bench/{_env_id}" not in registry:
+        register(
+            id=f"hgrail_bench/{_env_id}",
+            entry_point="hgrail_bench.envs.gym_env:ButtonsEnv",
+            kwargs={"backend": _backend},
+            max_episode_steps=EPOCH_STEPS,
+        )
+
+__all__ = [
+    "PRESET_GRAPHS",
+    "ButtonTask",
+    "ButtonsEnv",
+    "Graph",
+    "GraphError",
+    "KinematicWorld",
+    "Perception",
+    "Schedule",
+    "World",
+    "apply_presses",
+    "make_world",
+    "observation_size",
+]

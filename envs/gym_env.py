@@ -1,0 +1,154 @@
+"""Gymnasium environment over any backend: one episode is one epoch of the button world."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any, SupportsFloat
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from .task import PRESET_GRAPHS, ButtonTask, Graph, Schedule
+from .world import ObsMode, Perception, World, observation_size
+
+GraphSpec = str | Mapping[str, Sequence[str]]
+
+
+def make_world(task: ButtonTask, backend: str, batch_size: int = 1, **kwargs: Any) -> World:
+    """Build a backend by name (the robot backend is imported only when asked for)."""
+    if backend == "kinematic":
+        from .kinematic import KinematicWorld
+
+        return KinematicWorld(task, batch_size)
+    if backend == "robosuite":
+        if batch_size != 1:
+            raise ValueError("the robosuite backend steps one world at a time (batch_size=1)")
+        from .baxter import BaxterWorld  # type: ignore[import-not-found]
+
+        return BaxterWorld(task, **kwargs)
+    raise ValueError(f"unknown backend {backend!r} (known: kinematic, robosuite)")
+
+
+def _graph(names: Sequence[str], spec: GraphSpec | Graph) -> Graph:
+    if isinstance(spec, Graph):
+        return spec
+    return Graph.from_mapping(names, PRESET_GRAPHS[spec] if isinstance(spec, str) else spec)
+
+
+class ButtonsEnv(gym.Env[np.ndarray, np.ndarray]):
+    """The button world as a Gymnasium environment.
+
+    ``reset()`` starts an epoch: arm home, every button off, the graph of the schedule in force
+    for this epoch (epochs count resets). ``info`` reports ``lit`` and ``newly_lit`` as bool
+    arrays in button order (``env.unwrapped.button_names``).
+
+    With a ``goal`` the reward is 1 when that button is achieved, which terminates the
+    episode; without one, the reward is the number of buttons newly lit and the episode
+    terminates when all are lit. Time limits come from ``TimeLimit`` (560 steps = one epoch
+    of 8 trials of 70 steps when made through ``gymnasium.make``).
+
+    :param backend: ``kinematic`` or ``robosuite``.
+    :param graph: a preset name (``G1``, ``G2``, ``independent``) or ``{button: [preconditions]}``.
+    :param schedule: ``[(from_epoch, graph), ...]``; overrides ``graph`` when given.
+    :param obs_mode: ``paper`` (distances and lit states) or ``vector`` (adds 3-D offsets).
+    :param goal: a button name to make the episode goal-directed, or ``None``.
+    :param task: a full :class:`ButtonTask` (positions, workspace...) instead of the default.
+    :param backend_kwargs: passed to the backend (e.g. rendering options of the robot).
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
+
+    def __init__(
+        self,
+        backend: str = "kinematic",
+        graph: GraphSpec = "G1",
+        schedule: Sequence[tuple[int, GraphSpec]] | None = None,
+        obs_mode: ObsMode = "paper",
+        goal: str | None = None,
+        task: ButtonTask | None = None,
+        render_mode: str | None = None,
+        backend_kwargs: Mapping[str, Any] | None = None,
+    ) -> None:
+        base = task if task is not None else ButtonTask.default()
+        entries = schedule if schedule is not None else [(0, graph)]
+        names = base.names
+        self.task = ButtonTask(
+            **{
+                **{k: getattr(base, k) for k in base.__dataclass_fields__ if k != "max_distance"},
+                "schedule": Schedule(tuple((int(e), _graph(names, g)) for e, g in entries)),
+            }
+        )
+        if obs_mode not in ("paper", "vector"):
+            raise ValueError(f"obs_mode must be 'paper' or 'vector', not {obs_mode!r}")
+        if goal is not None and goal not in names:
+            raise ValueError(f"unknown goal {goal!r} (known: {', '.join(names)})")
+        self.button_names = names
+        self.obs_mode: ObsMode = obs_mode
+        self.goal = None if goal is None else names.index(goal)
+        self.render_mode = render_mode
+        kwargs = dict(backend_kwargs or {})
+        if render_mode is not None:
+            kwargs["render"] = True
+        self.world = make_world(self.task, backend, 1, **kwargs)
+        self.epoch = -1
+        n = self.task.n
+        size = observation_size(n, obs_mode)
+        high = np.full(size, self.task.max_distance, dtype=np.float32)
+        low = np.zeros(size, dtype=np.float32)
+        high[n : 2 * n] = 1.0
+        low[2 * n :] = -self.task.max_distance
+        self.observation_space = spaces.Box(low, high, dtype=np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, (3,), dtype=np.float32)
+
+    def _obs(self, perception: Perception) -> np.ndarray:
+        return perception.observation(self.obs_mode)[0]
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start the next epoch. ``options``: ``epoch`` (jump the schedule to it),
+        ``lit`` (names or bool array of buttons lit at the start), ``goal`` (a button name)."""
+        super().reset(seed=seed)
+        options = options or {}
+        self.epoch = int(options.get("epoch", self.epoch + 1))
+        if "goal" in options:
+            self.goal = (
+                None if options["goal"] is None else self.button_names.index(options["goal"])
+            )
+        self.world.set_graph(self.task.schedule.graph_at(self.epoch))
+        perception = self.world.reset(self._lit_option(options.get("lit")))
+        lit = perception.lit[0]
+        return self._obs(perception), {"lit": lit, "newly_lit": np.zeros_like(lit)}
+
+    def _lit_option(self, lit: Any) -> np.ndarray | None:
+        if lit is None:
+            return None
+        if len(lit) and isinstance(next(iter(lit)), str):
+            mask = np.zeros(self.task.n, dtype=bool)
+            mask[[self.button_names.index(name) for name in lit]] = True
+            return mask
+        return np.asarray(lit, dtype=bool)
+
+    def step(
+        self, action: np.ndarray
+    ) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
+        before = self.world.lit[0].copy()
+        perception, activated = self.world.step(action)
+        lit = perception.lit[0]
+        newly_lit = lit & ~before
+        if self.goal is None:
+            reward, terminated = float(newly_lit.sum()), bool(lit.all())
+        else:
+            terminated = bool(activated[0, self.goal])
+            reward = float(terminated)
+        info = {"lit": lit, "newly_lit": newly_lit, "activated": activated[0]}
+        return self._obs(perception), reward, terminated, False, info
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode != "rgb_array":
+            return None
+        return self.world.render()  # type: ignore[attr-defined]
+
+    def close(self) -> None:
+        self.world.close()

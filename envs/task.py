@@ -1,0 +1,229 @@
+"""Backend-neutral task logic: buttons, preconditions, the schedule of graphs, the press rule.
+
+Both backends (the kinematic twin and the robosuite Baxter) decide *where* the hand is and
+*whether* it touches a button; this module alone decides what a press does.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+DEFAULT_BUTTONS: tuple[str, ...] = ("red", "green", "blue", "cyan", "yellow", "magenta")
+
+# Table top at z = 0.8 (robosuite TableArena); caps 3 cm above it, in the right arm's reach.
+DEFAULT_POSITIONS: dict[str, tuple[float, float, float]] = {
+    "red": (0.00, -0.05, 0.83),
+    "green": (0.00, -0.20, 0.83),
+    "blue": (0.00, -0.35, 0.83),
+    "cyan": (0.15, -0.35, 0.83),
+    "yellow": (0.15, -0.20, 0.83),
+    "magenta": (0.15, -0.05, 0.83),
+}
+DEFAULT_HOME: tuple[float, float, float] = (0.02, -0.22, 0.98)
+
+# The paper's figure is not available; these follow its text (DESIGN.md section 3).
+PRESET_GRAPHS: dict[str, dict[str, list[str]]] = {
+    "G1": {
+        "red": [],
+        "green": ["red"],
+        "blue": ["green"],
+        "cyan": ["blue"],
+        "yellow": [],
+        "magenta": ["yellow"],
+    },
+    "G2": {
+        "cyan": [],
+        "blue": ["cyan"],
+        "green": ["blue"],
+        "red": ["green"],
+        "magenta": [],
+        "yellow": ["magenta"],
+    },
+    "independent": {name: [] for name in DEFAULT_BUTTONS},
+}
+
+
+class GraphError(ValueError):
+    """A dependency graph that names unknown buttons or has a cycle."""
+
+
+@dataclass(frozen=True)
+class Graph:
+    """Preconditions of each button as a boolean matrix.
+
+    :param names: button names, in observation order.
+    :param preconditions: ``(n, n)`` bool, ``preconditions[b, p]`` when ``p`` must be lit
+        for a press of ``b`` to light it.
+    """
+
+    names: tuple[str, ...]
+    preconditions: np.ndarray
+
+    @classmethod
+    def from_mapping(cls, names: Sequence[str], mapping: Mapping[str, Sequence[str]]) -> Graph:
+        index = {name: i for i, name in enumerate(names)}
+        matrix = np.zeros((len(names), len(names)), dtype=bool)
+        for button, pres in mapping.items():
+            if button not in index:
+                raise GraphError(f"unknown button {button!r} (known: {', '.join(names)})")
+            for pre in pres:
+                if pre not in index:
+                    raise GraphError(
+                        f"unknown button {pre!r} in the preconditions of {button!r} "
+                        f"(known: {', '.join(names)})"
+                    )
+                if pre == button:
+                    raise GraphError(f"button {button!r} is its own precondition")
+                matrix[index[button], index[pre]] = True
+        graph = cls(tuple(names), matrix)
+        cycle = graph.find_cycle()
+        if cycle:
+            raise GraphError("cyclic dependencies: " + " <- ".join(cycle))
+        return graph
+
+    def find_cycle(self) -> list[str]:
+        """A cycle as a list of names (first repeated last), or ``[]`` when acyclic."""
+        n = len(self.names)
+        state = [0] * n  # 0 unvisited, 1 on the stack, 2 done
+        stack: list[int] = []
+
+        def visit(b: int) -> list[int]:
+            state[b] = 1
+            stack.append(b)
+            for p in np.flatnonzero(self.preconditions[b]):
+                if state[p] == 1:
+                    return [*stack[stack.index(int(p)) :], int(p)]
+                if state[p] == 0 and (found := visit(int(p))):
+                    return found
+            stack.pop()
+            state[b] = 2
+            return []
+
+        for b in range(n):
+            if state[b] == 0 and (found := visit(b)):
+                return [self.names[i] for i in found]
+        return []
+
+    def ancestors(self) -> np.ndarray:
+        """``(n, n)`` bool transitive closure: every button that must be lit before ``b``."""
+        closure = self.preconditions.copy()
+        for k in range(len(self.names)):
+            closure |= closure[:, [k]] & closure[[k], :]
+        return closure
+
+    def order(self) -> list[int]:
+        """A topological order of the buttons (preconditions first), stable in index."""
+        remaining = list(range(len(self.names)))
+        done = np.zeros(len(self.names), dtype=bool)
+        order: list[int] = []
+        while remaining:
+            for b in remaining:
+                if done[self.preconditions[b]].all():
+                    order.append(b)
+                    done[b] = True
+                    remaining.remove(b)
+                    break
+        return order
+
+    def edges(self) -> set[tuple[str, str]]:
+        """The set of ``(precondition, button)`` pairs."""
+        rows, cols = np.nonzero(self.preconditions)
+        return {(self.names[p], self.names[b]) for b, p in zip(rows, cols, strict=True)}
+
+    def to_mapping(self) -> dict[str, list[str]]:
+        return {
+            name: [self.names[p] for p in np.flatnonzero(self.preconditions[b])]
+            for b, name in enumerate(self.names)
+        }
+
+
+@dataclass(frozen=True)
+class Schedule:
+    """The graph in force as a function of the epoch: ``[(from_epoch, graph), ...]``."""
+
+    entries: tuple[tuple[int, Graph], ...]
+
+    def __post_init__(self) -> None:
+        starts = [start for start, _ in self.entries]
+        if not starts or starts[0] != 0:
+            raise GraphError("the schedule must start at epoch 0")
+        if any(b <= a for a, b in zip(starts, starts[1:], strict=False)):
+            raise GraphError("schedule epochs must be strictly increasing")
+
+    def graph_at(self, epoch: int) -> Graph:
+        graph = self.entries[0][1]
+        for start, candidate in self.entries:
+            if start <= epoch:
+                graph = candidate
+        return graph
+
+    @property
+    def change_epochs(self) -> list[int]:
+        return [start for start, _ in self.entries[1:]]
+
+
+@dataclass(frozen=True)
+class ButtonTask:
+    """Everything a backend needs to know about the task.
+
+    :param names: button names, in observation order.
+    :param positions: ``(n, 3)`` button cap centres in the world frame (metres).
+    :param home: ``(3,)`` wrist position at the start of every epoch.
+    :param workspace_low: ``(3,)`` lower corner of the box the wrist is clipped to.
+    :param workspace_high: ``(3,)`` upper corner.
+    :param step_size: metres per unit of action, per axis (an action is in ``[-1, 1]^3``).
+    :param press_radius: the kinematic backend presses a button when the wrist comes within
+        this distance of its cap centre.
+    :param schedule: the dependency graph in force at each epoch.
+    """
+
+    names: tuple[str, ...]
+    positions: np.ndarray
+    home: np.ndarray
+    workspace_low: np.ndarray
+    workspace_high: np.ndarray
+    step_size: float
+    press_radius: float
+    schedule: Schedule
+    max_distance: float = field(init=False)
+
+    def __post_init__(self) -> None:
+        span = np.asarray(self.workspace_high) - np.asarray(self.workspace_low)
+        object.__setattr__(self, "max_distance", float(np.linalg.norm(span)) + 0.5)
+
+    @property
+    def n(self) -> int:
+        return len(self.names)
+
+    @classmethod
+    def default(cls, graph: str | Mapping[str, Sequence[str]] = "G1") -> ButtonTask:
+        names = DEFAULT_BUTTONS
+        mapping = PRESET_GRAPHS[graph] if isinstance(graph, str) else graph
+        return cls(
+            names=names,
+            positions=np.array([DEFAULT_POSITIONS[name] for name in names]),
+            home=np.array(DEFAULT_HOME),
+            workspace_low=np.array([-0.15, -0.50, 0.83]),
+            workspace_high=np.array([0.30, 0.10, 1.15]),
+            step_size=0.05,
+            press_radius=0.03,
+            schedule=Schedule(((0, Graph.from_mapping(names, mapping)),)),
+        )
+
+
+def apply_presses(lit: np.ndarray, pressed: np.ndarray, preconditions: np.ndarray) -> np.ndarray:
+    """Which presses achieve their button: pressed while every precondition is lit.
+
+    A press of a button that is already lit achieves it again (the goal state is re-entered);
+    the caller ORs the result into ``lit``. Works on any leading batch shape.
+
+    :param lit: ``(..., n)`` bool lit state before the presses.
+    :param pressed: ``(..., n)`` bool presses this step.
+    :param preconditions: ``(n, n)`` bool matrix of the graph in force.
+    :return: ``(..., n)`` bool activations.
+    """
+    unmet = preconditions & ~lit[..., None, :]
+    return pressed & ~unmet.any(axis=-1)
