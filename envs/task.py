@@ -6,6 +6,7 @@ Both backends (the kinematic twin and the robosuite Baxter) decide *where* the h
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
@@ -150,7 +151,7 @@ class Schedule:
         starts = [start for start, _ in self.entries]
         if not starts or starts[0] != 0:
             raise GraphError("the schedule must start at epoch 0")
-        if any(b <= a for a, b in zip(starts, starts[1:], strict=False)):
+        if any(b <= a for a, b in itertools.pairwise(starts)):
             raise GraphError("schedule epochs must be strictly increasing")
 
     def graph_at(self, epoch: int) -> Graph:
