@@ -1,0 +1,108 @@
+"""The agent interface: what every system implements to run under the common protocol."""
+
+from __future__ import annotations
+
+import copy
+from abc import ABC, abstractmethod
+from typing import Any, ClassVar
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict
+
+from ..envs.task import ButtonTask, Graph
+from ..envs.world import Perception
+
+
+class Params(BaseModel):
+    """Base of every system's parameters (strict: unknown keys are config errors)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+
+class Agent(ABC):
+    """A system: it picks which goal to practise each trial and drives the wrist.
+
+    The protocol owns the loop (see ``hgrail_bench/protocol.py``). In training it calls, per
+    epoch, ``begin_epoch``; per trial ``select_goal`` then, per step, ``act`` and ``observe``,
+    then ``end_trial``; and ``end_epoch``. In evaluation learning is frozen: it calls only
+    ``next_subgoal`` (how the system pursues a target on demand) and ``act`` with
+    ``explore=False`` and the evaluation's own random generator, so that evaluating never
+    changes the course of training.
+
+    :param task: the buttons and world geometry (never the dependency graph).
+    :param params: the system's validated :attr:`Params`.
+    :param seed: seeds every random number the agent draws in training.
+    """
+
+    Params: ClassVar[type[Params]] = Params
+    #: a privileged agent (the oracle) is told the graph in force; learners never are.
+    privileged: ClassVar[bool] = False
+
+    def __init__(self, task: ButtonTask, params: Params, seed: int) -> None:
+        self.task = task
+        self.params = params
+        self.n = task.n
+        self.rng = np.random.default_rng(seed)
+
+    def observe_graph(self, graph: Graph) -> None:
+        """Told the graph in force at each epoch, only when :attr:`privileged`."""
+
+    def begin_epoch(self, epoch: int) -> None:
+        """An epoch starts: the world was reset (arm home, every button off)."""
+
+    @abstractmethod
+    def select_goal(self, lit: np.ndarray) -> int:
+        """The goal whose skill runs this training trial, given the ``(n,)`` lit state."""
+
+    @abstractmethod
+    def act(
+        self,
+        goals: np.ndarray,
+        perception: Perception,
+        explore: bool,
+        rng: np.random.Generator,
+    ) -> np.ndarray:
+        """Actions ``(B, 3)`` in ``[-1, 1]`` of the skills ``goals`` (``(B,)`` int)."""
+
+    def observe(
+        self,
+        goal: int,
+        perception: Perception,
+        action: np.ndarray,
+        next_perception: Perception,
+        activated: np.ndarray,
+    ) -> None:
+        """One training transition of goal ``goal``'s skill (batch of one world)."""
+
+    def end_trial(self, goal: int, success: bool, lit_before: np.ndarray, lit: np.ndarray) -> None:
+        """A training trial ended; ``success`` when ``goal`` was achieved."""
+
+    def end_epoch(self, epoch: int) -> None:
+        """A training epoch ended."""
+
+    def next_subgoal(self, target: int, lit: np.ndarray) -> int:
+        """Asked for ``target`` on demand, the goal to execute next. Systems without stored
+        curricula can only run the target's own skill."""
+        return target
+
+    def current_target(self) -> int | None:
+        """The target the system is pursuing when it differs from the executed goal."""
+        return None
+
+    def scalars(self, graph: Graph) -> dict[str, float]:
+        """Numbers to log at each evaluation (values, motivations, losses...). ``graph`` is
+        the graph in force, for scoring what the agent believes (never for acting)."""
+        return {}
+
+    def state_dict(self) -> dict[str, Any]:
+        """The agent's whole state (tables, networks, optimisers, buffers, generators)."""
+        return copy.deepcopy({k: v for k, v in vars(self).items() if k not in ("task", "params")})
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        vars(self).update(copy.deepcopy(state))
+
+
+def reach(offsets: np.ndarray, step_size: float) -> np.ndarray:
+    """Scripted straight-line reaching: the action that moves the wrist onto a target at
+    ``offsets`` (``(B, 3)``), one step of at most ``step_size`` per axis at a time."""
+    return np.clip(offsets / step_size, -1.0, 1.0)

@@ -1,0 +1,262 @@
+"""Experiment configs: YAML, validated on load, every error reported with its field path."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from .envs.task import (
+    DEFAULT_HOME,
+    DEFAULT_POSITIONS,
+    PRESET_GRAPHS,
+    ButtonTask,
+    Graph,
+    GraphError,
+    Schedule,
+)
+
+Vec3 = tuple[float, float, float]
+
+
+class ConfigError(ValueError):
+    """A config that cannot be used; ``str()`` is one line naming the field path."""
+
+    def __init__(self, path: str, message: str) -> None:
+        super().__init__(f"{path}: {message}" if path else message)
+        self.path = path
+
+
+class StrictModel(BaseModel):
+    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+
+class ScheduleEntry(StrictModel):
+    """One graph of the schedule."""
+
+    from_epoch: int = Field(ge=0, description="first epoch at which this graph is in force")
+    graph: str | dict[str, list[str]] = Field(
+        description="a preset (G1, G2, independent) or {button: [preconditions]}"
+    )
+
+
+class WorldConfig(StrictModel):
+    """The button world, shared by both backends."""
+
+    buttons: dict[str, Vec3] = Field(
+        default_factory=lambda: dict(DEFAULT_POSITIONS),
+        description="button name -> cap centre (x, y, z) in metres, in observation order",
+    )
+    home: Vec3 = Field(default=DEFAULT_HOME, description="wrist position at every reset")
+    workspace_low: Vec3 = Field(default=(-0.15, -0.50, 0.83), description="wrist box, low corner")
+    workspace_high: Vec3 = Field(default=(0.30, 0.10, 1.15), description="wrist box, high corner")
+    step_size: float = Field(default=0.05, gt=0, description="metres per unit action, per axis")
+    press_radius: float = Field(
+        default=0.03, gt=0, description="kinematic press: wrist within this distance of a cap"
+    )
+    schedule: list[ScheduleEntry] = Field(
+        default_factory=lambda: [ScheduleEntry(from_epoch=0, graph="G1")],
+        description="graphs in force from the given epochs (non-stationary dependencies)",
+    )
+
+
+class ProtocolConfig(StrictModel):
+    """The common protocol: identical budgets for every system."""
+
+    epochs: int = Field(default=500, gt=0, description="training epochs per run")
+    trials_per_epoch: int = Field(default=8, gt=0, description="K: trials in an epoch")
+    trial_steps: int = Field(default=70, gt=0, description="T: steps before a trial times out")
+    eval_every: int = Field(default=10, gt=0, description="epochs between evaluations")
+    skill_context: Literal["ancestors", "preconditions"] = Field(
+        default="ancestors",
+        description="skill competence starts with every ancestor of g lit (the reachable "
+        "state) or only its direct preconditions",
+    )
+    checkpoint_every: int = Field(
+        default=50, gt=0, description="epochs between checkpoints of an unfinished run"
+    )
+
+
+class MetricsConfig(StrictModel):
+    """How curves become numbers."""
+
+    threshold: float = Field(default=0.9, gt=0, le=1, description="level for epochs_to_90")
+    final_fraction: float = Field(
+        default=0.1, gt=0, le=1, description="final = mean of this last fraction of evaluations"
+    )
+    bootstrap: int = Field(default=10000, gt=0, description="bootstrap resamples for the CI")
+
+
+class RunConfig(StrictModel):
+    """A benchmark: the world, the protocol, the systems and how many seeds."""
+
+    name: str = Field(default="run", description="experiment name (default run directory)")
+    seed: int = Field(default=0, ge=0, description="base seed; run k uses SeedSequence([seed, k])")
+    seeds: int = Field(default=20, gt=0, description="repetitions per system")
+    backend: Literal["kinematic", "robosuite"] = Field(default="kinematic")
+    world: WorldConfig = Field(default_factory=WorldConfig)
+    protocol: ProtocolConfig = Field(default_factory=ProtocolConfig)
+    metrics: MetricsConfig = Field(default_factory=MetricsConfig)
+    systems: dict[str, dict[str, Any]] = Field(
+        description="display name -> {type: system (defaults to the name), ...its parameters}"
+    )
+
+    def task(self) -> ButtonTask:
+        """The :class:`ButtonTask` this config describes (validated already)."""
+        names = tuple(self.world.buttons)
+        entries = tuple(
+            (entry.from_epoch, Graph.from_mapping(names, resolve_graph(entry.graph)))
+            for entry in self.world.schedule
+        )
+        return ButtonTask(
+            names=names,
+            positions=np.array([self.world.buttons[name] for name in names], dtype=np.float64),
+            home=np.array(self.world.home, dtype=np.float64),
+            workspace_low=np.array(self.world.workspace_low, dtype=np.float64),
+            workspace_high=np.array(self.world.workspace_high, dtype=np.float64),
+            step_size=self.world.step_size,
+            press_radius=self.world.press_radius,
+            schedule=Schedule(entries),
+        )
+
+    def system_type(self, name: str) -> str:
+        return str(self.systems[name].get("type", name))
+
+    def system_params(self, name: str) -> dict[str, Any]:
+        return {k: v for k, v in self.systems[name].items() if k != "type"}
+
+    def resolved(self) -> dict[str, Any]:
+        """The config as plain data with every default filled in (what a run directory keeps)."""
+        return self.model_dump(mode="json")
+
+    def config_hash(self) -> str:
+        canonical = json.dumps(self.resolved(), sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(canonical.encode()).hexdigest()[:16]
+
+
+def resolve_graph(spec: str | Mapping[str, Sequence[str]]) -> Mapping[str, Sequence[str]]:
+    if isinstance(spec, str):
+        if spec not in PRESET_GRAPHS:
+            raise GraphError(f"unknown preset graph {spec!r} (known: {', '.join(PRESET_GRAPHS)})")
+        return PRESET_GRAPHS[spec]
+    return spec
+
+
+def _format_loc(loc: Sequence[int | str]) -> str:
+    return ".".join(str(part) for part in loc)
+
+
+def _check_world(world: WorldConfig) -> None:
+    names = tuple(world.buttons)
+    if not names:
+        raise ConfigError("world.buttons", "at least one button is needed")
+    for axis in range(3):
+        if world.workspace_low[axis] >= world.workspace_high[axis]:
+            raise ConfigError("world.workspace_low", "must be below workspace_high on every axis")
+    if not world.schedule:
+        raise ConfigError("world.schedule", "needs at least one entry")
+    if world.schedule[0].from_epoch != 0:
+        raise ConfigError("world.schedule.0.from_epoch", "the first graph must start at epoch 0")
+    for i, entry in enumerate(world.schedule):
+        if i and entry.from_epoch <= world.schedule[i - 1].from_epoch:
+            raise ConfigError(
+                f"world.schedule.{i}.from_epoch",
+                f"{entry.from_epoch} is not after {world.schedule[i - 1].from_epoch} "
+                "(the schedule must be in increasing order)",
+            )
+        try:
+            Graph.from_mapping(names, resolve_graph(entry.graph))
+        except GraphError as error:
+            raise ConfigError(f"world.schedule.{i}.graph", str(error)) from None
+
+
+def _check_systems(config: RunConfig) -> dict[str, dict[str, Any]]:
+    from .agents.registry import SYSTEMS  # late: agents import the config models
+
+    if not config.systems:
+        raise ConfigError("systems", "name at least one system")
+    resolved: dict[str, dict[str, Any]] = {}
+    for name, raw in config.systems.items():
+        raw = dict(raw or {})
+        kind = str(raw.pop("type", name))
+        if kind not in SYSTEMS:
+            raise ConfigError(
+                f"systems.{name}.type" if name != kind else f"systems.{name}",
+                f"unknown system {kind!r} (known: {', '.join(sorted(SYSTEMS))})",
+            )
+        try:
+            params = SYSTEMS[kind].Params.model_validate(raw)
+        except ValidationError as error:
+            first = error.errors()[0]
+            raise ConfigError(_format_loc(("systems", name, *first["loc"])), first["msg"]) from None
+        resolved[name] = {"type": kind, **params.model_dump(mode="json")}
+    return resolved
+
+
+def parse_config(data: Mapping[str, Any]) -> RunConfig:
+    """Validate raw data into a :class:`RunConfig` with every system's defaults filled in."""
+    try:
+        config = RunConfig.model_validate(data)
+    except ValidationError as error:
+        first = error.errors()[0]
+        raise ConfigError(_format_loc(first["loc"]), first["msg"]) from None
+    _check_world(config.world)
+    config.systems = _check_systems(config)
+    return config
+
+
+def apply_override(data: dict[str, Any], assignment: str) -> None:
+    """Apply ``dotted.key=value`` (value parsed as YAML) to nested raw config data."""
+    key, sep, text = assignment.partition("=")
+    if not sep or not key:
+        raise ConfigError("--set", f"expected dotted.key=value, got {assignment!r}")
+    parts = key.split(".")
+    node: Any = data
+    for i, part in enumerate(parts[:-1]):
+        if isinstance(node, list):
+            if not part.isdigit() or int(part) >= len(node):
+                raise ConfigError(".".join(parts[: i + 1]), "no such list index")
+            node = node[int(part)]
+            continue
+        if not isinstance(node, dict):
+            raise ConfigError(".".join(parts[:i]), "is not a mapping")
+        node = node.setdefault(part, {})
+    value = yaml.safe_load(text) if text else ""
+    last = parts[-1]
+    if isinstance(node, list):
+        if not last.isdigit() or int(last) >= len(node):
+            raise ConfigError(key, "no such list index")
+        node[int(last)] = value
+    elif isinstance(node, dict):
+        node[last] = value
+    else:
+        raise ConfigError(".".join(parts[:-1]), "is not a mapping")
+
+
+def load_config(path: str | Path, overrides: Sequence[str] = ()) -> RunConfig:
+    """Read a YAML config, apply ``--set`` overrides, validate."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as error:
+        raise ConfigError("", f"cannot read config {path}: {error.strerror}") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as error:
+        mark = getattr(error, "problem_mark", None)
+        where = f" (line {mark.line + 1})" if mark else ""
+        raise ConfigError("", f"{path} is not valid YAML{where}") from None
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError("", f"{path} must hold a mapping at the top level")
+    data.setdefault("name", path.stem)
+    for assignment in overrides:
+        apply_override(data, assignment)
+    return parse_config(data)

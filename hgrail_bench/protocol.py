@@ -1,0 +1,253 @@
+"""The common protocol, identical for every system: epochs of K trials of at most T steps,
+the reset rules, schedule changes, and frozen evaluations on a separate world."""
+
+from __future__ import annotations
+
+import pickle
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from .agents.base import Agent
+from .agents.registry import SYSTEMS
+from .config import RunConfig
+from .envs.gym_env import make_world
+from .envs.task import ButtonTask, Graph
+from .envs.world import World
+from .storage import atomic_write_bytes
+
+EpochCallback = Callable[[int], None]
+
+
+def unit_seeds(base_seed: int, seed_index: int) -> tuple[int, int]:
+    """(training seed, evaluation seed) of run ``seed_index``. Every system gets the same
+    pair for the same index (common random numbers), whatever the worker it lands on."""
+    agent_seq, eval_seq = np.random.SeedSequence([base_seed, seed_index]).spawn(2)
+    return int(agent_seq.generate_state(1)[0]), int(eval_seq.generate_state(1)[0])
+
+
+def build_agent(config: RunConfig, system: str, seed: int) -> Agent:
+    cls = SYSTEMS[config.system_type(system)]
+    params = cls.Params.model_validate(config.system_params(system))
+    torch.manual_seed(seed)  # networks initialised from the run's seed
+    return cls(config.task(), params, seed)
+
+
+@dataclass
+class Evaluation:
+    """One frozen evaluation: per-goal task and skill competence (0/1 each)."""
+
+    task: np.ndarray
+    skill: np.ndarray
+
+
+def _run_trials(
+    world: World,
+    agent: Agent,
+    targets: np.ndarray,
+    initial_lit: np.ndarray,
+    trials: int,
+    steps: int,
+    chain: bool,
+    rng: np.random.Generator,
+) -> np.ndarray:
+    """Pursue ``targets`` (one per world of the batch) with learning frozen.
+
+    Each world gets ``trials`` trials of at most ``steps`` steps; a trial ends when the goal
+    it executes is achieved. With ``chain`` the agent picks each trial's goal through
+    ``next_subgoal`` (its own sequencing); otherwise the target's skill alone runs.
+    Returns the ``(B,)`` bool success: target achieved within the budget.
+    """
+    batch = len(targets)
+    rows = np.arange(batch)
+    perception = world.reset(initial_lit)
+    achieved = np.zeros(batch, dtype=bool)
+    done = np.zeros(batch, dtype=bool)
+    trial = np.zeros(batch, dtype=int)
+    clock = np.zeros(batch, dtype=int)
+    goals = targets.copy()
+
+    def choose(which: np.ndarray) -> None:
+        for b in which:
+            if chain:
+                goals[b] = agent.next_subgoal(int(targets[b]), perception.lit[b])
+
+    choose(rows)
+    while not done.all():
+        actions = np.array(agent.act(goals, perception, False, rng), dtype=np.float64)
+        actions[done] = 0.0  # finished worlds wait: no motion, so no press
+        perception, activated = world.step(actions)
+        achieved |= activated[rows, targets] & ~done
+        clock += 1
+        ended = ~done & (activated[rows, goals] | (clock >= steps))
+        trial[ended] += 1
+        clock[ended] = 0
+        done |= achieved | (trial >= trials)
+        choose(np.flatnonzero(ended & ~done))
+    return achieved
+
+
+def evaluate(
+    agent: Agent, world: World, graph: Graph, config: RunConfig, rng: np.random.Generator
+) -> Evaluation:
+    """Task competence (asked for g from a reset world, one epoch's budget, the agent's own
+    sequencing) and skill competence (g's preconditions lit, g's skill alone, T steps)."""
+    protocol = config.protocol
+    n = world.task.n
+    context = graph.ancestors() if protocol.skill_context == "ancestors" else graph.preconditions
+    world.set_graph(graph)
+    task = np.zeros(n)
+    skill = np.zeros(n)
+    for start in range(0, n, world.batch_size):
+        goals = np.arange(start, min(n, start + world.batch_size))
+        pad = world.batch_size - len(goals)
+        targets = np.concatenate([goals, np.full(pad, goals[-1])])
+        nothing_lit = np.zeros((world.batch_size, n), dtype=bool)
+        reached = _run_trials(
+            world,
+            agent,
+            targets,
+            nothing_lit,
+            protocol.trials_per_epoch,
+            protocol.trial_steps,
+            True,
+            rng,
+        )
+        task[goals] = reached[: len(goals)]
+        skilled = _run_trials(
+            world, agent, targets, context[targets], 1, protocol.trial_steps, False, rng
+        )
+        skill[goals] = skilled[: len(goals)]
+    return Evaluation(task, skill)
+
+
+def _empty_records(config: RunConfig, system: str, seed_index: int) -> dict[str, Any]:
+    return {
+        "system": system,
+        "type": config.system_type(system),
+        "seed_index": seed_index,
+        "buttons": list(config.world.buttons),
+        "epochs_done": 0,
+        "train": {"goal": [], "target": [], "success": [], "steps": []},
+        "evals": [],
+    }
+
+
+def _eval_record(epoch: int, result: Evaluation, scalars: dict[str, float]) -> dict[str, Any]:
+    return {
+        "epoch": epoch,
+        "task": result.task.tolist(),
+        "skill": result.skill.tolist(),
+        "task_competence": float(result.task.mean()),
+        "skill_competence": float(result.skill.mean()),
+        "scalars": {k: float(v) for k, v in sorted(scalars.items())},
+    }
+
+
+class UnitRun:
+    """One system on one seed, from epoch 0 (or a checkpoint) to the end.
+
+    :param config: the validated run config.
+    :param system: a name under ``config.systems``.
+    :param seed_index: which repetition.
+    :param checkpoint: where to keep the state of an unfinished run, or ``None``.
+    """
+
+    def __init__(
+        self, config: RunConfig, system: str, seed_index: int, checkpoint: Path | None = None
+    ) -> None:
+        self.config = config
+        self.system = system
+        self.seed_index = seed_index
+        self.checkpoint = checkpoint
+        self.task: ButtonTask = config.task()
+        agent_seed, eval_seed = unit_seeds(config.seed, seed_index)
+        if checkpoint is not None and checkpoint.exists():
+            state = pickle.loads(checkpoint.read_bytes())
+            self.agent = build_agent(config, system, agent_seed)
+            self.agent.load_state_dict(state["agent"])
+            self.eval_rng: np.random.Generator = state["eval_rng"]
+            self.records: dict[str, Any] = state["records"]
+            torch.set_rng_state(state["torch_rng"])
+        else:
+            self.agent = build_agent(config, system, agent_seed)
+            self.eval_rng = np.random.default_rng(eval_seed)
+            self.records = _empty_records(config, system, seed_index)
+        self.world = make_world(self.task, config.backend, 1)
+        eval_batch = self.task.n if config.backend == "kinematic" else 1
+        self.eval_world = make_world(self.task, config.backend, eval_batch)
+
+    def _save_checkpoint(self) -> None:
+        if self.checkpoint is None:
+            return
+        state = {
+            "agent": self.agent.state_dict(),
+            "eval_rng": self.eval_rng,
+            "records": self.records,
+            "torch_rng": torch.get_rng_state(),
+        }
+        atomic_write_bytes(self.checkpoint, pickle.dumps(state))
+
+    def _evaluate(self, epoch: int) -> None:
+        graph = self.task.schedule.graph_at(epoch)
+        result = evaluate(self.agent, self.eval_world, graph, self.config, self.eval_rng)
+        self.records["evals"].append(_eval_record(epoch, result, self.agent.scalars(graph)))
+
+    def train_epoch(self, epoch: int) -> None:
+        """One training epoch: reset, K trials, each until its goal lights or T steps."""
+        protocol = self.config.protocol
+        agent, world = self.agent, self.world
+        graph = self.task.schedule.graph_at(epoch)
+        world.set_graph(graph)
+        if agent.privileged:
+            agent.observe_graph(graph)
+        perception = world.reset()
+        agent.begin_epoch(epoch)
+        goals, targets, successes, steps = [], [], [], []
+        for _ in range(protocol.trials_per_epoch):
+            lit_before = perception.lit[0].copy()
+            goal = agent.select_goal(lit_before)
+            goal_batch = np.array([goal])
+            success, t = False, 0
+            while t < protocol.trial_steps and not success:
+                action = agent.act(goal_batch, perception, True, agent.rng)[0]
+                next_perception, activated = world.step(action[None])
+                agent.observe(goal, perception, action, next_perception, activated[0])
+                perception = next_perception
+                success = bool(activated[0, goal])
+                t += 1
+            agent.end_trial(goal, success, lit_before, perception.lit[0].copy())
+            target = agent.current_target()
+            goals.append(goal)
+            targets.append(goal if target is None else target)
+            successes.append(success)
+            steps.append(t)
+        agent.end_epoch(epoch)
+        train = self.records["train"]
+        for key, values in (("goal", goals), ("target", targets), ("success", successes)):
+            train[key].append([int(v) for v in values])
+        train["steps"].append(steps)
+        self.records["epochs_done"] = epoch + 1
+
+    def run(self, on_epoch: EpochCallback | None = None) -> dict[str, Any]:
+        """Train and evaluate to the end; returns the raw records."""
+        protocol = self.config.protocol
+        start = self.records["epochs_done"]
+        if start == 0 and not self.records["evals"]:
+            self._evaluate(0)
+        for epoch in range(start, protocol.epochs):
+            self.train_epoch(epoch)
+            done = epoch + 1
+            if done % protocol.eval_every == 0 or done == protocol.epochs:
+                self._evaluate(done)
+            if done % protocol.checkpoint_every == 0 and done < protocol.epochs:
+                self._save_checkpoint()
+            if on_epoch is not None:
+                on_epoch(done)
+        self.world.close()
+        self.eval_world.close()
+        return self.records
