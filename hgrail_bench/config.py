@@ -21,11 +21,12 @@ from .envs.task import (
     GraphError,
     Schedule,
 )
+from .errors import UserError
 
 Vec3 = tuple[float, float, float]
 
 
-class ConfigError(ValueError):
+class ConfigError(UserError):
     """A config that cannot be used; ``str()`` is one line naming the field path."""
 
     def __init__(self, path: str, message: str) -> None:
