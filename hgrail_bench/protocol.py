@@ -155,10 +155,19 @@ class UnitRun:
     :param system: a name under ``config.systems``.
     :param seed_index: which repetition.
     :param checkpoint: where to keep the state of an unfinished run, or ``None``.
+    :param world_kwargs: backend options of the training world (e.g. rendering).
     """
 
+    #: called with the training world after every training step (recording a video)
+    on_step: Callable[[World], None] | None = None
+
     def __init__(
-        self, config: RunConfig, system: str, seed_index: int, checkpoint: Path | None = None
+        self,
+        config: RunConfig,
+        system: str,
+        seed_index: int,
+        checkpoint: Path | None = None,
+        world_kwargs: dict[str, Any] | None = None,
     ) -> None:
         self.config = config
         self.system = system
@@ -177,7 +186,7 @@ class UnitRun:
             self.agent = build_agent(config, system, agent_seed)
             self.eval_rng = np.random.default_rng(eval_seed)
             self.records = _empty_records(config, system, seed_index)
-        self.world = make_world(self.task, config.backend, 1)
+        self.world = make_world(self.task, config.backend, 1, **(world_kwargs or {}))
         eval_batch = self.task.n if config.backend == "kinematic" else 1
         self.eval_world = make_world(self.task, config.backend, eval_batch)
 
@@ -218,6 +227,8 @@ class UnitRun:
                 next_perception, activated = world.step(action[None])
                 agent.observe(goal, perception, action, next_perception, activated[0])
                 perception = next_perception
+                if self.on_step is not None:
+                    self.on_step(world)
                 success = bool(activated[0, goal])
                 t += 1
             agent.end_trial(goal, success, lit_before, perception.lit[0].copy())
@@ -248,6 +259,9 @@ class UnitRun:
                 self._save_checkpoint()
             if on_epoch is not None:
                 on_epoch(done)
+        self.close()
+        return self.records
+
+    def close(self) -> None:
         self.world.close()
         self.eval_world.close()
-        return self.records

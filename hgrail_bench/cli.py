@@ -1,0 +1,205 @@
+"""The ``hgrail-bench`` command line: run, report, compare, bench, render, submit, leaderboard.
+
+Bad input prints one line naming what is wrong and exits 2; nothing computed is lost.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from .errors import UserError
+
+
+def _positive(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def _config_overrides(args: argparse.Namespace) -> list[str]:
+    overrides = list(args.set or [])
+    if getattr(args, "seeds", None) is not None:
+        overrides.append(f"seeds={args.seeds}")
+    if getattr(args, "epochs", None) is not None:
+        overrides.append(f"protocol.epochs={args.epochs}")
+    if getattr(args, "backend", None) is not None:
+        overrides.append(f"backend={args.backend}")
+    return overrides
+
+
+def _load(args: argparse.Namespace):  # -> RunConfig
+    from .config import load_config
+
+    config = load_config(args.config, _config_overrides(args))
+    if getattr(args, "systems", None):
+        wanted = [name.strip() for name in args.systems.split(",") if name.strip()]
+        unknown = [name for name in wanted if name not in config.systems]
+        if unknown:
+            raise UserError(
+                f"--systems: {', '.join(unknown)} not in the config "
+                f"(it has: {', '.join(config.systems)})"
+            )
+        config.systems = {name: config.systems[name] for name in wanted}
+    return config
+
+
+def cmd_run(args: argparse.Namespace) -> None:
+    from rich.console import Console
+
+    from .report import report
+    from .runner import run
+
+    config = _load(args)
+    out = Path(args.out) if args.out else Path("runs") / config.name
+    run(config, out, workers=args.workers, use_ray=args.ray, show_progress=not args.quiet)
+    report(out, Console())
+    print(f"run directory: {out}")
+
+
+def cmd_report(args: argparse.Namespace) -> None:
+    from rich.console import Console
+
+    from .report import report
+
+    report(Path(args.dir), Console())
+
+
+def cmd_compare(args: argparse.Namespace) -> None:
+    from rich.console import Console
+
+    from .report import compare
+
+    compare([Path(d) for d in args.dirs], Console())
+
+
+def cmd_bench(args: argparse.Namespace) -> None:
+    if args.backend == "kinematic":
+        from .bench import bench_kinematic
+
+        result = bench_kinematic(batch=args.batch)
+        lines = [
+            f"gymnasium env (batch 1): {result['gym_env_steps_per_s']:,} steps/s (target 30,000)",
+            f"batched world (batch {result['batch']}): {result['batched_steps_per_s']:,} "
+            "steps/s (target 2,000,000)",
+        ]
+    else:
+        from .bench_robot import bench_robosuite
+
+        result = bench_robosuite(steps=args.steps)
+        lines = [f"{key}: {value}" for key, value in result.items()]
+    print(json.dumps(result, indent=1) if args.json else "\n".join(lines))
+
+
+def cmd_render(args: argparse.Namespace) -> None:
+    from .render import render_epoch
+
+    config = _load(args)
+    if args.system not in config.systems:
+        raise UserError(
+            f"--system: {args.system!r} not in the config ({', '.join(config.systems)})"
+        )
+    path = render_epoch(config, args.system, Path(args.out), train_epochs=args.train, fps=args.fps)
+    print(f"wrote {path}")
+
+
+def cmd_submit(args: argparse.Namespace) -> None:
+    from .leaderboard import submit
+
+    out = Path(args.out) if args.out else None
+    path = submit(Path(args.dir), args.system, out, args.name or args.system)
+    print(f"wrote {path}")
+
+
+def cmd_leaderboard(args: argparse.Namespace) -> None:
+    from .leaderboard import build
+
+    print(build(Path(args.submissions), Path(args.out)))
+
+
+def _config_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("config", help="YAML config (see configs/)")
+    parser.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a field")
+    parser.add_argument("--seeds", type=_positive, help="number of seeds")
+    parser.add_argument("--epochs", type=_positive, help="training epochs")
+    parser.add_argument("--systems", help="comma-separated subset of the config's systems")
+    parser.add_argument("--backend", choices=["kinematic", "robosuite"])
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="hgrail-bench",
+        description="Benchmark of autonomous open-ended learning of interdependent tasks.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("run", help="run (or resume) a benchmark config")
+    _config_arguments(p)
+    p.add_argument("--out", help="run directory (default runs/<config name>)")
+    p.add_argument("--workers", type=_positive, help="worker processes (default: CPU count)")
+    p.add_argument("--ray", action="store_true", help="run the seeds on a Ray cluster")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("report", help="summary table and learning curves of a run directory")
+    p.add_argument("dir")
+    p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser("compare", help="one table across run directories")
+    p.add_argument("dirs", nargs="+")
+    p.set_defaults(func=cmd_compare)
+
+    p = sub.add_parser("bench", help="speed of a backend")
+    p.add_argument("--backend", choices=["kinematic", "robosuite"], default="kinematic")
+    p.add_argument("--batch", type=_positive, default=4096, help="batch of the batched world")
+    p.add_argument("--steps", type=_positive, default=300, help="control steps (robosuite)")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=cmd_bench)
+
+    p = sub.add_parser("render", help="record a GIF or MP4 of one epoch")
+    _config_arguments(p)
+    p.add_argument("--system", required=True)
+    p.add_argument("--out", required=True, help="output .gif or .mp4")
+    p.add_argument("--train", type=int, default=0, help="epochs to train before recording")
+    p.add_argument("--fps", type=_positive, default=20)
+    p.set_defaults(func=cmd_render)
+
+    p = sub.add_parser("submit", help="package a system's raw results for the leaderboard")
+    p.add_argument("dir", help="run directory")
+    p.add_argument("--system", required=True)
+    p.add_argument("--name", help="entry name (default: the system)")
+    p.add_argument("--out", help="submission file (default leaderboard/submissions/...)")
+    p.set_defaults(func=cmd_submit)
+
+    p = sub.add_parser("leaderboard", help="verify submissions and regenerate the table")
+    p.add_argument("--submissions", default="leaderboard/submissions")
+    p.add_argument("--out", default="leaderboard/README.md")
+    p.set_defaults(func=cmd_leaderboard)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        args.func(args)
+    except UserError as error:
+        print(f"hgrail-bench {args.command}: error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(
+            "interrupted: finished seeds are kept; rerun the same command to resume",
+            file=sys.stderr,
+        )
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
