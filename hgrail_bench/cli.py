@@ -52,12 +52,12 @@ def _load(args: argparse.Namespace):  # -> RunConfig
 
 
 def cmd_run(args: argparse.Namespace) -> None:
+    config = _load(args)  # before the heavy imports: a bad config fails at once
     from rich.console import Console
 
     from .report import report
     from .runner import run
 
-    config = _load(args)
     out = Path(args.out) if args.out else Path("runs") / config.name
     run(config, out, workers=args.workers, use_ray=args.ray, show_progress=not args.quiet)
     report(out, Console())
@@ -99,9 +99,9 @@ def cmd_bench(args: argparse.Namespace) -> None:
 
 
 def cmd_render(args: argparse.Namespace) -> None:
+    config = _load(args)
     from .render import render_epoch
 
-    config = _load(args)
     if args.system not in config.systems:
         raise UserError(
             f"--system: {args.system!r} not in the config ({', '.join(config.systems)})"

@@ -1,0 +1,136 @@
+"""Config validation: every bad input is refused with one line naming the field path, and the
+command line exits 2 without a traceback."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+from hgrail_bench.cli import main
+from hgrail_bench.config import ConfigError, apply_override, load_config, parse_config
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.parametrize("name", ["quickstart", "exp1", "exp2"])
+def test_shipped_configs_validate(name: str) -> None:
+    path = ROOT / "configs" / f"{name}.yaml"
+    if not path.exists():
+        pytest.skip(f"{path.name} not shipped yet")
+    config = load_config(path)
+    assert config.protocol.trials_per_epoch == 8 and config.protocol.trial_steps == 70
+
+
+def test_paper_settings() -> None:
+    exp1, exp2 = ROOT / "configs/exp1.yaml", ROOT / "configs/exp2.yaml"
+    if not (exp1.exists() and exp2.exists()):
+        pytest.skip("experiment configs not shipped yet")
+    one, two = load_config(exp1), load_config(exp2)
+    assert (one.seeds, one.protocol.epochs, one.task().schedule.change_epochs) == (20, 500, [])
+    assert (two.seeds, two.protocol.epochs, two.task().schedule.change_epochs) == (20, 2000, [1000])
+
+
+BAD: list[tuple[str, Any, str]] = [
+    ("unknown key", {"protocl": {}}, "protocl"),
+    ("wrong type", {"protocol": {"epochs": "many"}}, "protocol.epochs"),
+    ("non-positive budget", {"protocol": {"trial_steps": 0}}, "protocol.trial_steps"),
+    ("non-positive trials", {"protocol": {"trials_per_epoch": -1}}, "protocol.trials_per_epoch"),
+    (
+        "unknown button",
+        {"world": {"schedule": [{"from_epoch": 0, "graph": {"red": ["purple"]}}]}},
+        "world.schedule.0.graph",
+    ),
+    (
+        "cyclic graph",
+        {"world": {"schedule": [{"from_epoch": 0, "graph": {"red": ["green"], "green": ["red"]}}]}},
+        "world.schedule.0.graph",
+    ),
+    (
+        "schedule out of order",
+        {
+            "world": {
+                "schedule": [
+                    {"from_epoch": 0, "graph": "G1"},
+                    {"from_epoch": 50, "graph": "G2"},
+                    {"from_epoch": 20, "graph": "G1"},
+                ]
+            }
+        },
+        "world.schedule.2.from_epoch",
+    ),
+    (
+        "schedule not from 0",
+        {"world": {"schedule": [{"from_epoch": 5, "graph": "G1"}]}},
+        "world.schedule.0.from_epoch",
+    ),
+    ("unknown preset", {"world": {"schedule": [{"from_epoch": 0, "graph": "G9"}]}}, "G9"),
+    ("unknown system", {"systems": {"nosuch": {}}}, "systems.nosuch"),
+    ("unknown system parameter", {"systems": {"random": {"speed": 3}}}, "systems.random.speed"),
+    ("bad system parameter", {"systems": {"random": {"actions": "fly"}}}, "systems.random.actions"),
+    ("no seeds", {"seeds": 0}, "seeds"),
+]
+
+
+@pytest.mark.parametrize(("label", "patch", "path"), BAD, ids=[b[0] for b in BAD])
+def test_bad_configs_name_the_field(
+    label: str, patch: dict[str, Any], path: str, tiny_data: dict[str, Any]
+) -> None:
+    data = {**tiny_data, **patch}
+    with pytest.raises(ConfigError) as error:
+        parse_config(data)
+    message = str(error.value)
+    assert path in message and "\n" not in message
+
+
+def test_bad_config_on_the_command_line_exits_2(
+    tmp_path: Path, tiny_data: dict[str, Any], capsys: pytest.CaptureFixture[str]
+) -> None:
+    tiny_data["protocol"]["epochs"] = -3
+    path = tmp_path / "bad.yaml"
+    path.write_text(yaml.safe_dump(tiny_data))
+    assert main(["run", str(path), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "protocol.epochs" in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize(
+    "argv_tail",
+    [["--set", "protocol.eval_every=zero"], ["--set", "nonsense"], ["--systems", "nosuch"]],
+)
+def test_bad_overrides_exit_2(
+    tmp_path: Path, tiny_data: dict[str, Any], argv_tail: list[str], capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = tmp_path / "c.yaml"
+    path.write_text(yaml.safe_dump(tiny_data))
+    assert main(["run", str(path), "--out", str(tmp_path / "o"), *argv_tail]) == 2
+    assert len(capsys.readouterr().err.strip().splitlines()) == 1
+
+
+def test_missing_and_malformed_files_exit_2(tmp_path: Path) -> None:
+    assert main(["run", str(tmp_path / "absent.yaml")]) == 2
+    broken = tmp_path / "broken.yaml"
+    broken.write_text("systems: [unclosed\n")
+    assert main(["run", str(broken)]) == 2
+
+
+def test_set_overrides_any_field(tiny_data: dict[str, Any]) -> None:
+    tiny_data["world"] = {"schedule": [{"from_epoch": 0, "graph": "G1"}]}
+    apply_override(tiny_data, "protocol.trial_steps=35")
+    apply_override(tiny_data, "world.schedule.0.graph=G2")
+    apply_override(tiny_data, "systems.random.actions=reach")
+    config = parse_config(tiny_data)
+    assert config.protocol.trial_steps == 35
+    assert config.world.schedule[0].graph == "G2"
+    assert config.systems["random"]["actions"] == "reach"
+
+
+def test_defaults_are_filled_and_hash_is_stable(tiny_data: dict[str, Any]) -> None:
+    one, two = parse_config(tiny_data), parse_config(tiny_data)
+    assert one.config_hash() == two.config_hash()
+    assert one.systems["oracle"] == {"type": "oracle", "target": "unlit"}
+    tiny_data["protocol"]["epochs"] = 7
+    assert parse_config(tiny_data).config_hash() != one.config_hash()
