@@ -1,0 +1,189 @@
+"""Metrics on hand-made curves whose answers are known."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hgrail_bench.config import parse_config
+from hgrail_bench.metrics import (
+    aggregate,
+    aggregate_metrics,
+    curve_metrics,
+    iqm,
+    summarize,
+    train_success_curve,
+)
+
+EPOCHS = [0, 10, 20, 30, 40, 50, 60, 70, 80, 90, 100]
+
+
+def test_final_auc_and_epochs_to_90_reached() -> None:
+    values = [0.0, 0.2, 0.5, 0.9, 1.0, 1.0, 1.0, 1.0, 1.0, 0.5, 1.0]
+    m = curve_metrics(EPOCHS, values, total_epochs=100, change_epochs=[])
+    assert m["final"] == 1.0  # 11 evaluations x 0.1 -> the last one
+    assert m["auc"] == pytest.approx(sum(values) / 11)
+    assert m["epochs_to_90"] == 30  # 0.9 itself counts as reached
+    assert m["reached"] == 1.0
+    assert "drop" not in m
+
+
+def test_final_fraction_rounds_to_a_count() -> None:
+    values = [0.0] * 8 + [0.4, 0.6, 0.8]
+    m = curve_metrics(EPOCHS, values, 100, [], final_fraction=0.3)  # 3.3 -> last 3
+    assert m["final"] == pytest.approx(0.6)
+
+
+def test_never_reached_counts_as_the_whole_run() -> None:
+    m = curve_metrics(EPOCHS, [0.5] * 11, total_epochs=100, change_epochs=[])
+    assert m["epochs_to_90"] == 100
+    assert m["reached"] == 0.0
+
+
+def test_threshold_tolerates_float_means() -> None:
+    # 9 of 10 goals, as a mean, is 0.8999999999999999 or so on some paths.
+    m = curve_metrics([0, 10], [0.0, np.mean([1.0] * 9 + [0.0])], 10, [], threshold=0.9)
+    assert m["epochs_to_90"] == 10
+
+
+def test_drop_and_recovery() -> None:
+    # Change at 50: the evaluation at 50 already runs on the new graph.
+    values = [0.0, 0.5, 1.0, 1.0, 1.0, 0.3, 0.1, 0.6, 0.9, 1.0, 1.0]
+    m = curve_metrics(EPOCHS, values, 100, [50])
+    assert m["drop"] == pytest.approx(1.0 - 0.1)  # value at 40 minus the minimum (at 60)
+    assert m["recovery_epochs"] == 80 - 50
+    assert m["recovered"] == 1.0
+    assert m["epochs_to_90"] == 20  # the first time, whatever happens later
+    assert m["final"] == 1.0  # the end of the whole run
+
+
+def test_no_recovery_counts_the_remaining_span() -> None:
+    values = [0.0, 0.5, 1.0, 1.0, 1.0, 0.3, 0.1, 0.6, 0.5, 0.6, 0.7]
+    m = curve_metrics(EPOCHS, values, 100, [50])
+    assert m["recovery_epochs"] == 50
+    assert m["recovered"] == 0.0
+
+
+def test_recovery_is_counted_after_the_minimum() -> None:
+    # Above the threshold at the change, then a dip: recovery waits for the dip to end.
+    values = [0.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.2, 0.5, 1.0, 1.0, 1.0]
+    m = curve_metrics(EPOCHS, values, 100, [50])
+    assert m["drop"] == pytest.approx(0.8)
+    assert m["recovery_epochs"] == 80 - 50
+
+
+def test_unhurt_by_the_change_recovers_at_once() -> None:
+    m = curve_metrics(EPOCHS, [1.0] * 11, 100, [50])
+    assert m["drop"] == 0.0
+    assert m["recovery_epochs"] == 0.0
+    assert m["recovered"] == 1.0
+
+
+def test_several_changes() -> None:
+    values = [0.0, 1.0, 1.0, 0.0, 1.0, 1.0, 1.0, 0.5, 0.4, 0.6, 0.7]
+    m = curve_metrics(EPOCHS, values, 100, [30, 70])
+    assert m["drop@30"] == m["drop"] == 1.0
+    assert m["recovery_epochs@30"] == m["recovery_epochs"] == 10
+    assert m["drop@70"] == pytest.approx(1.0 - 0.4)
+    assert m["recovery_epochs@70"] == 30  # never: the rest of the run
+    assert m["recovered@70"] == 0.0
+
+
+def test_recovery_stops_at_the_next_change() -> None:
+    values = [0.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 1.0]
+    m = curve_metrics(EPOCHS, values, 100, [30, 70])
+    assert m["recovery_epochs@30"] == 40  # recovered only at 70, under the next graph
+    assert m["recovered@30"] == 0.0
+
+
+def test_measured_epochs_place_training_blocks() -> None:
+    # A training block ending at 50 measured epochs 40-49: still the old graph.
+    x = [10, 20, 30, 40, 50, 60]
+    y = [0.5, 1.0, 1.0, 1.0, 1.0, 0.2]
+    m = curve_metrics(x, y, 60, [50], measured_epochs=[e - 1 for e in x])
+    assert m["drop"] == pytest.approx(0.8)
+    assert m["recovery_epochs"] == 10  # never: 60 - 50
+    assert m["recovered"] == 0.0
+
+
+def test_bootstrap_of_a_constant_is_the_constant() -> None:
+    agg = aggregate([0.7] * 20, n_boot=1000)
+    assert agg["mean"] == pytest.approx(0.7)
+    assert agg["ci95"] == [pytest.approx(0.7), pytest.approx(0.7)]
+    assert agg["iqm"] == pytest.approx(0.7)
+
+
+def test_bootstrap_is_reproducible_and_brackets_the_mean() -> None:
+    values = np.random.default_rng(3).random(20).tolist()
+    a, b = aggregate(values, n_boot=2000, seed=5), aggregate(values, n_boot=2000, seed=5)
+    assert a == b
+    lo, hi = a["ci95"]
+    assert lo < a["mean"] < hi
+    assert a["per_seed"] == values
+
+
+def test_iqm_of_known_lists() -> None:
+    assert iqm([1, 2, 3, 4, 5, 6, 7, 8]) == pytest.approx(4.5)  # mean of 3, 4, 5, 6
+    assert iqm([100, 0, 2, 1, 3]) == pytest.approx(2.0)  # one cut each side
+    assert iqm([5.0]) == 5.0
+
+
+def test_flags_become_fractions() -> None:
+    per_seed = [
+        curve_metrics([0, 10], [0.0, 1.0], 10, []),
+        curve_metrics([0, 10], [0.0, 0.0], 10, []),
+    ]
+    agg = aggregate_metrics(per_seed, n_boot=100)
+    assert agg["epochs_to_90"]["reached"] == 0.5
+    assert agg["epochs_to_90"]["mean"] == 10.0
+    assert "reached" not in agg
+
+
+def _records(success: list[list[int]], evals: list[tuple[int, list[int]]]) -> dict:
+    return {
+        "buttons": ["a", "b"],
+        "train": {"success": success},
+        "evals": [
+            {"epoch": e, "task": t, "skill": t, "task_competence": -1.0, "scalars": {}}
+            for e, t in evals
+        ],
+    }
+
+
+def test_train_success_is_averaged_over_blocks() -> None:
+    records = _records([[1, 0]] * 2 + [[1, 1]] * 2, [])
+    x, y, m = train_success_curve(records, [0, 2, 4])
+    assert x == [2, 4]
+    assert y == [0.5, 1.0]
+    assert m == [1, 3]
+
+
+def test_summarize_recomputes_from_outcomes() -> None:
+    config = parse_config(
+        {
+            "seeds": 2,
+            "protocol": {"epochs": 4, "eval_every": 2, "trials_per_epoch": 2},
+            "systems": {"random": {}},
+            "world": {
+                "buttons": {"a": [0.0, -0.2, 0.9], "b": [0.1, -0.2, 0.9]},
+                "schedule": [{"from_epoch": 0, "graph": {}}],
+            },
+        }
+    )
+    evals = [(0, [0, 0]), (2, [1, 0]), (4, [1, 1])]
+    records = [_records([[1, 0]] * 4, evals) for _ in range(2)]
+    for r in records:
+        r["evals"][-1]["scalars"] = {"curriculum_recall": 1.0, "other": 3.0}
+    for r in records:
+        for e in r["evals"][:-1]:
+            e["scalars"] = {"curriculum_recall": 0.5}
+    summary = summarize(config, {"random": records})["random"]
+    assert summary["seeds"] == 2
+    # The stored task_competence of -1 is ignored: recomputed from the 0/1 outcomes.
+    assert summary["task_competence"]["final"]["mean"] == 1.0
+    assert summary["task_competence"]["epochs_to_90"]["mean"] == 4
+    assert summary["per_goal"]["skill_competence"]["a"]["epochs_to_90"]["mean"] == 2
+    assert summary["per_goal"]["task_competence"]["b"]["final"]["mean"] == 1.0
+    assert summary["train_success"]["auc"]["mean"] == 0.5
+    assert set(summary["curriculum_recall"]) == {"final", "auc", "epochs_to_90"}
+    assert "other" not in summary
