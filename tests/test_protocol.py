@@ -1,0 +1,80 @@
+"""The common protocol: budgets, evaluation, determinism and exact resumption."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hgrail_bench.config import RunConfig, parse_config
+from hgrail_bench.protocol import UnitRun, evaluate, unit_seeds
+
+
+def test_oracle_is_perfect_and_random_is_far_below(tiny_config: RunConfig) -> None:
+    oracle = UnitRun(tiny_config, "oracle", 0).run()
+    random = UnitRun(tiny_config, "random", 0).run()
+    assert [e["task_competence"] for e in oracle["evals"]] == [1.0] * 4
+    assert [e["skill_competence"] for e in oracle["evals"]] == [1.0] * 4
+    assert all(all(epoch) for epoch in oracle["train"]["success"])
+    assert max(e["task_competence"] for e in random["evals"]) <= 0.5
+
+
+def test_records_follow_the_budgets(tiny_config: RunConfig) -> None:
+    records = UnitRun(tiny_config, "random", 1).run()
+    train = records["train"]
+    assert records["epochs_done"] == 6
+    assert [len(epoch) for epoch in train["goal"]] == [8] * 6
+    assert all(1 <= steps <= 70 for epoch in train["steps"] for steps in epoch)
+    # a failed trial always runs to the timeout
+    for steps, successes in zip(train["steps"], train["success"], strict=True):
+        assert all(s == 70 for s, ok in zip(steps, successes, strict=True) if not ok)
+    assert [e["epoch"] for e in records["evals"]] == [0, 2, 4, 6]
+
+
+def test_naive_reach_has_skill_but_not_task_competence(tiny_data: dict[str, Any]) -> None:
+    tiny_data["systems"] = {"random": {"actions": "reach"}}
+    config = parse_config(tiny_data)
+    unit = UnitRun(config, "random", 0)
+    result = evaluate(unit.agent, unit.eval_world, config.task().schedule.graph_at(0), config,
+                      np.random.default_rng(0))
+    assert result.skill.tolist() == [1.0] * 6
+    # from a reset world a naive reach lights only the buttons without preconditions
+    assert result.task.tolist() == [1.0, 0.0, 0.0, 0.0, 1.0, 0.0]
+
+
+def test_oracle_follows_a_schedule_change(tiny_data: dict[str, Any]) -> None:
+    tiny_data["world"] = {
+        "schedule": [{"from_epoch": 0, "graph": "G1"}, {"from_epoch": 3, "graph": "G2"}]
+    }
+    records = UnitRun(parse_config(tiny_data), "oracle", 0).run()
+    assert [e["task_competence"] for e in records["evals"]] == [1.0] * 4
+
+
+def test_same_seed_same_records(tiny_config: RunConfig) -> None:
+    assert UnitRun(tiny_config, "random", 0).run() == UnitRun(tiny_config, "random", 0).run()
+    assert UnitRun(tiny_config, "random", 0).run() != UnitRun(tiny_config, "random", 1).run()
+    assert unit_seeds(0, 0) != unit_seeds(0, 1)
+
+
+def test_resume_from_checkpoint_gives_the_same_records(
+    tiny_config: RunConfig, tmp_path: Path
+) -> None:
+    whole = UnitRun(tiny_config, "random", 0).run()
+    checkpoint = tmp_path / "ckpt.pkl"
+
+    class Stop(Exception):
+        pass
+
+    def stop_after_three(done: int) -> None:
+        if done == 3:
+            raise Stop
+
+    try:
+        UnitRun(tiny_config, "random", 0, checkpoint).run(stop_after_three)
+    except Stop:
+        pass
+    assert checkpoint.exists()
+    resumed = UnitRun(tiny_config, "random", 0, checkpoint)
+    assert resumed.records["epochs_done"] == 3
+    assert resumed.run() == whole

@@ -1,0 +1,102 @@
+"""The run harness: run directories, worker-count independence, resume after SIGKILL."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+from hgrail_bench.config import RunConfig, parse_config
+from hgrail_bench.errors import UserError
+from hgrail_bench.runner import RunDir, Unit, run
+from hgrail_bench.storage import read_json
+
+
+def _strip_volatile(summary: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in summary.items() if k != "versions"}
+
+
+def test_run_directory_contents(tiny_config: RunConfig, tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    summary = run(tiny_config, out, workers=1, show_progress=False)
+    assert summary["config_hash"] == tiny_config.config_hash()
+    for name in ("config.yaml", "manifest.json", "summary.json"):
+        assert (out / name).exists()
+    for system in ("random", "oracle"):
+        for k in range(2):
+            records = read_json(out / "raw" / system / f"seed_{k:03d}.json")
+            assert records["epochs_done"] == 6
+            assert list((out / "tb" / system / f"seed_{k:03d}").glob("events.out.tfevents.*"))
+    assert not list((out / "ckpt").rglob("*.pkl")) if (out / "ckpt").exists() else True
+    oracle = summary["systems"]["oracle"]["task_competence"]["final"]
+    assert oracle["mean"] == 1.0
+    assert summary["systems"]["random"]["task_competence"]["final"]["mean"] < 0.5
+
+
+def test_same_summary_whatever_the_worker_count(tiny_config: RunConfig, tmp_path: Path) -> None:
+    one = run(tiny_config, tmp_path / "one", workers=1, show_progress=False)
+    two = run(tiny_config, tmp_path / "two", workers=2, show_progress=False)
+    assert _strip_volatile(one) == _strip_volatile(two)
+    for system in ("random", "oracle"):
+        for k in range(2):
+            name = Path("raw") / system / f"seed_{k:03d}.json"
+            assert read_json(tmp_path / "one" / name) == read_json(tmp_path / "two" / name)
+
+
+def test_a_directory_with_another_config_is_refused(
+    tiny_data: dict[str, Any], tmp_path: Path
+) -> None:
+    run(parse_config(tiny_data), tmp_path / "run", workers=1, show_progress=False)
+    tiny_data["protocol"]["epochs"] = 4
+    with pytest.raises(UserError, match="different config"):
+        run(parse_config(tiny_data), tmp_path / "run", workers=1, show_progress=False)
+
+
+def test_rerun_of_a_finished_run_recomputes_nothing(tiny_config: RunConfig, tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    run(tiny_config, out, workers=1, show_progress=False)
+    raw = out / "raw" / "oracle" / "seed_000.json"
+    stamp = raw.stat().st_mtime_ns
+    run(tiny_config, out, workers=1, show_progress=False)
+    assert raw.stat().st_mtime_ns == stamp
+
+
+def test_resume_after_sigkill(tiny_data: dict[str, Any], tmp_path: Path) -> None:
+    tiny_data.update(seeds=3)
+    tiny_data["protocol"].update(epochs=30, eval_every=5, checkpoint_every=2)
+    config_path = tmp_path / "c.yaml"
+    config_path.write_text(yaml.safe_dump(tiny_data))
+    out = tmp_path / "killed"
+    command = [sys.executable, "-m", "hgrail_bench", "run", str(config_path), "--out", str(out),
+               "--workers", "1", "--quiet"]
+    proc = subprocess.Popen(command, start_new_session=True, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    run_dir = RunDir(out)
+    config = parse_config(tiny_data)
+    deadline = time.monotonic() + 120
+    # kill once at least one seed is stored and another is half way
+    while time.monotonic() < deadline and proc.poll() is None:
+        stored = [u for u in (Unit(s, k) for s in config.systems for k in range(3))
+                  if run_dir.finished(u, config)]
+        if stored and list((out / "ckpt").rglob("*.pkl")):
+            break
+        time.sleep(0.05)
+    assert proc.poll() is None, "the run finished before it could be interrupted"
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    kept = {u: read_json(run_dir.raw(u)) for u in (Unit(s, k) for s in config.systems
+                                                    for k in range(3)) if run_dir.raw(u).exists()}
+    assert kept
+    resumed = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    assert resumed.returncode == 0, resumed.stderr
+    for unit, records in kept.items():
+        assert read_json(run_dir.raw(unit)) == records  # finished seeds kept as they were
+    reference = run(config, tmp_path / "whole", workers=1, show_progress=False)
+    assert _strip_volatile(read_json(out / "summary.json")) == _strip_volatile(reference)
