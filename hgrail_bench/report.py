@@ -1,0 +1,380 @@
+"""Reading a run directory back: tables on the console and PNG learning curves.
+
+``report`` shows one run (``summary.json`` for the numbers, ``raw/`` for the curves);
+``compare`` puts several runs of the same protocol in one table.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import re
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+from rich.console import Console
+from rich.table import Table
+
+from .config import RunConfig, parse_config
+from .errors import UserError
+from .metrics import eval_curve, train_success_curve
+from .storage import atomic_write_bytes
+
+CURVES = {
+    "task_competence": "Task competence",
+    "skill_competence": "Skill competence",
+    "train_success": "Training success",
+}
+PLOT_BOOTSTRAP = 2000  # resamples per point for the plotted bands (the tables use the config's)
+
+
+# -- reading a run directory ------------------------------------------------------------------
+
+
+def _read_json_file(path: Path) -> Any:
+    try:
+        return json.loads(path.read_text())
+    except FileNotFoundError:
+        raise UserError(f"{path} is missing") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise UserError(f"{path} is not readable JSON ({type(error).__name__})") from None
+
+
+def load_run_config(run_dir: Path) -> RunConfig:
+    """The resolved config of a run directory (``config.yaml``)."""
+    path = run_dir / "config.yaml"
+    try:
+        data = yaml.safe_load(path.read_text())
+    except FileNotFoundError:
+        raise UserError(f"{path} is missing: {run_dir} is not a run directory") from None
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as error:
+        raise UserError(f"{path} is not readable YAML ({type(error).__name__})") from None
+    if not isinstance(data, dict):
+        raise UserError(f"{path} does not hold a config mapping")
+    return parse_config(data)
+
+
+def load_summary(run_dir: Path) -> dict[str, Any]:
+    """``summary.json`` of a run directory, checked to hold a ``systems`` mapping."""
+    path = run_dir / "summary.json"
+    summary = _read_json_file(path)
+    if not isinstance(summary, dict) or not isinstance(summary.get("systems"), dict):
+        raise UserError(f"{path} is corrupt: no 'systems' mapping")
+    return summary
+
+
+def load_records(run_dir: Path, config: RunConfig) -> dict[str, list[dict[str, Any]]]:
+    """Every finished seed's raw records, by system (``raw/<system>/seed_*.json``)."""
+    out: dict[str, list[dict[str, Any]]] = {}
+    for system in config.systems:
+        paths = sorted((run_dir / "raw" / system).glob("seed_*.json"))
+        out[system] = [_read_json_file(path) for path in paths]
+    return out
+
+
+def protocol_part(config: RunConfig, with_metrics: bool = True) -> dict[str, Any]:
+    """What must be equal for two runs' numbers to be comparable: the backend, the world (graphs
+    and schedule included), the protocol and, for stored summaries, the metric settings."""
+    resolved = config.resolved()
+    keys = ["backend", "world", "protocol"] + (["metrics"] if with_metrics else [])
+    return {key: resolved[key] for key in keys}
+
+
+def first_difference(a: Any, b: Any, path: str = "") -> str | None:
+    """The dotted path of the first place where two pieces of plain data differ, or ``None``."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        for key in sorted(set(a) | set(b), key=str):
+            where = f"{path}.{key}" if path else str(key)
+            if key not in a or key not in b:
+                return where
+            found = first_difference(a[key], b[key], where)
+            if found is not None:
+                return found
+        return None
+    if isinstance(a, list) and isinstance(b, list):
+        if len(a) != len(b):
+            return path or "(top)"
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            found = first_difference(x, y, f"{path}.{i}" if path else str(i))
+            if found is not None:
+                return found
+        return None
+    return None if a == b else (path or "(top)")
+
+
+# -- formatting -------------------------------------------------------------------------------
+
+
+def format_agg(agg: Mapping[str, Any] | None, digits: int = 2) -> str:
+    """``mean [lo, hi]``, with the reached or recovered fraction of seeds when there is one."""
+    if not agg:
+        return "-"
+    lo, hi = agg["ci95"]
+    text = f"{agg['mean']:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
+    for flag in ("reached", "recovered"):
+        if flag in agg:
+            text += f" ({agg[flag]:.0%})"
+    return text
+
+
+def _has_change(systems: Mapping[str, Any]) -> bool:
+    return any("drop" in s.get("task_competence", {}) for s in systems.values())
+
+
+def _curve_table(title: str, key: str, systems: Mapping[str, Any]) -> Table:
+    change = _has_change(systems)
+    table = Table(title=title, title_justify="left")
+    table.add_column("system", style="bold")
+    table.add_column("seeds", justify="right")
+    for column in ["final", "IQM final", "AUC", "epochs to 90% (reached)"]:
+        table.add_column(column, justify="right")
+    if change:
+        table.add_column("drop", justify="right")
+        table.add_column("recovery epochs (recovered)", justify="right")
+    for name, summary in systems.items():
+        m = summary.get(key, {})
+        final = m.get("final")
+        row = [
+            name,
+            str(summary.get("seeds", "?")),
+            format_agg(final),
+            f"{final['iqm']:.2f}" if final else "-",
+            format_agg(m.get("auc")),
+            format_agg(m.get("epochs_to_90"), 0),
+        ]
+        if change:
+            row += [format_agg(m.get("drop")), format_agg(m.get("recovery_epochs"), 0)]
+        table.add_row(*row)
+    return table
+
+
+def _per_goal_table(systems: Mapping[str, Any]) -> Table | None:
+    goals: list[str] = []
+    for summary in systems.values():
+        for goal in summary.get("per_goal", {}).get("skill_competence", {}):
+            if goal not in goals:
+                goals.append(goal)
+    if not goals:
+        return None
+    table = Table(
+        title="Skill competence, epochs to 90% per goal: mean (reached); slowest in bold",
+        title_justify="left",
+    )
+    table.add_column("system", style="bold")
+    for goal in goals:
+        table.add_column(goal, justify="right")
+    for name, summary in systems.items():
+        per_goal = summary.get("per_goal", {}).get("skill_competence", {})
+        means = {g: per_goal[g]["epochs_to_90"]["mean"] for g in goals if g in per_goal}
+        slowest = max(means.values()) if means else None
+        cells = []
+        for goal in goals:
+            if goal not in means:
+                cells.append("-")
+                continue
+            agg = per_goal[goal]["epochs_to_90"]
+            cell = f"{agg['mean']:.0f} ({agg.get('reached', 1.0):.0%})"
+            cells.append(f"[bold]{cell}[/bold]" if means[goal] == slowest else cell)
+        table.add_row(name, *cells)
+    return table
+
+
+def _scalar_table(systems: Mapping[str, Any]) -> Table | None:
+    names = sorted({k for s in systems.values() for k in s if k.startswith("curriculum_")})
+    if not names:
+        return None
+    table = Table(title="Curriculum scalars, final", title_justify="left")
+    table.add_column("system", style="bold")
+    for scalar in names:
+        table.add_column(scalar, justify="right")
+    for name, summary in systems.items():
+        table.add_row(name, *[format_agg(summary.get(s, {}).get("final")) for s in names])
+    return table
+
+
+# -- plots ------------------------------------------------------------------------------------
+
+
+def bootstrap_band(
+    curves: np.ndarray, n_boot: int = PLOT_BOOTSTRAP, seed: int = 0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mean over seeds and a 95% percentile-bootstrap band, point by point.
+
+    The seeds (rows of ``curves``, shape ``(seeds, points)``) are resampled together, so every
+    point of one resample uses the same seeds. A bootstrap band stays within the values' range
+    (competences in [0, 1]), which a t-based band on few 0/1-valued seeds would not.
+    """
+    rng = np.random.default_rng(seed)
+    resampled = curves[rng.integers(0, len(curves), (n_boot, len(curves)))].mean(axis=1)
+    lo, hi = np.percentile(resampled, [2.5, 97.5], axis=0)
+    mean = curves.mean(axis=0)
+    return mean, np.minimum(lo, mean), np.maximum(hi, mean)
+
+
+def _stack(curves: Sequence[tuple[Sequence[int], Sequence[float]]]) -> tuple[np.ndarray, ...]:
+    # Seeds of one protocol share the evaluation epochs; truncate defensively to the shortest.
+    size = min(len(x) for x, _ in curves)
+    return np.asarray(curves[0][0][:size]), np.array([y[:size] for _, y in curves], dtype=float)
+
+
+def _seed_curves(records: Sequence[Mapping[str, Any]], key: str) -> list[tuple[list, list]]:
+    if key == "train_success":
+        out = []
+        for r in records:
+            x, y, _ = train_success_curve(r, [int(e["epoch"]) for e in r["evals"]])
+            out.append((x, y))
+        return out
+    short = key.split("_")[0]  # task_competence -> task
+    return [([int(e["epoch"]) for e in r["evals"]], eval_curve(r, short)) for r in records]
+
+
+def _save(figure: Any, path: Path) -> None:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    FigureCanvasAgg(figure)
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png", dpi=100)
+    atomic_write_bytes(path, buffer.getvalue())
+
+
+def _new_axes(title: str, ylabel: str, changes: Sequence[int]) -> tuple[Any, Any]:
+    # The object API with the Agg canvas: no pyplot global state, no display needed.
+    from matplotlib.figure import Figure
+
+    figure = Figure(figsize=(7, 4), layout="constrained")
+    axes = figure.add_subplot()
+    axes.set_title(title)
+    axes.set_xlabel("epoch")
+    axes.set_ylabel(ylabel)
+    axes.set_ylim(-0.02, 1.02)
+    for i, change in enumerate(changes):
+        label = "graph change" if i == 0 else None
+        axes.axvline(change, color="grey", linestyle="--", linewidth=1, label=label)
+    axes.grid(alpha=0.3)
+    return figure, axes
+
+
+def _safe_name(name: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.-]", "_", name)
+
+
+def plot_curves(
+    run_dir: Path, config: RunConfig, records_by_system: Mapping[str, Sequence[Mapping[str, Any]]]
+) -> list[Path]:
+    """Write the learning curves under ``run_dir/plots/`` and return their paths.
+
+    ``task_competence.png``, ``skill_competence.png`` and ``train_success.png``: one line per
+    system, the mean over seeds with its 95% bootstrap band (:func:`bootstrap_band`), the
+    schedule changes as dashed lines; ``skill_per_goal_<system>.png``: each goal's skill
+    competence, mean over seeds.
+    """
+    plots = run_dir / "plots"
+    changes = [c for c in config.task().schedule.change_epochs if c < config.protocol.epochs]
+    systems = {name: recs for name, recs in records_by_system.items() if recs}
+    written: list[Path] = []
+    for key, title in CURVES.items():
+        ylabel = "fraction of trials succeeded" if key == "train_success" else "mean over goals"
+        figure, axes = _new_axes(f"{title} (mean, 95% bootstrap CI over seeds)", ylabel, changes)
+        for name, records in systems.items():
+            curves = [c for c in _seed_curves(records, key) if c[0]]
+            if not curves:
+                continue
+            x, y = _stack(curves)
+            mean, lo, hi = bootstrap_band(y)
+            (line,) = axes.plot(x, mean, label=f"{name} (n={len(y)})")
+            axes.fill_between(x, lo, hi, color=line.get_color(), alpha=0.2, linewidth=0)
+        axes.legend(loc="lower right", fontsize="small")
+        written.append(plots / f"{key}.png")
+        _save(figure, written[-1])
+    for name, records in systems.items():
+        title = f"{name}: skill competence per goal (mean over {len(records)} seeds)"
+        figure, axes = _new_axes(title, "skill competence", changes)
+        for g, button in enumerate(records[0]["buttons"]):
+            curves = [
+                ([int(e["epoch"]) for e in r["evals"]], eval_curve(r, "skill", g)) for r in records
+            ]
+            x, y = _stack(curves)
+            axes.plot(x, y.mean(axis=0), label=button)
+        axes.legend(loc="lower right", fontsize="small", ncols=2)
+        written.append(plots / f"skill_per_goal_{_safe_name(name)}.png")
+        _save(figure, written[-1])
+    return written
+
+
+# -- commands ---------------------------------------------------------------------------------
+
+
+def report(run_dir: Path, console: Console) -> None:
+    """Print a run's tables (from ``summary.json``) and write its PNG learning curves (from the
+    raw records) under ``run_dir/plots/``.
+
+    :param run_dir: a run directory with ``config.yaml`` and ``summary.json``.
+    :param console: where the tables go.
+    """
+    config = load_run_config(run_dir)
+    systems = load_summary(run_dir)["systems"]
+    changes = config.task().schedule.change_epochs
+    console.print(
+        f"[bold]{run_dir}[/bold]: {config.protocol.epochs} epochs, "
+        f"evaluation every {config.protocol.eval_every}"
+        + (f", graph changes at {', '.join(map(str, changes))}" if changes else "")
+        + f"; mean [95% bootstrap CI] over seeds, threshold {config.metrics.threshold:g}"
+    )
+    for key, title in CURVES.items():
+        console.print(_curve_table(title, key, systems))
+    for table in (_per_goal_table(systems), _scalar_table(systems)):
+        if table is not None:
+            console.print(table)
+    records = load_records(run_dir, config)
+    if not any(records.values()):
+        console.print(f"no raw records under {run_dir / 'raw'}: no plots")
+        return
+    written = plot_curves(run_dir, config, records)
+    console.print(f"plots: {len(written)} PNG files in {run_dir / 'plots'}")
+
+
+def compare(run_dirs: Sequence[Path], console: Console) -> None:
+    """One table of several runs (rows ``dir/system``), refusing runs of another protocol.
+
+    :param run_dirs: run directories with ``config.yaml`` and ``summary.json``; the first one
+        sets the protocol (backend, world, protocol and metric settings) the others must share.
+    :param console: where the table goes.
+    """
+    if not run_dirs:
+        raise UserError("compare needs at least one run directory")
+    reference = protocol_part(load_run_config(run_dirs[0]))
+    rows: list[tuple[str, Mapping[str, Any]]] = []
+    for run_dir in run_dirs:
+        where = first_difference(reference, protocol_part(load_run_config(run_dir)))
+        if where is not None:
+            raise UserError(
+                f"{run_dir}: its protocol differs from {run_dirs[0]}'s at {where}; "
+                "only runs of one protocol compare"
+            )
+        for system, summary in load_summary(run_dir)["systems"].items():
+            rows.append((f"{run_dir}/{system}", summary))
+    change = _has_change(dict(rows))
+    table = Table(title="Comparison: mean [95% bootstrap CI] over seeds", title_justify="left")
+    table.add_column("run/system", style="bold", no_wrap=True)
+    table.add_column("seeds", justify="right")
+    columns = ["task final", "task AUC", "task epochs to 90%", "skill final"]
+    columns += ["task drop", "task recovery epochs"] if change else []
+    for column in columns:
+        table.add_column(column, justify="right")
+    for label, summary in rows:
+        task = summary.get("task_competence", {})
+        row = [
+            label,
+            str(summary.get("seeds", "?")),
+            format_agg(task.get("final")),
+            format_agg(task.get("auc")),
+            format_agg(task.get("epochs_to_90"), 0),
+            format_agg(summary.get("skill_competence", {}).get("final")),
+        ]
+        if change:
+            row += [format_agg(task.get("drop")), format_agg(task.get("recovery_epochs"), 0)]
+        table.add_row(*row)
+    console.print(table)

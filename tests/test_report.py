@@ -1,0 +1,150 @@
+"""The report and compare commands on a tiny fake run directory of synthetic records."""
+
+from __future__ import annotations
+
+import io
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import yaml
+from rich.console import Console
+
+from hgrail_bench.config import RunConfig, parse_config
+from hgrail_bench.errors import UserError
+from hgrail_bench.metrics import summarize
+from hgrail_bench.report import compare, report
+
+EPOCHS, EVERY, K = 40, 10, 8
+
+
+def tiny_config(change: bool = True, **extra: Any) -> RunConfig:
+    schedule = [{"from_epoch": 0, "graph": "G1"}]
+    if change:
+        schedule.append({"from_epoch": 20, "graph": "G2"})
+    data = {
+        "seeds": 3,
+        "protocol": {"epochs": EPOCHS, "eval_every": EVERY, "trials_per_epoch": K},
+        "metrics": {"bootstrap": 200},
+        "world": {"schedule": schedule},
+        "systems": {"random": {}, "oracle": {}},
+        **extra,
+    }
+    return parse_config(data)
+
+
+def synthetic_records(config: RunConfig, system: str, k: int) -> dict[str, Any]:
+    """A seed whose competence rises (the oracle faster), with a dip after the change."""
+    rng = np.random.default_rng([k, len(system)])
+    n = len(config.world.buttons)
+    skill = 1.0 if system == "oracle" else 0.6
+    evals = []
+    for epoch in range(0, EPOCHS + 1, EVERY):
+        p = min(1.0, skill * epoch / 20) * (0.5 if epoch == 20 else 1.0)
+        outcome = (rng.random(n) < p).astype(float).tolist()
+        evals.append(
+            {
+                "epoch": epoch,
+                "task": outcome,
+                "skill": outcome,
+                "task_competence": float(np.mean(outcome)),
+                "skill_competence": float(np.mean(outcome)),
+                "scalars": {"curriculum_recall": p},
+            }
+        )
+    success = (rng.random((EPOCHS, K)) < skill).astype(int).tolist()
+    return {
+        "system": system,
+        "type": system,
+        "seed_index": k,
+        "buttons": list(config.world.buttons),
+        "epochs_done": EPOCHS,
+        "train": {
+            "goal": rng.integers(0, n, (EPOCHS, K)).tolist(),
+            "target": rng.integers(0, n, (EPOCHS, K)).tolist(),
+            "success": success,
+            "steps": rng.integers(1, 71, (EPOCHS, K)).tolist(),
+        },
+        "evals": evals,
+    }
+
+
+def fake_run(root: Path, config: RunConfig) -> Path:
+    """A run directory as the runner writes it, from synthetic records."""
+    root.mkdir(parents=True)
+    (root / "config.yaml").write_text(yaml.safe_dump(config.resolved(), sort_keys=False))
+    manifest = {"config_hash": config.config_hash(), "versions": {}, "git_commit": None}
+    (root / "manifest.json").write_text(json.dumps(manifest))
+    records = {
+        s: [synthetic_records(config, s, k) for k in range(config.seeds)] for s in config.systems
+    }
+    for system, seeds in records.items():
+        for k, seed_records in enumerate(seeds):
+            path = root / "raw" / system / f"seed_{k:03d}.json"
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(json.dumps(seed_records))
+    summary = {"config_hash": config.config_hash(), "systems": summarize(config, records)}
+    (root / "summary.json").write_text(json.dumps(summary))
+    return root
+
+
+def _console() -> Console:
+    return Console(file=io.StringIO(), width=200, color_system=None)
+
+
+def test_report_prints_tables_and_writes_pngs(tmp_path: Path) -> None:
+    run = fake_run(tmp_path / "run", tiny_config())
+    console = _console()
+    report(run, console)
+    text = console.file.getvalue()
+    for words in ("Task competence", "Skill competence", "Training success", "oracle", "drop"):
+        assert words in text
+    assert "curriculum_recall" in text
+    names = {p.name for p in (run / "plots").glob("*.png")}
+    assert names == {
+        "task_competence.png",
+        "skill_competence.png",
+        "train_success.png",
+        "skill_per_goal_random.png",
+        "skill_per_goal_oracle.png",
+    }
+    for path in (run / "plots").glob("*.png"):
+        assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert path.stat().st_size < 200_000
+
+
+def test_report_without_change_has_no_drop_column(tmp_path: Path) -> None:
+    run = fake_run(tmp_path / "run", tiny_config(change=False))
+    console = _console()
+    report(run, console)
+    assert "drop" not in console.file.getvalue()
+
+
+@pytest.mark.parametrize("content", [None, "{not json", '{"systems": 3}'])
+def test_missing_or_corrupt_summary_names_the_file(tmp_path: Path, content: str | None) -> None:
+    run = fake_run(tmp_path / "run", tiny_config())
+    summary = run / "summary.json"
+    if content is None:
+        summary.unlink()
+    else:
+        summary.write_text(content)
+    with pytest.raises(UserError, match=r"summary\.json"):
+        report(run, _console())
+
+
+def test_compare_runs_of_one_protocol(tmp_path: Path) -> None:
+    a = fake_run(tmp_path / "a", tiny_config())
+    b = fake_run(tmp_path / "b", tiny_config(seed=7))  # another seed is the same protocol
+    console = _console()
+    compare([a, b], console)
+    text = console.file.getvalue()
+    assert f"{a}/oracle" in text and f"{b}/random" in text
+
+
+def test_compare_refuses_another_protocol(tmp_path: Path) -> None:
+    a = fake_run(tmp_path / "a", tiny_config())
+    b = fake_run(tmp_path / "b", tiny_config(change=False))
+    with pytest.raises(UserError, match=r"protocol differs .* world\.schedule"):
+        compare([a, b], _console())
