@@ -17,6 +17,12 @@ for _env_id, _backend in (("Buttons-v0", "kinematic"), ("BaxterButtons-v0", "rob
             kwargs={"backend": _backend},
             max_episode_steps=EPOCH_STEPS,
         )
+if "hgrail_bench/ButtonOptions-v0" not in registry:
+    register(
+        id="hgrail_bench/ButtonOptions-v0",
+        entry_point="hgrail_bench.envs.options:ButtonOptionsEnv",
+        max_episode_steps=8,  # K trials: one epoch
+    )
 
 __all__ = [
     "PRESET_GRAPHS",

@@ -84,7 +84,7 @@ def cmd_bench(args: argparse.Namespace) -> None:
     if args.backend == "kinematic":
         from .bench import bench_kinematic
 
-        result = bench_kinematic(batch=args.batch)
+        result = bench_kinematic(batch=args.batch, gym_steps=args.gym_steps)
         lines = [
             f"gymnasium env (batch 1): {result['gym_env_steps_per_s']:,} steps/s (target 30,000)",
             f"batched world (batch {result['batch']}): {result['batched_steps_per_s']:,} "
@@ -160,6 +160,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--backend", choices=["kinematic", "robosuite"], default="kinematic")
     p.add_argument("--batch", type=_positive, default=4096, help="batch of the batched world")
     p.add_argument("--steps", type=_positive, default=300, help="control steps (robosuite)")
+    p.add_argument(
+        "--gym-steps", type=_positive, default=100_000, help="steps through the Gymnasium env"
+    )
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_bench)
 

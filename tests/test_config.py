@@ -102,7 +102,10 @@ def test_bad_config_on_the_command_line_exits_2(
     [["--set", "protocol.eval_every=zero"], ["--set", "nonsense"], ["--systems", "nosuch"]],
 )
 def test_bad_overrides_exit_2(
-    tmp_path: Path, tiny_data: dict[str, Any], argv_tail: list[str], capsys: pytest.CaptureFixture[str]
+    tmp_path: Path,
+    tiny_data: dict[str, Any],
+    argv_tail: list[str],
+    capsys: pytest.CaptureFixture[str],
 ) -> None:
     path = tmp_path / "c.yaml"
     path.write_text(yaml.safe_dump(tiny_data))

@@ -36,8 +36,13 @@ def test_naive_reach_has_skill_but_not_task_competence(tiny_data: dict[str, Any]
     tiny_data["systems"] = {"random": {"actions": "reach"}}
     config = parse_config(tiny_data)
     unit = UnitRun(config, "random", 0)
-    result = evaluate(unit.agent, unit.eval_world, config.task().schedule.graph_at(0), config,
-                      np.random.default_rng(0))
+    result = evaluate(
+        unit.agent,
+        unit.eval_world,
+        config.task().schedule.graph_at(0),
+        config,
+        np.random.default_rng(0),
+    )
     assert result.skill.tolist() == [1.0] * 6
     # from a reset world a naive reach lights only the buttons without preconditions
     assert result.task.tolist() == [1.0, 0.0, 0.0, 0.0, 1.0, 0.0]

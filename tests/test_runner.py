@@ -74,25 +74,42 @@ def test_resume_after_sigkill(tiny_data: dict[str, Any], tmp_path: Path) -> None
     config_path = tmp_path / "c.yaml"
     config_path.write_text(yaml.safe_dump(tiny_data))
     out = tmp_path / "killed"
-    command = [sys.executable, "-m", "hgrail_bench", "run", str(config_path), "--out", str(out),
-               "--workers", "1", "--quiet"]
-    proc = subprocess.Popen(command, start_new_session=True, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
+    command = [
+        sys.executable,
+        "-m",
+        "hgrail_bench",
+        "run",
+        str(config_path),
+        "--out",
+        str(out),
+        "--workers",
+        "1",
+        "--quiet",
+    ]
+    proc = subprocess.Popen(
+        command, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
     run_dir = RunDir(out)
     config = parse_config(tiny_data)
     deadline = time.monotonic() + 120
     # kill once at least one seed is stored and another is half way
     while time.monotonic() < deadline and proc.poll() is None:
-        stored = [u for u in (Unit(s, k) for s in config.systems for k in range(3))
-                  if run_dir.finished(u, config)]
+        stored = [
+            u
+            for u in (Unit(s, k) for s in config.systems for k in range(3))
+            if run_dir.finished(u, config)
+        ]
         if stored and list((out / "ckpt").rglob("*.pkl")):
             break
         time.sleep(0.05)
     assert proc.poll() is None, "the run finished before it could be interrupted"
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
-    kept = {u: read_json(run_dir.raw(u)) for u in (Unit(s, k) for s in config.systems
-                                                    for k in range(3)) if run_dir.raw(u).exists()}
+    kept = {
+        u: read_json(run_dir.raw(u))
+        for u in (Unit(s, k) for s in config.systems for k in range(3))
+        if run_dir.raw(u).exists()
+    }
     assert kept
     resumed = subprocess.run(command, capture_output=True, text=True, timeout=300)
     assert resumed.returncode == 0, resumed.stderr

@@ -1,0 +1,48 @@
+"""The command line end to end, with tiny budgets."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+from hgrail_bench.cli import main
+
+
+def test_run_then_report(
+    tmp_path: Path, tiny_data: dict[str, Any], capsys: pytest.CaptureFixture[str]
+) -> None:
+    config = tmp_path / "tiny.yaml"
+    config.write_text(yaml.safe_dump(tiny_data))
+    out = tmp_path / "run"
+    argv = ["run", str(config), "--out", str(out), "--workers", "1", "--quiet"]
+    assert main([*argv, "--systems", "oracle", "--seeds", "1", "--epochs", "4"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert list(summary["systems"]) == ["oracle"]
+    assert summary["systems"]["oracle"]["task_competence"]["final"]["mean"] == 1.0
+    assert main(["report", str(out)]) == 0
+    assert "oracle" in capsys.readouterr().out
+    assert list((out / "plots").glob("*.png"))
+
+
+def test_report_of_a_missing_directory_exits_2(tmp_path: Path) -> None:
+    assert main(["report", str(tmp_path / "nothing")]) == 2
+
+
+def test_bench_prints_json(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["bench", "--batch", "64", "--gym-steps", "500", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["gym_env_steps_per_s"] > 0 and result["batched_steps_per_s"] > 0
+
+
+def test_render_writes_a_gif(tmp_path: Path, tiny_data: dict[str, Any]) -> None:
+    pytest.importorskip("hgrail_bench.video")
+    config = tmp_path / "tiny.yaml"
+    config.write_text(yaml.safe_dump(tiny_data))
+    out = tmp_path / "epoch.gif"
+    assert main(["render", str(config), "--system", "oracle", "--out", str(out)]) == 0
+    assert out.stat().st_size > 0
+    assert main(["render", str(config), "--system", "nosuch", "--out", str(out)]) == 2
