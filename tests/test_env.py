@@ -33,7 +33,7 @@ def test_goal_episode_terminates_with_reward_when_goal_lights() -> None:
     obs, _ = env.reset(seed=0)
     for _ in range(20):
         offset = obs[12:15]
-        obs, reward, terminated, truncated, info = env.step(np.clip(offset / 0.05, -1, 1))
+        obs, reward, terminated, _truncated, info = env.step(np.clip(offset / 0.05, -1, 1))
         if terminated:
             break
     assert terminated and reward == 1.0 and info["newly_lit"][0]
