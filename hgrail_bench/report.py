@@ -120,20 +120,29 @@ def format_agg(agg: Mapping[str, Any] | None, digits: int = 2) -> str:
     return text
 
 
+_CAPTION = "mean [95% CI] over seeds; IQM of final; (n%): seeds that reached / recovered"
+
+
+def _ordered(systems: Mapping[str, Any], order: Sequence[str]) -> dict[str, Any]:
+    """``systems`` in the config's order (summary.json is written with sorted keys)."""
+    first = [name for name in order if name in systems]
+    return {name: systems[name] for name in first + sorted(set(systems) - set(first))}
+
+
 def _has_change(systems: Mapping[str, Any]) -> bool:
     return any("drop" in s.get("task_competence", {}) for s in systems.values())
 
 
 def _curve_table(title: str, key: str, systems: Mapping[str, Any]) -> Table:
     change = _has_change(systems)
-    table = Table(title=title, title_justify="left")
+    table = Table(title=title, title_justify="left", caption=_CAPTION, caption_justify="left")
     table.add_column("system", style="bold")
     table.add_column("seeds", justify="right")
-    for column in ["final", "IQM final", "AUC", "epochs to 90% (reached)"]:
+    for column in ["final", "IQM", "AUC", "epochs to 90%"]:
         table.add_column(column, justify="right")
     if change:
         table.add_column("drop", justify="right")
-        table.add_column("recovery epochs (recovered)", justify="right")
+        table.add_column("recovery epochs", justify="right")
     for name, summary in systems.items():
         m = summary.get(key, {})
         final = m.get("final")
@@ -151,13 +160,13 @@ def _curve_table(title: str, key: str, systems: Mapping[str, Any]) -> Table:
     return table
 
 
-def _per_goal_table(systems: Mapping[str, Any]) -> Table | None:
-    goals: list[str] = []
+def _per_goal_table(systems: Mapping[str, Any], buttons: Sequence[str]) -> Table | None:
+    goals: list[str] = list(buttons)  # observation order, then any other name found
     for summary in systems.values():
         for goal in summary.get("per_goal", {}).get("skill_competence", {}):
             if goal not in goals:
                 goals.append(goal)
-    if not goals:
+    if not any(summary.get("per_goal") for summary in systems.values()):
         return None
     table = Table(
         title="Skill competence, epochs to 90% per goal: mean (reached); slowest in bold",
@@ -315,7 +324,7 @@ def report(run_dir: Path, console: Console) -> None:
     :param console: where the tables go.
     """
     config = load_run_config(run_dir)
-    systems = load_summary(run_dir)["systems"]
+    systems = _ordered(load_summary(run_dir)["systems"], list(config.systems))
     changes = config.task().schedule.change_epochs
     console.print(
         f"[bold]{run_dir}[/bold]: {config.protocol.epochs} epochs, "
@@ -325,7 +334,7 @@ def report(run_dir: Path, console: Console) -> None:
     )
     for key, title in CURVES.items():
         console.print(_curve_table(title, key, systems))
-    for table in (_per_goal_table(systems), _scalar_table(systems)):
+    for table in (_per_goal_table(systems, list(config.world.buttons)), _scalar_table(systems)):
         if table is not None:
             console.print(table)
     records = load_records(run_dir, config)
@@ -348,16 +357,20 @@ def compare(run_dirs: Sequence[Path], console: Console) -> None:
     reference = protocol_part(load_run_config(run_dirs[0]))
     rows: list[tuple[str, Mapping[str, Any]]] = []
     for run_dir in run_dirs:
-        where = first_difference(reference, protocol_part(load_run_config(run_dir)))
+        config = load_run_config(run_dir)
+        where = first_difference(reference, protocol_part(config))
         if where is not None:
             raise UserError(
                 f"{run_dir}: its protocol differs from {run_dirs[0]}'s at {where}; "
                 "only runs of one protocol compare"
             )
-        for system, summary in load_summary(run_dir)["systems"].items():
+        systems = _ordered(load_summary(run_dir)["systems"], list(config.systems))
+        for system, summary in systems.items():
             rows.append((f"{run_dir}/{system}", summary))
     change = _has_change(dict(rows))
-    table = Table(title="Comparison: mean [95% bootstrap CI] over seeds", title_justify="left")
+    table = Table(
+        title="Comparison", title_justify="left", caption=_CAPTION, caption_justify="left"
+    )
     table.add_column("run/system", style="bold", no_wrap=True)
     table.add_column("seeds", justify="right")
     columns = ["task final", "task AUC", "task epochs to 90%", "skill final"]
