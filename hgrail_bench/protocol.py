@@ -203,6 +203,8 @@ class UnitRun:
 
     def _evaluate(self, epoch: int) -> None:
         graph = self.task.schedule.graph_at(epoch)
+        if self.agent.privileged:
+            self.agent.observe_graph(graph)
         result = evaluate(self.agent, self.eval_world, graph, self.config, self.eval_rng)
         self.records["evals"].append(_eval_record(epoch, result, self.agent.scalars(graph)))
 
