@@ -2,10 +2,16 @@
 
 from __future__ import annotations
 
+from .bandit_mdb import BanditMDB
 from .base import Agent
 from .baselines import OracleAgent, RandomAgent
+from .hgrail import HGrail
+from .mgrail import MGrail
 
 SYSTEMS: dict[str, type[Agent]] = {
     "random": RandomAgent,
     "oracle": OracleAgent,
+    "hgrail": HGrail,
+    "mgrail": MGrail,
+    "bandit_mdb": BanditMDB,
 }

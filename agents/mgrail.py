@@ -1,0 +1,65 @@
+"""M-GRAIL: goal selection as an MDP. One Q-learning goal selector over the lit vector,
+rewarded by the competence improvement of the goal it executed; context-free skills."""
+
+from __future__ import annotations
+
+import numpy as np
+from pydantic import Field
+
+from ..envs.task import ButtonTask, Graph
+from .base import Params
+from .grail import GrailParams, UtilitySystem
+from .selectors import QLearning, QParams, lit_index
+
+
+class MGrailParams(GrailParams):
+    """M-GRAIL's goal selector (the skills and competence are the shared parts)."""
+
+    goal_selector: QParams = Field(
+        default_factory=lambda: QParams(rule="softmax", temperature=0.1),
+        description="Q-learning, state = lit vector, action = goal, reward = competence "
+        "improvement of the executed goal",
+    )
+
+
+class MGrail(UtilitySystem):
+    """M-GRAIL (Santucci et al. 2019; Romero et al. 2021).
+
+    The goal selector learns which goal to practise in which lit state, so that the value of
+    precondition goals backs up from the competence gained on the goals they enable. Asked
+    for ``g`` on demand it can only run ``g``'s skill: intrinsic motivations vanish once
+    competence plateaus, and no curriculum is stored.
+
+    Paper: Romero et al., "Autonomous open-ended learning of tasks with non-stationary
+    interdependencies", sections 2 and 4.1 (M-GRAIL).
+
+    :param task: the buttons and world geometry.
+    :param params: :class:`MGrailParams`.
+    :param seed: training seed.
+    """
+
+    Params = MGrailParams
+    params: MGrailParams
+
+    def __init__(self, task: ButtonTask, params: Params, seed: int) -> None:
+        super().__init__(task, params, seed)
+        self.selector = QLearning(1 << self.n, self.n, self.params.goal_selector)
+
+    def select_goal(self, lit: np.ndarray) -> int:
+        self.start_trial()
+        return self.selector.select(lit_index(lit), self.rng)
+
+    def end_trial(self, goal: int, success: bool, lit_before: np.ndarray, lit: np.ndarray) -> None:
+        super().end_trial(goal, success, lit_before, lit)
+        # The end of an epoch is a time limit: bootstrap from the state reached.
+        self.selector.update(
+            lit_index(lit_before), goal, self.motivation(goal), lit_index(lit), terminal=False
+        )
+
+    def scalars(self, graph: Graph) -> dict[str, float]:
+        out = super().scalars(graph)
+        reset = self.selector.q[0]
+        for g, name in enumerate(self.task.names):
+            out[f"values/{name}"] = float(reset[g])
+            out[f"values_mean/{name}"] = float(self.selector.q[:, g].mean())
+        return out

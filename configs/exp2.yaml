@@ -1,0 +1,16 @@
+# Experiment 2 of the paper: non-stationary interdependencies. G1 for 1000 epochs, then the
+# chains reversed (G2) for 1000 more; 20 seeds. H-GRAIL stores curricula, M-GRAIL cannot.
+name: exp2
+seeds: 20
+world:
+  schedule:
+    - {from_epoch: 0, graph: G1}
+    - {from_epoch: 1000, graph: G2}
+protocol:
+  epochs: 2000
+  trials_per_epoch: 8
+  trial_steps: 70
+  eval_every: 10
+systems:
+  hgrail: {}
+  mgrail: {}
