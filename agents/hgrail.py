@@ -24,7 +24,7 @@ class HGrailParams(GrailParams):
         description="bandit over targets, rewarded by the target's competence improvement",
     )
     subgoal_selector: QParams = Field(
-        default_factory=lambda: QParams(rule="epsilon_greedy", epsilon=0.1),
+        default_factory=lambda: QParams(rule="epsilon_greedy", epsilon=0.1, alpha=0.3),
         description="Q-learning over (target, lit vector) -> next goal, reward 1 when the "
         "target lights",
     )
