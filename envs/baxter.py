@@ -1,0 +1,491 @@
+"""The robosuite backend: Baxter's right arm pressing six physical buttons on a table.
+
+:class:`BaxterButtonsEnv` is a robosuite ``ManipulationEnv``: Baxter behind a ``TableArena``,
+one fixed button per task button (a grey housing and a coloured cap centred on the configured
+position), the right arm under an OSC_POSITION law driven by :class:`~.baxter_osc.LeanOSC`
+at every physics substep, the left arm held still. :class:`BaxterWorld` adapts it to the
+backend-neutral :class:`~.world.World` interface: a press is the *onset* of contact between
+the right hand and a cap, and what a press does is decided by :func:`~.task.apply_presses`.
+"""
+
+from __future__ import annotations
+
+import os
+
+# Headless rendering: must be decided before mujoco (or robosuite) is first imported.
+os.environ.setdefault("MUJOCO_GL", "osmesa")
+os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
+
+import json
+import logging
+import pathlib
+from collections import OrderedDict
+from typing import Any
+
+import mujoco
+import numpy as np
+
+# robosuite logs several warnings on import (no private macros, optional packages): quiet them.
+logging.getLogger("robosuite_logs").setLevel(logging.ERROR)
+
+import robosuite  # noqa: E402
+from robosuite.controllers import load_composite_controller_config  # noqa: E402
+from robosuite.environments.manipulation.manipulation_env import ManipulationEnv  # noqa: E402
+from robosuite.models.arenas import TableArena  # noqa: E402
+from robosuite.models.tasks import ManipulationTask  # noqa: E402
+from robosuite.utils.mjcf_utils import array_to_string, new_body, new_geom  # noqa: E402
+
+from .baxter_osc import LeanOSC  # noqa: E402
+from .task import ButtonTask  # noqa: E402
+from .world import BUTTON_RGB, Perception, World  # noqa: E402
+
+TABLE_TOP_Z = 0.8
+CAP_RADIUS = 0.03
+CAP_HALF_HEIGHT = 0.006  # the cap is a flat dome: the upper half of an ellipsoid
+HOUSING_RADIUS = 0.033
+# The closed fingertips reach this far below the grip site (measured on the model, hand down).
+PROBE_DEPTH = 0.0145
+# How far the fingertips sink into a cap when the wrist is at the button's position. The cap's
+# rim is met where the dome slopes at about 30 degrees, so a hand gliding low towards the next
+# button rides over a cap (slippery, see _button_body) instead of being stopped by it.
+PRESS_OVERLAP = 0.004
+DIM = 0.25
+# A right-arm posture with the hand pointing down at the default home, found by a search over
+# IK restarts scored by the scripted reach of all six buttons: postures with the shoulder
+# turned further in (s0 > 0.3) let the upper arm hit the torso on the way to magenta. It
+# seeds the home IK and is the nullspace posture the OSC keeps.
+HAND_DOWN_SEED = (0.144, -0.483, 1.144, 1.589, -1.054, 1.187, -0.463)
+
+
+def osc_position_config(input_ref_frame: str = "world") -> dict[str, Any]:
+    """robosuite's composite config for Baxter with its stock OSC_POSITION part controller on
+    both arms (kp 150, critically damped, 5 cm per unit action).
+
+    :param input_ref_frame: ``world`` (actions are world-frame displacements, as in this
+        benchmark) or ``base`` (robosuite's default, the arm base's frame).
+    """
+    config = load_composite_controller_config(robot="Baxter")
+    part_file = (
+        pathlib.Path(robosuite.__file__).parent
+        / "controllers/config/default/parts/osc_position.json"
+    )
+    osc = json.loads(part_file.read_text())
+    osc["input_ref_frame"] = input_ref_frame
+    for arm in ("right", "left"):
+        config["body_parts"][arm] = {**osc, "gripper": config["body_parts"][arm]["gripper"]}
+    return config
+
+
+def button_rgba(name: str, lit: bool) -> np.ndarray:
+    """Cap colour: the button's colour when lit, dim when off (RGBA in [0, 1])."""
+    rgb = np.array(BUTTON_RGB.get(name, (200, 200, 200)), dtype=float) / 255.0
+    return np.append(rgb if lit else DIM * rgb + 0.05, 1.0)
+
+
+def _headless_gl() -> None:
+    """Use OSMesa when mujoco was imported before this module could choose it (it then
+    defaults to GLFW, which needs a display)."""
+    from mujoco import gl_context
+
+    glfw = gl_context.GLContext is not None and "glfw" in gl_context.GLContext.__module__
+    if glfw and not os.environ.get("DISPLAY"):
+        from mujoco.osmesa import GLContext
+
+        gl_context.GLContext = GLContext  # mujoco.Renderer looks it up at construction
+
+
+class BaxterButtonsEnv(ManipulationEnv):
+    """Baxter, a table and the task's buttons, stepped by a lean right-arm OSC.
+
+    ``step(action)`` takes a world-frame displacement of the right grip site in units of
+    ``step_size`` (``(3,)`` in ``[-1, 1]``) and runs one control step of
+    ``control_timestep / model_timestep`` physics substeps; it returns robosuite's
+    ``(obs, reward, done, info)`` with a small observation dict (``eef_pos``, ``touching``,
+    ``lit``). ``touching`` is the ``(n,)`` bool contact of the right hand with each cap at any
+    substep of the step. The reward is 0: what a press means is the task logic's business.
+
+    :param task: buttons (names, cap centres), home and step size.
+    :param home_qpos: right-arm joint angles at reset; ``None`` solves them so that the grip
+        site starts at ``task.home``, the hand pointing straight down (``hand_down``) or in
+        robosuite's home orientation (tilted 45 degrees).
+    :param hand_down: see ``home_qpos``: fingertips straight below the grip site, so that a
+        reach to a cap centre meets the cap with the fingertips.
+    :param orientation: what the OSC holds: ``home`` (the orientation at reset) or
+        ``achieved`` (robosuite's OSC_POSITION: the orientation at the start of each step).
+    :param control_freq: control steps per second (robosuite's default, 20 Hz).
+    :param jit: run the compiled controller kernel (else the NumPy reference).
+    :param kwargs: passed to ``ManipulationEnv`` (e.g. ``render_camera``).
+    """
+
+    def __init__(
+        self,
+        task: ButtonTask,
+        home_qpos: np.ndarray | None = None,
+        hand_down: bool = True,
+        orientation: str = "home",
+        control_freq: float = 20,
+        jit: bool = True,
+        **kwargs: Any,
+    ) -> None:
+        self.task = task
+        self.hand_down, self.orientation, self.jit = hand_down, orientation, jit
+        self.lit = np.zeros(task.n, dtype=bool)
+        self._home_qpos = None if home_qpos is None else np.asarray(home_qpos, dtype=float)
+        self.osc: LeanOSC | None = None
+        settings: dict[str, Any] = {
+            "robots": "Baxter",
+            "controller_configs": osc_position_config("world"),
+            "initialization_noise": None,
+            "use_camera_obs": False,
+            "has_renderer": False,
+            "has_offscreen_renderer": False,
+            "control_freq": control_freq,
+            "lite_physics": True,
+            "ignore_done": True,
+            "hard_reset": False,  # soft resets keep the compiled model (and our colour fields)
+            "renderer": "mujoco",
+        }
+        super().__init__(**{**settings, **kwargs})
+        if self._home_qpos is None:
+            self._home_qpos = self._solve_home(np.asarray(task.home, dtype=float))
+        self.robots[0].init_qpos = np.concatenate(
+            [self._home_qpos, np.asarray(self.robots[0].init_qpos)[7:]]
+        )
+        self.reset()
+
+    # --- robosuite hooks -------------------------------------------------------------------
+
+    def _check_robot_configuration(self, robots: Any) -> None:
+        super()._check_robot_configuration(robots)
+        names = [robots] if isinstance(robots, str) else list(robots)
+        if names != ["Baxter"]:
+            raise ValueError(f"BaxterButtonsEnv needs robots='Baxter', got {robots!r}")
+
+    def _load_model(self) -> None:
+        super()._load_model()
+        table_size = (0.8, 0.8, 0.05)
+        robot = self.robots[0].robot_model
+        robot.set_base_xpos(robot.base_xpos_offset["table"](table_size[0]))
+        arena = TableArena(table_full_size=table_size, table_offset=(0, 0, TABLE_TOP_Z))
+        arena.set_origin([0, 0, 0])
+        for name, pos in zip(self.task.names, np.asarray(self.task.positions), strict=True):
+            arena.worldbody.append(self._button_body(name, pos))
+        self.model = ManipulationTask(
+            mujoco_arena=arena, mujoco_robots=[r.robot_model for r in self.robots]
+        )
+
+    def _button_body(self, name: str, pos: np.ndarray) -> Any:
+        """A fixed button: a grey housing on the table and a slippery dome cap on top.
+
+        The cap top lies ``PROBE_DEPTH - PRESS_OVERLAP`` under ``pos``: a wrist at the
+        button's position presses the cap with its fingertips, as a wrist at the cap centre
+        presses it in the kinematic twin.
+        """
+        body = new_body(f"button_{name}", pos=array_to_string([pos[0], pos[1], TABLE_TOP_Z]))
+        top = float(pos[2]) - TABLE_TOP_Z - PROBE_DEPTH + PRESS_OVERLAP
+        centre = max(top - CAP_HALF_HEIGHT, 1e-3)
+        # priority: these geoms' low friction wins over the fingertips' (MuJoCo otherwise takes
+        # the larger), so the hand slides over a cap rather than sticking to its rim.
+        slippery = {"friction": "0.05 0.005 0.0001", "priority": "1"}
+        body.append(
+            new_geom(
+                f"button_{name}_housing",
+                "cylinder",
+                size=array_to_string([HOUSING_RADIUS, centre / 2.0]),
+                pos=array_to_string([0, 0, centre / 2.0]),
+                rgba=array_to_string([0.35, 0.35, 0.38, 1.0]),
+                **slippery,
+            )
+        )
+        body.append(
+            new_geom(
+                f"button_{name}_cap",
+                "ellipsoid",
+                size=array_to_string([CAP_RADIUS, CAP_RADIUS, CAP_HALF_HEIGHT]),
+                pos=array_to_string([0, 0, centre]),
+                rgba=array_to_string(button_rgba(name, False)),
+                **slippery,
+            )
+        )
+        return body
+
+    def _setup_references(self) -> None:
+        super()._setup_references()
+        m = self.sim.model._model
+        self._cap_geoms = np.array(
+            [
+                mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"button_{n}_cap")
+                for n in self.task.names
+            ]
+        )
+        # Which geom is which cap (or none, -1), and which geoms are the right hand: every geom
+        # in the subtree of the body that carries the right gripper.
+        self._geom_button = np.full(m.ngeom, -1)
+        self._geom_button[self._cap_geoms] = np.arange(self.task.n)
+        robot = self.robots[0]
+        hand = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, robot.robot_model.eef_name["right"])
+        in_hand = np.zeros(m.nbody, dtype=bool)
+        for b in range(m.nbody):
+            parent = b
+            while parent > 0 and parent != hand:
+                parent = m.body_parentid[parent]
+            in_hand[b] = parent == hand
+        self._geom_hand = in_hand[m.geom_bodyid]
+        grip_site = robot.gripper["right"].important_sites["grip_site"]
+        self._site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, grip_site)
+
+    def _setup_observables(self) -> OrderedDict:
+        # The robot's proprioceptive observables are kept for robosuite's own reset; step()
+        # returns the small dict of _observation() instead of updating them every substep.
+        return super()._setup_observables()
+
+    def _reset_internal(self) -> None:
+        super()._reset_internal()
+        # Model fields survive a soft reset: restore every cap's colour explicitly.
+        self.lit[:] = False
+        self.set_lit(self.lit)
+        m, d = self.sim.model._model, self.sim.data._data
+        robot = self.robots[0]
+        mujoco.mj_forward(m, d)
+        right, left = robot.part_controllers["right"], robot.part_controllers["left"]
+        act = robot._ref_actuators_indexes_dict
+        self.osc = LeanOSC(
+            m,
+            d,
+            site=self._site,
+            dofs=right.qvel_index,
+            qpos=right.qpos_index,
+            actuators=act["right"],
+            kp=float(right.kp[0]),
+            damping_ratio=float(right.kd[0] / (2 * np.sqrt(right.kp[0]))),
+            hold_dofs=left.qvel_index,
+            hold_qpos=left.qpos_index,
+            hold_actuators=act["left"],
+            orientation=self.orientation,
+            jit=self.jit,
+        )
+        # Grippers closed (robosuite's GRIP command +1: right finger to its upper limit, left to
+        # its lower): the fingertips then form one probe 1.4 cm under the grip site, where an
+        # open gripper would straddle a cap. Position actuators: the command is held as is.
+        self._gripper_actuators = np.concatenate([act["right_gripper"], act["left_gripper"]])
+        ranges = m.actuator_ctrlrange[self._gripper_actuators]
+        self._gripper_ctrl = np.where(np.arange(len(ranges)) % 2 == 0, ranges[:, 1], ranges[:, 0])
+        d.ctrl[self._gripper_actuators] = self._gripper_ctrl
+        self._substeps = round(self.control_timestep / self.model_timestep)
+
+    def reward(self, action: Any = None) -> float:
+        return 0.0
+
+    # --- stepping --------------------------------------------------------------------------
+
+    def step(self, action: np.ndarray) -> tuple[OrderedDict, float, bool, dict[str, Any]]:
+        """One control step; ``action`` is a world displacement in units of ``step_size``."""
+        assert self.osc is not None
+        m, d, osc = self.sim.model._model, self.sim.data._data, self.osc
+        delta = np.clip(np.asarray(action, dtype=float), -1.0, 1.0) * self.task.step_size
+        touching = np.zeros(self.task.n, dtype=bool)
+        for i in range(self._substeps):
+            mujoco.mj_step1(m, d)
+            if i == 0:  # the goal is set from the state of the first substep, as robosuite does
+                osc.set_goal(delta)
+            osc.apply()
+            mujoco.mj_step2(m, d)
+            if d.ncon:
+                self._accumulate_touch(touching)
+        self.timestep += 1
+        self.cur_time += self.control_timestep
+        return self._observation(touching), 0.0, False, {}
+
+    def _accumulate_touch(self, touching: np.ndarray) -> None:
+        """OR into ``touching`` the caps the right hand is in contact with now."""
+        geoms = self.sim.data._data.contact.geom
+        if not len(geoms):
+            return
+        button = self._geom_button[geoms]
+        hand = self._geom_hand[geoms]
+        hits = np.concatenate([button[hand[:, 1], 0], button[hand[:, 0], 1]])
+        touching[hits[hits >= 0]] = True
+
+    def touching(self) -> np.ndarray:
+        """``(n,)`` bool: caps the right hand touches in the current state."""
+        touching = np.zeros(self.task.n, dtype=bool)
+        self._accumulate_touch(touching)
+        return touching
+
+    def _observation(self, touching: np.ndarray | None = None) -> OrderedDict:
+        return OrderedDict(
+            eef_pos=self.eef_pos(),
+            touching=self.touching() if touching is None else touching,
+            lit=self.lit.copy(),
+        )
+
+    def reset(self) -> OrderedDict:  # type: ignore[override]
+        """Soft reset: arm home, every cap dim; returns the small observation dict."""
+        super().reset()
+        return self._observation()
+
+    def eef_pos(self) -> np.ndarray:
+        """Right grip site position (world frame)."""
+        return self.sim.data._data.site_xpos[self._site].copy()
+
+    def set_lit(self, lit: np.ndarray) -> None:
+        """Show ``lit`` on the caps (model colours, seen by the renderer)."""
+        self.lit[:] = lit
+        rgba = self.sim.model._model.geom_rgba
+        for b, name in enumerate(self.task.names):
+            rgba[self._cap_geoms[b]] = button_rgba(name, bool(lit[b]))
+
+    # --- home pose -------------------------------------------------------------------------
+
+    def _solve_home(self, home: np.ndarray, restarts: int = 40) -> np.ndarray:
+        """Right-arm joints putting the grip site at ``home``, free of collisions: from a
+        known good posture first, then from deterministic random ones."""
+        robot = self.robots[0]
+        start = np.asarray(robot.init_qpos, dtype=float)[:7]
+        seed = np.array(HAND_DOWN_SEED) if self.hand_down else start
+        rng = np.random.default_rng(0)
+        low, high = self.sim.model._model.jnt_range[robot.part_controllers["right"].joint_index].T
+        for attempt in range(restarts + 1):
+            posture = seed if attempt == 0 else np.clip(seed + rng.normal(0, 0.7, 7), low, high)
+            q, residual, contacts = self._ik(home, posture)
+            if residual < 1e-4 and contacts == 0:
+                return q
+        raise ValueError(f"the right arm cannot reach the home position {home.tolist()} freely")
+
+    def _ik(self, home: np.ndarray, posture: np.ndarray, iters: int = 200) -> tuple:
+        """Damped least squares on a scratch copy of the data, pulled to ``posture`` in the
+        nullspace: ``(joints, residual, number of contacts there)``."""
+        m = self.sim.model._model
+        d = mujoco.MjData(m)
+        robot = self.robots[0]
+        qadr = np.asarray(robot.part_controllers["right"].qpos_index)
+        vadr = np.asarray(robot.part_controllers["right"].qvel_index)
+        low, high = m.jnt_range[robot.part_controllers["right"].joint_index].T
+        d.qpos[robot._ref_joint_pos_indexes] = robot.init_qpos
+        mujoco.mj_kinematics(m, d)
+        target_ori = d.site_xmat[self._site].reshape(3, 3).copy()  # robosuite's, if not down
+        d.qpos[qadr] = posture
+        jacp, jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+        err = np.zeros(6)
+        down = np.array([0.0, 0.0, -1.0])
+        for _ in range(iters):
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_comPos(m, d)
+            mujoco.mj_jacSite(m, d, jacp, jacr, self._site)
+            current = d.site_xmat[self._site].reshape(3, 3)
+            err[:3] = home - d.site_xpos[self._site]
+            rot_jac = jacr[:, vadr]
+            if self.hand_down:
+                # Only the approach axis (the site's z) is constrained, to point down; the yaw
+                # about it is left to the posture term.
+                err[3:] = np.cross(current[:, 2], down)
+                rot_jac = rot_jac - np.outer(down, down) @ rot_jac
+            else:
+                s = (target_ori @ current.T).ravel()
+                err[3:] = 0.5 * np.array([s[7] - s[5], s[2] - s[6], s[3] - s[1]])
+            jac = np.vstack([jacp[:, vadr], rot_jac])
+            pinv = jac.T @ np.linalg.inv(jac @ jac.T + 1e-6 * np.eye(6))
+            step = 0.5 * (pinv @ err) + (np.eye(len(qadr)) - pinv @ jac) @ (
+                0.2 * (posture - d.qpos[qadr])
+            )
+            d.qpos[qadr] = np.clip(d.qpos[qadr] + step, low, high)
+        mujoco.mj_forward(m, d)
+        return d.qpos[qadr].copy(), float(np.linalg.norm(err)), int(d.ncon)
+
+
+class BaxterWorld(World):
+    """The robosuite Baxter as a :class:`World` of batch size 1.
+
+    :param task: buttons, home, workspace, step size and schedule.
+    :param render: create the offscreen renderer now (fail early when GL is missing).
+    :param camera: a camera of the model (``frontview``, ``birdview``, ``agentview``,
+        ``sideview``) or ``None`` for a free camera looking at the buttons.
+    :param env_kwargs: passed to :class:`BaxterButtonsEnv`.
+    """
+
+    def __init__(
+        self,
+        task: ButtonTask,
+        render: bool = False,
+        camera: str | None = None,
+        **env_kwargs: Any,
+    ) -> None:
+        super().__init__(task, batch_size=1)
+        self.env = BaxterButtonsEnv(task, **env_kwargs)
+        self.camera = camera
+        self._positions = np.asarray(task.positions, dtype=np.float64)
+        self._low = np.asarray(task.workspace_low, dtype=np.float64)
+        self._high = np.asarray(task.workspace_high, dtype=np.float64)
+        self._touching = np.zeros(task.n, dtype=bool)
+        self._renderer: mujoco.Renderer | None = None
+        self._render_size: tuple[int, int] = (0, 0)
+        if render:
+            self._get_renderer(240, 240)
+        self.reset()
+
+    def reset(self, lit: np.ndarray | None = None) -> Perception:
+        self.env.reset()
+        self.lit = self._initial_lit(lit)
+        self.env.set_lit(self.lit[0])
+        self._touching = self.env.touching()
+        return self.perceive()
+
+    def _move(self, actions: np.ndarray) -> np.ndarray:
+        wrist = self.env.eef_pos()
+        # The commanded target is clipped to the workspace, as the kinematic twin clips the wrist.
+        step = np.clip(actions[0], -1.0, 1.0) * self.task.step_size
+        target = np.clip(wrist + step, self._low, self._high)
+        obs, _, _, _ = self.env.step((target - wrist) / self.task.step_size)
+        touching = obs["touching"]
+        pressed = touching & ~self._touching  # contact onset, like the kinematic edge trigger
+        self._touching = touching
+        return pressed[None]
+
+    def _on_lit_changed(self, activated: np.ndarray) -> None:
+        if activated.any():
+            self.env.set_lit(self.lit[0])
+
+    def perceive(self) -> Perception:
+        wrist = self.env.eef_pos()[None]
+        offsets = self._positions[None] - wrist[:, None, :]
+        return Perception(wrist, offsets, np.linalg.norm(offsets, axis=-1), self.lit.copy())
+
+    def _get_renderer(self, height: int, width: int) -> mujoco.Renderer:
+        if self._renderer is None or self._render_size != (height, width):
+            _headless_gl()
+            if self._renderer is not None:
+                self._renderer.close()
+            m = self.env.sim.model._model
+            # The offscreen buffer must hold the frame; robosuite's default is 640x480.
+            m.vis.global_.offwidth = max(m.vis.global_.offwidth, width)
+            m.vis.global_.offheight = max(m.vis.global_.offheight, height)
+            self._renderer = mujoco.Renderer(m, height, width)
+            self._render_size = (height, width)
+        return self._renderer
+
+    def render(self, index: int = 0, size: int | tuple[int, int] = 240) -> np.ndarray:
+        """An offscreen RGB frame of the robot: ``(H, W, 3)`` uint8 (``size`` is ``H = W`` or
+        ``(H, W)``)."""
+        if index != 0:
+            raise IndexError("the robosuite backend has a single world (index 0)")
+        height, width = (size, size) if isinstance(size, int) else size
+        renderer = self._get_renderer(int(height), int(width))
+        d = self.env.sim.data._data
+        if self.camera is not None:
+            renderer.update_scene(d, camera=self.camera)
+        else:
+            cam = mujoco.MjvCamera()
+            cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+            cam.lookat[:] = (0.08, -0.2, 0.86)
+            cam.distance, cam.azimuth, cam.elevation = 1.1, 200.0, -35.0
+            renderer.update_scene(d, camera=cam)
+        return renderer.render().copy()
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        env = getattr(self, "env", None)
+        if env is not None:
+            env.close()
+            self.env = None  # type: ignore[assignment]
