@@ -1,0 +1,47 @@
+"""Writing rendered frames to a GIF or an MP4."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+
+
+def write_video(frames: list[np.ndarray], path: str, fps: int) -> None:
+    """Write RGB frames (``(H, W, 3)`` uint8, all the same size) to ``path``.
+
+    The format follows the suffix: ``.gif`` (always available) or ``.mp4`` (needs the
+    ``imageio-ffmpeg`` package).
+
+    :param frames: the frames, in order.
+    :param path: output file, ``.gif`` or ``.mp4``.
+    :param fps: frames per second.
+    :raises ValueError: no frames, mismatched frames or an unknown suffix.
+    :raises RuntimeError: MP4 asked for without imageio-ffmpeg.
+    """
+    import imageio.v2 as imageio
+
+    if not frames:
+        raise ValueError("no frames to write")
+    shape = np.asarray(frames[0]).shape
+    if len(shape) != 3 or shape[2] != 3:
+        raise ValueError(f"frames must be (H, W, 3) RGB arrays, got shape {shape}")
+    if any(np.asarray(f).shape != shape for f in frames):
+        raise ValueError("all frames must have the same shape")
+    data = [np.asarray(f, dtype=np.uint8) for f in frames]
+    suffix = Path(path).suffix.lower()
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    if suffix == ".gif":
+        # GIF stores a delay per frame (in seconds here), not a rate; loop=0 repeats forever.
+        imageio.mimsave(path, data, format="GIF", duration=1.0 / fps, loop=0)
+    elif suffix == ".mp4":
+        if importlib.util.find_spec("imageio_ffmpeg") is None:
+            raise RuntimeError(
+                "writing MP4 needs the imageio-ffmpeg package (pip install imageio-ffmpeg); "
+                "or write a .gif"
+            )
+        # macro_block_size=1 keeps odd frame sizes instead of resizing them with a warning.
+        imageio.mimsave(path, data, format="FFMPEG", fps=fps, macro_block_size=1)
+    else:
+        raise ValueError(f"unknown video suffix {suffix!r} (use .gif or .mp4)")

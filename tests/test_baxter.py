@@ -1,0 +1,157 @@
+"""The robosuite Baxter backend: construction, Gymnasium checks, presses, colours, pictures."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import gymnasium
+import numpy as np
+import pytest
+
+pytest.importorskip("robosuite")
+
+from hgrail_bench.envs import ButtonTask
+from hgrail_bench.envs.baxter import BaxterWorld, button_rgba
+from hgrail_bench.envs.baxter_osc import LeanOSC
+
+pytestmark = pytest.mark.robosuite
+
+
+@pytest.fixture(scope="module")
+def world() -> Iterator[BaxterWorld]:
+    w = BaxterWorld(ButtonTask.default("G1"))
+    yield w
+    w.close()
+
+
+def reach(world: BaxterWorld, goal: int, steps: int = 70) -> tuple[bool, bool]:
+    """The scripted straight-line reach of the oracle, aiming 1 cm under the button:
+    ``(achieved, touched)``."""
+    task = world.task
+    aim = task.positions[goal] - np.array([0.0, 0.0, 0.01])
+    p = world.perceive()
+    touched = False
+    for _ in range(steps):
+        p, activated = world.step(np.clip((aim - p.wrist[0]) / task.step_size, -1, 1))
+        touched |= bool(world._touching[goal])
+        if activated[0, goal]:
+            return True, True
+    return False, touched
+
+
+def cap_rgba(world: BaxterWorld) -> np.ndarray:
+    return world.env.sim.model._model.geom_rgba[world.env._cap_geoms].copy()
+
+
+def dim_rgba(world: BaxterWorld) -> np.ndarray:
+    return np.array([button_rgba(name, False) for name in world.task.names])
+
+
+def test_construction(world: BaxterWorld) -> None:
+    p = world.reset()
+    np.testing.assert_allclose(p.wrist[0], world.task.home, atol=2e-3)
+    assert not p.lit.any()
+    np.testing.assert_allclose(
+        p.distances[0], np.linalg.norm(world.task.positions - p.wrist[0], axis=1)
+    )
+    assert world.env.model_timestep == 0.002 and world.env.control_freq == 20
+    np.testing.assert_allclose(cap_rgba(world), dim_rgba(world))
+
+
+def test_oracle_epoch_lights_all_in_order_and_reset_restores_colours(world: BaxterWorld) -> None:
+    p = world.reset()
+    order = world.graph.order()
+    lit_order: list[int] = []
+    for _trial in range(8):  # one epoch: K = 8 trials of T = 70 steps
+        if p.lit[0].all():
+            break
+        goal = next(b for b in order if not p.lit[0, b])
+        achieved, _ = reach(world, goal)
+        p = world.perceive()
+        if achieved:
+            lit_order.append(goal)
+    assert p.lit[0].all()
+    assert lit_order == order
+    lit_colours = np.array([button_rgba(name, True) for name in world.task.names])
+    np.testing.assert_allclose(cap_rgba(world), lit_colours)
+    p = world.reset()  # soft reset: model fields survive, the env restores them
+    assert not p.lit.any()
+    np.testing.assert_allclose(cap_rgba(world), dim_rgba(world))
+    np.testing.assert_allclose(p.wrist[0], world.task.home, atol=2e-3)
+
+
+def test_press_without_preconditions_leaves_button_off(world: BaxterWorld) -> None:
+    world.reset()
+    green = world.task.names.index("green")  # needs red
+    achieved, touched = reach(world, green, steps=30)
+    assert touched and not achieved
+    assert not world.lit.any()
+    np.testing.assert_allclose(cap_rgba(world), dim_rgba(world))
+
+
+def test_reset_with_lit_buttons_shows_them(world: BaxterWorld) -> None:
+    lit = np.array([True, False, False, False, True, False])
+    p = world.reset(lit)
+    np.testing.assert_array_equal(p.lit[0], lit)
+    assert np.allclose(cap_rgba(world)[0], button_rgba("red", True))
+    assert np.allclose(cap_rgba(world)[1], button_rgba("green", False))
+
+
+def test_lean_osc_matches_robosuite_controller(world: BaxterWorld) -> None:
+    import mujoco
+
+    env = world.env
+    world.reset()
+    for action in ([1.0, -0.5, -0.3], [-0.2, 0.8, 0.4], [0.3, 0.3, -1.0]):
+        world.step(np.array(action))
+    m, d = env.sim.model._model, env.sim.data._data
+    mujoco.mj_step1(m, d)  # positions, velocities, inertia of the current state
+    robot = env.robots[0]
+    ref = robot.part_controllers["right"]  # robosuite's OSC_POSITION, world-frame deltas
+    ref.update_origin(*robot.composite_controller.get_controller_base_pose("right"))
+    act = robot._ref_actuators_indexes_dict["right"]
+    lean = LeanOSC(m, d, env._site, ref.qvel_index, ref.qpos_index, act, orientation="achieved")
+    lean.q0 = np.array(ref.initial_joint)
+    action = np.array([0.6, -0.4, 0.9])
+    ref.new_update = True
+    ref.set_goal(action)
+    expected = np.clip(ref.run_controller(), *m.actuator_ctrlrange[act].T)
+    lean.set_goal(action * env.task.step_size)
+    np.testing.assert_allclose(np.clip(lean.torques(), lean.low, lean.high), expected, atol=1e-8)
+    saved = d.ctrl.copy()
+    lean.apply()  # the compiled kernel
+    np.testing.assert_allclose(d.ctrl[act], expected, atol=1e-8)
+    d.ctrl[:] = saved
+
+
+def test_check_env_passes() -> None:
+    from gymnasium.utils.env_checker import check_env
+
+    env = gymnasium.make("hgrail_bench/BaxterButtons-v0")
+    try:
+        check_env(env.unwrapped, skip_render_check=True)
+        obs, info = env.reset(seed=0)
+        assert obs.dtype == np.float32 and env.observation_space.contains(obs)
+        obs, _, _, _, info = env.step(env.action_space.sample())
+        assert env.observation_space.contains(obs)
+        assert set(info) >= {"lit", "newly_lit", "activated"}
+    finally:
+        env.close()
+
+
+def test_render_frames(world: BaxterWorld) -> None:
+    try:
+        frame = world.render(size=(96, 128))
+    except Exception as error:  # no OSMesa (or no GL at all) on this machine
+        pytest.skip(f"offscreen rendering unavailable: {error}")
+    assert frame.shape == (96, 128, 3) and frame.dtype == np.uint8
+    world.reset()
+    frames = [world.render(size=(96, 128))]
+    for _ in range(3):
+        world.step(np.array([0.0, 1.0, -1.0]))
+        frames.append(world.render(size=(96, 128)))
+    assert frames[0].std() > 5  # a scene, not a blank buffer
+    assert any(not np.array_equal(frames[0], f) for f in frames[1:])  # the arm moved
+    dim = world.render(size=(96, 128))
+    world.reset(np.ones(world.task.n, dtype=bool))
+    assert not np.array_equal(dim, world.render(size=(96, 128)))  # lit colours show
