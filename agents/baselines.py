@@ -94,7 +94,9 @@ class OracleAgent(Agent):
     ) -> np.ndarray:
         rows = np.arange(len(goals))
         action = reach(perception.offsets[rows, goals], self.task.step_size)
-        # Resting on the goal's cap: lift off so that the next contact is a new press.
-        resting = perception.distances[rows, goals] < self.task.press_radius
+        # Resting on a lit goal's cap: lift off so that the next contact is a new press.
+        # (Unlit goals are never lifted from: on the robot contact comes only at the cap.)
+        on_cap = perception.distances[rows, goals] < 0.5 * self.task.press_radius
+        resting = on_cap & perception.lit[rows, goals]
         action[resting] = (0.0, 0.0, 1.0)
         return action

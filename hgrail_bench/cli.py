@@ -106,7 +106,9 @@ def cmd_render(args: argparse.Namespace) -> None:
         raise UserError(
             f"--system: {args.system!r} not in the config ({', '.join(config.systems)})"
         )
-    path = render_epoch(config, args.system, Path(args.out), train_epochs=args.train, fps=args.fps)
+    path = render_epoch(
+        config, args.system, Path(args.out), train_epochs=args.train, fps=args.fps, size=args.size
+    )
     print(f"wrote {path}")
 
 
@@ -172,6 +174,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output .gif or .mp4")
     p.add_argument("--train", type=int, default=0, help="epochs to train before recording")
     p.add_argument("--fps", type=_positive, default=20)
+    p.add_argument("--size", type=_positive, default=320, help="frame width and height (pixels)")
     p.set_defaults(func=cmd_render)
 
     p = sub.add_parser("submit", help="package a system's raw results for the leaderboard")

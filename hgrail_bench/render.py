@@ -11,7 +11,12 @@ from .protocol import UnitRun
 
 
 def render_epoch(
-    config: RunConfig, system: str, out: Path, train_epochs: int = 0, fps: int = 20
+    config: RunConfig,
+    system: str,
+    out: Path,
+    train_epochs: int = 0,
+    fps: int = 20,
+    size: int = 320,
 ) -> Path:
     """Train ``train_epochs`` epochs unseen, then record every step of the next epoch.
 
@@ -24,7 +29,7 @@ def render_epoch(
     for epoch in range(train_epochs):
         unit.train_epoch(epoch)
     frames: list[np.ndarray] = []
-    unit.on_step = lambda world: frames.append(world.render())
+    unit.on_step = lambda world: frames.append(world.render(size=size))
     unit.train_epoch(train_epochs)
     unit.close()
     write_video(frames, str(out), fps)

@@ -46,3 +46,19 @@ def test_render_writes_a_gif(tmp_path: Path, tiny_data: dict[str, Any]) -> None:
     assert main(["render", str(config), "--system", "oracle", "--out", str(out)]) == 0
     assert out.stat().st_size > 0
     assert main(["render", str(config), "--system", "nosuch", "--out", str(out)]) == 2
+
+
+@pytest.mark.robosuite
+def test_run_on_the_robot_writes_the_usual_run_directory(
+    tmp_path: Path, tiny_data: dict[str, Any]
+) -> None:
+    pytest.importorskip("robosuite")
+    config = tmp_path / "tiny.yaml"
+    config.write_text(yaml.safe_dump(tiny_data))
+    out = tmp_path / "robot"
+    argv = ["run", str(config), "--out", str(out), "--backend", "robosuite", "--quiet"]
+    assert main([*argv, "--systems", "oracle", "--seeds", "1", "--epochs", "1"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["systems"]["oracle"]["task_competence"]["final"]["mean"] == 1.0
+    assert summary["systems"]["oracle"]["skill_competence"]["final"]["mean"] == 1.0
+    assert (out / "raw" / "oracle" / "seed_000.json").exists()
