@@ -99,6 +99,10 @@ def cmd_bench(args: argparse.Namespace) -> None:
 
 
 def cmd_render(args: argparse.Namespace) -> None:
+    from .video import check_video_path
+
+    if problem := check_video_path(args.out):
+        raise UserError(f"--out: {problem}")
     config = _load(args)
     from .render import render_epoch
 
@@ -171,7 +175,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("render", help="record a GIF or MP4 of one epoch")
     _config_arguments(p)
     p.add_argument("--system", required=True)
-    p.add_argument("--out", required=True, help="output .gif or .mp4")
+    p.add_argument("--out", required=True, help="output .gif, .mp4, or .png (last frame)")
     p.add_argument("--train", type=int, default=0, help="epochs to train before recording")
     p.add_argument("--fps", type=_positive, default=20)
     p.add_argument("--size", type=_positive, default=320, help="frame width and height (pixels)")

@@ -11,11 +11,11 @@ import numpy as np
 def write_video(frames: list[np.ndarray], path: str, fps: int) -> None:
     """Write RGB frames (``(H, W, 3)`` uint8, all the same size) to ``path``.
 
-    The format follows the suffix: ``.gif`` (always available) or ``.mp4`` (needs the
-    ``imageio-ffmpeg`` package).
+    The format follows the suffix: ``.gif`` (always available), ``.mp4`` (needs the
+    ``imageio-ffmpeg`` package), or ``.png`` (the last frame alone, for documentation).
 
     :param frames: the frames, in order.
-    :param path: output file, ``.gif`` or ``.mp4``.
+    :param path: output file, ``.gif``, ``.mp4`` or ``.png``.
     :param fps: frames per second.
     :raises ValueError: no frames, mismatched frames or an unknown suffix.
     :raises RuntimeError: MP4 asked for without imageio-ffmpeg.
@@ -43,5 +43,17 @@ def write_video(frames: list[np.ndarray], path: str, fps: int) -> None:
             )
         # macro_block_size=1 keeps odd frame sizes instead of resizing them with a warning.
         imageio.mimsave(path, data, format="FFMPEG", fps=fps, macro_block_size=1)
+    elif suffix == ".png":
+        imageio.imwrite(path, data[-1], format="PNG")
     else:
-        raise ValueError(f"unknown video suffix {suffix!r} (use .gif or .mp4)")
+        raise ValueError(f"unknown video suffix {suffix!r} (use .gif, .mp4 or .png)")
+
+
+def check_video_path(path: str) -> str | None:
+    """Why ``path`` cannot be written (checked before any rendering), or ``None``."""
+    suffix = Path(path).suffix.lower()
+    if suffix not in (".gif", ".mp4", ".png"):
+        return f"unknown suffix {suffix or '(none)'!r}: use .gif, .mp4 or .png"
+    if suffix == ".mp4" and importlib.util.find_spec("imageio_ffmpeg") is None:
+        return "MP4 needs the imageio-ffmpeg package (pip install imageio-ffmpeg); or use .gif"
+    return None

@@ -46,6 +46,7 @@ def test_render_writes_a_gif(tmp_path: Path, tiny_data: dict[str, Any]) -> None:
     assert main(["render", str(config), "--system", "oracle", "--out", str(out)]) == 0
     assert out.stat().st_size > 0
     assert main(["render", str(config), "--system", "nosuch", "--out", str(out)]) == 2
+    assert main(["render", str(config), "--system", "oracle", "--out", "epoch.avi"]) == 2
 
 
 @pytest.mark.robosuite
