@@ -8,6 +8,7 @@ from pydantic import Field
 
 from ..envs.task import ButtonTask, Graph
 from .base import Params
+from .competence import CompetenceParams
 from .grail import GrailParams, UtilitySystem
 from .selectors import QLearning, QParams, lit_index
 
@@ -15,8 +16,13 @@ from .selectors import QLearning, QParams, lit_index
 class MGrailParams(GrailParams):
     """M-GRAIL's goal selector (the skills and competence are the shared parts)."""
 
+    competence: CompetenceParams = Field(
+        default_factory=lambda: CompetenceParams(motivation="positive"),
+        description="competence per goal; IM is its positive improvement (an absolute change "
+        "rewards failing a goal in a state where its preconditions are unmet)",
+    )
     goal_selector: QParams = Field(
-        default_factory=lambda: QParams(rule="softmax", temperature=0.1),
+        default_factory=lambda: QParams(rule="softmax", temperature=0.1, initial=1.0),
         description="Q-learning, state = lit vector, action = goal, reward = competence "
         "improvement of the executed goal",
     )

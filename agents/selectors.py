@@ -33,6 +33,9 @@ class QParams(RuleParams):
 
     alpha: float = Field(default=0.1, gt=0, le=1, description="Q-learning step size")
     gamma: float = Field(default=0.9, ge=0, le=1, description="discount per decision")
+    initial: float = Field(
+        default=0.0, description="initial Q-value of every pair (optimism drives exploration)"
+    )
 
 
 def softmax_probabilities(values: np.ndarray, temperature: float) -> np.ndarray:
@@ -113,7 +116,7 @@ class QLearning:
 
     def __init__(self, n_states: int, n_actions: int, params: QParams) -> None:
         self.params = params
-        self.q = np.zeros((n_states, n_actions))
+        self.q = np.full((n_states, n_actions), params.initial)
 
     def select(self, state: int, rng: np.random.Generator) -> int:
         """An action in ``state`` by the exploratory rule.

@@ -53,9 +53,9 @@ class UtilityParams(BaseModel):
         default=0.02, gt=0, description="softmax temperature over candidate utilities"
     )
     hindsight: bool = Field(
-        default=True,
+        default=False,
         description="a button lit while another skill runs also gives its own skill a trace "
-        "(r_b = 1 whenever b lights; our choice)",
+        "(r_b = 1 whenever b lights); off as in e-MDB, where only the executed goal learns",
     )
     fallback: Literal["novelty", "random"] = Field(
         default="random",
