@@ -12,6 +12,7 @@ folder of them into the Markdown tables of ``leaderboard/README.md``.
 
 from __future__ import annotations
 
+import gzip
 import json
 import re
 from collections.abc import Mapping, Sequence
@@ -24,7 +25,7 @@ from .config import RunConfig, load_config
 from .errors import UserError
 from .metrics import summarize
 from .report import first_difference, format_agg, load_records, load_run_config, protocol_part
-from .storage import atomic_write_text
+from .storage import atomic_write_bytes, atomic_write_text
 
 FORMAT = 1
 OFFICIAL = {
@@ -117,9 +118,17 @@ def submit(
         "runs": finished,
     }
     out = DEFAULT_SUBMISSIONS_DIR if out is None else out
-    path = out / f"{_safe_name(name)}_{_safe_name(system)}.json" if out.is_dir() else out
-    atomic_write_text(path, json.dumps(submission, separators=(",", ":")) + "\n")
+    path = out / f"{_safe_name(name)}_{_safe_name(system)}.json.gz" if out.is_dir() else out
+    text = json.dumps(submission, separators=(",", ":")) + "\n"
+    # gzip (mtime 0, so the same results give the same bytes) keeps committed entries small
+    data = gzip.compress(text.encode(), mtime=0) if path.suffix == ".gz" else text.encode()
+    atomic_write_bytes(path, data)
     return path
+
+
+def submission_files(submissions_dir: Path) -> list[Path]:
+    """The submissions of a folder: ``*.json`` and gzipped ``*.json.gz``."""
+    return sorted([*submissions_dir.glob("*.json"), *submissions_dir.glob("*.json.gz")])
 
 
 # -- verification -----------------------------------------------------------------------------
@@ -195,10 +204,11 @@ def _check_run(run: Any, system: str, config: RunConfig) -> str | None:
 
 def _read_submission(path: Path) -> dict[str, Any]:
     try:
-        data = json.loads(path.read_text())
+        raw = path.read_bytes()
+        data = json.loads(gzip.decompress(raw) if path.suffix == ".gz" else raw)
     except FileNotFoundError:
         raise SubmissionError(path, "no such file") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+    except (OSError, EOFError, UnicodeDecodeError, json.JSONDecodeError) as error:
         raise SubmissionError(path, f"not readable JSON ({type(error).__name__})") from None
     if not isinstance(data, dict):
         raise SubmissionError(path, "not a JSON object")
@@ -338,7 +348,7 @@ def _protocol_table(name: str, reference: RunConfig | None, entries: Sequence[di
 
 
 def build(submissions_dir: Path, out_md: Path, official_dir: Path | None = None) -> str:
-    """Verify every ``*.json`` in ``submissions_dir`` and write the leaderboard's Markdown.
+    """Verify every ``*.json`` and ``*.json.gz`` in ``submissions_dir``; write the Markdown.
 
     One table per official protocol, ranked by the mean final task competence over seeds (ties:
     AUC, then name), every number recomputed by :func:`verify`.
@@ -351,7 +361,7 @@ def build(submissions_dir: Path, out_md: Path, official_dir: Path | None = None)
     """
     if not submissions_dir.is_dir():
         raise UserError(f"{submissions_dir} is not a folder of submissions")
-    entries = [verify(path, official_dir) for path in sorted(submissions_dir.glob("*.json"))]
+    entries = [verify(path, official_dir) for path in submission_files(submissions_dir)]
     official = official_configs(official_dir)
     lines = [
         "# hgrail-bench leaderboard",

@@ -125,3 +125,15 @@ def test_unofficial_run_cannot_be_submitted(tmp_path: Path, official: Path) -> N
 def test_without_official_configs_the_protocol_is_unknown(tmp_path: Path, submission: Path) -> None:
     with pytest.raises(UserError, match="unknown protocol"):
         verify(submission, tmp_path / "nowhere")
+
+
+def test_gzipped_submissions_are_read_and_reproducible(tmp_path: Path, official: Path) -> None:
+    run = fake_run(tmp_path / "run", tiny_config())
+    folder = tmp_path / "subs"
+    folder.mkdir()
+    path = submit(run, "oracle", folder, "Zipped", official)
+    assert path.name.endswith(".json.gz")
+    first = path.read_bytes()
+    assert submit(run, "oracle", folder, "Zipped", official).read_bytes() == first
+    assert verify(path, official)["system"] == "oracle"
+    assert "Zipped" in build(folder, tmp_path / "board.md", official)
