@@ -24,6 +24,13 @@ def _positive(text: str) -> int:
     return value
 
 
+def _console():  # -> rich.console.Console
+    from rich.console import Console
+
+    # The tables need about 120 columns; narrower terminals (and pipes, read as 80) wrap cells.
+    return Console(width=max(Console().width, 120))
+
+
 def _config_overrides(args: argparse.Namespace) -> list[str]:
     overrides = list(args.set or [])
     if getattr(args, "seeds", None) is not None:
@@ -53,31 +60,25 @@ def _load(args: argparse.Namespace):  # -> RunConfig
 
 def cmd_run(args: argparse.Namespace) -> None:
     config = _load(args)  # before the heavy imports: a bad config fails at once
-    from rich.console import Console
-
     from .report import report
     from .runner import run
 
     out = Path(args.out) if args.out else Path("runs") / config.name
     run(config, out, workers=args.workers, use_ray=args.ray, show_progress=not args.quiet)
-    report(out, Console())
+    report(out, _console())
     print(f"run directory: {out}")
 
 
 def cmd_report(args: argparse.Namespace) -> None:
-    from rich.console import Console
-
     from .report import report
 
-    report(Path(args.dir), Console())
+    report(Path(args.dir), _console())
 
 
 def cmd_compare(args: argparse.Namespace) -> None:
-    from rich.console import Console
-
     from .report import compare
 
-    compare([Path(d) for d in args.dirs], Console())
+    compare([Path(d) for d in args.dirs], _console())
 
 
 def cmd_bench(args: argparse.Namespace) -> None:
