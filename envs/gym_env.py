@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping, Sequence
 from typing import Any, ClassVar, SupportsFloat
 
@@ -73,12 +74,8 @@ class ButtonsEnv(gym.Env[np.ndarray, np.ndarray]):
         base = task if task is not None else ButtonTask.default()
         entries = schedule if schedule is not None else [(0, graph)]
         names = base.names
-        self.task = ButtonTask(
-            **{
-                **{k: getattr(base, k) for k in base.__dataclass_fields__ if k != "max_distance"},
-                "schedule": Schedule(tuple((int(e), _graph(names, g)) for e, g in entries)),
-            }
-        )
+        schedule_entries = tuple((int(e), _graph(names, g)) for e, g in entries)
+        self.task = dataclasses.replace(base, schedule=Schedule(schedule_entries))
         if obs_mode not in ("paper", "vector"):
             raise ValueError(f"obs_mode must be 'paper' or 'vector', not {obs_mode!r}")
         if goal is not None and goal not in names:
