@@ -7,6 +7,7 @@ from .base import Agent
 from .baselines import OracleAgent, RandomAgent
 from .hgrail import HGrail
 from .mgrail import MGrail
+from .sb3 import FlatPPO, FlatSAC
 
 SYSTEMS: dict[str, type[Agent]] = {
     "random": RandomAgent,
@@ -14,4 +15,6 @@ SYSTEMS: dict[str, type[Agent]] = {
     "hgrail": HGrail,
     "mgrail": MGrail,
     "bandit_mdb": BanditMDB,
+    "flat_ppo": FlatPPO,
+    "flat_sac": FlatSAC,
 }
