@@ -82,6 +82,11 @@ class SACParams(SB3Params):
     train_freq: int = Field(default=1, gt=0, description="environment steps between updates")
     gradient_steps: int = Field(default=1, gt=0, description="gradient steps per update")
     tau: float = Field(default=0.005, gt=0, le=1, description="target network Polyak rate")
+    ent_coef: str | float = Field(
+        default="auto",
+        description="entropy coefficient: 'auto' (learnt, starting at 1), 'auto_<initial>', or "
+        "a fixed number",
+    )
     her: bool = Field(
         default=False,
         description="also store each trial's transitions relabelled with every other goal it "
@@ -416,6 +421,7 @@ class FlatSAC(FlatSB3):
             batch_size=p.batch_size,
             tau=p.tau,
             gamma=p.gamma,
+            ent_coef=p.ent_coef,
             train_freq=p.train_freq,
             gradient_steps=p.gradient_steps,
             policy_kwargs={"net_arch": list(p.net_arch)},
@@ -483,23 +489,26 @@ class FlatSAC(FlatSB3):
         buffer = model.replay_buffer
         assert buffer is not None
         upto = None if buffer.full else buffer.pos
-        return {
+        state = {
             "policy": copy.deepcopy(model.policy.state_dict()),
             "actor_optimizer": copy.deepcopy(model.actor.optimizer.state_dict()),
             "critic_optimizer": copy.deepcopy(model.critic.optimizer.state_dict()),
-            "log_ent_coef": model.log_ent_coef.detach().clone(),
-            "ent_coef_optimizer": copy.deepcopy(model.ent_coef_optimizer.state_dict()),
             "buffer": _buffer_state(buffer, REPLAY_ARRAYS, upto),
         }
+        if model.ent_coef_optimizer is not None:  # a learnt entropy coefficient
+            state["log_ent_coef"] = model.log_ent_coef.detach().clone()
+            state["ent_coef_optimizer"] = copy.deepcopy(model.ent_coef_optimizer.state_dict())
+        return state
 
     def _load_model_state(self, state: dict[str, Any]) -> None:
         model = self.model
         model.policy.load_state_dict(state["policy"])
         model.actor.optimizer.load_state_dict(state["actor_optimizer"])
         model.critic.optimizer.load_state_dict(state["critic_optimizer"])
-        with th.no_grad():
-            model.log_ent_coef.copy_(state["log_ent_coef"])
-        model.ent_coef_optimizer.load_state_dict(state["ent_coef_optimizer"])
+        if model.ent_coef_optimizer is not None:
+            with th.no_grad():
+                model.log_ent_coef.copy_(state["log_ent_coef"])
+            model.ent_coef_optimizer.load_state_dict(state["ent_coef_optimizer"])
         assert model.replay_buffer is not None
         _load_buffer(model.replay_buffer, state["buffer"])
         model.num_timesteps = self.steps

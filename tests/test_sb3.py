@@ -174,3 +174,34 @@ def test_sac_relabels_other_achieved_goals() -> None:
     assert (buffer.observations[relabelled, 0, 30] == 1.0).all()  # one-hot of red
     assert buffer.rewards[relabelled, 0].tolist() == [0.0] * (steps - 1) + [1.0]
     assert buffer.dones[2 * steps - 1, 0] == 1.0
+
+
+@pytest.mark.slow
+def test_flat_ppo_learns_two_independent_buttons() -> None:
+    """Two buttons, no preconditions: PPO goes from chance to every skill (docs/sb3.md)."""
+    config = parse_config(
+        {
+            "seeds": 1,
+            "world": {
+                "buttons": {"red": (0.00, -0.05, 0.83), "yellow": (0.15, -0.20, 0.83)},
+                "schedule": [{"from_epoch": 0, "graph": {"red": [], "yellow": []}}],
+            },
+            "protocol": {"epochs": 40, "eval_every": 10},
+            "systems": {"flat_ppo": {}, "random": {}},
+        }
+    )
+    ppo = UnitRun(config, "flat_ppo", 0).run()
+    floor = UnitRun(config, "random", 0).run()
+    assert ppo["evals"][-1]["skill_competence"] == 1.0
+    assert np.mean(ppo["train"]["success"][-10:]) > 0.9
+    assert np.mean(floor["train"]["success"][-10:]) < 0.2
+
+
+def test_sac_with_a_fixed_entropy_coefficient_round_trips() -> None:
+    config = parse_config({"systems": {"flat_sac": {"ent_coef": 0.01, "buffer_size": 100}}})
+    agent = build_agent(config, "flat_sac", 0)
+    other = build_agent(config, "flat_sac", 1)
+    assert isinstance(agent, FlatSAC) and agent.model.ent_coef_optimizer is None
+    other.load_state_dict(agent.state_dict())
+    for a, b in zip(agent.model.policy.parameters(), other.model.policy.parameters(), strict=True):
+        assert torch.equal(a, b)
