@@ -83,9 +83,10 @@ class SACParams(SB3Params):
     gradient_steps: int = Field(default=1, gt=0, description="gradient steps per update")
     tau: float = Field(default=0.005, gt=0, le=1, description="target network Polyak rate")
     ent_coef: str | float = Field(
-        default="auto",
-        description="entropy coefficient: 'auto' (learnt, starting at 1), 'auto_<initial>', or "
-        "a fixed number",
+        default=0.001,
+        description="entropy coefficient: a fixed number, or SB3's 'auto' (learnt from 1) or "
+        "'auto_<initial>'. Kept small: while ent_coef * entropy / (1 - gamma) exceeds the "
+        "success reward of 1, ending an episode by success is worth less than going on",
     )
     her: bool = Field(
         default=False,
@@ -391,7 +392,10 @@ class FlatSAC(FlatSB3):
     After ``learning_starts`` steps, every ``train_freq`` steps ``model.train`` runs
     ``gradient_steps`` gradient steps. With ``her``, at the end of each trial its transitions
     are stored again with each other goal that lit during it, up to that goal's first
-    achievement (rewarded and terminal there).
+    achievement (rewarded and terminal there). The entropy coefficient is fixed and small by
+    default: with SB3's learnt one (starting at 1) the soft values of going on (about
+    ``ent_coef * entropy / (1 - gamma)``, 20 here) dwarf the success reward, and the policy
+    learns to avoid the buttons (see docs/sb3.md).
 
     Paper: Haarnoja et al., "Soft Actor-Critic Algorithms and Applications", 2018; HER:
     Andrychowicz et al., "Hindsight Experience Replay", NeurIPS 2017.
