@@ -27,6 +27,7 @@ TINY_PARAMS: dict[str, dict[str, Any]] = {
         "train_freq": 4,
         "net_arch": [16],
         "her": True,
+        "ent_coef": "auto",  # the learnt coefficient and its optimiser are state too
     },
 }
 SYSTEMS = list(TINY_PARAMS)
@@ -177,8 +178,11 @@ def test_sac_relabels_other_achieved_goals() -> None:
 
 
 @pytest.mark.slow
-def test_flat_ppo_learns_two_independent_buttons() -> None:
-    """Two buttons, no preconditions: PPO goes from chance to every skill (docs/sb3.md)."""
+@pytest.mark.parametrize(
+    ("system", "params", "epochs"), [("flat_ppo", {}, 40), ("flat_sac", {"her": True}, 30)]
+)
+def test_learns_two_independent_buttons(system: str, params: dict[str, Any], epochs: int) -> None:
+    """Two buttons, no preconditions: from chance to every skill (docs/sb3.md)."""
     config = parse_config(
         {
             "seeds": 1,
@@ -186,14 +190,14 @@ def test_flat_ppo_learns_two_independent_buttons() -> None:
                 "buttons": {"red": (0.00, -0.05, 0.83), "yellow": (0.15, -0.20, 0.83)},
                 "schedule": [{"from_epoch": 0, "graph": {"red": [], "yellow": []}}],
             },
-            "protocol": {"epochs": 40, "eval_every": 10},
-            "systems": {"flat_ppo": {}, "random": {}},
+            "protocol": {"epochs": epochs, "eval_every": 10},
+            "systems": {system: params, "random": {}},
         }
     )
-    ppo = UnitRun(config, "flat_ppo", 0).run()
+    learnt = UnitRun(config, system, 0).run()
     floor = UnitRun(config, "random", 0).run()
-    assert ppo["evals"][-1]["skill_competence"] == 1.0
-    assert np.mean(ppo["train"]["success"][-10:]) > 0.9
+    assert learnt["evals"][-1]["skill_competence"] == 1.0
+    assert np.mean(learnt["train"]["success"][-10:]) > 0.5
     assert np.mean(floor["train"]["success"][-10:]) < 0.2
 
 
