@@ -28,6 +28,12 @@ class HGrailParams(GrailParams):
         description="Q-learning over (target, lit vector) -> next goal, reward 1 when the "
         "target lights",
     )
+    trial_cost: float = Field(
+        default=0.0,
+        ge=0.0,
+        description="sub-goal reward of a trial that does not light the target (as -cost): "
+        "prefers the shortest chain and lets a curriculum that stopped working lose value",
+    )
 
 
 class HGrail(UtilitySystem):
@@ -86,7 +92,7 @@ class HGrail(UtilitySystem):
         self.subgoals.update(
             self._state(target, lit_before),
             goal,
-            1.0 if reached else 0.0,
+            1.0 if reached else -self.params.trial_cost,
             self._state(target, lit),
             terminal=reached,
         )

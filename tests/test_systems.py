@@ -99,3 +99,15 @@ def test_hgrail_learns_a_two_button_chain() -> None:
     random = late_task_competence("random", 150)
     assert hgrail >= 0.8
     assert hgrail > random + 0.3
+
+
+def test_hgrail_trial_cost_is_the_reward_of_a_failed_subgoal() -> None:
+    data = tiny("hgrail", 1)
+    data["systems"]["hgrail"] = {"trial_cost": 0.5}
+    agent = UnitRun(parse_config(data), "hgrail", 0).agent
+    lit = np.zeros(agent.n, dtype=bool)
+    goal = agent.select_goal(lit)
+    state = agent._state(agent.target, lit)
+    agent.end_trial(goal, False, lit, lit)  # nothing lit: Q(s, goal) <- alpha * (-cost + 0)
+    alpha = agent.params.subgoal_selector.alpha
+    assert agent.subgoals.q[state, goal] == pytest.approx(-alpha * 0.5)
