@@ -137,3 +137,11 @@ def test_gzipped_submissions_are_read_and_reproducible(tmp_path: Path, official:
     assert submit(run, "oracle", folder, "Zipped", official).read_bytes() == first
     assert verify(path, official)["system"] == "oracle"
     assert "Zipped" in build(folder, tmp_path / "board.md", official)
+
+
+def test_the_committed_leaderboard_is_recomputed_from_its_submissions(tmp_path: Path) -> None:
+    root = Path(__file__).resolve().parents[1] / "leaderboard"
+    if not list((root / "submissions").glob("*.json*")):
+        pytest.skip("no committed submissions")
+    text = build(root / "submissions", tmp_path / "README.md")
+    assert text == (root / "README.md").read_text()
