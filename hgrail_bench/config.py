@@ -192,12 +192,26 @@ def _check_systems(config: RunConfig) -> dict[str, dict[str, Any]]:
                 f"unknown system {kind!r} (known: {', '.join(sorted(SYSTEMS))})",
             )
         try:
-            params = SYSTEMS[kind].Params.model_validate(raw)
+            # Partial nested settings keep the system's own defaults for the other fields
+            # (H-GRAIL's sub-goal selector is not a plain QParams()).
+            defaults = SYSTEMS[kind].Params().model_dump()
+            params = SYSTEMS[kind].Params.model_validate(_deep_merge(defaults, raw))
         except ValidationError as error:
             first = error.errors()[0]
             raise ConfigError(_format_loc(("systems", name, *first["loc"])), first["msg"]) from None
         resolved[name] = {"type": kind, **params.model_dump(mode="json")}
     return resolved
+
+
+def _deep_merge(base: dict[str, Any], override: Mapping[str, Any]) -> dict[str, Any]:
+    """``override`` over ``base``, recursively for mappings present in both."""
+    merged = dict(base)
+    for key, value in override.items():
+        if isinstance(value, Mapping) and isinstance(merged.get(key), dict):
+            merged[key] = _deep_merge(merged[key], value)
+        else:
+            merged[key] = value
+    return merged
 
 
 def parse_config(data: Mapping[str, Any]) -> RunConfig:

@@ -137,3 +137,19 @@ def test_defaults_are_filled_and_hash_is_stable(tiny_data: dict[str, Any]) -> No
     assert one.systems["oracle"] == {"type": "oracle", "target": "unlit"}
     tiny_data["protocol"]["epochs"] = 7
     assert parse_config(tiny_data).config_hash() != one.config_hash()
+
+
+def test_partial_nested_system_settings_keep_the_system_defaults(
+    tiny_data: dict[str, Any],
+) -> None:
+    tiny_data["systems"] = {"hgrail": {"subgoal_selector": {"epsilon": 0.2}}}
+    selector = parse_config(tiny_data).systems["hgrail"]["subgoal_selector"]
+    default = parse_config({**tiny_data, "systems": {"hgrail": {}}}).systems["hgrail"]
+    assert selector["epsilon"] == 0.2
+    assert selector == {**default["subgoal_selector"], "epsilon": 0.2}
+
+
+def test_unknown_nested_system_setting_is_refused(tiny_data: dict[str, Any]) -> None:
+    tiny_data["systems"] = {"hgrail": {"subgoal_selector": {"epsilonn": 0.2}}}
+    with pytest.raises(ConfigError, match=r"systems\.hgrail\.subgoal_selector\.epsilonn"):
+        parse_config(tiny_data)
