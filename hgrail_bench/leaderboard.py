@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import gzip
 import json
-import re
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -25,7 +24,7 @@ from .config import RunConfig, load_config
 from .errors import UserError
 from .metrics import summarize
 from .report import first_difference, format_agg, load_records, load_run_config, protocol_part
-from .storage import atomic_write_bytes, atomic_write_text
+from .storage import atomic_write_bytes, atomic_write_text, safe_filename
 
 FORMAT = 1
 OFFICIAL = {
@@ -71,10 +70,6 @@ def match_protocol(config: RunConfig, official: Mapping[str, RunConfig]) -> tupl
     return None, "; ".join(reasons)
 
 
-def _safe_name(name: str) -> str:
-    return re.sub(r"[^A-Za-z0-9_.-]+", "_", name).strip("_") or "submission"
-
-
 def submit(
     run_dir: Path,
     system: str,
@@ -118,7 +113,7 @@ def submit(
         "runs": finished,
     }
     out = DEFAULT_SUBMISSIONS_DIR if out is None else out
-    path = out / f"{_safe_name(name)}_{_safe_name(system)}.json.gz" if out.is_dir() else out
+    path = out / f"{safe_filename(name)}_{safe_filename(system)}.json.gz" if out.is_dir() else out
     text = json.dumps(submission, separators=(",", ":")) + "\n"
     # gzip (mtime 0, so the same results give the same bytes) keeps committed entries small
     data = gzip.compress(text.encode(), mtime=0) if path.suffix == ".gz" else text.encode()

@@ -7,21 +7,19 @@
 from __future__ import annotations
 
 import io
-import json
-import re
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 from rich.console import Console
 from rich.table import Table
 
-from .config import RunConfig, parse_config
+from .config import RunConfig
 from .errors import UserError
 from .metrics import eval_curve, train_success_curve
-from .storage import atomic_write_bytes
+from .runner import RunDir
+from .storage import atomic_write_bytes, load_json, safe_filename
 
 CURVES = {
     "task_competence": "Task competence",
@@ -34,45 +32,23 @@ PLOT_BOOTSTRAP = 2000  # resamples per point for the plotted bands (the tables u
 # -- reading a run directory ------------------------------------------------------------------
 
 
-def _read_json_file(path: Path) -> Any:
-    try:
-        return json.loads(path.read_text())
-    except FileNotFoundError:
-        raise UserError(f"{path} is missing") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
-        raise UserError(f"{path} is not readable JSON ({type(error).__name__})") from None
-
-
 def load_run_config(run_dir: Path) -> RunConfig:
     """The resolved config of a run directory (``config.yaml``)."""
-    path = run_dir / "config.yaml"
-    try:
-        data = yaml.safe_load(path.read_text())
-    except FileNotFoundError:
-        raise UserError(f"{path} is missing: {run_dir} is not a run directory") from None
-    except (OSError, UnicodeDecodeError, yaml.YAMLError) as error:
-        raise UserError(f"{path} is not readable YAML ({type(error).__name__})") from None
-    if not isinstance(data, dict):
-        raise UserError(f"{path} does not hold a config mapping")
-    return parse_config(data)
+    return RunDir(run_dir).load_config()
 
 
 def load_summary(run_dir: Path) -> dict[str, Any]:
     """``summary.json`` of a run directory, checked to hold a ``systems`` mapping."""
     path = run_dir / "summary.json"
-    summary = _read_json_file(path)
+    summary = load_json(path)
     if not isinstance(summary, dict) or not isinstance(summary.get("systems"), dict):
         raise UserError(f"{path} is corrupt: no 'systems' mapping")
     return summary
 
 
 def load_records(run_dir: Path, config: RunConfig) -> dict[str, list[dict[str, Any]]]:
-    """Every finished seed's raw records, by system (``raw/<system>/seed_*.json``)."""
-    out: dict[str, list[dict[str, Any]]] = {}
-    for system in config.systems:
-        paths = sorted((run_dir / "raw" / system).glob("seed_*.json"))
-        out[system] = [_read_json_file(path) for path in paths]
-    return out
+    """Every finished seed's raw records, by system."""
+    return RunDir(run_dir).load_records(config)
 
 
 def protocol_part(config: RunConfig, with_metrics: bool = True) -> dict[str, Any]:
@@ -266,10 +242,6 @@ def _new_axes(title: str, ylabel: str, changes: Sequence[int]) -> tuple[Any, Any
     return figure, axes
 
 
-def _safe_name(name: str) -> str:
-    return re.sub(r"[^A-Za-z0-9_.-]", "_", name)
-
-
 def plot_curves(
     run_dir: Path, config: RunConfig, records_by_system: Mapping[str, Sequence[Mapping[str, Any]]]
 ) -> list[Path]:
@@ -308,7 +280,7 @@ def plot_curves(
             x, y = _stack(curves)
             axes.plot(x, y.mean(axis=0), label=button)
         axes.legend(loc="lower right", fontsize="small", ncols=2)
-        written.append(plots / f"skill_per_goal_{_safe_name(name)}.png")
+        written.append(plots / f"skill_per_goal_{safe_filename(name)}.png")
         _save(figure, written[-1])
     return written
 

@@ -30,7 +30,7 @@ import yaml
 
 from .config import RunConfig, parse_config
 from .errors import UserError
-from .storage import atomic_write_json, atomic_write_text, read_json
+from .storage import atomic_write_json, atomic_write_text, load_json, read_json
 
 PACKAGES = (
     "hgrail-bench",
@@ -104,10 +104,17 @@ class RunDir:
         return self.root / "config.yaml"
 
     def load_config(self) -> RunConfig:
+        """The resolved config (``config.yaml``); missing or unreadable is a UserError."""
+        path = self.config_file
         try:
-            return parse_config(yaml.safe_load(self.config_file.read_text()))
-        except OSError:
-            raise UserError(f"{self.root} is not a run directory (no config.yaml)") from None
+            data = yaml.safe_load(path.read_text())
+        except FileNotFoundError:
+            raise UserError(f"{path} is missing: {self.root} is not a run directory") from None
+        except (OSError, UnicodeDecodeError, yaml.YAMLError) as error:
+            raise UserError(f"{path} is not readable YAML ({type(error).__name__})") from None
+        if not isinstance(data, dict):
+            raise UserError(f"{path} does not hold a config mapping")
+        return parse_config(data)
 
     def prepare(self, config: RunConfig) -> None:
         """Create the directory, or check that it holds this very config (to resume)."""
@@ -143,8 +150,11 @@ class RunDir:
         return bool(records.get("epochs_done") == config.protocol.epochs)
 
     def load_records(self, config: RunConfig) -> dict[str, list[dict[str, Any]]]:
+        """Every stored seed's raw records, by system (``raw/<system>/seed_*.json``)."""
         return {
-            system: [read_json(self.raw(Unit(system, k))) for k in range(config.seeds)]
+            system: [
+                load_json(path) for path in sorted((self.root / "raw" / system).glob("seed_*.json"))
+            ]
             for system in config.systems
         }
 

@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import tempfile
 from pathlib import Path
 from typing import Any
+
+from .errors import UserError
 
 
 def _umask() -> int:
@@ -44,3 +47,18 @@ def atomic_write_json(path: Path, data: Any) -> None:
 
 def read_json(path: Path) -> Any:
     return json.loads(path.read_text())
+
+
+def load_json(path: Path) -> Any:
+    """Read JSON a user handed us: a missing or unreadable file is a one-line UserError."""
+    try:
+        return json.loads(path.read_text())
+    except FileNotFoundError:
+        raise UserError(f"{path} is missing") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise UserError(f"{path} is not readable JSON ({type(error).__name__})") from None
+
+
+def safe_filename(name: str) -> str:
+    """``name`` with anything but letters, digits, ``_.-`` turned into ``_``."""
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", name).strip("_") or "unnamed"
