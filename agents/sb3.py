@@ -145,6 +145,17 @@ class FlatSB3(Agent):
     def _build(self, env: gym.Env, seed: int) -> BaseAlgorithm:
         raise NotImplementedError
 
+    def _shared_kwargs(self, seed: int) -> dict[str, Any]:
+        """The constructor arguments every SB3 algorithm here takes from :class:`SB3Params`."""
+        p = self.params
+        return {
+            "learning_rate": p.learning_rate,
+            "gamma": p.gamma,
+            "policy_kwargs": {"net_arch": list(p.net_arch)},
+            "device": p.device,
+            "seed": seed,
+        }
+
     @contextmanager
     def _sb3_generators(self) -> Iterator[None]:
         """Swap the agent's numpy and Python global generator states in for an SB3 call."""
@@ -270,17 +281,13 @@ class FlatPPO(FlatSB3):
         return PPO(
             "MlpPolicy",
             env,
-            learning_rate=p.learning_rate,
             n_steps=p.n_steps,
             batch_size=p.batch_size,
             n_epochs=p.n_epochs,
-            gamma=p.gamma,
             gae_lambda=p.gae_lambda,
             clip_range=p.clip_range,
             ent_coef=p.ent_coef,
-            policy_kwargs={"net_arch": list(p.net_arch)},
-            device=p.device,
-            seed=seed,
+            **self._shared_kwargs(seed),
         )
 
     def act(
@@ -419,18 +426,14 @@ class FlatSAC(FlatSB3):
         return SAC(
             "MlpPolicy",
             env,
-            learning_rate=p.learning_rate,
             buffer_size=p.buffer_size,
             learning_starts=p.learning_starts,
             batch_size=p.batch_size,
             tau=p.tau,
-            gamma=p.gamma,
             ent_coef=p.ent_coef,
             train_freq=p.train_freq,
             gradient_steps=p.gradient_steps,
-            policy_kwargs={"net_arch": list(p.net_arch)},
-            device=p.device,
-            seed=seed,
+            **self._shared_kwargs(seed),
         )
 
     def act(
