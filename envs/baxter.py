@@ -20,7 +20,8 @@ import json
 import logging
 import pathlib
 from collections import OrderedDict
-from typing import Any
+from dataclasses import dataclass
+from typing import Any, Literal
 
 import mujoco
 import numpy as np
@@ -40,15 +41,9 @@ from .task import ButtonTask  # noqa: E402
 from .world import BUTTON_RGB, Perception, World  # noqa: E402
 
 TABLE_TOP_Z = 0.8
-CAP_RADIUS = 0.03
-CAP_HALF_HEIGHT = 0.006  # the cap is a flat dome: the upper half of an ellipsoid
-HOUSING_RADIUS = 0.033
+HOUSING_RIM = 0.003  # the housing is this much wider than the cap
 # The closed fingertips reach this far below the grip site (measured on the model, hand down).
 PROBE_DEPTH = 0.0145
-# How far the fingertips sink into a cap when the wrist is at the button's position. The cap's
-# rim is met where the dome slopes at about 30 degrees, so a hand gliding low towards the next
-# button rides over a cap (slippery, see _button_body) instead of being stopped by it.
-PRESS_OVERLAP = 0.004
 DIM = 0.25
 # A right-arm posture with the hand pointing down at the default home, found by a search over
 # IK restarts scored by the scripted reach of all six buttons: postures with the shoulder
@@ -57,10 +52,50 @@ DIM = 0.25
 HAND_DOWN_SEED = (0.144, -0.483, 1.144, 1.589, -1.054, 1.187, -0.463)
 
 
-def osc_position_config(input_ref_frame: str = "world") -> dict[str, Any]:
-    """robosuite's composite config for Baxter with its stock OSC_POSITION part controller on
-    both arms (kp 150, critically damped, 5 cm per unit action).
+@dataclass(frozen=True)
+class ArmControl:
+    """Settings of the right arm's OSC_POSITION controller, all robosuite controller options.
 
+    The defaults are the benchmark's: the wrist covers a 5 cm command within its control
+    step, as in the twin (``hgrail-bench bench --backend robosuite``). :meth:`stock` gives
+    robosuite's defaults, under which it covers about a tenth of it.
+
+    :param control_freq: control steps per second (robosuite: 20 Hz). At 5 Hz a full
+        command is 0.25 m/s of wrist speed, which the arm's torques can follow; at 20 Hz
+        (1 m/s) they cannot, whatever the gains.
+    :param kp: task-space stiffness (robosuite: 150, limited to 300 by ``kp_limits``).
+    :param damping_ratio: task-space damping ratio (1: critical, as robosuite).
+    :param nullspace_kp: stiffness of the posture term in the nullspace (robosuite: 10,
+        fixed in its code). Stiffer keeps the elbow out of the torso on reaches inwards.
+    :param goal: ``delta`` (robosuite's ``input_type: delta``: each step's goal is the
+        *achieved* position plus the displacement) or ``target`` (the displacements are
+        integrated into a commanded wrist position clipped to the workspace, as the twin's
+        wrist, and sent as robosuite's ``absolute`` goal: a lag is made up for later).
+    :param ramp_ratio: robosuite's linear interpolator: the goal moves from the previous one
+        to the new one over this fraction of the control step (0: a step change).
+    """
+
+    control_freq: float = 5.0
+    kp: float = 5000.0
+    damping_ratio: float = 1.0
+    nullspace_kp: float = 300.0
+    goal: Literal["delta", "target"] = "target"
+    ramp_ratio: float = 0.5
+
+    @classmethod
+    def stock(cls) -> ArmControl:
+        """robosuite's default OSC_POSITION settings for Baxter."""
+        return cls(control_freq=20.0, kp=150.0, nullspace_kp=10.0, goal="delta", ramp_ratio=0.0)
+
+
+def osc_position_config(
+    control: ArmControl | None = None, input_ref_frame: str = "world"
+) -> dict[str, Any]:
+    """robosuite's composite config for Baxter with its stock OSC_POSITION part controller on
+    both arms, set as ``control`` says (robosuite's own defaults when ``None``).
+
+    :param control: gains, goal type and interpolation; the nullspace gain is not a
+        robosuite option (see :func:`stock_nullspace_gain`).
     :param input_ref_frame: ``world`` (actions are world-frame displacements, as in this
         benchmark) or ``base`` (robosuite's default, the arm base's frame).
     """
@@ -71,6 +106,13 @@ def osc_position_config(input_ref_frame: str = "world") -> dict[str, Any]:
     )
     osc = json.loads(part_file.read_text())
     osc["input_ref_frame"] = input_ref_frame
+    if control is not None:
+        osc["kp"] = control.kp
+        osc["kp_limits"] = [0, max(300.0, control.kp)]
+        osc["damping_ratio"] = control.damping_ratio
+        osc["input_type"] = "absolute" if control.goal == "target" else "delta"
+        osc["interpolation"] = "linear" if control.ramp_ratio > 0 else None
+        osc["ramp_ratio"] = control.ramp_ratio
     for arm in ("right", "left"):
         config["body_parts"][arm] = {**osc, "gripper": config["body_parts"][arm]["gripper"]}
     return config
@@ -112,7 +154,12 @@ class BaxterButtonsEnv(ManipulationEnv):
         reach to a cap centre meets the cap with the fingertips.
     :param orientation: what the OSC holds: ``home`` (the orientation at reset) or
         ``achieved`` (robosuite's OSC_POSITION: the orientation at the start of each step).
-    :param control_freq: control steps per second (robosuite's default, 20 Hz).
+    :param control: the arm's controller settings (:class:`ArmControl`; the benchmark's by
+        default, :meth:`ArmControl.stock` for robosuite's).
+    :param cap_size: ``(radius, half height)`` of each cap's dome (metres); ``None`` matches
+        the twin's press sphere (see :meth:`_button_body`).
+    :param prune_contacts: drop contact pairs the task never needs (see
+        :meth:`_prune_contacts`).
     :param jit: run the compiled controller kernel (else the NumPy reference).
     :param kwargs: passed to ``ManipulationEnv`` (e.g. ``render_camera``).
     """
@@ -123,23 +170,31 @@ class BaxterButtonsEnv(ManipulationEnv):
         home_qpos: np.ndarray | None = None,
         hand_down: bool = True,
         orientation: str = "home",
-        control_freq: float = 20,
+        control: ArmControl | None = None,
+        cap_size: tuple[float, float] | None = None,
+        prune_contacts: bool = True,
         jit: bool = True,
         **kwargs: Any,
     ) -> None:
         self.task = task
         self.hand_down, self.orientation, self.jit = hand_down, orientation, jit
+        self.control = ArmControl() if control is None else control
+        self.goal = self.control.goal
+        self.prune_contacts = prune_contacts
+        default_cap = (task.press_radius - 0.008, task.press_radius - 0.002)
+        self.cap_size = default_cap if cap_size is None else tuple(cap_size)
+        self.target = np.zeros(3)
         self.lit = np.zeros(task.n, dtype=bool)
         self._home_qpos = None if home_qpos is None else np.asarray(home_qpos, dtype=float)
         self.osc: LeanOSC | None = None
         settings: dict[str, Any] = {
             "robots": "Baxter",
-            "controller_configs": osc_position_config("world"),
+            "controller_configs": osc_position_config(self.control),
             "initialization_noise": None,
             "use_camera_obs": False,
             "has_renderer": False,
             "has_offscreen_renderer": False,
-            "control_freq": control_freq,
+            "control_freq": self.control.control_freq,
             "lite_physics": True,
             "ignore_done": True,
             "hard_reset": False,  # soft resets keep the compiled model (and our colour fields)
@@ -175,15 +230,16 @@ class BaxterButtonsEnv(ManipulationEnv):
         )
 
     def _button_body(self, name: str, pos: np.ndarray) -> Any:
-        """A fixed button: a grey housing on the table and a slippery dome cap on top.
+        """A fixed mushroom button: a grey housing on the table and a slippery dome cap.
 
-        The cap top lies ``PROBE_DEPTH - PRESS_OVERLAP`` under ``pos``: a wrist at the
-        button's position presses the cap with its fingertips, as a wrist at the cap centre
-        presses it in the kinematic twin.
+        The twin presses a button when the wrist enters the sphere of ``press_radius`` about
+        its position; here the fingertips hang ``PROBE_DEPTH`` below the wrist, so the cap is
+        that sphere lowered by ``PROBE_DEPTH`` and shrunk by the fingers' half width
+        (``cap_size``): the hand touches it where the twin's wrist enters the sphere.
         """
         body = new_body(f"button_{name}", pos=array_to_string([pos[0], pos[1], TABLE_TOP_Z]))
-        top = float(pos[2]) - TABLE_TOP_Z - PROBE_DEPTH + PRESS_OVERLAP
-        centre = max(top - CAP_HALF_HEIGHT, 1e-3)
+        centre = max(float(pos[2]) - TABLE_TOP_Z - PROBE_DEPTH, 1e-3)
+        radius, half_height = self.cap_size
         # priority: these geoms' low friction wins over the fingertips' (MuJoCo otherwise takes
         # the larger), so the hand slides over a cap rather than sticking to its rim.
         slippery = {"friction": "0.05 0.005 0.0001", "priority": "1"}
@@ -191,7 +247,7 @@ class BaxterButtonsEnv(ManipulationEnv):
             new_geom(
                 f"button_{name}_housing",
                 "cylinder",
-                size=array_to_string([HOUSING_RADIUS, centre / 2.0]),
+                size=array_to_string([radius + HOUSING_RIM, centre / 2.0]),
                 pos=array_to_string([0, 0, centre / 2.0]),
                 rgba=array_to_string([0.35, 0.35, 0.38, 1.0]),
                 **slippery,
@@ -201,7 +257,7 @@ class BaxterButtonsEnv(ManipulationEnv):
             new_geom(
                 f"button_{name}_cap",
                 "ellipsoid",
-                size=array_to_string([CAP_RADIUS, CAP_RADIUS, CAP_HALF_HEIGHT]),
+                size=array_to_string([radius, radius, half_height]),
                 pos=array_to_string([0, 0, centre]),
                 rgba=array_to_string(button_rgba(name, False)),
                 **slippery,
@@ -224,15 +280,27 @@ class BaxterButtonsEnv(ManipulationEnv):
         self._geom_button[self._cap_geoms] = np.arange(self.task.n)
         robot = self.robots[0]
         hand = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, robot.robot_model.eef_name["right"])
-        in_hand = np.zeros(m.nbody, dtype=bool)
-        for b in range(m.nbody):
-            parent = b
-            while parent > 0 and parent != hand:
-                parent = m.body_parentid[parent]
-            in_hand[b] = parent == hand
-        self._geom_hand = in_hand[m.geom_bodyid]
+        self._geom_hand = _subtree(m, hand)[m.geom_bodyid]
+        self._pruned = False
         grip_site = robot.gripper["right"].important_sites["grip_site"]
         self._site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, grip_site)
+
+    def _prune_contacts(self, robot: Any) -> None:
+        """Drop the contact pairs the task never needs, for speed: the left arm (held still,
+        out of the right arm's reach) collides with nothing, and the scene's fixed parts
+        (table, buttons, torso) only with the right arm. Everything the right arm and hand
+        can touch is kept, self-collisions of the right arm included."""
+        m = self.sim.model._model
+        right = robot.part_controllers["right"].joint_index[0]
+        left = robot.part_controllers["left"].joint_index[0]
+        in_right = _subtree(m, m.jnt_bodyid[right])[m.geom_bodyid]
+        in_left = _subtree(m, m.jnt_bodyid[left])[m.geom_bodyid]
+        colliding = (m.geom_contype != 0) | (m.geom_conaffinity != 0)
+        # Right arm: type 1, affinity 1 (itself and the scene); scene: type 2, affinity 1.
+        m.geom_contype[colliding] = np.where(in_right[colliding], 1, 2)
+        m.geom_conaffinity[colliding] = 1
+        m.geom_contype[colliding & in_left] = 0
+        m.geom_conaffinity[colliding & in_left] = 0
 
     def _setup_observables(self) -> OrderedDict:
         # The robot's proprioceptive observables are kept for robosuite's own reset; step()
@@ -249,6 +317,9 @@ class BaxterButtonsEnv(ManipulationEnv):
         mujoco.mj_forward(m, d)
         right, left = robot.part_controllers["right"], robot.part_controllers["left"]
         act = robot._ref_actuators_indexes_dict
+        if self.prune_contacts and not self._pruned:
+            self._prune_contacts(robot)
+            self._pruned = True
         self.osc = LeanOSC(
             m,
             d,
@@ -256,8 +327,9 @@ class BaxterButtonsEnv(ManipulationEnv):
             dofs=right.qvel_index,
             qpos=right.qpos_index,
             actuators=act["right"],
-            kp=float(right.kp[0]),
-            damping_ratio=float(right.kd[0] / (2 * np.sqrt(right.kp[0]))),
+            kp=self.control.kp,
+            damping_ratio=self.control.damping_ratio,
+            nullspace_kp=self.control.nullspace_kp,
             hold_dofs=left.qvel_index,
             hold_qpos=left.qpos_index,
             hold_actuators=act["left"],
@@ -272,6 +344,7 @@ class BaxterButtonsEnv(ManipulationEnv):
         self._gripper_ctrl = np.where(np.arange(len(ranges)) % 2 == 0, ranges[:, 1], ranges[:, 0])
         d.ctrl[self._gripper_actuators] = self._gripper_ctrl
         self._substeps = round(self.control_timestep / self.model_timestep)
+        self.target = self.eef_pos()
 
     def reward(self, action: Any = None) -> float:
         return 0.0
@@ -283,11 +356,18 @@ class BaxterButtonsEnv(ManipulationEnv):
         assert self.osc is not None
         m, d, osc = self.sim.model._model, self.sim.data._data, self.osc
         delta = np.clip(np.asarray(action, dtype=float), -1.0, 1.0) * self.task.step_size
+        if self.goal == "target":
+            low, high = self.task.workspace_low, self.task.workspace_high
+            self.target = np.clip(self.target + delta, low, high)
         touching = np.zeros(self.task.n, dtype=bool)
+        ramp = max(1, round(self.control.ramp_ratio * self._substeps))
         for i in range(self._substeps):
             mujoco.mj_step1(m, d)
             if i == 0:  # the goal is set from the state of the first substep, as robosuite does
-                osc.set_goal(delta)
+                start = osc.goal_pos.copy() if self.goal == "target" else self.eef_pos()
+                end = self.target if self.goal == "target" else start + delta
+            if i < ramp:  # robosuite's linear interpolator: the goal moves to the end over the ramp
+                osc.set_target(start + (end - start) * ((i + 1) / ramp))
             osc.apply()
             mujoco.mj_step2(m, d)
             if d.ncon:
@@ -393,6 +473,17 @@ class BaxterButtonsEnv(ManipulationEnv):
         return d.qpos[qadr].copy(), float(np.linalg.norm(err)), int(d.ncon)
 
 
+def _subtree(m: mujoco.MjModel, root: int) -> np.ndarray:
+    """``(nbody,)`` bool: the bodies in the subtree of body ``root``."""
+    inside = np.zeros(m.nbody, dtype=bool)
+    for b in range(m.nbody):
+        parent = b
+        while parent > 0 and parent != root:
+            parent = m.body_parentid[parent]
+        inside[b] = parent == root
+    return inside
+
+
 class BaxterWorld(World):
     """The robosuite Baxter as a :class:`World` of batch size 1.
 
@@ -431,11 +522,14 @@ class BaxterWorld(World):
         return self.perceive()
 
     def _move(self, actions: np.ndarray) -> np.ndarray:
-        wrist = self.env.eef_pos()
-        # The commanded target is clipped to the workspace, as the kinematic twin clips the wrist.
-        step = np.clip(actions[0], -1.0, 1.0) * self.task.step_size
-        target = np.clip(wrist + step, self._low, self._high)
-        obs, _, _, _ = self.env.step((target - wrist) / self.task.step_size)
+        if self.env.goal == "target":  # the env integrates and clips the commanded position
+            obs, _, _, _ = self.env.step(actions[0])
+        else:
+            wrist = self.env.eef_pos()
+            # The goal is clipped to the workspace, as the kinematic twin clips the wrist.
+            step = np.clip(actions[0], -1.0, 1.0) * self.task.step_size
+            target = np.clip(wrist + step, self._low, self._high)
+            obs, _, _, _ = self.env.step((target - wrist) / self.task.step_size)
         touching = obs["touching"]
         pressed = touching & ~self._touching  # contact onset, like the kinematic edge trigger
         self._touching = touching

@@ -255,6 +255,14 @@ class LeanOSC:
         else:
             self.goal_ori[:] = self.home_ori
 
+    def set_target(self, target: np.ndarray) -> None:
+        """Goal = ``target`` (world frame, metres): robosuite's ``absolute`` input type."""
+        self.goal_pos[:] = target
+        if self.orientation == "achieved":
+            self.goal_ori[:] = self._site_mat.reshape(3, 3)
+        else:
+            self.goal_ori[:] = self.home_ori
+
     def _update_jacobian_and_mass(self) -> None:
         jac = self._jac
         mujoco.mj_jacSite(self.model, self.data, jac[:3], jac[3:], self.site)

@@ -8,113 +8,164 @@ closely each right wrist follows the commanded displacements.
 
 from __future__ import annotations
 
+import contextlib
 import time
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
 
-HOLD = 4  # control steps each action of the benchmark sequence is held for
+
+@contextlib.contextmanager
+def stock_nullspace_gain(gain: float) -> Iterator[None]:
+    """robosuite's OSC calls ``nullspace_torques`` with its fixed posture gain (10); within
+    this block it uses ``gain``, so that stock runs with the same settings as ours."""
+    from robosuite.controllers.parts.arm import osc
+
+    original = osc.nullspace_torques
+
+    def with_gain(*args: Any, **kwargs: Any) -> np.ndarray:
+        return original(*args, **{**kwargs, "joint_kp": gain})
+
+    osc.nullspace_torques = with_gain
+    try:
+        yield
+    finally:
+        osc.nullspace_torques = original
 
 
-def _action_sequence(home: np.ndarray, steps: int, step_size: float, seed: int) -> np.ndarray:
-    """Reach-like segments: a random action held for ``HOLD`` steps, pulled back towards
-    ``home`` so that the wrist stays in the air above the table (up to 5 cm per axis)."""
-    rng = np.random.default_rng(seed)
-    wrist = np.array(home, dtype=float)
-    actions = np.empty((steps, 3))
-    for t in range(steps):
-        if t % HOLD == 0:
-            pull = (home - wrist) / step_size / HOLD
-            action = np.clip(rng.uniform(-1.0, 1.0, 3) + pull, -1.0, 1.0)
-        actions[t] = action
-        wrist += action * step_size
-    return actions
+def commanded_targets(
+    start: np.ndarray, actions: np.ndarray, step_size: float, low: np.ndarray, high: np.ndarray
+) -> np.ndarray:
+    """``(steps + 1, 3)``: the commanded wrist positions, the actions integrated from ``start``
+    and clipped to the workspace, as the twin's wrist and the robot's ``target`` goal are."""
+    targets = np.empty((len(actions) + 1, 3))
+    targets[0] = start
+    for t, action in enumerate(actions):
+        targets[t + 1] = np.clip(targets[t] + np.clip(action, -1, 1) * step_size, low, high)
+    return targets
 
 
-def _run(
-    step: Any, eef: Any, actions: np.ndarray, commands: np.ndarray, step_size: float
-) -> tuple[float, float, float]:
+def _run(step: Any, eef: Any, actions: np.ndarray, commands: np.ndarray) -> tuple[float, ...]:
     """Time ``step`` over ``actions``: ``(steps/s, mean, max tracking error in metres)``, the
     error of a step being ``|achieved - commanded|`` wrist displacement (``commands`` are the
-    right-arm parts of the actions)."""
+    ``(steps, 3)`` commanded displacements)."""
     errors = np.empty(len(actions))
     start = time.perf_counter()
     for t, action in enumerate(actions):
         before = eef()
         step(action)
-        errors[t] = np.linalg.norm(eef() - before - commands[t] * step_size)
+        errors[t] = np.linalg.norm(eef() - before - commands[t])
     elapsed = time.perf_counter() - start
     return len(actions) / elapsed, float(errors.mean()), float(errors.max())
 
 
-def bench_robosuite(steps: int = 300, seed: int = 0) -> dict[str, Any]:
-    """Control steps/s and tracking error of our env and of stock robosuite, same run.
+def bench_robosuite(steps: int = 300, seed: int = 0, fidelity: bool = True) -> dict[str, Any]:
+    """Control steps/s and tracking error of our env and of stock robosuite, same run, same
+    controller settings; and the twin's fidelity to our robot.
 
     Ours is :class:`~hgrail_bench.envs.baxter.BaxterWorld` stepped through the ``World``
-    interface (perception and contact detection included). Stock is
-    ``suite.make("Lift", robots="Baxter")`` with robosuite's OSC_POSITION part config on both
-    arms (world-frame deltas, so that one action means the same displacement in both; the
-    frame does not change its cost), no rendering, zero action for the left arm and grippers.
-    The tracking error of a step is ``|achieved - commanded|`` of the right wrist's
-    displacement.
+    interface (perception and contact detection included), with the benchmark's
+    :class:`~hgrail_bench.envs.baxter.ArmControl`. Stock is ``suite.make("Lift",
+    robots="Baxter")`` with robosuite's OSC_POSITION part config on both arms set the same
+    way (gains, ``absolute`` goals in the world frame, linear interpolation, control
+    frequency, and the nullspace gain through :func:`stock_nullspace_gain`), no rendering,
+    the left arm's goal at its start. Both get the same commanded wrist displacements (reach-
+    like segments, :func:`~hgrail_bench.fidelity.reach_like_actions`, integrated and clipped to
+    the workspace from our home); the tracking error of a step is ``|achieved - commanded|``
+    of the right wrist's displacement.
 
     :param steps: control steps timed in each env (after 10 warm-up steps).
     :param seed: seed of the action sequence.
+    :param fidelity: also measure the twin against our robot
+        (:func:`~hgrail_bench.fidelity.twin_fidelity`).
     :return: ``ours_steps_per_s``, ``stock_steps_per_s``, ``ratio``, ``ours_tracking_error_m``,
         ``stock_tracking_error_m`` (means; ``*_max_m`` maxima), ``raw_mujoco_steps_per_s``
-        (bare ``mj_step`` of our scene, the ceiling), ``control_freq``, ``timestep``, ``steps``.
+        (bare ``mj_step`` of our scene, the ceiling), ``control``, ``timestep``, ``steps``,
+        and ``fidelity``.
     """
+    import dataclasses
+
     import mujoco
     import robosuite as suite
 
     from hgrail_bench.envs import ButtonTask
     from hgrail_bench.envs.baxter import BaxterWorld, osc_position_config
+    from hgrail_bench.fidelity import reach_like_actions, twin_fidelity
 
     task = ButtonTask.default()
     world = BaxterWorld(task)
     env = world.env
-    stock = suite.make(
-        "Lift",
-        robots="Baxter",
-        controller_configs=osc_position_config("world"),
-        has_renderer=False,
-        has_offscreen_renderer=False,
-        use_camera_obs=False,
-        ignore_done=True,
-        control_freq=env.control_freq,
-    )
+    control = env.control
+    with stock_nullspace_gain(control.nullspace_kp):
+        stock = suite.make(
+            "Lift",
+            robots="Baxter",
+            controller_configs=osc_position_config(control),
+            has_renderer=False,
+            has_offscreen_renderer=False,
+            use_camera_obs=False,
+            ignore_done=True,
+            control_freq=control.control_freq,
+        )
     if stock.model_timestep != env.model_timestep or stock.control_freq != env.control_freq:
         raise RuntimeError("the two envs must share the physics timestep and control frequency")
-    step_size = task.step_size
-    actions = _action_sequence(np.asarray(task.home), steps + 10, step_size, seed)
-    # Stock's action: right-arm delta, left-arm delta, right and left gripper.
-    stock_actions = np.zeros((len(actions), stock.action_dim))
-    stock_actions[:, :3] = actions
-    stock_site = stock.sim.model.site_name2id(
+    home = np.asarray(task.home, dtype=float)
+    actions = reach_like_actions(home, steps + 10, task.step_size, seed)
+    low, high = task.workspace_low, task.workspace_high
+    commands = np.diff(commanded_targets(home, actions, task.step_size, low, high), axis=0)
+    site = stock.sim.model.site_name2id(
         stock.robots[0].gripper["right"].important_sites["grip_site"]
+    )
+    left_site = stock.sim.model.site_name2id(
+        stock.robots[0].gripper["left"].important_sites["grip_site"]
     )
 
     def stock_eef() -> np.ndarray:
-        return np.array(stock.sim.data.site_xpos[stock_site])
+        return np.array(stock.sim.data.site_xpos[site])
+
+    stock_state: dict[str, np.ndarray] = {}
+
+    def stock_reset() -> None:
+        stock.reset()
+        stock_state["target"] = stock_eef()
+        stock_state["left"] = np.array(stock.sim.data.site_xpos[left_site])
+        stock_state["t"] = np.zeros(1, dtype=int)
+
+    def stock_step(action: np.ndarray) -> None:
+        # Stock's action: right arm, left arm, right and left gripper. Absolute goals: the
+        # right arm's is the start plus the commanded displacements so far.
+        t = int(stock_state["t"][0])
+        stock_state["target"] = stock_state["target"] + commands[t]
+        stock_state["t"][0] = t + 1
+        full = np.zeros(stock.action_dim)
+        if control.goal == "target":
+            full[:3], full[3:6] = stock_state["target"], stock_state["left"]
+        else:
+            full[:3] = commands[t] / task.step_size
+        stock.step(full)
 
     def ours_step(action: np.ndarray) -> None:
         world.step(action[None])
 
-    results: dict[str, Any] = {"steps": steps, "control_freq": env.control_freq}
+    results: dict[str, Any] = {"steps": steps, "control": dataclasses.asdict(control)}
     results["timestep"] = env.model_timestep
-    runs = (
-        ("ours", ours_step, env.eef_pos, actions, world.reset),
-        ("stock", stock.step, stock_eef, stock_actions, stock.reset),
-    )
-    for name, step, eef, acts, reset in runs:
-        reset()
-        for action in acts[:10]:  # warm-up: compiled kernels, caches
-            step(action)
-        reset()
-        rate, mean, worst = _run(step, eef, acts[10:], actions[10:], step_size)
-        results[f"{name}_steps_per_s"] = rate
-        results[f"{name}_tracking_error_m"] = mean
-        results[f"{name}_tracking_error_max_m"] = worst
+    with stock_nullspace_gain(control.nullspace_kp):
+        runs = (
+            ("ours", ours_step, env.eef_pos, world.reset),
+            ("stock", stock_step, stock_eef, stock_reset),
+        )
+        for name, step, eef, reset in runs:
+            reset()
+            for action in actions[:10]:  # warm-up: compiled kernels, caches
+                step(action)
+            reset()
+            if name == "stock":  # the warm-up's commands: the timed run starts again at 0
+                stock_state["t"][0] = 0
+            rate, mean, worst = _run(step, eef, actions[:steps], commands[:steps])
+            results[f"{name}_steps_per_s"] = rate
+            results[f"{name}_tracking_error_m"] = mean
+            results[f"{name}_tracking_error_max_m"] = worst
     results["ratio"] = results["ours_steps_per_s"] / results["stock_steps_per_s"]
     m, d = env.sim.model._model, env.sim.data._data
     substeps = round(env.control_timestep / env.model_timestep)
@@ -127,6 +178,8 @@ def bench_robosuite(steps: int = 300, seed: int = 0) -> dict[str, Any]:
     for _ in range(steps * substeps // 4):
         mujoco.mj_step(m, d)
     results["raw_mujoco_steps_per_s"] = (steps // 4) / (time.perf_counter() - start)
+    if fidelity:
+        results["fidelity"] = twin_fidelity(task, world)
     world.close()
     stock.close()
     return results

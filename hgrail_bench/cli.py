@@ -1,4 +1,5 @@
-"""The ``hgrail-bench`` command line: run, report, compare, bench, render, submit, leaderboard.
+"""The ``hgrail-bench`` command line: run, report, compare, evaluate, bench, render, submit,
+leaderboard.
 
 Bad input prints one line naming what is wrong and exits 2; nothing computed is lost.
 """
@@ -79,6 +80,14 @@ def cmd_compare(args: argparse.Namespace) -> None:
     from .report import compare
 
     compare([Path(d) for d in args.dirs], _console())
+
+
+def cmd_evaluate(args: argparse.Namespace) -> None:
+    from .evaluate import evaluate_run, print_retention, retention_table
+
+    systems = [n.strip() for n in args.systems.split(",") if n.strip()] if args.systems else None
+    results = evaluate_run(Path(args.dir), args.backend, systems, workers=args.workers or 1)
+    print_retention(retention_table(results), _console())
 
 
 def cmd_bench(args: argparse.Namespace) -> None:
@@ -162,6 +171,17 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("compare", help="one table across run directories")
     p.add_argument("dirs", nargs="+")
     p.set_defaults(func=cmd_compare)
+
+    p = sub.add_parser(
+        "evaluate", help="re-evaluate a run's final agents on a backend, without retraining"
+    )
+    p.add_argument("dir", help="run directory")
+    p.add_argument(
+        "--backend", choices=["kinematic", "robosuite"], help="default: the run's own backend"
+    )
+    p.add_argument("--systems", help="comma-separated subset of the run's systems")
+    p.add_argument("--workers", type=_positive, help="worker processes (default 1)")
+    p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("bench", help="speed of a backend")
     p.add_argument("--backend", choices=["kinematic", "robosuite"], default="kinematic")

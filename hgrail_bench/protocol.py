@@ -125,6 +125,12 @@ def evaluate(
     return Evaluation(task, skill)
 
 
+def make_eval_world(task: ButtonTask, backend: str) -> World:
+    """The separate evaluation world: every goal at once on the kinematic backend, one world
+    on the robot."""
+    return make_world(task, backend, task.n if backend == "kinematic" else 1)
+
+
 def _empty_records(config: RunConfig, system: str, seed_index: int) -> dict[str, Any]:
     return {
         "system": system,
@@ -187,8 +193,10 @@ class UnitRun:
             self.eval_rng = np.random.default_rng(eval_seed)
             self.records = _empty_records(config, system, seed_index)
         self.world = make_world(self.task, config.backend, 1, **(world_kwargs or {}))
-        eval_batch = self.task.n if config.backend == "kinematic" else 1
-        self.eval_world = make_world(self.task, config.backend, eval_batch)
+        self.eval_world = make_eval_world(self.task, config.backend)
+        #: the agent and the evaluation stream just before the last evaluation (set at the
+        #: end of training): what ``hgrail-bench evaluate`` re-evaluates on any backend
+        self.final_state: dict[str, Any] | None = None
 
     def _save_checkpoint(self) -> None:
         if self.checkpoint is None:
@@ -200,6 +208,20 @@ class UnitRun:
             "torch_rng": torch.get_rng_state(),
         }
         atomic_write_bytes(self.checkpoint, pickle.dumps(state))
+
+    def final_agent_state(self) -> dict[str, Any]:
+        """What a later evaluation needs to redo this one exactly: the agent's state, the
+        evaluation stream and torch's generator, copied."""
+        return pickle.loads(
+            pickle.dumps(
+                {
+                    "agent": self.agent.state_dict(),
+                    "eval_rng": self.eval_rng,
+                    "torch_rng": torch.get_rng_state(),
+                    "epoch": self.records["epochs_done"],
+                }
+            )
+        )
 
     def _evaluate(self, epoch: int) -> None:
         graph = self.task.schedule.graph_at(epoch)
@@ -255,6 +277,8 @@ class UnitRun:
         for epoch in range(start, protocol.epochs):
             self.train_epoch(epoch)
             done = epoch + 1
+            if done == protocol.epochs:
+                self.final_state = self.final_agent_state()
             if done % protocol.eval_every == 0 or done == protocol.epochs:
                 self._evaluate(done)
             if done % protocol.checkpoint_every == 0 and done < protocol.epochs:

@@ -6,6 +6,8 @@ Layout of a run directory::
     manifest.json            config hash, package versions, git commit
     raw/<system>/seed_<k>.json   one finished seed's records (the benchmark's raw data)
     ckpt/<system>/seed_<k>.pkl   the state of an unfinished seed (removed when it finishes)
+    agents/<system>/seed_<k>.pkl the final agent (re-evaluated by ``hgrail-bench evaluate``)
+    evaluations/<backend>/...    those re-evaluations, one JSON per seed
     tb/<system>/seed_<k>/    TensorBoard events, written from the records
     summary.json             every metric, recomputed from raw/
     plots/                   learning curves
@@ -15,6 +17,7 @@ from __future__ import annotations
 
 import json
 import os
+import pickle
 import platform
 import shutil
 import subprocess
@@ -30,7 +33,7 @@ import yaml
 
 from .config import RunConfig, parse_config
 from .errors import UserError
-from .storage import atomic_write_json, atomic_write_text, load_json, read_json
+from .storage import atomic_write_bytes, atomic_write_json, atomic_write_text, load_json, read_json
 
 PACKAGES = (
     "hgrail-bench",
@@ -95,6 +98,12 @@ class RunDir:
 
     def checkpoint(self, unit: Unit) -> Path:
         return self.root / "ckpt" / unit.system / f"{unit.stem}.pkl"
+
+    def final_agent(self, unit: Unit) -> Path:
+        return self.root / "agents" / unit.system / f"{unit.stem}.pkl"
+
+    def evaluation(self, backend: str, unit: Unit) -> Path:
+        return self.root / "evaluations" / backend / unit.system / f"{unit.stem}.json"
 
     def tensorboard(self, unit: Unit) -> Path:
         return self.root / "tb" / unit.system / unit.stem
@@ -204,8 +213,11 @@ def run_unit(
         if progress is not None:
             progress.put((unit, epochs_done))
 
-    records = UnitRun(config, unit.system, unit.seed_index, checkpoint).run(report)
+    unit_run = UnitRun(config, unit.system, unit.seed_index, checkpoint)
+    records = unit_run.run(report)
     records["config_hash"] = config.config_hash()
+    if unit_run.final_state is not None:
+        atomic_write_bytes(run_dir.final_agent(unit), pickle.dumps(unit_run.final_state))
     write_tensorboard(run_dir.tensorboard(unit), records)
     atomic_write_json(run_dir.raw(unit), records)
     checkpoint.unlink(missing_ok=True)
@@ -214,8 +226,6 @@ def run_unit(
 
 def _resumed_epochs(run_dir: RunDir, unit: Unit) -> int:
     """Epochs already done by an unfinished unit, for the progress bar."""
-    import pickle
-
     path = run_dir.checkpoint(unit)
     try:
         return int(pickle.loads(path.read_bytes())["records"]["epochs_done"])

@@ -54,7 +54,7 @@ def test_construction(world: BaxterWorld) -> None:
     np.testing.assert_allclose(
         p.distances[0], np.linalg.norm(world.task.positions - p.wrist[0], axis=1)
     )
-    assert world.env.model_timestep == 0.002 and world.env.control_freq == 20
+    assert world.env.model_timestep == 0.002 and world.env.control_freq == 5
     np.testing.assert_allclose(cap_rgba(world), dim_rgba(world))
 
 
@@ -98,25 +98,43 @@ def test_reset_with_lit_buttons_shows_them(world: BaxterWorld) -> None:
 
 
 def test_lean_osc_matches_robosuite_controller(world: BaxterWorld) -> None:
+    """Our compiled torque law equals robosuite's OSC_POSITION with the same settings
+    (gains, absolute world-frame goal, nullspace gain) on the same state."""
     import mujoco
 
+    from hgrail_bench.bench_robot import stock_nullspace_gain
+
     env = world.env
+    control = env.control
     world.reset()
     for action in ([1.0, -0.5, -0.3], [-0.2, 0.8, 0.4], [0.3, 0.3, -1.0]):
         world.step(np.array(action))
     m, d = env.sim.model._model, env.sim.data._data
     mujoco.mj_step1(m, d)  # positions, velocities, inertia of the current state
     robot = env.robots[0]
-    ref = robot.part_controllers["right"]  # robosuite's OSC_POSITION, world-frame deltas
+    ref = robot.part_controllers["right"]  # robosuite's OSC_POSITION, absolute world goals
     ref.update_origin(*robot.composite_controller.get_controller_base_pose("right"))
+    ref.interpolator_pos = ref.interpolator_ori = None  # the goal itself, not a ramp to it
     act = robot._ref_actuators_indexes_dict["right"]
-    lean = LeanOSC(m, d, env._site, ref.qvel_index, ref.qpos_index, act, orientation="achieved")
+    lean = LeanOSC(
+        m,
+        d,
+        env._site,
+        ref.qvel_index,
+        ref.qpos_index,
+        act,
+        kp=control.kp,
+        damping_ratio=control.damping_ratio,
+        nullspace_kp=control.nullspace_kp,
+        orientation="achieved",
+    )
     lean.q0 = np.array(ref.initial_joint)
-    action = np.array([0.6, -0.4, 0.9])
+    target = env.eef_pos() + np.array([0.03, -0.02, 0.045])
     ref.new_update = True
-    ref.set_goal(action)
-    expected = np.clip(ref.run_controller(), *m.actuator_ctrlrange[act].T)
-    lean.set_goal(action * env.task.step_size)
+    ref.set_goal(target)
+    with stock_nullspace_gain(control.nullspace_kp):
+        expected = np.clip(ref.run_controller(), *m.actuator_ctrlrange[act].T)
+    lean.set_target(target)
     np.testing.assert_allclose(np.clip(lean.torques(), lean.low, lean.high), expected, atol=1e-8)
     saved = d.ctrl.copy()
     lean.apply()  # the compiled kernel

@@ -1,0 +1,167 @@
+"""Re-evaluate a run's final agents, on the same backend or another, without retraining.
+
+Every finished unit of a run keeps its final agent (``agents/<system>/seed_<k>.pkl``: the
+agent's state and the evaluation stream just before the run's last evaluation). This module
+loads it, puts it in a fresh evaluation world of the named backend, runs the protocol's
+evaluation (:func:`~hgrail_bench.protocol.evaluate`: task and skill competence, same budgets,
+the graph in force at the end of the run) and stores the result beside the originals in
+``evaluations/<backend>/<system>/seed_<k>.json``. On the run's own backend it reproduces the
+run's last evaluation exactly; on the robot it measures whether what was learnt on the twin
+holds there.
+"""
+
+from __future__ import annotations
+
+import pickle
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+from .config import RunConfig, parse_config
+from .errors import UserError
+from .runner import RunDir, Unit
+from .storage import atomic_write_json, load_json
+
+
+def _units(run_dir: RunDir, config: RunConfig, systems: list[str] | None) -> list[Unit]:
+    wanted = list(config.systems) if not systems else systems
+    unknown = [name for name in wanted if name not in config.systems]
+    if unknown:
+        raise UserError(
+            f"--systems: {', '.join(unknown)} not in the run (it has: {', '.join(config.systems)})"
+        )
+    units = [Unit(system, k) for system in wanted for k in range(config.seeds)]
+    missing = [u for u in units if not run_dir.final_agent(u).exists()]
+    if len(missing) == len(units):
+        raise UserError(
+            f"{run_dir.root} keeps no final agents (agents/): finish the run first, or rerun "
+            "it with this version (older runs did not keep them)"
+        )
+    return [u for u in units if u not in missing]
+
+
+def evaluate_unit(config_data: dict[str, Any], unit: Unit, root: str, backend: str) -> Unit:
+    """Evaluate one final agent on ``backend`` and store the result (a worker's whole job)."""
+    import torch
+
+    from .protocol import build_agent, evaluate, make_eval_world, unit_seeds
+
+    torch.set_num_threads(1)
+    config = parse_config(config_data)
+    run_dir = RunDir(Path(root))
+    state = pickle.loads(run_dir.final_agent(unit).read_bytes())
+    agent = build_agent(config, unit.system, unit_seeds(config.seed, unit.seed_index)[0])
+    agent.load_state_dict(state["agent"])
+    torch.set_rng_state(state["torch_rng"])
+    task = config.task()
+    epoch = int(state["epoch"])
+    graph = task.schedule.graph_at(epoch)
+    if agent.privileged:
+        agent.observe_graph(graph)
+    world = make_eval_world(task, backend)
+    try:
+        result = evaluate(agent, world, graph, config, state["eval_rng"])
+    finally:
+        world.close()
+    original = load_json(run_dir.raw(unit))["evals"][-1]
+    atomic_write_json(
+        run_dir.evaluation(backend, unit),
+        {
+            "system": unit.system,
+            "seed_index": unit.seed_index,
+            "epoch": epoch,
+            "trained_on": config.backend,
+            "backend": backend,
+            "task": result.task.tolist(),
+            "skill": result.skill.tolist(),
+            "task_competence": float(result.task.mean()),
+            "skill_competence": float(result.skill.mean()),
+            "trained_backend_task_competence": original["task_competence"],
+            "trained_backend_skill_competence": original["skill_competence"],
+        },
+    )
+    return unit
+
+
+def evaluate_run(
+    root: Path, backend: str | None = None, systems: list[str] | None = None, workers: int = 1
+) -> dict[str, list[dict[str, Any]]]:
+    """Evaluate every kept final agent of the run in ``root`` on ``backend`` (default: the
+    run's own); returns the stored results by system. Results already stored are kept."""
+    run_dir = RunDir(root)
+    config = run_dir.load_config()
+    backend = backend or config.backend
+    units = _units(run_dir, config, systems)
+    pending = [u for u in units if not run_dir.evaluation(backend, u).exists()]
+    data = config.resolved()
+    if workers <= 1 or len(pending) <= 1:
+        for unit in pending:
+            evaluate_unit(data, unit, str(root), backend)
+    else:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+            for future in [
+                pool.submit(evaluate_unit, data, u, str(root), backend) for u in pending
+            ]:
+                future.result()
+    results: dict[str, list[dict[str, Any]]] = {}
+    for unit in units:
+        results.setdefault(unit.system, []).append(load_json(run_dir.evaluation(backend, unit)))
+    return results
+
+
+def retention_table(results: dict[str, list[dict[str, Any]]]) -> list[dict[str, Any]]:
+    """Per system: seeds, task and skill competence on the evaluation backend and on the
+    training backend (the run's last evaluation), as :func:`~.metrics.aggregate` across
+    seeds, and the share of task competence kept (ratio of the means)."""
+    from .metrics import aggregate
+
+    rows = []
+    for system, seeds in results.items():
+        trained = aggregate([s["trained_backend_task_competence"] for s in seeds])
+        task = aggregate([s["task_competence"] for s in seeds])
+        rows.append(
+            {
+                "system": system,
+                "seeds": len(seeds),
+                "backend": seeds[0]["backend"],
+                "trained_on": seeds[0]["trained_on"],
+                "task": task,
+                "task_trained": trained,
+                "task_kept": task["mean"] / trained["mean"] if trained["mean"] else None,
+                "skill": aggregate([s["skill_competence"] for s in seeds]),
+                "skill_trained": aggregate([s["trained_backend_skill_competence"] for s in seeds]),
+            }
+        )
+    return rows
+
+
+def print_retention(rows: list[dict[str, Any]], console: Any) -> None:
+    """The retention table, in the report's style."""
+    from rich.table import Table
+
+    from .report import format_agg
+
+    if not rows:
+        return
+    trained_on, backend = rows[0]["trained_on"], rows[0]["backend"]
+    table = Table(
+        title=f"Final agents trained on {trained_on}, evaluated on {backend}",
+        caption="mean [95% CI] over seeds; kept = task competence here / there",
+    )
+    for column in ("system", "seeds", f"task: {backend}", f"task: {trained_on}", "kept"):
+        table.add_column(column, justify="left" if column == "system" else "right")
+    table.add_column(f"skill: {backend}", justify="right")
+    table.add_column(f"skill: {trained_on}", justify="right")
+    for row in rows:
+        kept = "-" if row["task_kept"] is None else f"{row['task_kept']:.0%}"
+        table.add_row(
+            row["system"],
+            str(row["seeds"]),
+            format_agg(row["task"]),
+            format_agg(row["task_trained"]),
+            kept,
+            format_agg(row["skill"]),
+            format_agg(row["skill_trained"]),
+        )
+    console.print(table)

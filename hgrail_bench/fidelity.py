@@ -1,0 +1,159 @@
+"""How closely the kinematic twin follows the robot: the same action sequences on both.
+
+Every sequence starts from a reset world (wrist home, buttons off) and is replayed open loop
+on both backends. Two families, one trial (``protocol.trial_steps``, 70) each:
+
+- ``random``: reach-like segments (a random action held for a few steps, pulled back towards
+  home), the bench's tracking sequence;
+- ``reach``: scripted reaches computed on the twin, visiting every cap in turn (straight to the
+  cap, lift off after its press, on to the next), one sequence per starting cap.
+
+Per step the gap is the distance between the two wrists; presses are compared as events
+``(step, button)``: an event agrees when the other backend has a press of the same button
+within one step. Presses are read under the graph without preconditions, where every press
+lights its button, so they do not depend on what is lit.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from .envs.kinematic import KinematicWorld
+from .envs.task import ButtonTask, Graph, Schedule
+from .envs.world import World
+
+HOLD = 4  # control steps each random action is held for
+LIFT_STEPS = 2  # steps straight up after a scripted press
+
+
+def reach_like_actions(home: np.ndarray, steps: int, step_size: float, seed: int) -> np.ndarray:
+    """Reach-like segments: a random action held for ``HOLD`` steps, pulled back towards
+    ``home`` so that the wrist stays in the air above the table (up to 5 cm per axis)."""
+    rng = np.random.default_rng(seed)
+    wrist = np.array(home, dtype=float)
+    actions = np.empty((steps, 3))
+    action = np.zeros(3)
+    for t in range(steps):
+        if t % HOLD == 0:
+            pull = (home - wrist) / step_size / HOLD
+            action = np.clip(rng.uniform(-1.0, 1.0, 3) + pull, -1.0, 1.0)
+        actions[t] = action
+        wrist += action * step_size
+    return actions
+
+
+def scripted_reaches(task: ButtonTask, first: int, steps: int) -> np.ndarray:
+    """Actions that visit every cap from ``first`` on, computed closed loop on the twin:
+    straight to the cap's centre until it is pressed, then ``LIFT_STEPS`` straight up."""
+    twin = KinematicWorld(_press_task(task))
+    perception = twin.reset()
+    actions = np.zeros((steps, 3))
+    goal, lifting = first, 0
+    for t in range(steps):
+        if lifting:
+            action = np.array([0.0, 0.0, 1.0])
+            lifting -= 1
+        else:
+            action = np.clip(perception.offsets[0, goal] / task.step_size, -1.0, 1.0)
+        actions[t] = action
+        perception, activated = twin.step(action[None])
+        if activated[0, goal]:
+            goal, lifting = (goal + 1) % task.n, LIFT_STEPS
+    return actions
+
+
+def _press_task(task: ButtonTask) -> ButtonTask:
+    """The task under the graph without preconditions: every press lights its button."""
+    free = Graph.from_mapping(task.names, {name: [] for name in task.names})
+    return replace(task, schedule=Schedule(((0, free),)))
+
+
+def _replay(world: World, actions: np.ndarray) -> tuple[np.ndarray, list[tuple[int, int]]]:
+    """Wrist positions after each step and the press events ``(step, button)``."""
+    world.reset()
+    wrists = np.empty((len(actions), 3))
+    events: list[tuple[int, int]] = []
+    for t, action in enumerate(actions):
+        perception, activated = world.step(action[None])
+        wrists[t] = perception.wrist[0]
+        events.extend((t, int(b)) for b in np.flatnonzero(activated[0]))
+    return wrists, events
+
+
+def _matched(events: list[tuple[int, int]], other: list[tuple[int, int]]) -> int:
+    """Events of ``events`` with a press of the same button in ``other`` within one step
+    (each event of ``other`` matched at most once)."""
+    free = list(other)
+    count = 0
+    for step, button in events:
+        for k, (other_step, other_button) in enumerate(free):
+            if other_button == button and abs(other_step - step) <= 1:
+                count += 1
+                del free[k]
+                break
+    return count
+
+
+def sequences(task: ButtonTask, steps: int, random_trials: int, seed: int) -> dict[str, list]:
+    """The benchmark's action sequences, by family."""
+    home = np.asarray(task.home, dtype=float)
+    return {
+        "random": [
+            reach_like_actions(home, steps, task.step_size, seed + k) for k in range(random_trials)
+        ],
+        "reach": [scripted_reaches(task, b, steps) for b in range(task.n)],
+    }
+
+
+def twin_fidelity(
+    task: ButtonTask,
+    robot: World,
+    steps: int = 70,
+    random_trials: int = 6,
+    seed: int = 0,
+) -> dict[str, Any]:
+    """Wrist gap (metres) and press agreement between the twin and ``robot``.
+
+    :param task: the task both worlds were built from (its graph is ignored: see above).
+    :param robot: the world measured against the twin (built from ``task``; its graph is
+        replaced by the graph without preconditions for the measurement).
+    :param steps: steps per sequence (one protocol trial).
+    :param random_trials: number of random sequences.
+    :param seed: seed of the first random sequence.
+    :return: ``wrist_gap_mean_m``, ``wrist_gap_max_m``, ``press_agreement`` (agreeing events
+        of both backends over all events; 1 when neither pressed), ``twin_presses``,
+        ``robot_presses``, the same per family under ``families``, and ``steps``.
+    """
+    free = _press_task(task)
+    twin = KinematicWorld(free)
+    robot.set_graph(free.schedule.graph_at(0))
+    families: dict[str, Any] = {}
+    all_gaps, counts = [], np.zeros(3, dtype=int)  # matched, twin events, robot events
+    for family, runs in sequences(task, steps, random_trials, seed).items():
+        gaps, family_counts = [], np.zeros(3, dtype=int)
+        for actions in runs:
+            twin_wrists, twin_events = _replay(twin, actions)
+            robot_wrists, robot_events = _replay(robot, actions)
+            gaps.append(np.linalg.norm(robot_wrists - twin_wrists, axis=1))
+            matched = _matched(twin_events, robot_events) + _matched(robot_events, twin_events)
+            family_counts += (matched, len(twin_events), len(robot_events))
+        families[family] = _summary(np.concatenate(gaps), family_counts)
+        all_gaps.extend(gaps)
+        counts += family_counts
+    robot.set_graph(task.schedule.graph_at(0))
+    return {**_summary(np.concatenate(all_gaps), counts), "families": families, "steps": steps}
+
+
+def _summary(gaps: np.ndarray, counts: np.ndarray) -> dict[str, Any]:
+    matched, twin_events, robot_events = (int(c) for c in counts)
+    total = twin_events + robot_events
+    return {
+        "wrist_gap_mean_m": float(gaps.mean()),
+        "wrist_gap_max_m": float(gaps.max()),
+        "press_agreement": matched / total if total else 1.0,
+        "twin_presses": twin_events,
+        "robot_presses": robot_events,
+    }
