@@ -11,10 +11,15 @@ the right hand and a cap, and what a press does is decided by :func:`~.task.appl
 from __future__ import annotations
 
 import os
+import sys
 
-# Headless rendering: must be decided before mujoco (or robosuite) is first imported.
-os.environ.setdefault("MUJOCO_GL", "osmesa")
-os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
+# No OpenGL unless rendering: mujoco loads the GL library named by MUJOCO_GL when first
+# imported, so unless the user chose one, it loads none; render() picks OSMesa (headless) or
+# GLFW (with a display) when a picture is asked for. robosuite would switch MUJOCO_GL to EGL
+# on import (inherited by worker processes): the choice is restored after importing it.
+_USER_GL = os.environ.get("MUJOCO_GL")
+if "mujoco" not in sys.modules and _USER_GL is None:
+    os.environ["MUJOCO_GL"] = "disable"
 
 import json
 import logging
@@ -30,6 +35,11 @@ import numpy as np
 logging.getLogger("robosuite_logs").setLevel(logging.ERROR)
 
 import robosuite  # noqa: E402
+
+if _USER_GL is None:
+    os.environ.pop("MUJOCO_GL", None)
+else:
+    os.environ["MUJOCO_GL"] = _USER_GL
 from robosuite.controllers import load_composite_controller_config  # noqa: E402
 from robosuite.environments.manipulation.manipulation_env import ManipulationEnv  # noqa: E402
 from robosuite.models.arenas import TableArena  # noqa: E402
@@ -124,16 +134,33 @@ def button_rgba(name: str, lit: bool) -> np.ndarray:
     return np.append(rgb if lit else DIM * rgb + 0.05, 1.0)
 
 
-def _headless_gl() -> None:
-    """Use OSMesa when mujoco was imported before this module could choose it (it then
-    defaults to GLFW, which needs a display)."""
+class RenderingUnavailable(RuntimeError):
+    """No OpenGL for offscreen pictures of the robot on this machine."""
+
+
+def _gl_for_rendering() -> None:
+    """Give mujoco a GL context class if it has none (imported with GL disabled, or with
+    GLFW and no display): OSMesa, offscreen on the CPU, else GLFW with a display."""
     from mujoco import gl_context
 
-    glfw = gl_context.GLContext is not None and "glfw" in gl_context.GLContext.__module__
-    if glfw and not os.environ.get("DISPLAY"):
-        from mujoco.osmesa import GLContext
+    current = getattr(gl_context, "GLContext", None)
+    if current is not None and ("glfw" not in current.__module__ or os.environ.get("DISPLAY")):
+        return
+    if os.environ.get("DISPLAY") and current is None:
+        from mujoco.glfw import GLContext as Glfw
 
-        gl_context.GLContext = GLContext  # mujoco.Renderer looks it up at construction
+        gl_context.GLContext = Glfw
+        return
+    if "OpenGL" not in sys.modules:
+        os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
+    try:
+        from mujoco.osmesa import GLContext as OsMesa
+    except (ImportError, OSError, AttributeError) as error:
+        raise RenderingUnavailable(
+            "rendering the robot needs OSMesa (Debian: apt-get install libosmesa6), or a "
+            f"display ({type(error).__name__})"
+        ) from None
+    gl_context.GLContext = OsMesa  # mujoco.Renderer looks it up at construction
 
 
 class BaxterButtonsEnv(ManipulationEnv):
@@ -546,14 +573,20 @@ class BaxterWorld(World):
 
     def _get_renderer(self, height: int, width: int) -> mujoco.Renderer:
         if self._renderer is None or self._render_size != (height, width):
-            _headless_gl()
+            _gl_for_rendering()
             if self._renderer is not None:
                 self._renderer.close()
             m = self.env.sim.model._model
             # The offscreen buffer must hold the frame; robosuite's default is 640x480.
             m.vis.global_.offwidth = max(m.vis.global_.offwidth, width)
             m.vis.global_.offheight = max(m.vis.global_.offheight, height)
-            self._renderer = mujoco.Renderer(m, height, width)
+            try:
+                self._renderer = mujoco.Renderer(m, height, width)
+            except Exception as error:  # the GL library loads, but no context can be made
+                raise RenderingUnavailable(
+                    f"no OpenGL context for rendering the robot ({type(error).__name__}: "
+                    f"{error}); Debian: apt-get install libosmesa6"
+                ) from None
             self._render_size = (height, width)
         return self._renderer
 

@@ -120,9 +120,20 @@ def cmd_render(args: argparse.Namespace) -> None:
         raise UserError(
             f"--system: {args.system!r} not in the config ({', '.join(config.systems)})"
         )
-    path = render_epoch(
-        config, args.system, Path(args.out), train_epochs=args.train, fps=args.fps, size=args.size
-    )
+    try:
+        path = render_epoch(
+            config,
+            args.system,
+            Path(args.out),
+            train_epochs=args.train,
+            fps=args.fps,
+            size=args.size,
+        )
+    except RuntimeError as error:
+        baxter = sys.modules.get("hgrail_bench.envs.baxter")  # loaded if it raised this
+        if baxter is None or not isinstance(error, baxter.RenderingUnavailable):
+            raise
+        raise UserError(str(error)) from None
     print(f"wrote {path}")
 
 

@@ -173,3 +173,70 @@ def test_render_frames(world: BaxterWorld) -> None:
     dim = world.render(size=(96, 128))
     world.reset(np.ones(world.task.n, dtype=bool))
     assert not np.array_equal(dim, world.render(size=(96, 128)))  # lit colours show
+
+
+def test_wrist_covers_its_commands_within_the_step(world: BaxterWorld) -> None:
+    """The action means the same on both backends: a commanded displacement is achieved
+    within its control step (mean error under the 1 cm goal, a fifth of a full command)."""
+    from hgrail_bench.bench_robot import commanded_targets
+    from hgrail_bench.fidelity import reach_like_actions
+
+    task = world.task
+    world.reset()
+    home = world.env.eef_pos()
+    actions = reach_like_actions(home, 24, task.step_size, seed=3)
+    commands = np.diff(
+        commanded_targets(home, actions, task.step_size, task.workspace_low, task.workspace_high),
+        axis=0,
+    )
+    errors = []
+    for action, command in zip(actions, commands, strict=True):
+        before = world.env.eef_pos()
+        world.step(action)
+        errors.append(np.linalg.norm(world.env.eef_pos() - before - command))
+    assert np.linalg.norm(commands, axis=1).mean() > 0.04  # real commands, not tiny ones
+    assert np.mean(errors) < 0.01
+
+
+def test_twin_follows_the_robot(world: BaxterWorld) -> None:
+    """The fidelity block of the bench: the twin's wrist stays
+    within 1 cm of the robot's on average over 70-step trials, and the two press the same
+    buttons at the same steps."""
+    from hgrail_bench.fidelity import twin_fidelity
+
+    result = twin_fidelity(world.task, world)  # the bench's sequences: 6 random, 6 reaches
+    assert result["twin_presses"] >= 6  # every cap is reached at least once
+    assert result["wrist_gap_mean_m"] < 0.01
+    assert result["press_agreement"] >= 0.95
+    assert set(result["families"]) == {"random", "reach"}
+    np.testing.assert_array_equal(
+        world.graph.preconditions, world.task.schedule.graph_at(0).preconditions
+    )
+
+
+def test_robot_runs_without_any_opengl(tmp_path) -> None:
+    """Robot runs load no GL library (only rendering does): MUJOCO_GL unset, one epoch of
+    the protocol on the robot, and neither OpenGL nor a mujoco GL backend is imported."""
+    import os
+    import subprocess
+    import sys
+
+    script = (
+        "import sys\n"
+        "from hgrail_bench.config import parse_config\n"
+        "from hgrail_bench.protocol import UnitRun\n"
+        "config = parse_config({'seeds': 1, 'backend': 'robosuite', 'systems': {'oracle': {}},"
+        " 'protocol': {'epochs': 1, 'eval_every': 1}})\n"
+        "records = UnitRun(config, 'oracle', 0).run()\n"
+        "assert records['evals'][-1]['task_competence'] == 1.0, records['evals'][-1]\n"
+        "gl = [m for m in sys.modules if m == 'OpenGL' or m.startswith(('mujoco.osmesa',"
+        " 'mujoco.egl', 'mujoco.glfw'))]\n"
+        "assert not gl, gl\n"
+        "print('ok')\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
+    done = subprocess.run(
+        [sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=300
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.strip().endswith("ok")
