@@ -10,8 +10,16 @@ the right hand and a cap, and what a press does is decided by :func:`~.task.appl
 
 from __future__ import annotations
 
+import json
+import logging
 import os
+import pathlib
 import sys
+from collections import OrderedDict
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
 
 # No OpenGL unless rendering: mujoco loads the GL library named by MUJOCO_GL when first
 # imported, so unless the user chose one, it loads none; render() picks OSMesa (headless) or
@@ -21,15 +29,7 @@ _USER_GL = os.environ.get("MUJOCO_GL")
 if "mujoco" not in sys.modules and _USER_GL is None:
     os.environ["MUJOCO_GL"] = "disable"
 
-import json
-import logging
-import pathlib
-from collections import OrderedDict
-from dataclasses import dataclass
-from typing import Any, Literal
-
-import mujoco
-import numpy as np
+import mujoco  # noqa: E402
 
 # robosuite logs several warnings on import (no private macros, optional packages): quiet them.
 logging.getLogger("robosuite_logs").setLevel(logging.ERROR)
@@ -40,6 +40,7 @@ if _USER_GL is None:
     os.environ.pop("MUJOCO_GL", None)
 else:
     os.environ["MUJOCO_GL"] = _USER_GL
+
 from robosuite.controllers import load_composite_controller_config  # noqa: E402
 from robosuite.environments.manipulation.manipulation_env import ManipulationEnv  # noqa: E402
 from robosuite.models.arenas import TableArena  # noqa: E402
