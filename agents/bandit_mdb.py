@@ -8,8 +8,8 @@ from typing import ClassVar
 import numpy as np
 from pydantic import Field
 
-from ..envs.task import ButtonTask, Graph
-from .base import Params
+from ..envs.task import Graph
+from .base import Params, TaskView
 from .grail import GrailParams, UtilitySystem
 from .selectors import Bandit, BanditParams
 
@@ -42,7 +42,7 @@ class BanditMDB(UtilitySystem):
     params: BanditMDBParams
     context: ClassVar[bool] = True
 
-    def __init__(self, task: ButtonTask, params: Params, seed: int) -> None:
+    def __init__(self, task: TaskView, params: Params, seed: int) -> None:
         super().__init__(task, params, seed)
         self.bandit = Bandit(self.n, self.params.goal_selector)
 

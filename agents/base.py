@@ -4,13 +4,57 @@ from __future__ import annotations
 
 import copy
 from abc import ABC, abstractmethod
-from typing import Any, ClassVar
+from dataclasses import dataclass
+from typing import Any, ClassVar, Literal, get_args
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict
 
 from ..envs.task import ButtonTask, Graph
-from ..envs.world import Perception
+from ..envs.world import ObsMode, Perception
+
+#: what a privileged system may be told beyond a learner's view (``Agent.privileged``).
+Privilege = Literal["graph"]
+PRIVILEGES: tuple[str, ...] = get_args(Privilege)
+
+
+@dataclass(frozen=True)
+class TaskView:
+    """What an agent is told about the task: never the dependency graphs or the schedule.
+
+    :param names: button names, in perception order.
+    :param step_size: metres per unit of action, per axis.
+    :param press_radius: the kinematic twin's press distance (how close "on a cap" is).
+    :param perception: what each :class:`Perception` holds for this agent: ``paper`` is
+        the paper's ``(d, s)`` (distances and lit state; ``wrist`` and ``offsets`` are NaN),
+        ``vector`` adds the wrist position and the 3-D offsets to each button.
+    """
+
+    names: tuple[str, ...]
+    step_size: float
+    press_radius: float
+    perception: ObsMode
+
+    @property
+    def n(self) -> int:
+        return len(self.names)
+
+    @classmethod
+    def of(cls, task: ButtonTask, perception: ObsMode) -> TaskView:
+        return cls(task.names, task.step_size, task.press_radius, perception)
+
+
+def perceived(perception: Perception, mode: ObsMode) -> Perception:
+    """``perception`` as an agent of perception ``mode`` gets it: in ``paper`` mode only the
+    distances and the lit state, the rest NaN (so that reading it cannot go unnoticed)."""
+    if mode == "vector":
+        return perception
+    return Perception(
+        np.full_like(perception.wrist, np.nan),
+        np.full_like(perception.offsets, np.nan),
+        perception.distances,
+        perception.lit,
+    )
 
 
 class Params(BaseModel):
@@ -29,23 +73,31 @@ class Agent(ABC):
     ``explore=False`` and the evaluation's own random generator, so that evaluating never
     changes the course of training.
 
-    :param task: the buttons and world geometry (never the dependency graph).
+    The agent is built from a :class:`TaskView` (names, step size, what its perception
+    holds), never from the task itself: a learner cannot reach the dependency graph.
+    ``hgrail_bench.agent_checker.check_agent`` verifies this contract on a tiny budget.
+
+    :param task: what the agent is told of the task (never the dependency graph).
     :param params: the system's validated :attr:`Params`.
     :param seed: seeds every random number the agent draws in training.
     """
 
     Params: ClassVar[type[Params]] = Params
-    #: a privileged agent (the oracle) is told the graph in force; learners never are.
-    privileged: ClassVar[bool] = False
+    #: what extra a privileged system reads (the oracle: ``("graph",)``, told the graph in
+    #: force through :meth:`observe_graph`); learners read nothing beyond their view.
+    privileged: ClassVar[tuple[Privilege, ...]] = ()
+    #: what its perceptions hold: ``vector`` (everything) or the paper's ``(d, s)``.
+    perception: ClassVar[ObsMode] = "vector"
 
-    def __init__(self, task: ButtonTask, params: Params, seed: int) -> None:
+    def __init__(self, task: TaskView, params: Params, seed: int) -> None:
         self.task = task
         self.params = params
         self.n = task.n
         self.rng = np.random.default_rng(seed)
 
     def observe_graph(self, graph: Graph) -> None:
-        """Told the graph in force at each epoch, only when :attr:`privileged`."""
+        """Told the graph in force at each epoch, only when :attr:`privileged` holds
+        ``"graph"``."""
 
     def begin_epoch(self, epoch: int) -> None:
         """An epoch starts: the world was reset (arm home, every button off)."""

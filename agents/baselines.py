@@ -7,9 +7,9 @@ from typing import Literal
 import numpy as np
 from pydantic import Field
 
-from ..envs.task import ButtonTask, Graph
+from ..envs.task import Graph
 from ..envs.world import Perception
-from .base import Agent, Params, reach
+from .base import Agent, Params, TaskView, reach
 
 
 class RandomParams(Params):
@@ -52,7 +52,8 @@ class OracleParams(Params):
 
 class OracleAgent(Agent):
     """Knows the graph in force, lights preconditions first (in topological order) and
-    reaches in straight lines: the upper bound of the benchmark.
+    reaches in straight lines: the upper bound of the benchmark. Privileged: it is told the
+    graph through :meth:`observe_graph`.
 
     :param task: the buttons and world geometry.
     :param params: :class:`OracleParams`.
@@ -61,11 +62,13 @@ class OracleAgent(Agent):
 
     Params = OracleParams
     params: OracleParams
-    privileged = True
+    privileged = ("graph",)
 
-    def __init__(self, task: ButtonTask, params: Params, seed: int) -> None:
+    def __init__(self, task: TaskView, params: Params, seed: int) -> None:
         super().__init__(task, params, seed)
-        self.observe_graph(task.schedule.graph_at(0))
+        # No graph until the protocol tells it one (before every epoch and evaluation).
+        self._order = list(range(self.n))
+        self._needs = np.zeros((self.n, self.n), dtype=bool)
         self._target = 0
 
     def observe_graph(self, graph: Graph) -> None:

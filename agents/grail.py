@@ -8,9 +8,9 @@ from typing import ClassVar
 import numpy as np
 from pydantic import Field
 
-from ..envs.task import ButtonTask, Graph
+from ..envs.task import Graph
 from ..envs.world import Perception
-from .base import Agent, Params
+from .base import Agent, Params, TaskView
 from .competence import Competence, CompetenceParams
 from .motivation import motivation
 from .utility import UtilityParams, UtilitySkills
@@ -50,8 +50,9 @@ class UtilitySystem(Agent):
     params: GrailParams
     #: whether skills see the lit vector (Bandit-MDB) or not (M-GRAIL, H-GRAIL).
     context: ClassVar[bool] = False
+    perception = "paper"  # the paper's (d, s): distances and lit state only
 
-    def __init__(self, task: ButtonTask, params: Params, seed: int) -> None:
+    def __init__(self, task: TaskView, params: Params, seed: int) -> None:
         super().__init__(task, params, seed)
         p = self.params
         self.world_model = WorldModel(self.n, task.step_size, p.world_model, self.rng)

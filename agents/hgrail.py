@@ -7,8 +7,8 @@ from __future__ import annotations
 import numpy as np
 from pydantic import Field
 
-from ..envs.task import ButtonTask, Graph
-from .base import Params
+from ..envs.task import Graph
+from .base import Params, TaskView
 from .competence import Competence
 from .curriculum import edge_scores, implied_ancestors
 from .grail import GrailParams, UtilitySystem
@@ -56,7 +56,7 @@ class HGrail(UtilitySystem):
     Params = HGrailParams
     params: HGrailParams
 
-    def __init__(self, task: ButtonTask, params: Params, seed: int) -> None:
+    def __init__(self, task: TaskView, params: Params, seed: int) -> None:
         super().__init__(task, params, seed)
         p = self.params
         self.bandit = Bandit(self.n, p.goal_selector)

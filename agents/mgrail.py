@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 from pydantic import Field
 
-from ..envs.task import ButtonTask, Graph
-from .base import Params
+from ..envs.task import Graph
+from .base import Params, TaskView
 from .competence import CompetenceParams
 from .grail import GrailParams, UtilitySystem
 from .selectors import QLearning, QParams, lit_index
@@ -47,7 +47,7 @@ class MGrail(UtilitySystem):
     Params = MGrailParams
     params: MGrailParams
 
-    def __init__(self, task: ButtonTask, params: Params, seed: int) -> None:
+    def __init__(self, task: TaskView, params: Params, seed: int) -> None:
         super().__init__(task, params, seed)
         self.selector = QLearning(1 << self.n, self.n, self.params.goal_selector)
 

@@ -24,9 +24,9 @@ from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.logger import Logger
 
-from ..envs.task import ButtonTask, Graph
+from ..envs.task import Graph
 from ..envs.world import Perception
-from .base import Agent, Params
+from .base import Agent, Params, TaskView
 
 #: SB3 array attributes of the buffers, saved and restored verbatim.
 ROLLOUT_ARRAYS = (
@@ -133,7 +133,7 @@ class FlatSB3(Agent):
     params: SB3Params
     model: BaseAlgorithm
 
-    def __init__(self, task: ButtonTask, params: Params, seed: int) -> None:
+    def __init__(self, task: TaskView, params: Params, seed: int) -> None:
         super().__init__(task, params, seed)
         self._np_state: dict[str, Any] = np.random.RandomState(seed).get_state(legacy=False)
         self._py_state: tuple[Any, ...] = random.Random(seed).getstate()
@@ -270,7 +270,7 @@ class FlatPPO(FlatSB3):
     params: PPOParams
     model: PPO
 
-    def __init__(self, task: ButtonTask, params: Params, seed: int) -> None:
+    def __init__(self, task: TaskView, params: Params, seed: int) -> None:
         super().__init__(task, params, seed)
         self.episode_start = True
         self._acted: tuple[np.ndarray, np.ndarray, float, float] | None = None
@@ -417,7 +417,7 @@ class FlatSAC(FlatSB3):
     params: SACParams
     model: SAC
 
-    def __init__(self, task: ButtonTask, params: Params, seed: int) -> None:
+    def __init__(self, task: TaskView, params: Params, seed: int) -> None:
         super().__init__(task, params, seed)
         self._trial: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
 

@@ -24,6 +24,8 @@ from .envs.task import (
 from .errors import UserError
 
 Vec3 = tuple[float, float, float]
+#: the key of a resolved system entry recording its code (``hgrail_bench.systems.code_identity``)
+CODE_KEY = "code"
 
 
 class ConfigError(UserError):
@@ -130,14 +132,23 @@ class RunConfig(StrictModel):
         return str(self.systems[name].get("type", name))
 
     def system_params(self, name: str) -> dict[str, Any]:
-        return {k: v for k, v in self.systems[name].items() if k != "type"}
+        return {k: v for k, v in self.systems[name].items() if k not in ("type", CODE_KEY)}
+
+    def system_code(self, name: str) -> dict[str, Any] | None:
+        """The code identity recorded for system ``name`` (distribution, version, commit)."""
+        return self.systems[name].get(CODE_KEY)
 
     def resolved(self) -> dict[str, Any]:
         """The config as plain data with every default filled in (what a run directory keeps)."""
         return self.model_dump(mode="json")
 
     def config_hash(self) -> str:
-        canonical = json.dumps(self.resolved(), sort_keys=True, separators=(",", ":"))
+        """Hash of the experiment: the resolved config without the systems' code identity,
+        so that a new commit of a system's code does not make its runs a new experiment."""
+        data = self.resolved()
+        for system in data["systems"].values():
+            system.pop(CODE_KEY, None)
+        canonical = json.dumps(data, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(canonical.encode()).hexdigest()[:16]
 
 
@@ -178,7 +189,7 @@ def _check_world(world: WorldConfig) -> None:
 
 
 def _check_systems(config: RunConfig) -> dict[str, dict[str, Any]]:
-    from .agents.registry import SYSTEMS  # late: agents import the config models
+    from .systems import code_identity, resolve_system  # late: agents import the config
 
     if not config.systems:
         raise ConfigError("systems", "name at least one system")
@@ -186,20 +197,21 @@ def _check_systems(config: RunConfig) -> dict[str, dict[str, Any]]:
     for name, raw in config.systems.items():
         raw = dict(raw or {})
         kind = str(raw.pop("type", name))
-        if kind not in SYSTEMS:
-            raise ConfigError(
-                f"systems.{name}.type" if name != kind else f"systems.{name}",
-                f"unknown system {kind!r} (known: {', '.join(sorted(SYSTEMS))})",
-            )
+        raw.pop(CODE_KEY, None)  # recorded from the code in use, never read
+        cls = resolve_system(kind, f"systems.{name}.type" if name != kind else f"systems.{name}")
         try:
             # Partial nested settings keep the system's own defaults for the other fields
             # (H-GRAIL's sub-goal selector is not a plain QParams()).
-            defaults = SYSTEMS[kind].Params().model_dump()
-            params = SYSTEMS[kind].Params.model_validate(_deep_merge(defaults, raw))
+            defaults = cls.Params().model_dump()
+            params = cls.Params.model_validate(_deep_merge(defaults, raw))
         except ValidationError as error:
             first = error.errors()[0]
             raise ConfigError(_format_loc(("systems", name, *first["loc"])), first["msg"]) from None
-        resolved[name] = {"type": kind, **params.model_dump(mode="json")}
+        resolved[name] = {
+            "type": kind,
+            CODE_KEY: code_identity(cls),
+            **params.model_dump(mode="json"),
+        }
     return resolved
 
 

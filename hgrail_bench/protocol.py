@@ -12,8 +12,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from .agents.base import Agent
-from .agents.registry import SYSTEMS
+from .agents.base import Agent, TaskView, perceived
 from .config import RunConfig
 from .envs.gym_env import make_world
 from .envs.task import ButtonTask, Graph
@@ -31,10 +30,13 @@ def unit_seeds(base_seed: int, seed_index: int) -> tuple[int, int]:
 
 
 def build_agent(config: RunConfig, system: str, seed: int) -> Agent:
-    cls = SYSTEMS[config.system_type(system)]
+    """System ``system`` of ``config``, told only its :class:`TaskView` of the task."""
+    from .systems import resolve_system
+
+    cls = resolve_system(config.system_type(system), f"systems.{system}.type")
     params = cls.Params.model_validate(config.system_params(system))
     torch.manual_seed(seed)  # networks initialised from the run's seed
-    return cls(config.task(), params, seed)
+    return cls(TaskView.of(config.task(), cls.perception), params, seed)
 
 
 @dataclass
@@ -78,7 +80,8 @@ def _run_trials(
 
     choose(rows)
     while not done.all():
-        actions = np.array(agent.act(goals, perception, False, rng), dtype=np.float64)
+        seen = perceived(perception, agent.perception)
+        actions = np.array(agent.act(goals, seen, False, rng), dtype=np.float64)
         actions[done] = 0.0  # finished worlds wait: no motion, so no press
         perception, activated = world.step(actions)
         achieved |= activated[rows, targets] & ~done
@@ -203,7 +206,7 @@ class UnitRun:
 
     def _evaluate(self, epoch: int) -> None:
         graph = self.task.schedule.graph_at(epoch)
-        if self.agent.privileged:
+        if "graph" in self.agent.privileged:
             self.agent.observe_graph(graph)
         result = evaluate(self.agent, self.eval_world, graph, self.config, self.eval_rng)
         self.records["evals"].append(_eval_record(epoch, result, self.agent.scalars(graph)))
@@ -214,7 +217,7 @@ class UnitRun:
         agent, world = self.agent, self.world
         graph = self.task.schedule.graph_at(epoch)
         world.set_graph(graph)
-        if agent.privileged:
+        if "graph" in agent.privileged:
             agent.observe_graph(graph)
         perception = world.reset()
         agent.begin_epoch(epoch)
@@ -225,9 +228,11 @@ class UnitRun:
             goal_batch = np.array([goal])
             success, t = False, 0
             while t < protocol.trial_steps and not success:
-                action = agent.act(goal_batch, perception, True, agent.rng)[0]
+                seen = perceived(perception, agent.perception)
+                action = agent.act(goal_batch, seen, True, agent.rng)[0]
                 next_perception, activated = world.step(action[None])
-                agent.observe(goal, perception, action, next_perception, activated[0])
+                seen_next = perceived(next_perception, agent.perception)
+                agent.observe(goal, seen, action, seen_next, activated[0])
                 perception = next_perception
                 if self.on_step is not None:
                     self.on_step(world)

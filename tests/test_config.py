@@ -134,7 +134,8 @@ def test_set_overrides_any_field(tiny_data: dict[str, Any]) -> None:
 def test_defaults_are_filled_and_hash_is_stable(tiny_data: dict[str, Any]) -> None:
     one, two = parse_config(tiny_data), parse_config(tiny_data)
     assert one.config_hash() == two.config_hash()
-    assert one.systems["oracle"] == {"type": "oracle", "target": "unlit"}
+    assert one.system_params("oracle") == {"target": "unlit"}
+    assert one.system_code("oracle")["distribution"] == "hgrail-bench"
     tiny_data["protocol"]["epochs"] = 7
     assert parse_config(tiny_data).config_hash() != one.config_hash()
 

@@ -1,0 +1,216 @@
+"""Where systems come from: the built-in registry, installed packages' entry points, and
+import paths, plus the code identity (distribution, version, commit) a result records.
+
+A config's ``type`` is resolved in this order:
+
+1. ``"package.module:Class"``: imported (the package need not be installed, only importable);
+2. a built-in name (``agents/registry.py``);
+3. a name an installed distribution registers in the entry-point group
+   ``hgrail_bench.systems`` (``[project.entry-points."hgrail_bench.systems"]`` in its
+   ``pyproject.toml``: ``my_name = "my_pkg.agents:MyAgent"``).
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib
+import inspect
+import subprocess
+import sys
+from dataclasses import dataclass
+from importlib import metadata
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from .config import ConfigError
+
+if TYPE_CHECKING:
+    from .agents.base import Agent
+
+ENTRY_POINT_GROUP = "hgrail_bench.systems"
+
+
+@dataclass(frozen=True)
+class SystemSource:
+    """One available system name and where it comes from.
+
+    :param name: what a config's ``type`` says.
+    :param target: ``module:Class``.
+    :param origin: ``built-in`` or ``entry point``.
+    :param distribution: the installed distribution that provides it.
+    :param version: that distribution's version.
+    """
+
+    name: str
+    target: str
+    origin: str
+    distribution: str | None
+    version: str | None
+
+
+def _builtins() -> dict[str, type[Agent]]:
+    from .agents.registry import SYSTEMS  # late: heavy (torch, SB3)
+
+    return SYSTEMS
+
+
+def _entry_points() -> dict[str, metadata.EntryPoint]:
+    return {ep.name: ep for ep in metadata.entry_points(group=ENTRY_POINT_GROUP)}
+
+
+def available_systems() -> list[SystemSource]:
+    """Every system a config can name without an import path: built-ins first, then the
+    entry points of installed distributions (a name that a built-in already has is not
+    listed: the built-in wins)."""
+    own = metadata.version("hgrail-bench")
+    sources = [
+        SystemSource(name, f"{cls.__module__}:{cls.__qualname__}", "built-in", "hgrail-bench", own)
+        for name, cls in _builtins().items()
+    ]
+    taken = {source.name for source in sources}
+    for name, ep in sorted(_entry_points().items()):
+        if name in taken:
+            continue
+        dist = ep.dist
+        sources.append(
+            SystemSource(
+                name,
+                ep.value,
+                "entry point",
+                dist.name if dist else None,
+                dist.version if dist else None,
+            )
+        )
+    return sources
+
+
+def _known() -> str:
+    names = sorted({*_builtins(), *_entry_points()})
+    return f"known: {', '.join(names)}; or an import path 'package.module:Class'"
+
+
+def _import_path(spec: str, field: str) -> Any:
+    module_name, _, attribute = spec.partition(":")
+    if not module_name or not attribute:
+        raise ConfigError(field, f"{spec!r} is not an import path 'package.module:Class'")
+    try:
+        module = importlib.import_module(module_name)
+    except Exception as error:  # anything the user's module raises on import is their error
+        first = str(error).splitlines()[0] if str(error) else ""
+        raise ConfigError(
+            field, f"cannot import {module_name!r} ({type(error).__name__}: {first})"
+        ) from None
+    target: Any = module
+    for part in attribute.split("."):
+        if not hasattr(target, part):
+            raise ConfigError(field, f"module {module_name!r} has no attribute {attribute!r}")
+        target = getattr(target, part)
+    return target
+
+
+def _load_entry_point(ep: metadata.EntryPoint, field: str) -> Any:
+    try:
+        return ep.load()
+    except Exception as error:  # a broken plug-in is one line, not a traceback
+        dist = f" of {ep.dist.name}" if ep.dist else ""
+        first = str(error).splitlines()[0] if str(error) else ""
+        raise ConfigError(
+            field,
+            f"entry point {ep.name!r}{dist} ({ep.value}) fails to load "
+            f"({type(error).__name__}: {first})",
+        ) from None
+
+
+def resolve_system(spec: str, field: str = "type") -> type[Agent]:
+    """The agent class a config's ``type`` names.
+
+    :param spec: a built-in name, an entry-point name, or ``package.module:Class``.
+    :param field: the config field, for the error message (``systems.<name>.type``).
+    :raises ConfigError: one line naming ``field``: unknown name, import error, not an agent.
+    """
+    from .agents.base import Agent
+
+    builtins = _builtins()
+    if ":" in spec:
+        target = _import_path(spec, field)
+    elif spec in builtins:
+        return builtins[spec]
+    elif (ep := _entry_points().get(spec)) is not None:
+        target = _load_entry_point(ep, field)
+    else:
+        raise ConfigError(field, f"unknown system {spec!r} ({_known()})")
+    if not (isinstance(target, type) and issubclass(target, Agent)):
+        raise ConfigError(
+            field, f"{spec!r} is not an agent (a subclass of hgrail_bench.agents.base.Agent)"
+        )
+    if inspect.isabstract(target):
+        missing = ", ".join(sorted(target.__abstractmethods__))
+        raise ConfigError(field, f"{spec!r} is abstract (it does not implement {missing})")
+    return target
+
+
+# -- code identity ----------------------------------------------------------------------------
+
+
+def _distribution_of(module_name: str) -> metadata.Distribution | None:
+    top = module_name.partition(".")[0]
+    names = metadata.packages_distributions().get(top, [])
+    if not names and top == "hgrail_bench":
+        names = ["hgrail-bench"]  # an editable install may not list its mapped packages
+    for name in names:
+        try:
+            return metadata.distribution(name)
+        except metadata.PackageNotFoundError:
+            continue
+    return None
+
+
+def _git(folder: Path, *args: str) -> str | None:
+    try:
+        out = subprocess.run(
+            ["git", *args], cwd=folder, capture_output=True, text=True, timeout=5, check=True
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip()
+
+
+def _commit_of(source: Path) -> str | None:
+    """The commit of the git checkout that tracks ``source`` (``-dirty`` when the checkout's
+    files differ from it), or ``None`` when no checkout tracks it (e.g. an installed wheel
+    in a virtual environment that happens to sit inside a checkout)."""
+    folder = source.parent
+    if _git(folder, "ls-files", "--error-unmatch", source.name) is None:
+        return None
+    commit = _git(folder, "rev-parse", "HEAD")
+    if not commit:
+        return None
+    changes = _git(folder, "status", "--porcelain", "--untracked-files=no", ".")
+    return f"{commit}-dirty" if changes else commit
+
+
+def code_identity(cls: type) -> dict[str, str | None]:
+    """What code a system is: ``{"distribution", "version", "commit"}``, each ``None`` when
+    unknown (a module imported from a folder that no distribution installed, a checkout
+    without git)."""
+    return dict(_code_identity(cls))
+
+
+@functools.cache  # git and the distribution scan cost milliseconds; configs parse often
+def _code_identity(cls: type) -> tuple[tuple[str, str | None], ...]:
+    dist = _distribution_of(cls.__module__)
+    module = sys.modules.get(cls.__module__)
+    path = getattr(module, "__file__", None)
+    return (
+        ("distribution", dist.metadata["Name"] if dist else None),
+        ("version", dist.version if dist else None),
+        ("commit", _commit_of(Path(path).resolve()) if path else None),
+    )
+
+
+def installed_version(distribution: str) -> str | None:
+    """The installed version of ``distribution``, or ``None`` when it is not installed."""
+    try:
+        return metadata.version(distribution)
+    except metadata.PackageNotFoundError:
+        return None
