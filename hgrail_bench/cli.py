@@ -1,4 +1,5 @@
-"""The ``hgrail-bench`` command line: run, report, compare, bench, render, submit, leaderboard.
+"""The ``hgrail-bench`` command line: run, report, compare, bench, render, submit, leaderboard,
+systems, check-agent.
 
 Bad input prints one line naming what is wrong and exits 2; nothing computed is lost.
 """
@@ -131,6 +132,35 @@ def cmd_leaderboard(args: argparse.Namespace) -> None:
     print(build(Path(args.submissions), Path(args.out)))
 
 
+def cmd_systems(args: argparse.Namespace) -> None:
+    from rich.table import Table
+
+    from .systems import ENTRY_POINT_GROUP, available_systems
+
+    table = Table("system", "class", "from", "distribution")
+    for source in available_systems():
+        table.add_row(
+            source.name, source.target, source.origin, f"{source.distribution} {source.version}"
+        )
+    _console().print(table)
+    print(
+        f"Any other agent class: type: 'package.module:Class' in a config; packages register "
+        f"names in the entry-point group {ENTRY_POINT_GROUP!r} (see docs/byo_agent.md)."
+    )
+
+
+def cmd_check_agent(args: argparse.Namespace) -> None:
+    from .agent_checker import check_agent
+    from .config import apply_override
+
+    params: dict = {}
+    for assignment in args.set or []:
+        apply_override(params, assignment)
+    for passed in check_agent(args.type, params):
+        print(f"ok  {passed}")
+    print(f"{args.type}: keeps every contract of the protocol")
+
+
 def _config_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("config", help="YAML config (see configs/)")
     parser.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a field")
@@ -188,6 +218,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--name", help="entry name (default: the system)")
     p.add_argument("--out", help="submission file (default leaderboard/submissions/...)")
     p.set_defaults(func=cmd_submit)
+
+    p = sub.add_parser("systems", help="the systems a config can name, and where each is from")
+    p.set_defaults(func=cmd_systems)
+
+    p = sub.add_parser("check-agent", help="check that a system keeps the protocol's contract")
+    p.add_argument("type", help="a system name or an import path 'package.module:Class'")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="a system parameter")
+    p.set_defaults(func=cmd_check_agent)
 
     p = sub.add_parser("leaderboard", help="verify submissions and regenerate the table")
     p.add_argument("--submissions", default="leaderboard/submissions")

@@ -3,7 +3,7 @@
 Layout of a run directory::
 
     config.yaml              the resolved config (every default filled in)
-    manifest.json            config hash, package versions, git commit
+    manifest.json            config hash, package versions, git commit, each system's code
     raw/<system>/seed_<k>.json   one finished seed's records (the benchmark's raw data)
     ckpt/<system>/seed_<k>.pkl   the state of an unfinished seed (removed when it finishes)
     tb/<system>/seed_<k>/    TensorBoard events, written from the records
@@ -136,6 +136,11 @@ class RunDir:
                 "config_hash": config.config_hash(),
                 "versions": package_versions(),
                 "git_commit": git_commit(),
+                # what code each system is (an outside system's distribution and commit)
+                "systems": {
+                    name: {"type": config.system_type(name), "code": config.system_code(name)}
+                    for name in config.systems
+                },
             },
         )
 
