@@ -4,7 +4,11 @@ here (every number recomputed from the raw records, never taken from the submiss
 A submission is one JSON file::
 
     {"format": 1, "name": "...", "system": "...", "config": {resolved config},
-     "config_hash": "...", "protocol": "exp1" | "exp2", "runs": [per-seed raw records, ...]}
+     "config_hash": "...", "protocol": "exp1" | "exp2", "runs": [per-seed raw records, ...],
+     "code": {"distribution", "version", "commit"}}
+
+``code`` says what code produced the records (recorded when the run started); an entry whose
+code is not installed where the table is built is marked "not replicated".
 
 ``submit`` builds one from a run directory, ``verify`` checks and scores one, ``build`` turns a
 folder of them into the Markdown tables of ``leaderboard/README.md``.
@@ -111,6 +115,7 @@ def submit(
         "config_hash": config.config_hash(),
         "protocol": protocol,
         "runs": finished,
+        "code": _run_code(run_dir, config, system),
     }
     out = DEFAULT_SUBMISSIONS_DIR if out is None else out
     path = out / f"{safe_filename(name)}_{safe_filename(system)}.json.gz" if out.is_dir() else out
@@ -119,6 +124,35 @@ def submit(
     data = gzip.compress(text.encode(), mtime=0) if path.suffix == ".gz" else text.encode()
     atomic_write_bytes(path, data)
     return path
+
+
+def _run_code(run_dir: Path, config: RunConfig, system: str) -> dict[str, Any] | None:
+    """The code identity recorded when the run started (``manifest.json``), else today's."""
+    try:
+        manifest = json.loads((run_dir / "manifest.json").read_text())
+        return manifest["systems"][system]["code"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return config.system_code(system)
+
+
+def code_label(code: Mapping[str, Any] | None, system_type: str) -> str:
+    """How the table shows an entry's code: ``built-in``, or ``distribution version @ commit``
+    followed by "(not replicated)" when that distribution and version are not installed."""
+    from .agents.registry import SYSTEMS
+    from .systems import installed_version
+
+    if code is None:  # submitted before code identities were recorded
+        return "built-in" if system_type in SYSTEMS else "unknown (not replicated)"
+    if code.get("distribution") == "hgrail-bench":
+        return "built-in"
+    if code.get("distribution") is None:
+        return "unknown (not replicated)"
+    label = f"{code['distribution']} {code.get('version')}"
+    if code.get("commit"):
+        label += f" @ {str(code['commit'])[:7]}"
+    if installed_version(code["distribution"]) != code.get("version"):
+        label += " (not replicated)"
+    return label
 
 
 def submission_files(submissions_dir: Path) -> list[Path]:
@@ -247,7 +281,8 @@ def verify(submission: Path, official_dir: Path | None = None) -> dict[str, Any]
 
     :param submission: the JSON file.
     :param official_dir: where ``exp1.yaml``/``exp2.yaml`` are (default: the repo's configs/).
-    :return: ``{"file", "name", "system", "protocol", "config_hash", "seeds", "summary"}``
+    :return: ``{"file", "name", "system", "protocol", "config_hash", "code", "code_label",
+        "seeds", "summary"}``
         where ``summary`` is the system's entry of :func:`summarize`.
     :raises SubmissionError: (a :class:`UserError`) naming the file and the reason.
     """
@@ -285,6 +320,8 @@ def verify(submission: Path, official_dir: Path | None = None) -> dict[str, Any]
         "system": system,
         "protocol": protocol,
         "config_hash": data["config_hash"],
+        "code": data.get("code"),
+        "code_label": code_label(data.get("code"), config.system_type(system)),
         "seeds": len(runs),
         "summary": summarize(scoring, {system: runs})[system],
     }
@@ -316,7 +353,8 @@ def _protocol_table(name: str, reference: RunConfig | None, entries: Sequence[di
     if not entries:
         return [*lines, "No submissions yet.", ""]
     change = bool(reference.task().schedule.change_epochs)
-    header = ["rank", "name", "system", "seeds", "final task competence [95% CI]", "IQM"]
+    header = ["rank", "name", "system", "code", "seeds", "final task competence [95% CI]"]
+    header += ["IQM"]
     header += ["AUC", "epochs to 90% (reached)", "final skill competence"]
     header += ["drop", "recovery epochs (recovered)"] if change else []
     header += ["config hash"]
@@ -329,7 +367,8 @@ def _protocol_table(name: str, reference: RunConfig | None, entries: Sequence[di
     for rank, entry in enumerate(sorted(entries, key=key), start=1):
         summary = entry["summary"]
         task = summary["task_competence"]
-        row = [str(rank), _escape(entry["name"]), _escape(entry["system"]), str(entry["seeds"])]
+        row = [str(rank), _escape(entry["name"]), _escape(entry["system"])]
+        row += [_escape(entry["code_label"]), str(entry["seeds"])]
         row += [format_agg(task["final"]), f"{task['final']['iqm']:.2f}", format_agg(task["auc"])]
         row += [
             format_agg(task["epochs_to_90"], 0),
