@@ -176,16 +176,16 @@ def _git(folder: Path, *args: str) -> str | None:
 
 
 def _commit_of(source: Path) -> str | None:
-    """The commit of the git checkout that tracks ``source`` (``-dirty`` when the checkout's
-    files differ from it), or ``None`` when no checkout tracks it (e.g. an installed wheel
-    in a virtual environment that happens to sit inside a checkout)."""
+    """The commit of the git checkout that tracks ``source`` (``-dirty`` when tracked files
+    of the checkout have uncommitted changes), or ``None`` when no checkout tracks it (e.g.
+    an installed wheel in a virtual environment that happens to sit inside a checkout)."""
     folder = source.parent
     if _git(folder, "ls-files", "--error-unmatch", source.name) is None:
         return None
     commit = _git(folder, "rev-parse", "HEAD")
     if not commit:
         return None
-    changes = _git(folder, "status", "--porcelain", "--untracked-files=no", ".")
+    changes = _git(folder, "status", "--porcelain", "--untracked-files=no")
     return f"{commit}-dirty" if changes else commit
 
 

@@ -104,7 +104,7 @@ def test_walk_through(
     assert verified["code"]["version"] == "0.1.0"
     table = (sandbox / "leaderboard" / "README.md").read_text()
     row = next(line for line in table.splitlines() if "Count novelty (example)" in line)
-    assert "| novelty | hgrail-novelty 0.1.0 |" in row and "not replicated" not in row
+    assert "| novelty | hgrail-novelty 0.1.0" in row and "not replicated" not in row
 
 
 def test_code_not_installed_is_marked_not_replicated() -> None:
