@@ -169,8 +169,8 @@ def _config(spec: str, params: Mapping[str, Any]) -> RunConfig:
                 "systems": {NAME: {"type": spec, **params}},
             }
         )
-    except UserError as error:
-        raise AgentContractError("is an agent", str(error)) from None
+    except UserError as error:  # bad parameters are the caller's error, not a contract's
+        raise UserError(f"params: {str(error).removeprefix(f'systems.{NAME}.')}") from None
 
 
 def _check_params(cls: type[Agent]) -> None:

@@ -11,6 +11,7 @@ import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from .errors import UserError
 
@@ -153,7 +154,7 @@ def cmd_check_agent(args: argparse.Namespace) -> None:
     from .agent_checker import check_agent
     from .config import apply_override
 
-    params: dict = {}
+    params: dict[str, Any] = {}
     for assignment in args.set or []:
         apply_override(params, assignment)
     for passed in check_agent(args.type, params):

@@ -18,6 +18,7 @@ from .envs.gym_env import make_world
 from .envs.task import ButtonTask, Graph
 from .envs.world import World
 from .storage import atomic_write_bytes
+from .systems import resolve_system
 
 EpochCallback = Callable[[int], None]
 
@@ -31,8 +32,6 @@ def unit_seeds(base_seed: int, seed_index: int) -> tuple[int, int]:
 
 def build_agent(config: RunConfig, system: str, seed: int) -> Agent:
     """System ``system`` of ``config``, told only its :class:`TaskView` of the task."""
-    from .systems import resolve_system
-
     cls = resolve_system(config.system_type(system), f"systems.{system}.type")
     params = cls.Params.model_validate(config.system_params(system))
     torch.manual_seed(seed)  # networks initialised from the run's seed

@@ -143,6 +143,8 @@ def test_command_line(capsys: pytest.CaptureFixture[str]) -> None:
     assert all(f"ok  {contract}" in out for contract in CONTRACTS)
     assert main(["check-agent", "test_agent_checker:TooFast"]) == 2
     assert capsys.readouterr().err.startswith("hgrail-bench check-agent: error: actions for")
+    assert main(["check-agent", "random", "--set", "speed=3"]) == 2
+    assert capsys.readouterr().err.startswith("hgrail-bench check-agent: error: params: speed:")
 
 
 def test_find_graph_follows_methods_and_closures() -> None:
