@@ -189,7 +189,7 @@ def _check_world(world: WorldConfig) -> None:
 
 
 def _check_systems(config: RunConfig) -> dict[str, dict[str, Any]]:
-    from .systems import code_identity, resolve_system  # late: agents import the config
+    from .systems import code_identity, resolve_system  # late: it imports this module
 
     if not config.systems:
         raise ConfigError("systems", "name at least one system")
