@@ -107,6 +107,12 @@ def test_walk_through(
     assert "| novelty | hgrail-novelty 0.1.0" in row and "not replicated" not in row
 
 
+def test_the_pages_code_is_the_examples() -> None:
+    (code,) = re.findall(r"```python\n(.*?)```", DOC.read_text(), flags=re.S)
+    source = {line.strip() for line in (EXAMPLE / "hgrail_novelty" / "agent.py").open()}
+    assert [line for line in code.splitlines() if line.strip() not in source] == []
+
+
 def test_code_not_installed_is_marked_not_replicated() -> None:
     gone = {"distribution": "no-such-agents", "version": "1.0", "commit": "0123456789abcdef"}
     assert leaderboard.code_label(gone, "gone") == "no-such-agents 1.0 @ 0123456 (not replicated)"
