@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+
 from hgrail_bench.agents.competence import Competence
 from hgrail_bench.agents.motivation import improvement, motivation
 

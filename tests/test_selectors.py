@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+
 from hgrail_bench.agents.selectors import (
     Bandit,
     BanditParams,

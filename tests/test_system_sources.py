@@ -11,14 +11,14 @@ from typing import Any
 
 import numpy as np
 import pytest
+
+from hgrail_bench.agent_checker import find_graph
 from hgrail_bench.agents.base import TaskView
 from hgrail_bench.agents.hgrail import HGrail
 from hgrail_bench.agents.registry import SYSTEMS
-from hgrail_bench.envs.world import Perception
-
-from hgrail_bench.agent_checker import find_graph
 from hgrail_bench.cli import main
 from hgrail_bench.config import ConfigError, parse_config
+from hgrail_bench.envs.world import Perception
 from hgrail_bench.protocol import UnitRun, build_agent
 from hgrail_bench.runner import RunDir
 from hgrail_bench.systems import available_systems, resolve_system

@@ -5,10 +5,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hgrail_bench.agents.curriculum import edge_scores, implied_ancestors
-from hgrail_bench.envs.task import ButtonTask
 
+from hgrail_bench.agents.curriculum import edge_scores, implied_ancestors
 from hgrail_bench.config import parse_config
+from hgrail_bench.envs.task import ButtonTask
 from hgrail_bench.protocol import UnitRun
 
 GRAIL = ["hgrail", "mgrail", "bandit_mdb"]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from hgrail_bench.envs import KinematicWorld
 from hgrail_bench.envs.task import (
     PRESET_GRAPHS,

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+
 from hgrail_bench.agents.mlp import MLP
 from hgrail_bench.agents.utility import UtilityParams, UtilitySkills
 from hgrail_bench.agents.world_model import WorldModel, WorldModelParams
