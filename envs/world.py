@@ -60,6 +60,8 @@ class World(ABC):
         self.batch_size = batch_size
         self.graph: Graph = task.schedule.graph_at(0)
         self.lit = np.zeros((batch_size, task.n), dtype=bool)
+        #: control steps taken, summed over the batch (for speed reports)
+        self.steps_taken = 0
 
     def set_graph(self, graph: Graph) -> None:
         """Put a dependency graph in force (schedule changes happen between epochs)."""
@@ -82,6 +84,7 @@ class World(ABC):
         """One control step of every world: ``(perception, activated)``, where ``activated``
         is ``(B, n)`` bool, the buttons achieved this step (lit now by a valid press)."""
         pressed = self._move(np.asarray(actions, dtype=np.float64).reshape(self.batch_size, 3))
+        self.steps_taken += self.batch_size
         activated = apply_presses(self.lit, pressed, self.graph.preconditions)
         self.lit |= activated
         self._on_lit_changed(activated)

@@ -197,6 +197,7 @@ class UnitRun:
             self.records = _empty_records(config, system, seed_index)
         self.world = make_world(self.task, config.backend, 1, **(world_kwargs or {}))
         self.eval_world = make_eval_world(self.task, config.backend)
+        self.resumed_from = int(self.records["epochs_done"])
         #: the agent and the evaluation stream just before the last evaluation (set at the
         #: end of training): what ``hgrail-bench evaluate`` re-evaluates on any backend
         self.final_state: dict[str, Any] | None = None

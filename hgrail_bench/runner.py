@@ -8,6 +8,8 @@ Layout of a run directory::
     ckpt/<system>/seed_<k>.pkl   the state of an unfinished seed (removed when it finishes)
     agents/<system>/seed_<k>.pkl the final agent (re-evaluated by ``hgrail-bench evaluate``)
     evaluations/<backend>/...    those re-evaluations, one JSON per seed
+    timing/<system>/seed_<k>.json  wall time and control steps (training and evaluation) of
+                             the unit's last session (not part of the results)
     tb/<system>/seed_<k>/    TensorBoard events, written from the records
     summary.json             every metric, recomputed from raw/
     plots/                   learning curves
@@ -21,6 +23,7 @@ import pickle
 import platform
 import shutil
 import subprocess
+import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
@@ -101,6 +104,9 @@ class RunDir:
 
     def final_agent(self, unit: Unit) -> Path:
         return self.root / "agents" / unit.system / f"{unit.stem}.pkl"
+
+    def timing(self, unit: Unit) -> Path:
+        return self.root / "timing" / unit.system / f"{unit.stem}.json"
 
     def evaluation(self, backend: str, unit: Unit) -> Path:
         return self.root / "evaluations" / backend / unit.system / f"{unit.stem}.json"
@@ -219,7 +225,21 @@ def run_unit(
             progress.put((unit, epochs_done))
 
     unit_run = UnitRun(config, unit.system, unit.seed_index, checkpoint)
+    start = time.perf_counter()
     records = unit_run.run(report)
+    wall = time.perf_counter() - start
+    steps = unit_run.world.steps_taken + unit_run.eval_world.steps_taken
+    atomic_write_json(
+        run_dir.timing(unit),
+        {
+            "backend": config.backend,
+            "wall_s": wall,
+            "train_steps": unit_run.world.steps_taken,
+            "eval_steps": unit_run.eval_world.steps_taken,
+            "steps_per_s": steps / wall if wall > 0 else None,
+            "resumed_from_epoch": unit_run.resumed_from,
+        },
+    )
     records["config_hash"] = config.config_hash()
     if unit_run.final_state is not None:
         atomic_write_bytes(run_dir.final_agent(unit), pickle.dumps(unit_run.final_state))

@@ -28,12 +28,16 @@ def tiny_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out
 
 
-def test_final_agents_are_kept(tiny_run: Path) -> None:
+def test_final_agents_and_timings_are_kept(tiny_run: Path) -> None:
     for system in TINY["systems"]:
         assert sorted(p.name for p in (tiny_run / "agents" / system).iterdir()) == [
             "seed_000.pkl",
             "seed_001.pkl",
         ]
+        timing = json.loads((tiny_run / "timing" / system / "seed_000.json").read_text())
+        raw = json.loads((tiny_run / "raw" / system / "seed_000.json").read_text())
+        assert timing["train_steps"] == sum(map(sum, raw["train"]["steps"]))
+        assert timing["eval_steps"] > 0 and timing["wall_s"] > 0
 
 
 def test_evaluate_on_the_same_backend_repeats_the_last_evaluation(tiny_run: Path) -> None:
