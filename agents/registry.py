@@ -6,7 +6,7 @@ from .bandit_mdb import BanditMDB
 from .base import Agent
 from .baselines import OracleAgent, RandomAgent
 from .hgrail import HGrail
-from .mgrail import MGrail
+from .mgrail import MGrail, MGrailGreedyChain
 from .sb3 import FlatPPO, FlatSAC
 
 SYSTEMS: dict[str, type[Agent]] = {
@@ -14,6 +14,7 @@ SYSTEMS: dict[str, type[Agent]] = {
     "oracle": OracleAgent,
     "hgrail": HGrail,
     "mgrail": MGrail,
+    "mgrail_chain": MGrailGreedyChain,
     "bandit_mdb": BanditMDB,
     "flat_ppo": FlatPPO,
     "flat_sac": FlatSAC,

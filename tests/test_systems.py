@@ -111,3 +111,32 @@ def test_hgrail_trial_cost_is_the_reward_of_a_failed_subgoal() -> None:
     agent.end_trial(goal, False, lit, lit)  # nothing lit: Q(s, goal) <- alpha * (-cost + 0)
     alpha = agent.params.subgoal_selector.alpha
     assert agent.subgoals.q[state, goal] == pytest.approx(-alpha * 0.5)
+
+
+def test_mgrail_greedy_chain_follows_its_own_values() -> None:
+    own = UnitRun(parse_config(tiny("mgrail", 1)), "mgrail", 0).agent
+    chain = UnitRun(parse_config(tiny("mgrail_chain", 1)), "mgrail_chain", 0).agent
+    lit = np.zeros(6, dtype=bool)
+    for agent in (own, chain):
+        agent.selector.q[:] = 0.0
+        agent.selector.q[0, 0] = 0.5  # from the reset state: red is worth most
+        agent.selector.q[1, 3] = 0.9  # once red is lit: cyan, then green
+        agent.selector.q[1, 1] = 0.4
+    assert [own.next_subgoal(3, lit), own.next_subgoal(1, lit)] == [3, 1]  # its own skill
+    assert chain.next_subgoal(3, lit) == 0  # asked for cyan: red first
+    red_lit = lit.copy()
+    red_lit[0] = True
+    assert chain.next_subgoal(1, red_lit) == 3  # its values say cyan next, not green
+    # Lit buttons are never chosen again, and the target wins ties (here: all values 0).
+    assert chain.next_subgoal(5, red_lit | np.eye(6, dtype=bool)[3]) == 5
+
+
+def test_mgrail_greedy_chain_trains_exactly_as_mgrail() -> None:
+    """Only the on-demand behaviour differs: the training records are the same."""
+    data = tiny("mgrail", 3, eval_every=3)
+    data["systems"]["mgrail_chain"] = {}
+    config = parse_config(data)
+    own = UnitRun(config, "mgrail", 0).run()
+    chain = UnitRun(config, "mgrail_chain", 0).run()
+    assert own["train"] == chain["train"]
+    assert own["evals"][-1]["scalars"] == chain["evals"][-1]["scalars"]
