@@ -27,8 +27,9 @@ def _positive(text: str) -> int:
 def _console():  # -> rich.console.Console
     from rich.console import Console
 
-    # The tables need about 120 columns; narrower terminals (and pipes, read as 80) wrap cells.
-    return Console(width=max(Console().width, 120))
+    # The tables need about 170 columns (three "epochs to 90%" statistics, drop and recovery);
+    # narrower terminals (and pipes, read as 80) would wrap cells.
+    return Console(width=max(Console().width, 170))
 
 
 def _config_overrides(args: argparse.Namespace) -> list[str]:

@@ -17,19 +17,77 @@ from typing import Any
 
 import numpy as np
 
+from .agents.curriculum import edge_scores, executed_ancestors
 from .config import RunConfig
 
 # Means of 0/1 outcomes such as 0.9 are not exact in binary; compare with a small tolerance
 # so that 9 successes out of 10 count as reaching a 0.9 threshold.
 _TOL = 1e-9
 
-# 0/1 per-seed flags that aggregate to a fraction inside the entry of the metric they qualify.
-_FLAGS = {"reached": "epochs_to_90", "recovered": "recovery_epochs"}
+# The window after a schedule change in which the drop is measured (epochs): the first five
+# evaluations at the protocol's eval_every of 10. A constant, not a config field, so that
+# every stored config keeps its hash.
+DROP_WINDOW = 50
+
+# 0/1 per-seed flags that join the entry of the metric they qualify as a fraction of seeds
+# (``recovered`` as a fraction of the seeds that fell).
+_FLAGS = {
+    "reached": "epochs_to_90",
+    "sustained": "epochs_to_90_sustained",
+    "level_before": "recovery_epochs",
+    "fell": "recovery_epochs",
+    "recovered": "recovery_epochs",
+}
 
 
 def _first_at_or_above(values: np.ndarray, threshold: float) -> int | None:
     hits = np.flatnonzero(values >= threshold - _TOL)
     return int(hits[0]) if hits.size else None
+
+
+def _first_sustained(values: np.ndarray, threshold: float) -> int | None:
+    """The first index from which every value is at or above ``threshold``."""
+    below = np.flatnonzero(values < threshold - _TOL)
+    start = int(below[-1]) + 1 if below.size else 0
+    return start if start < values.size else None
+
+
+def _change_metrics(
+    x: np.ndarray,
+    y: np.ndarray,
+    measured: np.ndarray,
+    change: int,
+    end: int,
+    last_segment: bool,
+    threshold: float,
+    drop_window: int,
+) -> dict[str, float | None] | None:
+    """Drop and recovery at one change (see :func:`curve_metrics`); ``None`` when nothing
+    was measured on one side of it."""
+    before = np.flatnonzero(measured < change)
+    # The last segment runs to the end, final evaluation (at epoch total_epochs) included.
+    inside = np.ones(measured.size, dtype=bool) if last_segment else measured < end
+    after = np.flatnonzero((measured >= change) & inside)
+    window = after[measured[after] < change + drop_window]
+    if before.size == 0 or window.size == 0:
+        return None
+    level = float(y[before[-1]])
+    at_level = level >= threshold - _TOL
+    below = np.flatnonzero(y[window] < threshold - _TOL)
+    fell = at_level and below.size > 0
+    out: dict[str, float | None] = {
+        "drop": level - float(y[window].min()),
+        "level_before": float(at_level),
+        "fell": float(fell),
+        "recovery_epochs": None,
+        "recovered": None,
+    }
+    if fell:
+        rest = after[after > window[below[0]]]  # after the first evaluation below the level
+        back = _first_at_or_above(y[rest], threshold)
+        out["recovered"] = float(back is not None)
+        out["recovery_epochs"] = float((x[rest[back]] if back is not None else end) - change)
+    return out
 
 
 def curve_metrics(
@@ -41,7 +99,8 @@ def curve_metrics(
     final_fraction: float = 0.1,
     *,
     measured_epochs: Sequence[int] | None = None,
-) -> dict[str, float]:
+    drop_window: int = DROP_WINDOW,
+) -> dict[str, float | None]:
     """The summary numbers of one seed's learning curve.
 
     The curve is ``values[i]`` measured at evaluation epoch ``epochs[i]`` (increasing; epoch e
@@ -52,26 +111,34 @@ def curve_metrics(
       of the whole run, whatever the schedule.
     - ``auc``: mean of the curve over its evaluations (equally spaced in the protocol, so this
       is the normalised area under the curve).
-    - ``epochs_to_90``: the first evaluation epoch with value ≥ ``threshold``; a curve that
-      never gets there counts as ``total_epochs``, and ``reached`` is 1 or 0 accordingly.
+    - ``epochs_to_90`` (*first hit*): the first evaluation epoch with value ≥ ``threshold``; a
+      curve that never gets there counts as ``total_epochs``, and ``reached`` is 1 or 0.
+    - ``epochs_to_90_sustained``: the first evaluation epoch from which every evaluation up to
+      the end of the first stretch (the first schedule change, or the end of the run) is
+      ≥ ``threshold``; a curve whose last evaluation of the stretch is below counts as the
+      stretch's end, and ``sustained`` is 1 or 0. A level first held at the stretch's last
+      evaluation counts: the definition cannot see beyond the stretch.
 
     For each schedule change ``c`` (changes at or after ``total_epochs`` are ignored), the
     curve after ``c`` is the points measured at epoch ≥ c and before the next change (or the
     end). A point's "measured" epoch is the epoch whose graph it measured: an evaluation at
     epoch c already runs on the new graph (the protocol evaluates on the graph in force at c),
     so by default it is the point's own epoch; a training-success block ending at e measured
-    epoch e - 1 (pass ``measured_epochs``).
+    epoch e - 1 (pass ``measured_epochs``). The *window* is the points measured in
+    ``[c, c + drop_window)``.
 
-    - ``drop``: the value of the last point before the change minus the minimum of the curve
-      after it. Positive when the change hurt; it can be negative if the new graph is easier.
-    - ``recovery_epochs``: e - c, where e is the epoch of the first point after the change, at
-      or after the first post-change minimum, whose value is ≥ ``threshold`` (the evaluation at
-      c itself counts: a system unhurt by the change recovers in 0). A curve that never
-      recovers before the next change (or the end) counts as that remaining span, with
-      ``recovered`` 0.
+    - ``drop``: the value of the last point before the change minus the minimum over the
+      window. Positive when the change hurt; negative if the new graph is easier.
+    - ``level_before``: 1 if the last point before the change is ≥ ``threshold``.
+    - ``fell``: 1 if ``level_before`` and some point of the window is below ``threshold``.
+    - ``recovery_epochs``: only for a curve that fell: e - c, where e is the epoch of the
+      first point after the first one below ``threshold`` in the window whose value is
+      ≥ ``threshold``; a curve that never gets back before the next change (or the end)
+      counts as that remaining span, with ``recovered`` 0. ``None`` (with ``recovered``) for
+      a curve that did not fall: it did not drop, or was not at the level to drop from.
 
-    The first change gives ``drop``, ``recovery_epochs`` and ``recovered``; with several
-    changes each change c also gives ``drop@c``, ``recovery_epochs@c`` and ``recovered@c``.
+    The first change gives ``drop``, ``level_before``, ``fell``, ``recovery_epochs`` and
+    ``recovered``; with several changes each change c also gives them suffixed ``@c``.
 
     :param epochs: evaluation epochs, increasing.
     :param values: the curve at those epochs (competence or success fraction in [0, 1]).
@@ -80,7 +147,8 @@ def curve_metrics(
     :param threshold: the level for ``epochs_to_90`` and recovery.
     :param final_fraction: the last fraction of evaluations that ``final`` averages.
     :param measured_epochs: the epoch whose graph each point measured (default ``epochs``).
-    :return: a flat ``{name: number}`` dict.
+    :param drop_window: epochs after a change in which the drop is measured.
+    :return: a flat ``{name: number or None}`` dict.
     """
     x = np.asarray(epochs, dtype=np.int64)
     y = np.asarray(values, dtype=np.float64)
@@ -90,34 +158,74 @@ def curve_metrics(
 
     count = max(1, math.floor(final_fraction * y.size + 0.5 + _TOL))
     first = _first_at_or_above(y, threshold)
-    out: dict[str, float] = {
+    changes = sorted(c for c in change_epochs if 0 < c < total_epochs)
+    stretch_end = changes[0] if changes else total_epochs
+    stretch = np.flatnonzero(measured < stretch_end) if changes else np.arange(y.size)
+    held = _first_sustained(y[stretch], threshold) if stretch.size else None
+    out: dict[str, float | None] = {
         "final": float(y[-count:].mean()),
         "auc": float(y.mean()),
         "epochs_to_90": float(total_epochs if first is None else x[first]),
         "reached": float(first is not None),
+        "epochs_to_90_sustained": float(stretch_end if held is None else x[stretch[held]]),
+        "sustained": float(held is not None),
     }
-
-    changes = sorted(c for c in change_epochs if 0 < c < total_epochs)
     for i, c in enumerate(changes):
-        end = changes[i + 1] if i + 1 < len(changes) else total_epochs
-        before = np.flatnonzero(measured < c)
-        # The last segment runs to the end, final evaluation (at epoch total_epochs) included.
-        inside = measured < end if end < total_epochs else np.ones(measured.size, dtype=bool)
-        after = np.flatnonzero((measured >= c) & inside)
-        if before.size == 0 or after.size == 0:
+        last = i + 1 == len(changes)
+        end = total_epochs if last else changes[i + 1]
+        found = _change_metrics(x, y, measured, c, end, last, threshold, drop_window)
+        if found is None:
             continue  # nothing measured on one side of this change: no drop to speak of
-        segment = y[after]
-        low = int(np.argmin(segment))  # first minimum
-        drop = float(y[before[-1]] - segment[low])
-        back = _first_at_or_above(segment[low:], threshold)
-        recovered = back is not None
-        recovery = float(x[after[low + back]] - c) if back is not None else float(end - c)
         suffixes = [""] if len(changes) == 1 else [f"@{c}"] + ([""] if i == 0 else [])
         for suffix in suffixes:
-            out[f"drop{suffix}"] = drop
-            out[f"recovery_epochs{suffix}"] = recovery
-            out[f"recovered{suffix}"] = float(recovered)
+            out.update({f"{key}{suffix}": value for key, value in found.items()})
     return out
+
+
+def mean_curve_crossing(
+    epochs: Sequence[int],
+    curves: Sequence[Sequence[float]],
+    total_epochs: int,
+    threshold: float = 0.9,
+    n_boot: int = 10000,
+    seed: int = 0,
+) -> dict[str, Any]:
+    """The across-seed statistic the paper reads off its plots: the first evaluation epoch at
+    which the *mean curve over seeds* is ≥ ``threshold`` (``total_epochs`` if never, with
+    ``reached`` 0), with a 95% percentile-bootstrap interval from resampling the seeds
+    (``numpy.random.default_rng(seed)``, ``n_boot`` resamples, every point of a resample
+    from the same seeds). It is not the mean of per-seed first hits: a mean curve crosses
+    once enough seeds are up, not when the average seed is.
+
+    :param epochs: the evaluation epochs every seed shares.
+    :param curves: one curve per seed at those epochs.
+    :return: ``{"value", "ci95": [lo, hi], "reached"}``.
+    """
+    x = np.asarray(epochs, dtype=np.int64)
+    y = np.asarray(curves, dtype=np.float64)
+    if y.ndim != 2 or y.shape[1] != x.size or y.shape[0] == 0:
+        raise ValueError("curves must be one row per seed over the shared epochs")
+
+    def crossing(mean: np.ndarray) -> np.ndarray:
+        hit = mean >= threshold - _TOL
+        first = np.where(hit.any(axis=-1), x[hit.argmax(axis=-1)], total_epochs)
+        return first.astype(np.float64)
+
+    mean = y.mean(axis=0)
+    value = float(crossing(mean))
+    rng = np.random.default_rng(seed)
+    boot = np.empty(n_boot)
+    chunk = max(1, 2_000_000 // y.size)
+    for start in range(0, n_boot, chunk):
+        stop = min(n_boot, start + chunk)
+        rows = rng.integers(0, y.shape[0], (stop - start, y.shape[0]))
+        boot[start:stop] = crossing(y[rows].mean(axis=1))
+    lo, hi = np.percentile(boot, [2.5, 97.5])
+    return {
+        "value": value,
+        "ci95": [min(float(lo), value), max(float(hi), value)],
+        "reached": float(bool((mean >= threshold - _TOL).any())),
+    }
 
 
 def iqm(values: Sequence[float]) -> float:
@@ -164,21 +272,31 @@ def aggregate(per_seed: Sequence[float], n_boot: int = 10000, seed: int = 0) -> 
 
 
 def aggregate_metrics(
-    per_seed: Sequence[Mapping[str, float]], n_boot: int = 10000, seed: int = 0
+    per_seed: Sequence[Mapping[str, float | None]], n_boot: int = 10000, seed: int = 0
 ) -> dict[str, dict[str, Any]]:
     """Aggregate a list of :func:`curve_metrics` dicts (one per seed) metric by metric.
 
     The 0/1 flags join the entry of the metric they qualify as a fraction of seeds:
-    ``reached`` in ``epochs_to_90``, ``recovered`` in ``recovery_epochs`` (and ``recovered@c``
-    in ``recovery_epochs@c``).
+    ``reached`` in ``epochs_to_90``, ``sustained`` in ``epochs_to_90_sustained``,
+    ``level_before`` and ``fell`` in ``recovery_epochs`` (and ``...@c``). A metric that is
+    ``None`` for some seeds (``recovery_epochs`` of seeds that did not fall) is aggregated
+    over the others, its ``per_seed`` keeping ``None``; ``recovered`` is the fraction of those
+    others. With no such seed the entry holds only ``per_seed`` and the flags.
     """
-    keys = [key for key in per_seed[0] if key.split("@")[0] not in _FLAGS]
-    out = {key: aggregate([m[key] for m in per_seed], n_boot, seed) for key in keys}
+    out: dict[str, dict[str, Any]] = {}
+    for key in per_seed[0]:
+        if key.split("@")[0] in _FLAGS:
+            continue
+        values = [m[key] for m in per_seed]
+        known = [v for v in values if v is not None]
+        out[key] = aggregate(known, n_boot, seed) if known else {}
+        out[key]["per_seed"] = values
     for key in per_seed[0]:
         flag, at, change = key.partition("@")
         if flag in _FLAGS:
-            target = _FLAGS[flag] + at + change
-            out[target][flag] = float(np.mean([m[key] for m in per_seed]))
+            known = [m[key] for m in per_seed if m[key] is not None]
+            if known:
+                out[_FLAGS[flag] + at + change][flag] = float(np.mean(known))
     return out
 
 
@@ -228,19 +346,60 @@ def scalar_curve_names(records: Sequence[Mapping[str, Any]]) -> list[str]:
     return sorted(common or ())
 
 
+def executed_curriculum_curves(
+    config: RunConfig, records: Mapping[str, Any]
+) -> dict[str, list[float]] | None:
+    """One seed's executed-curriculum precision and recall at each evaluation: the chains of
+    its task-competence trials (``task_lit_order``) scored against the transitive closure of
+    the graph in force at that evaluation (:func:`~hgrail_bench.agents.curriculum.
+    executed_ancestors`, :func:`~hgrail_bench.agents.curriculum.edge_scores`). ``None`` for
+    records made before evaluations kept their chains.
+    """
+    evals = records["evals"]
+    if not evals or any("task_lit_order" not in e for e in evals):
+        return None
+    schedule = config.task().schedule
+    n = len(records["buttons"])
+    curves: dict[str, list[float]] = {"precision": [], "recall": []}
+    for evaluation in evals:
+        implied = executed_ancestors(evaluation["task_lit_order"], n)
+        precision, recall = edge_scores(implied, schedule.graph_at(evaluation["epoch"]).ancestors())
+        curves["precision"].append(precision)
+        curves["recall"].append(recall)
+    return curves
+
+
 def _system_summary(config: RunConfig, records: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     metrics = config.metrics
     total = config.protocol.epochs
     changes = config.task().schedule.change_epochs
 
-    def summarize_curves(curves: Sequence[tuple[Sequence[int], Sequence[float], Any]]) -> Any:
+    def summarize_curves(
+        curves: Sequence[tuple[Sequence[int], Sequence[float], Any]], crossing: bool = True
+    ) -> Any:
         per_seed = [
             curve_metrics(
                 x, y, total, changes, metrics.threshold, metrics.final_fraction, measured_epochs=m
             )
             for x, y, m in curves
         ]
-        return aggregate_metrics(per_seed, metrics.bootstrap)
+        out = aggregate_metrics(per_seed, metrics.bootstrap)
+        if not crossing:
+            return out
+        # Seeds of one protocol share their evaluation epochs; cut to the shortest defensively.
+        size = min(len(x) for x, _, _ in curves)
+        out["epochs_to_90_mean_curve"] = mean_curve_crossing(
+            curves[0][0][:size],
+            [y[:size] for _, y, _ in curves],
+            total,
+            metrics.threshold,
+            metrics.bootstrap,
+        )
+        return out
+
+    def scalar_summary(curves: Sequence[tuple[Sequence[int], Sequence[float], Any]]) -> Any:
+        full = summarize_curves(curves, crossing=False)
+        return {k: v for k, v in full.items() if k in ("final", "auc", "epochs_to_90")}
 
     epochs = [[int(e["epoch"]) for e in r["evals"]] for r in records]
     out: dict[str, Any] = {}
@@ -256,20 +415,24 @@ def _system_summary(config: RunConfig, records: Sequence[Mapping[str, Any]]) -> 
         per_goal = {}
         for g, button in enumerate(records[0]["buttons"]):
             full = summarize_curves(
-                [(x, eval_curve(r, key, g), None) for x, r in zip(epochs, records, strict=True)]
+                [(x, eval_curve(r, key, g), None) for x, r in zip(epochs, records, strict=True)],
+                crossing=False,
             )
             per_goal[button] = {k: full[k] for k in ("epochs_to_90", "final")}
         out["per_goal"][name] = per_goal
     for scalar in scalar_curve_names(records):
-        curves = [
-            (x, [e["scalars"][scalar] for e in r["evals"]], None)
-            for x, r in zip(epochs, records, strict=True)
-        ]
-        out[scalar] = {
-            k: v
-            for k, v in summarize_curves(curves).items()
-            if k in ("final", "auc", "epochs_to_90")
-        }
+        out[scalar] = scalar_summary(
+            [
+                (x, [e["scalars"][scalar] for e in r["evals"]], None)
+                for x, r in zip(epochs, records, strict=True)
+            ]
+        )
+    executed = [executed_curriculum_curves(config, r) for r in records]
+    if all(curves is not None for curves in executed):
+        for part in ("precision", "recall"):
+            out[f"curriculum_executed_{part}"] = scalar_summary(
+                [(x, c[part], None) for x, c in zip(epochs, executed, strict=True) if c]
+            )
     out["seeds"] = len(records)
     return out
 
@@ -280,13 +443,17 @@ def summarize(
     """The ``systems`` part of ``summary.json``: every metric of every system, from raw records.
 
     For each system: ``task_competence``, ``skill_competence`` and ``train_success`` map
-    ``final``, ``auc``, ``epochs_to_90`` (and ``drop``, ``recovery_epochs`` when the schedule
-    changes) to :func:`aggregate` dicts. Training success is the per-epoch fraction of trials
+    ``final``, ``auc``, ``epochs_to_90`` (first hit), ``epochs_to_90_sustained`` (and
+    ``drop``, ``recovery_epochs`` when the schedule changes) to :func:`aggregate` dicts
+    (:func:`aggregate_metrics`), and ``epochs_to_90_mean_curve`` to the across-seed
+    :func:`mean_curve_crossing`. Training success is the per-epoch fraction of trials
     that succeeded, averaged over the blocks of epochs between evaluations so that it sits at
     the evaluation epochs (see :func:`train_success_curve`). ``per_goal`` gives, for skill and
     task competence, each goal's ``epochs_to_90`` and ``final`` (which goal is slowest); each
     ``curriculum_*`` scalar of the evaluations is summarised like a curve (``final``, ``auc``,
-    ``epochs_to_90``); ``seeds`` is the number of seeds.
+    ``epochs_to_90``), and so are ``curriculum_executed_precision`` and ``_recall``
+    (:func:`executed_curriculum_curves`) where the records keep their chains; ``seeds`` is
+    the number of seeds.
 
     :param config: the run's config (protocol, schedule and metric settings).
     :param records_by_system: system name -> its seeds' raw records.

@@ -39,10 +39,23 @@ def build_agent(config: RunConfig, system: str, seed: int) -> Agent:
 
 @dataclass
 class Evaluation:
-    """One frozen evaluation: per-goal task and skill competence (0/1 each)."""
+    """One frozen evaluation: per-goal task and skill competence (0/1 each), and, per goal,
+    what its task-competence trials did: the goal executed in each trial (``subgoals``) and
+    the buttons in the order they first lit (``lit_order``), for the executed-curriculum
+    readout (``agents/curriculum.py``)."""
 
     task: np.ndarray
     skill: np.ndarray
+    subgoals: list[list[int]]
+    lit_order: list[list[int]]
+
+
+@dataclass
+class _ChainTrace:
+    """What a batch of task-competence trials did, world by world (see :class:`Evaluation`)."""
+
+    subgoals: list[list[int]]
+    lit_order: list[list[int]]
 
 
 def _run_trials(
@@ -54,13 +67,15 @@ def _run_trials(
     steps: int,
     chain: bool,
     rng: np.random.Generator,
+    trace: _ChainTrace | None = None,
 ) -> np.ndarray:
     """Pursue ``targets`` (one per world of the batch) with learning frozen.
 
     Each world gets ``trials`` trials of at most ``steps`` steps; a trial ends when the goal
     it executes is achieved. With ``chain`` the agent picks each trial's goal through
     ``next_subgoal`` (its own sequencing); otherwise the target's skill alone runs.
-    Returns the ``(B,)`` bool success: target achieved within the budget.
+    Returns the ``(B,)`` bool success: target achieved within the budget. ``trace``, when
+    given, receives each world's executed goals and the order in which buttons lit.
     """
     batch = len(targets)
     rows = np.arange(batch)
@@ -75,12 +90,19 @@ def _run_trials(
         for b in which:
             if chain:
                 goals[b] = agent.next_subgoal(int(targets[b]), perception.lit[b])
+            if trace is not None:
+                trace.subgoals[b].append(int(goals[b]))
 
     choose(rows)
     while not done.all():
         actions = np.array(agent.act(goals, perception, False, rng), dtype=np.float64)
         actions[done] = 0.0  # finished worlds wait: no motion, so no press
+        lit_before = perception.lit.copy()
         perception, activated = world.step(actions)
+        if trace is not None:
+            newly_lit = perception.lit & ~lit_before & ~done[:, None]
+            for b, button in np.argwhere(newly_lit):
+                trace.lit_order[b].append(int(button))
         achieved |= activated[rows, targets] & ~done
         clock += 1
         ended = ~done & (activated[rows, goals] | (clock >= steps))
@@ -102,11 +124,14 @@ def evaluate(
     world.set_graph(graph)
     task = np.zeros(n)
     skill = np.zeros(n)
+    subgoals: list[list[int]] = []
+    lit_order: list[list[int]] = []
     for start in range(0, n, world.batch_size):
         goals = np.arange(start, min(n, start + world.batch_size))
         pad = world.batch_size - len(goals)
         targets = np.concatenate([goals, np.full(pad, goals[-1])])
         nothing_lit = np.zeros((world.batch_size, n), dtype=bool)
+        trace = _ChainTrace([[] for _ in targets], [[] for _ in targets])
         reached = _run_trials(
             world,
             agent,
@@ -116,13 +141,16 @@ def evaluate(
             protocol.trial_steps,
             True,
             rng,
+            trace,
         )
         task[goals] = reached[: len(goals)]
+        subgoals += trace.subgoals[: len(goals)]
+        lit_order += trace.lit_order[: len(goals)]
         skilled = _run_trials(
             world, agent, targets, context[targets], 1, protocol.trial_steps, False, rng
         )
         skill[goals] = skilled[: len(goals)]
-    return Evaluation(task, skill)
+    return Evaluation(task, skill, subgoals, lit_order)
 
 
 def _empty_records(config: RunConfig, system: str, seed_index: int) -> dict[str, Any]:
@@ -145,6 +173,8 @@ def _eval_record(epoch: int, result: Evaluation, scalars: dict[str, float]) -> d
         "task_competence": float(result.task.mean()),
         "skill_competence": float(result.skill.mean()),
         "scalars": {k: float(v) for k, v in sorted(scalars.items())},
+        "task_subgoals": result.subgoals,
+        "task_lit_order": result.lit_order,
     }
 
 

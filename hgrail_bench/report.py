@@ -17,7 +17,7 @@ from rich.table import Table
 
 from .config import RunConfig
 from .errors import UserError
-from .metrics import eval_curve, train_success_curve
+from .metrics import DROP_WINDOW, eval_curve, train_success_curve
 from .runner import RunDir
 from .storage import atomic_write_bytes, load_json, safe_filename
 
@@ -85,18 +85,50 @@ def first_difference(a: Any, b: Any, path: str = "") -> str | None:
 
 
 def format_agg(agg: Mapping[str, Any] | None, digits: int = 2) -> str:
-    """``mean [lo, hi]``, with the reached or recovered fraction of seeds when there is one."""
+    """``mean [lo, hi]`` (or a mean-curve crossing's ``value [lo, hi]``), with the fraction of
+    seeds that reached, sustained, fell and recovered where the entry has one. A recovery
+    entry that no seed needed reads "did not drop" (or "not at level before" when no seed was
+    at the threshold when the graph changed)."""
     if not agg:
         return "-"
+    if "mean" not in agg and "value" not in agg:
+        return "did not drop" if agg.get("level_before", 1.0) else "not at level before"
     lo, hi = agg["ci95"]
-    text = f"{agg['mean']:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
-    for flag in ("reached", "recovered"):
+    text = f"{agg.get('mean', agg.get('value')):.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
+    if "fell" in agg:
+        return text + f" (fell {agg['fell']:.0%}, back {agg.get('recovered', 0.0):.0%})"
+    for flag in ("reached", "sustained"):
         if flag in agg:
             text += f" ({agg[flag]:.0%})"
     return text
 
 
-_CAPTION = "mean [95% CI] over seeds; IQM of final; (n%): seeds that reached / recovered"
+def _caption(change: bool) -> str:
+    text = (
+        "mean [95% CI] over seeds; IQM of final; (n%): seeds that reached / held the level; "
+        "epochs to 90%: first hit, sustained (held from then on), across-seed mean curve"
+    )
+    if change:
+        text += f"; drop: within {DROP_WINDOW} epochs of the change; recovery: seeds that fell"
+    return text
+
+
+#: what the curve tables show, in order: (column, metric key, digits)
+_CURVE_COLUMNS = (
+    ("AUC", "auc", 2),
+    ("to 90%: first hit", "epochs_to_90", 0),
+    ("to 90%: sustained", "epochs_to_90_sustained", 0),
+    ("to 90%: mean curve", "epochs_to_90_mean_curve", 0),
+)
+_CHANGE_COLUMNS = (("drop", "drop", 2), ("recovery epochs", "recovery_epochs", 0))
+
+#: what each curriculum readout measures (agents/curriculum.py)
+CURRICULUM_KINDS = {
+    "curriculum_precision": "hypothetical path",
+    "curriculum_recall": "hypothetical path",
+    "curriculum_executed_precision": "executed chains",
+    "curriculum_executed_recall": "executed chains",
+}
 
 
 def _ordered(systems: Mapping[str, Any], order: Sequence[str]) -> dict[str, Any]:
@@ -111,27 +143,21 @@ def _has_change(systems: Mapping[str, Any]) -> bool:
 
 def _curve_table(title: str, key: str, systems: Mapping[str, Any]) -> Table:
     change = _has_change(systems)
-    table = Table(title=title, title_justify="left", caption=_CAPTION, caption_justify="left")
+    columns = _CURVE_COLUMNS + (_CHANGE_COLUMNS if change else ())
+    table = Table(
+        title=title, title_justify="left", caption=_caption(change), caption_justify="left"
+    )
     table.add_column("system", style="bold")
-    table.add_column("seeds", justify="right")
-    for column in ["final", "IQM", "AUC", "epochs to 90%"]:
+    for column in ("seeds", "final", "IQM"):
         table.add_column(column, justify="right")
-    if change:
-        table.add_column("drop", justify="right")
-        table.add_column("recovery epochs", justify="right")
+    for column, _, _ in columns:
+        table.add_column(column, justify="right")
     for name, summary in systems.items():
         m = summary.get(key, {})
         final = m.get("final")
-        row = [
-            name,
-            str(summary.get("seeds", "?")),
-            format_agg(final),
-            f"{final['iqm']:.2f}" if final else "-",
-            format_agg(m.get("auc")),
-            format_agg(m.get("epochs_to_90"), 0),
-        ]
-        if change:
-            row += [format_agg(m.get("drop")), format_agg(m.get("recovery_epochs"), 0)]
+        row = [name, str(summary.get("seeds", "?")), format_agg(final)]
+        row += [f"{final['iqm']:.2f}" if final else "-"]
+        row += [format_agg(m.get(metric), digits) for _, metric, digits in columns]
         table.add_row(*row)
     return table
 
@@ -171,10 +197,11 @@ def _scalar_table(systems: Mapping[str, Any]) -> Table | None:
     names = sorted({k for s in systems.values() for k in s if k.startswith("curriculum_")})
     if not names:
         return None
-    table = Table(title="Curriculum scalars, final", title_justify="left")
+    table = Table(title="Curriculum readouts, final", title_justify="left")
     table.add_column("system", style="bold")
     for scalar in names:
-        table.add_column(scalar, justify="right")
+        kind = CURRICULUM_KINDS.get(scalar)
+        table.add_column(f"{scalar} ({kind})" if kind else scalar, justify="right")
     for name, summary in systems.items():
         table.add_row(name, *[format_agg(summary.get(s, {}).get("final")) for s in names])
     return table
@@ -341,25 +368,18 @@ def compare(run_dirs: Sequence[Path], console: Console) -> None:
             rows.append((f"{run_dir}/{system}", summary))
     change = _has_change(dict(rows))
     table = Table(
-        title="Comparison", title_justify="left", caption=_CAPTION, caption_justify="left"
+        title="Comparison", title_justify="left", caption=_caption(change), caption_justify="left"
     )
     table.add_column("run/system", style="bold", no_wrap=True)
     table.add_column("seeds", justify="right")
-    columns = ["task final", "task AUC", "task epochs to 90%", "skill final"]
-    columns += ["task drop", "task recovery epochs"] if change else []
-    for column in columns:
-        table.add_column(column, justify="right")
+    columns = (("final", "final", 2), *_CURVE_COLUMNS) + (_CHANGE_COLUMNS if change else ())
+    for column, _, _ in columns:
+        table.add_column(f"task {column}", justify="right")
+    table.add_column("skill final", justify="right")
     for label, summary in rows:
         task = summary.get("task_competence", {})
-        row = [
-            label,
-            str(summary.get("seeds", "?")),
-            format_agg(task.get("final")),
-            format_agg(task.get("auc")),
-            format_agg(task.get("epochs_to_90"), 0),
-            format_agg(summary.get("skill_competence", {}).get("final")),
-        ]
-        if change:
-            row += [format_agg(task.get("drop")), format_agg(task.get("recovery_epochs"), 0)]
+        row = [label, str(summary.get("seeds", "?"))]
+        row += [format_agg(task.get(metric), digits) for _, metric, digits in columns]
+        row += [format_agg(summary.get("skill_competence", {}).get("final"))]
         table.add_row(*row)
     console.print(table)

@@ -11,6 +11,7 @@ from hgrail_bench.metrics import (
     aggregate_metrics,
     curve_metrics,
     iqm,
+    mean_curve_crossing,
     summarize,
     train_success_curve,
 )
@@ -46,15 +47,91 @@ def test_threshold_tolerates_float_means() -> None:
     assert m["epochs_to_90"] == 10
 
 
+def test_sustained_waits_for_the_level_to_hold() -> None:
+    # First hit at 30, a dip at 50: the level holds only from 60 on.
+    values = [0.0, 0.2, 0.5, 0.9, 1.0, 0.8, 1.0, 1.0, 0.9, 1.0, 1.0]
+    m = curve_metrics(EPOCHS, values, 100)
+    assert m["epochs_to_90"] == 30
+    assert m["epochs_to_90_sustained"] == 60
+    assert m["sustained"] == 1.0
+
+
+def test_sustained_never_when_the_end_is_below() -> None:
+    values = [0.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.5]
+    m = curve_metrics(EPOCHS, values, 100)
+    assert m["epochs_to_90"] == 10
+    assert m["epochs_to_90_sustained"] == 100
+    assert m["sustained"] == 0.0
+
+
+def test_sustained_is_read_before_the_first_change() -> None:
+    # Held from 20 until the change at 50; what the new graph does later is recovery's part.
+    values = [0.0, 0.5, 1.0, 1.0, 1.0, 0.0, 0.0, 1.0, 1.0, 1.0, 1.0]
+    m = curve_metrics(EPOCHS, values, 100, [50])
+    assert m["epochs_to_90_sustained"] == 20
+
+
+def test_mean_curve_crossing_differs_from_the_mean_of_first_hits() -> None:
+    # Two seeds: one up at 10, one at 40. First hits average 25; the mean curve is at 0.5 until
+    # both are up, so it crosses 0.9 at 40.
+    epochs = [0, 10, 20, 30, 40]
+    curves = [[0.0, 1.0, 1.0, 1.0, 1.0], [0.0, 0.0, 0.0, 0.0, 1.0]]
+    crossing = mean_curve_crossing(epochs, curves, 40, n_boot=500)
+    assert crossing["value"] == 40 and crossing["reached"] == 1.0
+    lo, hi = crossing["ci95"]
+    assert lo == 10 and hi == 40  # resamples of one seed twice cross at 10 or 40
+    per_seed = [curve_metrics(epochs, c, 40)["epochs_to_90"] for c in curves]
+    assert np.mean(per_seed) == 25
+
+
+def test_mean_curve_that_never_crosses_counts_the_run() -> None:
+    crossing = mean_curve_crossing([0, 10], [[0.0, 0.5], [0.0, 1.0]], 10, n_boot=100)
+    assert crossing == {"value": 10.0, "ci95": [10.0, 10.0], "reached": 0.0}
+
+
 def test_drop_and_recovery() -> None:
     # Change at 50: the evaluation at 50 already runs on the new graph.
     values = [0.0, 0.5, 1.0, 1.0, 1.0, 0.3, 0.1, 0.6, 0.9, 1.0, 1.0]
     m = curve_metrics(EPOCHS, values, 100, [50])
-    assert m["drop"] == pytest.approx(1.0 - 0.1)  # value at 40 minus the minimum (at 60)
+    assert m["drop"] == pytest.approx(1.0 - 0.1)  # value at 40 minus the window's minimum
+    assert m["level_before"] == m["fell"] == 1.0
     assert m["recovery_epochs"] == 80 - 50
     assert m["recovered"] == 1.0
     assert m["epochs_to_90"] == 20  # the first time, whatever happens later
     assert m["final"] == 1.0  # the end of the whole run
+
+
+def test_one_late_dip_does_not_move_the_recovery() -> None:
+    # Falls at the change, back at 60, one dip at 120 long after: recovery is 10, not 80,
+    # and the drop is the window's (50-90), not the late dip's.
+    epochs = list(range(0, 160, 10))
+    values = [0.0, 1.0, 1.0, 1.0, 1.0, 0.5, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.0, 1.0, 1.0, 1.0]
+    m = curve_metrics(epochs, values, 150, [50])
+    assert m["recovery_epochs"] == 10
+    assert m["drop"] == pytest.approx(0.5)
+
+
+def test_a_curve_that_never_falls_did_not_drop() -> None:
+    # Always at or above 0.9, the minimum (0.9) late: no recovery to measure.
+    values = [0.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.9]
+    m = curve_metrics(EPOCHS, values, 100, [50])
+    assert m["drop"] == 0.0
+    assert m["level_before"] == 1.0 and m["fell"] == 0.0
+    assert m["recovery_epochs"] is None and m["recovered"] is None
+
+
+def test_a_curve_below_the_level_before_the_change_cannot_fall() -> None:
+    values = [0.0, 0.3, 0.3, 0.3, 0.3, 0.2, 0.3, 0.3, 0.3, 0.3, 0.3]
+    m = curve_metrics(EPOCHS, values, 100, [50])
+    assert m["drop"] == pytest.approx(0.1)
+    assert m["level_before"] == 0.0 and m["fell"] == 0.0
+    assert m["recovery_epochs"] is None
+
+
+def test_a_dip_after_the_window_is_not_a_drop() -> None:
+    values = [0.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.0]
+    m = curve_metrics(EPOCHS, values, 100, [50], drop_window=30)  # window 50, 60, 70
+    assert m["fell"] == 0.0 and m["recovery_epochs"] is None
 
 
 def test_no_recovery_counts_the_remaining_span() -> None:
@@ -64,22 +141,15 @@ def test_no_recovery_counts_the_remaining_span() -> None:
     assert m["recovered"] == 0.0
 
 
-def test_recovery_is_counted_after_the_minimum() -> None:
-    # Above the threshold at the change, then a dip: recovery waits for the dip to end.
+def test_recovery_is_counted_from_the_first_fall() -> None:
+    # Above the threshold at the change, then a fall inside the window.
     values = [0.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.2, 0.5, 1.0, 1.0, 1.0]
     m = curve_metrics(EPOCHS, values, 100, [50])
     assert m["drop"] == pytest.approx(0.8)
     assert m["recovery_epochs"] == 80 - 50
 
 
-def test_unhurt_by_the_change_recovers_at_once() -> None:
-    m = curve_metrics(EPOCHS, [1.0] * 11, 100, [50])
-    assert m["drop"] == 0.0
-    assert m["recovery_epochs"] == 0.0
-    assert m["recovered"] == 1.0
-
-
-def test_several_changes() -> None:
+def test_two_changes_each_scored_in_its_own_segment() -> None:
     values = [0.0, 1.0, 1.0, 0.0, 1.0, 1.0, 1.0, 0.5, 0.4, 0.6, 0.7]
     m = curve_metrics(EPOCHS, values, 100, [30, 70])
     assert m["drop@30"] == m["drop"] == 1.0
@@ -87,6 +157,13 @@ def test_several_changes() -> None:
     assert m["drop@70"] == pytest.approx(1.0 - 0.4)
     assert m["recovery_epochs@70"] == 30  # never: the rest of the run
     assert m["recovered@70"] == 0.0
+
+
+def test_two_changes_one_unhurt() -> None:
+    values = [0.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.0, 1.0, 1.0, 1.0]
+    m = curve_metrics(EPOCHS, values, 100, [30, 70])
+    assert m["fell@30"] == 0.0 and m["recovery_epochs@30"] is None
+    assert m["fell@70"] == 1.0 and m["recovery_epochs@70"] == 10
 
 
 def test_recovery_stops_at_the_next_change() -> None:
@@ -104,6 +181,18 @@ def test_measured_epochs_place_training_blocks() -> None:
     assert m["drop"] == pytest.approx(0.8)
     assert m["recovery_epochs"] == 10  # never: 60 - 50
     assert m["recovered"] == 0.0
+
+
+def test_recovery_is_aggregated_over_the_seeds_that_fell() -> None:
+    fell = [0.0, 1.0, 1.0, 1.0, 1.0, 0.0, 1.0, 1.0, 1.0, 1.0, 1.0]  # back in 10
+    unhurt = [0.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0]
+    agg = aggregate_metrics([curve_metrics(EPOCHS, v, 100, [50]) for v in (fell, unhurt)], 100)
+    recovery = agg["recovery_epochs"]
+    assert recovery["mean"] == 10.0 and recovery["per_seed"] == [10.0, None]
+    assert recovery["fell"] == 0.5 and recovery["recovered"] == 1.0
+    assert recovery["level_before"] == 1.0
+    never = aggregate_metrics([curve_metrics(EPOCHS, unhurt, 100, [50])], 100)
+    assert never["recovery_epochs"] == {"per_seed": [None], "level_before": 1.0, "fell": 0.0}
 
 
 def test_bootstrap_of_a_constant_is_the_constant() -> None:
@@ -187,3 +276,32 @@ def test_summarize_recomputes_from_outcomes() -> None:
     assert summary["train_success"]["auc"]["mean"] == 0.5
     assert set(summary["curriculum_recall"]) == {"final", "auc", "epochs_to_90"}
     assert "other" not in summary
+
+
+def test_summary_labels_the_three_epochs_to_90_and_scores_executed_chains() -> None:
+    config = parse_config(
+        {
+            "seeds": 2,
+            "protocol": {"epochs": 4, "eval_every": 2, "trials_per_epoch": 2},
+            "systems": {"random": {}},
+            "world": {
+                "buttons": {"a": [0.0, -0.2, 0.9], "b": [0.1, -0.2, 0.9]},
+                "schedule": [{"from_epoch": 0, "graph": {"b": ["a"]}}],
+            },
+        }
+    )
+    records = [_records([[1, 0]] * 4, [(0, [0, 0]), (2, [1, 1]), (4, [1, 0])]) for _ in range(2)]
+    records[1]["evals"][1]["task"] = [1, 0]
+    for r in records:  # asked for b: a lit first (the edge), then b; asked for a: a at once
+        for e in r["evals"]:
+            e["task_lit_order"] = [[0], [0, 1] if e["task"][1] else [0]]
+    task = summarize(config, {"random": records})["random"]["task_competence"]
+    assert task["epochs_to_90"]["per_seed"] == [2.0, 4.0]
+    assert task["epochs_to_90_sustained"]["per_seed"] == [4.0, 4.0]  # a's drop at 4: never
+    assert task["epochs_to_90_sustained"]["sustained"] == 0.0
+    assert task["epochs_to_90_mean_curve"]["value"] == 4.0  # mean curve 0, 0.75, 0.5: never
+    assert task["epochs_to_90_mean_curve"]["reached"] == 0.0
+    summary = summarize(config, {"random": records})["random"]
+    assert summary["curriculum_executed_precision"]["final"]["mean"] == 1.0
+    assert summary["curriculum_executed_recall"]["final"]["mean"] == 0.0  # b not lit at 4
+    assert summary["curriculum_executed_recall"]["auc"]["mean"] == pytest.approx(0.5 / 3)
