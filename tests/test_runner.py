@@ -50,6 +50,38 @@ def test_same_summary_whatever_the_worker_count(tiny_config: RunConfig, tmp_path
             assert read_json(tmp_path / "one" / name) == read_json(tmp_path / "two" / name)
 
 
+def _learners(tmp_path: Path, **protocol: int) -> tuple[RunConfig, Path]:
+    """Every learning system at a tiny budget, as a config file for the command line."""
+    data = {
+        "name": "learners",  # as the command line names it, so that the hashes agree
+        "seeds": 2,
+        "protocol": {"trials_per_epoch": 4, "trial_steps": 15, **protocol},
+        "metrics": {"bootstrap": 200},
+        "systems": {"hgrail": {}, "mgrail": {}, "mgrail_chain": {}, "bandit_mdb": {}},
+    }
+    path = tmp_path / "learners.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return parse_config(data), path
+
+
+def _raw_bytes(root: Path, config: RunConfig) -> dict[Unit, bytes]:
+    run_dir = RunDir(root)
+    units = [Unit(s, k) for s in config.systems for k in range(config.seeds)]
+    return {u: run_dir.raw(u).read_bytes() for u in units if run_dir.raw(u).exists()}
+
+
+def test_every_learner_gives_the_same_records_whatever_the_worker_count(tmp_path: Path) -> None:
+    """Guards that a seed's numbers depend on (system, seed) alone, not on which process ran
+    it or what ran there before: state shared across units in one process (a module-level
+    generator, a global seed) makes one worker's sequential records differ from two
+    workers'. Every learning system, raw records compared byte for byte."""
+    config, _ = _learners(tmp_path, epochs=4, eval_every=2)
+    run(config, tmp_path / "one", workers=1, show_progress=False)
+    run(config, tmp_path / "two", workers=2, show_progress=False)
+    one, two = _raw_bytes(tmp_path / "one", config), _raw_bytes(tmp_path / "two", config)
+    assert len(one) == 8 and one == two
+
+
 def test_a_directory_with_another_config_is_refused(
     tiny_data: dict[str, Any], tmp_path: Path
 ) -> None:
@@ -68,52 +100,38 @@ def test_rerun_of_a_finished_run_recomputes_nothing(tiny_config: RunConfig, tmp_
     assert raw.stat().st_mtime_ns == stamp
 
 
-def test_resume_after_sigkill(tiny_data: dict[str, Any], tmp_path: Path) -> None:
-    tiny_data.update(seeds=3)
-    tiny_data["protocol"].update(epochs=30, eval_every=5, checkpoint_every=2)
-    config_path = tmp_path / "c.yaml"
-    config_path.write_text(yaml.safe_dump(tiny_data))
+def test_a_learner_killed_mid_seed_resumes_to_the_same_bytes(tmp_path: Path) -> None:
+    """Guards exact resumption: H-GRAIL is SIGKILLed half-way through its second seed (the
+    first one stored), rerun by the same command, and its raw records must equal an
+    uninterrupted run's byte for byte. Anything a checkpoint fails to restore (the
+    evaluation's random stream, an agent generator, a replay buffer, the records of the
+    epochs since the checkpoint) changes them; a finished seed must not be rewritten."""
+    config, config_path = _learners(tmp_path, epochs=30, eval_every=5, checkpoint_every=3)
+    config.systems = {"hgrail": config.systems["hgrail"]}
+    data = yaml.safe_load(config_path.read_text())
+    data["systems"] = {"hgrail": {}}
+    config_path.write_text(yaml.safe_dump(data))
     out = tmp_path / "killed"
-    command = [
-        sys.executable,
-        "-m",
-        "hgrail_bench",
-        "run",
-        str(config_path),
-        "--out",
-        str(out),
-        "--workers",
-        "1",
-        "--quiet",
-    ]
+    command = [sys.executable, "-m", "hgrail_bench", "run", str(config_path)]
+    command += ["--out", str(out), "--workers", "1", "--quiet"]
     proc = subprocess.Popen(
         command, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
     )
     run_dir = RunDir(out)
-    config = parse_config(tiny_data)
+    first, second = Unit("hgrail", 0), Unit("hgrail", 1)
     deadline = time.monotonic() + 120
-    # kill once at least one seed is stored and another is half way
     while time.monotonic() < deadline and proc.poll() is None:
-        stored = [
-            u
-            for u in (Unit(s, k) for s in config.systems for k in range(3))
-            if run_dir.finished(u, config)
-        ]
-        if stored and list((out / "ckpt").rglob("*.pkl")):
-            break
-        time.sleep(0.05)
+        if run_dir.raw(first).exists() and run_dir.checkpoint(second).exists():
+            break  # seed 0 stored, seed 1 past its first checkpoint and unfinished
+        time.sleep(0.01)
     assert proc.poll() is None, "the run finished before it could be interrupted"
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
-    kept = {
-        u: read_json(run_dir.raw(u))
-        for u in (Unit(s, k) for s in config.systems for k in range(3))
-        if run_dir.raw(u).exists()
-    }
-    assert kept
+    assert not run_dir.raw(second).exists(), "killed too late: seed 1 had finished"
+    kept = run_dir.raw(first).read_bytes()
     resumed = subprocess.run(command, capture_output=True, text=True, timeout=300)
     assert resumed.returncode == 0, resumed.stderr
-    for unit, records in kept.items():
-        assert read_json(run_dir.raw(unit)) == records  # finished seeds kept as they were
+    assert run_dir.raw(first).read_bytes() == kept  # the finished seed is kept as it was
     reference = run(config, tmp_path / "whole", workers=1, show_progress=False)
+    assert _raw_bytes(out, config) == _raw_bytes(tmp_path / "whole", config)
     assert _strip_volatile(read_json(out / "summary.json")) == _strip_volatile(reference)
