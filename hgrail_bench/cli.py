@@ -1,4 +1,5 @@
-"""The ``hgrail-bench`` command line: run, report, compare, bench, render, submit, leaderboard.
+"""The ``hgrail-bench`` command line: run, report, compare, bench, render, submit, leaderboard,
+verify.
 
 Bad input prints one line naming what is wrong and exits 2; nothing computed is lost.
 """
@@ -129,7 +130,20 @@ def cmd_submit(args: argparse.Namespace) -> None:
 def cmd_leaderboard(args: argparse.Namespace) -> None:
     from .leaderboard import build
 
-    print(build(Path(args.submissions), Path(args.out)))
+    print(build(Path(args.submissions), Path(args.out), rerun=args.rerun))
+
+
+def cmd_verify(args: argparse.Namespace) -> None:
+    from .leaderboard import verify
+
+    result = verify(Path(args.submission), rerun=args.rerun)
+    task = result["summary"]["task_competence"]["final"]
+    print(
+        f"{args.submission}: ok: {result['name']} / {result['system']} on {result['protocol']}, "
+        f"{result['seeds']} seeds, final task competence {task['mean']:.2f}"
+        + (f"; seeds {result['rerun']} re-run to the same bytes" if result["rerun"] else "")
+        + (" (legacy: no versions or commit)" if result["legacy"] else "")
+    )
 
 
 def _config_arguments(parser: argparse.ArgumentParser) -> None:
@@ -193,7 +207,15 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("leaderboard", help="verify submissions and regenerate the table")
     p.add_argument("--submissions", default="leaderboard/submissions")
     p.add_argument("--out", default="leaderboard/README.md")
+    p.add_argument(
+        "--rerun", type=int, default=0, metavar="K", help="re-run K seeds of each submission"
+    )
     p.set_defaults(func=cmd_leaderboard)
+
+    p = sub.add_parser("verify", help="check one submission (and re-run some of its seeds)")
+    p.add_argument("submission")
+    p.add_argument("--rerun", type=int, default=0, metavar="K", help="re-run K of its seeds")
+    p.set_defaults(func=cmd_verify)
     return parser
 
 

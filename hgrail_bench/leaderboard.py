@@ -3,30 +3,38 @@ here (every number recomputed from the raw records, never taken from the submiss
 
 A submission is one JSON file::
 
-    {"format": 1, "name": "...", "system": "...", "config": {resolved config},
-     "config_hash": "...", "protocol": "exp1" | "exp2", "runs": [per-seed raw records, ...]}
+    {"format": 2, "name": "...", "system": "...", "config": {resolved config},
+     "config_hash": "...", "protocol": "exp1" | "exp2", "versions": {package: version},
+     "git_commit": "..." | null, "runs": [per-seed raw records, ...]}
 
-``submit`` builds one from a run directory, ``verify`` checks and scores one, ``build`` turns a
-folder of them into the Markdown tables of ``leaderboard/README.md``.
+``versions`` and ``git_commit`` come from the run's ``manifest.json``: what a re-run needs to
+reproduce it. Format 1 (the same without them) is accepted as *legacy* and marked so.
+``submit`` builds one from a run directory, ``verify`` checks and scores one (and re-runs
+some of its seeds when asked), ``build`` turns a folder of them into the Markdown tables of
+``leaderboard/README.md``.
 """
 
 from __future__ import annotations
 
 import gzip
 import json
+import math
+import zlib
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from pydantic import ValidationError
 
-from .config import RunConfig, load_config
+from .config import RunConfig, load_config, parse_config
 from .errors import UserError
 from .metrics import DROP_WINDOW, summarize
 from .report import first_difference, format_agg, load_records, load_run_config, protocol_part
-from .storage import atomic_write_bytes, atomic_write_text, safe_filename
+from .runner import RunDir
+from .storage import atomic_write_bytes, atomic_write_text, load_json, safe_filename
 
-FORMAT = 1
+FORMAT = 2
+LEGACY_FORMATS = (1,)  # before submissions carried versions and commit
 OFFICIAL = {
     "exp1": "exp1.yaml",  # the paper's experiment 1: stationary graph
     "exp2": "exp2.yaml",  # experiment 2: the graph changes half-way
@@ -103,6 +111,9 @@ def submit(
             f"{run_dir}: {len(finished)} of {config.seeds} seeds of {system} are finished; "
             "finish the run first"
         )
+    manifest = load_json(RunDir(run_dir).root / "manifest.json")
+    if not isinstance(manifest, dict) or not isinstance(manifest.get("versions"), dict):
+        raise UserError(f"{run_dir}/manifest.json has no package versions")
     submission = {
         "format": FORMAT,
         "name": name.strip(),
@@ -110,6 +121,8 @@ def submit(
         "config": config.resolved(),
         "config_hash": config.config_hash(),
         "protocol": protocol,
+        "versions": manifest["versions"],
+        "git_commit": manifest.get("git_commit"),
         "runs": finished,
     }
     out = DEFAULT_SUBMISSIONS_DIR if out is None else out
@@ -135,15 +148,24 @@ def _expected_eval_epochs(config: RunConfig) -> list[int]:
     return [0] + [e for e in range(1, epochs + 1) if e % every == 0 or e == epochs]
 
 
+def _is_int(value: Any, low: int, high: int) -> bool:
+    """An int (never a bool) in ``low..high``."""
+    return isinstance(value, int) and not isinstance(value, bool) and low <= value <= high
+
+
 def _is_outcome_list(value: Any, size: int) -> bool:
+    """``size`` outcomes, each the number 0 or 1 (int or float as the runner writes them;
+    never a bool, which the runner does not write)."""
     return (
         isinstance(value, list)
         and len(value) == size
-        and all(v in (0, 1) for v in value)  # bools and 0.0/1.0 included
+        and all(
+            not isinstance(v, bool) and isinstance(v, int | float) and v in (0, 1) for v in value
+        )
     )
 
 
-def _check_train(train: Any, epochs: int, trials: int, steps: int) -> str | None:
+def _check_train(train: Any, epochs: int, trials: int, steps: int, goals: int) -> str | None:
     if not isinstance(train, dict):
         return "train is not a mapping"
     for key in ("goal", "target", "success", "steps"):
@@ -152,14 +174,36 @@ def _check_train(train: Any, epochs: int, trials: int, steps: int) -> str | None
             return f"train.{key} does not have {epochs} epochs"
         if any(not isinstance(row, list) or len(row) != trials for row in rows):
             return f"train.{key} does not have {trials} trials in every epoch"
-    if any(not _is_outcome_list(row, trials) for row in train["success"]):
-        return "train.success holds values other than 0/1"
-    if any(not isinstance(t, int) or not 0 <= t <= steps for row in train["steps"] for t in row):
-        return f"train.steps holds values outside 0..{steps}"
+    for key in ("goal", "target"):
+        if any(not _is_int(g, 0, goals - 1) for row in train[key] for g in row):
+            return f"train.{key} holds values other than goal indices 0..{goals - 1}"
+    if any(not _is_int(v, 0, 1) for row in train["success"] for v in row):
+        return "train.success holds values other than the integers 0/1"
+    if any(not _is_int(t, 1, steps) for row in train["steps"] for t in row):
+        return f"train.steps holds values other than integers 1..{steps}"
     return None
 
 
-def _check_evals(evals: Any, expected: list[int], goals: int) -> str | None:
+def _check_chains(e: Mapping[str, Any], goals: int, trials: int) -> str | None:
+    """The executed chains of an evaluation (records made before they were kept have none)."""
+    for key, most, distinct in (("task_subgoals", trials, False), ("task_lit_order", goals, True)):
+        if key not in e:
+            continue
+        rows = e[key]
+        if not isinstance(rows, list) or len(rows) != goals:
+            return f"{key} does not have one list per goal"
+        for row in rows:
+            # every goal's trials execute at least one goal; a button lights at most once
+            if not isinstance(row, list) or len(row) > most or (not distinct and not row):
+                return f"{key} holds a list of the wrong length"
+            if any(not _is_int(g, 0, goals - 1) for g in row):
+                return f"{key} holds values other than goal indices 0..{goals - 1}"
+            if distinct and len(set(row)) != len(row):
+                return f"{key} lists a button twice"
+    return None
+
+
+def _check_evals(evals: Any, expected: list[int], goals: int, trials: int) -> str | None:
     if not isinstance(evals, list) or any(not isinstance(e, dict) for e in evals):
         return "evals is not a list of mappings"
     if [e.get("epoch") for e in evals] != expected:
@@ -175,46 +219,85 @@ def _check_evals(evals: Any, expected: list[int], goals: int) -> str | None:
             isinstance(v, bool) or not isinstance(v, int | float) for v in scalars.values()
         ):
             return f"evals at epoch {e['epoch']}: scalars are not numbers"
+        bad = sorted(k for k, v in scalars.items() if not math.isfinite(v))
+        if bad:
+            return f"evals at epoch {e['epoch']}: scalar {bad[0]} is not finite ({scalars[bad[0]]})"
+        why = _check_chains(e, goals, trials)
+        if why is not None:
+            return f"evals at epoch {e['epoch']}: {why}"
     return None
 
 
-def _check_run(run: Any, system: str, config: RunConfig) -> str | None:
+def _check_run(run: Any, system: str, config: RunConfig, config_hash: str) -> str | None:
     """Why one seed's records do not have the protocol's shape, or ``None``."""
     if not isinstance(run, dict):
         return "is not a mapping"
     protocol = config.protocol
     if run.get("system") != system:
         return f"is of system {run.get('system')!r}, not {system!r}"
+    if run.get("type") != config.system_type(system):
+        return f"is of type {run.get('type')!r}, but the config runs {config.system_type(system)!r}"
+    if run.get("config_hash") != config_hash:
+        return (
+            f"was run under config {run.get('config_hash')!r}, not the submission's {config_hash}"
+        )
     if run.get("buttons") != list(config.world.buttons):
         return "buttons differ from the config's"
     if run.get("epochs_done") != protocol.epochs:
         return f"is unfinished ({run.get('epochs_done')} of {protocol.epochs} epochs)"
+    goals = len(config.world.buttons)
     why = _check_train(
-        run.get("train"), protocol.epochs, protocol.trials_per_epoch, protocol.trial_steps
+        run.get("train"), protocol.epochs, protocol.trials_per_epoch, protocol.trial_steps, goals
     )
     return why or _check_evals(
-        run.get("evals"), _expected_eval_epochs(config), len(config.world.buttons)
+        run.get("evals"), _expected_eval_epochs(config), goals, protocol.trials_per_epoch
     )
+
+
+def _decompressed(path: Path) -> bytes:
+    """The file's bytes, gunzipped for ``.gz``; unreadable is a one-line SubmissionError."""
+    try:
+        raw = path.read_bytes()
+        return gzip.decompress(raw) if path.suffix == ".gz" else raw
+    except FileNotFoundError:
+        raise SubmissionError(path, "no such file") from None
+    except (OSError, EOFError, zlib.error) as error:  # gzip.BadGzipFile is an OSError
+        raise SubmissionError(path, f"not a readable file ({type(error).__name__})") from None
 
 
 def _read_submission(path: Path) -> dict[str, Any]:
     try:
-        raw = path.read_bytes()
-        data = json.loads(gzip.decompress(raw) if path.suffix == ".gz" else raw)
-    except FileNotFoundError:
-        raise SubmissionError(path, "no such file") from None
-    except (OSError, EOFError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        data = json.loads(_decompressed(path))
+    except (UnicodeDecodeError, json.JSONDecodeError) as error:
         raise SubmissionError(path, f"not readable JSON ({type(error).__name__})") from None
     if not isinstance(data, dict):
         raise SubmissionError(path, "not a JSON object")
-    if data.get("format") != FORMAT:
+    if data.get("format") not in (FORMAT, *LEGACY_FORMATS):
         raise SubmissionError(path, f"format is {data.get('format')!r}, expected {FORMAT}")
     for key, kind in (("name", str), ("system", str), ("config", dict), ("config_hash", str)):
         if not isinstance(data.get(key), kind):
             raise SubmissionError(path, f"{key!r} is missing or not a {kind.__name__}")
+    if data["format"] == FORMAT:
+        versions = data.get("versions")
+        if not isinstance(versions, dict) or not all(isinstance(v, str) for v in versions.values()):
+            raise SubmissionError(path, "'versions' is missing or not a mapping of strings")
+        if not isinstance(data.get("git_commit"), str | None):
+            raise SubmissionError(path, "'git_commit' is not a string or null")
     if not isinstance(data.get("runs"), list) or not data["runs"]:
         raise SubmissionError(path, "'runs' is missing or empty")
     return data
+
+
+def _check_distinct(path: Path, runs: Sequence[dict[str, Any]]) -> None:
+    """Refuse seeds whose records are the same apart from their index (one seed copied)."""
+    seen: dict[str, int] = {}
+    for run in runs:
+        body = json.dumps({k: v for k, v in run.items() if k != "seed_index"}, sort_keys=True)
+        if body in seen:
+            raise SubmissionError(
+                path, f"seeds {seen[body]} and {run['seed_index']} have identical records"
+            )
+        seen[body] = run["seed_index"]
 
 
 def _checked_config(path: Path, data: Mapping[str, Any]) -> RunConfig:
@@ -236,19 +319,27 @@ def _checked_config(path: Path, data: Mapping[str, Any]) -> RunConfig:
     return config
 
 
-def verify(submission: Path, official_dir: Path | None = None) -> dict[str, Any]:
+def verify(submission: Path, official_dir: Path | None = None, rerun: int = 0) -> dict[str, Any]:
     """Check a submission and score it from its raw records.
 
-    Checks: the format; the config hashes to ``config_hash``; its backend, world and protocol
-    equal the stated official protocol's, with at least its number of seeds; every seed's
-    records have the protocol's shape (epochs, trials, evaluation epochs, one outcome per goal).
+    Checks: the format (format 1, without versions and commit, is accepted as legacy); the
+    config hashes to ``config_hash``; its backend, world and protocol equal the stated
+    official protocol's, with its base seed and at least its number of seeds; every seed's
+    records have the protocol's shape (epochs, trials, evaluation epochs, one outcome per
+    goal), the submission's system, type and config hash, goals, outcomes and step counts in
+    range and of the runner's types, finite scalars; no two seeds have the same records.
     Then every metric is recomputed with :func:`hgrail_bench.metrics.summarize` under the
-    official metric settings; any number in the submission is ignored.
+    official metric settings; any number in the submission is ignored. With ``rerun``, that
+    many seeds (:func:`~hgrail_bench.replicate.draw_seeds`) of a system registered here are
+    run again at the recorded config and must give the submitted records byte for byte (a
+    legacy submission: on the fields it records).
 
     :param submission: the JSON file.
     :param official_dir: where ``exp1.yaml``/``exp2.yaml`` are (default: the repo's configs/).
-    :return: ``{"file", "name", "system", "protocol", "config_hash", "seeds", "summary"}``
-        where ``summary`` is the system's entry of :func:`summarize`.
+    :param rerun: how many seeds to re-run (0: none).
+    :return: ``{"file", "name", "system", "type", "privileged", "legacy", "git_commit",
+        "protocol", "config_hash", "seeds", "rerun", "summary"}``, where ``rerun`` lists the
+        seeds re-run and ``summary`` is the system's entry of :func:`summarize`.
     :raises SubmissionError: (a :class:`UserError`) naming the file and the reason.
     """
     path = Path(submission)
@@ -263,6 +354,11 @@ def verify(submission: Path, official_dir: Path | None = None) -> dict[str, Any]
     where = first_difference(protocol_part(reference, False), protocol_part(config, False))
     if where is not None:
         raise SubmissionError(path, f"config differs from the official {protocol} at {where}")
+    if config.seed != reference.seed:
+        raise SubmissionError(
+            path,
+            f"base seed {config.seed}: the official {protocol} runs base seed {reference.seed}",
+        )
     system, runs = data["system"], data["runs"]
     if system not in config.systems:
         raise SubmissionError(path, f"system {system!r} is not in its config")
@@ -271,23 +367,62 @@ def verify(submission: Path, official_dir: Path | None = None) -> dict[str, Any]
             path, f"{len(runs)} seeds; the official {protocol} needs at least {reference.seeds}"
         )
     indices = [run.get("seed_index") if isinstance(run, dict) else None for run in runs]
-    if {i for i in indices if isinstance(i, int)} != set(range(len(runs))):
+    if {i for i in indices if _is_int(i, 0, len(runs))} != set(range(len(runs))):
         raise SubmissionError(path, f"seed indices are not 0..{len(runs) - 1}, each once")
     for run, index in zip(runs, indices, strict=True):
-        why = _check_run(run, system, config)
+        why = _check_run(run, system, config, data["config_hash"])
         if why is not None:
             raise SubmissionError(path, f"seed {index} {why}")
+    _check_distinct(path, runs)
+    from .agents.registry import SYSTEMS  # late: it imports torch and SB3
+
+    kind = config.system_type(system)
+    legacy = data["format"] in LEGACY_FORMATS
+    reran = _replicate(path, data, system, rerun, legacy) if rerun else []
     # Score under the official metric settings, whatever the submitted config says.
     scoring = config.model_copy(update={"metrics": reference.metrics})
     return {
         "file": str(path),
         "name": data["name"],
         "system": system,
+        "type": kind,
+        "privileged": bool(kind in SYSTEMS and SYSTEMS[kind].privileged),
+        "legacy": legacy,
+        "git_commit": data.get("git_commit"),
         "protocol": protocol,
         "config_hash": data["config_hash"],
         "seeds": len(runs),
+        "rerun": reran,
         "summary": summarize(scoring, {system: runs})[system],
     }
+
+
+def _replicate(
+    path: Path, data: Mapping[str, Any], system: str, count: int, legacy: bool
+) -> list[int]:
+    """Re-run ``count`` drawn seeds; the indices re-run, or a SubmissionError on the first
+    that differs (naming the versions or commit that differ from this checkout's)."""
+    from .agents.registry import SYSTEMS
+    from .replicate import draw_seeds, replication_problem
+    from .runner import git_commit, package_versions
+
+    config = parse_config(data["config"])  # the systems' parameters validated here
+    if config.system_type(system) not in SYSTEMS:
+        raise SubmissionError(path, f"system type {config.system_type(system)!r} is not registered")
+    runs = {run["seed_index"]: run for run in data["runs"]}
+    drawn = draw_seeds(data["runs"], count)
+    for index in drawn:
+        problem = replication_problem(config, data["config_hash"], system, runs[index], legacy)
+        if problem is None:
+            continue
+        here = package_versions()
+        differ = sorted(k for k, v in data.get("versions", {}).items() if here.get(k) != v)
+        if differ:
+            problem += f" (versions differ here: {', '.join(differ)})"
+        elif data.get("git_commit") and data["git_commit"] != git_commit():
+            problem += f" (it was run at commit {data['git_commit'][:12]})"
+        raise SubmissionError(path, problem)
+    return drawn
 
 
 # -- the table --------------------------------------------------------------------------------
@@ -308,6 +443,38 @@ def _describe(config: RunConfig) -> str:
     return text + f", at least {config.seeds} seeds, {config.backend} backend"
 
 
+def _provenance(entry: Mapping[str, Any]) -> str:
+    if entry["legacy"]:
+        return "legacy (no versions, commit)"
+    commit = entry.get("git_commit")
+    return f"`{commit[:10]}`" if commit else "unknown commit"
+
+
+def _rows(entries: Sequence[dict], change: bool, ranked: bool) -> list[str]:
+    def key(entry: dict) -> tuple:
+        task = entry["summary"]["task_competence"]
+        return (-task["final"]["mean"], -task["auc"]["mean"], entry["name"])
+
+    lines = []
+    for rank, entry in enumerate(sorted(entries, key=key), start=1):
+        summary = entry["summary"]
+        task = summary["task_competence"]
+        row = [str(rank) if ranked else "-", _escape(entry["name"]), _escape(entry["system"])]
+        row += [str(entry["seeds"])]
+        row += [format_agg(task["final"]), f"{task['final']['iqm']:.2f}", format_agg(task["auc"])]
+        row += [
+            format_agg(task["epochs_to_90"], 0),
+            format_agg(task["epochs_to_90_sustained"], 0),
+            format_agg(task["epochs_to_90_mean_curve"], 0),
+            format_agg(summary["skill_competence"]["final"]),
+        ]
+        if change:
+            row += [format_agg(task.get("drop")), format_agg(task.get("recovery_epochs"), 0)]
+        row += [f"`{entry['config_hash']}`", _provenance(entry)]
+        lines.append("| " + " | ".join(row) + " |")
+    return lines
+
+
 def _protocol_table(name: str, reference: RunConfig | None, entries: Sequence[dict]) -> list[str]:
     lines = [f"## {name}", ""]
     if reference is None:
@@ -320,46 +487,42 @@ def _protocol_table(name: str, reference: RunConfig | None, entries: Sequence[di
     header += ["AUC", "epochs to 90%: first hit (reached)", "sustained (held)", "mean curve"]
     header += ["final skill competence"]
     header += [f"drop (within {DROP_WINDOW} epochs)", "recovery epochs (seeds that fell)"] * change
-    header += ["config hash"]
-    lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-
-    def key(entry: dict) -> tuple:
-        task = entry["summary"]["task_competence"]
-        return (-task["final"]["mean"], -task["auc"]["mean"], entry["name"])
-
-    for rank, entry in enumerate(sorted(entries, key=key), start=1):
-        summary = entry["summary"]
-        task = summary["task_competence"]
-        row = [str(rank), _escape(entry["name"]), _escape(entry["system"]), str(entry["seeds"])]
-        row += [format_agg(task["final"]), f"{task['final']['iqm']:.2f}", format_agg(task["auc"])]
-        row += [
-            format_agg(task["epochs_to_90"], 0),
-            format_agg(task["epochs_to_90_sustained"], 0),
-            format_agg(task["epochs_to_90_mean_curve"], 0),
-            format_agg(summary["skill_competence"]["final"]),
+    header += ["config hash", "run at"]
+    table = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    learners = [e for e in entries if not e["privileged"]]
+    privileged = [e for e in entries if e["privileged"]]
+    if learners:
+        lines += [*table, *_rows(learners, change, True), ""]
+    if privileged:
+        lines += [
+            "Privileged systems (told the dependency graph; bounds, not ranked with learners):",
+            "",
+            *table,
+            *_rows(privileged, change, False),
+            "",
         ]
-        if change:
-            row += [format_agg(task.get("drop")), format_agg(task.get("recovery_epochs"), 0)]
-        row += [f"`{entry['config_hash']}`"]
-        lines.append("| " + " | ".join(row) + " |")
-    return [*lines, ""]
+    return lines
 
 
-def build(submissions_dir: Path, out_md: Path, official_dir: Path | None = None) -> str:
+def build(
+    submissions_dir: Path, out_md: Path, official_dir: Path | None = None, rerun: int = 0
+) -> str:
     """Verify every ``*.json`` and ``*.json.gz`` in ``submissions_dir``; write the Markdown.
 
-    One table per official protocol, ranked by the mean final task competence over seeds (ties:
-    AUC, then name), every number recomputed by :func:`verify`.
+    One table per official protocol, learners ranked by the mean final task competence over
+    seeds (ties: AUC, then name) and privileged systems listed apart, every number
+    recomputed by :func:`verify`.
 
     :param submissions_dir: the folder of submission files.
     :param out_md: the Markdown file to write (``leaderboard/README.md``).
     :param official_dir: where ``exp1.yaml``/``exp2.yaml`` are (default: the repo's configs/).
+    :param rerun: seeds of each submission to re-run (:func:`verify`).
     :return: the Markdown text written.
     :raises SubmissionError: on the first submission that fails verification.
     """
     if not submissions_dir.is_dir():
         raise UserError(f"{submissions_dir} is not a folder of submissions")
-    entries = [verify(path, official_dir) for path in submission_files(submissions_dir)]
+    entries = [verify(path, official_dir, rerun) for path in submission_files(submissions_dir)]
     official = official_configs(official_dir)
     lines = [
         "# hgrail-bench leaderboard",
@@ -370,7 +533,9 @@ def build(submissions_dir: Path, out_md: Path, official_dir: Path | None = None)
         "the interquartile mean; competence is the fraction of the goals achieved on demand. "
         "Epochs to 90%: the first evaluation at 0.9 or above (first hit), the first from which "
         "it stays there until the end or the change (sustained), and where the mean curve over "
-        "seeds crosses it (the paper's statistic); definitions in `docs/metrics.md`.",
+        "seeds crosses it (the paper's statistic); definitions in `docs/metrics.md`. "
+        "`run at`: the commit the submission was run at; legacy entries predate submissions "
+        "carrying it. `hgrail-bench leaderboard --rerun K` re-runs K seeds of each.",
         "",
     ]
     for name in OFFICIAL:

@@ -1,8 +1,11 @@
-"""Leaderboard round trip on synthetic records: submit -> verify -> build."""
+"""Leaderboard: submit -> verify -> build on synthetic records, every tampering case refused,
+and re-runs that must reproduce a submission byte for byte."""
 
 from __future__ import annotations
 
+import gzip
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -13,8 +16,11 @@ import yaml
 # import mode, as it has no __init__.py).
 from test_report import fake_run, tiny_config
 
+from hgrail_bench.cli import main
+from hgrail_bench.config import parse_config
 from hgrail_bench.errors import UserError
 from hgrail_bench.leaderboard import build, submit, verify
+from hgrail_bench.runner import run as run_benchmark
 
 
 @pytest.fixture
@@ -43,8 +49,10 @@ def _rewrite(path: Path, change: Any) -> Path:
 
 def test_round_trip(tmp_path: Path, official: Path, submission: Path) -> None:
     data = json.loads(submission.read_text())
-    assert data["protocol"] == "exp2" and data["format"] == 1 and len(data["runs"]) == 3
+    assert data["protocol"] == "exp2" and data["format"] == 2 and len(data["runs"]) == 3
+    assert "versions" in data and "git_commit" in data  # from the run's manifest.json
     result = verify(submission, official)
+    assert result["privileged"] and not result["legacy"]
     run_summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert result["summary"] == run_summary["systems"]["oracle"]
 
@@ -57,7 +65,8 @@ def test_round_trip(tmp_path: Path, official: Path, submission: Path) -> None:
     text = build(folder, out, official)
     assert out.read_text() == text
     exp2 = text.split("## exp2")[1]
-    assert exp2.index("| 1 | Oracle team |") < exp2.index("| 2 | Uniform |")
+    # The oracle is told the graph: listed apart, after the ranked learners.
+    assert exp2.index("| 1 | Uniform |") < exp2.index("Privileged") < exp2.index("| - | Oracle")
     assert "drop" in exp2
     assert "No submissions yet." in text.split("## exp2")[0]
 
@@ -84,6 +93,20 @@ def test_official_metric_settings_are_used(official: Path, tmp_path: Path) -> No
     assert scored["task_competence"]["epochs_to_90"] != strict["task_competence"]["epochs_to_90"]
 
 
+def _copy_best_seed(data: dict) -> None:
+    """The best seed's records copied to every seed and renumbered."""
+    best = max(data["runs"], key=lambda r: r["evals"][-1]["task_competence"])
+    data["runs"] = [{**json.loads(json.dumps(best)), "seed_index": k} for k in range(3)]
+
+
+def _shop_for_a_seed(data: dict) -> None:
+    """Another base seed (a lucky draw of seeds), with the hash recomputed to match."""
+    data["config"]["seed"] = 7
+    data["config_hash"] = parse_config(data["config"]).config_hash()
+    for run in data["runs"]:
+        run["config_hash"] = data["config_hash"]
+
+
 @pytest.mark.parametrize(
     ("change", "reason"),
     [
@@ -91,13 +114,28 @@ def test_official_metric_settings_are_used(official: Path, tmp_path: Path) -> No
         (lambda d: d.update(config_hash="0" * 16), "config_hash"),
         (lambda d: d.update(protocol="exp1"), "differs from the official exp1"),
         (lambda d: d.update(protocol="exp9"), "unknown protocol"),
-        (lambda d: d.update(format=2), "format"),
+        (lambda d: d.update(format=3), "format"),
         (lambda d: d["runs"].pop(), "seeds"),
         (lambda d: d["runs"][1].update(seed_index=0), "seed indices"),
         (lambda d: d["runs"][0]["evals"].pop(), "evaluation epochs"),
         (lambda d: d["runs"][0]["evals"][1]["task"].pop(), "task is not 6 outcomes"),
         (lambda d: d["runs"][0]["train"]["success"][3].append(1), "trials"),
         (lambda d: d["runs"][2].update(system="random"), "seed 2 is of system"),
+        # the tampering cases of issue 8
+        (_copy_best_seed, "identical records"),
+        (_shop_for_a_seed, "base seed 7"),
+        (lambda d: d["runs"][1].update(config_hash="0" * 16), "seed 1 was run under config"),
+        (lambda d: d["runs"][1].update(type="random"), "seed 1 is of type 'random'"),
+        (lambda d: d["runs"][0]["evals"][2]["scalars"].update(x=math.nan), "x is not finite"),
+        (lambda d: d["runs"][0]["train"]["goal"][1].__setitem__(0, 6), "goal indices 0..5"),
+        (lambda d: d["runs"][0]["train"]["target"][1].__setitem__(0, -1), "goal indices"),
+        (lambda d: d["runs"][0]["train"]["success"][1].__setitem__(0, True), "integers 0/1"),
+        (lambda d: d["runs"][0]["evals"][1]["task"].__setitem__(0, True), "outcomes of 0/1"),
+        (lambda d: d["runs"][0]["train"]["steps"][1].__setitem__(0, 0), "integers 1..70"),
+        (lambda d: d["runs"][0]["train"]["steps"][1].__setitem__(0, 3.0), "integers 1..70"),
+        (lambda d: d["runs"][0]["evals"][1].update(task_lit_order=[[9]] * 6), "goal indices"),
+        (lambda d: d["runs"][0]["evals"][1].update(task_lit_order=[[0, 0]] * 6), "twice"),
+        (lambda d: d.update(format=2, versions=None), "versions"),
     ],
 )
 def test_bad_submissions_are_refused(
@@ -109,11 +147,40 @@ def test_bad_submissions_are_refused(
     assert str(submission) in str(error.value)
 
 
+def test_a_relabelled_oracle_is_still_ranked_apart(tmp_path: Path, official: Path) -> None:
+    config = tiny_config(systems={"my_method": {"type": "oracle"}, "random": {}})
+    run = fake_run(tmp_path / "run", config)
+    folder = tmp_path / "subs"
+    folder.mkdir()
+    submit(run, "my_method", folder, "Mine", official)
+    submit(run, "random", folder, "Uniform", official)
+    exp2 = build(folder, tmp_path / "board.md", official).split("## exp2")[1]
+    assert "| 1 | Uniform |" in exp2
+    assert exp2.index("Privileged") < exp2.index("| - | Mine | my_method |")
+
+
 def test_corrupt_file_is_named(official: Path, tmp_path: Path) -> None:
     path = tmp_path / "broken.json"
     path.write_text("{")
     with pytest.raises(UserError, match=r"broken\.json"):
         verify(path, official)
+
+
+def test_gzip_with_a_corrupt_body_is_one_line_and_exit_2(
+    tmp_path: Path, submission: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    data = bytearray(gzip.compress(submission.read_bytes(), mtime=0))
+    data[30:40] = b"\xff" * 10  # the header stays valid; the deflate stream does not
+    path = tmp_path / "corrupt.json.gz"
+    path.write_bytes(bytes(data))
+    assert main(["verify", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "corrupt.json.gz" in err and "not a readable file" in err
+
+
+def test_a_legacy_submission_is_accepted_and_marked(official: Path, submission: Path) -> None:
+    _rewrite(submission, lambda d: [d.update(format=1), d.pop("versions"), d.pop("git_commit")])
+    assert verify(submission, official)["legacy"]
 
 
 def test_unofficial_run_cannot_be_submitted(tmp_path: Path, official: Path) -> None:
@@ -137,6 +204,67 @@ def test_gzipped_submissions_are_read_and_reproducible(tmp_path: Path, official:
     assert submit(run, "oracle", folder, "Zipped", official).read_bytes() == first
     assert verify(path, official)["system"] == "oracle"
     assert "Zipped" in build(folder, tmp_path / "board.md", official)
+
+
+@pytest.fixture
+def real_submission(tmp_path: Path) -> tuple[Path, Path]:
+    """A real run of H-GRAIL at a tiny budget under a tiny official protocol, submitted."""
+    data = {
+        "name": "tiny-real",
+        "seeds": 3,
+        "protocol": {"epochs": 4, "eval_every": 2, "trials_per_epoch": 4, "trial_steps": 15},
+        "metrics": {"bootstrap": 200},
+        "systems": {"hgrail": {}},
+    }
+    config = parse_config(data)
+    folder = tmp_path / "configs"
+    folder.mkdir()
+    for name in ("exp1", "exp2"):
+        (folder / f"{name}.yaml").write_text(yaml.safe_dump(config.resolved()))
+    run_benchmark(config, tmp_path / "run", workers=1, show_progress=False)
+    return submit(tmp_path / "run", "hgrail", tmp_path / "real.json", "Real", folder), folder
+
+
+def test_rerun_reproduces_an_honest_submission(real_submission: tuple[Path, Path]) -> None:
+    """Guards that re-running drawn seeds at the recorded config gives the same bytes."""
+    path, official = real_submission
+    assert verify(path, official, rerun=2)["rerun"] == verify(path, official, rerun=2)["rerun"]
+    assert len(verify(path, official, rerun=2)["rerun"]) == 2
+
+
+def test_rerun_refuses_edited_records(real_submission: tuple[Path, Path]) -> None:
+    """Guards that an edit the cheap checks cannot see (a plausible number changed in every
+    seed) is caught by re-running."""
+    path, official = real_submission
+
+    def nudge(data: dict) -> None:
+        for run in data["runs"]:
+            run["evals"][-1]["scalars"]["values/red"] += 0.01
+
+    _rewrite(path, nudge)
+    verify(path, official)  # passes the cheap checks
+    with pytest.raises(UserError, match=r"re-run differs from its records at evals\.2\.scalars"):
+        verify(path, official, rerun=2)
+
+
+REFERENCE = Path(__file__).resolve().parents[1] / "leaderboard" / "submissions"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["reference-exp1_random", "reference-exp1_hgrail"])
+def test_rerun_2_passes_on_a_reference_and_fails_edited(name: str, tmp_path: Path) -> None:
+    """Guards that the committed reference results replicate on this checkout (2 seeds), and
+    that an edit of the drawn seeds is caught."""
+    path = REFERENCE / f"{name}.json.gz"
+    drawn = verify(path, rerun=2)["rerun"]
+    data = json.loads(gzip.decompress(path.read_bytes()))
+    for run in data["runs"]:
+        if run["seed_index"] in drawn:
+            run["train"]["success"][-1][0] = 1 - run["train"]["success"][-1][0]
+    edited = tmp_path / "edited.json"
+    edited.write_text(json.dumps(data))
+    with pytest.raises(UserError, match="re-run differs"):
+        verify(edited, rerun=2)
 
 
 def test_the_committed_leaderboard_is_recomputed_from_its_submissions(tmp_path: Path) -> None:

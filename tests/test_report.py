@@ -57,7 +57,8 @@ def synthetic_records(config: RunConfig, system: str, k: int) -> dict[str, Any]:
     success = (rng.random((EPOCHS, K)) < skill).astype(int).tolist()
     return {
         "system": system,
-        "type": system,
+        "type": config.system_type(system),
+        "config_hash": config.config_hash(),
         "seed_index": k,
         "buttons": list(config.world.buttons),
         "epochs_done": EPOCHS,
