@@ -17,7 +17,7 @@ import yaml
 from test_report import fake_run, tiny_config
 
 from hgrail_bench.cli import main
-from hgrail_bench.config import parse_config
+from hgrail_bench.config import RunConfig, parse_config
 from hgrail_bench.errors import UserError
 from hgrail_bench.leaderboard import build, submit, verify
 from hgrail_bench.runner import run as run_benchmark
@@ -245,6 +245,28 @@ def test_rerun_refuses_edited_records(real_submission: tuple[Path, Path]) -> Non
     verify(path, official)  # passes the cheap checks
     with pytest.raises(UserError, match=r"re-run differs from its records at evals\.2\.scalars"):
         verify(path, official, rerun=2)
+
+
+def test_rerun_of_a_legacy_submission_recorded_before_a_parameter_existed(
+    real_submission: tuple[Path, Path],
+) -> None:
+    """Guards legacy re-runs: a format-1 submission whose config predates a parameter (as the
+    reference ones predate ``trial_cost``) and whose records predate the executed chains
+    re-runs to its records on the fields it has, under its own config hash."""
+    path, official = real_submission
+
+    def make_legacy(data: dict) -> None:
+        data.update(format=1)
+        del data["versions"], data["git_commit"]
+        del data["config"]["systems"]["hgrail"]["trial_cost"]
+        data["config_hash"] = RunConfig.model_validate(data["config"]).config_hash()
+        for run in data["runs"]:
+            run["config_hash"] = data["config_hash"]
+            for evaluation in run["evals"]:
+                del evaluation["task_subgoals"], evaluation["task_lit_order"]
+
+    _rewrite(path, make_legacy)
+    assert verify(path, official, rerun=3)["rerun"] == [0, 1, 2]
 
 
 REFERENCE = Path(__file__).resolve().parents[1] / "leaderboard" / "submissions"
