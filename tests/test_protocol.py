@@ -83,3 +83,15 @@ def test_resume_from_checkpoint_gives_the_same_records(
     resumed = UnitRun(tiny_config, "random", 0, checkpoint)
     assert resumed.records["epochs_done"] == 3
     assert resumed.run() == whole
+
+
+def test_evaluations_record_the_executed_chains(tiny_config: RunConfig) -> None:
+    """The oracle lights each goal's ancestors in order, then the goal: one trial each."""
+    records = UnitRun(tiny_config, "oracle", 0).run()
+    graph = tiny_config.task().schedule.graph_at(0)
+    for evaluation in records["evals"]:
+        for goal, (order, subgoals) in enumerate(
+            zip(evaluation["task_lit_order"], evaluation["task_subgoals"], strict=True)
+        ):
+            assert order == subgoals and order[-1] == goal
+            assert sorted(order[:-1]) == np.flatnonzero(graph.ancestors()[goal]).tolist()
