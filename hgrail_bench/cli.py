@@ -208,13 +208,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--submissions", default="leaderboard/submissions")
     p.add_argument("--out", default="leaderboard/README.md")
     p.add_argument(
-        "--rerun", type=int, default=0, metavar="K", help="re-run K seeds of each submission"
+        "--rerun", type=_positive, default=0, metavar="K", help="re-run K seeds of each submission"
     )
     p.set_defaults(func=cmd_leaderboard)
 
     p = sub.add_parser("verify", help="check one submission (and re-run some of its seeds)")
     p.add_argument("submission")
-    p.add_argument("--rerun", type=int, default=0, metavar="K", help="re-run K of its seeds")
+    p.add_argument("--rerun", type=_positive, default=0, metavar="K", help="re-run K of its seeds")
     p.set_defaults(func=cmd_verify)
     return parser
 
