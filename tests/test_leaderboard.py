@@ -276,13 +276,12 @@ REFERENCE = Path(__file__).resolve().parents[1] / "leaderboard" / "submissions"
 @pytest.mark.parametrize("name", ["reference-exp1_random", "reference-exp1_hgrail"])
 def test_rerun_2_passes_on_a_reference_and_fails_edited(name: str, tmp_path: Path) -> None:
     """Guards that the committed reference results replicate on this checkout (2 seeds), and
-    that an edit of the drawn seeds is caught."""
+    that an edit is caught (made in every seed: editing the records changes the draw)."""
     path = REFERENCE / f"{name}.json.gz"
-    drawn = verify(path, rerun=2)["rerun"]
+    assert len(verify(path, rerun=2)["rerun"]) == 2
     data = json.loads(gzip.decompress(path.read_bytes()))
     for run in data["runs"]:
-        if run["seed_index"] in drawn:
-            run["train"]["success"][-1][0] = 1 - run["train"]["success"][-1][0]
+        run["train"]["success"][-1][0] = 1 - run["train"]["success"][-1][0]
     edited = tmp_path / "edited.json"
     edited.write_text(json.dumps(data))
     with pytest.raises(UserError, match="re-run differs"):
