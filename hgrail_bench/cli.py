@@ -1,5 +1,5 @@
 """The ``hgrail-bench`` command line: run, report, compare, evaluate, bench, render, submit,
-leaderboard, systems, check-agent.
+leaderboard, verify, systems, check-agent.
 
 Bad input prints one line naming what is wrong and exits 2; nothing computed is lost.
 """
@@ -29,8 +29,9 @@ def _positive(text: str) -> int:
 def _console():  # -> rich.console.Console
     from rich.console import Console
 
-    # The tables need about 120 columns; narrower terminals (and pipes, read as 80) wrap cells.
-    return Console(width=max(Console().width, 120))
+    # The tables need about 170 columns (three "epochs to 90%" statistics, drop and recovery);
+    # narrower terminals (and pipes, read as 80) would wrap cells.
+    return Console(width=max(Console().width, 170))
 
 
 def _config_overrides(args: argparse.Namespace) -> list[str]:
@@ -149,7 +150,20 @@ def cmd_submit(args: argparse.Namespace) -> None:
 def cmd_leaderboard(args: argparse.Namespace) -> None:
     from .leaderboard import build
 
-    print(build(Path(args.submissions), Path(args.out)))
+    print(build(Path(args.submissions), Path(args.out), rerun=args.rerun))
+
+
+def cmd_verify(args: argparse.Namespace) -> None:
+    from .leaderboard import verify
+
+    result = verify(Path(args.submission), rerun=args.rerun)
+    task = result["summary"]["task_competence"]["final"]
+    print(
+        f"{args.submission}: ok: {result['name']} / {result['system']} on {result['protocol']}, "
+        f"{result['seeds']} seeds, final task competence {task['mean']:.2f}"
+        + (f"; seeds {result['rerun']} re-run to the same bytes" if result["rerun"] else "")
+        + (" (legacy: no versions or commit)" if result["legacy"] else "")
+    )
 
 
 def cmd_systems(args: argparse.Namespace) -> None:
@@ -261,7 +275,15 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("leaderboard", help="verify submissions and regenerate the table")
     p.add_argument("--submissions", default="leaderboard/submissions")
     p.add_argument("--out", default="leaderboard/README.md")
+    p.add_argument(
+        "--rerun", type=_positive, default=0, metavar="K", help="re-run K seeds of each submission"
+    )
     p.set_defaults(func=cmd_leaderboard)
+
+    p = sub.add_parser("verify", help="check one submission (and re-run some of its seeds)")
+    p.add_argument("submission")
+    p.add_argument("--rerun", type=_positive, default=0, metavar="K", help="re-run K of its seeds")
+    p.set_defaults(func=cmd_verify)
     return parser
 
 
