@@ -2,15 +2,17 @@
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import json
+import re
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError
 
 from .envs.task import (
     DEFAULT_HOME,
@@ -23,7 +25,12 @@ from .envs.task import (
 )
 from .errors import UserError
 
-Vec3 = tuple[float, float, float]
+# YAML and JSON give lists; strict validation wants the tuple itself.
+Vec3 = Annotated[
+    tuple[float, float, float], BeforeValidator(lambda v: tuple(v) if isinstance(v, list) else v)
+]
+# A run's units are listed up front: far more seeds than any study uses would not fit.
+MAX_SEEDS = 10_000
 
 
 class ConfigError(UserError):
@@ -35,7 +42,8 @@ class ConfigError(UserError):
 
 
 class StrictModel(BaseModel):
-    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+    # strict: `seeds: true` or `epochs: 2.5` is refused rather than read as 1 or 2
+    model_config = ConfigDict(extra="forbid", validate_assignment=True, strict=True)
 
 
 class ScheduleEntry(StrictModel):
@@ -99,7 +107,9 @@ class RunConfig(StrictModel):
 
     name: str = Field(default="run", description="experiment name (default run directory)")
     seed: int = Field(default=0, ge=0, description="base seed; run k uses SeedSequence([seed, k])")
-    seeds: int = Field(default=20, gt=0, description="repetitions per system")
+    seeds: int = Field(
+        default=20, gt=0, le=MAX_SEEDS, description=f"repetitions per system (at most {MAX_SEEDS})"
+    )
     backend: Literal["kinematic", "robosuite"] = Field(default="kinematic")
     world: WorldConfig = Field(default_factory=WorldConfig)
     protocol: ProtocolConfig = Field(default_factory=ProtocolConfig)
@@ -153,6 +163,43 @@ def _format_loc(loc: Sequence[int | str]) -> str:
     return ".".join(str(part) for part in loc)
 
 
+def _first_problem(error: ValidationError, prefix: Sequence[int | str] = ()) -> ConfigError:
+    """The first validation error as one line; a refused scalar is shown (``got True``)."""
+    first = error.errors()[0]
+    message = first["msg"]
+    if isinstance(first.get("input"), bool | int | float | str):
+        message += f" (got {first['input']!r})"
+    return ConfigError(_format_loc((*prefix, *first["loc"])), message)
+
+
+def _check_buttons(world: WorldConfig) -> None:
+    """Refuse button layouts that make the task degenerate or impossible: two caps that one
+    press could both reach (coincident, or within twice the press radius) and caps the wrist
+    cannot reach inside the workspace box."""
+    names = list(world.buttons)
+    positions = np.array([world.buttons[name] for name in names], dtype=np.float64)
+    low, high = np.array(world.workspace_low), np.array(world.workspace_high)
+    radius = world.press_radius
+    for i, name in enumerate(names):
+        outside = float(np.linalg.norm(positions[i] - np.clip(positions[i], low, high)))
+        if outside >= radius:
+            raise ConfigError(
+                f"world.buttons.{name}",
+                f"{outside:.3f} m outside the workspace box, beyond the press radius "
+                f"({radius:g} m): the wrist cannot reach it",
+            )
+        for j in range(i):
+            gap = float(np.linalg.norm(positions[i] - positions[j]))
+            if gap == 0:
+                raise ConfigError(f"world.buttons.{name}", f"at the same position as {names[j]}")
+            if gap < 2 * radius:
+                raise ConfigError(
+                    f"world.buttons.{name}",
+                    f"{gap:.3f} m from {names[j]}, closer than twice the press radius "
+                    f"({2 * radius:g} m): one press could reach both",
+                )
+
+
 def _check_world(world: WorldConfig) -> None:
     names = tuple(world.buttons)
     if not names:
@@ -160,6 +207,7 @@ def _check_world(world: WorldConfig) -> None:
     for axis in range(3):
         if world.workspace_low[axis] >= world.workspace_high[axis]:
             raise ConfigError("world.workspace_low", "must be below workspace_high on every axis")
+    _check_buttons(world)
     if not world.schedule:
         raise ConfigError("world.schedule", "needs at least one entry")
     if world.schedule[0].from_epoch != 0:
@@ -195,10 +243,10 @@ def _check_systems(config: RunConfig) -> dict[str, dict[str, Any]]:
             # Partial nested settings keep the system's own defaults for the other fields
             # (H-GRAIL's sub-goal selector is not a plain QParams()).
             defaults = SYSTEMS[kind].Params().model_dump()
-            params = SYSTEMS[kind].Params.model_validate(_deep_merge(defaults, raw))
+            merged = _deep_merge(defaults, raw)
+            params = SYSTEMS[kind].Params.model_validate(merged, strict=True)
         except ValidationError as error:
-            first = error.errors()[0]
-            raise ConfigError(_format_loc(("systems", name, *first["loc"])), first["msg"]) from None
+            raise _first_problem(error, ("systems", name)) from None
         resolved[name] = {"type": kind, **params.model_dump(mode="json")}
     return resolved
 
@@ -219,34 +267,99 @@ def parse_config(data: Mapping[str, Any]) -> RunConfig:
     try:
         config = RunConfig.model_validate(data)
     except ValidationError as error:
-        first = error.errors()[0]
-        raise ConfigError(_format_loc(first["loc"]), first["msg"]) from None
+        raise _first_problem(error) from None
     _check_world(config.world)
     config.systems = _check_systems(config)
     return config
 
 
+class DuplicateKeyError(yaml.YAMLError):
+    """A mapping that names one key twice (PyYAML would keep the last one silently)."""
+
+
+class _ConfigLoader(yaml.SafeLoader):
+    """PyYAML's safe loader, refusing duplicate keys, and reading ``1e-3`` as a number as
+    YAML 1.2 does (PyYAML's YAML 1.1 reads it as a string, which strict validation refuses)."""
+
+
+def _construct_mapping(loader: _ConfigLoader, node: yaml.MappingNode) -> dict[Any, Any]:
+    loader.flatten_mapping(node)
+    seen: dict[Any, int] = {}
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=True)
+        line = key_node.start_mark.line + 1
+        if isinstance(key, str | int | float | bool) and key in seen:
+            raise DuplicateKeyError(
+                f"line {line}: duplicate key {key!r} (first on line {seen[key]})"
+            )
+        seen.setdefault(key, line)
+    return loader.construct_mapping(node, deep=True)
+
+
+_ConfigLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+_ConfigLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?[0-9][0-9_]*(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+    list("-+0123456789"),
+)
+
+
+def parse_yaml(text: str) -> Any:
+    """YAML as configs are read: duplicate keys refused (:class:`DuplicateKeyError`)."""
+    return yaml.load(text, Loader=_ConfigLoader)
+
+
+def _section_defaults() -> dict[str, Any]:
+    """What a section left out of a config holds: its defaults, as plain data."""
+    return {
+        "world": WorldConfig().model_dump(mode="json"),
+        "protocol": ProtocolConfig().model_dump(mode="json"),
+        "metrics": MetricsConfig().model_dump(mode="json"),
+    }
+
+
+def _child(container: Any, part: str) -> Any:
+    """``container[part]`` of plain data (a list index as digits), or ``None``."""
+    if isinstance(container, dict):
+        return container.get(part)
+    if isinstance(container, list) and part.isdigit() and int(part) < len(container):
+        return container[int(part)]
+    return None
+
+
 def apply_override(data: dict[str, Any], assignment: str) -> None:
-    """Apply ``dotted.key=value`` (value parsed as YAML) to nested raw config data."""
+    """Apply ``dotted.key=value`` (value parsed as YAML) to nested raw config data.
+
+    A key the config leaves out starts from its default, so ``world.schedule.0.graph=G2``
+    edits the default schedule of a config that has none.
+    """
     key, sep, text = assignment.partition("=")
     if not sep or not key:
         raise ConfigError("--set", f"expected dotted.key=value, got {assignment!r}")
     parts = key.split(".")
     node: Any = data
+    default: Any = _section_defaults()
     for i, part in enumerate(parts[:-1]):
         if isinstance(node, list):
             if not part.isdigit() or int(part) >= len(node):
-                raise ConfigError(".".join(parts[: i + 1]), "no such list index")
-            node = node[int(part)]
+                where = ".".join(parts[: i + 1])
+                raise ConfigError(where, f"no such list index (it has {len(node)} entries)")
+            node, default = node[int(part)], _child(default, part)
             continue
         if not isinstance(node, dict):
             raise ConfigError(".".join(parts[:i]), "is not a mapping")
-        node = node.setdefault(part, {})
-    value = yaml.safe_load(text) if text else ""
+        if part not in node:
+            start = _child(default, part)
+            node[part] = copy.deepcopy(start) if isinstance(start, dict | list) else {}
+        node, default = node[part], _child(default, part)
+    try:
+        value = parse_yaml(text) if text else ""
+    except yaml.YAMLError:
+        raise ConfigError("--set", f"{key}: the value {text!r} is not valid YAML") from None
     last = parts[-1]
     if isinstance(node, list):
         if not last.isdigit() or int(last) >= len(node):
-            raise ConfigError(key, "no such list index")
+            raise ConfigError(key, f"no such list index (it has {len(node)} entries)")
         node[int(last)] = value
     elif isinstance(node, dict):
         node[last] = value
@@ -262,7 +375,9 @@ def load_config(path: str | Path, overrides: Sequence[str] = ()) -> RunConfig:
     except OSError as error:
         raise ConfigError("", f"cannot read config {path}: {error.strerror}") from None
     try:
-        data = yaml.safe_load(text)
+        data = parse_yaml(text)
+    except DuplicateKeyError as error:
+        raise ConfigError("", f"{path} {error}") from None
     except yaml.YAMLError as error:
         mark = getattr(error, "problem_mark", None)
         where = f" (line {mark.line + 1})" if mark else ""

@@ -71,6 +71,28 @@ BAD: list[tuple[str, Any, str]] = [
     ("unknown system parameter", {"systems": {"random": {"speed": 3}}}, "systems.random.speed"),
     ("bad system parameter", {"systems": {"random": {"actions": "fly"}}}, "systems.random.actions"),
     ("no seeds", {"seeds": 0}, "seeds"),
+    # a boolean or a float is not a count (pydantic's lax mode read `true` as 1, 2.0 as 2)
+    ("boolean seeds", {"seeds": True}, "seeds"),
+    ("boolean epochs", {"protocol": {"epochs": True}}, "protocol.epochs"),
+    ("float epochs", {"protocol": {"epochs": 2.0}}, "protocol.epochs"),
+    ("integer for a boolean", {"systems": {"hgrail": {"skills": {"hindsight": 1}}}}, "hindsight"),
+    # the list of units is built up front: a billion seeds would exhaust memory, not run
+    ("huge seeds", {"seeds": 1_000_000_000}, "seeds"),
+    (
+        "coincident caps",
+        {"world": {"buttons": {"red": [0.0, -0.05, 0.83], "green": [0.0, -0.05, 0.83]}}},
+        "world.buttons.green",
+    ),
+    (
+        "caps within each other's press radius",
+        {"world": {"buttons": {"red": [0.0, -0.05, 0.83], "green": [0.0, -0.09, 0.83]}}},
+        "world.buttons.green",
+    ),
+    (
+        "cap out of the workspace",
+        {"world": {"buttons": {"red": [0.0, -0.05, 0.83], "green": [0.6, -0.2, 0.83]}}},
+        "world.buttons.green",
+    ),
 ]
 
 
@@ -118,6 +140,54 @@ def test_missing_and_malformed_files_exit_2(tmp_path: Path) -> None:
     broken = tmp_path / "broken.yaml"
     broken.write_text("systems: [unclosed\n")
     assert main(["run", str(broken)]) == 2
+
+
+def test_a_cap_on_the_workspace_boundary_is_reachable(tiny_data: dict[str, Any]) -> None:
+    # The default caps lie on the box's floor (z = 0.83); just outside it, within the press
+    # radius, is still pressable.
+    tiny_data["world"] = {
+        "buttons": {"red": [0.0, -0.05, 0.83], "green": [0.0, -0.2, 0.81]},
+        "schedule": [{"from_epoch": 0, "graph": {"red": [], "green": ["red"]}}],
+    }
+    assert list(parse_config(tiny_data).world.buttons) == ["red", "green"]
+
+
+def test_huge_seeds_are_refused_at_once(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    config = ROOT / "configs" / "quickstart.yaml"
+    assert main(["run", str(config), "--seeds", "1000000000", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "seeds" in err and "10000" in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "o").exists()
+
+
+def test_duplicate_yaml_keys_are_refused(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = tmp_path / "dup.yaml"
+    path.write_text(
+        "systems:\n  random: {}\nworld:\n  schedule:\n    - from_epoch: 0\n      graph:\n"
+        "        red: []\n        green: [red]\n        red: [green]\n"
+    )
+    with pytest.raises(ConfigError, match=r"line 9: duplicate key 'red' \(first on line 7\)"):
+        load_config(path)
+    assert main(["run", str(path)]) == 2
+    assert len(capsys.readouterr().err.strip().splitlines()) == 1
+
+
+def test_exponent_floats_read_as_numbers(tmp_path: Path) -> None:
+    # PyYAML (YAML 1.1) reads 3e-3 as a string, which strict validation would refuse.
+    path = tmp_path / "lr.yaml"
+    path.write_text("systems:\n  hgrail:\n    skills:\n      lr: 3e-3\n")
+    assert load_config(path).systems["hgrail"]["skills"]["lr"] == pytest.approx(0.003)
+
+
+def test_set_into_the_default_schedule(tiny_data: dict[str, Any]) -> None:
+    assert "world" not in tiny_data
+    apply_override(tiny_data, "world.schedule.0.graph=G2")
+    config = parse_config(tiny_data)
+    assert [(e.from_epoch, e.graph) for e in config.world.schedule] == [(0, "G2")]
+    with pytest.raises(ConfigError, match=r"world\.schedule\.1: no such list index"):
+        apply_override(tiny_data, "world.schedule.1.graph=G1")
 
 
 def test_set_overrides_any_field(tiny_data: dict[str, Any]) -> None:
