@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import gzip
 import json
+import zlib
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -203,7 +204,8 @@ def _read_submission(path: Path) -> dict[str, Any]:
         data = json.loads(gzip.decompress(raw) if path.suffix == ".gz" else raw)
     except FileNotFoundError:
         raise SubmissionError(path, "no such file") from None
-    except (OSError, EOFError, UnicodeDecodeError, json.JSONDecodeError) as error:
+    # zlib.error: a gzip header followed by a corrupt stream
+    except (OSError, EOFError, zlib.error, UnicodeDecodeError, json.JSONDecodeError) as error:
         raise SubmissionError(path, f"not readable JSON ({type(error).__name__})") from None
     if not isinstance(data, dict):
         raise SubmissionError(path, "not a JSON object")

@@ -106,6 +106,8 @@ class RunDir:
     def load_config(self) -> RunConfig:
         """The resolved config (``config.yaml``); missing or unreadable is a UserError."""
         path = self.config_file
+        if self.root.exists() and not self.root.is_dir():
+            raise UserError(f"{self.root} is a file, not a run directory")
         try:
             data = yaml.safe_load(path.read_text())
         except FileNotFoundError:
@@ -118,6 +120,8 @@ class RunDir:
 
     def prepare(self, config: RunConfig) -> None:
         """Create the directory, or check that it holds this very config (to resume)."""
+        if self.root.exists() and not self.root.is_dir():
+            raise UserError(f"{self.root} is a file, not a directory: choose another --out")
         if self.config_file.exists():
             held = self.load_config().config_hash()
             if held != config.config_hash():

@@ -32,6 +32,21 @@ def test_report_of_a_missing_directory_exits_2(tmp_path: Path) -> None:
     assert main(["report", str(tmp_path / "nothing")]) == 2
 
 
+def test_a_file_is_not_a_run_directory(
+    tmp_path: Path, tiny_data: dict[str, Any], capsys: pytest.CaptureFixture[str]
+) -> None:
+    config = tmp_path / "tiny.yaml"
+    config.write_text(yaml.safe_dump(tiny_data))
+    existing = tmp_path / "notes.txt"
+    existing.write_text("not a run")
+    assert main(["run", str(config), "--out", str(existing), "--quiet"]) == 2
+    assert main(["report", str(existing)]) == 2
+    assert main(["compare", str(existing)]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 3 and all("notes.txt is a file" in line for line in lines)
+    assert existing.read_text() == "not a run"
+
+
 def test_bench_prints_json(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["bench", "--batch", "64", "--gym-steps", "500", "--json"]) == 0
     result = json.loads(capsys.readouterr().out)

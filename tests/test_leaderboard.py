@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gzip
 import json
 from pathlib import Path
 from typing import Any
@@ -13,6 +14,7 @@ import yaml
 # import mode, as it has no __init__.py).
 from test_report import fake_run, tiny_config
 
+from hgrail_bench.cli import main
 from hgrail_bench.errors import UserError
 from hgrail_bench.leaderboard import build, submit, verify
 
@@ -114,6 +116,18 @@ def test_corrupt_file_is_named(official: Path, tmp_path: Path) -> None:
     path.write_text("{")
     with pytest.raises(UserError, match=r"broken\.json"):
         verify(path, official)
+
+
+def test_corrupt_gzip_stream_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    folder = tmp_path / "subs"
+    folder.mkdir()
+    valid = gzip.compress(b'{"format": 1}' * 50, mtime=0)
+    # The 10-byte gzip header stays valid; the deflate stream after it does not (zlib.error).
+    (folder / "broken.json.gz").write_bytes(valid[:10] + b"\xff" * 8 + valid[18:])
+    argv = ["leaderboard", "--submissions", str(folder), "--out", str(tmp_path / "board.md")]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert "broken.json.gz" in err and "error" in err and len(err.splitlines()) == 1
 
 
 def test_unofficial_run_cannot_be_submitted(tmp_path: Path, official: Path) -> None:
