@@ -203,11 +203,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except UserError as error:
         print(f"hgrail-bench {args.command}: error: {error}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print(
-            "interrupted: finished seeds are kept; rerun the same command to resume",
-            file=sys.stderr,
-        )
+    except KeyboardInterrupt as interrupt:  # a run's RunInterrupted says what is unfinished
+        default = "interrupted: finished seeds are kept; rerun the same command to resume"
+        print(str(interrupt) or default, file=sys.stderr)
         return 130
     return 0
 

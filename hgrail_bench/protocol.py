@@ -23,6 +23,14 @@ from .storage import atomic_write_bytes
 EpochCallback = Callable[[int], None]
 
 
+class UnitStopped(Exception):
+    """A run asked to stop: its state is checkpointed after ``epochs_done`` epochs."""
+
+    def __init__(self, epochs_done: int) -> None:
+        super().__init__(epochs_done)
+        self.epochs_done = epochs_done
+
+
 def unit_seeds(base_seed: int, seed_index: int) -> tuple[int, int]:
     """(training seed, evaluation seed) of run ``seed_index``. Every system gets the same
     pair for the same index (common random numbers), whatever the worker it lands on."""
@@ -246,8 +254,15 @@ class UnitRun:
         train["steps"].append(steps)
         self.records["epochs_done"] = epoch + 1
 
-    def run(self, on_epoch: EpochCallback | None = None) -> dict[str, Any]:
-        """Train and evaluate to the end; returns the raw records."""
+    def run(
+        self, on_epoch: EpochCallback | None = None, should_stop: Callable[[], bool] | None = None
+    ) -> dict[str, Any]:
+        """Train and evaluate to the end; returns the raw records.
+
+        :param on_epoch: called with the number of epochs done after each epoch.
+        :param should_stop: asked after each epoch; when true, the state is checkpointed and
+            :class:`UnitStopped` raised (a rerun continues from there, as after a checkpoint).
+        """
         protocol = self.config.protocol
         start = self.records["epochs_done"]
         if start == 0 and not self.records["evals"]:
@@ -261,6 +276,10 @@ class UnitRun:
                 self._save_checkpoint()
             if on_epoch is not None:
                 on_epoch(done)
+            if should_stop is not None and done < protocol.epochs and should_stop():
+                self._save_checkpoint()
+                self.close()
+                raise UnitStopped(done)
         self.close()
         return self.records
 

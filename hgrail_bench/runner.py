@@ -17,12 +17,16 @@ import json
 import os
 import platform
 import shutil
+import signal
 import subprocess
-from collections.abc import Callable, Sequence
+import threading
+from collections import Counter
+from collections.abc import Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from importlib import metadata
 from multiprocessing import get_context
+from multiprocessing.managers import SyncManager
 from pathlib import Path
 from typing import Any
 
@@ -189,16 +193,30 @@ def write_tensorboard(path: Path, records: dict[str, Any]) -> None:
 
 
 ProgressQueue = Any  # a multiprocessing queue of (unit, epochs_done)
+StopFlag = Any  # a threading or multiprocessing-manager Event: set means "stop after this epoch"
+
+
+class RunInterrupted(KeyboardInterrupt):
+    """The user stopped a run and some of its units are unfinished (their state is kept)."""
 
 
 def run_unit(
-    config_data: dict[str, Any], unit: Unit, root: str, progress: ProgressQueue | None = None
+    config_data: dict[str, Any],
+    unit: Unit,
+    root: str,
+    progress: ProgressQueue | None = None,
+    stop: StopFlag | None = None,
 ) -> Unit:
-    """Run one unit to the end in this process and store it (a worker's whole job)."""
+    """Run one unit to the end in this process and store it (a worker's whole job).
+
+    :raises UnitStopped: when ``stop`` is set; the unit is checkpointed at the end of its epoch.
+    """
     import torch
 
-    from .protocol import UnitRun
+    from .protocol import UnitRun, UnitStopped
 
+    if stop is not None and stop.is_set():  # queued before the stop: do not start it
+        raise UnitStopped(0)
     torch.set_num_threads(1)  # seeds are the parallelism; also keeps numbers reproducible
     config = parse_config(config_data)
     run_dir = RunDir(Path(root))
@@ -208,7 +226,8 @@ def run_unit(
         if progress is not None:
             progress.put((unit, epochs_done))
 
-    records = UnitRun(config, unit.system, unit.seed_index, checkpoint).run(report)
+    should_stop = stop.is_set if stop is not None else None
+    records = UnitRun(config, unit.system, unit.seed_index, checkpoint).run(report, should_stop)
     records["config_hash"] = config.config_hash()
     write_tensorboard(run_dir.tensorboard(unit), records)
     atomic_write_json(run_dir.raw(unit), records)
@@ -227,49 +246,194 @@ def _resumed_epochs(run_dir: RunDir, unit: Unit) -> int:
         return 0
 
 
-OnProgress = Callable[[int], None]
+class RunProgress:
+    """The progress of a run: epochs of all its units, units done, elapsed and remaining time,
+    labelled with the run directory; also where the run's messages go (stderr).
+
+    :param label: the run directory.
+    :param units: how many units (system x seed) the run has, and how many are done already.
+    :param epochs: epochs per unit.
+    :param epochs_done: epochs already done over all units (finished and checkpointed).
+    :param show: draw the bar (messages are printed either way).
+    """
+
+    def __init__(
+        self, label: str, units: int, units_done: int, epochs: int, epochs_done: int, show: bool
+    ) -> None:
+        from rich.console import Console
+        from rich.progress import (
+            BarColumn,
+            Progress,
+            TextColumn,
+            TimeElapsedColumn,
+            TimeRemainingColumn,
+        )
+
+        self.console = Console(stderr=True)
+        self.epochs = epochs
+        self.bar = Progress(
+            TextColumn("{task.description}"),
+            BarColumn(bar_width=20),
+            TextColumn("{task.completed:.0f}/{task.total:.0f} epochs of all runs,"),
+            TextColumn("{task.fields[units_done]}/{task.fields[units]} runs done,"),
+            TimeElapsedColumn(),
+            TextColumn("ETA"),
+            TimeRemainingColumn(),
+            console=self.console,
+            disable=not show,
+        )
+        self.task = self.bar.add_task(
+            label,
+            total=units * epochs,
+            completed=epochs_done,
+            units=units,
+            units_done=units_done,
+        )
+        self.units_done = units_done
+
+    def __enter__(self) -> RunProgress:
+        self.bar.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.bar.stop()
+
+    def advance(self, epochs: int) -> None:
+        self.bar.advance(self.task, epochs)
+
+    def unit_finished(self) -> None:
+        self.units_done += 1
+        # A unit reported only at its end (Ray) brings its epochs with it.
+        completed = max(self.units_done * self.epochs, self.bar.tasks[0].completed)
+        self.bar.update(self.task, units_done=self.units_done, completed=completed)
+
+    def say(self, message: str) -> None:
+        self.console.print(message, highlight=False, soft_wrap=True)  # one line, unwrapped
 
 
 class _LocalProgress:
     """The queue interface of :func:`run_unit`, advancing the bar directly (one process)."""
 
-    def __init__(self, advance: OnProgress) -> None:
-        self.advance = advance
+    def __init__(self, progress: RunProgress) -> None:
+        self.progress = progress
         self.last: dict[Unit, int] = {}
 
     def put(self, item: tuple[Unit, int]) -> None:
         unit, epochs = item
-        self.advance(epochs - self.last.get(unit, epochs - 1))
+        self.progress.advance(epochs - self.last.get(unit, epochs - 1))
         self.last[unit] = epochs
 
 
+STOPPING = (
+    "stopping: finishing the epochs in progress; rerun the same command to resume "
+    "(Ctrl-C again stops at once, losing the epochs since each run's last checkpoint)"
+)
+
+
+class _StopOnInterrupt:
+    """While a run goes on, the first Ctrl-C (SIGINT) sets ``stop`` and says what happens, the
+    second raises :class:`KeyboardInterrupt` at once."""
+
+    def __init__(self, stop: threading.Event, progress: RunProgress) -> None:
+        self.stop = stop
+        self.progress = progress
+        self.previous: Any = None
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        if self.stop.is_set():
+            raise KeyboardInterrupt
+        self.stop.set()
+        self.progress.say(STOPPING)
+
+    def __enter__(self) -> _StopOnInterrupt:
+        if threading.current_thread() is threading.main_thread():
+            self.previous = signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self.previous is not None:
+            signal.signal(signal.SIGINT, self.previous)
+
+
+def _ignore_interrupts() -> None:
+    """Worker and manager processes: Ctrl-C reaches the whole process group, and only the main
+    process decides what it means."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _run_sequential(
+    data: dict[str, Any], units: Sequence[Unit], root: Path, progress: RunProgress
+) -> list[Unit]:
+    from .protocol import UnitStopped  # late: the protocol imports torch
+
+    stop = threading.Event()
+    with _StopOnInterrupt(stop, progress):
+        for i, unit in enumerate(units):
+            try:
+                run_unit(data, unit, str(root), _LocalProgress(progress), stop)
+            except UnitStopped:
+                return list(units[i:])
+            progress.unit_finished()
+            if stop.is_set():
+                return list(units[i + 1 :])
+    return []
+
+
 def _run_local(
-    config: RunConfig, units: Sequence[Unit], root: Path, workers: int, advance: OnProgress
-) -> None:
+    config: RunConfig, units: Sequence[Unit], root: Path, workers: int, progress: RunProgress
+) -> list[Unit]:
+    """Run ``units`` in ``workers`` processes; return those left unfinished by a Ctrl-C."""
+    from .protocol import UnitStopped
+
     data = config.resolved()
     if workers <= 1:
-        for unit in units:
-            run_unit(data, unit, str(root), _LocalProgress(advance))
-        return
+        return _run_sequential(data, units, root, progress)
     context = get_context("spawn")  # no torch or MuJoCo state inherited by a fork
-    with context.Manager() as manager:
-        queue = manager.Queue()
-        with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
-            pending: set[Future[Unit]] = {
-                pool.submit(run_unit, data, unit, str(root), queue) for unit in units
-            }
+    manager = SyncManager(ctx=context)
+    manager.start(_ignore_interrupts)
+    asked = threading.Event()  # set by the signal handler, which must not talk to the manager
+    unfinished: list[Unit] = []
+    with manager, _StopOnInterrupt(asked, progress):
+        queue, stop = manager.Queue(), manager.Event()
+        pool = ProcessPoolExecutor(workers, mp_context=context, initializer=_ignore_interrupts)
+        try:
+            futures = {pool.submit(run_unit, data, u, str(root), queue, stop): u for u in units}
+            pending: set[Future[Unit]] = set(futures)
             last: dict[Unit, int] = {}
             while pending:
+                if asked.is_set() and not stop.is_set():
+                    stop.set()
+                    for future in pending:
+                        future.cancel()  # units not started yet stay unstarted
                 done, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
-                for future in done:
-                    future.result()  # a worker's exception surfaces here
                 while not queue.empty():
                     unit, epochs = queue.get()
-                    advance(epochs - last.get(unit, epochs - 1))
+                    progress.advance(epochs - last.get(unit, epochs - 1))
                     last[unit] = epochs
+                for future in done:
+                    if future.cancelled():
+                        unfinished.append(futures[future])
+                        continue
+                    try:
+                        future.result()  # a worker's exception surfaces here
+                    except UnitStopped:
+                        unfinished.append(futures[future])
+                        continue
+                    progress.unit_finished()
+        except BaseException:
+            # A second Ctrl-C (or a worker's error): stop the other workers now, not after
+            # their runs; their checkpoints are written atomically, so none is half-written.
+            for process in list(getattr(pool, "_processes", {}).values()):
+                process.terminate()
+            raise
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
+    return unfinished
 
 
-def _run_ray(config: RunConfig, units: Sequence[Unit], root: Path, advance: OnProgress) -> None:
+def _run_ray(
+    config: RunConfig, units: Sequence[Unit], root: Path, progress: RunProgress
+) -> list[Unit]:
     try:
         import ray
     except ImportError:
@@ -282,7 +446,21 @@ def _run_ray(config: RunConfig, units: Sequence[Unit], root: Path, advance: OnPr
     while pending:
         done, pending = ray.wait(pending, num_returns=1)
         ray.get(done)
-        advance(0)
+        progress.unit_finished()
+    return []
+
+
+def _resume_message(root: Path, units: int, kept: int, continued: Sequence[int]) -> str | None:
+    """What a rerun resumes: finished units kept, unfinished ones continued from epoch N."""
+    if not kept and not continued:
+        return None
+    parts = [f"{kept} of {units} runs finished (kept)"]
+    for epoch, count in sorted(Counter(continued).items()):
+        parts.append(f"{count} continued from epoch {epoch}")
+    fresh = units - kept - len(continued)
+    if fresh:
+        parts.append(f"{fresh} from the start")
+    return f"resuming {root}: " + ", ".join(parts)
 
 
 def run(
@@ -292,35 +470,37 @@ def run(
     use_ray: bool = False,
     show_progress: bool = True,
 ) -> dict[str, Any]:
-    """Run (or resume) every system on every seed, then write ``summary.json``."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
+    """Run (or resume) every system on every seed, then write ``summary.json``.
 
+    The first Ctrl-C lets the units in progress finish their epoch and checkpoint (and starts
+    no new one), the second stops at once; either way :class:`RunInterrupted` is raised when a
+    unit is left unfinished, and a rerun resumes.
+    """
     run_dir = RunDir(out)
     run_dir.prepare(config)
     units = [Unit(s, k) for s in config.systems for k in range(config.seeds)]
     pending = [unit for unit in units if not run_dir.finished(unit, config)]
     epochs = config.protocol.epochs
     workers = workers or os.cpu_count() or 1
-    total = len(units) * epochs
-    completed = (len(units) - len(pending)) * epochs
-    completed += sum(_resumed_epochs(run_dir, unit) for unit in pending)
-    columns = ("[progress.description]{task.description}", BarColumn(), MofNCompleteColumn())
-    with Progress(*columns, TimeElapsedColumn(), disable=not show_progress) as progress:
-        bar = progress.add_task(f"{config.name}: epochs", total=total, completed=completed)
-        finished_units = len(units) - len(pending)
-
-        def advance(epochs_done: int) -> None:
-            nonlocal finished_units
-            if epochs_done:
-                progress.advance(bar, epochs_done)
-            else:  # a whole unit reported at once (sequential or Ray)
-                finished_units += 1
-                progress.update(bar, completed=max(finished_units * epochs, completed))
-
+    resumed = [_resumed_epochs(run_dir, unit) for unit in pending]
+    kept = len(units) - len(pending)
+    progress = RunProgress(
+        str(out), len(units), kept, epochs, kept * epochs + sum(resumed), show_progress
+    )
+    message = _resume_message(out, len(units), kept, [e for e in resumed if e])
+    if message:
+        progress.say(message)
+    with progress:
         if use_ray:
-            _run_ray(config, pending, out, advance)
+            unfinished = _run_ray(config, pending, out, progress)
         else:
-            _run_local(config, pending, out, workers if len(pending) > 1 else 1, advance)
+            workers = workers if len(pending) > 1 else 1
+            unfinished = _run_local(config, pending, out, workers, progress)
+    if unfinished:
+        raise RunInterrupted(
+            f"interrupted: {len(unfinished)} of {len(units)} runs unfinished (finished runs "
+            "and checkpoints are kept); rerun the same command to resume"
+        )
     return write_summary(run_dir, config)
 
 

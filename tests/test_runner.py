@@ -13,6 +13,7 @@ from typing import Any
 import pytest
 import yaml
 
+from hgrail_bench import runner
 from hgrail_bench.config import RunConfig, parse_config
 from hgrail_bench.errors import UserError
 from hgrail_bench.runner import RunDir, Unit, run
@@ -117,3 +118,104 @@ def test_resume_after_sigkill(tiny_data: dict[str, Any], tmp_path: Path) -> None
         assert read_json(run_dir.raw(unit)) == records  # finished seeds kept as they were
     reference = run(config, tmp_path / "whole", workers=1, show_progress=False)
     assert _strip_volatile(read_json(out / "summary.json")) == _strip_volatile(reference)
+
+
+def _interrupt_at(monkeypatch: pytest.MonkeyPatch, at: Unit, epoch: int, times: int = 1) -> None:
+    """Send Ctrl-C (SIGINT) to this process ``times`` times when ``at`` reports ``epoch``
+    (a sequential run reports each epoch in the main process, so this is deterministic)."""
+    put = runner._LocalProgress.put
+
+    def put_then_interrupt(self: Any, item: tuple[Unit, int]) -> None:
+        put(self, item)
+        if item == (at, epoch):
+            for _ in range(times):
+                os.kill(os.getpid(), signal.SIGINT)
+
+    monkeypatch.setattr(runner._LocalProgress, "put", put_then_interrupt)
+
+
+def test_first_interrupt_finishes_the_epoch_then_a_rerun_resumes(
+    tiny_data: dict[str, Any],
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    tiny_data["protocol"]["checkpoint_every"] = 50  # the stop itself must checkpoint
+    config = parse_config(tiny_data)
+    out = tmp_path / "run"
+    _interrupt_at(monkeypatch, Unit("random", 1), 2)
+    with pytest.raises(runner.RunInterrupted, match=r"3 of 4 runs unfinished"):
+        run(config, out, workers=1, show_progress=False)
+    assert runner.STOPPING in capsys.readouterr().err
+    run_dir = RunDir(out)
+    assert run_dir.finished(Unit("random", 0), config)
+    assert runner._resumed_epochs(run_dir, Unit("random", 1)) == 2
+    assert not (out / "raw" / "oracle").exists()  # no new unit was started
+
+    monkeypatch.undo()
+    summary = run(config, out, workers=1, show_progress=False)
+    err = capsys.readouterr().err
+    assert (
+        f"resuming {out}: 1 of 4 runs finished (kept), 1 continued from epoch 2, 2 from the start"
+    ) in err
+    reference = run(config, tmp_path / "whole", workers=1, show_progress=False)
+    assert _strip_volatile(summary) == _strip_volatile(reference)
+
+
+def test_an_interrupt_during_the_last_epoch_is_not_an_interruption(
+    tiny_config: RunConfig, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    last = Unit("oracle", tiny_config.seeds - 1)
+    _interrupt_at(monkeypatch, last, tiny_config.protocol.epochs)
+    summary = run(tiny_config, tmp_path / "run", workers=1, show_progress=False)
+    assert set(summary["systems"]) == {"random", "oracle"}
+
+
+def test_second_interrupt_stops_at_once(
+    tiny_config: RunConfig, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    _interrupt_at(monkeypatch, Unit("random", 0), 2, times=2)
+    with pytest.raises(KeyboardInterrupt) as stopped:
+        run(tiny_config, tmp_path / "run", workers=1, show_progress=False)
+    assert not isinstance(stopped.value, runner.RunInterrupted)  # raised before the epoch's end
+    assert not (tmp_path / "run" / "raw").exists()
+
+
+def test_interrupt_stops_worker_processes_at_an_epoch_end(
+    tiny_data: dict[str, Any], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    tiny_data["systems"] = {"random": {}}
+    tiny_data["protocol"].update(epochs=400, eval_every=100, checkpoint_every=1000)
+    config = parse_config(tiny_data)
+    advance = runner.RunProgress.advance
+    sent: list[int] = []
+
+    def advance_then_interrupt(self: runner.RunProgress, epochs: int) -> None:
+        advance(self, epochs)
+        if not sent:  # at the first report from a worker
+            sent.append(epochs)
+            os.kill(os.getpid(), signal.SIGINT)
+
+    monkeypatch.setattr(runner.RunProgress, "advance", advance_then_interrupt)
+    with pytest.raises(runner.RunInterrupted):
+        run(config, tmp_path / "run", workers=2, show_progress=False)
+    # The worker that reported got the stop and checkpointed at the end of an epoch (the
+    # checkpoint interval alone would not have); a unit not started yet stays unstarted.
+    run_dir = RunDir(tmp_path / "run")
+    stopped_at = [runner._resumed_epochs(run_dir, Unit("random", k)) for k in range(2)]
+    assert any(0 < epochs < 400 for epochs in stopped_at), stopped_at
+    assert not (tmp_path / "run" / "raw").exists()
+
+
+def test_progress_names_the_run_directory_its_unit_and_the_time_left() -> None:
+    import io
+
+    from rich.console import Console
+
+    progress = runner.RunProgress("runs/mine", 4, 1, 10, 15, show=True)
+    console = Console(file=io.StringIO(), width=200)
+    console.print(progress.bar.make_tasks_table(progress.bar.tasks))
+    line = console.file.getvalue()
+    assert "runs/mine" in line
+    assert "15/40 epochs of all runs" in line and "1/4 runs done" in line
+    assert "ETA" in line
