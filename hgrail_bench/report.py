@@ -242,6 +242,44 @@ def _new_axes(title: str, ylabel: str, changes: Sequence[int]) -> tuple[Any, Any
     return figure, axes
 
 
+# Every goal's line also has its own marker and dash: some button colours are hard to tell
+# apart (green and cyan, for colour-blind readers), and yellow is faint on white.
+GOAL_MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
+GOAL_DASHES = ("-", "--", "-.", ":")
+
+
+def goal_style(index: int, button: str) -> dict[str, Any]:
+    """Matplotlib line style of goal ``index``: the button's own colour (``BUTTON_RGB``; the
+    default colour cycle for other names), a marker and a dash pattern."""
+    from .envs.world import BUTTON_RGB
+
+    style: dict[str, Any] = {
+        "marker": GOAL_MARKERS[index % len(GOAL_MARKERS)],
+        "linestyle": GOAL_DASHES[index % len(GOAL_DASHES)],
+        "markersize": 4,
+    }
+    if button in BUTTON_RGB:
+        style["color"] = tuple(channel / 255 for channel in BUTTON_RGB[button])
+    return style
+
+
+def per_goal_figure(name: str, records: Sequence[Mapping[str, Any]], changes: Sequence[int]) -> Any:
+    """One system's skill competence per goal: each goal's mean over seeds with its 95%
+    bootstrap band, in the button's colour."""
+    title = f"{name}: skill competence per goal (mean, 95% bootstrap CI, n={len(records)} seeds)"
+    figure, axes = _new_axes(title, "skill competence of the goal", changes)
+    for g, button in enumerate(records[0]["buttons"]):
+        curves = [
+            ([int(e["epoch"]) for e in r["evals"]], eval_curve(r, "skill", g)) for r in records
+        ]
+        x, y = _stack(curves)
+        mean, lo, hi = bootstrap_band(y)
+        (line,) = axes.plot(x, mean, label=button, **goal_style(g, button))
+        axes.fill_between(x, lo, hi, color=line.get_color(), alpha=0.12, linewidth=0)
+    axes.legend(loc="lower right", fontsize="small", ncols=2)
+    return figure
+
+
 def plot_curves(
     run_dir: Path, config: RunConfig, records_by_system: Mapping[str, Sequence[Mapping[str, Any]]]
 ) -> list[Path]:
@@ -250,7 +288,8 @@ def plot_curves(
     ``task_competence.png``, ``skill_competence.png`` and ``train_success.png``: one line per
     system, the mean over seeds with its 95% bootstrap band (:func:`bootstrap_band`), the
     schedule changes as dashed lines; ``skill_per_goal_<system>.png``: each goal's skill
-    competence, mean over seeds.
+    competence (:func:`per_goal_figure`). Every title names the metric, every legend or title
+    the number of seeds.
     """
     plots = run_dir / "plots"
     changes = [c for c in config.task().schedule.change_epochs if c < config.protocol.epochs]
@@ -265,23 +304,14 @@ def plot_curves(
                 continue
             x, y = _stack(curves)
             mean, lo, hi = bootstrap_band(y)
-            (line,) = axes.plot(x, mean, label=f"{name} (n={len(y)})")
+            (line,) = axes.plot(x, mean, label=f"{name} (n={len(y)} seeds)")
             axes.fill_between(x, lo, hi, color=line.get_color(), alpha=0.2, linewidth=0)
         axes.legend(loc="lower right", fontsize="small")
         written.append(plots / f"{key}.png")
         _save(figure, written[-1])
     for name, records in systems.items():
-        title = f"{name}: skill competence per goal (mean over {len(records)} seeds)"
-        figure, axes = _new_axes(title, "skill competence", changes)
-        for g, button in enumerate(records[0]["buttons"]):
-            curves = [
-                ([int(e["epoch"]) for e in r["evals"]], eval_curve(r, "skill", g)) for r in records
-            ]
-            x, y = _stack(curves)
-            axes.plot(x, y.mean(axis=0), label=button)
-        axes.legend(loc="lower right", fontsize="small", ncols=2)
         written.append(plots / f"skill_per_goal_{safe_filename(name)}.png")
-        _save(figure, written[-1])
+        _save(per_goal_figure(name, records, changes), written[-1])
     return written
 
 
@@ -345,16 +375,18 @@ def compare(run_dirs: Sequence[Path], console: Console) -> None:
     )
     table.add_column("run/system", style="bold", no_wrap=True)
     table.add_column("seeds", justify="right")
-    columns = ["task final", "task AUC", "task epochs to 90%", "skill final"]
+    columns = ["task final", "task IQM", "task AUC", "task epochs to 90%", "skill final"]
     columns += ["task drop", "task recovery epochs"] if change else []
     for column in columns:
         table.add_column(column, justify="right")
     for label, summary in rows:
         task = summary.get("task_competence", {})
+        final = task.get("final")
         row = [
             label,
             str(summary.get("seeds", "?")),
-            format_agg(task.get("final")),
+            format_agg(final),
+            f"{final['iqm']:.2f}" if final else "-",  # the caption promises it
             format_agg(task.get("auc")),
             format_agg(task.get("epochs_to_90"), 0),
             format_agg(summary.get("skill_competence", {}).get("final")),

@@ -12,6 +12,7 @@ import pytest
 import yaml
 from rich.console import Console
 
+from hgrail_bench import report as report_module
 from hgrail_bench.config import RunConfig, parse_config
 from hgrail_bench.errors import UserError
 from hgrail_bench.metrics import summarize
@@ -115,6 +116,54 @@ def test_report_prints_tables_and_writes_pngs(tmp_path: Path) -> None:
         assert path.stat().st_size < 200_000
 
 
+def _plotted_figures(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, config: RunConfig
+) -> dict[str, Any]:
+    """The figures ``plot_curves`` draws for a fake run, by file name."""
+    figures: dict[str, Any] = {}
+    monkeypatch.setattr(report_module, "_save", lambda fig, path: figures.update({path.name: fig}))
+    run = fake_run(tmp_path / "run", config)
+    records = report_module.load_records(run, config)
+    report_module.plot_curves(run, config, records)
+    return figures
+
+
+def test_per_goal_lines_have_the_button_colours_and_ci_bands(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from hgrail_bench.envs.world import BUTTON_RGB
+    from matplotlib.colors import to_rgb
+
+    config = tiny_config()
+    axes = _plotted_figures(tmp_path, monkeypatch, config)["skill_per_goal_oracle.png"].axes[0]
+    goal_lines = [line for line in axes.get_lines() if line.get_label() in BUTTON_RGB]
+    assert [line.get_label() for line in goal_lines] == list(config.world.buttons)
+    for line in goal_lines:
+        expected = tuple(c / 255 for c in BUTTON_RGB[line.get_label()])
+        assert to_rgb(line.get_color()) == pytest.approx(expected)
+    # hard-to-tell colours (green and cyan) also differ in marker and dash
+    styles = {(line.get_marker(), line.get_linestyle()) for line in goal_lines}
+    assert len(styles) == len(goal_lines)
+    assert len(axes.collections) == len(goal_lines)  # one 95% CI band per goal
+
+
+def test_every_plot_names_its_metric_and_n(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    figures = _plotted_figures(tmp_path, monkeypatch, tiny_config())
+    metrics = {
+        "task_competence.png": "Task competence",
+        "skill_competence.png": "Skill competence",
+        "train_success.png": "Training success",
+        "skill_per_goal_oracle.png": "skill competence per goal",
+        "skill_per_goal_random.png": "skill competence per goal",
+    }
+    assert set(figures) == set(metrics)
+    for name, figure in figures.items():
+        axes = figure.axes[0]
+        legend = " ".join(text.get_text() for text in axes.get_legend().get_texts())
+        assert metrics[name] in axes.get_title()
+        assert "n=3 seeds" in axes.get_title() + legend
+
+
 def test_report_without_change_has_no_drop_column(tmp_path: Path) -> None:
     run = fake_run(tmp_path / "run", tiny_config(change=False))
     console = _console()
@@ -141,6 +190,7 @@ def test_compare_runs_of_one_protocol(tmp_path: Path) -> None:
     compare([a, b], console)
     text = console.file.getvalue()
     assert f"{a}/oracle" in text and f"{b}/random" in text
+    assert "task IQM" in text  # the caption mentions the IQM: the table shows it
 
 
 def test_compare_refuses_another_protocol(tmp_path: Path) -> None:
