@@ -4,8 +4,11 @@ from gymnasium.envs.registration import register, registry
 
 from .gym_env import ButtonsEnv, make_world
 from .kinematic import KinematicWorld
+from .robosuite_quiet import quiet_robosuite_startup
 from .task import PRESET_GRAPHS, ButtonTask, Graph, GraphError, Schedule, apply_presses
 from .world import Perception, World, observation_size
+
+quiet_robosuite_startup()  # before any robosuite import (the robot backend, bench_robot)
 
 EPOCH_STEPS = 8 * 70  # K trials of T steps: one epoch of the protocol
 
