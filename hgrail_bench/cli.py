@@ -131,13 +131,23 @@ def cmd_leaderboard(args: argparse.Namespace) -> None:
     print(build(Path(args.submissions), Path(args.out)))
 
 
-def _config_arguments(parser: argparse.ArgumentParser) -> None:
+def _config_arguments(parser: argparse.ArgumentParser, run_sizes: bool = True) -> None:
+    """The config and its overrides; ``run_sizes``: also --seeds, --epochs and --systems (a
+    render records one epoch of one system, so they mean nothing there)."""
     parser.add_argument("config", help="YAML config (see configs/)")
-    parser.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a field")
-    parser.add_argument("--seeds", type=_positive, help="number of seeds")
-    parser.add_argument("--epochs", type=_positive, help="training epochs")
-    parser.add_argument("--systems", help="comma-separated subset of the config's systems")
-    parser.add_argument("--backend", choices=["kinematic", "robosuite"])
+    parser.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="override a field, e.g. protocol.trial_steps=35 (repeatable)",
+    )
+    if run_sizes:
+        parser.add_argument("--seeds", type=_positive, help="number of seeds")
+        parser.add_argument("--epochs", type=_positive, help="training epochs")
+        parser.add_argument("--systems", help="comma-separated subset of the config's systems")
+    parser.add_argument(
+        "--backend", choices=["kinematic", "robosuite"], help="override the config's backend"
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -156,15 +166,28 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("report", help="summary table and learning curves of a run directory")
-    p.add_argument("dir")
+    p.add_argument("dir", help="a run directory (what `run` wrote); plots go to DIR/plots/")
     p.set_defaults(func=cmd_report)
 
-    p = sub.add_parser("compare", help="one table across run directories")
-    p.add_argument("dirs", nargs="+")
+    p = sub.add_parser(
+        "compare",
+        help="one table across run directories",
+        description="One table across run directories. Only runs of one protocol compare: "
+        "the backend, world (buttons, graphs, schedule), protocol and metric settings must "
+        "equal the first directory's; seeds, base seed and systems may differ.",
+    )
+    p.add_argument(
+        "dirs", nargs="+", metavar="DIR", help="run directories (the first sets the protocol)"
+    )
     p.set_defaults(func=cmd_compare)
 
     p = sub.add_parser("bench", help="speed of a backend")
-    p.add_argument("--backend", choices=["kinematic", "robosuite"], default="kinematic")
+    p.add_argument(
+        "--backend",
+        choices=["kinematic", "robosuite"],
+        default="kinematic",
+        help="which backend to time (default: %(default)s)",
+    )
     p.add_argument("--batch", type=_positive, default=4096, help="batch of the batched world")
     p.add_argument("--steps", type=_positive, default=300, help="control steps (robosuite)")
     p.add_argument(
@@ -174,24 +197,30 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("render", help="record a GIF or MP4 of one epoch")
-    _config_arguments(p)
-    p.add_argument("--system", required=True)
+    _config_arguments(p, run_sizes=False)
+    p.add_argument("--system", required=True, help="which of the config's systems acts")
     p.add_argument("--out", required=True, help="output .gif, .mp4, or .png (last frame)")
     p.add_argument("--train", type=int, default=0, help="epochs to train before recording")
-    p.add_argument("--fps", type=_positive, default=20)
+    p.add_argument("--fps", type=_positive, default=20, help="frames per second of a video")
     p.add_argument("--size", type=_positive, default=320, help="frame width and height (pixels)")
     p.set_defaults(func=cmd_render)
 
     p = sub.add_parser("submit", help="package a system's raw results for the leaderboard")
     p.add_argument("dir", help="run directory")
-    p.add_argument("--system", required=True)
+    p.add_argument("--system", required=True, help="which of the run's systems to submit")
     p.add_argument("--name", help="entry name (default: the system)")
     p.add_argument("--out", help="submission file (default leaderboard/submissions/...)")
     p.set_defaults(func=cmd_submit)
 
     p = sub.add_parser("leaderboard", help="verify submissions and regenerate the table")
-    p.add_argument("--submissions", default="leaderboard/submissions")
-    p.add_argument("--out", default="leaderboard/README.md")
+    p.add_argument(
+        "--submissions",
+        default="leaderboard/submissions",
+        help="folder of *.json and *.json.gz submissions (default: %(default)s)",
+    )
+    p.add_argument(
+        "--out", default="leaderboard/README.md", help="Markdown to write (default: %(default)s)"
+    )
     p.set_defaults(func=cmd_leaderboard)
     return parser
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 from pathlib import Path
 from typing import Any
@@ -9,7 +10,7 @@ from typing import Any
 import pytest
 import yaml
 
-from hgrail_bench.cli import main
+from hgrail_bench.cli import build_parser, main
 
 
 def test_run_then_report(
@@ -78,3 +79,31 @@ def test_run_on_the_robot_writes_the_usual_run_directory(
     assert summary["systems"]["oracle"]["task_competence"]["final"]["mean"] == 1.0
     assert summary["systems"]["oracle"]["skill_competence"]["final"]["mean"] == 1.0
     assert (out / "raw" / "oracle" / "seed_000.json").exists()
+
+
+def _subcommands() -> dict[str, argparse.ArgumentParser]:
+    parser = build_parser()
+    (sub,) = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    return dict(sub.choices)
+
+
+def test_every_argument_has_help_text() -> None:
+    missing = [
+        f"{name} {action.dest}"
+        for name, parser in _subcommands().items()
+        for action in parser._actions
+        if not isinstance(action, argparse._HelpAction) and not action.help
+    ]
+    assert missing == []
+
+
+def test_render_lists_only_the_flags_it_uses() -> None:
+    text = _subcommands()["render"].format_help()
+    for irrelevant in ("--seeds", "--epochs", "--systems"):
+        assert irrelevant not in text
+    assert "--set" in text and "--backend" in text
+
+
+def test_compare_help_states_its_rule() -> None:
+    text = " ".join(_subcommands()["compare"].format_help().split())
+    assert "Only runs of one protocol compare" in text
