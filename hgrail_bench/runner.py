@@ -251,7 +251,8 @@ class RunProgress:
     labelled with the run directory; also where the run's messages go (stderr).
 
     :param label: the run directory.
-    :param units: how many units (system x seed) the run has, and how many are done already.
+    :param units: how many units (system x seed) the run has.
+    :param units_done: how many of them are finished already.
     :param epochs: epochs per unit.
     :param epochs_done: epochs already done over all units (finished and checkpointed).
     :param show: draw the bar (messages are printed either way).
