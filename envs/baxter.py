@@ -11,7 +11,6 @@ the right hand and a cap, and what a press does is decided by :func:`~.task.appl
 from __future__ import annotations
 
 import json
-import logging
 import os
 import pathlib
 import sys
@@ -30,10 +29,6 @@ if "mujoco" not in sys.modules and _USER_GL is None:
     os.environ["MUJOCO_GL"] = "disable"
 
 import mujoco  # noqa: E402
-
-# robosuite logs several warnings on import (no private macros, optional packages): quiet them.
-logging.getLogger("robosuite_logs").setLevel(logging.ERROR)
-
 import robosuite  # noqa: E402
 
 if _USER_GL is None:

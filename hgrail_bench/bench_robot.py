@@ -86,11 +86,12 @@ def bench_robosuite(steps: int = 300, seed: int = 0, fidelity: bool = True) -> d
     """
     import dataclasses
 
+    # The robot backend first: it decides which GL library (none) mujoco loads.
+    from hgrail_bench.envs.baxter import BaxterWorld, osc_position_config  # isort: skip
     import mujoco
     import robosuite as suite
 
     from hgrail_bench.envs import ButtonTask
-    from hgrail_bench.envs.baxter import BaxterWorld, osc_position_config
     from hgrail_bench.fidelity import reach_like_actions, twin_fidelity
 
     task = ButtonTask.default()

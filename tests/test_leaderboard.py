@@ -183,6 +183,18 @@ def test_a_legacy_submission_is_accepted_and_marked(official: Path, submission: 
     assert verify(submission, official)["legacy"]
 
 
+def test_corrupt_gzip_stream_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    folder = tmp_path / "subs"
+    folder.mkdir()
+    valid = gzip.compress(b'{"format": 1}' * 50, mtime=0)
+    # The 10-byte gzip header stays valid; the deflate stream after it does not (zlib.error).
+    (folder / "broken.json.gz").write_bytes(valid[:10] + b"\xff" * 8 + valid[18:])
+    argv = ["leaderboard", "--submissions", str(folder), "--out", str(tmp_path / "board.md")]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert "broken.json.gz" in err and "not a readable file" in err and len(err.splitlines()) == 1
+
+
 def test_unofficial_run_cannot_be_submitted(tmp_path: Path, official: Path) -> None:
     run = fake_run(tmp_path / "run", tiny_config(seeds=2))
     with pytest.raises(UserError, match="at least 3 seeds"):
