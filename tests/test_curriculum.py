@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from hgrail_bench.agents.base import TaskView
 from hgrail_bench.agents.baselines import OracleAgent
 from hgrail_bench.agents.curriculum import edge_scores, executed_ancestors, implied_ancestors
 from hgrail_bench.config import parse_config
@@ -35,9 +36,10 @@ class PressEverything(OracleAgent):
 def _evaluate(cls: type[OracleAgent]) -> tuple[OracleAgent, np.ndarray, list[list[int]]]:
     config = parse_config({"seeds": 1, "protocol": {"epochs": 1}, "systems": {"oracle": {}}})
     task = config.task()
-    agent = cls(task, OracleAgent.Params(), 0)
+    agent = cls(TaskView.of(task, cls.perception), OracleAgent.Params(), 0)
     world = make_world(task, "kinematic", task.n)
     graph = task.schedule.graph_at(0)
+    agent.observe_graph(graph)  # privileged: told the graph, as the protocol does
     result = evaluate(agent, world, graph, config, np.random.default_rng(0))
     world.close()
     return agent, graph.ancestors(), result.lit_order
