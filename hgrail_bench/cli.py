@@ -1,5 +1,5 @@
-"""The ``hgrail-bench`` command line: run, report, compare, evaluate, bench, render, submit,
-leaderboard, systems, check-agent.
+"""The ``hgrail-bench`` command line: run, report, compare, trace, evaluate, bench, render,
+submit, leaderboard, systems, check-agent.
 
 Bad input prints one line naming what is wrong and exits 2; nothing computed is lost.
 """
@@ -81,6 +81,18 @@ def cmd_compare(args: argparse.Namespace) -> None:
     from .report import compare
 
     compare([Path(d) for d in args.dirs], _console())
+
+
+def cmd_trace(args: argparse.Namespace) -> None:
+    from .trace import trace_run
+
+    trace, path = trace_run(Path(args.dir), args.system, args.seed, args.window, args.out)
+    seeds = f"seed {trace.seeds[0]}" if len(trace.seeds) == 1 else f"n={len(trace.seeds)} seeds"
+    panels = " and ".join(trace.shares)
+    print(
+        f"wrote {path}: {args.system}, share of trials by {panels} per {trace.window} epochs, "
+        f"{seeds}"
+    )
 
 
 def cmd_evaluate(args: argparse.Namespace) -> None:
@@ -212,6 +224,14 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("compare", help="one table across run directories")
     p.add_argument("dirs", nargs="+")
     p.set_defaults(func=cmd_compare)
+
+    p = sub.add_parser("trace", help="goal-selection frequencies over epochs, from raw records")
+    p.add_argument("dir", help="run directory")
+    p.add_argument("--system", required=True)
+    p.add_argument("--seed", type=int, help="one seed index (default: mean over seeds)")
+    p.add_argument("--window", type=_positive, help="epochs per window (default eval_every)")
+    p.add_argument("--out", type=Path, help="PNG (default <dir>/plots/trace_<system>.png)")
+    p.set_defaults(func=cmd_trace)
 
     p = sub.add_parser(
         "evaluate", help="re-evaluate a run's final agents on a backend, without retraining"
