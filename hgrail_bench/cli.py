@@ -61,6 +61,8 @@ def _load(args: argparse.Namespace):  # -> RunConfig
 
 
 def cmd_run(args: argparse.Namespace) -> None:
+    if args.suite or not args.config:
+        return _run_suite(args)
     config = _load(args)  # before the heavy imports: a bad config fails at once
     from .report import report
     from .runner import run
@@ -69,6 +71,31 @@ def cmd_run(args: argparse.Namespace) -> None:
     run(config, out, workers=args.workers, use_ray=args.ray, show_progress=not args.quiet)
     report(out, _console())
     print(f"run directory: {out}")
+
+
+def _run_suite(args: argparse.Namespace) -> None:
+    if not args.suite or args.config:
+        raise UserError(
+            "give a config or --suite NAME_OR_FILE, not both"
+            if args.suite
+            else "give a config, or --suite NAME_OR_FILE"
+        )
+    from .runner import run
+    from .suites import load_suite, print_suite, run_suite, select_systems
+
+    suite = load_suite(args.suite, _config_overrides(args))  # every task checked before any runs
+    if args.systems:
+        select_systems(suite, [name.strip() for name in args.systems.split(",") if name.strip()])
+    out = Path(args.out) if args.out else Path("runs") / suite.name
+    summaries = run_suite(
+        suite,
+        out,
+        lambda config, task_dir: run(
+            config, task_dir, workers=args.workers, use_ray=args.ray, show_progress=not args.quiet
+        ),
+    )
+    print_suite(suite, summaries, _console())
+    print(f"suite directory: {out} (one run directory per task under {out / 'tasks'})")
 
 
 def cmd_report(args: argparse.Namespace) -> None:
@@ -193,8 +220,11 @@ def cmd_check_agent(args: argparse.Namespace) -> None:
     print(f"{args.type}: keeps every contract of the protocol")
 
 
-def _config_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("config", help="YAML config (see configs/)")
+def _config_arguments(parser: argparse.ArgumentParser, config_optional: bool = False) -> None:
+    if config_optional:  # run takes a config or a suite
+        parser.add_argument("config", nargs="?", help="YAML config (see configs/)")
+    else:
+        parser.add_argument("config", help="YAML config (see configs/)")
     parser.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a field")
     parser.add_argument("--seeds", type=_positive, help="number of seeds")
     parser.add_argument("--epochs", type=_positive, help="training epochs")
@@ -209,9 +239,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", required=True)
 
-    p = sub.add_parser("run", help="run (or resume) a benchmark config")
-    _config_arguments(p)
-    p.add_argument("--out", help="run directory (default runs/<config name>)")
+    p = sub.add_parser("run", help="run (or resume) a benchmark config or a suite")
+    _config_arguments(p, config_optional=True)
+    p.add_argument("--suite", help="a suite name (configs/suites/) or file: run every task")
+    p.add_argument("--out", help="run directory (default runs/<config or suite name>)")
     p.add_argument("--workers", type=_positive, help="worker processes (default: CPU count)")
     p.add_argument("--ray", action="store_true", help="run the seeds on a Ray cluster")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

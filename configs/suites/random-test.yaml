@@ -1,0 +1,8 @@
+# Random acyclic graphs from the seeded generator (envs/graphs.py), two per depth 1..5, from
+# the test split. Report on it only: defaults must be chosen on random-dev.
+purpose: "Random graphs, test split: held out, for reporting only"
+defaults:
+  seeds: 10
+  protocol: {epochs: 500, trials_per_epoch: 8, trial_steps: 70, eval_every: 10}
+  systems: {hgrail: {}, mgrail: {}, bandit_mdb: {}, random: {}, oracle: {}}
+random_graphs: {split: test, depths: [1, 2, 3, 4, 5], per_depth: 2}
