@@ -1,5 +1,5 @@
-"""The ``hgrail-bench`` command line: run, report, compare, evaluate, bench, render, submit,
-leaderboard, verify, systems, check-agent.
+"""The ``hgrail-bench`` command line: run, report, compare, trace, evaluate, bench, render,
+submit, leaderboard, verify, systems, check-agent.
 
 Bad input prints one line naming what is wrong and exits 2; nothing computed is lost.
 """
@@ -62,6 +62,8 @@ def _load(args: argparse.Namespace):  # -> RunConfig
 
 
 def cmd_run(args: argparse.Namespace) -> None:
+    if args.suite or not args.config:
+        return _run_suite(args)
     config = _load(args)  # before the heavy imports: a bad config fails at once
     from .report import report
     from .runner import run
@@ -70,6 +72,31 @@ def cmd_run(args: argparse.Namespace) -> None:
     run(config, out, workers=args.workers, use_ray=args.ray, show_progress=not args.quiet)
     report(out, _console())
     print(f"run directory: {out}")
+
+
+def _run_suite(args: argparse.Namespace) -> None:
+    if not args.suite or args.config:
+        raise UserError(
+            "give a config or --suite NAME_OR_FILE, not both"
+            if args.suite
+            else "give a config, or --suite NAME_OR_FILE"
+        )
+    from .runner import run
+    from .suites import load_suite, print_suite, run_suite, select_systems
+
+    suite = load_suite(args.suite, _config_overrides(args))  # every task checked before any runs
+    if args.systems:
+        select_systems(suite, [name.strip() for name in args.systems.split(",") if name.strip()])
+    out = Path(args.out) if args.out else Path("runs") / suite.name
+    summaries = run_suite(
+        suite,
+        out,
+        lambda config, task_dir: run(
+            config, task_dir, workers=args.workers, use_ray=args.ray, show_progress=not args.quiet
+        ),
+    )
+    print_suite(suite, summaries, _console())
+    print(f"suite directory: {out} (one run directory per task under {out / 'tasks'})")
 
 
 def cmd_report(args: argparse.Namespace) -> None:
@@ -82,6 +109,18 @@ def cmd_compare(args: argparse.Namespace) -> None:
     from .report import compare
 
     compare([Path(d) for d in args.dirs], _console())
+
+
+def cmd_trace(args: argparse.Namespace) -> None:
+    from .trace import trace_run
+
+    trace, path = trace_run(Path(args.dir), args.system, args.seed, args.window, args.out)
+    seeds = f"seed {trace.seeds[0]}" if len(trace.seeds) == 1 else f"n={len(trace.seeds)} seeds"
+    panels = " and ".join(trace.shares)
+    print(
+        f"wrote {path}: {args.system}, share of trials by {panels} per {trace.window} epochs, "
+        f"{seeds}"
+    )
 
 
 def cmd_evaluate(args: argparse.Namespace) -> None:
@@ -195,10 +234,16 @@ def cmd_check_agent(args: argparse.Namespace) -> None:
     print(f"{args.type}: keeps every contract of the protocol")
 
 
-def _config_arguments(parser: argparse.ArgumentParser, run_sizes: bool = True) -> None:
+def _config_arguments(
+    parser: argparse.ArgumentParser, run_sizes: bool = True, config_optional: bool = False
+) -> None:
     """The config and its overrides; ``run_sizes``: also --seeds, --epochs and --systems (a
-    render records one epoch of one system, so they mean nothing there)."""
-    parser.add_argument("config", help="YAML config (see configs/)")
+    render records one epoch of one system, so they mean nothing there); ``config_optional``:
+    run takes a config or a suite."""
+    if config_optional:
+        parser.add_argument("config", nargs="?", help="YAML config (see configs/)")
+    else:
+        parser.add_argument("config", help="YAML config (see configs/)")
     parser.add_argument(
         "--set",
         action="append",
@@ -221,9 +266,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", required=True)
 
-    p = sub.add_parser("run", help="run (or resume) a benchmark config")
-    _config_arguments(p)
-    p.add_argument("--out", help="run directory (default runs/<config name>)")
+    p = sub.add_parser("run", help="run (or resume) a benchmark config or a suite")
+    _config_arguments(p, config_optional=True)
+    p.add_argument("--suite", help="a suite name (configs/suites/) or file: run every task")
+    p.add_argument("--out", help="run directory (default runs/<config or suite name>)")
     p.add_argument("--workers", type=_positive, help="worker processes (default: CPU count)")
     p.add_argument("--ray", action="store_true", help="run the seeds on a Ray cluster")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -244,6 +290,14 @@ def build_parser() -> argparse.ArgumentParser:
         "dirs", nargs="+", metavar="DIR", help="run directories (the first sets the protocol)"
     )
     p.set_defaults(func=cmd_compare)
+
+    p = sub.add_parser("trace", help="goal-selection frequencies over epochs, from raw records")
+    p.add_argument("dir", help="run directory")
+    p.add_argument("--system", required=True, help="a system of the run")
+    p.add_argument("--seed", type=int, help="one seed index (default: mean over seeds)")
+    p.add_argument("--window", type=_positive, help="epochs per window (default eval_every)")
+    p.add_argument("--out", type=Path, help="PNG (default <dir>/plots/trace_<system>.png)")
+    p.set_defaults(func=cmd_trace)
 
     p = sub.add_parser(
         "evaluate", help="re-evaluate a run's final agents on a backend, without retraining"
