@@ -498,13 +498,12 @@ class BaxterButtonsEnv(ManipulationEnv):
 
 def _subtree(m: mujoco.MjModel, root: int) -> np.ndarray:
     """``(nbody,)`` bool: the bodies in the subtree of body ``root``."""
-    inside = np.zeros(m.nbody, dtype=bool)
-    for b in range(m.nbody):
-        parent = b
-        while parent > 0 and parent != root:
-            parent = m.body_parentid[parent]
-        inside[b] = parent == root
-    return inside
+    inside = np.arange(m.nbody) == root
+    while True:  # a body is inside when its parent is: spread down one level a pass
+        grown = inside | (inside[m.body_parentid] & (np.arange(m.nbody) > 0))
+        if np.array_equal(grown, inside):
+            return inside
+        inside = grown
 
 
 class BaxterWorld(World):
