@@ -1,4 +1,4 @@
-"""The ``hgrail-bench`` command line: run, report, compare, trace, evaluate, bench, render,
+"""The ``hgrail-bench`` command line: run, report, compare, trace, tuning, evaluate, bench, render,
 submit, leaderboard, verify, systems, check-agent.
 
 Bad input prints one line naming what is wrong and exits 2; nothing computed is lost.
@@ -23,6 +23,16 @@ def _positive(text: str) -> int:
         raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
     if value <= 0:
         raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def _non_negative_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not value >= 0:  # NaN included
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text}")
     return value
 
 
@@ -121,6 +131,17 @@ def cmd_trace(args: argparse.Namespace) -> None:
         f"wrote {path}: {args.system}, share of trials by {panels} per {trace.window} epochs, "
         f"{seeds}"
     )
+
+
+def cmd_tuning(args: argparse.Namespace) -> None:
+    from .tuning import choose, read_settings, tuning_json, tuning_table
+
+    settings = read_settings(Path(args.dir))
+    chosen = choose(settings, args.margin)
+    if args.json:
+        print(json.dumps(tuning_json(settings, chosen), indent=1))
+    else:
+        _console().print(tuning_table(settings, chosen))
 
 
 def cmd_evaluate(args: argparse.Namespace) -> None:
@@ -298,6 +319,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--window", type=_positive, help="epochs per window (default eval_every)")
     p.add_argument("--out", type=Path, help="PNG (default <dir>/plots/trace_<system>.png)")
     p.set_defaults(func=cmd_trace)
+
+    p = sub.add_parser("tuning", help="which setting a tuning suite run chooses (docs/tuning.md)")
+    p.add_argument("dir", help="suite run directory of a tuning suite (configs/tuning/)")
+    p.add_argument(
+        "--margin",
+        type=_non_negative_float,
+        default=0.02,
+        help="lead over the defaults needed to replace them",
+    )
+    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    p.set_defaults(func=cmd_tuning)
 
     p = sub.add_parser(
         "evaluate", help="re-evaluate a run's final agents on a backend, without retraining"
