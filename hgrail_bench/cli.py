@@ -82,33 +82,41 @@ def _run_suite(args: argparse.Namespace) -> None:
             else "give a config, or --suite NAME_OR_FILE"
         )
     from .runner import run
-    from .suites import load_suite, print_suite, run_suite, select_systems
+    from .suite_report import report_suite
+    from .suites import load_suite, run_suite, select_systems
 
     suite = load_suite(args.suite, _config_overrides(args))  # every task checked before any runs
     if args.systems:
         select_systems(suite, [name.strip() for name in args.systems.split(",") if name.strip()])
     out = Path(args.out) if args.out else Path("runs") / suite.name
-    summaries = run_suite(
+    run_suite(
         suite,
         out,
         lambda config, task_dir: run(
             config, task_dir, workers=args.workers, use_ray=args.ray, show_progress=not args.quiet
         ),
     )
-    print_suite(suite, summaries, _console())
+    report_suite(out, _console())
     print(f"suite directory: {out} (one run directory per task under {out / 'tasks'})")
 
 
 def cmd_report(args: argparse.Namespace) -> None:
     from .report import report
+    from .suite_report import is_suite_dir, report_suite
 
-    report(Path(args.dir), _console())
+    path = Path(args.dir)
+    (report_suite if is_suite_dir(path) else report)(path, _console())
 
 
 def cmd_compare(args: argparse.Namespace) -> None:
     from .report import compare
+    from .suite_report import compare_suites, is_suite_dir
 
-    compare([Path(d) for d in args.dirs], _console())
+    dirs = [Path(d) for d in args.dirs]
+    suites = [is_suite_dir(d) for d in dirs]
+    if any(suites) and not all(suites):
+        raise UserError("compare takes run directories or suite directories, not a mix")
+    (compare_suites if all(suites) else compare)(dirs, _console())
 
 
 def cmd_trace(args: argparse.Namespace) -> None:
@@ -189,7 +197,10 @@ def cmd_submit(args: argparse.Namespace) -> None:
 def cmd_leaderboard(args: argparse.Namespace) -> None:
     from .leaderboard import build
 
-    print(build(Path(args.submissions), Path(args.out), rerun=args.rerun))
+    html = None if args.no_html else Path(args.html)
+    print(build(Path(args.submissions), Path(args.out), rerun=args.rerun, out_html=html))
+    if html is not None:
+        print(f"wrote {args.out} and {html}")
 
 
 def cmd_verify(args: argparse.Namespace) -> None:
@@ -275,8 +286,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_run)
 
-    p = sub.add_parser("report", help="summary table and learning curves of a run directory")
-    p.add_argument("dir", help="a run directory (what `run` wrote); plots go to DIR/plots/")
+    p = sub.add_parser(
+        "report", help="summary tables and plots of a run directory or a suite directory"
+    )
+    p.add_argument(
+        "dir",
+        help="a run or suite directory (what `run` wrote); plots go to DIR/plots/, a suite's "
+        "aggregates (rliable) to DIR/aggregate.json",
+    )
     p.set_defaults(func=cmd_report)
 
     p = sub.add_parser(
@@ -284,7 +301,8 @@ def build_parser() -> argparse.ArgumentParser:
         help="one table across run directories",
         description="One table across run directories. Only runs of one protocol compare: "
         "the backend, world (buttons, graphs, schedule), protocol and metric settings must "
-        "equal the first directory's; seeds, base seed and systems may differ.",
+        "equal the first directory's; seeds, base seed and systems may differ. Suite "
+        "directories of the same tasks compare by their aggregates across tasks (rliable).",
     )
     p.add_argument(
         "dirs", nargs="+", metavar="DIR", help="run directories (the first sets the protocol)"
@@ -358,6 +376,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--out", default="leaderboard/README.md", help="Markdown to write (default: %(default)s)"
     )
+    p.add_argument(
+        "--html",
+        default="leaderboard/index.html",
+        help="self-contained HTML page to write (default: %(default)s)",
+    )
+    p.add_argument("--no-html", action="store_true", help="write the Markdown only")
     p.add_argument(
         "--rerun", type=_positive, default=0, metavar="K", help="re-run K seeds of each submission"
     )

@@ -24,7 +24,7 @@ import gzip
 import json
 import math
 import zlib
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -32,8 +32,16 @@ from pydantic import ValidationError
 
 from .config import RunConfig, load_config, parse_config
 from .errors import UserError
-from .metrics import DROP_WINDOW, summarize
-from .report import first_difference, format_agg, load_records, load_run_config, protocol_part
+from .metrics import DROP_WINDOW, eval_curve, summarize
+from .report import (
+    depth_keys,
+    first_difference,
+    format_agg,
+    format_depths,
+    load_records,
+    load_run_config,
+    protocol_part,
+)
 from .runner import RunDir
 from .storage import atomic_write_bytes, atomic_write_text, load_json, safe_filename
 
@@ -372,9 +380,10 @@ def verify(submission: Path, official_dir: Path | None = None, rerun: int = 0) -
     :param official_dir: where ``exp1.yaml``/``exp2.yaml`` are (default: the repo's configs/).
     :param rerun: how many seeds to re-run (0: none).
     :return: ``{"file", "name", "system", "type", "privileged", "legacy", "git_commit",
-        "protocol", "config_hash", "code", "code_label", "seeds", "rerun", "summary"}``,
-        where ``rerun`` lists the seeds re-run and ``summary`` is the system's entry of
-        :func:`summarize`.
+        "protocol", "config_hash", "code", "code_label", "seeds", "rerun", "summary", "curves"}``,
+        where ``rerun`` lists the seeds re-run, ``summary`` is the system's entry of
+        :func:`summarize` and ``curves`` holds the evaluation ``epochs`` and each seed's
+        ``task_competence`` and ``skill_competence`` there (recomputed from the outcomes).
     :raises SubmissionError: (a :class:`UserError`) naming the file and the reason.
     """
     path = Path(submission)
@@ -429,6 +438,12 @@ def verify(submission: Path, official_dir: Path | None = None, rerun: int = 0) -
         "seeds": len(runs),
         "rerun": reran,
         "summary": summarize(scoring, {system: runs})[system],
+        "curves": {
+            "epochs": [int(e["epoch"]) for e in runs[0]["evals"]],
+            **{
+                f"{key}_competence": [eval_curve(r, key) for r in runs] for key in ("task", "skill")
+            },
+        },
     }
 
 
@@ -482,7 +497,7 @@ def _escape(text: str) -> str:
     return text.replace("|", "\\|").replace("\n", " ")
 
 
-def _describe(config: RunConfig) -> str:
+def describe_protocol(config: RunConfig) -> str:
     changes = config.task().schedule.change_epochs
     graphs = " → ".join(
         entry.graph if isinstance(entry.graph, str) else "custom" for entry in config.world.schedule
@@ -500,27 +515,97 @@ def _provenance(entry: Mapping[str, Any]) -> str:
     return f"`{commit[:10]}`" if commit else "unknown commit"
 
 
-def _rows(entries: Sequence[dict], change: bool, ranked: bool) -> list[str]:
-    def key(entry: dict) -> tuple:
-        task = entry["summary"]["task_competence"]
+#: how the learners are ranked, stated on the Markdown table and the HTML page
+RANKING_RULE = (
+    "Learners are ranked by the mean over seeds of the final task competence (ties: its AUC, "
+    "then the name). Privileged systems (told the dependency graph, such as the oracle) are "
+    "bounds, listed apart and not ranked."
+)
+
+Column = tuple[str, Callable[[Mapping[str, Any]], str]]
+
+
+def _task(entry: Mapping[str, Any]) -> Mapping[str, Any]:
+    return entry["summary"]["task_competence"]
+
+
+def table_columns(change: bool, depths: Sequence[str]) -> list[Column]:
+    """The leaderboard's columns, each header naming its metric: (header, cell of an entry).
+    The Markdown table and the HTML page show the same."""
+    columns: list[Column] = [
+        ("name", lambda e: e["name"]),
+        ("system", lambda e: e["system"]),
+        ("code", lambda e: e["code_label"]),
+        ("seeds", lambda e: str(e["seeds"])),
+        ("task competence: final [95% CI]", lambda e: format_agg(_task(e)["final"])),
+        ("task competence: IQM of final", lambda e: f"{_task(e)['final']['iqm']:.2f}"),
+    ]
+    if depths:
+        columns.append(
+            (
+                f"task competence: final by goal depth {'/'.join(depths)}",
+                lambda e: format_depths(
+                    e["summary"].get("by_depth", {}).get("task_competence"), depths
+                ),
+            )
+        )
+    columns += [
+        ("task competence: AUC", lambda e: format_agg(_task(e)["auc"])),
+        (
+            "task competence, epochs to 90%: first hit (seeds reached)",
+            lambda e: format_agg(_task(e)["epochs_to_90"], 0),
+        ),
+        (
+            "task competence, epochs to 90%: sustained (seeds held)",
+            lambda e: format_agg(_task(e)["epochs_to_90_sustained"], 0),
+        ),
+        (
+            "task competence, epochs to 90%: mean curve",
+            lambda e: format_agg(_task(e)["epochs_to_90_mean_curve"], 0),
+        ),
+        (
+            "skill competence: final [95% CI]",
+            lambda e: format_agg(e["summary"]["skill_competence"]["final"]),
+        ),
+    ]
+    if change:
+        columns += [
+            (
+                f"task competence: drop (within {DROP_WINDOW} epochs of the change)",
+                lambda e: format_agg(_task(e).get("drop")),
+            ),
+            (
+                "task competence: recovery epochs (seeds that fell)",
+                lambda e: format_agg(_task(e).get("recovery_epochs"), 0),
+            ),
+        ]
+    columns += [
+        ("config hash", lambda e: f"`{e['config_hash']}`"),
+        ("run at", _provenance),
+    ]
+    return columns
+
+
+def ranked(entries: Sequence[Mapping[str, Any]]) -> list[Mapping[str, Any]]:
+    """Entries in the order of :data:`RANKING_RULE`."""
+
+    def key(entry: Mapping[str, Any]) -> tuple:
+        task = _task(entry)
         return (-task["final"]["mean"], -task["auc"]["mean"], entry["name"])
 
+    return sorted(entries, key=key)
+
+
+def protocol_depths(entries: Sequence[Mapping[str, Any]]) -> list[str]:
+    return depth_keys([e["summary"] for e in entries], "task_competence")
+
+
+def _rows(
+    entries: Sequence[Mapping[str, Any]], columns: Sequence[Column], ranked_: bool
+) -> list[str]:
     lines = []
-    for rank, entry in enumerate(sorted(entries, key=key), start=1):
-        summary = entry["summary"]
-        task = summary["task_competence"]
-        row = [str(rank) if ranked else "-", _escape(entry["name"]), _escape(entry["system"])]
-        row += [_escape(entry["code_label"]), str(entry["seeds"])]
-        row += [format_agg(task["final"]), f"{task['final']['iqm']:.2f}", format_agg(task["auc"])]
-        row += [
-            format_agg(task["epochs_to_90"], 0),
-            format_agg(task["epochs_to_90_sustained"], 0),
-            format_agg(task["epochs_to_90_mean_curve"], 0),
-            format_agg(summary["skill_competence"]["final"]),
-        ]
-        if change:
-            row += [format_agg(task.get("drop")), format_agg(task.get("recovery_epochs"), 0)]
-        row += [f"`{entry['config_hash']}`", _provenance(entry)]
+    for rank, entry in enumerate(ranked(entries), start=1):
+        row = [str(rank) if ranked_ else "-"] + [_escape(cell(entry)) for _, cell in columns]
         lines.append("| " + " | ".join(row) + " |")
     return lines
 
@@ -529,35 +614,37 @@ def _protocol_table(name: str, reference: RunConfig | None, entries: Sequence[di
     lines = [f"## {name}", ""]
     if reference is None:
         return [*lines, f"Official config `configs/{OFFICIAL[name]}` not found.", ""]
-    lines += [_describe(reference) + ".", ""]
+    lines += [describe_protocol(reference) + ".", ""]
     if not entries:
         return [*lines, "No submissions yet.", ""]
     change = bool(reference.task().schedule.change_epochs)
-    header = ["rank", "name", "system", "code", "seeds", "final task competence [95% CI]", "IQM"]
-    header += ["AUC", "epochs to 90%: first hit (reached)", "sustained (held)", "mean curve"]
-    header += ["final skill competence"]
-    header += [f"drop (within {DROP_WINDOW} epochs)", "recovery epochs (seeds that fell)"] * change
-    header += ["config hash", "run at"]
+    columns = table_columns(change, protocol_depths(entries))
+    header = ["rank"] + [title for title, _ in columns]
     table = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     learners = [e for e in entries if not e["privileged"]]
     privileged = [e for e in entries if e["privileged"]]
     if learners:
-        lines += [*table, *_rows(learners, change, True), ""]
+        lines += [*table, *_rows(learners, columns, True), ""]
     if privileged:
         lines += [
             "Privileged systems (told the dependency graph; bounds, not ranked with learners):",
             "",
             *table,
-            *_rows(privileged, change, False),
+            *_rows(privileged, columns, False),
             "",
         ]
     return lines
 
 
 def build(
-    submissions_dir: Path, out_md: Path, official_dir: Path | None = None, rerun: int = 0
+    submissions_dir: Path,
+    out_md: Path,
+    official_dir: Path | None = None,
+    rerun: int = 0,
+    out_html: Path | None = None,
 ) -> str:
-    """Verify every ``*.json`` and ``*.json.gz`` in ``submissions_dir``; write the Markdown.
+    """Verify every ``*.json`` and ``*.json.gz`` in ``submissions_dir``; write the Markdown
+    (and, with ``out_html``, the HTML page of :mod:`hgrail_bench.leaderboard_page`).
 
     One table per official protocol, learners ranked by the mean final task competence over
     seeds (ties: AUC, then name) and privileged systems listed apart, every number
@@ -567,6 +654,7 @@ def build(
     :param out_md: the Markdown file to write (``leaderboard/README.md``).
     :param official_dir: where ``exp1.yaml``/``exp2.yaml`` are (default: the repo's configs/).
     :param rerun: seeds of each submission to re-run (:func:`verify`).
+    :param out_html: the HTML page to write (``leaderboard/index.html``), or ``None``.
     :return: the Markdown text written.
     :raises SubmissionError: on the first submission that fails verification.
     """
@@ -585,7 +673,11 @@ def build(
         "it stays there until the end or the change (sustained), and where the mean curve over "
         "seeds crosses it (the paper's statistic); definitions in `docs/metrics.md`. "
         "`run at`: the commit the submission was run at; legacy entries predate submissions "
-        "carrying it. `hgrail-bench leaderboard --rerun K` re-runs K seeds of each.",
+        "carrying it. `hgrail-bench leaderboard --rerun K` re-runs K seeds of each. "
+        f'{RANKING_RULE} "never": no seed reached the level (or the mean curve never '
+        "crossed it); by goal depth: the mean final competence over the goals of each depth "
+        "(the length of the longest precondition chain) in the graph in force. The same "
+        "tables with the learning curves: `index.html` beside this file.",
         "",
     ]
     for name in OFFICIAL:
@@ -593,4 +685,8 @@ def build(
         lines += _protocol_table(name, official.get(name), mine)
     text = "\n".join(lines)
     atomic_write_text(out_md, text)
+    if out_html is not None:
+        from .leaderboard_page import write_page
+
+        write_page(entries, official, out_html)
     return text

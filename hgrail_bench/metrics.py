@@ -19,6 +19,7 @@ import numpy as np
 
 from .agents.curriculum import edge_scores, executed_ancestors
 from .config import RunConfig
+from .envs.graphs import depths
 
 # Means of 0/1 outcomes such as 0.9 are not exact in binary; compare with a small tolerance
 # so that 9 successes out of 10 count as reaching a 0.9 threshold.
@@ -336,6 +337,29 @@ def eval_curve(records: Mapping[str, Any], key: str, goal: int | None = None) ->
     return [float(r.mean() if goal is None else r[goal]) for r in rows]
 
 
+def depth_curves(
+    config: RunConfig, records: Mapping[str, Any], key: str
+) -> dict[int, tuple[list[int], list[float]]]:
+    """One seed's competence by depth: for each depth d, the mean over the goals of depth d in
+    the graph in force at each evaluation (``envs.graphs.depths``: the length of a goal's
+    longest precondition chain), at the evaluations whose graph has a goal of that depth.
+
+    :param key: ``"task"`` or ``"skill"``.
+    :return: depth -> (evaluation epochs, values).
+    """
+    schedule = config.task().schedule
+    curves: dict[int, tuple[list[int], list[float]]] = {}
+    for evaluation in records["evals"]:
+        epoch = int(evaluation["epoch"])
+        outcomes = np.asarray(evaluation[key], dtype=np.float64)
+        goal_depths = np.asarray(depths(schedule.graph_at(epoch)))
+        for d in np.unique(goal_depths):
+            x, y = curves.setdefault(int(d), ([], []))
+            x.append(epoch)
+            y.append(float(outcomes[goal_depths == d].mean()))
+    return dict(sorted(curves.items()))
+
+
 def scalar_curve_names(records: Sequence[Mapping[str, Any]]) -> list[str]:
     """Scalar names starting with ``curriculum_`` present at every evaluation of every seed."""
     common: set[str] | None = None
@@ -420,6 +444,13 @@ def _system_summary(config: RunConfig, records: Sequence[Mapping[str, Any]]) -> 
             )
             per_goal[button] = {k: full[k] for k in ("epochs_to_90", "final")}
         out["per_goal"][name] = per_goal
+    out["by_depth"] = {}
+    for name, key in (("task_competence", "task"), ("skill_competence", "skill")):
+        curves = [depth_curves(config, r, key) for r in records]
+        by_depth = {}
+        for d in sorted({d for c in curves for d in c}):
+            by_depth[str(d)] = scalar_summary([(*c[d], None) for c in curves if d in c])
+        out["by_depth"][name] = by_depth
     for scalar in scalar_curve_names(records):
         out[scalar] = scalar_summary(
             [
@@ -449,7 +480,10 @@ def summarize(
     :func:`mean_curve_crossing`. Training success is the per-epoch fraction of trials
     that succeeded, averaged over the blocks of epochs between evaluations so that it sits at
     the evaluation epochs (see :func:`train_success_curve`). ``per_goal`` gives, for skill and
-    task competence, each goal's ``epochs_to_90`` and ``final`` (which goal is slowest); each
+    task competence, each goal's ``epochs_to_90`` and ``final`` (which goal is slowest);
+    ``by_depth`` gives, for skill and task competence, each depth's ``final``, ``auc`` and
+    ``epochs_to_90`` (keys ``"0"``, ``"1"``, ...; :func:`depth_curves`, the graph in force at
+    each evaluation); each
     ``curriculum_*`` scalar of the evaluations is summarised like a curve (``final``, ``auc``,
     ``epochs_to_90``), and so are ``curriculum_executed_precision`` and ``_recall``
     (:func:`executed_curriculum_curves`) where the records keep their chains; ``seeds`` is

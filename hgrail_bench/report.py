@@ -7,7 +7,7 @@
 from __future__ import annotations
 
 import io
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -84,9 +84,14 @@ def first_difference(a: Any, b: Any, path: str = "") -> str | None:
 # -- formatting -------------------------------------------------------------------------------
 
 
+#: how every table shows an "epochs to 90%" that no seed (or no mean curve) reached
+NEVER = "never"
+
+
 def format_agg(agg: Mapping[str, Any] | None, digits: int = 2) -> str:
     """``mean [lo, hi]`` (or a mean-curve crossing's ``value [lo, hi]``), with the fraction of
-    seeds that reached, sustained, fell and recovered where the entry has one. A recovery
+    seeds that reached, sustained, fell and recovered where the entry has one; ``never (0%)``
+    when no seed reached (sustained) the level, ``never`` when the mean curve did not. A recovery
     entry that no seed needed reads "did not drop" (or "not at level before" when no seed was
     at the threshold when the graph changed)."""
     if not agg:
@@ -94,13 +99,42 @@ def format_agg(agg: Mapping[str, Any] | None, digits: int = 2) -> str:
     if "mean" not in agg and "value" not in agg:
         return "did not drop" if agg.get("level_before", 1.0) else "not at level before"
     lo, hi = agg["ci95"]
-    text = f"{agg.get('mean', agg.get('value')):.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
+    if "value" in agg:  # a mean-curve crossing: one crossing, so no fraction of seeds
+        return (
+            NEVER
+            if not agg.get("reached", 1.0)
+            else f"{agg['value']:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
+        )
+    text = f"{agg['mean']:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
     if "fell" in agg:
         return text + f" (fell {agg['fell']:.0%}, back {agg.get('recovered', 0.0):.0%})"
     for flag in ("reached", "sustained"):
         if flag in agg:
-            text += f" ({agg[flag]:.0%})"
+            # no seed got there: the mean would be the run's length, which reads as a result
+            text = f"{NEVER} (0%)" if not agg[flag] else text + f" ({agg[flag]:.0%})"
     return text
+
+
+def depth_keys(summaries: Iterable[Mapping[str, Any]], key: str) -> list[str]:
+    """The depths (``"0"``, ``"1"``, ...) that any of the systems' ``by_depth`` has for
+    ``key`` (``task_competence`` or ``skill_competence``), in order."""
+    found = {d for s in summaries for d in s.get("by_depth", {}).get(key, {})}
+    return sorted(found, key=int)
+
+
+def depth_header(depths: Sequence[str]) -> str:
+    return f"final by depth {'/'.join(depths)}"
+
+
+def format_depths(by_depth: Mapping[str, Any] | None, depths: Sequence[str]) -> str:
+    """The final competence of each depth, means only (``1.00 / 0.95 / 0.40``; ``-`` for a
+    depth the system's graphs do not have); the intervals are in ``summary.json``."""
+    by_depth = by_depth or {}
+    cells = [
+        f"{by_depth[d]['final']['mean']:.2f}" if by_depth.get(d, {}).get("final") else "-"
+        for d in depths
+    ]
+    return " / ".join(cells)
 
 
 def _caption(change: bool) -> str:
@@ -144,12 +178,16 @@ def _has_change(systems: Mapping[str, Any]) -> bool:
 def _curve_table(title: str, key: str, systems: Mapping[str, Any]) -> Table:
     change = _has_change(systems)
     columns = _CURVE_COLUMNS + (_CHANGE_COLUMNS if change else ())
-    table = Table(
-        title=title, title_justify="left", caption=_caption(change), caption_justify="left"
-    )
+    depths = depth_keys(systems.values(), key)
+    caption = _caption(change)
+    if depths:
+        caption += "; by depth: mean final over the goals of each depth in the graph in force"
+    table = Table(title=title, title_justify="left", caption=caption, caption_justify="left")
     table.add_column("system", style="bold")
     for column in ("seeds", "final", "IQM"):
         table.add_column(column, justify="right")
+    if depths:
+        table.add_column(depth_header(depths), justify="right", no_wrap=True)
     for column, _, _ in columns:
         table.add_column(column, justify="right")
     for name, summary in systems.items():
@@ -157,6 +195,8 @@ def _curve_table(title: str, key: str, systems: Mapping[str, Any]) -> Table:
         final = m.get("final")
         row = [name, str(summary.get("seeds", "?")), format_agg(final)]
         row += [f"{final['iqm']:.2f}" if final else "-"]
+        if depths:
+            row += [format_depths(summary.get("by_depth", {}).get(key), depths)]
         row += [format_agg(m.get(metric), digits) for _, metric, digits in columns]
         table.add_row(*row)
     return table
@@ -403,8 +443,11 @@ def compare(run_dirs: Sequence[Path], console: Console) -> None:
     table.add_column("run/system", style="bold", no_wrap=True)
     table.add_column("seeds", justify="right")
     curves = (*_CURVE_COLUMNS, *(_CHANGE_COLUMNS if change else ()))
+    depths = depth_keys([summary for _, summary in rows], "task_competence")
     table.add_column("task final", justify="right")
     table.add_column("task IQM", justify="right")  # the caption promises it
+    if depths:
+        table.add_column(f"task {depth_header(depths)}", justify="right", no_wrap=True)
     for column, _, _ in curves:
         table.add_column(f"task {column}", justify="right")
     table.add_column("skill final", justify="right")
@@ -413,6 +456,8 @@ def compare(run_dirs: Sequence[Path], console: Console) -> None:
         final = task.get("final")
         row = [label, str(summary.get("seeds", "?")), format_agg(final)]
         row += [f"{final['iqm']:.2f}" if final else "-"]
+        if depths:
+            row += [format_depths(summary.get("by_depth", {}).get("task_competence"), depths)]
         row += [format_agg(task.get(metric), digits) for _, metric, digits in curves]
         row += [format_agg(summary.get("skill_competence", {}).get("final"))]
         table.add_row(*row)

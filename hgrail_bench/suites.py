@@ -25,7 +25,6 @@ from pathlib import Path
 from typing import Any
 
 import yaml
-from rich.console import Console
 from rich.table import Table
 
 from .config import ConfigError, RunConfig, _deep_merge, apply_override, parse_config
@@ -204,47 +203,46 @@ def run_suite(suite: Suite, out: Path, run_task: RunTask) -> dict[str, dict[str,
     }
 
 
-def _cell(agg: Mapping[str, Any] | None, digits: int = 2) -> str:
-    from .report import format_agg
-
-    return format_agg(agg, digits)
-
-
 def suite_table(suite: Suite, summaries: Mapping[str, Mapping[str, Any]]) -> Table:
-    """One row per task and system: the headline (task competence) numbers."""
+    """One row per task and system: the headline (task competence) numbers, with the final
+    competence by depth of the goals in the graph in force."""
+    from .report import depth_header, depth_keys, format_agg, format_depths
+
+    every = [s for summary in summaries.values() for s in summary["systems"].values()]
+    depths = depth_keys(every, "task_competence")
     table = Table(
         title=f"Suite {suite.name}: {suite.purpose}",
         title_justify="left",
-        caption="task competence, mean [95% CI] over seeds; (n%): seeds that reached / recovered",
+        caption="task competence, mean [95% CI] over seeds; (n%): seeds that reached / recovered"
+        + ("; by depth: mean final over the goals of each depth" if depths else ""),
         caption_justify="left",
     )
     for column in ("task", "depth", "changes", "system", "seeds"):
         table.add_column(column, style="bold" if column == "task" else None, no_wrap=True)
-    for column in ("final", "AUC", "epochs to 90%", "drop", "recovery epochs"):
-        table.add_column(column, justify="right")
+    columns = ["final", *([depth_header(depths)] if depths else [])]
+    for column in (*columns, "AUC", "epochs to 90%", "drop", "recovery epochs"):
+        table.add_column(column, justify="right", no_wrap=column in columns)
     for name, config in suite.tasks.items():
         schedule = config.task().schedule
         depth = "/".join(str(graph_depth(graph)) for _, graph in schedule.entries)
         changes = ", ".join(map(str, schedule.change_epochs)) or "-"
         for system, summary in summaries[name]["systems"].items():
             m = summary.get("task_competence", {})
+            by_depth = summary.get("by_depth", {}).get("task_competence")
             table.add_row(
                 name,
                 depth,
                 changes,
                 system,
                 str(summary.get("seeds", "?")),
-                _cell(m.get("final")),
-                _cell(m.get("auc")),
-                _cell(m.get("epochs_to_90"), 0),
-                _cell(m.get("drop")),
-                _cell(m.get("recovery_epochs"), 0),
+                format_agg(m.get("final")),
+                *([format_depths(by_depth, depths)] if depths else []),
+                format_agg(m.get("auc")),
+                format_agg(m.get("epochs_to_90"), 0),
+                format_agg(m.get("drop")),
+                format_agg(m.get("recovery_epochs"), 0),
             )
     return table
-
-
-def print_suite(suite: Suite, summaries: Mapping[str, Mapping[str, Any]], console: Console) -> None:
-    console.print(suite_table(suite, summaries))
 
 
 def select_systems(suite: Suite, wanted: Sequence[str]) -> None:

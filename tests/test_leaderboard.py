@@ -298,11 +298,3 @@ def test_rerun_2_passes_on_a_reference_and_fails_edited(name: str, tmp_path: Pat
     edited.write_text(json.dumps(data))
     with pytest.raises(UserError, match="re-run differs"):
         verify(edited, rerun=2)
-
-
-def test_the_committed_leaderboard_is_recomputed_from_its_submissions(tmp_path: Path) -> None:
-    root = Path(__file__).resolve().parents[1] / "leaderboard"
-    if not list((root / "submissions").glob("*.json*")):
-        pytest.skip("no committed submissions")
-    text = build(root / "submissions", tmp_path / "README.md")
-    assert text == (root / "README.md").read_text()

@@ -10,6 +10,7 @@ from hgrail_bench.metrics import (
     aggregate,
     aggregate_metrics,
     curve_metrics,
+    depth_curves,
     iqm,
     mean_curve_crossing,
     summarize,
@@ -305,3 +306,30 @@ def test_summary_labels_the_three_epochs_to_90_and_scores_executed_chains() -> N
     assert summary["curriculum_executed_precision"]["final"]["mean"] == 1.0
     assert summary["curriculum_executed_recall"]["final"]["mean"] == 0.0  # b not lit at 4
     assert summary["curriculum_executed_recall"]["auc"]["mean"] == pytest.approx(0.5 / 3)
+
+
+def test_competence_by_depth_follows_the_graph_in_force() -> None:
+    # a, b, c: first b <- a and c <- b (depths 0, 1, 2); from epoch 2 nothing depends on anything
+    config = parse_config(
+        {
+            "seeds": 1,
+            "protocol": {"epochs": 4, "eval_every": 2, "trials_per_epoch": 2},
+            "systems": {"random": {}},
+            "world": {
+                "buttons": {"a": [0.0, -0.2, 0.9], "b": [0.1, -0.2, 0.9], "c": [0.2, -0.2, 0.9]},
+                "schedule": [
+                    {"from_epoch": 0, "graph": {"b": ["a"], "c": ["b"]}},
+                    {"from_epoch": 2, "graph": {}},
+                ],
+            },
+        }
+    )
+    records = _records([[1, 0]] * 4, [(0, [1, 1, 0]), (2, [1, 0, 0]), (4, [1, 1, 0])])
+    records["buttons"] = ["a", "b", "c"]
+    curves = depth_curves(config, records, "task")
+    # epoch 0: depth 0 = a, 1 = b, 2 = c; from epoch 2 every button has depth 0
+    assert curves == {0: ([0, 2, 4], [1.0, 1 / 3, 2 / 3]), 1: ([0], [1.0]), 2: ([0], [0.0])}
+    by_depth = summarize(config, {"random": [records]})["random"]["by_depth"]
+    assert set(by_depth) == {"task_competence", "skill_competence"}
+    assert by_depth["task_competence"]["0"]["final"]["mean"] == pytest.approx(2 / 3)
+    assert by_depth["task_competence"]["2"]["final"]["mean"] == 0.0

@@ -16,7 +16,7 @@ from hgrail_bench import report as report_module
 from hgrail_bench.config import RunConfig, parse_config
 from hgrail_bench.errors import UserError
 from hgrail_bench.metrics import summarize
-from hgrail_bench.report import compare, report
+from hgrail_bench.report import compare, format_agg, report
 
 EPOCHS, EVERY, K = 40, 10, 8
 
@@ -104,6 +104,7 @@ def test_report_prints_tables_and_writes_pngs(tmp_path: Path) -> None:
     for words in ("Task competence", "Skill competence", "Training success", "oracle", "drop"):
         assert words in text
     assert "curriculum_recall" in text
+    assert text.count("final by depth 0/1/2/3") == 2  # the task and skill tables (G1 and G2)
     names = {p.name for p in (run / "plots").glob("*.png")}
     assert names == {
         "task_competence.png",
@@ -200,3 +201,13 @@ def test_compare_refuses_another_protocol(tmp_path: Path) -> None:
     b = fake_run(tmp_path / "b", tiny_config(change=False))
     with pytest.raises(UserError, match=r"protocol differs .* world\.schedule"):
         compare([a, b], _console())
+
+
+def test_never_reads_the_same_everywhere() -> None:
+    assert format_agg({"mean": 500.0, "ci95": [500.0, 500.0], "reached": 0.0}, 0) == "never (0%)"
+    assert format_agg({"mean": 500.0, "ci95": [500.0, 500.0], "sustained": 0.0}, 0) == "never (0%)"
+    assert format_agg({"value": 500.0, "ci95": [480.0, 500.0], "reached": 0.0}, 0) == "never"
+    crossing = {"value": 200.0, "ci95": [140.0, 240.0], "reached": 1.0}
+    assert format_agg(crossing, 0) == "200 [140, 240]"  # one crossing: no fraction of seeds
+    some = {"mean": 380.0, "ci95": [333.0, 424.0], "reached": 0.75}
+    assert format_agg(some, 0) == "380 [333, 424] (75%)"

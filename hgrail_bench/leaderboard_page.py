@@ -1,0 +1,213 @@
+"""The leaderboard as one self-contained HTML page (``leaderboard/index.html``).
+
+The same tables as ``leaderboard/README.md`` (:func:`hgrail_bench.leaderboard.table_columns`,
+ranked by :data:`~hgrail_bench.leaderboard.RANKING_RULE`, privileged entries apart and marked),
+and per official protocol the learning curves (mean over seeds with 95% bootstrap bands) and the
+performance profile of the final task competence over seeds (rliable), as PNGs embedded in
+base64: the file opens anywhere, offline, with nothing beside it.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+import re
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import aggregate
+from .config import RunConfig
+from .leaderboard import (
+    OFFICIAL,
+    RANKING_RULE,
+    describe_protocol,
+    protocol_depths,
+    ranked,
+    table_columns,
+)
+from .report import bootstrap_band
+from .storage import atomic_write_text
+
+STYLE = """
+body { font-family: system-ui, sans-serif; margin: 2em auto; max-width: 1400px; color: #222; }
+table { border-collapse: collapse; margin: 1em 0; font-size: 13px; }
+th, td { border: 1px solid #ccc; padding: 4px 6px; text-align: right; }
+th { background: #f2f2f2; vertical-align: bottom; }
+td:nth-child(-n+4), th:nth-child(-n+4) { text-align: left; }
+tr.privileged td { background: #fff7e0; font-style: italic; }
+.badge { font-size: 11px; background: #e8a500; color: white; padding: 1px 4px; border-radius: 3px; }
+figure { display: inline-block; margin: 0.5em 1em 0.5em 0; }
+figcaption { font-size: 13px; max-width: 700px; }
+img { max-width: 700px; }
+"""
+
+CURVE_TITLES = {"task_competence": "Task competence", "skill_competence": "Skill competence"}
+
+
+def _png(figure: Any) -> str:
+    """The figure as a base64 PNG (Agg canvas, no pyplot state)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    FigureCanvasAgg(figure)
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png", dpi=90)
+    return base64.b64encode(buffer.getvalue()).decode("ascii")
+
+
+def _label(entry: Mapping[str, Any]) -> str:
+    mark = " (privileged)" if entry["privileged"] else ""
+    return f"{entry['name']} / {entry['system']}{mark}"
+
+
+def curves_figure(
+    entries: Sequence[Mapping[str, Any]], key: str, changes: Sequence[int], protocol: str
+) -> Any:
+    """One line per entry: the mean over seeds of ``key`` with its 95% bootstrap band;
+    privileged entries dashed."""
+    from matplotlib.figure import Figure
+
+    figure = Figure(figsize=(7.5, 4.2), layout="constrained")
+    axes = figure.add_subplot()
+    for i, change in enumerate(changes):
+        label = "graph change" if i == 0 else None
+        axes.axvline(change, color="grey", linestyle="--", linewidth=1, label=label)
+    for entry in entries:
+        x = np.asarray(entry["curves"]["epochs"])
+        y = np.asarray(entry["curves"][key], dtype=float)
+        mean, lo, hi = bootstrap_band(y)
+        style = "--" if entry["privileged"] else "-"
+        (line,) = axes.plot(x, mean, linestyle=style, label=f"{_label(entry)}, n={len(y)}")
+        axes.fill_between(x, lo, hi, color=line.get_color(), alpha=0.15, linewidth=0)
+    axes.set_title(f"{protocol}: {CURVE_TITLES[key]} (mean over seeds, 95% bootstrap CI)")
+    axes.set_xlabel("epoch")
+    axes.set_ylabel(f"{CURVE_TITLES[key].lower()}, mean over goals")
+    axes.set_ylim(-0.02, 1.02)
+    axes.grid(alpha=0.3)
+    axes.legend(loc="lower right", fontsize="x-small")
+    return figure
+
+
+def profile_figure(entries: Sequence[Mapping[str, Any]], protocol: str) -> Any:
+    """rliable's performance profile of the final task competence over each entry's seeds."""
+    from .suite_report import profile_figure as draw
+
+    scores = {
+        _label(e): np.asarray(e["summary"]["task_competence"]["final"]["per_seed"])[:, None]
+        for e in entries
+    }
+    seeds = min(len(s) for s in scores.values())
+    profiles, bands = aggregate.performance_profiles(scores, aggregate.CURVE_REPS)
+    title = f"{protocol}: performance profile, final task competence (one task, seeds)"
+    return draw(profiles, bands, title, f"final task competence (tau); at least {seeds} seeds")
+
+
+def _cell(text: str) -> str:
+    """Escaped, with the Markdown cells' `code` spans as <code>."""
+    return re.sub(r"`([^`]*)`", r"<code>\1</code>", html.escape(text))
+
+
+def _table(entries: Sequence[Mapping[str, Any]], change: bool, ranked_: bool) -> list[str]:
+    columns = table_columns(change, protocol_depths(entries))
+    out = ["<table>", "<thead><tr><th>rank</th>"]
+    out += [f"<th>{html.escape(title)}</th>" for title, _ in columns]
+    out += ["</tr></thead>", "<tbody>"]
+    for rank, entry in enumerate(ranked(entries), start=1):
+        privileged = entry["privileged"]
+        first = '<span class="badge">privileged</span>' if privileged else str(rank)
+        cells = "".join(f"<td>{_cell(cell(entry))}</td>" for _, cell in columns)
+        css = ' class="privileged"' if privileged else ""
+        out.append(f"<tr{css}><td>{first}</td>{cells}</tr>")
+    return [*out, "</tbody>", "</table>"]
+
+
+def _figure_html(png: str, alt: str, caption: str) -> str:
+    return (
+        f'<figure><img alt="{html.escape(alt)}" src="data:image/png;base64,{png}">'
+        f"<figcaption>{html.escape(caption)}</figcaption></figure>"
+    )
+
+
+def _protocol_section(
+    name: str, reference: RunConfig | None, entries: Sequence[Mapping[str, Any]]
+) -> list[str]:
+    out = [f'<section id="{name}">', f"<h2>{html.escape(name)}</h2>"]
+    if reference is None:
+        return [*out, f"<p>Official config configs/{OFFICIAL[name]} not found.</p>", "</section>"]
+    out.append(f"<p>{html.escape(describe_protocol(reference))}.</p>")
+    if not entries:
+        return [*out, "<p>No submissions yet.</p>", "</section>"]
+    changes = reference.task().schedule.change_epochs
+    learners = [e for e in entries if not e["privileged"]]
+    privileged = [e for e in entries if e["privileged"]]
+    if learners:
+        out += ["<h3>Learners, ranked</h3>", *_table(learners, bool(changes), True)]
+    if privileged:
+        out += [
+            "<h3>Privileged systems (told the dependency graph; bounds, not ranked)</h3>",
+            *_table(privileged, bool(changes), False),
+        ]
+    every = [*ranked(learners), *ranked(privileged)]
+    for key, title in CURVE_TITLES.items():
+        png = _png(curves_figure(every, key, changes, name))
+        caption = (
+            f"{title} at each evaluation: the mean over seeds with its 95% bootstrap band, "
+            "one line per entry; privileged entries dashed"
+            + (", the graph change dashed grey" if changes else "")
+            + "."
+        )
+        out.append(_figure_html(png, f"{name} {title.lower()} curves", caption))
+    caption = (
+        "Performance profile (rliable score distribution): the fraction of an entry's seeds "
+        "whose final task competence is above each threshold tau, with a 95% bootstrap band."
+    )
+    out.append(
+        _figure_html(_png(profile_figure(every, name)), f"{name} performance profile", caption)
+    )
+    return [*out, "</section>"]
+
+
+def render_page(entries: Sequence[Mapping[str, Any]], official: Mapping[str, RunConfig]) -> str:
+    """The page's HTML."""
+    intro = (
+        "Generated by hgrail-bench leaderboard from the files in submissions/: every number is "
+        "recomputed from the submitted raw per-seed records. Mean over seeds with a 95% "
+        "percentile-bootstrap confidence interval; IQM is the interquartile mean; task "
+        "competence is the fraction of the goals achieved on demand from a reset world, skill "
+        "competence the fraction achieved by each goal's own skill with its preconditions lit. "
+        "Epochs to 90%: the first evaluation at 0.9 or above (first hit), the first from which "
+        "it stays there until the end or the change (sustained), and where the mean curve over "
+        'seeds crosses it; "never": no seed reached the level (or the mean curve never crossed '
+        "it). Final by goal depth: the mean final competence over the goals of each depth (the "
+        "length of the longest precondition chain) in the graph in force. Definitions: "
+        "docs/metrics.md."
+    )
+    suites = (
+        "Suites: the leaderboard accepts the official protocols (exp1, exp2); no suite "
+        "submission exists yet, so the performance profiles below are per protocol, over seeds."
+    )
+    parts = [
+        "<!DOCTYPE html>",
+        '<html lang="en"><head><meta charset="utf-8">',
+        "<title>hgrail-bench leaderboard</title>",
+        f"<style>{STYLE}</style></head><body>",
+        "<h1>hgrail-bench leaderboard</h1>",
+        f"<p>{html.escape(intro)}</p>",
+        f'<p id="ranking"><strong>Ranking.</strong> {html.escape(RANKING_RULE)}</p>',
+        f"<p>{html.escape(suites)}</p>",
+    ]
+    for name in OFFICIAL:
+        mine = [e for e in entries if e["protocol"] == name]
+        parts += _protocol_section(name, official.get(name), mine)
+    return "\n".join([*parts, "</body></html>", ""])
+
+
+def write_page(
+    entries: Sequence[Mapping[str, Any]], official: Mapping[str, RunConfig], path: Path
+) -> Path:
+    """Write :func:`render_page` to ``path`` (atomically)."""
+    atomic_write_text(path, render_page(entries, official))
+    return path
