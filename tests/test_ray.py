@@ -1,0 +1,102 @@
+"""The ``--ray`` path: seeds as Ray tasks on a local cluster give the raw records of local
+workers, byte for byte, and a Ray run killed half-way resumes to the same bytes.
+
+Skipped without Ray (``pip install -c constraints.txt -e ".[test,ray]"``, as ``.ci/run`` does).
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+from hgrail_bench.config import parse_config
+from hgrail_bench.runner import run
+
+ray = pytest.importorskip(
+    "ray", reason="Ray is not installed: pip install -c constraints.txt -e '.[test,ray]'"
+)
+
+#: H-GRAIL on 2 seeds with tiny trials: a learning system, a few seconds of work per seed
+SMALL: dict[str, Any] = {
+    "name": "ray_small",
+    "seeds": 2,
+    "protocol": {
+        "epochs": 8,
+        "eval_every": 4,
+        "trials_per_epoch": 4,
+        "trial_steps": 15,
+        "checkpoint_every": 1,
+    },
+    "metrics": {"bootstrap": 200},
+    "systems": {"hgrail": {}},
+}
+
+
+def _raw(root: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.glob("raw/*/*.json"))}
+
+
+@pytest.fixture(scope="module")
+def local_records(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, bytes]]:
+    """The raw records of local workers (one process), per config size."""
+    out: dict[str, dict[str, bytes]] = {}
+    for label, epochs in (("small", 8), ("long", 40)):
+        data = {**SMALL, "protocol": {**SMALL["protocol"], "epochs": epochs}}
+        root = tmp_path_factory.mktemp(f"local_{label}")
+        run(parse_config(data), root / "run", workers=1, show_progress=False)
+        out[label] = _raw(root / "run")
+    return out
+
+
+@pytest.fixture(scope="module")
+def ray_cluster() -> Any:
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    yield ray
+    ray.shutdown()
+
+
+def test_ray_gives_the_records_of_local_workers(
+    tmp_path: Path, ray_cluster: Any, local_records: dict[str, dict[str, bytes]]
+) -> None:
+    run(parse_config(SMALL), tmp_path / "ray", use_ray=True, show_progress=False)
+    records = _raw(tmp_path / "ray")
+    assert len(records) == 2
+    assert records == local_records["small"]
+
+
+def test_a_killed_ray_run_resumes_to_the_same_records(
+    tmp_path: Path, ray_cluster: Any, local_records: dict[str, dict[str, bytes]]
+) -> None:
+    config = tmp_path / "long.yaml"
+    config.write_text(yaml.safe_dump({**SMALL, "protocol": {**SMALL["protocol"], "epochs": 40}}))
+    out = tmp_path / "ray_long"
+    command = [sys.executable, "-m", "hgrail_bench", "run", str(config), "--out", str(out)]
+    command += ["--ray", "--quiet"]
+    env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}  # its own local cluster
+    # A session of its own, so that SIGKILL reaches the driver and every process of its cluster
+    driver = subprocess.Popen(
+        command, env=env, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
+    )
+    try:
+        deadline = time.monotonic() + 120
+        while not list(out.glob("ckpt/*/*.pkl")):  # half-way: a seed has checkpointed
+            assert driver.poll() is None, driver.stderr.read().decode() if driver.stderr else ""
+            assert time.monotonic() < deadline, "no checkpoint within 120 s"
+            time.sleep(0.2)
+        time.sleep(1.0)
+    finally:
+        if driver.poll() is None:
+            os.killpg(driver.pid, signal.SIGKILL)
+        driver.wait(timeout=30)
+    assert len(_raw(out)) < 2, "the run finished before it was killed: make it longer"
+    # rerun on the test's cluster: finished seeds are kept, the others resume
+    run(parse_config(yaml.safe_load(config.read_text())), out, use_ray=True, show_progress=False)
+    assert _raw(out) == local_records["long"]
