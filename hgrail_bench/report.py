@@ -46,6 +46,17 @@ def load_summary(run_dir: Path) -> dict[str, Any]:
     return summary
 
 
+def current_summary(run_dir: Path, config: RunConfig) -> dict[str, Any]:
+    """``summary.json``, recomputed from the raw records first when it predates competence by
+    depth (every metric is a function of the raw records, so nothing else changes)."""
+    summary = load_summary(run_dir)
+    if all("by_depth" in s for s in summary["systems"].values()):
+        return summary
+    from .runner import write_summary
+
+    return write_summary(RunDir(run_dir), config)
+
+
 def load_records(run_dir: Path, config: RunConfig) -> dict[str, list[dict[str, Any]]]:
     """Every finished seed's raw records, by system."""
     return RunDir(run_dir).load_records(config)
@@ -393,7 +404,7 @@ def report(run_dir: Path, console: Console) -> None:
     :param console: where the tables go.
     """
     config = load_run_config(run_dir)
-    systems = _ordered(load_summary(run_dir)["systems"], list(config.systems))
+    systems = _ordered(current_summary(run_dir, config)["systems"], list(config.systems))
     changes = config.task().schedule.change_epochs
     console.print(
         f"[bold]{run_dir}[/bold]: {config.protocol.epochs} epochs, "
@@ -433,7 +444,7 @@ def compare(run_dirs: Sequence[Path], console: Console) -> None:
                 f"{run_dir}: its protocol differs from {run_dirs[0]}'s at {where}; "
                 "only runs of one protocol compare"
             )
-        systems = _ordered(load_summary(run_dir)["systems"], list(config.systems))
+        systems = _ordered(current_summary(run_dir, config)["systems"], list(config.systems))
         for system, summary in systems.items():
             rows.append((f"{run_dir}/{system}", summary))
     change = _has_change(dict(rows))

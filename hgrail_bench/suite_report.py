@@ -23,7 +23,13 @@ from . import aggregate
 from .config import RunConfig
 from .errors import UserError
 from .metrics import eval_curve
-from .report import first_difference, load_records, load_run_config, load_summary, protocol_part
+from .report import (
+    current_summary,
+    first_difference,
+    load_records,
+    load_run_config,
+    protocol_part,
+)
 from .storage import atomic_write_bytes, atomic_write_json, load_json
 from .suites import Suite, suite_table
 
@@ -82,7 +88,7 @@ def load_suite_run(root: Path) -> SuiteRun:
             raise UserError(f"{task_dir} does not hold the task suite.json names (config hash)")
         if not (task_dir / "summary.json").is_file():
             raise UserError(f"{task_dir} has no summary.json: finish the suite's run first")
-        configs[task], summaries[task] = config, load_summary(task_dir)
+        configs[task], summaries[task] = config, current_summary(task_dir, config)
     suite = Suite(str(manifest.get("suite", root.name)), str(manifest.get("purpose", "")), configs)
     return SuiteRun(root, suite, summaries)
 

@@ -211,3 +211,16 @@ def test_never_reads_the_same_everywhere() -> None:
     assert format_agg(crossing, 0) == "200 [140, 240]"  # one crossing: no fraction of seeds
     some = {"mean": 380.0, "ci95": [333.0, 424.0], "reached": 0.75}
     assert format_agg(some, 0) == "380 [333, 424] (75%)"
+
+
+def test_a_summary_from_before_depths_is_recomputed_from_the_raw_records(tmp_path: Path) -> None:
+    run = fake_run(tmp_path / "run", tiny_config())
+    path = run / "summary.json"
+    old = json.loads(path.read_text())
+    for summary in old["systems"].values():
+        del summary["by_depth"]
+    path.write_text(json.dumps(old))
+    console = _console()
+    report(run, console)
+    assert "final by depth 0/1/2/3" in console.file.getvalue()
+    assert "by_depth" in json.loads(path.read_text())["systems"]["oracle"]
