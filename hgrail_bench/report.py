@@ -456,7 +456,7 @@ def compare(run_dirs: Sequence[Path], console: Console) -> None:
     curves = (*_CURVE_COLUMNS, *(_CHANGE_COLUMNS if change else ()))
     depths = depth_keys([summary for _, summary in rows], "task_competence")
     table.add_column("task final", justify="right")
-    table.add_column("task IQM", justify="right")  # the caption promises it
+    table.add_column("task IQM", justify="right", no_wrap=True)  # the caption promises it
     if depths:
         table.add_column(f"task {depth_header(depths)}", justify="right", no_wrap=True)
     for column, _, _ in curves:

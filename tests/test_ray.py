@@ -86,10 +86,10 @@ def test_a_killed_ray_run_resumes_to_the_same_records(
         command, env=env, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
     )
     try:
-        deadline = time.monotonic() + 120
+        deadline = time.monotonic() + 300  # a loaded machine starts Ray slowly
         while not list(out.glob("ckpt/*/*.pkl")):  # half-way: a seed has checkpointed
             assert driver.poll() is None, driver.stderr.read().decode() if driver.stderr else ""
-            assert time.monotonic() < deadline, "no checkpoint within 120 s"
+            assert time.monotonic() < deadline, "no checkpoint within 300 s"
             time.sleep(0.2)
         time.sleep(1.0)
     finally:
