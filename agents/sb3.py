@@ -10,6 +10,7 @@ achieved (reward 1) and is truncated at the trial's timeout.
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import random
 from collections.abc import Iterator
@@ -95,12 +96,42 @@ class SACParams(SB3Params):
     )
 
 
-class _SpacesEnv(gym.Env[np.ndarray, np.ndarray]):
-    """Carries the spaces into the SB3 constructor; never stepped (the protocol steps)."""
+class SB3Generators:
+    """numpy's and Python's global generator states, kept for one SB3 model and swapped in
+    around each of its calls (SB3 draws minibatches and replay samples from them), so that a
+    run is reproducible whatever else shares the process, which is left as it was.
 
-    def __init__(self, obs_size: int) -> None:
+    :param seed: seeds both states.
+    """
+
+    def __init__(self, seed: int) -> None:
+        self.np_state: dict[str, Any] = np.random.RandomState(seed).get_state(legacy=False)
+        self.py_state: tuple[Any, ...] = random.Random(seed).getstate()
+
+    @contextmanager
+    def swapped(self) -> Iterator[None]:
+        """Swap the kept states in for the duration of an SB3 call."""
+        saved_np, saved_py = np.random.get_state(legacy=False), random.getstate()
+        np.random.set_state(self.np_state)
+        random.setstate(self.py_state)
+        try:
+            yield
+        finally:
+            self.np_state, self.py_state = np.random.get_state(legacy=False), random.getstate()
+            np.random.set_state(saved_np)
+            random.setstate(saved_py)
+
+
+class SpacesEnv(gym.Env[np.ndarray, Any]):
+    """Carries the spaces into the SB3 constructor; never stepped (the protocol steps).
+
+    :param obs_size: length of the observation vector.
+    :param action_space: default: the wrist displacement, ``Box(-1, 1, (3,))``.
+    """
+
+    def __init__(self, obs_size: int, action_space: gym.Space[Any] | None = None) -> None:
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (obs_size,), np.float32)
-        self.action_space = gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
+        self.action_space = action_space or gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -127,19 +158,21 @@ class FlatSB3(Agent):
     :param task: the buttons and world geometry.
     :param params: :class:`PPOParams` or :class:`SACParams`.
     :param seed: training seed (also SB3's ``seed``).
+    :param sees_lit: whether the observation holds the lit vector (``False``: context-free
+        skills, as the SB3 skills of H-GRAIL and M-GRAIL are).
     """
 
     Params: ClassVar[type[Params]] = SB3Params
     params: SB3Params
     model: BaseAlgorithm
 
-    def __init__(self, task: TaskView, params: Params, seed: int) -> None:
+    def __init__(self, task: TaskView, params: Params, seed: int, sees_lit: bool = True) -> None:
         super().__init__(task, params, seed)
-        self._np_state: dict[str, Any] = np.random.RandomState(seed).get_state(legacy=False)
-        self._py_state: tuple[Any, ...] = random.Random(seed).getstate()
+        self.sees_lit = sees_lit
+        self._generators = SB3Generators(seed)
         self.steps = 0
         with self._sb3_generators():
-            self.model = self._build(_SpacesEnv(6 * self.n), seed)
+            self.model = self._build(SpacesEnv(self.observation_size), seed)
         self.model.set_logger(Logger(folder=None, output_formats=[]))
 
     def _build(self, env: gym.Env, seed: int) -> BaseAlgorithm:
@@ -156,32 +189,25 @@ class FlatSB3(Agent):
             "seed": seed,
         }
 
-    @contextmanager
-    def _sb3_generators(self) -> Iterator[None]:
+    def _sb3_generators(self) -> contextlib.AbstractContextManager[None]:
         """Swap the agent's numpy and Python global generator states in for an SB3 call."""
-        saved_np, saved_py = np.random.get_state(legacy=False), random.getstate()
-        np.random.set_state(self._np_state)
-        random.setstate(self._py_state)
-        try:
-            yield
-        finally:
-            self._np_state, self._py_state = np.random.get_state(legacy=False), random.getstate()
-            np.random.set_state(saved_np)
-            random.setstate(saved_py)
+        return self._generators.swapped()
+
+    @property
+    def observation_size(self) -> int:
+        """``6n`` (distances, lit vector, offsets, one-hot goal), ``5n`` without the lit vector."""
+        return (6 if self.sees_lit else 5) * self.n
 
     def base_observation(self, perception: Perception) -> np.ndarray:
-        """``(B, 5n)``: distances and offsets in ``length_scale`` units, and the lit vector."""
+        """``(B, 5n)``: distances and offsets in ``length_scale`` units, and the lit vector
+        (``(B, 4n)`` without it)."""
         scale = self.params.length_scale
         batch = len(perception.distances)
-        return np.concatenate(
-            [
-                perception.distances / scale,
-                perception.lit,
-                perception.offsets.reshape(batch, -1) / scale,
-            ],
-            axis=1,
-            dtype=np.float32,
-        )
+        parts = [perception.distances / scale]
+        if self.sees_lit:
+            parts.append(perception.lit)
+        parts.append(perception.offsets.reshape(batch, -1) / scale)
+        return np.concatenate(parts, axis=1, dtype=np.float32)
 
     def with_goals(self, base: np.ndarray, goals: np.ndarray) -> np.ndarray:
         """``(B, 6n)``: a base observation followed by the one-hot of ``goals``."""
@@ -232,12 +258,14 @@ class FlatSB3(Agent):
         self.model.logger.name_to_value.update(model["logged"])
 
 
-def _buffer_state(buffer: Any, names: tuple[str, ...], upto: int | None) -> dict[str, Any]:
+def buffer_state(buffer: Any, names: tuple[str, ...], upto: int | None) -> dict[str, Any]:
+    """A copy of an SB3 buffer's arrays ``names`` (up to row ``upto``) and its position."""
     arrays = {name: getattr(buffer, name)[:upto].copy() for name in names}
     return {"arrays": arrays, "pos": buffer.pos, "full": buffer.full}
 
 
-def _load_buffer(buffer: Any, state: dict[str, Any]) -> None:
+def load_buffer(buffer: Any, state: dict[str, Any]) -> None:
+    """Restore what :func:`buffer_state` saved into ``buffer``."""
     for name, saved in state["arrays"].items():
         current = getattr(buffer, name)
         if current.shape == saved.shape:
@@ -270,8 +298,8 @@ class FlatPPO(FlatSB3):
     params: PPOParams
     model: PPO
 
-    def __init__(self, task: TaskView, params: Params, seed: int) -> None:
-        super().__init__(task, params, seed)
+    def __init__(self, task: TaskView, params: Params, seed: int, sees_lit: bool = True) -> None:
+        super().__init__(task, params, seed, sees_lit)
         self.episode_start = True
         self._acted: tuple[np.ndarray, np.ndarray, float, float] | None = None
         self._pending: dict[str, Any] | None = None
@@ -378,14 +406,14 @@ class FlatPPO(FlatSB3):
         return {
             "policy": copy.deepcopy(policy.state_dict()),
             "optimizer": copy.deepcopy(policy.optimizer.state_dict()),
-            "buffer": _buffer_state(self.model.rollout_buffer, ROLLOUT_ARRAYS, None),
+            "buffer": buffer_state(self.model.rollout_buffer, ROLLOUT_ARRAYS, None),
         }
 
     def _load_model_state(self, state: dict[str, Any]) -> None:
         policy = self.model.policy
         policy.load_state_dict(state["policy"])
         policy.optimizer.load_state_dict(state["optimizer"])
-        _load_buffer(self.model.rollout_buffer, state["buffer"])
+        load_buffer(self.model.rollout_buffer, state["buffer"])
         self.model.num_timesteps = self.steps
 
 
@@ -417,8 +445,8 @@ class FlatSAC(FlatSB3):
     params: SACParams
     model: SAC
 
-    def __init__(self, task: TaskView, params: Params, seed: int) -> None:
-        super().__init__(task, params, seed)
+    def __init__(self, task: TaskView, params: Params, seed: int, sees_lit: bool = True) -> None:
+        super().__init__(task, params, seed, sees_lit)
         self._trial: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
 
     def _build(self, env: gym.Env, seed: int) -> BaseAlgorithm:
@@ -500,7 +528,7 @@ class FlatSAC(FlatSB3):
             "policy": copy.deepcopy(model.policy.state_dict()),
             "actor_optimizer": copy.deepcopy(model.actor.optimizer.state_dict()),
             "critic_optimizer": copy.deepcopy(model.critic.optimizer.state_dict()),
-            "buffer": _buffer_state(buffer, REPLAY_ARRAYS, upto),
+            "buffer": buffer_state(buffer, REPLAY_ARRAYS, upto),
         }
         if model.ent_coef_optimizer is not None:  # a learnt entropy coefficient
             state["log_ent_coef"] = model.log_ent_coef.detach().clone()
@@ -517,5 +545,5 @@ class FlatSAC(FlatSB3):
                 model.log_ent_coef.copy_(state["log_ent_coef"])
             model.ent_coef_optimizer.load_state_dict(state["ent_coef_optimizer"])
         assert model.replay_buffer is not None
-        _load_buffer(model.replay_buffer, state["buffer"])
+        load_buffer(model.replay_buffer, state["buffer"])
         model.num_timesteps = self.steps

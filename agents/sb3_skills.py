@@ -1,0 +1,106 @@
+"""SB3 skills: each goal's skill is a Stable-Baselines3 policy, driven step by step inside the
+protocol exactly as ``flat_sac`` / ``flat_ppo`` are (``agents/sb3.py``).
+
+All goals share one goal-conditioned model whose goal input is the goal being executed (the
+selected goal, not a target): reward 1 when that goal is achieved, episode = trial,
+timeouts truncated. With SAC, HER relabels every trial with the other goals it achieved, so
+every skill learns from every trial. Context-free skills see the distances and offsets only;
+contextual ones (Bandit-MDB) also see the lit vector.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+import numpy as np
+from pydantic import Discriminator, Field, Tag
+
+from ..envs.task import Graph
+from ..envs.world import Perception
+from .base import TaskView
+from .sb3 import FlatPPO, FlatSAC, FlatSB3, PPOParams, SACParams
+
+
+class SACSkillParams(SACParams):
+    """SAC+HER skills, scheduled for speed: one gradient step of 64 every 8 steps."""
+
+    kind: Literal["sac"] = Field(default="sac", description="the SB3 algorithm of the skills")
+    her: bool = Field(
+        default=True,
+        description="also store each trial relabelled with every other goal it achieved "
+        "(every skill learns from every trial)",
+    )
+    learning_starts: int = Field(
+        default=1000, ge=0, description="uniform random actions, no updates, for this many steps"
+    )
+    batch_size: int = Field(default=64, gt=0, description="minibatch size of a gradient step")
+    train_freq: int = Field(default=8, gt=0, description="environment steps between updates")
+
+
+class PPOSkillParams(PPOParams):
+    """PPO skills (SB3 defaults except the smaller rollout, as ``flat_ppo``)."""
+
+    kind: Literal["ppo"] = Field(default="ppo", description="the SB3 algorithm of the skills")
+
+
+def _skill_kind(value: Any) -> str:
+    if isinstance(value, dict):
+        return str(value.get("kind", "sac"))
+    return str(getattr(value, "kind", "sac"))
+
+
+#: the ``skills:`` setting of the SB3-skill systems: ``{kind: sac, ...}`` or ``{kind: ppo, ...}``
+SB3SkillParams = Annotated[
+    Annotated[SACSkillParams, Tag("sac")] | Annotated[PPOSkillParams, Tag("ppo")],
+    Discriminator(_skill_kind),
+]
+
+DRIVERS: dict[str, type[FlatSB3]] = {"sac": FlatSAC, "ppo": FlatPPO}
+
+
+class SB3Skills:
+    """Every goal's skill as one goal-conditioned SB3 model (SAC+HER by default).
+
+    :param task: the buttons and world geometry.
+    :param params: :class:`SACSkillParams` or :class:`PPOSkillParams`.
+    :param context: whether the policy sees the lit vector (Bandit-MDB's skills).
+    :param seed: the SB3 model's seed.
+    """
+
+    def __init__(
+        self, task: TaskView, params: SACSkillParams | PPOSkillParams, context: bool, seed: int
+    ) -> None:
+        driver = DRIVERS[params.kind]
+        driver_params = driver.Params.model_validate(params.model_dump(exclude={"kind"}))
+        self.driver = driver(task, driver_params, seed, sees_lit=context)
+
+    def act(
+        self, goals: np.ndarray, perception: Perception, explore: bool, rng: np.random.Generator
+    ) -> np.ndarray:
+        """Actions ``(B, 3)`` of the skills ``goals``; samples (or random warm-up) when
+        exploring, the policy's mean otherwise."""
+        return self.driver.act(goals, perception, explore, rng)
+
+    def observe(
+        self,
+        goal: int,
+        perception: Perception,
+        action: np.ndarray,
+        next_perception: Perception,
+        activated: np.ndarray,
+    ) -> None:
+        """One training transition of skill ``goal`` (rewarded when ``goal`` is achieved)."""
+        self.driver.observe(goal, perception, action, next_perception, activated)
+
+    def end_trial(self, goal: int, success: bool, lit_before: np.ndarray, lit: np.ndarray) -> None:
+        """The trial (episode) of skill ``goal`` ended: truncated unless ``success``."""
+        self.driver.end_trial(goal, success, lit_before, lit)
+
+    def scalars(self, graph: Graph) -> dict[str, float]:
+        return self.driver.scalars(graph)
+
+    def state_dict(self) -> dict[str, Any]:
+        return self.driver.state_dict()
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.driver.load_state_dict(state)
