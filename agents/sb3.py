@@ -28,6 +28,7 @@ from stable_baselines3.common.logger import Logger
 from ..envs.task import Graph
 from ..envs.world import Perception
 from .base import Agent, Params, TaskView
+from .sb3_actor import NumpySACActor
 
 #: SB3 array attributes of the buffers, saved and restored verbatim.
 ROLLOUT_ARRAYS = (
@@ -421,9 +422,12 @@ class FlatSAC(FlatSB3):
     """Flat goal-conditioned SAC driven step by step.
 
     Exploring actions are uniform for the first ``learning_starts`` steps, then sampled from
-    the policy. Every transition goes to ``model.replay_buffer`` with ``done`` set only on
-    success: a timeout is a truncation, and the stored next observation is the real one, so
-    the one-step target bootstraps from it (what SB3 achieves with ``TimeLimit.truncated``).
+    the policy, evaluated in NumPy with the actor's weights copied after every update
+    (:class:`~agents.sb3_actor.NumpySACActor`: the same function, without torch's per-call
+    overhead; the noise comes from the agent's generator). Every transition goes to
+    ``model.replay_buffer`` with ``done`` set only on success: a timeout is a truncation,
+    and the stored next observation is the real one, so the one-step target bootstraps from
+    it (what SB3 achieves with ``TimeLimit.truncated``).
     After ``learning_starts`` steps, every ``train_freq`` steps ``model.train`` runs
     ``gradient_steps`` gradient steps. With ``her``, at the end of each trial its transitions
     are stored again with each other goal that lit during it, up to that goal's first
@@ -448,6 +452,8 @@ class FlatSAC(FlatSB3):
     def __init__(self, task: TaskView, params: Params, seed: int, sees_lit: bool = True) -> None:
         super().__init__(task, params, seed, sees_lit)
         self._trial: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+        #: the policy in NumPy for acting (torch's per-call overhead dwarfs this small MLP)
+        self.actor = NumpySACActor(self.model.actor)
 
     def _build(self, env: gym.Env, seed: int) -> BaseAlgorithm:
         p = self.params
@@ -469,11 +475,10 @@ class FlatSAC(FlatSB3):
     ) -> np.ndarray:
         obs = self.observation(perception, goals)
         if not explore:
-            return self.greedy(obs)
+            return self.actor(obs, True, rng)
         if self.steps < self.params.learning_starts:
             return rng.uniform(-1.0, 1.0, size=(len(goals), 3))
-        actions, _ = self.model.policy.predict(obs, deterministic=False)
-        return np.clip(np.asarray(actions, dtype=np.float64), -1.0, 1.0)
+        return self.actor(obs, False, rng)
 
     def _add(
         self, base: np.ndarray, next_base: np.ndarray, goal: int, action: np.ndarray, hit: bool
@@ -507,6 +512,7 @@ class FlatSAC(FlatSB3):
         if self.steps > p.learning_starts and self.steps % p.train_freq == 0:
             with self._sb3_generators():
                 self.model.train(gradient_steps=p.gradient_steps, batch_size=p.batch_size)
+            self.actor.sync(self.model.actor)
 
     def end_trial(self, goal: int, success: bool, lit_before: np.ndarray, lit: np.ndarray) -> None:
         if self._trial:
@@ -547,3 +553,4 @@ class FlatSAC(FlatSB3):
         assert model.replay_buffer is not None
         load_buffer(model.replay_buffer, state["buffer"])
         model.num_timesteps = self.steps
+        self.actor.sync(model.actor)
