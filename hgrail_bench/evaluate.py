@@ -16,12 +16,15 @@ import pickle
 from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from .config import RunConfig, parse_config
 from .errors import UserError
 from .runner import RunDir, Unit
 from .storage import atomic_write_json, load_json
+
+if TYPE_CHECKING:
+    from .agents.base import Agent
 
 
 def _units(run_dir: RunDir, config: RunConfig, systems: list[str] | None) -> list[Unit]:
@@ -41,18 +44,41 @@ def _units(run_dir: RunDir, config: RunConfig, systems: list[str] | None) -> lis
     return [u for u in units if u not in missing]
 
 
+def _load_final(config: RunConfig, run_dir: RunDir, unit: Unit) -> tuple[Agent, dict[str, Any]]:
+    from .protocol import build_agent, unit_seeds
+
+    state = pickle.loads(run_dir.final_agent(unit).read_bytes())
+    agent = build_agent(config, unit.system, unit_seeds(config.seed, unit.seed_index)[0])
+    agent.load_state_dict(state["agent"])
+    return agent, state
+
+
+def load_final_agent(root: Path, system: str, seed_index: int = 0) -> Agent:
+    """The final agent a finished run kept for ``system`` and seed ``seed_index`` (for
+    example, to run its skills as options of ``ButtonOptions-v0``).
+
+    :param root: the run directory.
+    :param system: a system of the run.
+    :param seed_index: which seed.
+    """
+    run_dir = RunDir(Path(root))
+    config = run_dir.load_config()
+    unit = Unit(system, seed_index)
+    if not run_dir.final_agent(unit).exists():
+        raise UserError(f"{root} keeps no final agent of {system} seed {seed_index}")
+    return _load_final(config, run_dir, unit)[0]
+
+
 def evaluate_unit(config_data: dict[str, Any], unit: Unit, root: str, backend: str) -> Unit:
     """Evaluate one final agent on ``backend`` and store the result (a worker's whole job)."""
     import torch
 
-    from .protocol import build_agent, evaluate, make_eval_world, unit_seeds
+    from .protocol import evaluate, make_eval_world
 
     torch.set_num_threads(1)
     config = parse_config(config_data)
     run_dir = RunDir(Path(root))
-    state = pickle.loads(run_dir.final_agent(unit).read_bytes())
-    agent = build_agent(config, unit.system, unit_seeds(config.seed, unit.seed_index)[0])
-    agent.load_state_dict(state["agent"])
+    agent, state = _load_final(config, run_dir, unit)
     torch.set_rng_state(state["torch_rng"])
     task = config.task()
     epoch = int(state["epoch"])
