@@ -263,10 +263,16 @@ def _check_systems(config: RunConfig) -> dict[str, dict[str, Any]]:
 
 
 def _deep_merge(base: dict[str, Any], override: Mapping[str, Any]) -> dict[str, Any]:
-    """``override`` over ``base``, recursively for mappings present in both."""
+    """``override`` over ``base``, recursively for mappings present in both, unless they
+    name different ``kind``s (``skills: {kind: ppo}`` over SAC defaults starts afresh)."""
     merged = dict(base)
     for key, value in override.items():
-        if isinstance(value, Mapping) and isinstance(merged.get(key), dict):
+        default = merged.get(key)
+        if (
+            isinstance(value, Mapping)
+            and isinstance(default, dict)
+            and value.get("kind", default.get("kind")) == default.get("kind")
+        ):
             merged[key] = _deep_merge(merged[key], value)
         else:
             merged[key] = value
