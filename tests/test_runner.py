@@ -51,14 +51,28 @@ def test_same_summary_whatever_the_worker_count(tiny_config: RunConfig, tmp_path
             assert read_json(tmp_path / "one" / name) == read_json(tmp_path / "two" / name)
 
 
-def _learners(tmp_path: Path, **protocol: int) -> tuple[RunConfig, Path]:
+#: SB3 settings small enough that every model updates within a tiny run
+TINY_SAC = {"learning_starts": 30, "buffer_size": 500, "batch_size": 16, "train_freq": 4}
+SB3_LEARNERS: dict[str, dict[str, Any]] = {
+    "hgrail_sac": {"skills": {**TINY_SAC, "net_arch": [16]}},
+    "hier_sb3": {
+        "skills": {**TINY_SAC, "net_arch": [16]},
+        "high_level": {"learning_starts": 4, "batch_size": 4},
+    },
+    "flat_sac": {**TINY_SAC, "net_arch": [16], "her": True},
+}
+
+
+def _learners(
+    tmp_path: Path, systems: dict[str, dict[str, Any]] | None = None, **protocol: int
+) -> tuple[RunConfig, Path]:
     """Every learning system at a tiny budget, as a config file for the command line."""
     data = {
         "name": "learners",  # as the command line names it, so that the hashes agree
         "seeds": 2,
         "protocol": {"trials_per_epoch": 4, "trial_steps": 15, **protocol},
         "metrics": {"bootstrap": 200},
-        "systems": {"hgrail": {}, "mgrail": {}, "mgrail_chain": {}, "bandit_mdb": {}},
+        "systems": systems or {"hgrail": {}, "mgrail": {}, "mgrail_chain": {}, "bandit_mdb": {}},
     }
     path = tmp_path / "learners.yaml"
     path.write_text(yaml.safe_dump(data))
@@ -83,6 +97,16 @@ def test_every_learner_gives_the_same_records_whatever_the_worker_count(tmp_path
     assert len(one) == 8 and one == two
 
 
+def test_sb3_learners_give_the_same_records_whatever_the_worker_count(tmp_path: Path) -> None:
+    """As above for the SB3 systems (SB3-skill H-GRAIL, the all-SB3 hierarchy, flat SAC):
+    their models, buffers and global-generator copies are per unit."""
+    config, _ = _learners(tmp_path, SB3_LEARNERS, epochs=4, eval_every=2)
+    run(config, tmp_path / "one", workers=1, show_progress=False)
+    run(config, tmp_path / "two", workers=2, show_progress=False)
+    one, two = _raw_bytes(tmp_path / "one", config), _raw_bytes(tmp_path / "two", config)
+    assert len(one) == 6 and one == two
+
+
 def test_a_directory_with_another_config_is_refused(
     tiny_data: dict[str, Any], tmp_path: Path
 ) -> None:
@@ -101,17 +125,25 @@ def test_rerun_of_a_finished_run_recomputes_nothing(tiny_config: RunConfig, tmp_
     assert raw.stat().st_mtime_ns == stamp
 
 
-def test_a_learner_killed_mid_seed_resumes_to_the_same_bytes(tmp_path: Path) -> None:
-    """Guards exact resumption: H-GRAIL is SIGKILLed half-way through its second seed (the
+@pytest.mark.parametrize(
+    "system",
+    [
+        "hgrail",
+        pytest.param("hgrail_sac", marks=pytest.mark.slow),  # 30 s each on the loaded machine
+        pytest.param("hier_sb3", marks=pytest.mark.slow),
+    ],
+)
+def test_a_learner_killed_mid_seed_resumes_to_the_same_bytes(system: str, tmp_path: Path) -> None:
+    """Guards exact resumption: a learner is SIGKILLed half-way through its second seed (the
     first one stored), rerun by the same command, and its raw records must equal an
     uninterrupted run's byte for byte. Anything a checkpoint fails to restore (the
-    evaluation's random stream, an agent generator, a replay buffer, the records of the
-    epochs since the checkpoint) changes them; a finished seed must not be rewritten."""
-    config, config_path = _learners(tmp_path, epochs=30, eval_every=5, checkpoint_every=3)
-    config.systems = {"hgrail": config.systems["hgrail"]}
-    data = yaml.safe_load(config_path.read_text())
-    data["systems"] = {"hgrail": {}}
-    config_path.write_text(yaml.safe_dump(data))
+    evaluation's random stream, an agent generator, an SB3 model, a replay buffer, the
+    records of the epochs since the checkpoint) changes them; a finished seed must not be
+    rewritten."""
+    params = SB3_LEARNERS.get(system, {})
+    config, config_path = _learners(
+        tmp_path, {system: params}, epochs=30, eval_every=5, checkpoint_every=3
+    )
     out = tmp_path / "killed"
     command = [sys.executable, "-m", "hgrail_bench", "run", str(config_path)]
     command += ["--out", str(out), "--workers", "1", "--quiet"]
@@ -119,7 +151,7 @@ def test_a_learner_killed_mid_seed_resumes_to_the_same_bytes(tmp_path: Path) -> 
         command, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
     )
     run_dir = RunDir(out)
-    first, second = Unit("hgrail", 0), Unit("hgrail", 1)
+    first, second = Unit(system, 0), Unit(system, 1)
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and proc.poll() is None:
         if run_dir.raw(first).exists() and run_dir.checkpoint(second).exists():
