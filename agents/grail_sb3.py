@@ -44,6 +44,12 @@ def with_sb3_skills(base: type[Params]) -> type[Params]:
     return model
 
 
+# Module-level names, so that the parameters (and agents holding them) pickle.
+HGrailSB3Params = with_sb3_skills(HGrailParams)
+MGrailSB3Params = with_sb3_skills(MGrailParams)
+BanditMDBSB3Params = with_sb3_skills(BanditMDBParams)
+
+
 class SB3SkillSystem(GrailSystem):
     """The skill hooks of :class:`~agents.grail.GrailSystem` filled by :class:`SB3Skills`.
 
@@ -113,7 +119,7 @@ class HGrailSB3(SB3SkillSystem, HGrail):
     interdependencies", section 2 (H-GRAIL), with SB3 skills.
     """
 
-    Params = with_sb3_skills(HGrailParams)
+    Params = HGrailSB3Params
 
 
 class MGrailSB3(SB3SkillSystem, MGrail):
@@ -123,7 +129,7 @@ class MGrailSB3(SB3SkillSystem, MGrail):
     Paper: Romero et al., sections 2 and 4.1 (M-GRAIL), with SB3 skills.
     """
 
-    Params = with_sb3_skills(MGrailParams)
+    Params = MGrailSB3Params
 
 
 class MGrailChainSB3(SB3SkillSystem, MGrailGreedyChain):
@@ -133,7 +139,7 @@ class MGrailChainSB3(SB3SkillSystem, MGrailGreedyChain):
     Paper: Romero et al., section 2 (M-GRAIL), with SB3 skills.
     """
 
-    Params = MGrailSB3.Params
+    Params = MGrailSB3Params
 
 
 class BanditMDBSB3(SB3SkillSystem, BanditMDB):
@@ -143,4 +149,4 @@ class BanditMDBSB3(SB3SkillSystem, BanditMDB):
     Paper: Romero et al., sections 3 and 4.1 (Bandit-MDB), with SB3 skills.
     """
 
-    Params = with_sb3_skills(BanditMDBParams)
+    Params = BanditMDBSB3Params

@@ -132,7 +132,21 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
 
 
 def cmd_bench(args: argparse.Namespace) -> None:
-    if args.backend == "kinematic":
+    if args.sb3:
+        from .bench_sb3 import bench_sb3
+
+        result = bench_sb3(epochs=args.epochs)
+        lines = [
+            f"flat_sac in the protocol: {result['protocol_flat_sac']['steps_per_s']:,} world "
+            f"steps/s; SB3 SAC.learn(): {result['sb3_learn']['steps_per_s']:,} steps/s; "
+            f"ratio {result['ratio']}",
+            *(
+                f"{name} (whole protocol): {timed['steps_per_s']:,} steps/s, 20-seed exp1 on 2 "
+                f"workers at most {timed['exp1_20_seeds_2_workers_hours_at_most']} h"
+                for name, timed in result["systems"].items()
+            ),
+        ]
+    elif args.backend == "kinematic":
         from .bench import bench_kinematic
 
         result = bench_kinematic(batch=args.batch, gym_steps=args.gym_steps)
@@ -322,6 +336,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--gym-steps", type=_positive, default=100_000, help="steps through the Gymnasium env"
     )
+    p.add_argument(
+        "--sb3",
+        action="store_true",
+        help="SB3 inside the protocol beside SB3's own learn() loop (same SAC), and the "
+        "SB3-skill systems' speed",
+    )
+    p.add_argument("--epochs", type=_positive, default=20, help="protocol epochs timed by --sb3")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_bench)
 
