@@ -32,7 +32,8 @@ EXP1_WORLD_STEPS = 20 * 500 * 8 * 70  # 20 seeds x 500 epochs x K trials x T ste
 class TrialGoalEnv(gym.Env[np.ndarray, np.ndarray]):
     """One protocol trial per episode, for SB3's ``learn()``: a uniform goal, reward 1 and
     termination when it is achieved (``TimeLimit`` truncates after T steps); the world is
-    reset every ``trials_per_epoch`` episodes, as the protocol resets it every epoch.
+    reset every ``trials_per_epoch`` episodes (and by a seeded reset), as the protocol resets
+    it every epoch.
 
     :param agent: the ``flat_sac`` agent whose observation (and task) this env uses.
     :param trials_per_epoch: K.
@@ -59,6 +60,8 @@ class TrialGoalEnv(gym.Env[np.ndarray, np.ndarray]):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
+        if seed is not None:
+            self.episodes = 0  # a seeded reset starts an epoch
         if self.episodes % self.trials_per_epoch == 0:
             self._perception = self.world.reset()
         self.episodes += 1
