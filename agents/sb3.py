@@ -476,9 +476,13 @@ class FlatSAC(FlatSB3):
         obs = self.observation(perception, goals)
         if not explore:
             return self.actor(obs, True, rng)
-        if self.steps < self.params.learning_starts:
+        if self._warming_up():
             return rng.uniform(-1.0, 1.0, size=(len(goals), 3))
         return self.actor(obs, False, rng)
+
+    def _warming_up(self) -> bool:
+        """Whether exploring actions are still uniform (the first ``learning_starts``)."""
+        return self.steps < self.params.learning_starts
 
     def _add(
         self, base: np.ndarray, next_base: np.ndarray, goal: int, action: np.ndarray, hit: bool
@@ -509,10 +513,16 @@ class FlatSAC(FlatSB3):
         self.steps += 1
         self.model.num_timesteps = self.steps
         p = self.params
-        if self.steps > p.learning_starts and self.steps % p.train_freq == 0:
+        if self._update_due():
             with self._sb3_generators():
                 self.model.train(gradient_steps=p.gradient_steps, batch_size=p.batch_size)
             self.actor.sync(self.model.actor)
+
+    def _update_due(self) -> bool:
+        """Whether ``model.train`` runs after this step: every ``train_freq`` steps once
+        ``learning_starts`` steps have been taken."""
+        p = self.params
+        return self.steps > p.learning_starts and self.steps % p.train_freq == 0
 
     def end_trial(self, goal: int, success: bool, lit_before: np.ndarray, lit: np.ndarray) -> None:
         if self._trial:

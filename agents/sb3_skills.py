@@ -17,7 +17,7 @@ from pydantic import Discriminator, Field, Tag
 
 from ..envs.task import Graph
 from ..envs.world import Perception
-from .base import TaskView
+from .base import Params, TaskView
 from .sb3 import FlatPPO, FlatSAC, FlatSB3, PPOParams, SACParams
 
 
@@ -35,6 +35,12 @@ class SACSkillParams(SACParams):
     )
     batch_size: int = Field(default=64, gt=0, description="minibatch size of a gradient step")
     train_freq: int = Field(default=8, gt=0, description="environment steps between updates")
+    wait_for_reward: bool = Field(
+        default=True,
+        description="the warm-up (uniform actions, no updates) also lasts until a reward "
+        "(a relabelled one included) is stored: SAC trained on none drifts to a policy that "
+        "never presses a button, and never recovers",
+    )
 
 
 class PPOSkillParams(PPOParams):
@@ -55,7 +61,42 @@ SB3SkillParams = Annotated[
     Discriminator(_skill_kind),
 ]
 
-DRIVERS: dict[str, type[FlatSB3]] = {"sac": FlatSAC, "ppo": FlatPPO}
+
+class SkillSAC(FlatSAC):
+    """``flat_sac``'s driver with :class:`SACSkillParams`: with ``wait_for_reward`` the
+    warm-up (uniform actions, no updates) lasts until a transition with reward 1 (a
+    relabelled one included) has been stored, as well as ``learning_starts`` steps.
+
+    :param task: the buttons and world geometry.
+    :param params: :class:`SACSkillParams`.
+    :param seed: training seed.
+    :param sees_lit: whether the observation holds the lit vector.
+    """
+
+    Params = SACSkillParams
+    params: SACSkillParams
+
+    def __init__(self, task: TaskView, params: Params, seed: int, sees_lit: bool = True) -> None:
+        super().__init__(task, params, seed, sees_lit)
+        self.rewarded = False
+
+    def _add(
+        self, base: np.ndarray, next_base: np.ndarray, goal: int, action: np.ndarray, hit: bool
+    ) -> None:
+        super()._add(base, next_base, goal, action, hit)
+        self.rewarded |= hit
+
+    def _waiting(self) -> bool:
+        return self.params.wait_for_reward and not self.rewarded
+
+    def _warming_up(self) -> bool:
+        return super()._warming_up() or self._waiting()
+
+    def _update_due(self) -> bool:
+        return super()._update_due() and not self._waiting()
+
+
+DRIVERS: dict[str, type[FlatSB3]] = {"sac": SkillSAC, "ppo": FlatPPO}
 
 
 class SB3Skills:
@@ -71,8 +112,7 @@ class SB3Skills:
         self, task: TaskView, params: SACSkillParams | PPOSkillParams, context: bool, seed: int
     ) -> None:
         driver = DRIVERS[params.kind]
-        driver_params = driver.Params.model_validate(params.model_dump(exclude={"kind"}))
-        self.driver = driver(task, driver_params, seed, sees_lit=context)
+        self.driver = driver(task, params, seed, sees_lit=context)
 
     def act(
         self, goals: np.ndarray, perception: Perception, explore: bool, rng: np.random.Generator

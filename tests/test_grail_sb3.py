@@ -12,6 +12,7 @@ import pytest
 from hgrail_bench.agents.grail_sb3 import BanditMDBSB3, HGrailSB3, SB3SkillSystem
 from hgrail_bench.agents.hier_sb3 import HierSB3, SMDPReplayBuffer
 from hgrail_bench.agents.sb3 import FlatPPO, FlatSAC
+from hgrail_bench.agents.sb3_skills import SkillSAC
 from hgrail_bench.config import ConfigError, RunConfig, parse_config
 from hgrail_bench.protocol import UnitRun, build_agent
 
@@ -21,6 +22,7 @@ TINY_SKILLS: dict[str, Any] = {
     "batch_size": 16,
     "train_freq": 4,
     "net_arch": [16],
+    "wait_for_reward": False,  # so that the models update in tiny runs
 }
 #: every new system at a tiny budget, PPO skills included
 TINY_PARAMS: dict[str, dict[str, Any]] = {
@@ -112,6 +114,25 @@ def test_same_seed_same_records_and_exact_resume(system: str, tmp_path: Path) ->
     resumed = UnitRun(config, system, 0, checkpoint)
     assert resumed.records["epochs_done"] == 3
     assert resumed.run() == straight
+
+
+def test_skill_updates_wait_for_a_reward() -> None:
+    """SAC trained on no reward drifts to a policy that never presses a button, so the skills'
+    warm-up (uniform actions, no updates) lasts until a reward is stored."""
+    config = parse_config(
+        {"systems": {"hgrail_sac": {"skills": {**TINY_SKILLS, "wait_for_reward": True}}}}
+    )
+    agent = build_agent(config, "hgrail_sac", 0)
+    assert isinstance(agent, SB3SkillSystem) and isinstance(agent.skills.driver, SkillSAC)
+    driver = agent.skills.driver
+    base, action = np.zeros(24), np.zeros(3)
+    for _ in range(40):
+        driver._add(base, base, 0, action, False)
+        driver.steps += 1
+    assert driver.steps > driver.params.learning_starts
+    assert driver._warming_up() and not driver._update_due()
+    driver._add(base, base, 0, action, True)
+    assert driver.rewarded and not driver._warming_up() and driver._update_due()
 
 
 def test_state_round_trips_into_a_fresh_agent() -> None:

@@ -54,9 +54,9 @@ def test_same_summary_whatever_the_worker_count(tiny_config: RunConfig, tmp_path
 #: SB3 settings small enough that every model updates within a tiny run
 TINY_SAC = {"learning_starts": 30, "buffer_size": 500, "batch_size": 16, "train_freq": 4}
 SB3_LEARNERS: dict[str, dict[str, Any]] = {
-    "hgrail_sac": {"skills": {**TINY_SAC, "net_arch": [16]}},
+    "hgrail_sac": {"skills": {**TINY_SAC, "net_arch": [16], "wait_for_reward": False}},
     "hier_sb3": {
-        "skills": {**TINY_SAC, "net_arch": [16]},
+        "skills": {**TINY_SAC, "net_arch": [16], "wait_for_reward": False},
         "high_level": {"learning_starts": 4, "batch_size": 4},
     },
     "flat_sac": {**TINY_SAC, "net_arch": [16], "her": True},
