@@ -22,7 +22,8 @@ from .sb3 import FlatPPO, FlatSAC, FlatSB3, PPOParams, SACParams
 
 
 class SACSkillParams(SACParams):
-    """SAC+HER skills, scheduled for speed: one gradient step of 64 every 8 steps."""
+    """SAC+HER skills, scheduled for speed: one gradient step of 128 every 4 world steps (a
+    quarter of ``flat_sac``'s default updates, half its batch)."""
 
     kind: Literal["sac"] = Field(default="sac", description="the SB3 algorithm of the skills")
     her: bool = Field(
@@ -33,8 +34,8 @@ class SACSkillParams(SACParams):
     learning_starts: int = Field(
         default=1000, ge=0, description="uniform random actions, no updates, for this many steps"
     )
-    batch_size: int = Field(default=64, gt=0, description="minibatch size of a gradient step")
-    train_freq: int = Field(default=8, gt=0, description="environment steps between updates")
+    batch_size: int = Field(default=128, gt=0, description="minibatch size of a gradient step")
+    train_freq: int = Field(default=4, gt=0, description="environment steps between updates")
     wait_for_reward: bool = Field(
         default=True,
         description="the warm-up (uniform actions, no updates) also lasts until a reward "

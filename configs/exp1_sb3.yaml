@@ -2,7 +2,7 @@
 # with SB3 skills: the GRAIL systems' selectors over one goal-conditioned SAC+HER
 # (context-free for H-GRAIL and M-GRAIL, contextual for Bandit-MDB), the all-SB3 hierarchy
 # (a DQN over options), and flat SAC+HER at the skills' speed settings (one gradient step
-# of 64 every 8 world steps). See docs/sb3.md.
+# of 128 every 4 world steps). See docs/sb3.md.
 name: exp1_sb3
 seeds: 20
 world:
@@ -18,4 +18,4 @@ systems:
   mgrail_sac: {}
   bandit_mdb_sac: {}
   hier_sb3: {}
-  flat_sac: {her: true, batch_size: 64, train_freq: 8}
+  flat_sac: {her: true, batch_size: 128, train_freq: 4}

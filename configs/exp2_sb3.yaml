@@ -18,4 +18,4 @@ systems:
   mgrail_sac: {}
   mgrail_chain_sac: {}
   hier_sb3: {}
-  flat_sac: {her: true, batch_size: 64, train_freq: 8}
+  flat_sac: {her: true, batch_size: 128, train_freq: 4}

@@ -25,7 +25,7 @@ from .envs.world import Perception
 from .protocol import UnitRun, build_agent
 
 #: the speed settings of the SB3 skills (``agents/sb3_skills.py``), HER off
-BENCH_SAC: dict[str, Any] = {"batch_size": 64, "train_freq": 8, "learning_starts": 1000}
+BENCH_SAC: dict[str, Any] = {"batch_size": 128, "train_freq": 4, "learning_starts": 1000}
 EXP1_WORLD_STEPS = 20 * 500 * 8 * 70  # 20 seeds x 500 epochs x K trials x T steps: the bound
 
 

@@ -187,21 +187,15 @@ def _chain_config(system: str, epochs: int, params: dict[str, Any]) -> RunConfig
 
 @pytest.mark.slow
 @pytest.mark.parametrize(
-    ("system", "params"),
+    ("system", "params", "epochs"),
     [
-        ("hgrail_sac", {"skills": {"train_freq": 2, "learning_starts": 500}}),
-        (
-            "hier_sb3",
-            {
-                "skills": {"train_freq": 2, "learning_starts": 500},
-                "high_level": {"learning_starts": 50, "exploration_steps": 300},
-            },
-        ),
+        ("hgrail_sac", {}, 60),  # the default skills: 63 s on the loaded 2-core machine
+        ("hier_sb3", {"high_level": {"learning_starts": 50, "exploration_steps": 800}}, 100),
     ],
 )
-def test_learns_a_two_button_chain(system: str, params: dict[str, Any]) -> None:
+def test_learns_a_two_button_chain(system: str, params: dict[str, Any], epochs: int) -> None:
     """red, then green (green needs red): from chance to lighting both on demand."""
-    config = _chain_config(system, 60, params)
+    config = _chain_config(system, epochs, params)
     learnt = UnitRun(config, system, 0).run()
     floor = UnitRun(config, "random", 0).run()
     assert learnt["evals"][-1]["task_competence"] == 1.0
