@@ -38,9 +38,9 @@ class SACSkillParams(SACParams):
     train_freq: int = Field(default=4, gt=0, description="environment steps between updates")
     wait_for_reward: bool = Field(
         default=True,
-        description="the warm-up (uniform actions, no updates) also lasts until a reward "
-        "(a relabelled one included) is stored: SAC trained on none drifts to a policy that "
-        "never presses a button, and never recovers",
+        description="a goal never rewarded yet (a relabelled reward counts) explores with "
+        "uniform actions, and no update runs before the first reward: SAC trained on none "
+        "drifts to a policy that never presses the button, and never recovers",
     )
 
 
@@ -64,9 +64,10 @@ SB3SkillParams = Annotated[
 
 
 class SkillSAC(FlatSAC):
-    """``flat_sac``'s driver with :class:`SACSkillParams`: with ``wait_for_reward`` the
-    warm-up (uniform actions, no updates) lasts until a transition with reward 1 (a
-    relabelled one included) has been stored, as well as ``learning_starts`` steps.
+    """``flat_sac``'s driver with :class:`SACSkillParams`. With ``wait_for_reward``, a goal
+    whose skill has never been rewarded (a relabelled reward counts) explores with uniform
+    actions, as a utility skill without traces acts at random, and no update runs before
+    the first reward of any goal.
 
     :param task: the buttons and world geometry.
     :param params: :class:`SACSkillParams`.
@@ -79,22 +80,24 @@ class SkillSAC(FlatSAC):
 
     def __init__(self, task: TaskView, params: Params, seed: int, sees_lit: bool = True) -> None:
         super().__init__(task, params, seed, sees_lit)
-        self.rewarded = False
+        self.rewarded = np.zeros(self.n, dtype=bool)  # goals with a reward in the buffer
 
     def _add(
         self, base: np.ndarray, next_base: np.ndarray, goal: int, action: np.ndarray, hit: bool
     ) -> None:
         super()._add(base, next_base, goal, action, hit)
-        self.rewarded |= hit
+        self.rewarded[goal] |= hit
 
-    def _waiting(self) -> bool:
-        return self.params.wait_for_reward and not self.rewarded
-
-    def _warming_up(self) -> bool:
-        return super()._warming_up() or self._waiting()
+    def act(
+        self, goals: np.ndarray, perception: Perception, explore: bool, rng: np.random.Generator
+    ) -> np.ndarray:
+        if explore and self.params.wait_for_reward and not self.rewarded[goals].all():
+            return rng.uniform(-1.0, 1.0, size=(len(goals), 3))
+        return super().act(goals, perception, explore, rng)
 
     def _update_due(self) -> bool:
-        return super()._update_due() and not self._waiting()
+        waiting = self.params.wait_for_reward and not self.rewarded.any()
+        return super()._update_due() and not waiting
 
 
 DRIVERS: dict[str, type[FlatSB3]] = {"sac": SkillSAC, "ppo": FlatPPO}

@@ -14,6 +14,7 @@ from hgrail_bench.agents.hier_sb3 import HierSB3, SMDPReplayBuffer
 from hgrail_bench.agents.sb3 import FlatPPO, FlatSAC
 from hgrail_bench.agents.sb3_skills import SkillSAC
 from hgrail_bench.config import ConfigError, RunConfig, parse_config
+from hgrail_bench.envs.gym_env import make_world
 from hgrail_bench.protocol import UnitRun, build_agent
 
 TINY_SKILLS: dict[str, Any] = {
@@ -116,9 +117,9 @@ def test_same_seed_same_records_and_exact_resume(system: str, tmp_path: Path) ->
     assert resumed.run() == straight
 
 
-def test_skill_updates_wait_for_a_reward() -> None:
-    """SAC trained on no reward drifts to a policy that never presses a button, so the skills'
-    warm-up (uniform actions, no updates) lasts until a reward is stored."""
+def test_a_skill_explores_at_random_until_rewarded() -> None:
+    """SAC trained on no reward drifts to a policy that never presses the button, so a goal
+    never rewarded explores with uniform actions, and updates wait for the first reward."""
     config = parse_config(
         {"systems": {"hgrail_sac": {"skills": {**TINY_SKILLS, "wait_for_reward": True}}}}
     )
@@ -129,10 +130,18 @@ def test_skill_updates_wait_for_a_reward() -> None:
     for _ in range(40):
         driver._add(base, base, 0, action, False)
         driver.steps += 1
-    assert driver.steps > driver.params.learning_starts
-    assert driver._warming_up() and not driver._update_due()
-    driver._add(base, base, 0, action, True)
-    assert driver.rewarded and not driver._warming_up() and driver._update_due()
+    assert driver.steps > driver.params.learning_starts and not driver._update_due()
+    driver._add(base, base, 1, action, True)  # green rewarded (a relabelled step, say)
+    assert driver.rewarded.tolist() == [False, True, False, False, False, False]
+    assert driver._update_due()
+    perception = make_world(config.task(), "kinematic", 1).reset()
+
+    def acts(goal: int) -> np.ndarray:
+        return driver.act(np.array([goal]), perception, True, np.random.default_rng(3))
+
+    uniform = np.random.default_rng(3).uniform(-1.0, 1.0, size=(1, 3))
+    assert np.array_equal(acts(0), uniform)  # red: never rewarded, uniform
+    assert not np.array_equal(acts(1), uniform)  # green: the policy's sample
 
 
 def test_state_round_trips_into_a_fresh_agent() -> None:
