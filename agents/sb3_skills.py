@@ -59,7 +59,11 @@ def _skill_kind(value: Any) -> str:
 #: the ``skills:`` setting of the SB3-skill systems: ``{kind: sac, ...}`` or ``{kind: ppo, ...}``
 SB3SkillParams = Annotated[
     Annotated[SACSkillParams, Tag("sac")] | Annotated[PPOSkillParams, Tag("ppo")],
-    Discriminator(_skill_kind),
+    Discriminator(
+        _skill_kind,
+        custom_error_type="skill_kind",
+        custom_error_message="kind must be 'sac' or 'ppo'",
+    ),
 ]
 
 
