@@ -192,9 +192,12 @@ def write_tensorboard(path: Path, records: dict[str, Any]) -> None:
     exactly what an uninterrupted one does)."""
     from torch.utils.tensorboard import SummaryWriter
 
-    shutil.rmtree(path, ignore_errors=True)
+    # Written aside, then moved in: a worker of a killed run that is still finishing the same
+    # seed (Ray's are reaped late) must not delete the files this one is writing.
+    staging = path.with_name(f"{path.name}.writing-{os.getpid()}")
+    shutil.rmtree(staging, ignore_errors=True)
     buttons = records["buttons"]
-    writer = SummaryWriter(str(path))
+    writer = SummaryWriter(str(staging))
     for evaluation in records["evals"]:
         epoch = evaluation["epoch"]
         writer.add_scalar("competence/task", evaluation["task_competence"], epoch)
@@ -210,6 +213,11 @@ def write_tensorboard(path: Path, records: dict[str, Any]) -> None:
         for b, name in enumerate(buttons):
             writer.add_scalar(f"selection/{name}", goals.count(b), epoch + 1)
     writer.close()
+    shutil.rmtree(path, ignore_errors=True)
+    try:
+        staging.rename(path)
+    except OSError:  # another writer of the same seed moved its events in first
+        shutil.rmtree(staging, ignore_errors=True)
 
 
 ProgressQueue = Any  # a multiprocessing queue of (unit, epochs_done)
