@@ -18,7 +18,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from .agents.sb3 import FlatSAC, SACParams
+from .agents.sb3 import FlatSAC
 from .config import parse_config
 from .envs.kinematic import KinematicWorld
 from .envs.world import Perception
@@ -107,30 +107,12 @@ def sb3_learn_rate(params: dict[str, Any], steps: int) -> dict:
     config = _protocol_config("flat_sac", params, 1)
     agent = build_agent(config, "flat_sac", 0)
     assert isinstance(agent, FlatSAC)
-    p: SACParams = agent.params
     world = KinematicWorld(config.task(), 1)
     env = gym.wrappers.TimeLimit(
         TrialGoalEnv(agent, world, config.protocol.trials_per_epoch),
         config.protocol.trial_steps,
     )
-    from stable_baselines3 import SAC
-
-    model = SAC(
-        "MlpPolicy",
-        env,
-        buffer_size=p.buffer_size,
-        learning_starts=p.learning_starts,
-        batch_size=p.batch_size,
-        tau=p.tau,
-        ent_coef=p.ent_coef,
-        train_freq=p.train_freq,
-        gradient_steps=p.gradient_steps,
-        learning_rate=p.learning_rate,
-        gamma=p.gamma,
-        policy_kwargs={"net_arch": list(p.net_arch)},
-        device="cpu",
-        seed=0,
-    )
+    model = agent._build(env, 0)  # the very SAC flat_sac drives, on the trial env
     start = time.perf_counter()
     model.learn(total_timesteps=steps)
     elapsed = time.perf_counter() - start
