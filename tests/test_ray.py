@@ -72,6 +72,39 @@ def test_ray_gives_the_records_of_local_workers(
     assert records == local_records["small"]
 
 
+def _descendants(pid: int) -> list[int]:
+    """Every live process below ``pid`` (from /proc): Ray starts its workers in sessions of
+    their own, so killing the driver's process group does not reach them."""
+    parents: dict[int, list[int]] = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:  # gone meanwhile
+            continue
+        parents.setdefault(int(fields[1]), []).append(int(stat.parent.name))
+    found, todo = [], [pid]
+    while todo:
+        children = parents.get(todo.pop(), [])
+        found += children
+        todo += children
+    return found
+
+
+def _kill_tree(pid: int) -> None:
+    """SIGKILL ``pid`` and every process below it, and wait until they are gone (a worker of
+    the killed run left alive would go on writing into the run directory)."""
+    victims = [pid, *_descendants(pid)]
+    for victim in victims:
+        try:
+            os.kill(victim, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    deadline = time.monotonic() + 30
+    while any(Path(f"/proc/{v}").exists() for v in victims[1:]) and time.monotonic() < deadline:
+        time.sleep(0.1)
+
+
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="finds the killed run's processes in /proc")
 def test_a_killed_ray_run_resumes_to_the_same_records(
     tmp_path: Path, ray_cluster: Any, local_records: dict[str, dict[str, bytes]]
 ) -> None:
@@ -81,7 +114,7 @@ def test_a_killed_ray_run_resumes_to_the_same_records(
     command = [sys.executable, "-m", "hgrail_bench", "run", str(config), "--out", str(out)]
     command += ["--ray", "--quiet"]
     env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}  # its own local cluster
-    # A session of its own, so that SIGKILL reaches the driver and every process of its cluster
+    # A session of its own: the kill below must not reach this test's own cluster
     driver = subprocess.Popen(
         command, env=env, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
     )
@@ -91,10 +124,10 @@ def test_a_killed_ray_run_resumes_to_the_same_records(
             assert driver.poll() is None, driver.stderr.read().decode() if driver.stderr else ""
             assert time.monotonic() < deadline, "no checkpoint within 300 s"
             time.sleep(0.2)
-        time.sleep(1.0)
+        time.sleep(0.5)
     finally:
         if driver.poll() is None:
-            os.killpg(driver.pid, signal.SIGKILL)
+            _kill_tree(driver.pid)
         driver.wait(timeout=30)
     assert len(_raw(out)) < 2, "the run finished before it was killed: make it longer"
     # rerun on the test's cluster: finished seeds are kept, the others resume
