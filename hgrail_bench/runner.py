@@ -251,10 +251,14 @@ def run_unit(
     checkpoint = run_dir.checkpoint(unit)
 
     def report(epochs_done: int) -> None:
-        if progress is not None:
+        if progress is not None and not _orphaned():
             progress.put((unit, epochs_done))
 
-    should_stop = stop.is_set if stop is not None else None
+    def should_stop() -> bool:
+        # An orphan (its driver killed) stops too: otherwise it runs its seed to the end
+        # unseen, writing into a run directory that a resumed run may be writing as well.
+        return _orphaned() or (stop is not None and stop.is_set())
+
     unit_run = UnitRun(config, unit.system, unit.seed_index, checkpoint)
     start = time.perf_counter()
     records = unit_run.run(report, should_stop)
@@ -375,13 +379,16 @@ STOPPING = (
 
 
 class _StopOnInterrupt:
-    """While a run goes on, the first Ctrl-C (SIGINT) sets ``stop`` and says what happens, the
-    second raises :class:`KeyboardInterrupt` at once."""
+    """While a run goes on, the first Ctrl-C (SIGINT) or ``kill`` (SIGTERM, what batch
+    schedulers send) sets ``stop`` and says what happens, the second raises
+    :class:`KeyboardInterrupt` at once."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
     def __init__(self, stop: threading.Event, progress: RunProgress) -> None:
         self.stop = stop
         self.progress = progress
-        self.previous: Any = None
+        self.previous: dict[int, Any] = {}
 
     def _handle(self, signum: int, frame: Any) -> None:
         if self.stop.is_set():
@@ -391,18 +398,57 @@ class _StopOnInterrupt:
 
     def __enter__(self) -> _StopOnInterrupt:
         if threading.current_thread() is threading.main_thread():
-            self.previous = signal.signal(signal.SIGINT, self._handle)
+            self.previous = {s: signal.signal(s, self._handle) for s in self.SIGNALS}
         return self
 
     def __exit__(self, *exc: object) -> None:
-        if self.previous is not None:
-            signal.signal(signal.SIGINT, self.previous)
+        for signum, handler in self.previous.items():
+            signal.signal(signum, handler)
+
+
+#: the process that started this worker (``None`` outside workers)
+_DRIVER_PID: int | None = None
 
 
 def _ignore_interrupts() -> None:
-    """Worker and manager processes: Ctrl-C reaches the whole process group, and only the main
-    process decides what it means."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    """Worker and manager processes: Ctrl-C (or a scheduler's SIGTERM) reaches the whole
+    process group, and only the main process decides what it means. A worker remembers its
+    driver (see :func:`_orphaned`)."""
+    global _DRIVER_PID
+    for signum in _StopOnInterrupt.SIGNALS:
+        signal.signal(signum, signal.SIG_IGN)
+    _DRIVER_PID = os.getppid()
+
+
+def _orphaned() -> bool:
+    """True in a worker whose driver has died (killed with SIGKILL, say)."""
+    return _DRIVER_PID is not None and os.getppid() != _DRIVER_PID
+
+
+def _run_unit_in_worker(*args: Any) -> Unit:
+    """:func:`run_unit` in a pool's worker, which exits once an orphaned unit has stopped
+    (it is checkpointed, and nobody is left to hand the worker more work)."""
+    from .protocol import UnitStopped
+
+    try:
+        return run_unit(*args)
+    except UnitStopped:
+        if _orphaned():
+            os._exit(0)
+        raise
+
+
+def _start_manager() -> None:
+    """The manager process: as a worker, and it exits once its driver has died (it holds no
+    state of its own; the workers check for an orphaned driver before they ask it)."""
+    _ignore_interrupts()
+
+    def exit_when_orphaned() -> None:
+        while not _orphaned():
+            time.sleep(1.0)
+        os._exit(0)
+
+    threading.Thread(target=exit_when_orphaned, daemon=True).start()
 
 
 def _run_sequential(
@@ -434,14 +480,16 @@ def _run_local(
         return _run_sequential(data, units, root, progress)
     context = get_context("spawn")  # no torch or MuJoCo state inherited by a fork
     manager = SyncManager(ctx=context)
-    manager.start(_ignore_interrupts)
+    manager.start(_start_manager)
     asked = threading.Event()  # set by the signal handler, which must not talk to the manager
     unfinished: list[Unit] = []
     with manager, _StopOnInterrupt(asked, progress):
         queue, stop = manager.Queue(), manager.Event()
         pool = ProcessPoolExecutor(workers, mp_context=context, initializer=_ignore_interrupts)
         try:
-            futures = {pool.submit(run_unit, data, u, str(root), queue, stop): u for u in units}
+            futures = {
+                pool.submit(_run_unit_in_worker, data, u, str(root), queue, stop): u for u in units
+            }
             pending: set[Future[Unit]] = set(futures)
             last: dict[Unit, int] = {}
             while pending:
@@ -468,7 +516,7 @@ def _run_local(
             # A second Ctrl-C (or a worker's error): stop the other workers now, not after
             # their runs; their checkpoints are written atomically, so none is half-written.
             for process in list(getattr(pool, "_processes", {}).values()):
-                process.terminate()
+                process.kill()  # they ignore SIGTERM
             raise
         finally:
             pool.shutdown(wait=True, cancel_futures=True)

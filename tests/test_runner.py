@@ -16,6 +16,7 @@ import yaml
 from hgrail_bench import runner
 from hgrail_bench.config import RunConfig, parse_config
 from hgrail_bench.errors import UserError
+from hgrail_bench.protocol import UnitStopped
 from hgrail_bench.runner import RunDir, Unit, run
 from hgrail_bench.storage import read_json
 
@@ -170,30 +171,38 @@ def test_a_learner_killed_mid_seed_resumes_to_the_same_bytes(system: str, tmp_pa
     assert _strip_volatile(read_json(out / "summary.json")) == _strip_volatile(reference)
 
 
-def _interrupt_at(monkeypatch: pytest.MonkeyPatch, at: Unit, epoch: int, times: int = 1) -> None:
-    """Send Ctrl-C (SIGINT) to this process ``times`` times when ``at`` reports ``epoch``
-    (a sequential run reports each epoch in the main process, so this is deterministic)."""
+def _interrupt_at(
+    monkeypatch: pytest.MonkeyPatch,
+    at: Unit,
+    epoch: int,
+    times: int = 1,
+    signum: int = signal.SIGINT,
+) -> None:
+    """Send Ctrl-C (SIGINT, or ``signum``) to this process ``times`` times when ``at`` reports
+    ``epoch`` (a sequential run reports each epoch in the main process: deterministic)."""
     put = runner._LocalProgress.put
 
     def put_then_interrupt(self: Any, item: tuple[Unit, int]) -> None:
         put(self, item)
         if item == (at, epoch):
             for _ in range(times):
-                os.kill(os.getpid(), signal.SIGINT)
+                os.kill(os.getpid(), signum)
 
     monkeypatch.setattr(runner._LocalProgress, "put", put_then_interrupt)
 
 
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "kill"])
 def test_first_interrupt_finishes_the_epoch_then_a_rerun_resumes(
     tiny_data: dict[str, Any],
     tmp_path: Path,
     monkeypatch: pytest.MonkeyPatch,
     capsys: pytest.CaptureFixture[str],
+    signum: int,
 ) -> None:
     tiny_data["protocol"]["checkpoint_every"] = 50  # the stop itself must checkpoint
     config = parse_config(tiny_data)
     out = tmp_path / "run"
-    _interrupt_at(monkeypatch, Unit("random", 1), 2)
+    _interrupt_at(monkeypatch, Unit("random", 1), 2, signum=signum)
     with pytest.raises(runner.RunInterrupted, match=r"3 of 4 runs unfinished"):
         run(config, out, workers=1, show_progress=False)
     assert runner.STOPPING in capsys.readouterr().err
@@ -255,6 +264,29 @@ def test_interrupt_stops_worker_processes_at_an_epoch_end(
     stopped_at = [runner._resumed_epochs(run_dir, Unit("random", k)) for k in range(2)]
     assert any(0 < epochs < 400 for epochs in stopped_at), stopped_at
     assert not (tmp_path / "run" / "raw").exists()
+
+
+def test_a_worker_whose_driver_died_checkpoints_and_stops(
+    tiny_data: dict[str, Any], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    tiny_data["protocol"]["checkpoint_every"] = 50
+    config = parse_config(tiny_data)
+    out = tmp_path / "run"
+    run_dir = RunDir(out)
+    run_dir.prepare(config)
+    monkeypatch.setattr(runner, "_DRIVER_PID", os.getppid() + 1)  # not our parent: orphaned
+    with pytest.raises(UnitStopped) as stopped:
+        runner.run_unit(config.resolved(), Unit("random", 0), str(out))
+    assert stopped.value.args == (1,)  # after its first epoch, not at the end of the seed
+    assert runner._resumed_epochs(run_dir, Unit("random", 0)) == 1
+
+    def exit_raises(code: int) -> None:
+        raise SystemExit(code)
+
+    monkeypatch.setattr(os, "_exit", exit_raises)  # the pool's worker exits, once stopped
+    with pytest.raises(SystemExit):
+        runner._run_unit_in_worker(config.resolved(), Unit("random", 1), str(out))
+    assert runner._resumed_epochs(run_dir, Unit("random", 1)) == 1
 
 
 def test_progress_names_the_run_directory_its_unit_and_the_time_left() -> None:
