@@ -46,9 +46,26 @@ def load_summary(run_dir: Path) -> dict[str, Any]:
     return summary
 
 
-def current_summary(run_dir: Path, config: RunConfig) -> dict[str, Any]:
+def current_summary(
+    run_dir: Path, config: RunConfig, allow_unfinished: bool = False
+) -> dict[str, Any]:
     """``summary.json``, recomputed from the raw records first when it predates competence by
-    depth (every metric is a function of the raw records, so nothing else changes)."""
+    depth (every metric is a function of the raw records, so nothing else changes).
+
+    :param allow_unfinished: a run still going (or stopped) has no ``summary.json`` yet: then
+        summarise the seeds finished so far, in memory (nothing is written), and say how many
+        under ``unfinished`` (system -> ``[finished, total]``).
+    """
+    if allow_unfinished and not (run_dir / "summary.json").exists():
+        from .metrics import summarize
+
+        records = load_records(run_dir, config)
+        if not any(records.values()):
+            raise UserError(f"{run_dir} has no finished seed yet: nothing to report")
+        return {
+            "systems": summarize(config, records),
+            "unfinished": {name: [len(r), config.seeds] for name, r in records.items()},
+        }
     summary = load_summary(run_dir)
     if all("by_depth" in s for s in summary["systems"].values()):
         return summary
@@ -404,8 +421,15 @@ def report(run_dir: Path, console: Console) -> None:
     :param console: where the tables go.
     """
     config = load_run_config(run_dir)
-    systems = _ordered(current_summary(run_dir, config)["systems"], list(config.systems))
+    summary = current_summary(run_dir, config, allow_unfinished=True)
+    systems = _ordered(summary["systems"], list(config.systems))
     changes = config.task().schedule.change_epochs
+    if "unfinished" in summary:
+        done = ", ".join(f"{name} {k}/{n}" for name, (k, n) in summary["unfinished"].items())
+        console.print(
+            f"[bold]unfinished run[/bold] (no summary.json yet): the tables and plots hold the "
+            f"seeds finished so far ({done} seeds)"
+        )
     console.print(
         f"[bold]{run_dir}[/bold]: {config.protocol.epochs} epochs, "
         f"evaluation every {config.protocol.eval_every}"
@@ -444,7 +468,10 @@ def compare(run_dirs: Sequence[Path], console: Console) -> None:
                 f"{run_dir}: its protocol differs from {run_dirs[0]}'s at {where}; "
                 "only runs of one protocol compare"
             )
-        systems = _ordered(current_summary(run_dir, config)["systems"], list(config.systems))
+        summary_of_run = current_summary(run_dir, config, allow_unfinished=True)
+        if "unfinished" in summary_of_run:
+            console.print(f"{run_dir}: unfinished run, the seeds finished so far")
+        systems = _ordered(summary_of_run["systems"], list(config.systems))
         for system, summary in systems.items():
             rows.append((f"{run_dir}/{system}", summary))
     change = _has_change(dict(rows))

@@ -174,15 +174,41 @@ def test_report_without_change_has_no_drop_column(tmp_path: Path) -> None:
     assert "drop" not in console.file.getvalue()
 
 
-@pytest.mark.parametrize("content", [None, "{not json", '{"systems": 3}'])
-def test_missing_or_corrupt_summary_names_the_file(tmp_path: Path, content: str | None) -> None:
+@pytest.mark.parametrize("content", ["{not json", '{"systems": 3}'])
+def test_corrupt_summary_names_the_file(tmp_path: Path, content: str) -> None:
     run = fake_run(tmp_path / "run", tiny_config())
-    summary = run / "summary.json"
-    if content is None:
-        summary.unlink()
-    else:
-        summary.write_text(content)
+    (run / "summary.json").write_text(content)
     with pytest.raises(UserError, match=r"summary\.json"):
+        report(run, _console())
+
+
+def test_an_unfinished_run_reports_the_seeds_finished_so_far(tmp_path: Path) -> None:
+    config = tiny_config()
+    run = fake_run(tmp_path / "run", config)
+    finished = json.loads((run / "summary.json").read_text())["systems"]["oracle"]
+    (run / "summary.json").unlink()  # as while the runner is still going
+    for k in range(1, config.seeds):
+        (run / "raw" / "oracle" / f"seed_{k:03d}.json").unlink()
+    console = _console()
+    report(run, console)
+    text = console.file.getvalue()
+    assert "unfinished run" in text and "random 3/3, oracle 1/3 seeds" in text
+    assert not (run / "summary.json").exists()  # nothing written: the runner writes it
+    partial = report_module.current_summary(run, config, allow_unfinished=True)
+    assert partial["systems"]["oracle"]["seeds"] == 1
+    assert (
+        partial["systems"]["random"]
+        == summarize(config, report_module.load_records(run, config))["random"]
+    )
+    assert finished["seeds"] == config.seeds
+
+
+def test_a_run_with_no_finished_seed_says_so(tmp_path: Path) -> None:
+    run = fake_run(tmp_path / "run", tiny_config())
+    (run / "summary.json").unlink()
+    for path in (run / "raw").glob("*/*.json"):
+        path.unlink()
+    with pytest.raises(UserError, match="no finished seed yet"):
         report(run, _console())
 
 
