@@ -33,6 +33,33 @@ def test_paper_settings() -> None:
     assert (two.seeds, two.protocol.epochs, two.task().schedule.change_epochs) == (20, 2000, [1000])
 
 
+#: config hashes before schedules could move buttons (computed on commit 223a921): runs and
+#: leaderboard submissions are keyed by them, so a new optional field must leave them alone
+PINNED_HASHES = {
+    "exp1": "0cb7976194912c9f",
+    "exp2": "20e1479d51aaae55",
+    "exp1_robot": "0588f97f97fc961e",
+}
+PINNED_SUITE_HASHES = {
+    ("structure", "independent"): "8191eb148275e1c0",
+    ("structure", "fan_in"): "2e5ec4313cbf912a",
+    ("nonstationary", "three_changes"): "f730c04729778890",
+    ("nonstationary", "add_dependency"): "de39eb74809e8568",
+}
+
+
+@pytest.mark.parametrize("name", sorted(PINNED_HASHES))
+def test_shipped_config_hashes_are_pinned(name: str) -> None:
+    assert load_config(ROOT / "configs" / f"{name}.yaml").config_hash() == PINNED_HASHES[name]
+
+
+def test_suite_task_hashes_are_pinned() -> None:
+    from hgrail_bench.suites import load_suite
+
+    for (suite, task), pinned in PINNED_SUITE_HASHES.items():
+        assert load_suite(suite).tasks[task].config_hash() == pinned, (suite, task)
+
+
 BAD: list[tuple[str, Any, str]] = [
     ("unknown key", {"protocl": {}}, "protocl"),
     ("wrong type", {"protocol": {"epochs": "many"}}, "protocol.epochs"),
