@@ -1,4 +1,4 @@
-"""The robosuite backend: Baxter's right arm pressing six physical buttons on a table.
+"""The robosuite backend: Baxter's right arm pressing physical buttons on a table.
 
 :class:`BaxterButtonsEnv` is a robosuite ``ManipulationEnv``: Baxter behind a ``TableArena``,
 one fixed button per task button (a grey housing and a coloured cap centred on the configured
@@ -307,6 +307,9 @@ class BaxterButtonsEnv(ManipulationEnv):
         self._pruned = False
         grip_site = robot.gripper["right"].important_sites["grip_site"]
         self._site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, grip_site)
+        self._button_bodies = np.array(
+            [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"button_{n}") for n in self.task.names]
+        )
 
     def _prune_contacts(self, robot: Any) -> None:
         """Drop the contact pairs the task never needs, for speed: the left arm (held still,
@@ -438,6 +441,18 @@ class BaxterButtonsEnv(ManipulationEnv):
         for b, name in enumerate(self.task.names):
             rgba[self._cap_geoms[b]] = button_rgba(name, bool(lit[b]))
 
+    def set_button_positions(self, positions: np.ndarray) -> None:
+        """Move the fixed buttons so that their caps are centred on ``positions`` (``(n, 3)``,
+        the task's frame), at once (``mj_forward``). Each button body moves by its cap's
+        displacement from the task's own position, housing included: a cap raised or lowered
+        raises or lowers the whole button (fixed bodies do not collide with the table). The
+        model keeps the positions through soft resets."""
+        m, d = self.sim.model._model, self.sim.data._data
+        shift = np.asarray(positions, dtype=float) - np.asarray(self.task.positions, dtype=float)
+        base = np.column_stack([self.task.positions[:, :2], np.full(self.task.n, TABLE_TOP_Z)])
+        m.body_pos[self._button_bodies] = base + shift
+        mujoco.mj_forward(m, d)
+
     # --- home pose -------------------------------------------------------------------------
 
     def _solve_home(self, home: np.ndarray, restarts: int = 40) -> np.ndarray:
@@ -526,7 +541,6 @@ class BaxterWorld(World):
         super().__init__(task, batch_size=1)
         self.env = BaxterButtonsEnv(task, **env_kwargs)
         self.camera = camera
-        self._positions = np.asarray(task.positions, dtype=np.float64)
         self._low = np.asarray(task.workspace_low, dtype=np.float64)
         self._high = np.asarray(task.workspace_high, dtype=np.float64)
         self._touching = np.zeros(task.n, dtype=bool)
@@ -561,9 +575,13 @@ class BaxterWorld(World):
         if activated.any():
             self.env.set_lit(self.lit[0])
 
+    def _on_positions_changed(self) -> None:
+        self.env.set_button_positions(self.positions)
+        self._touching = self.env.touching()  # a cap moved onto the hand is not a press
+
     def perceive(self) -> Perception:
         wrist = self.env.eef_pos()[None]
-        offsets = self._positions[None] - wrist[:, None, :]
+        offsets = self.positions[None] - wrist[:, None, :]
         return Perception(wrist, offsets, np.linalg.norm(offsets, axis=-1), self.lit.copy())
 
     def _get_renderer(self, height: int, width: int) -> mujoco.Renderer:

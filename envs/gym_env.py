@@ -41,8 +41,9 @@ class ButtonsEnv(gym.Env[np.ndarray, np.ndarray]):
     """The button world as a Gymnasium environment.
 
     ``reset()`` starts an epoch: arm home, every button off, the graph of the schedule in force
-    for this epoch (epochs count resets). ``info`` reports ``lit`` and ``newly_lit`` as bool
-    arrays in button order (``env.unwrapped.button_names``).
+    for this epoch and the buttons where the task's moves put them (epochs count resets).
+    ``info`` reports ``lit`` and ``newly_lit`` as bool arrays in button order
+    (``env.unwrapped.button_names``).
 
     With a ``goal`` the reward is 1 when that button is achieved, which terminates the
     episode; without one, the reward is the number of buttons newly lit and the episode
@@ -54,7 +55,8 @@ class ButtonsEnv(gym.Env[np.ndarray, np.ndarray]):
     :param schedule: ``[(from_epoch, graph), ...]``; overrides ``graph`` when given.
     :param obs_mode: ``paper`` (distances and lit states) or ``vector`` (adds 3-D offsets).
     :param goal: a button name to make the episode goal-directed, or ``None``.
-    :param task: a full :class:`ButtonTask` (positions, workspace...) instead of the default.
+    :param task: a full :class:`ButtonTask` (positions and their moves, workspace...) instead
+        of the default; its graphs are replaced by ``graph`` or ``schedule``.
     :param backend_kwargs: passed to the backend (e.g. rendering options of the robot).
     """
 
@@ -75,7 +77,9 @@ class ButtonsEnv(gym.Env[np.ndarray, np.ndarray]):
         entries = schedule if schedule is not None else [(0, graph)]
         names = base.names
         schedule_entries = tuple((int(e), _graph(names, g)) for e, g in entries)
-        self.task = dataclasses.replace(base, schedule=Schedule(schedule_entries))
+        # The task's moves of buttons stay; its graphs are replaced by ``graph``/``schedule``.
+        moves = base.schedule.moves
+        self.task = dataclasses.replace(base, schedule=Schedule(schedule_entries, moves))
         if obs_mode not in ("paper", "vector"):
             raise ValueError(f"obs_mode must be 'paper' or 'vector', not {obs_mode!r}")
         if goal is not None and goal not in names:
@@ -113,7 +117,7 @@ class ButtonsEnv(gym.Env[np.ndarray, np.ndarray]):
             self.goal = (
                 None if options["goal"] is None else self.button_names.index(options["goal"])
             )
-        self.world.set_graph(self.task.schedule.graph_at(self.epoch))
+        self.world.enter_epoch(self.epoch)  # the schedule's graph and button positions
         perception = self.world.reset(self._lit_option(options.get("lit")))
         lit = perception.lit[0]
         return self._obs(perception), {"lit": lit, "newly_lit": np.zeros_like(lit)}

@@ -21,7 +21,6 @@ class KinematicWorld(World):
 
     def __init__(self, task: ButtonTask, batch_size: int = 1) -> None:
         super().__init__(task, batch_size)
-        self._positions = np.asarray(task.positions, dtype=np.float64)
         self._low = np.asarray(task.workspace_low, dtype=np.float64)
         self._high = np.asarray(task.workspace_high, dtype=np.float64)
         self.wrist = np.empty((batch_size, 3))
@@ -37,12 +36,17 @@ class KinematicWorld(World):
         return self.perceive()
 
     def _update_geometry(self) -> np.ndarray:
-        np.subtract(self._positions[None], self.wrist[:, None, :], out=self._offsets)
+        np.subtract(self.positions[None], self.wrist[:, None, :], out=self._offsets)
         np.sqrt(np.einsum("bnk,bnk->bn", self._offsets, self._offsets), out=self._distances)
         inside = self._distances < self.task.press_radius
         pressed = inside & ~self._inside
         self._inside = inside
         return pressed
+
+    def _on_positions_changed(self) -> None:
+        # Offsets and distances to the caps where they are now; a cap moved onto the wrist
+        # is not a press (only the wrist's own motion presses).
+        self._update_geometry()
 
     def _move(self, actions: np.ndarray) -> np.ndarray:
         step = np.clip(actions, -1.0, 1.0) * self.task.step_size

@@ -141,11 +141,23 @@ class Graph:
         }
 
 
+#: a cap centre (x, y, z) in metres
+Position = tuple[float, float, float]
+
+
 @dataclass(frozen=True)
 class Schedule:
-    """The graph in force as a function of the epoch: ``[(from_epoch, graph), ...]``."""
+    """The world in force as a function of the epoch: the dependency graph
+    (``[(from_epoch, graph), ...]``) and the moves of buttons between epochs
+    (``[(from_epoch, {button index: cap centre}), ...]``: from that epoch on, until moved
+    again). A graph entry or a move is a change of the world.
+
+    :param entries: the graphs, the first from epoch 0, in increasing order of epoch.
+    :param moves: the moves, after epoch 0, in increasing order of epoch.
+    """
 
     entries: tuple[tuple[int, Graph], ...]
+    moves: tuple[tuple[int, Mapping[int, Position]], ...] = ()
 
     def __post_init__(self) -> None:
         starts = [start for start, _ in self.entries]
@@ -153,6 +165,9 @@ class Schedule:
             raise GraphError("the schedule must start at epoch 0")
         if any(b <= a for a, b in itertools.pairwise(starts)):
             raise GraphError("schedule epochs must be strictly increasing")
+        moved = [start for start, _ in self.moves]
+        if any(start <= 0 for start in moved) or any(b <= a for a, b in itertools.pairwise(moved)):
+            raise GraphError("moves must come after epoch 0, in strictly increasing order")
 
     def graph_at(self, epoch: int) -> Graph:
         graph = self.entries[0][1]
@@ -161,9 +176,25 @@ class Schedule:
                 graph = candidate
         return graph
 
+    def positions_at(self, epoch: int, initial: np.ndarray) -> np.ndarray:
+        """``(n, 3)`` cap centres in force at ``epoch``: ``initial`` with every move made up
+        to that epoch applied (a new array)."""
+        positions = np.array(initial, dtype=np.float64)
+        for start, moved in self.moves:
+            if start <= epoch:
+                for button, position in moved.items():
+                    positions[button] = position
+        return positions
+
     @property
     def change_epochs(self) -> list[int]:
-        return [start for start, _ in self.entries[1:]]
+        """Epochs at which the world changes: a new graph, buttons moved, or both."""
+        return sorted({start for start, _ in self.entries[1:]} | set(self.move_epochs))
+
+    @property
+    def move_epochs(self) -> list[int]:
+        """Epochs at which buttons move."""
+        return [start for start, _ in self.moves]
 
 
 @dataclass(frozen=True)
@@ -178,7 +209,8 @@ class ButtonTask:
     :param step_size: metres per unit of action, per axis (an action is in ``[-1, 1]^3``).
     :param press_radius: the kinematic backend presses a button when the wrist comes within
         this distance of its cap centre.
-    :param schedule: the dependency graph in force at each epoch.
+    :param schedule: the dependency graph in force at each epoch, and the moves of buttons
+        (``positions`` is where the caps are until the first move).
     """
 
     names: tuple[str, ...]
@@ -198,6 +230,10 @@ class ButtonTask:
     @property
     def n(self) -> int:
         return len(self.names)
+
+    def positions_at(self, epoch: int) -> np.ndarray:
+        """``(n, 3)`` cap centres in force at ``epoch`` (the schedule's moves applied)."""
+        return self.schedule.positions_at(epoch, self.positions)
 
     @classmethod
     def default(cls, graph: str | Mapping[str, Sequence[str]] = "G1") -> ButtonTask:

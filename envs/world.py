@@ -59,6 +59,8 @@ class World(ABC):
         self.task = task
         self.batch_size = batch_size
         self.graph: Graph = task.schedule.graph_at(0)
+        #: ``(n, 3)`` the cap centres in force (``task.positions`` until a move)
+        self.positions: np.ndarray = np.array(task.positions, dtype=np.float64)
         self.lit = np.zeros((batch_size, task.n), dtype=bool)
         #: control steps taken, summed over the batch (for speed reports)
         self.steps_taken = 0
@@ -66,6 +68,25 @@ class World(ABC):
     def set_graph(self, graph: Graph) -> None:
         """Put a dependency graph in force (schedule changes happen between epochs)."""
         self.graph = graph
+
+    def set_positions(self, positions: np.ndarray) -> None:
+        """Put the ``(n, 3)`` cap centres in force (buttons move between epochs, before the
+        reset that starts one); the same positions again change nothing."""
+        positions = np.asarray(positions, dtype=np.float64)
+        if positions.shape != self.positions.shape:
+            raise ValueError(f"positions must be {self.positions.shape}, not {positions.shape}")
+        if np.array_equal(positions, self.positions):
+            return
+        self.positions = positions.copy()
+        self._on_positions_changed()
+
+    def enter_epoch(self, epoch: int) -> Graph:
+        """Put the world of ``epoch`` in force, as the task's schedule says: its graph and
+        its cap positions. Returns the graph."""
+        graph = self.task.schedule.graph_at(epoch)
+        self.set_graph(graph)
+        self.set_positions(self.task.positions_at(epoch))
+        return graph
 
     @abstractmethod
     def reset(self, lit: np.ndarray | None = None) -> Perception:
@@ -93,6 +114,10 @@ class World(ABC):
     def _on_lit_changed(self, activated: np.ndarray) -> None:
         """Hook for backends that show the lit state (colours on the robot)."""
 
+    def _on_positions_changed(self) -> None:
+        """Hook for backends that place the buttons (bodies on the robot): ``positions``
+        has just changed."""
+
     def _initial_lit(self, lit: np.ndarray | None) -> np.ndarray:
         if lit is None:
             return np.zeros((self.batch_size, self.task.n), dtype=bool)
@@ -112,7 +137,7 @@ class World(ABC):
 
         for b, name in enumerate(self.task.names):
             rgb = np.array(BUTTON_RGB.get(name, (200, 200, 200)))
-            disc(self.task.positions[b], 0.035, rgb if self.lit[index, b] else rgb // 4 + 20)
+            disc(self.positions[b], 0.035, rgb if self.lit[index, b] else rgb // 4 + 20)
         wrist = self.perceive().wrist[index]
         height = (wrist[2] - low[2]) / max(high[2] - low[2], 1e-9)
         disc(wrist, 0.01 + 0.015 * height, np.array([255, 255, 255]))

@@ -87,7 +87,7 @@ def evaluate_unit(config_data: dict[str, Any], unit: Unit, root: str, backend: s
         agent.observe_graph(graph)
     world = make_eval_world(task, backend)
     try:
-        result = evaluate(agent, world, graph, config, state["eval_rng"])
+        result = evaluate(agent, world, graph, config, state["eval_rng"], task.positions_at(epoch))
     finally:
         world.close()
     original = load_json(run_dir.raw(unit))["evals"][-1]

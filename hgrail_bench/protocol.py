@@ -1,5 +1,6 @@
 """The common protocol, identical for every system: epochs of K trials of at most T steps,
-the reset rules, schedule changes, and frozen evaluations on a separate world."""
+the reset rules, schedule changes (graphs, button moves), and frozen evaluations on a
+separate world."""
 
 from __future__ import annotations
 
@@ -125,14 +126,23 @@ def _run_trials(
 
 
 def evaluate(
-    agent: Agent, world: World, graph: Graph, config: RunConfig, rng: np.random.Generator
+    agent: Agent,
+    world: World,
+    graph: Graph,
+    config: RunConfig,
+    rng: np.random.Generator,
+    positions: np.ndarray | None = None,
 ) -> Evaluation:
     """Task competence (asked for g from a reset world, one epoch's budget, the agent's own
-    sequencing) and skill competence (g's preconditions lit, g's skill alone, T steps)."""
+    sequencing) and skill competence (g's preconditions lit, g's skill alone, T steps), in
+    the world of ``graph`` and the ``(n, 3)`` cap ``positions`` (default: where the world
+    has them)."""
     protocol = config.protocol
     n = world.task.n
     context = graph.ancestors() if protocol.skill_context == "ancestors" else graph.preconditions
     world.set_graph(graph)
+    if positions is not None:
+        world.set_positions(positions)
     task = np.zeros(n)
     skill = np.zeros(n)
     subgoals: list[list[int]] = []
@@ -267,15 +277,15 @@ class UnitRun:
         graph = self.task.schedule.graph_at(epoch)
         if "graph" in self.agent.privileged:
             self.agent.observe_graph(graph)
-        result = evaluate(self.agent, self.eval_world, graph, self.config, self.eval_rng)
+        positions = self.task.positions_at(epoch)
+        result = evaluate(self.agent, self.eval_world, graph, self.config, self.eval_rng, positions)
         self.records["evals"].append(_eval_record(epoch, result, self.agent.scalars(graph)))
 
     def train_epoch(self, epoch: int) -> None:
         """One training epoch: reset, K trials, each until its goal lights or T steps."""
         protocol = self.config.protocol
         agent, world = self.agent, self.world
-        graph = self.task.schedule.graph_at(epoch)
-        world.set_graph(graph)
+        graph = world.enter_epoch(epoch)  # the graph and the button positions of this epoch
         if "graph" in agent.privileged:
             agent.observe_graph(graph)
         perception = world.reset()

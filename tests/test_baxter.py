@@ -28,7 +28,7 @@ def reach(world: BaxterWorld, goal: int, steps: int = 70) -> tuple[bool, bool]:
     """The scripted straight-line reach of the oracle, aiming 1 cm under the button:
     ``(achieved, touched)``."""
     task = world.task
-    aim = task.positions[goal] - np.array([0.0, 0.0, 0.01])
+    aim = world.positions[goal] - np.array([0.0, 0.0, 0.01])
     p = world.perceive()
     touched = False
     for _ in range(steps):
@@ -78,6 +78,31 @@ def test_oracle_epoch_lights_all_in_order_and_reset_restores_colours(world: Baxt
     assert not p.lit.any()
     np.testing.assert_allclose(cap_rgba(world), dim_rgba(world))
     np.testing.assert_allclose(p.wrist[0], world.task.home, atol=2e-3)
+
+
+def test_moved_buttons_are_pressed_where_they_are_now(world: BaxterWorld) -> None:
+    """A move puts the button bodies (housing and cap) at the new positions, kept through
+    soft resets; perception and presses follow, and moving back restores the scene."""
+    task = world.task
+    d = world.env.sim.data._data
+    housings = [world.env.sim.model.geom_name2id(f"button_{n}_housing") for n in task.names]
+    original = d.geom_xpos[world.env._cap_geoms].copy()
+    housing_original = d.geom_xpos[housings].copy()
+    moved = task.positions.copy()
+    moved[[0, 5]] = task.positions[[5, 0]]  # red and magenta swap places
+    moved[1] += (0.02, 0.0, 0.01)  # green: aside and 1 cm up
+    try:
+        world.set_positions(moved)
+        p = world.reset()
+        shift = moved - task.positions
+        np.testing.assert_allclose(d.geom_xpos[world.env._cap_geoms], original + shift, atol=1e-9)
+        np.testing.assert_allclose(d.geom_xpos[housings], housing_original + shift, atol=1e-9)
+        np.testing.assert_allclose(p.distances[0], np.linalg.norm(moved - p.wrist[0], axis=1))
+        assert reach(world, 0) == (True, True)  # red lights at magenta's old place
+    finally:
+        world.set_positions(task.positions)
+        world.reset()
+    np.testing.assert_allclose(d.geom_xpos[world.env._cap_geoms], original, atol=1e-9)
 
 
 def test_press_without_preconditions_leaves_button_off(world: BaxterWorld) -> None:
