@@ -6,13 +6,21 @@ import copy
 import hashlib
 import json
 import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Collection, Mapping, Sequence
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
 import yaml
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    SerializerFunctionWrapHandler,
+    ValidationError,
+    model_serializer,
+)
 
 from .envs.task import (
     DEFAULT_HOME,
@@ -49,12 +57,28 @@ class StrictModel(BaseModel):
 
 
 class ScheduleEntry(StrictModel):
-    """One graph of the schedule."""
+    """One change of the world: a new graph, buttons moved, or both."""
 
-    from_epoch: int = Field(ge=0, description="first epoch at which this graph is in force")
-    graph: str | dict[str, list[str]] = Field(
-        description="a preset (G1, G2, independent) or {button: [preconditions]}"
+    from_epoch: int = Field(ge=0, description="first epoch at which this entry is in force")
+    graph: str | dict[str, list[str]] | None = Field(
+        default=None,
+        description="a preset (G1, G2, independent) or {button: [preconditions]}; left out "
+        "(not in the first entry), the graph in force stays",
     )
+    buttons: dict[str, Vec3] | None = Field(
+        default=None,
+        description="button name -> new cap centre (x, y, z) from this epoch on, until moved "
+        "again (not in the first entry: starting positions are world.buttons)",
+    )
+
+    @model_serializer(mode="wrap")
+    def _leave_out_unset(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
+        # An entry without moves resolves to the dict it always did: config hashes stay.
+        data = handler(self)
+        for key in ("graph", "buttons"):
+            if data.get(key) is None:
+                data.pop(key, None)
+        return data
 
 
 class WorldConfig(StrictModel):
@@ -73,7 +97,8 @@ class WorldConfig(StrictModel):
     )
     schedule: list[ScheduleEntry] = Field(
         default_factory=lambda: [ScheduleEntry(from_epoch=0, graph="G1")],
-        description="graphs in force from the given epochs (non-stationary dependencies)",
+        description="graphs in force and moves of buttons from the given epochs (a "
+        "non-stationary world)",
     )
 
 
@@ -126,6 +151,12 @@ class RunConfig(StrictModel):
         entries = tuple(
             (entry.from_epoch, Graph.from_mapping(names, resolve_graph(entry.graph)))
             for entry in self.world.schedule
+            if entry.graph is not None
+        )
+        moves = tuple(
+            (entry.from_epoch, {names.index(name): pos for name, pos in entry.buttons.items()})
+            for entry in self.world.schedule
+            if entry.buttons
         )
         return ButtonTask(
             names=names,
@@ -135,7 +166,7 @@ class RunConfig(StrictModel):
             workspace_high=np.array(self.world.workspace_high, dtype=np.float64),
             step_size=self.world.step_size,
             press_radius=self.world.press_radius,
-            schedule=Schedule(entries),
+            schedule=Schedule(entries, moves),
         )
 
     def system_type(self, name: str) -> str:
@@ -183,46 +214,72 @@ def _first_problem(error: ValidationError, prefix: Sequence[int | str] = ()) -> 
     return ConfigError(_format_loc((*prefix, *first["loc"])), message)
 
 
-def _check_buttons(world: WorldConfig) -> None:
+def _check_layout(
+    world: WorldConfig,
+    layout: Mapping[str, Vec3],
+    where: Callable[[str], str],
+    moved: Collection[str] | None = None,
+) -> None:
     """Refuse button layouts that make the task degenerate or impossible: two caps that one
     press could both reach (coincident, or within twice the press radius) and caps the wrist
-    cannot reach inside the workspace box."""
-    names = list(world.buttons)
-    positions = np.array([world.buttons[name] for name in names], dtype=np.float64)
+    cannot reach inside the workspace box. With ``moved``, only those buttons are checked
+    (against every other): the rest of the layout was checked before they moved. ``where``
+    names the field of a button."""
+    names = list(layout)
+    positions = np.array([layout[name] for name in names], dtype=np.float64)
     low, high = np.array(world.workspace_low), np.array(world.workspace_high)
     radius = world.press_radius
+    checked = set(names) if moved is None else set(moved)
     for i, name in enumerate(names):
         outside = float(np.linalg.norm(positions[i] - np.clip(positions[i], low, high)))
-        if outside >= radius:
+        if name in checked and outside >= radius:
             raise ConfigError(
-                f"world.buttons.{name}",
+                where(name),
                 f"{outside:.3f} m outside the workspace box, beyond the press radius "
                 f"({radius:g} m): the wrist cannot reach it",
             )
         for j in range(i):
+            if name not in checked and names[j] not in checked:
+                continue
+            subject, other = (name, names[j]) if name in checked else (names[j], name)
             gap = float(np.linalg.norm(positions[i] - positions[j]))
             if gap == 0:
-                raise ConfigError(f"world.buttons.{name}", f"at the same position as {names[j]}")
+                raise ConfigError(where(subject), f"at the same position as {other}")
             if gap < 2 * radius:
                 raise ConfigError(
-                    f"world.buttons.{name}",
-                    f"{gap:.3f} m from {names[j]}, closer than twice the press radius "
+                    where(subject),
+                    f"{gap:.3f} m from {other}, closer than twice the press radius "
                     f"({2 * radius:g} m): one press could reach both",
                 )
 
 
-def _check_world(world: WorldConfig) -> None:
+def _check_moves(
+    world: WorldConfig, layout: dict[str, Vec3], moves: Mapping[str, Vec3], path: str
+) -> None:
+    """Refuse a move of no button, of an unknown one, or to where it already is, and a
+    layout after the move that :func:`_check_layout` refuses; then apply it to ``layout``."""
+    if not moves:
+        raise ConfigError(path, "moves no button: name at least one (or leave buttons out)")
+    for name, position in moves.items():
+        if name not in layout:
+            known = ", ".join(layout)
+            raise ConfigError(f"{path}.{name}", f"unknown button {name!r} (known: {known})")
+        if tuple(position) == tuple(layout[name]):
+            where = ", ".join(f"{v:g}" for v in position)
+            raise ConfigError(
+                f"{path}.{name}", f"is already at ({where}): a move must change its position"
+            )
+    layout.update(moves)
+    _check_layout(world, layout, lambda name: f"{path}.{name}", moved=moves)
+
+
+def _check_schedule(world: WorldConfig) -> None:
     names = tuple(world.buttons)
-    if not names:
-        raise ConfigError("world.buttons", "at least one button is needed")
-    for axis in range(3):
-        if world.workspace_low[axis] >= world.workspace_high[axis]:
-            raise ConfigError("world.workspace_low", "must be below workspace_high on every axis")
-    _check_buttons(world)
     if not world.schedule:
         raise ConfigError("world.schedule", "needs at least one entry")
     if world.schedule[0].from_epoch != 0:
         raise ConfigError("world.schedule.0.from_epoch", "the first graph must start at epoch 0")
+    layout = dict(world.buttons)
     for i, entry in enumerate(world.schedule):
         if i and entry.from_epoch <= world.schedule[i - 1].from_epoch:
             raise ConfigError(
@@ -230,10 +287,34 @@ def _check_world(world: WorldConfig) -> None:
                 f"{entry.from_epoch} is not after {world.schedule[i - 1].from_epoch} "
                 "(the schedule must be in increasing order)",
             )
-        try:
-            Graph.from_mapping(names, resolve_graph(entry.graph))
-        except GraphError as error:
-            raise ConfigError(f"world.schedule.{i}.graph", str(error)) from None
+        if entry.graph is None and i == 0:
+            raise ConfigError("world.schedule.0.graph", "the first entry needs a graph")
+        if entry.graph is not None:
+            try:
+                Graph.from_mapping(names, resolve_graph(entry.graph))
+            except GraphError as error:
+                raise ConfigError(f"world.schedule.{i}.graph", str(error)) from None
+        if entry.buttons is not None:
+            if i == 0:
+                raise ConfigError(
+                    "world.schedule.0.buttons",
+                    "the first entry moves no button: starting positions are world.buttons",
+                )
+            _check_moves(world, layout, entry.buttons, f"world.schedule.{i}.buttons")
+        elif entry.graph is None:
+            raise ConfigError(
+                f"world.schedule.{i}", "changes nothing: give a graph, buttons to move, or both"
+            )
+
+
+def _check_world(world: WorldConfig) -> None:
+    if not world.buttons:
+        raise ConfigError("world.buttons", "at least one button is needed")
+    for axis in range(3):
+        if world.workspace_low[axis] >= world.workspace_high[axis]:
+            raise ConfigError("world.workspace_low", "must be below workspace_high on every axis")
+    _check_layout(world, world.buttons, lambda name: f"world.buttons.{name}")
+    _check_schedule(world)
 
 
 def _check_systems(config: RunConfig) -> dict[str, dict[str, Any]]:
