@@ -35,6 +35,7 @@ from .errors import UserError
 from .metrics import DROP_WINDOW, eval_curve, summarize
 from .report import (
     depth_keys,
+    describe_changes,
     first_difference,
     format_agg,
     format_depths,
@@ -498,13 +499,15 @@ def _escape(text: str) -> str:
 
 
 def describe_protocol(config: RunConfig) -> str:
-    changes = config.task().schedule.change_epochs
+    changes = describe_changes(config.task().schedule)
     graphs = " → ".join(
-        entry.graph if isinstance(entry.graph, str) else "custom" for entry in config.world.schedule
+        entry.graph if isinstance(entry.graph, str) else "custom"
+        for entry in config.world.schedule
+        if entry.graph is not None
     )
     text = f"{config.protocol.epochs} epochs, graph {graphs}"
     if changes:
-        text += f" (changes at epoch {', '.join(map(str, changes))})"
+        text += f" (changes at epoch {changes})"
     return text + f", at least {config.seeds} seeds, {config.backend} backend"
 
 

@@ -120,10 +120,11 @@ def curve_metrics(
       stretch's end, and ``sustained`` is 1 or 0. A level first held at the stretch's last
       evaluation counts: the definition cannot see beyond the stretch.
 
-    For each schedule change ``c`` (changes at or after ``total_epochs`` are ignored), the
-    curve after ``c`` is the points measured at epoch ≥ c and before the next change (or the
-    end). A point's "measured" epoch is the epoch whose graph it measured: an evaluation at
-    epoch c already runs on the new graph (the protocol evaluates on the graph in force at c),
+    For each schedule change ``c`` (a new graph or buttons moved; changes at or after
+    ``total_epochs`` are ignored), the curve after ``c`` is the points measured at epoch ≥ c
+    and before the next change (or the end). A point's "measured" epoch is the epoch whose
+    world it measured: an evaluation at epoch c already runs in the new world (the protocol
+    evaluates on the graph and button positions in force at c),
     so by default it is the point's own epoch; a training-success block ending at e measured
     epoch e - 1 (pass ``measured_epochs``). The *window* is the points measured in
     ``[c, c + drop_window)``.
@@ -144,7 +145,7 @@ def curve_metrics(
     :param epochs: evaluation epochs, increasing.
     :param values: the curve at those epochs (competence or success fraction in [0, 1]).
     :param total_epochs: the run's length in epochs.
-    :param change_epochs: epochs at which the dependency graph changes.
+    :param change_epochs: epochs at which the world changes (a new graph, buttons moved).
     :param threshold: the level for ``epochs_to_90`` and recovery.
     :param final_fraction: the last fraction of evaluations that ``final`` averages.
     :param measured_epochs: the epoch whose graph each point measured (default ``epochs``).

@@ -16,6 +16,7 @@ from rich.console import Console
 from rich.table import Table
 
 from .config import RunConfig
+from .envs.task import Schedule
 from .errors import UserError
 from .metrics import DROP_WINDOW, eval_curve, train_success_curve
 from .runner import RunDir
@@ -303,7 +304,27 @@ def _save(figure: Any, path: Path) -> None:
     atomic_write_bytes(path, buffer.getvalue())
 
 
-def _new_axes(title: str, ylabel: str, changes: Sequence[int]) -> tuple[Any, Any]:
+def change_noun(schedule: Schedule) -> str:
+    """What a schedule's changes are called: ``graph``, or ``world`` where buttons move."""
+    return "world" if schedule.moves else "graph"
+
+
+def describe_changes(schedule: Schedule) -> str:
+    """The schedule's changes as text: ``1000`` where the graph changes, ``1000 (buttons
+    move)`` where buttons move, ``1000 (graph, buttons move)`` where both; ``""`` if none."""
+    graphs = {start for start, _ in schedule.entries[1:]}
+    parts = []
+    for change in schedule.change_epochs:
+        if change not in schedule.move_epochs:
+            parts.append(str(change))
+        else:
+            parts.append(f"{change} ({'graph, ' if change in graphs else ''}buttons move)")
+    return ", ".join(parts)
+
+
+def _new_axes(
+    title: str, ylabel: str, changes: Sequence[int], noun: str = "graph"
+) -> tuple[Any, Any]:
     # The object API with the Agg canvas: no pyplot global state, no display needed.
     from matplotlib.figure import Figure
 
@@ -314,7 +335,7 @@ def _new_axes(title: str, ylabel: str, changes: Sequence[int]) -> tuple[Any, Any
     axes.set_ylabel(ylabel)
     axes.set_ylim(-0.02, 1.02)
     for i, change in enumerate(changes):
-        label = "graph change" if i == 0 else None
+        label = f"{noun} change" if i == 0 else None
         axes.axvline(change, color="grey", linestyle="--", linewidth=1, label=label)
     axes.grid(alpha=0.3)
     return figure, axes
@@ -341,11 +362,13 @@ def goal_style(index: int, button: str) -> dict[str, Any]:
     return style
 
 
-def per_goal_figure(name: str, records: Sequence[Mapping[str, Any]], changes: Sequence[int]) -> Any:
+def per_goal_figure(
+    name: str, records: Sequence[Mapping[str, Any]], changes: Sequence[int], noun: str = "graph"
+) -> Any:
     """One system's skill competence per goal: each goal's mean over seeds with its 95%
-    bootstrap band, in the button's colour."""
+    bootstrap band, in the button's colour; the changes dashed (``noun``: what changes)."""
     title = f"{name}: skill competence per goal (mean, 95% bootstrap CI, n={len(records)} seeds)"
-    figure, axes = _new_axes(title, "skill competence of the goal", changes)
+    figure, axes = _new_axes(title, "skill competence of the goal", changes, noun)
     for g, button in enumerate(records[0]["buttons"]):
         curves = [
             ([int(e["epoch"]) for e in r["evals"]], eval_curve(r, "skill", g)) for r in records
@@ -365,17 +388,21 @@ def plot_curves(
 
     ``task_competence.png``, ``skill_competence.png`` and ``train_success.png``: one line per
     system, the mean over seeds with its 95% bootstrap band (:func:`bootstrap_band`), the
-    schedule changes as dashed lines; ``skill_per_goal_<system>.png``: each goal's skill
-    competence (:func:`per_goal_figure`). Every title names the metric, every legend or title
-    the number of seeds.
+    schedule's changes (graphs, moves of buttons) as dashed lines;
+    ``skill_per_goal_<system>.png``: each goal's skill competence (:func:`per_goal_figure`).
+    Every title names the metric, every legend or title the number of seeds.
     """
     plots = run_dir / "plots"
-    changes = [c for c in config.task().schedule.change_epochs if c < config.protocol.epochs]
+    schedule = config.task().schedule
+    changes = [c for c in schedule.change_epochs if c < config.protocol.epochs]
+    noun = change_noun(schedule)
     systems = {name: recs for name, recs in records_by_system.items() if recs}
     written: list[Path] = []
     for key, title in CURVES.items():
         ylabel = "fraction of trials succeeded" if key == "train_success" else "mean over goals"
-        figure, axes = _new_axes(f"{title} (mean, 95% bootstrap CI over seeds)", ylabel, changes)
+        figure, axes = _new_axes(
+            f"{title} (mean, 95% bootstrap CI over seeds)", ylabel, changes, noun
+        )
         for name, records in systems.items():
             curves = [c for c in _seed_curves(records, key) if c[0]]
             if not curves:
@@ -389,7 +416,7 @@ def plot_curves(
         _save(figure, written[-1])
     for name, records in systems.items():
         written.append(plots / f"skill_per_goal_{safe_filename(name)}.png")
-        _save(per_goal_figure(name, records, changes), written[-1])
+        _save(per_goal_figure(name, records, changes, noun), written[-1])
     return written
 
 
@@ -405,11 +432,12 @@ def report(run_dir: Path, console: Console) -> None:
     """
     config = load_run_config(run_dir)
     systems = _ordered(current_summary(run_dir, config)["systems"], list(config.systems))
-    changes = config.task().schedule.change_epochs
+    schedule = config.task().schedule
+    changes = describe_changes(schedule)
     console.print(
         f"[bold]{run_dir}[/bold]: {config.protocol.epochs} epochs, "
         f"evaluation every {config.protocol.eval_every}"
-        + (f", graph changes at {', '.join(map(str, changes))}" if changes else "")
+        + (f", {change_noun(schedule)} changes at {changes}" if changes else "")
         + f"; mean [95% bootstrap CI] over seeds, threshold {config.metrics.threshold:g}"
     )
     for key, title in CURVES.items():

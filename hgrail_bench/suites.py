@@ -206,7 +206,7 @@ def run_suite(suite: Suite, out: Path, run_task: RunTask) -> dict[str, dict[str,
 def suite_table(suite: Suite, summaries: Mapping[str, Mapping[str, Any]]) -> Table:
     """One row per task and system: the headline (task competence) numbers, with the final
     competence by depth of the goals in the graph in force."""
-    from .report import depth_header, depth_keys, format_agg, format_depths
+    from .report import depth_header, depth_keys, describe_changes, format_agg, format_depths
 
     every = [s for summary in summaries.values() for s in summary["systems"].values()]
     depths = depth_keys(every, "task_competence")
@@ -225,7 +225,7 @@ def suite_table(suite: Suite, summaries: Mapping[str, Mapping[str, Any]]) -> Tab
     for name, config in suite.tasks.items():
         schedule = config.task().schedule
         depth = "/".join(str(graph_depth(graph)) for _, graph in schedule.entries)
-        changes = ", ".join(map(str, schedule.change_epochs)) or "-"
+        changes = describe_changes(schedule) or "-"
         for system, summary in summaries[name]["systems"].items():
             m = summary.get("task_competence", {})
             by_depth = summary.get("by_depth", {}).get("task_competence")

@@ -19,7 +19,7 @@ import numpy as np
 
 from .envs.world import BUTTON_RGB
 from .errors import UserError
-from .report import _save
+from .report import _save, change_noun
 from .runner import RunDir
 from .storage import safe_filename
 
@@ -39,7 +39,9 @@ class SelectionTrace:
     :param ends: ``(W,)`` one past the last epoch of each window.
     :param shares: ``{"goal": (W, n), "target": (W, n)}``, the mean share of trials; the
         ``target`` entry only where some trial's target differs from its executed goal.
-    :param changes: epochs at which the schedule's graph changes, within the run.
+    :param changes: epochs at which the world changes (graph, moves of buttons), within the
+        run.
+    :param change_noun: what changes, for the legend: ``graph`` or ``world``.
     """
 
     system: str
@@ -50,6 +52,7 @@ class SelectionTrace:
     ends: np.ndarray
     shares: dict[str, np.ndarray]
     changes: tuple[int, ...]
+    change_noun: str = "graph"
 
 
 def window_shares(trials: Sequence[Sequence[int]], n: int, window: int) -> np.ndarray:
@@ -68,6 +71,7 @@ def selection_trace(
     system: str,
     window: int,
     changes: Sequence[int] = (),
+    change_noun: str = "graph",
 ) -> SelectionTrace:
     """The trace of ``system`` from its seeds' raw records (see :class:`SelectionTrace`)."""
     if not records:
@@ -95,6 +99,7 @@ def selection_trace(
         ends=np.minimum(starts + window, epochs),
         shares=shares,
         changes=tuple(c for c in changes if 0 < c < epochs),
+        change_noun=change_noun,
     )
 
 
@@ -119,7 +124,7 @@ def plot_trace(trace: SelectionTrace, path: Path) -> None:
         for b, name in enumerate(trace.buttons):
             axes.plot(x, trace.shares[key][:, b], color=button_colour(name, b), label=name)
         for i, change in enumerate(trace.changes):
-            label = "graph change" if i == 0 else None
+            label = f"{trace.change_noun} change" if i == 0 else None
             axes.axvline(change, color="grey", linestyle="--", linewidth=1, label=label)
         axes.set_ylabel(f"share of trials\nby {KEYS[key]}")
         axes.set_ylim(-0.02, 1.02)
@@ -161,8 +166,9 @@ def trace_run(
                 f"--seed: no stored seed {seed} of {system!r} (stored: {stored or '-'})"
             )
         records = chosen
-    changes = config.task().schedule.change_epochs
-    trace = selection_trace(records, system, window or config.protocol.eval_every, changes)
+    schedule = config.task().schedule
+    window = window or config.protocol.eval_every
+    trace = selection_trace(records, system, window, schedule.change_epochs, change_noun(schedule))
     if out is None:
         suffix = f"_seed_{seed}" if seed is not None else ""
         out = run_dir / "plots" / f"trace_{safe_filename(system)}{suffix}.png"
