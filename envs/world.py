@@ -154,4 +154,6 @@ BUTTON_RGB: dict[str, tuple[int, int, int]] = {
     "cyan": (40, 220, 220),
     "yellow": (235, 220, 40),
     "magenta": (220, 50, 220),
+    "orange": (245, 140, 30),
+    "purple": (130, 60, 200),
 }

@@ -289,3 +289,17 @@ def test_summary_drop_after_a_move() -> None:
     task = summarize(config, {"random": [records]})["random"]["task_competence"]
     assert task["drop"]["mean"] == 1.0
     assert task["recovery_epochs"]["mean"] == 3.0  # back at 6, the move at 3
+
+
+def test_the_shipped_tasks_move_two_buttons_and_light_eight() -> None:
+    from hgrail_bench.suites import load_suite
+
+    swap = load_suite("nonstationary").tasks["swap_buttons"].task()
+    assert swap.schedule.change_epochs == [1000] and len(swap.schedule.entries) == 1
+    before, after = swap.positions_at(999), swap.positions_at(1000)
+    red, cyan = swap.names.index("red"), swap.names.index("cyan")
+    np.testing.assert_array_equal(after[[red, cyan]], before[[cyan, red]])
+    eight = load_suite("structure").tasks["eight_buttons"].task()
+    assert eight.n == 8
+    graph = eight.schedule.graph_at(0)
+    assert {p for p, b in graph.edges() if b == "purple"} == {"orange", "magenta"}

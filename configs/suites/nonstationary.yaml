@@ -1,6 +1,7 @@
-# Schedules beyond the paper's single reversal: recovering again and again, and changes that
-# only add or only remove one dependency (a stored curriculum must grow or shrink, not flip).
-purpose: "Non-stationarity: three changes, a change adding a dependency, a change removing one"
+# Schedules beyond the paper's single reversal: recovering again and again, changes that
+# only add or only remove one dependency (a stored curriculum must grow or shrink, not flip),
+# and buttons that move while the graph stays (the curriculum holds, the skills must re-aim).
+purpose: "Non-stationarity: three changes, a change adding a dependency, a change removing one, buttons that move"
 defaults:
   seeds: 10
   protocol: {epochs: 2000, trials_per_epoch: 8, trial_steps: 70, eval_every: 10}
@@ -25,3 +26,9 @@ tasks:
         - {from_epoch: 0, graph: G1}
         - from_epoch: 1000
           graph: {green: [red], blue: [], cyan: [blue], magenta: [yellow]}
+  swap_buttons:       # at 1000 red and cyan (the chain's ends) swap places, G1 unchanged
+    world:
+      schedule:
+        - {from_epoch: 0, graph: G1}
+        - from_epoch: 1000
+          buttons: {red: [0.15, -0.35, 0.83], cyan: [0.00, -0.05, 0.83]}

@@ -1,5 +1,6 @@
-# One stationary graph per task, each a shape of dependency the paper's G1 mixes or lacks.
-purpose: "Graph structure: chains of depth 1, 3 and 5, fan-in, fan-out and independent buttons"
+# One stationary graph per task, each a shape of dependency the paper's G1 mixes or lacks,
+# and one world with more buttons than the paper's six.
+purpose: "Graph structure: chains of depth 1, 3 and 5, fan-in, fan-out, independent buttons, eight buttons"
 defaults:
   seeds: 10
   protocol: {epochs: 500, trials_per_epoch: 8, trial_steps: 70, eval_every: 10}
@@ -20,3 +21,18 @@ tasks:
     world: {schedule: [{from_epoch: 0, graph: {cyan: [red, green, blue]}}]}
   fan_out:      # one precondition shared by three goals
     world: {schedule: [{from_epoch: 0, graph: {green: [red], blue: [red], cyan: [red]}}]}
+  eight_buttons:  # G1 plus orange and purple in a third row: purple needs orange and magenta
+    world:
+      buttons:
+        red: [0.00, -0.05, 0.83]
+        green: [0.00, -0.20, 0.83]
+        blue: [0.00, -0.35, 0.83]
+        cyan: [0.15, -0.35, 0.83]
+        yellow: [0.15, -0.20, 0.83]
+        magenta: [0.15, -0.05, 0.83]
+        orange: [0.00, 0.08, 0.83]
+        purple: [0.15, 0.08, 0.83]
+      schedule:
+        - from_epoch: 0
+          graph:
+            {green: [red], blue: [green], cyan: [blue], magenta: [yellow], purple: [orange, magenta]}
