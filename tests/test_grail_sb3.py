@@ -214,3 +214,24 @@ def test_learns_a_two_button_chain(
     assert learnt["evals"][-1]["task_competence"] == 1.0
     assert learnt["evals"][-1]["skill_competence"] == skill
     assert np.mean(floor["train"]["success"][-10:]) < np.mean(learnt["train"]["success"][-10:])
+
+
+def test_the_number_of_workers_does_not_change_the_records(tmp_path: Path) -> None:
+    """Units of different SB3 systems share a worker process one after another with one
+    worker, not with two: no global generator or torch state may leak between them."""
+    from hgrail_bench.runner import RunDir, run
+
+    systems = ["hgrail_sac", "hier_sb3", "flat_sac"]
+    data = tiny("hgrail_sac").resolved()
+    data["seeds"] = 2
+    data["systems"] = {name: {"type": name, **TINY_PARAMS.get(name, {})} for name in systems}
+    flat = {k: v for k, v in TINY_SKILLS.items() if k != "wait_for_reward"}
+    data["systems"]["flat_sac"] = {"type": "flat_sac", **flat}
+    config = parse_config(data)
+    records = {}
+    for workers in (1, 2):
+        out = tmp_path / f"workers_{workers}"
+        run(config, out, workers=workers, show_progress=False)
+        records[workers] = RunDir(out).load_records(config)
+    assert records[1] == records[2]
+    assert records[1]["hgrail_sac"][0] != records[1]["hgrail_sac"][1]
