@@ -1,12 +1,15 @@
 """How closely the kinematic twin follows the robot: the same action sequences on both.
 
 Every sequence starts from a reset world (wrist home, buttons off) and is replayed open loop
-on both backends. Two families, one trial (``protocol.trial_steps``, 70) each:
+on both backends. Three families, one trial (``protocol.trial_steps``, 70) each:
 
 - ``random``: reach-like segments (a random action held for a few steps, pulled back towards
   home), the bench's tracking sequence;
 - ``reach``: scripted reaches computed on the twin, visiting every cap in turn (straight to the
-  cap, lift off after its press, on to the next), one sequence per starting cap.
+  cap, lift off after its press, on to the next), one sequence per starting cap;
+- ``sweep``: random moves in a layer just above the caps (:func:`low_sweeps`), what
+  exploration between caps does: there the robot's hand, wider than the twin's point wrist,
+  can touch a cap it passes over.
 
 Per step the gap is the distance between the two wrists; presses are compared as events
 ``(step, button)``: an event agrees when the other backend has a press of the same button
@@ -26,6 +29,8 @@ from .envs.task import ButtonTask, Graph, Schedule
 from .envs.world import World
 
 HOLD = 4  # control steps each random action is held for
+SWEEP_HEIGHT = 0.04  # metres above the caps' centres that low sweeps hold the wrist at
+SWEEP_SEED_OFFSET = 1000  # low sweeps draw from other seeds than the random family
 LIFT_STEPS = 2  # steps straight up after a scripted press
 
 
@@ -42,6 +47,27 @@ def reach_like_actions(home: np.ndarray, steps: int, step_size: float, seed: int
             action = np.clip(rng.uniform(-1.0, 1.0, 3) + pull, -1.0, 1.0)
         actions[t] = action
         wrist += action * step_size
+    return actions
+
+
+def low_sweeps(task: ButtonTask, steps: int, seed: int) -> np.ndarray:
+    """Random horizontal moves (each held for ``HOLD`` steps, pulled gently back towards
+    home) with the wrist steered to ``SWEEP_HEIGHT`` above the caps' mean centre height."""
+    rng = np.random.default_rng(seed)
+    low, high = np.asarray(task.workspace_low), np.asarray(task.workspace_high)
+    height = float(np.mean(np.asarray(task.positions)[:, 2])) + SWEEP_HEIGHT
+    home = np.asarray(task.home, dtype=float)
+    wrist = home.copy()
+    actions = np.empty((steps, 3))
+    action = np.zeros(3)
+    for t in range(steps):
+        if t % HOLD == 0:
+            pull = (home[:2] - wrist[:2]) / task.step_size / (2 * HOLD)
+            action = rng.uniform(-1.0, 1.0, 3)
+            action[:2] = np.clip(action[:2] + pull, -1.0, 1.0)
+            action[2] = np.clip((height - wrist[2]) / task.step_size, -1.0, 1.0)
+        actions[t] = action
+        wrist = np.clip(wrist + action * task.step_size, low, high)
     return actions
 
 
@@ -105,6 +131,9 @@ def sequences(task: ButtonTask, steps: int, random_trials: int, seed: int) -> di
             reach_like_actions(home, steps, task.step_size, seed + k) for k in range(random_trials)
         ],
         "reach": [scripted_reaches(task, b, steps) for b in range(task.n)],
+        "sweep": [
+            low_sweeps(task, steps, seed + SWEEP_SEED_OFFSET + k) for k in range(random_trials)
+        ],
     }
 
 
@@ -121,7 +150,7 @@ def twin_fidelity(
     :param robot: the world measured against the twin (built from ``task``; its graph is
         replaced by the graph without preconditions for the measurement).
     :param steps: steps per sequence (one protocol trial).
-    :param random_trials: number of random sequences.
+    :param random_trials: number of random sequences, and of low sweeps.
     :param seed: seed of the first random sequence.
     :return: ``wrist_gap_mean_m``, ``wrist_gap_max_m``, ``press_agreement`` (agreeing events
         of both backends over all events; 1 when neither pressed), ``twin_presses``,
