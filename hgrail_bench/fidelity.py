@@ -7,9 +7,9 @@ on both backends. Three families, one trial (``protocol.trial_steps``, 70) each:
   home), the bench's tracking sequence;
 - ``reach``: scripted reaches computed on the twin, visiting every cap in turn (straight to the
   cap, lift off after its press, on to the next), one sequence per starting cap;
-- ``sweep``: random moves in a layer just above the caps (:func:`low_sweeps`), what
-  exploration between caps does: there the robot's hand, wider than the twin's point wrist,
-  can touch a cap it passes over.
+- ``sweep``: random horizontal moves with the wrist at the caps' height (:func:`low_sweeps`),
+  what a skill does going from cap to cap without lifting: there the robot's fingers, wider
+  than the twin's point wrist, can touch a cap they pass beside.
 
 Per step the gap is the distance between the two wrists; presses are compared as events
 ``(step, button)``: an event agrees when the other backend has a press of the same button
@@ -29,7 +29,7 @@ from .envs.task import ButtonTask, Graph, Schedule
 from .envs.world import World
 
 HOLD = 4  # control steps each random action is held for
-SWEEP_HEIGHT = 0.04  # metres above the caps' centres that low sweeps hold the wrist at
+SWEEP_HEIGHT = 0.0  # metres above the caps' centres that low sweeps hold the wrist at
 SWEEP_SEED_OFFSET = 1000  # low sweeps draw from other seeds than the random family
 LIFT_STEPS = 2  # steps straight up after a scripted press
 
@@ -52,7 +52,8 @@ def reach_like_actions(home: np.ndarray, steps: int, step_size: float, seed: int
 
 def low_sweeps(task: ButtonTask, steps: int, seed: int) -> np.ndarray:
     """Random horizontal moves (each held for ``HOLD`` steps, pulled gently back towards
-    home) with the wrist steered to ``SWEEP_HEIGHT`` above the caps' mean centre height."""
+    home) with the wrist steered, at every step, to ``SWEEP_HEIGHT`` above the caps' mean
+    centre height (clipped to the workspace: its floor is the caps' height)."""
     rng = np.random.default_rng(seed)
     low, high = np.asarray(task.workspace_low), np.asarray(task.workspace_high)
     height = float(np.mean(np.asarray(task.positions)[:, 2])) + SWEEP_HEIGHT
@@ -65,7 +66,7 @@ def low_sweeps(task: ButtonTask, steps: int, seed: int) -> np.ndarray:
             pull = (home[:2] - wrist[:2]) / task.step_size / (2 * HOLD)
             action = rng.uniform(-1.0, 1.0, 3)
             action[:2] = np.clip(action[:2] + pull, -1.0, 1.0)
-            action[2] = np.clip((height - wrist[2]) / task.step_size, -1.0, 1.0)
+        action[2] = np.clip((height - wrist[2]) / task.step_size, -1.0, 1.0)
         actions[t] = action
         wrist = np.clip(wrist + action * task.step_size, low, high)
     return actions
