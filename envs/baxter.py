@@ -46,10 +46,23 @@ from .baxter_osc import LeanOSC  # noqa: E402
 from .task import ButtonTask  # noqa: E402
 from .world import BUTTON_RGB, Perception, World  # noqa: E402
 
-TABLE_TOP_Z = 0.8
-HOUSING_RIM = 0.003  # the housing is this much wider than the cap
-# The closed fingertips reach this far below the grip site (measured on the model, hand down).
-PROBE_DEPTH = 0.0145
+# The table top sits 13 cm under the caps' default height (0.83 m, the workspace floor), so
+# that the probe reaches the caps with the fingers well above them.
+TABLE_TOP_Z = 0.70
+STEM_RATIO = 0.6  # a cap's stem is this fraction of its radius: the probe meets the cap first
+# The probe: a stylus held by the closed gripper, along the hand's axis (hand down: straight
+# below the grip site). The shaft starts under the fingertips (which end 1.9 cm below the
+# grip site) so that fingers and stylus never collide; the tip is a sphere.
+PROBE_TOP = 0.022
+PROBE_DEPTH = 0.07  # the tip's centre below the grip site
+PROBE_TIP_RADIUS = 0.005
+PROBE_SHAFT_RADIUS = 0.003
+PROBE_DENSITY = 300.0  # kg/m^3, a light plastic stylus (about 1 g)
+# The caps' contacts are read over this last fraction of each control step (the goal ramps
+# over its first half, then the wrist settles): the twin reads its presses at the step's end,
+# so a cap grazed in passing mid-step is not a press on either. Chosen on development
+# sequences (fidelity seeds 500 and 700), not the bench's.
+PRESS_WINDOW = 0.3
 DIM = 0.25
 # A right-arm posture with the hand pointing down at the default home, found by a search over
 # IK restarts scored by the scripted reach of all six buttons: postures with the shoulder
@@ -167,7 +180,8 @@ class BaxterButtonsEnv(ManipulationEnv):
     ``control_timestep / model_timestep`` physics substeps; it returns robosuite's
     ``(obs, reward, done, info)`` with a small observation dict (``eef_pos``, ``touching``,
     ``lit``). ``touching`` is the ``(n,)`` bool contact of the right hand with each cap at any
-    substep of the step. The reward is 0: what a press means is the task logic's business.
+    substep of the last ``press_window`` of the step. The reward is 0: what a press means is
+    the task logic's business.
 
     :param task: buttons (names, cap centres), home and step size.
     :param home_qpos: right-arm joint angles at reset; ``None`` solves them so that the grip
@@ -179,8 +193,11 @@ class BaxterButtonsEnv(ManipulationEnv):
         ``achieved`` (robosuite's OSC_POSITION: the orientation at the start of each step).
     :param control: the arm's controller settings (:class:`ArmControl`; the benchmark's by
         default, :meth:`ArmControl.stock` for robosuite's).
-    :param cap_size: ``(radius, half height)`` of each cap's dome (metres); ``None`` matches
-        the twin's press sphere (see :meth:`_button_body`).
+    :param cap_size: ``(radius, half height)`` of each cap (metres); ``None`` matches the
+        twin's press sphere (see :meth:`_button_body`).
+    :param probe_depth: the probe tip's depth below the grip site (metres).
+    :param press_window: the last fraction of each control step over which the caps'
+        contacts are read (``touching``; see ``PRESS_WINDOW``).
     :param prune_contacts: drop contact pairs the task never needs (see
         :meth:`_prune_contacts`).
     :param jit: run the compiled controller kernel (else the NumPy reference).
@@ -195,6 +212,8 @@ class BaxterButtonsEnv(ManipulationEnv):
         orientation: str = "home",
         control: ArmControl | None = None,
         cap_size: tuple[float, float] | None = None,
+        probe_depth: float = PROBE_DEPTH,
+        press_window: float = PRESS_WINDOW,
         prune_contacts: bool = True,
         jit: bool = True,
         **kwargs: Any,
@@ -204,7 +223,12 @@ class BaxterButtonsEnv(ManipulationEnv):
         self.control = ArmControl() if control is None else control
         self.goal = self.control.goal
         self.prune_contacts = prune_contacts
-        default_cap = (task.press_radius - 0.008, task.press_radius - 0.002)
+        self.probe_depth = probe_depth
+        if not 0.0 < press_window <= 1.0:
+            raise ValueError(f"press_window must be in (0, 1], got {press_window}")
+        self.press_window = press_window
+        tip = task.press_radius - PROBE_TIP_RADIUS
+        default_cap = (tip, tip)
         self.cap_size = default_cap if cap_size is None else tuple(cap_size)
         self.target = np.zeros(3)
         self.lit = np.zeros(task.n, dtype=bool)
@@ -244,6 +268,9 @@ class BaxterButtonsEnv(ManipulationEnv):
         table_size = (0.8, 0.8, 0.05)
         robot = self.robots[0].robot_model
         robot.set_base_xpos(robot.base_xpos_offset["table"](table_size[0]))
+        grip_site = self.robots[0].gripper["right"].important_sites["grip_site"]
+        eef = robot.worldbody.find(f".//site[@name='{grip_site}']/..")
+        self._add_probe(robot, eef.get("name") if eef is not None else "")
         arena = TableArena(table_full_size=table_size, table_offset=(0, 0, TABLE_TOP_Z))
         arena.set_origin([0, 0, 0])
         for name, pos in zip(self.task.names, np.asarray(self.task.positions), strict=True):
@@ -253,24 +280,24 @@ class BaxterButtonsEnv(ManipulationEnv):
         )
 
     def _button_body(self, name: str, pos: np.ndarray) -> Any:
-        """A fixed mushroom button: a grey housing on the table and a slippery dome cap.
+        """A fixed mushroom button: a grey stem on the table and a slippery spherical cap.
 
         The twin presses a button when the wrist enters the sphere of ``press_radius`` about
-        its position; here the fingertips hang ``PROBE_DEPTH`` below the wrist, so the cap is
-        that sphere lowered by ``PROBE_DEPTH`` and shrunk by the fingers' half width
-        (``cap_size``): the hand touches it where the twin's wrist enters the sphere.
+        its position; here the probe's tip hangs ``probe_depth`` below the wrist, so the cap
+        is that sphere lowered by ``probe_depth`` and shrunk by the tip's radius
+        (``cap_size``): the tip touches it where the twin's wrist enters the sphere.
         """
         body = new_body(f"button_{name}", pos=array_to_string([pos[0], pos[1], TABLE_TOP_Z]))
-        centre = max(float(pos[2]) - TABLE_TOP_Z - PROBE_DEPTH, 1e-3)
+        centre = max(float(pos[2]) - TABLE_TOP_Z - self.probe_depth, 1e-3)
         radius, half_height = self.cap_size
-        # priority: these geoms' low friction wins over the fingertips' (MuJoCo otherwise takes
-        # the larger), so the hand slides over a cap rather than sticking to its rim.
+        # priority: these geoms' low friction wins over the probe's (MuJoCo otherwise takes
+        # the larger), so the probe slides over a cap rather than sticking to it.
         slippery = {"friction": "0.05 0.005 0.0001", "priority": "1"}
         body.append(
             new_geom(
                 f"button_{name}_housing",
                 "cylinder",
-                size=array_to_string([radius + HOUSING_RIM, centre / 2.0]),
+                size=array_to_string([STEM_RATIO * radius, centre / 2.0]),
                 pos=array_to_string([0, 0, centre / 2.0]),
                 rgba=array_to_string([0.35, 0.35, 0.38, 1.0]),
                 **slippery,
@@ -287,6 +314,34 @@ class BaxterButtonsEnv(ManipulationEnv):
             )
         )
         return body
+
+    def _add_probe(self, robot_model: Any, eef_body: str) -> None:
+        """The stylus: a shaft and a tip fixed to the right gripper's eef body (whose z axis
+        points along the hand, from the grip site at its origin)."""
+        body = robot_model.worldbody.find(f".//body[@name='{eef_body}']")
+        if body is None:
+            raise RuntimeError(f"the right gripper has no body {eef_body!r}")
+        grey = array_to_string([0.2, 0.2, 0.22, 1.0])
+        body.append(
+            new_geom(
+                "probe_shaft",
+                "capsule",
+                size=array_to_string([PROBE_SHAFT_RADIUS]),
+                fromto=array_to_string([0, 0, PROBE_TOP, 0, 0, self.probe_depth]),
+                rgba=grey,
+                density=str(PROBE_DENSITY),
+            )
+        )
+        body.append(
+            new_geom(
+                "probe_tip",
+                "sphere",
+                size=array_to_string([PROBE_TIP_RADIUS]),
+                pos=array_to_string([0, 0, self.probe_depth]),
+                rgba=grey,
+                density=str(PROBE_DENSITY),
+            )
+        )
 
     def _setup_references(self) -> None:
         super()._setup_references()
@@ -387,6 +442,7 @@ class BaxterButtonsEnv(ManipulationEnv):
             self.target = np.clip(self.target + delta, low, high)
         touching = np.zeros(self.task.n, dtype=bool)
         ramp = max(1, round(self.control.ramp_ratio * self._substeps))
+        first_read = self._substeps - max(1, round(self.press_window * self._substeps))
         for i in range(self._substeps):
             mujoco.mj_step1(m, d)
             if i == 0:  # the goal is set from the state of the first substep, as robosuite does
@@ -396,7 +452,7 @@ class BaxterButtonsEnv(ManipulationEnv):
                 osc.set_target(start + (end - start) * ((i + 1) / ramp))
             osc.apply()
             mujoco.mj_step2(m, d)
-            if d.ncon:
+            if i >= first_read and d.ncon:
                 self._accumulate_touch(touching)
         self.timestep += 1
         self.cur_time += self.control_timestep

@@ -225,9 +225,9 @@ def test_wrist_covers_its_commands_within_the_step(world: BaxterWorld) -> None:
 
 def test_twin_follows_the_robot(world: BaxterWorld) -> None:
     """The fidelity block of the bench: the twin's wrist stays within 1 cm of the robot's on
-    average over 70-step trials, and on reaches the two press the same buttons at the same
-    steps. In low sweeps the robot's hand presses caps the twin's point wrist passes by: the
-    known gap (docs/robot.md), pinned here so that a change of either backend shows."""
+    average over 70-step trials, and the two press the same buttons at the same steps: every
+    press on reaches, at least 95% of them pooled (the issue's goal), and at least 90% in
+    the low sweeps, where the robot's probe is held up by the caps it meets."""
     from hgrail_bench.fidelity import twin_fidelity
 
     result = twin_fidelity(world.task, world)  # 6 random, 6 reaches, 6 low sweeps
@@ -235,8 +235,9 @@ def test_twin_follows_the_robot(world: BaxterWorld) -> None:
     assert set(families) == {"random", "reach", "sweep"}
     assert families["reach"]["twin_presses"] >= 6  # every cap is reached at least once
     assert result["wrist_gap_mean_m"] < 0.01
-    assert families["reach"]["press_agreement"] >= 0.95
-    assert families["sweep"]["robot_presses"] > families["sweep"]["twin_presses"]
+    assert families["reach"]["press_agreement"] == 1.0
+    assert families["sweep"]["press_agreement"] >= 0.9
+    assert result["press_agreement"] >= 0.95
     np.testing.assert_array_equal(
         world.graph.preconditions, world.task.schedule.graph_at(0).preconditions
     )
