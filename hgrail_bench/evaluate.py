@@ -69,6 +69,18 @@ def load_final_agent(root: Path, system: str, seed_index: int = 0) -> Agent:
     return _load_final(config, run_dir, unit)[0]
 
 
+KINEMATIC_CALIBRATION = "point-wrist-1"
+
+
+def backend_calibration(backend: str) -> str:
+    """The name of ``backend``'s current calibration (stored with each evaluation)."""
+    if backend == "robosuite":
+        from .envs.baxter import ROBOT_CALIBRATION
+
+        return ROBOT_CALIBRATION
+    return KINEMATIC_CALIBRATION
+
+
 def evaluate_unit(config_data: dict[str, Any], unit: Unit, root: str, backend: str) -> Unit:
     """Evaluate one final agent on ``backend`` and store the result (a worker's whole job)."""
     import torch
@@ -99,6 +111,7 @@ def evaluate_unit(config_data: dict[str, Any], unit: Unit, root: str, backend: s
             "epoch": epoch,
             "trained_on": config.backend,
             "backend": backend,
+            "calibration": backend_calibration(backend),
             "task": result.task.tolist(),
             "skill": result.skill.tolist(),
             "task_competence": float(result.task.mean()),
@@ -114,12 +127,14 @@ def evaluate_run(
     root: Path, backend: str | None = None, systems: list[str] | None = None, workers: int = 1
 ) -> dict[str, list[dict[str, Any]]]:
     """Evaluate every kept final agent of the run in ``root`` on ``backend`` (default: the
-    run's own); returns the stored results by system. Results already stored are kept."""
+    run's own); returns the stored results by system. Results already stored are kept,
+    unless they were made under another calibration of the backend (they are redone)."""
     run_dir = RunDir(root)
     config = run_dir.load_config()
     backend = backend or config.backend
     units = _units(run_dir, config, systems)
-    pending = [u for u in units if not run_dir.evaluation(backend, u).exists()]
+    calibration = backend_calibration(backend)
+    pending = [u for u in units if not _current(run_dir.evaluation(backend, u), calibration)]
     data = config.resolved()
     if workers <= 1 or len(pending) <= 1:
         for unit in pending:
@@ -134,6 +149,11 @@ def evaluate_run(
     for unit in units:
         results.setdefault(unit.system, []).append(load_json(run_dir.evaluation(backend, unit)))
     return results
+
+
+def _current(path: Path, calibration: str) -> bool:
+    """Whether ``path`` holds an evaluation made under ``calibration``."""
+    return path.exists() and load_json(path).get("calibration") == calibration
 
 
 def retention_table(results: dict[str, list[dict[str, Any]]]) -> list[dict[str, Any]]:

@@ -56,6 +56,16 @@ def test_evaluate_on_the_same_backend_repeats_the_last_evaluation(tiny_run: Path
     assert rows["oracle"]["task"]["mean"] == 1.0 and rows["oracle"]["task_kept"] == 1.0
 
 
+def test_results_of_another_calibration_are_redone(tiny_run: Path) -> None:
+    stored = tiny_run / "evaluations" / "kinematic" / "oracle" / "seed_000.json"
+    evaluate_run(tiny_run, systems=["oracle"])
+    kept = json.loads(stored.read_text())
+    stale = {**kept, "calibration": "older", "task": [0.0] * len(kept["task"])}
+    stored.write_text(json.dumps(stale))
+    evaluate_run(tiny_run, systems=["oracle"])  # redone under the current calibration
+    assert json.loads(stored.read_text()) == kept
+
+
 def test_evaluate_command_prints_the_table(tiny_run: Path, capsys: pytest.CaptureFixture) -> None:
     assert main(["evaluate", str(tiny_run), "--systems", "oracle"]) == 0
     out = capsys.readouterr().out
