@@ -63,9 +63,6 @@ PROBE_DENSITY = 300.0  # kg/m^3, a light plastic stylus (about 1 g)
 # so a cap grazed in passing mid-step is not a press on either. Chosen on development
 # sequences (fidelity seeds 500 and 700), not the bench's.
 PRESS_WINDOW = 0.3
-# Names the robot's calibration (what presses, the caps, the controller's defaults): stored
-# with every robot result, so that results of an older calibration are never mixed with new.
-ROBOT_CALIBRATION = "stylus-2026-12-14"
 DIM = 0.25
 # A right-arm posture with the hand pointing down at the default home, found by a search over
 # IK restarts scored by the scripted reach of all six buttons: postures with the shoulder

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from .config import RunConfig, parse_config
+from .envs.calibration import backend_calibration, stored_calibration
 from .errors import UserError
 from .runner import RunDir, Unit
 from .storage import atomic_write_json, load_json
@@ -67,18 +68,6 @@ def load_final_agent(root: Path, system: str, seed_index: int = 0) -> Agent:
     if not run_dir.final_agent(unit).exists():
         raise UserError(f"{root} keeps no final agent of {system} seed {seed_index}")
     return _load_final(config, run_dir, unit)[0]
-
-
-KINEMATIC_CALIBRATION = "point-wrist-1"
-
-
-def backend_calibration(backend: str) -> str:
-    """The name of ``backend``'s current calibration (stored with each evaluation)."""
-    if backend == "robosuite":
-        from .envs.baxter import ROBOT_CALIBRATION
-
-        return ROBOT_CALIBRATION
-    return KINEMATIC_CALIBRATION
 
 
 def evaluate_unit(config_data: dict[str, Any], unit: Unit, root: str, backend: str) -> Unit:
@@ -153,7 +142,10 @@ def evaluate_run(
 
 def _current(path: Path, calibration: str) -> bool:
     """Whether ``path`` holds an evaluation made under ``calibration``."""
-    return path.exists() and load_json(path).get("calibration") == calibration
+    if not path.exists():
+        return False
+    stored = load_json(path)
+    return stored_calibration(stored["backend"], stored.get("calibration")) == calibration
 
 
 def retention_table(results: dict[str, list[dict[str, Any]]]) -> list[dict[str, Any]]:

@@ -39,6 +39,7 @@ from typing import Any
 import yaml
 
 from .config import RunConfig, parse_config
+from .envs.calibration import backend_calibration, stored_calibration
 from .errors import UserError
 from .storage import atomic_write_bytes, atomic_write_json, atomic_write_text, load_json, read_json
 
@@ -148,6 +149,7 @@ class RunDir:
                     f"{self.root} holds a different config (hash {held}, this one "
                     f"{config.config_hash()}): choose another --out or delete it"
                 )
+            self._check_calibration(config.backend)
             return
         if self.root.exists() and any(self.root.iterdir()):
             raise UserError(f"{self.root} exists and is not a run directory: choose another --out")
@@ -159,6 +161,7 @@ class RunDir:
                 "config_hash": config.config_hash(),
                 "versions": package_versions(),
                 "git_commit": git_commit(),
+                "calibration": backend_calibration(config.backend),
                 # what code each system is (an outside system's distribution and commit)
                 "systems": {
                     name: {"type": config.system_type(name), "code": config.system_code(name)}
@@ -166,6 +169,19 @@ class RunDir:
                 },
             },
         )
+
+    def _check_calibration(self, backend: str) -> None:
+        """A run is resumed only under the backend calibration it was started with."""
+        try:
+            manifest = read_json(self.root / "manifest.json")
+        except (OSError, json.JSONDecodeError):
+            return  # no manifest to say otherwise (a run directory older than manifests)
+        held = stored_calibration(backend, manifest.get("calibration"))
+        if held != backend_calibration(backend):
+            raise UserError(
+                f"{self.root} was run under the {backend} calibration {held!r}, this code has "
+                f"{backend_calibration(backend)!r}: choose another --out (its results would mix)"
+            )
 
     def finished(self, unit: Unit, config: RunConfig) -> bool:
         path = self.raw(unit)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -115,6 +116,25 @@ def test_a_directory_with_another_config_is_refused(
     tiny_data["protocol"]["epochs"] = 4
     with pytest.raises(UserError, match="different config"):
         run(parse_config(tiny_data), tmp_path / "run", workers=1, show_progress=False)
+
+
+def test_a_run_of_another_backend_calibration_is_not_resumed(
+    tiny_config: RunConfig, tmp_path: Path
+) -> None:
+    root = tmp_path / "run"
+    RunDir(root).prepare(tiny_config)
+    manifest = read_json(root / "manifest.json")
+    assert manifest["calibration"] == "point-wrist-1"
+    (root / "manifest.json").write_text(json.dumps({**manifest, "calibration": "older"}))
+    with pytest.raises(UserError, match="calibration 'older'"):
+        RunDir(root).prepare(tiny_config)
+    robot = RunDir(tmp_path / "robot")
+    robot.prepare(tiny_config.model_copy(update={"backend": "robosuite"}))
+    # A robot run that stores no calibration was made with the fingers, before the stylus.
+    del manifest["calibration"]
+    (robot.root / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(UserError, match="fingers"):
+        robot.prepare(tiny_config.model_copy(update={"backend": "robosuite"}))
 
 
 def test_rerun_of_a_finished_run_recomputes_nothing(tiny_config: RunConfig, tmp_path: Path) -> None:
