@@ -104,23 +104,25 @@ def interval_estimates(
 ) -> dict[str, dict[str, Interval]]:
     """IQM and mean over every (seed, task) score, with stratified-bootstrap 95% intervals.
 
+    Each system's resamples are drawn under its own seeded generator, so its interval does not
+    depend on which other systems are estimated with it (a suite report and a leaderboard
+    entry of the same records agree).
+
     :return: system -> ``{"IQM": Interval, "mean": Interval}``.
     """
     from rliable import library
 
-    if not scores:
-        return {}
-    with seeded_global_rng(seed):
-        points, cis = library.get_interval_estimates(dict(scores), _iqm_and_mean, reps=reps)
-    return {
-        system: {
+    out = {}
+    for system, matrix in scores.items():
+        with seeded_global_rng(seed):
+            points, cis = library.get_interval_estimates({system: matrix}, _iqm_and_mean, reps=reps)
+        out[system] = {
             name: Interval(
                 float(points[system][i]), float(cis[system][0, i]), float(cis[system][1, i])
             )
             for i, name in enumerate(STATISTICS)
         }
-        for system in scores
-    }
+    return out
 
 
 def probability_of_improvement(

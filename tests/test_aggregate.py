@@ -39,6 +39,14 @@ def test_the_bootstrap_is_deterministic_and_leaves_the_global_generator_alone() 
     assert aggregate.interval_estimates(scores, reps=300, seed=1) != first
 
 
+def test_a_systems_interval_does_not_depend_on_the_others_estimated_with_it() -> None:
+    rng = np.random.default_rng(2)
+    scores = {"a": rng.random((6, 4)), "b": rng.random((6, 4))}
+    together = aggregate.interval_estimates(scores, reps=300)
+    for name, matrix in scores.items():
+        assert aggregate.interval_estimates({name: matrix}, reps=300)[name] == together[name]
+
+
 def test_probability_of_improvement() -> None:
     low = np.zeros((4, 2))
     high = np.ones((4, 2))
