@@ -242,6 +242,16 @@ def cmd_verify(args: argparse.Namespace) -> None:
     from .leaderboard import verify
 
     result = verify(Path(args.submission), rerun=args.rerun)
+    if result.get("suite"):
+        iqm = result["final"]["task_competence"]["IQM"]
+        reran = sum(len(seeds) for seeds in result["rerun"].values())
+        print(
+            f"{args.submission}: ok: {result['name']} / {result['system']} on suite "
+            f"{result['suite']}, {len(result['tasks'])} tasks x {result['seeds']} seeds, IQM "
+            f"final task competence {iqm.point:.2f} [{iqm.lo:.2f}, {iqm.hi:.2f}]"
+            + (f"; {reran} seeds re-run to the same bytes" if reran else "")
+        )
+        return
     task = result["summary"]["task_competence"]["final"]
     print(
         f"{args.submission}: ok: {result['name']} / {result['system']} on {result['protocol']}, "
@@ -406,7 +416,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_render)
 
     p = sub.add_parser("submit", help="package a system's raw results for the leaderboard")
-    p.add_argument("dir", help="run directory")
+    p.add_argument("dir", help="run directory, or suite directory of an official suite")
     p.add_argument("--system", required=True, help="which of the run's systems to submit")
     p.add_argument("--name", help="entry name (default: the system)")
     p.add_argument("--out", help="submission file (default leaderboard/submissions/...)")
@@ -436,7 +446,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--no-html", action="store_true", help="write the Markdown only")
     p.add_argument(
-        "--rerun", type=_positive, default=0, metavar="K", help="re-run K seeds of each submission"
+        "--rerun",
+        type=_positive,
+        default=0,
+        metavar="K",
+        help="re-run K seeds of each submission (of each task, for a suite)",
     )
     p.set_defaults(func=cmd_leaderboard)
 

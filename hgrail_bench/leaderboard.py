@@ -26,7 +26,7 @@ import math
 import zlib
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from pydantic import ValidationError
 
@@ -46,11 +46,20 @@ from .report import (
 from .runner import RunDir
 from .storage import atomic_write_bytes, atomic_write_text, load_json, safe_filename
 
+if TYPE_CHECKING:
+    from .suites import Suite
+
 FORMAT = 2
 LEGACY_FORMATS = (1,)  # before submissions carried versions and commit
 OFFICIAL = {
     "exp1": "exp1.yaml",  # the paper's experiment 1: stationary graph
     "exp2": "exp2.yaml",  # experiment 2: the graph changes half-way
+}
+# Suites reported on the leaderboard, each scored across its tasks (hgrail_bench.leaderboard_
+# suites). Not random-dev: the development split is for tuning, and a leaderboard on it would
+# turn it into a test set.
+OFFICIAL_SUITES = {
+    "random-test": "suites/random-test.yaml",  # held-out random graphs, depths 1 to 5
 }
 # The repository's configs/ (beside the package in a checkout or an editable install).
 DEFAULT_OFFICIAL_DIR = Path(__file__).resolve().parents[1] / "configs"
@@ -74,18 +83,38 @@ def official_configs(official_dir: Path | None = None) -> dict[str, RunConfig]:
     }
 
 
+def official_suites(official_dir: Path | None = None) -> dict[str, Suite]:
+    """The official suites whose file exists, by name (``random-test``), every task loaded."""
+    from .suites import load_suite
+
+    folder = DEFAULT_OFFICIAL_DIR if official_dir is None else official_dir
+    return {
+        name: load_suite(str(folder / filename))
+        for name, filename in OFFICIAL_SUITES.items()
+        if (folder / filename).is_file()
+    }
+
+
+def mismatch(config: RunConfig, reference: RunConfig, name: str) -> str | None:
+    """Why ``config`` does not run the official ``reference`` (named ``name``): the first field
+    of the backend, world or protocol that differs, or too few seeds; ``None`` if it does."""
+    where = first_difference(protocol_part(reference, False), protocol_part(config, False))
+    if where is not None:
+        return f"differs from {name} at {where}"
+    if config.seeds < reference.seeds:
+        return f"{name} needs at least {reference.seeds} seeds, not {config.seeds}"
+    return None
+
+
 def match_protocol(config: RunConfig, official: Mapping[str, RunConfig]) -> tuple[str | None, str]:
     """The official protocol that ``config`` runs (backend, world, protocol, enough seeds), or
     ``None`` and why not."""
     reasons = []
     for name, reference in official.items():
-        where = first_difference(protocol_part(reference, False), protocol_part(config, False))
-        if where is not None:
-            reasons.append(f"differs from {name} at {where}")
-        elif config.seeds < reference.seeds:
-            reasons.append(f"{name} needs at least {reference.seeds} seeds, not {config.seeds}")
-        else:
+        why = mismatch(config, reference, name)
+        if why is None:
             return name, ""
+        reasons.append(why)
     if not official:
         return None, "no official protocol config found (configs/exp1.yaml, configs/exp2.yaml)"
     return None, "; ".join(reasons)
@@ -108,6 +137,12 @@ def submit(
     :param official_dir: where ``exp1.yaml``/``exp2.yaml`` are (default: the repo's configs/).
     :return: the path written.
     """
+    from .suite_report import is_suite_dir
+
+    if is_suite_dir(run_dir):
+        from .leaderboard_suites import submit_suite
+
+        return submit_suite(run_dir, system, out, name, official_dir)
     config = load_run_config(run_dir)
     if system not in config.systems:
         known = ", ".join(config.systems)
@@ -137,10 +172,16 @@ def submit(
         "versions": manifest["versions"],
         "git_commit": manifest.get("git_commit"),
         "runs": finished,
-        "code": _run_code(run_dir, config, system),
+        "code": run_code(run_dir, config, system),
     }
+    return write_submission(submission, out, f"{safe_filename(name)}_{safe_filename(system)}")
+
+
+def write_submission(submission: Mapping[str, Any], out: Path | None, stem: str) -> Path:
+    """Write a submission to ``out`` (a file, or a folder to write ``<stem>.json.gz`` in;
+    ``None``: the repository's ``leaderboard/submissions/``); the path written."""
     out = DEFAULT_SUBMISSIONS_DIR if out is None else out
-    path = out / f"{safe_filename(name)}_{safe_filename(system)}.json.gz" if out.is_dir() else out
+    path = out / f"{stem}.json.gz" if out.is_dir() else out
     text = json.dumps(submission, separators=(",", ":")) + "\n"
     # gzip (mtime 0, so the same results give the same bytes) keeps committed entries small
     data = gzip.compress(text.encode(), mtime=0) if path.suffix == ".gz" else text.encode()
@@ -148,7 +189,7 @@ def submit(
     return path
 
 
-def _run_code(run_dir: Path, config: RunConfig, system: str) -> dict[str, Any] | None:
+def run_code(run_dir: Path, config: RunConfig, system: str) -> dict[str, Any] | None:
     """The code identity recorded when the run started (``manifest.json``), else today's."""
     try:
         manifest = json.loads((run_dir / "manifest.json").read_text())
@@ -317,49 +358,100 @@ def _read_submission(path: Path) -> dict[str, Any]:
         raise SubmissionError(path, "not a JSON object")
     if data.get("format") not in (FORMAT, *LEGACY_FORMATS):
         raise SubmissionError(path, f"format is {data.get('format')!r}, expected {FORMAT}")
-    for key, kind in (("name", str), ("system", str), ("config", dict), ("config_hash", str)):
-        if not isinstance(data.get(key), kind):
-            raise SubmissionError(path, f"{key!r} is missing or not a {kind.__name__}")
-    if data["format"] == FORMAT:
-        versions = data.get("versions")
-        if not isinstance(versions, dict) or not all(isinstance(v, str) for v in versions.values()):
-            raise SubmissionError(path, "'versions' is missing or not a mapping of strings")
-        if not isinstance(data.get("git_commit"), str | None):
-            raise SubmissionError(path, "'git_commit' is not a string or null")
-    if not isinstance(data.get("runs"), list) or not data["runs"]:
-        raise SubmissionError(path, "'runs' is missing or empty")
+    for key in ("name", "system"):
+        if not isinstance(data.get(key), str):
+            raise SubmissionError(path, f"{key!r} is missing or not a str")
+    if "suite" not in data:  # a suite's tasks are read by verify_suite
+        check_fields(path, data, legacy=data["format"] in LEGACY_FORMATS)
     return data
 
 
-def _check_distinct(path: Path, runs: Sequence[dict[str, Any]]) -> None:
+def check_fields(path: Path, data: Mapping[str, Any], legacy: bool, where: str = "") -> None:
+    """The fields of one config's results: ``config``, ``config_hash``, ``runs`` and (unless
+    ``legacy``) ``versions`` and ``git_commit``, of the right types."""
+    for key, kind in (("config", dict), ("config_hash", str)):
+        if not isinstance(data.get(key), kind):
+            raise SubmissionError(path, f"{where}{key!r} is missing or not a {kind.__name__}")
+    if not legacy:
+        versions = data.get("versions")
+        if not isinstance(versions, dict) or not all(isinstance(v, str) for v in versions.values()):
+            raise SubmissionError(path, f"{where}'versions' is missing or not a mapping of strings")
+        if not isinstance(data.get("git_commit"), str | None):
+            raise SubmissionError(path, f"{where}'git_commit' is not a string or null")
+    if not isinstance(data.get("runs"), list) or not data["runs"]:
+        raise SubmissionError(path, f"{where}'runs' is missing or empty")
+
+
+def _check_distinct(path: Path, runs: Sequence[dict[str, Any]], where: str = "") -> None:
     """Refuse seeds whose records are the same apart from their index (one seed copied)."""
     seen: dict[str, int] = {}
     for run in runs:
         body = json.dumps({k: v for k, v in run.items() if k != "seed_index"}, sort_keys=True)
         if body in seen:
             raise SubmissionError(
-                path, f"seeds {seen[body]} and {run['seed_index']} have identical records"
+                path, f"{where}seeds {seen[body]} and {run['seed_index']} have identical records"
             )
         seen[body] = run["seed_index"]
 
 
-def _checked_config(path: Path, data: Mapping[str, Any]) -> RunConfig:
+def checked_config(path: Path, data: Mapping[str, Any], where: str = "") -> RunConfig:
+    """The submitted ``config`` of ``data``, validated, resolved and hashing to its
+    ``config_hash``; ``where`` prefixes the reasons (``"task t: "`` in a suite)."""
     try:
         config = RunConfig.model_validate(data["config"])
     except ValidationError as error:
         first = error.errors()[0]
-        where = ".".join(str(p) for p in first["loc"])
-        raise SubmissionError(path, f"config.{where}: {first['msg']}") from None
+        field = ".".join(str(p) for p in first["loc"])
+        raise SubmissionError(path, f"{where}config.{field}: {first['msg']}") from None
     # Only the resolved form (every default written out) pins down what was run.
     if config.resolved() != data["config"]:
-        raise SubmissionError(path, "config is not a resolved config (defaults missing)")
+        raise SubmissionError(path, f"{where}config is not a resolved config (defaults missing)")
     if config.config_hash() != data["config_hash"]:
         raise SubmissionError(
             path,
-            f"config_hash {data['config_hash']} does not match the config "
+            f"{where}config_hash {data['config_hash']} does not match the config "
             f"(which hashes to {config.config_hash()})",
         )
     return config
+
+
+def check_records(
+    path: Path,
+    config: RunConfig,
+    reference: RunConfig,
+    label: str,
+    system: str,
+    runs: Sequence[Any],
+    config_hash: str,
+    where: str = "",
+) -> None:
+    """The checks of :func:`verify` of one config and its seeds against the official
+    ``reference`` (called ``label`` in the reasons; ``where`` prefixes them).
+
+    :raises SubmissionError: at the first check that fails.
+    """
+    differs = first_difference(protocol_part(reference, False), protocol_part(config, False))
+    if differs is not None:
+        raise SubmissionError(path, f"{where}config differs from the official {label} at {differs}")
+    if config.seed != reference.seed:
+        raise SubmissionError(
+            path,
+            f"{where}base seed {config.seed}: the official {label} runs base seed {reference.seed}",
+        )
+    if system not in config.systems:
+        raise SubmissionError(path, f"{where}system {system!r} is not in its config")
+    if len(runs) < reference.seeds:
+        raise SubmissionError(
+            path, f"{where}{len(runs)} seeds; the official {label} needs at least {reference.seeds}"
+        )
+    indices = [run.get("seed_index") if isinstance(run, dict) else None for run in runs]
+    if {i for i in indices if _is_int(i, 0, len(runs))} != set(range(len(runs))):
+        raise SubmissionError(path, f"{where}seed indices are not 0..{len(runs) - 1}, each once")
+    for run, index in zip(runs, indices, strict=True):
+        why = _check_run(run, system, config, config_hash)
+        if why is not None:
+            raise SubmissionError(path, f"{where}seed {index} {why}")
+    _check_distinct(path, runs, where)
 
 
 def verify(submission: Path, official_dir: Path | None = None, rerun: int = 0) -> dict[str, Any]:
@@ -389,39 +481,22 @@ def verify(submission: Path, official_dir: Path | None = None, rerun: int = 0) -
     """
     path = Path(submission)
     data = _read_submission(path)
-    config = _checked_config(path, data)
+    if "suite" in data:
+        from .leaderboard_suites import verify_suite
+
+        return verify_suite(path, data, official_dir, rerun)
+    config = checked_config(path, data)
     official = official_configs(official_dir)
     protocol = data.get("protocol")
     if protocol not in official:
         known = ", ".join(official) or "none found"
         raise SubmissionError(path, f"unknown protocol {protocol!r} (official: {known})")
     reference = official[protocol]
-    where = first_difference(protocol_part(reference, False), protocol_part(config, False))
-    if where is not None:
-        raise SubmissionError(path, f"config differs from the official {protocol} at {where}")
-    if config.seed != reference.seed:
-        raise SubmissionError(
-            path,
-            f"base seed {config.seed}: the official {protocol} runs base seed {reference.seed}",
-        )
     system, runs = data["system"], data["runs"]
-    if system not in config.systems:
-        raise SubmissionError(path, f"system {system!r} is not in its config")
-    if len(runs) < reference.seeds:
-        raise SubmissionError(
-            path, f"{len(runs)} seeds; the official {protocol} needs at least {reference.seeds}"
-        )
-    indices = [run.get("seed_index") if isinstance(run, dict) else None for run in runs]
-    if {i for i in indices if _is_int(i, 0, len(runs))} != set(range(len(runs))):
-        raise SubmissionError(path, f"seed indices are not 0..{len(runs) - 1}, each once")
-    for run, index in zip(runs, indices, strict=True):
-        why = _check_run(run, system, config, data["config_hash"])
-        if why is not None:
-            raise SubmissionError(path, f"seed {index} {why}")
-    _check_distinct(path, runs)
+    check_records(path, config, reference, protocol, system, runs, data["config_hash"])
     kind = config.system_type(system)
     legacy = data["format"] in LEGACY_FORMATS
-    reran = _replicate(path, data, system, rerun, legacy) if rerun else []
+    reran = replicate(path, data, system, rerun, legacy) if rerun else []
     # Score under the official metric settings, whatever the submitted config says.
     scoring = config.model_copy(update={"metrics": reference.metrics})
     return {
@@ -429,7 +504,7 @@ def verify(submission: Path, official_dir: Path | None = None, rerun: int = 0) -
         "name": data["name"],
         "system": system,
         "type": kind,
-        "privileged": _privileged(kind),
+        "privileged": is_privileged(kind),
         "legacy": legacy,
         "git_commit": data.get("git_commit"),
         "protocol": protocol,
@@ -448,7 +523,7 @@ def verify(submission: Path, official_dir: Path | None = None, rerun: int = 0) -
     }
 
 
-def _privileged(system_type: str) -> bool:
+def is_privileged(system_type: str) -> bool:
     """Whether the system declares privileged reads (an outside system that is not installed
     here counts as a learner)."""
     from .systems import resolve_system  # late: it imports torch and SB3
@@ -459,11 +534,13 @@ def _privileged(system_type: str) -> bool:
         return False
 
 
-def _replicate(
-    path: Path, data: Mapping[str, Any], system: str, count: int, legacy: bool
+def replicate(
+    path: Path, data: Mapping[str, Any], system: str, count: int, legacy: bool, where: str = ""
 ) -> list[int]:
-    """Re-run ``count`` drawn seeds; the indices re-run, or a SubmissionError on the first
-    that differs (naming the versions or commit that differ from this checkout's)."""
+    """Re-run ``count`` drawn seeds of the results ``data`` (``config``, ``config_hash``,
+    ``runs``, ``versions``, ``git_commit``); the indices re-run, or a SubmissionError (its
+    reason prefixed by ``where``) on the first that differs, naming the versions or commit
+    that differ from this checkout's."""
     from .replicate import draw_seeds, replication_problem
     from .runner import git_commit, package_versions
     from .systems import resolve_system
@@ -473,7 +550,7 @@ def _replicate(
         resolve_system(config.system_type(system))
     except UserError:
         raise SubmissionError(
-            path, f"system type {config.system_type(system)!r} is not installed here"
+            path, f"{where}system type {config.system_type(system)!r} is not installed here"
         ) from None
     runs = {run["seed_index"]: run for run in data["runs"]}
     drawn = draw_seeds(data["runs"], count)
@@ -487,14 +564,14 @@ def _replicate(
             problem += f" (versions differ here: {', '.join(differ)})"
         elif data.get("git_commit") and data["git_commit"] != git_commit():
             problem += f" (it was run at commit {data['git_commit'][:12]})"
-        raise SubmissionError(path, problem)
+        raise SubmissionError(path, where + problem)
     return drawn
 
 
 # -- the table --------------------------------------------------------------------------------
 
 
-def _escape(text: str) -> str:
+def escape_cell(text: str) -> str:
     return text.replace("|", "\\|").replace("\n", " ")
 
 
@@ -603,13 +680,38 @@ def protocol_depths(entries: Sequence[Mapping[str, Any]]) -> list[str]:
     return depth_keys([e["summary"] for e in entries], "task_competence")
 
 
+Order = Callable[[Sequence[Mapping[str, Any]]], list[Mapping[str, Any]]]
+
+
 def _rows(
-    entries: Sequence[Mapping[str, Any]], columns: Sequence[Column], ranked_: bool
+    entries: Sequence[Mapping[str, Any]], columns: Sequence[Column], ranked_: bool, order: Order
 ) -> list[str]:
     lines = []
-    for rank, entry in enumerate(ranked(entries), start=1):
-        row = [str(rank) if ranked_ else "-"] + [_escape(cell(entry)) for _, cell in columns]
+    for rank, entry in enumerate(order(entries), start=1):
+        row = [str(rank) if ranked_ else "-"] + [escape_cell(cell(entry)) for _, cell in columns]
         lines.append("| " + " | ".join(row) + " |")
+    return lines
+
+
+def markdown_tables(
+    entries: Sequence[Mapping[str, Any]], columns: Sequence[Column], order: Order = ranked
+) -> list[str]:
+    """The learners' table, ranked in ``order``, then the privileged systems' apart."""
+    header = ["rank"] + [title for title, _ in columns]
+    table = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    learners = [e for e in entries if not e["privileged"]]
+    privileged = [e for e in entries if e["privileged"]]
+    lines = []
+    if learners:
+        lines += [*table, *_rows(learners, columns, True, order), ""]
+    if privileged:
+        lines += [
+            "Privileged systems (told the dependency graph; bounds, not ranked with learners):",
+            "",
+            *table,
+            *_rows(privileged, columns, False, order),
+            "",
+        ]
     return lines
 
 
@@ -621,22 +723,7 @@ def _protocol_table(name: str, reference: RunConfig | None, entries: Sequence[di
     if not entries:
         return [*lines, "No submissions yet.", ""]
     change = bool(reference.task().schedule.change_epochs)
-    columns = table_columns(change, protocol_depths(entries))
-    header = ["rank"] + [title for title, _ in columns]
-    table = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    learners = [e for e in entries if not e["privileged"]]
-    privileged = [e for e in entries if e["privileged"]]
-    if learners:
-        lines += [*table, *_rows(learners, columns, True), ""]
-    if privileged:
-        lines += [
-            "Privileged systems (told the dependency graph; bounds, not ranked with learners):",
-            "",
-            *table,
-            *_rows(privileged, columns, False),
-            "",
-        ]
-    return lines
+    return lines + markdown_tables(entries, table_columns(change, protocol_depths(entries)))
 
 
 def build(
@@ -650,8 +737,9 @@ def build(
     (and, with ``out_html``, the HTML page of :mod:`hgrail_bench.leaderboard_page`).
 
     One table per official protocol, learners ranked by the mean final task competence over
-    seeds (ties: AUC, then name) and privileged systems listed apart, every number
-    recomputed by :func:`verify`.
+    seeds (ties: AUC, then name) and privileged systems listed apart, then one per official
+    suite that has entries (:mod:`hgrail_bench.leaderboard_suites`, ranked by the IQM over
+    tasks and seeds), every number recomputed by :func:`verify`.
 
     :param submissions_dir: the folder of submission files.
     :param out_md: the Markdown file to write (``leaderboard/README.md``).
@@ -686,10 +774,17 @@ def build(
     for name in OFFICIAL:
         mine = [e for e in entries if e["protocol"] == name]
         lines += _protocol_table(name, official.get(name), mine)
+    suites = official_suites(official_dir) if any(e.get("suite") for e in entries) else {}
+    if suites:
+        from .leaderboard_suites import suite_section
+
+        for name, suite in suites.items():
+            mine = [e for e in entries if e.get("suite") == name]
+            lines += suite_section(suite, mine) if mine else []
     text = "\n".join(lines)
     atomic_write_text(out_md, text)
     if out_html is not None:
         from .leaderboard_page import write_page
 
-        write_page(entries, official, out_html)
+        write_page(entries, official, out_html, suites)
     return text

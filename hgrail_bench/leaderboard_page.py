@@ -3,8 +3,10 @@
 The same tables as ``leaderboard/README.md`` (:func:`hgrail_bench.leaderboard.table_columns`,
 ranked by :data:`~hgrail_bench.leaderboard.RANKING_RULE`, privileged entries apart and marked),
 and per official protocol the learning curves (mean over seeds with 95% bootstrap bands) and the
-performance profile of the final task competence over seeds (rliable), as PNGs embedded in
-base64: the file opens anywhere, offline, with nothing beside it.
+performance profile of the final task competence over seeds (rliable); then, per official suite
+with entries, its table across tasks (:func:`hgrail_bench.leaderboard_suites.suite_columns`) and
+its performance profile over every (seed, task) run. The figures are PNGs embedded in base64:
+the file opens anywhere, offline, with nothing beside it.
 """
 
 from __future__ import annotations
@@ -23,7 +25,10 @@ from . import aggregate
 from .config import RunConfig
 from .leaderboard import (
     OFFICIAL,
+    OFFICIAL_SUITES,
     RANKING_RULE,
+    Column,
+    Order,
     describe_protocol,
     protocol_depths,
     ranked,
@@ -31,6 +36,7 @@ from .leaderboard import (
 )
 from .report import bootstrap_band
 from .storage import atomic_write_text
+from .suites import Suite
 
 STYLE = """
 body { font-family: system-ui, sans-serif; margin: 2em auto; max-width: 1400px; color: #222; }
@@ -111,11 +117,16 @@ def _cell(text: str) -> str:
 
 
 def _table(entries: Sequence[Mapping[str, Any]], change: bool, ranked_: bool) -> list[str]:
-    columns = table_columns(change, protocol_depths(entries))
+    return _html_table(entries, table_columns(change, protocol_depths(entries)), ranked)
+
+
+def _html_table(
+    entries: Sequence[Mapping[str, Any]], columns: Sequence[Column], order: Order
+) -> list[str]:
     out = ["<table>", "<thead><tr><th>rank</th>"]
     out += [f"<th>{html.escape(title)}</th>" for title, _ in columns]
     out += ["</tr></thead>", "<tbody>"]
-    for rank, entry in enumerate(ranked(entries), start=1):
+    for rank, entry in enumerate(order(entries), start=1):
         privileged = entry["privileged"]
         first = '<span class="badge">privileged</span>' if privileged else str(rank)
         cells = "".join(f"<td>{_cell(cell(entry))}</td>" for _, cell in columns)
@@ -170,8 +181,82 @@ def _protocol_section(
     return [*out, "</section>"]
 
 
-def render_page(entries: Sequence[Mapping[str, Any]], official: Mapping[str, RunConfig]) -> str:
-    """The page's HTML."""
+def suite_profile_figure(entries: Sequence[Mapping[str, Any]], suite: Suite) -> Any:
+    """rliable's performance profile of the final task competence over every (seed, task) run
+    of each entry, drawn as ``hgrail-bench report`` draws a suite's."""
+    from .suite_report import profile_figure as draw
+
+    scores = {_label(e): e["scores"]["task_competence"].matrices[e["system"]] for e in entries}
+    reps = min(aggregate.CURVE_REPS, *(c.metrics.bootstrap for c in suite.tasks.values()))
+    profiles, bands = aggregate.performance_profiles(scores, reps)
+    seeds = min(e["seeds"] for e in entries)
+    title = (
+        f"{suite.name}: performance profile, final task competence "
+        f"({len(suite.tasks)} tasks x at least {seeds} seeds)"
+    )
+    return draw(profiles, bands, title, "final task competence (tau)")
+
+
+def _suite_section(suite: Suite, entries: Sequence[Mapping[str, Any]]) -> list[str]:
+    from .leaderboard_suites import (
+        SUITE_METHOD,
+        SUITE_RANKING_RULE,
+        describe_suite,
+        ranked_suite,
+        suite_columns,
+        suite_depths,
+    )
+
+    out = [f'<section id="suite-{suite.name}">', f"<h2>Suite {html.escape(suite.name)}</h2>"]
+    out.append(f"<p>{html.escape(describe_suite(suite))}.</p>")
+    rule = f"{SUITE_RANKING_RULE} Numbers: {SUITE_METHOD}"
+    out.append(f"<p><strong>Ranking.</strong> {_cell(rule)}</p>")
+    columns = suite_columns(suite_depths(entries))
+    learners = [e for e in entries if not e["privileged"]]
+    privileged = [e for e in entries if e["privileged"]]
+    if learners:
+        out += ["<h3>Learners, ranked</h3>", *_html_table(learners, columns, ranked_suite)]
+    if privileged:
+        out += [
+            "<h3>Privileged systems (told the dependency graph; bounds, not ranked)</h3>",
+            *_html_table(privileged, columns, ranked_suite),
+        ]
+    every = [*ranked_suite(learners), *ranked_suite(privileged)]
+    caption = (
+        "Performance profile (rliable score distribution): the fraction of an entry's (seed, "
+        "task) runs whose final task competence is above each threshold tau, with a 95% "
+        "stratified-bootstrap band; privileged entries are marked in the legend."
+    )
+    png = _png(suite_profile_figure(every, suite))
+    out.append(_figure_html(png, f"{suite.name} performance profile", caption))
+    return [*out, "</section>"]
+
+
+def _suites_sentence(suites: Mapping[str, Suite], entries: Sequence[Mapping[str, Any]]) -> str:
+    with_entries = [name for name in suites if any(e.get("suite") == name for e in entries)]
+    accepted = ", ".join(OFFICIAL_SUITES)
+    if not with_entries:
+        return (
+            f"Suites: the leaderboard accepts the official protocols ({', '.join(OFFICIAL)}) and "
+            f"the official suites ({accepted}); no suite submission exists yet, so the "
+            "performance profiles below are per protocol, over seeds."
+        )
+    return (
+        f"Suites: the leaderboard accepts the official protocols ({', '.join(OFFICIAL)}) and "
+        f"the official suites ({accepted}). Each protocol's performance profile is over its "
+        "seeds; each suite's ("
+        + ", ".join(with_entries)
+        + ", below the protocols) is over every (seed, task) run, with its table aggregated "
+        "across the tasks."
+    )
+
+
+def render_page(
+    entries: Sequence[Mapping[str, Any]],
+    official: Mapping[str, RunConfig],
+    suites: Mapping[str, Suite] | None = None,
+) -> str:
+    """The page's HTML; ``suites``: the official suites (those with entries get a section)."""
     intro = (
         "Generated by hgrail-bench leaderboard from the files in submissions/: every number is "
         "recomputed from the submitted raw per-seed records. Mean over seeds with a 95% "
@@ -185,10 +270,7 @@ def render_page(entries: Sequence[Mapping[str, Any]], official: Mapping[str, Run
         "length of the longest precondition chain) in the graph in force. Definitions: "
         "docs/metrics.md."
     )
-    suites = (
-        "Suites: the leaderboard accepts the official protocols (exp1, exp2); no suite "
-        "submission exists yet, so the performance profiles below are per protocol, over seeds."
-    )
+    suites = suites or {}
     parts = [
         "<!DOCTYPE html>",
         '<html lang="en"><head><meta charset="utf-8">',
@@ -197,17 +279,23 @@ def render_page(entries: Sequence[Mapping[str, Any]], official: Mapping[str, Run
         "<h1>hgrail-bench leaderboard</h1>",
         f"<p>{html.escape(intro)}</p>",
         f'<p id="ranking"><strong>Ranking.</strong> {html.escape(RANKING_RULE)}</p>',
-        f"<p>{html.escape(suites)}</p>",
+        f"<p>{html.escape(_suites_sentence(suites, entries))}</p>",
     ]
     for name in OFFICIAL:
         mine = [e for e in entries if e["protocol"] == name]
         parts += _protocol_section(name, official.get(name), mine)
+    for name, suite in suites.items():
+        mine = [e for e in entries if e.get("suite") == name]
+        parts += _suite_section(suite, mine) if mine else []
     return "\n".join([*parts, "</body></html>", ""])
 
 
 def write_page(
-    entries: Sequence[Mapping[str, Any]], official: Mapping[str, RunConfig], path: Path
+    entries: Sequence[Mapping[str, Any]],
+    official: Mapping[str, RunConfig],
+    path: Path,
+    suites: Mapping[str, Suite] | None = None,
 ) -> Path:
     """Write :func:`render_page` to ``path`` (atomically)."""
-    atomic_write_text(path, render_page(entries, official))
+    atomic_write_text(path, render_page(entries, official, suites))
     return path

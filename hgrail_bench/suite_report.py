@@ -168,7 +168,8 @@ def _curves(runs: Mapping[str, SuiteRun], seeds: int) -> tuple[list[int], dict[s
 # -- tables -----------------------------------------------------------------------------------
 
 
-def _interval(value: aggregate.Interval | None, digits: int = 2) -> str:
+def format_interval(value: aggregate.Interval | None, digits: int = 2) -> str:
+    """``point [lo, hi]``, or ``-`` for none."""
     if value is None:
         return "-"
     return f"{value.point:.{digits}f} [{value.lo:.{digits}f}, {value.hi:.{digits}f}]"
@@ -194,7 +195,7 @@ def aggregate_table(
     rows = list(next(iter(estimates.values()), {}))
     for row in rows:
         cells = [
-            _interval(estimates[m].get(row, {}).get(statistic))
+            format_interval(estimates[m].get(row, {}).get(statistic))
             for m in estimates
             for statistic in aggregate.STATISTICS
         ]
@@ -220,7 +221,9 @@ def depth_table(
     for by_row in estimates.values():
         rows += [r for r in by_row if r not in rows]
     for row in rows:
-        table.add_row(row, *[_interval(estimates[d].get(row, {}).get("mean")) for d in scores])
+        table.add_row(
+            row, *[format_interval(estimates[d].get(row, {}).get("mean")) for d in scores]
+        )
     return table
 
 
@@ -238,7 +241,7 @@ def improvement_table(
         table.add_column(column, style="bold", no_wrap=True)
     table.add_column("P(X > Y)", justify="right")
     for (x, y), value in improvement.items():
-        table.add_row(x, y, _interval(value))
+        table.add_row(x, y, format_interval(value))
     return table
 
 

@@ -1,0 +1,382 @@
+"""Suite submissions: one system's raw records on every task of an official suite, checked task
+by task as a protocol submission is (:mod:`hgrail_bench.leaderboard`) and scored across the
+tasks with rliable, as ``hgrail-bench report`` scores a suite directory.
+
+A suite submission is one JSON file::
+
+    {"format": 2, "name": "...", "system": "...", "suite": "random-test",
+     "tasks": {task: {"config": {resolved config}, "config_hash": "...",
+                      "versions": {package: version}, "git_commit": "..." | null,
+                      "runs": [per-seed raw records, ...], "code": {...}}, ...}}
+
+Each task holds what a protocol submission holds, taken from ``tasks/<task>/`` of the suite
+directory (its ``config.yaml``, ``manifest.json`` and ``raw/<system>/``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from . import aggregate
+from .config import RunConfig
+from .envs.graphs import graph_depth
+from .errors import UserError
+from .leaderboard import (
+    FORMAT,
+    Column,
+    SubmissionError,
+    check_fields,
+    check_records,
+    checked_config,
+    code_label,
+    is_privileged,
+    markdown_tables,
+    mismatch,
+    official_suites,
+    replicate,
+    run_code,
+    write_submission,
+)
+from .metrics import summarize
+from .report import load_records, load_run_config
+from .storage import load_json, safe_filename
+from .suite_report import (
+    METRICS,
+    SuiteRun,
+    depth_final_scores,
+    final_scores,
+    format_interval,
+)
+from .suites import Suite
+
+#: how a suite's learners are ranked, stated on the Markdown table and the HTML page
+SUITE_RANKING_RULE = (
+    "Learners are ranked by the IQM over every (seed, task) run of the final task competence "
+    "(ties: its mean, then the name). Privileged systems (told the dependency graph, such as "
+    "the oracle) are bounds, listed apart and not ranked."
+)
+#: what the numbers of a suite's table are, under its ranking rule
+SUITE_METHOD = (
+    "rliable, as `hgrail-bench report` of a suite directory computes them: the IQM and the "
+    "mean over every (seed, task) final score with 95% stratified-bootstrap intervals (seeds "
+    "resampled within each task); seeds: per task, the fewest any task has (rliable needs a "
+    "full seeds x tasks matrix); by goal depth: the mean over the (seed, task) scores of the "
+    "goals of that depth, over the tasks whose graph has it."
+)
+
+
+def _official_suite(where: Path, name: Any, official_dir: Path | None) -> Suite:
+    official = official_suites(official_dir)
+    if name not in official:
+        known = ", ".join(official) or "none found"
+        raise SubmissionError(where, f"suite {name!r} is not an official suite (official: {known})")
+    return official[name]
+
+
+def _same_tasks(where: Path, held: Sequence[str], suite: Suite) -> None:
+    """Refuse anything but exactly the suite's tasks, naming the first missing or extra."""
+    missing = [task for task in suite.tasks if task not in held]
+    if missing:
+        raise SubmissionError(
+            where,
+            f"task {missing[0]} of {suite.name} is missing "
+            f"({len(suite.tasks) - len(missing)} of its {len(suite.tasks)} tasks are there)",
+        )
+    extra = [task for task in held if task not in suite.tasks]
+    if extra:
+        raise SubmissionError(where, f"task {extra[0]} is not a task of the official {suite.name}")
+
+
+def submit_suite(
+    suite_dir: Path, system: str, out: Path | None, name: str, official_dir: Path | None = None
+) -> Path:
+    """Write the submission of one system of a finished suite directory (``suite.json`` and
+    ``tasks/<task>/``) of an official suite; every task of the suite, each finished.
+
+    :param out: the file, or a folder to write ``<name>_<suite>_<system>.json.gz`` in;
+        ``None`` for the repository's ``leaderboard/submissions/``.
+    :param official_dir: where ``suites/<suite>.yaml`` is (default: the repo's configs/).
+    :return: the path written.
+    :raises SubmissionError: naming the suite directory, the task and what is wrong.
+    """
+    if not name.strip() or "\n" in name:
+        raise UserError("the submission name must be one non-empty line")
+    manifest = load_json(suite_dir / "suite.json")
+    if not isinstance(manifest, dict) or not isinstance(manifest.get("tasks"), dict):
+        raise SubmissionError(suite_dir, "suite.json is corrupt: no 'tasks' mapping")
+    suite = _official_suite(suite_dir, manifest.get("suite"), official_dir)
+    _same_tasks(suite_dir, list(manifest["tasks"]), suite)
+    tasks = {
+        task: _task_results(suite_dir, task, system, reference, suite.name)
+        for task, reference in suite.tasks.items()
+    }
+    submission = {
+        "format": FORMAT,
+        "name": name.strip(),
+        "system": system,
+        "suite": suite.name,
+        "tasks": tasks,
+    }
+    stem = "_".join(safe_filename(part) for part in (name, suite.name, system))
+    return write_submission(submission, out, stem)
+
+
+def _task_results(
+    suite_dir: Path, task: str, system: str, reference: RunConfig, suite: str
+) -> dict[str, Any]:
+    """One task's part of a suite submission, from ``tasks/<task>/``."""
+    task_dir = suite_dir / "tasks" / task
+    if not (task_dir / "config.yaml").is_file():
+        raise SubmissionError(suite_dir, f"task {task} has not run ({task_dir} has no config)")
+    config = load_run_config(task_dir)
+    if system not in config.systems:
+        known = ", ".join(config.systems)
+        raise SubmissionError(suite_dir, f"task {task} has no system {system!r} (it has: {known})")
+    why = mismatch(config, reference, f"the official {suite} task")
+    if why is None and config.seed != reference.seed:
+        why = f"runs base seed {config.seed}, the official {suite} task {reference.seed}"
+    if why is not None:
+        raise SubmissionError(suite_dir, f"task {task} {why}")
+    finished = [
+        r
+        for r in load_records(task_dir, config)[system]
+        if r.get("epochs_done") == config.protocol.epochs
+    ]
+    if len(finished) < config.seeds:
+        raise SubmissionError(
+            suite_dir,
+            f"task {task} is unfinished: {len(finished)} of {config.seeds} seeds of {system}; "
+            "finish the suite's run first",
+        )
+    manifest = load_json(task_dir / "manifest.json")
+    if not isinstance(manifest, dict) or not isinstance(manifest.get("versions"), dict):
+        raise SubmissionError(suite_dir, f"task {task}: manifest.json has no package versions")
+    return {
+        "config": config.resolved(),
+        "config_hash": config.config_hash(),
+        "versions": manifest["versions"],
+        "git_commit": manifest.get("git_commit"),
+        "runs": finished,
+        "code": run_code(task_dir, config, system),
+    }
+
+
+# -- verification -----------------------------------------------------------------------------
+
+
+def verify_suite(
+    path: Path, data: Mapping[str, Any], official_dir: Path | None = None, rerun: int = 0
+) -> dict[str, Any]:
+    """Check a suite submission (read by :func:`hgrail_bench.leaderboard.verify`) and score it.
+
+    Checks: format 2; the suite is official; the submission holds exactly its tasks; every
+    task passes the checks of a protocol submission against the official task's config
+    (:func:`~hgrail_bench.leaderboard.check_records`: hash, backend, world, protocol, base
+    seed, at least its seeds, every seed's records); the system runs with the same type and
+    parameters in every task. Each task is summarised under the official metric settings
+    from its raw records alone, and the tasks are aggregated by :func:`suite_aggregates`.
+    With ``rerun``, that many seeds of every task are re-run and must give the same bytes.
+
+    :return: ``{"file", "name", "system", "type", "privileged", "legacy", "git_commit",
+        "commits", "protocol": None, "suite", "code", "code_label", "tasks", "seeds",
+        "rerun", "task_summaries", "scores", "final", "by_depth"}``: ``rerun`` maps a task to
+        the seeds re-run, ``seeds`` is the fewest any task has, the rest as
+        :func:`suite_aggregates` returns them.
+    :raises SubmissionError: naming the file, the task and the reason.
+    """
+    if data["format"] != FORMAT:
+        raise SubmissionError(path, f"a suite submission is format {FORMAT}, not {data['format']}")
+    suite = _official_suite(path, data["suite"], official_dir)
+    tasks = data.get("tasks")
+    if not isinstance(tasks, dict) or any(not isinstance(t, dict) for t in tasks.values()):
+        raise SubmissionError(path, "'tasks' is missing or not a mapping of task -> results")
+    _same_tasks(path, list(tasks), suite)
+    system = data["system"]
+    configs: dict[str, RunConfig] = {}
+    summaries: dict[str, dict[str, Any]] = {}
+    reran: dict[str, list[int]] = {}
+    for task, reference in suite.tasks.items():
+        where, results = f"task {task}: ", tasks[task]
+        check_fields(path, results, legacy=False, where=where)
+        config = checked_config(path, results, where)
+        runs = results["runs"]
+        label = f"{suite.name} task"
+        check_records(path, config, reference, label, system, runs, results["config_hash"], where)
+        _check_same_system(path, system, task, config, configs)
+        if rerun:
+            reran[task] = replicate(path, results, system, rerun, False, where)
+        configs[task] = config
+        # Score under the official metric settings, seeds in their order (as a run stores them).
+        scoring = config.model_copy(update={"metrics": reference.metrics})
+        ordered = sorted(runs, key=lambda run: run["seed_index"])
+        summaries[task] = summarize(scoring, {system: ordered})[system]
+    bootstrap = min(reference.metrics.bootstrap for reference in suite.tasks.values())
+    found = suite_aggregates(suite, configs, system, summaries, bootstrap)
+    kind = next(iter(configs.values())).system_type(system)
+    commits = sorted({str(tasks[t].get("git_commit")) for t in suite.tasks})
+    codes = [tasks[t].get("code") for t in suite.tasks]
+    label = code_label(codes[0], kind)
+    if any(code != codes[0] for code in codes):
+        label += " (differs across tasks)"
+    return {
+        "file": str(path),
+        "name": data["name"],
+        "system": system,
+        "type": kind,
+        "privileged": is_privileged(kind),
+        "legacy": False,
+        "git_commit": tasks[next(iter(suite.tasks))].get("git_commit")
+        if len(commits) == 1
+        else None,
+        "commits": commits,
+        "protocol": None,
+        "suite": suite.name,
+        "code": codes[0],
+        "code_label": label,
+        "tasks": list(suite.tasks),
+        "seeds": found["scores"]["task_competence"].seeds,
+        "rerun": reran,
+        "task_summaries": summaries,
+        **found,
+    }
+
+
+def _check_same_system(
+    path: Path, system: str, task: str, config: RunConfig, before: Mapping[str, RunConfig]
+) -> None:
+    """One system, one setting across the suite: refuse parameters tuned per task."""
+    if not before:
+        return
+    first, reference = next(iter(before.items()))
+    # type and parameters, not the code identity (a resumed suite may span commits)
+    setting = (config.system_type(system), config.system_params(system))
+    if setting != (reference.system_type(system), reference.system_params(system)):
+        raise SubmissionError(
+            path,
+            f"task {task}: system {system!r} runs with other settings than in task {first} "
+            "(a suite entry runs one setting on every task)",
+        )
+
+
+def suite_aggregates(
+    suite: Suite,
+    configs: Mapping[str, RunConfig],
+    system: str,
+    summaries: Mapping[str, Mapping[str, Any]],
+    bootstrap: int,
+) -> dict[str, Any]:
+    """The suite report's aggregates of one system (:mod:`hgrail_bench.suite_report`): the
+    same score matrices and rliable estimates, from the tasks' summaries.
+
+    :param configs: task -> the submitted config.
+    :param summaries: task -> the system's entry of :func:`~hgrail_bench.metrics.summarize`.
+    :param bootstrap: resamples of the interval estimates (the suite's ``metrics.bootstrap``).
+    :return: ``{"scores": metric -> aggregate.Scores, "final": metric -> {"IQM", "mean"}
+        intervals, "by_depth": depth -> {"tasks": [...], "IQM", "mean"}}`` (task competence by
+        goal depth, over the tasks whose graph has that depth).
+    """
+    only = {
+        task: c.model_copy(update={"systems": {system: c.systems[system]}})
+        for task, c in configs.items()
+    }
+    run = SuiteRun(
+        Path(suite.name),
+        Suite(suite.name, suite.purpose, only),
+        {task: {"systems": {system: dict(summary)}} for task, summary in summaries.items()},
+    )
+    runs = {suite.name: run}
+    scores = {m: aggregate.score_matrices(final_scores(runs, m), run.tasks) for m in METRICS}
+    final = {
+        m: aggregate.interval_estimates(s.matrices, bootstrap)[system] for m, s in scores.items()
+    }
+    depths = aggregate.depth_scores(depth_final_scores(runs, "task_competence"), run.tasks)
+    by_depth = {
+        depth: {"tasks": s.tasks, **aggregate.interval_estimates(s.matrices, bootstrap)[system]}
+        for depth, s in depths.items()
+        if s.matrices
+    }
+    return {"scores": scores, "final": final, "by_depth": by_depth}
+
+
+# -- the table --------------------------------------------------------------------------------
+
+
+def describe_suite(suite: Suite) -> str:
+    """One line: the suite's purpose, its tasks and their protocol."""
+    configs = list(suite.tasks.values())
+
+    def joined(values: Sequence[Any]) -> str:
+        return "/".join(str(v) for v in dict.fromkeys(values))
+
+    depths = sorted({graph_depth(g) for c in configs for _, g in c.task().schedule.entries})
+    return (
+        f"{suite.purpose}: {len(configs)} tasks (graphs of depth {joined(depths)}), "
+        f"{joined([c.protocol.epochs for c in configs])} epochs, at least "
+        f"{joined([c.seeds for c in configs])} seeds per task, "
+        f"{joined([c.backend for c in configs])} backend"
+    )
+
+
+def suite_depths(entries: Sequence[Mapping[str, Any]]) -> dict[str, int]:
+    """Every goal depth of the entries' aggregates, with how many tasks have it."""
+    found = {d: len(v["tasks"]) for e in entries for d, v in e["by_depth"].items()}
+    return {d: found[d] for d in sorted(found, key=int)}
+
+
+def _provenance(entry: Mapping[str, Any]) -> str:
+    commits = [c for c in entry["commits"] if c != "None"]
+    if not commits:
+        return "unknown commit"
+    if len(entry["commits"]) > 1:
+        return f"{len(entry['commits'])} commits across tasks"
+    return f"`{commits[0][:10]}`"
+
+
+def suite_columns(depths: Mapping[str, int]) -> list[Column]:
+    """The suite table's columns, each header naming its metric and statistic; the Markdown
+    table and the HTML page show the same."""
+
+    def estimate(metric: str, statistic: str) -> Column:
+        return (
+            f"{METRICS[metric]}: {statistic} of final [95% CI]",
+            lambda e: format_interval(e["final"][metric][statistic]),
+        )
+
+    def at_depth(depth: str, tasks: int) -> Column:
+        return (
+            f"task competence: final at goal depth {depth} ({tasks} tasks), mean [95% CI]",
+            lambda e: format_interval(e["by_depth"].get(depth, {}).get("mean")),
+        )
+
+    return [
+        ("name", lambda e: e["name"]),
+        ("system", lambda e: e["system"]),
+        ("code", lambda e: e["code_label"]),
+        ("tasks", lambda e: str(len(e["tasks"]))),
+        ("seeds per task", lambda e: str(e["seeds"])),
+        estimate("task_competence", "IQM"),
+        estimate("task_competence", "mean"),
+        *[at_depth(depth, tasks) for depth, tasks in depths.items()],
+        estimate("skill_competence", "IQM"),
+        estimate("skill_competence", "mean"),
+        ("run at", _provenance),
+    ]
+
+
+def ranked_suite(entries: Sequence[Mapping[str, Any]]) -> list[Mapping[str, Any]]:
+    """Entries in the order of :data:`SUITE_RANKING_RULE`."""
+
+    def key(entry: Mapping[str, Any]) -> tuple:
+        task = entry["final"]["task_competence"]
+        return (-task["IQM"].point, -task["mean"].point, entry["name"])
+
+    return sorted(entries, key=key)
+
+
+def suite_section(suite: Suite, entries: Sequence[Mapping[str, Any]]) -> list[str]:
+    """The Markdown section of one official suite with entries."""
+    lines = [f"## Suite {suite.name}", "", describe_suite(suite) + ".", ""]
+    lines += [f"{SUITE_RANKING_RULE} Numbers: {SUITE_METHOD}", ""]
+    return lines + markdown_tables(entries, suite_columns(suite_depths(entries)), ranked_suite)
