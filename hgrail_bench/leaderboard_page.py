@@ -190,10 +190,7 @@ def suite_profile_figure(entries: Sequence[Mapping[str, Any]], suite: Suite) -> 
     reps = min(aggregate.CURVE_REPS, *(c.metrics.bootstrap for c in suite.tasks.values()))
     profiles, bands = aggregate.performance_profiles(scores, reps)
     seeds = min(e["seeds"] for e in entries)
-    title = (
-        f"{suite.name}: performance profile, final task competence "
-        f"({len(suite.tasks)} tasks x at least {seeds} seeds)"
-    )
+    title = f"{suite.name}: performance profile ({len(suite.tasks)} tasks x {seeds}+ seeds)"
     return draw(profiles, bands, title, "final task competence (tau)")
 
 

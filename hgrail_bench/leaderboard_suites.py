@@ -69,7 +69,7 @@ SUITE_METHOD = (
 
 def _official_suite(where: Path, name: Any, official_dir: Path | None) -> Suite:
     official = official_suites(official_dir)
-    if name not in official:
+    if not isinstance(name, str) or name not in official:
         known = ", ".join(official) or "none found"
         raise SubmissionError(where, f"suite {name!r} is not an official suite (official: {known})")
     return official[name]
@@ -181,9 +181,9 @@ def verify_suite(
 
     :return: ``{"file", "name", "system", "type", "privileged", "legacy", "git_commit",
         "commits", "protocol": None, "suite", "code", "code_label", "tasks", "seeds",
-        "rerun", "task_summaries", "scores", "final", "by_depth"}``: ``rerun`` maps a task to
-        the seeds re-run, ``seeds`` is the fewest any task has, the rest as
-        :func:`suite_aggregates` returns them.
+        "rerun", "task_summaries", "scores", "final", "by_depth"}``: ``commits`` are the
+        tasks' distinct commits, ``rerun`` maps a task to the seeds re-run, ``seeds`` is the
+        fewest any task has, the rest as :func:`suite_aggregates` returns them.
     :raises SubmissionError: naming the file, the task and the reason.
     """
     if data["format"] != FORMAT:
@@ -215,11 +215,11 @@ def verify_suite(
     bootstrap = min(reference.metrics.bootstrap for reference in suite.tasks.values())
     found = suite_aggregates(suite, configs, system, summaries, bootstrap)
     kind = next(iter(configs.values())).system_type(system)
-    commits = sorted({str(tasks[t].get("git_commit")) for t in suite.tasks})
+    commits = [tasks[t].get("git_commit") for t in suite.tasks]
+    known = sorted({c for c in commits if c})
     codes = [tasks[t].get("code") for t in suite.tasks]
-    label = code_label(codes[0], kind)
-    if any(code != codes[0] for code in codes):
-        label += " (differs across tasks)"
+    labels = {code_label(code, kind) for code in codes}
+    label = code_label(codes[0], kind) + (" (differs across tasks)" if len(labels) > 1 else "")
     return {
         "file": str(path),
         "name": data["name"],
@@ -227,10 +227,8 @@ def verify_suite(
         "type": kind,
         "privileged": is_privileged(kind),
         "legacy": False,
-        "git_commit": tasks[next(iter(suite.tasks))].get("git_commit")
-        if len(commits) == 1
-        else None,
-        "commits": commits,
+        "git_commit": known[0] if len(known) == 1 and all(commits) else None,
+        "commits": known,
         "protocol": None,
         "suite": suite.name,
         "code": codes[0],
@@ -326,11 +324,11 @@ def suite_depths(entries: Sequence[Mapping[str, Any]]) -> dict[str, int]:
 
 
 def _provenance(entry: Mapping[str, Any]) -> str:
-    commits = [c for c in entry["commits"] if c != "None"]
+    commits = entry["commits"]  # the tasks' commits, distinct
     if not commits:
         return "unknown commit"
-    if len(entry["commits"]) > 1:
-        return f"{len(entry['commits'])} commits across tasks"
+    if len(commits) > 1:
+        return f"{len(commits)} commits across tasks"
     return f"`{commits[0][:10]}`"
 
 
