@@ -270,7 +270,9 @@ class BaxterButtonsEnv(ManipulationEnv):
         robot.set_base_xpos(robot.base_xpos_offset["table"](table_size[0]))
         grip_site = self.robots[0].gripper["right"].important_sites["grip_site"]
         eef = robot.worldbody.find(f".//site[@name='{grip_site}']/..")
-        self._add_probe(robot, eef.get("name") if eef is not None else "")
+        if eef is None:
+            raise RuntimeError(f"no body carries the right grip site {grip_site!r}")
+        self._add_probe(eef)
         arena = TableArena(table_full_size=table_size, table_offset=(0, 0, TABLE_TOP_Z))
         arena.set_origin([0, 0, 0])
         for name, pos in zip(self.task.names, np.asarray(self.task.positions), strict=True):
@@ -315,12 +317,9 @@ class BaxterButtonsEnv(ManipulationEnv):
         )
         return body
 
-    def _add_probe(self, robot_model: Any, eef_body: str) -> None:
-        """The stylus: a shaft and a tip fixed to the right gripper's eef body (whose z axis
-        points along the hand, from the grip site at its origin)."""
-        body = robot_model.worldbody.find(f".//body[@name='{eef_body}']")
-        if body is None:
-            raise RuntimeError(f"the right gripper has no body {eef_body!r}")
+    def _add_probe(self, body: Any) -> None:
+        """The stylus: a shaft and a tip fixed to ``body``, the right gripper's eef body (whose
+        z axis points along the hand, from the grip site at its origin)."""
         grey = array_to_string([0.2, 0.2, 0.22, 1.0])
         body.append(
             new_geom(
