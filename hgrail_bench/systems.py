@@ -17,6 +17,7 @@ import importlib
 import inspect
 import subprocess
 import sys
+from collections.abc import Mapping
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
@@ -152,9 +153,14 @@ def resolve_system(spec: str, field: str = "type") -> type[Agent]:
 # -- code identity ----------------------------------------------------------------------------
 
 
+@functools.cache  # a scan of every installed distribution (a second or more) per sys.path
+def _packages_distributions(search_path: tuple[str, ...]) -> Mapping[str, list[str]]:
+    return metadata.packages_distributions()
+
+
 def _distribution_of(module_name: str) -> metadata.Distribution | None:
     top = module_name.partition(".")[0]
-    names = metadata.packages_distributions().get(top, [])
+    names = _packages_distributions(tuple(sys.path)).get(top, [])
     if not names and top == "hgrail_bench":
         names = ["hgrail-bench"]  # an editable install may not list its mapped packages
     for name in names:
