@@ -318,11 +318,21 @@ class RunProgress:
     :param units_done: how many of them are finished already.
     :param epochs: epochs per unit.
     :param epochs_done: epochs already done over all units (finished and checkpointed).
-    :param show: draw the bar (messages are printed either way).
+    :param show: draw the bar (messages are printed either way). When stderr is not a
+        terminal (a log file, a batch job), a plain line every ``log_every_s`` seconds and at
+        every finished unit stands in for the bar, which would show nothing there.
+    :param log_every_s: seconds between those lines.
     """
 
     def __init__(
-        self, label: str, units: int, units_done: int, epochs: int, epochs_done: int, show: bool
+        self,
+        label: str,
+        units: int,
+        units_done: int,
+        epochs: int,
+        epochs_done: int,
+        show: bool,
+        log_every_s: float = 600.0,
     ) -> None:
         from rich.console import Console
         from rich.progress import (
@@ -345,6 +355,7 @@ class RunProgress:
             TimeRemainingColumn(),
             console=self.console,
             disable=not show,
+            speed_estimate_period=1800,  # a robot epoch can take minutes
         )
         self.task = self.bar.add_task(
             label,
@@ -354,6 +365,10 @@ class RunProgress:
             units_done=units_done,
         )
         self.units_done = units_done
+        self.log_lines = show and not self.console.is_terminal
+        self.log_every_s = log_every_s
+        self._started = self._last_line = time.monotonic()
+        self._epochs_at_start = epochs_done
 
     def __enter__(self) -> RunProgress:
         self.bar.start()
@@ -364,15 +379,37 @@ class RunProgress:
 
     def advance(self, epochs: int) -> None:
         self.bar.advance(self.task, epochs)
+        if self.log_lines and time.monotonic() - self._last_line >= self.log_every_s:
+            self.say(self.status_line())
 
     def unit_finished(self) -> None:
         self.units_done += 1
         # A unit reported only at its end (Ray) brings its epochs with it.
         completed = max(self.units_done * self.epochs, self.bar.tasks[0].completed)
         self.bar.update(self.task, units_done=self.units_done, completed=completed)
+        if self.log_lines:
+            self.say(self.status_line())
+
+    def status_line(self) -> str:
+        """The bar as one plain line, for a log."""
+        task = self.bar.tasks[0]
+        elapsed = time.monotonic() - self._started
+        rate = (task.completed - self._epochs_at_start) / elapsed if elapsed > 0 else 0.0
+        eta = _clock((task.total - task.completed) / rate) if rate > 0 else "unknown"
+        return (
+            f"{task.description}: {task.completed:.0f}/{task.total:.0f} epochs of all runs, "
+            f"{self.units_done}/{task.fields['units']} runs done, "
+            f"{_clock(elapsed)} elapsed, ETA {eta}"
+        )
 
     def say(self, message: str) -> None:
         self.console.print(message, highlight=False, soft_wrap=True)  # one line, unwrapped
+        self._last_line = time.monotonic()
+
+
+def _clock(seconds: float) -> str:
+    minutes, secs = divmod(int(seconds), 60)
+    return f"{minutes // 60}:{minutes % 60:02d}:{secs:02d}"
 
 
 class _LocalProgress:

@@ -321,3 +321,16 @@ def test_progress_names_the_run_directory_its_unit_and_the_time_left() -> None:
     assert "runs/mine" in line
     assert "15/40 epochs of all runs" in line and "1/4 runs done" in line
     assert "ETA" in line
+
+
+def test_progress_writes_plain_lines_to_a_log(capsys: pytest.CaptureFixture) -> None:
+    progress = runner.RunProgress("runs/mine", 4, 1, 10, 10, show=True, log_every_s=0.0)
+    assert progress.log_lines  # pytest's captured stderr is not a terminal, as a log file
+    progress.advance(5)
+    progress.unit_finished()
+    lines = capsys.readouterr().err.splitlines()
+    assert lines[0].startswith("runs/mine: 15/40 epochs of all runs, 1/4 runs done, 0:00:")
+    assert "2/4 runs done" in lines[1] and "ETA 0:" in lines[1]
+    quiet = runner.RunProgress("runs/mine", 4, 1, 10, 10, show=False, log_every_s=0.0)
+    quiet.advance(5)
+    assert capsys.readouterr().err == ""
