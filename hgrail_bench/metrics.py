@@ -11,6 +11,7 @@ means stored beside them, so that a leaderboard submission cannot state its own 
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -239,6 +240,18 @@ def iqm(values: Sequence[float]) -> float:
     return float(x[cut : x.size - cut].mean())
 
 
+_RESAMPLE_CHUNK = 2_000_000  # indices drawn at once (16 MB)
+
+
+@functools.lru_cache(maxsize=16)
+def _resample_indices(size: int, n_boot: int, seed: int) -> np.ndarray:
+    """The bootstrap's resampled seed indices, the same draw for every metric with as many
+    seeds (drawing them was about half of a leaderboard rebuild's bootstrap)."""
+    indices = np.random.default_rng(seed).integers(0, size, (n_boot, size))
+    indices.flags.writeable = False
+    return indices
+
+
 def aggregate(per_seed: Sequence[float], n_boot: int = 10000, seed: int = 0) -> dict[str, Any]:
     """Mean, 95% percentile-bootstrap confidence interval and IQM across seeds.
 
@@ -254,13 +267,16 @@ def aggregate(per_seed: Sequence[float], n_boot: int = 10000, seed: int = 0) -> 
     x = np.asarray(per_seed, dtype=np.float64)
     if x.ndim != 1 or x.size == 0:
         raise ValueError("aggregate needs a non-empty list of per-seed values")
-    rng = np.random.default_rng(seed)
-    # Resample in chunks: 10000 x 20 seeds is small, but a large n_boot x seeds need not be.
     means = np.empty(n_boot)
-    chunk = max(1, 2_000_000 // x.size)
-    for start in range(0, n_boot, chunk):
-        stop = min(n_boot, start + chunk)
-        means[start:stop] = x[rng.integers(0, x.size, (stop - start, x.size))].mean(axis=1)
+    if n_boot * x.size <= _RESAMPLE_CHUNK:
+        means[:] = x[_resample_indices(x.size, n_boot, seed)].mean(axis=1)
+    else:
+        rng = np.random.default_rng(seed)
+        # In chunks: 10000 x 20 seeds is small, but a large n_boot x seeds need not be.
+        chunk = max(1, _RESAMPLE_CHUNK // x.size)
+        for start in range(0, n_boot, chunk):
+            stop = min(n_boot, start + chunk)
+            means[start:stop] = x[rng.integers(0, x.size, (stop - start, x.size))].mean(axis=1)
     lo, hi = np.percentile(means, [2.5, 97.5])
     mean = float(x.mean())
     # Rounding can put a constant's percentile a hair off the constant itself.
