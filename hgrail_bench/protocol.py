@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import copy
 import pickle
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -205,6 +206,9 @@ def _eval_record(epoch: int, result: Evaluation, scalars: dict[str, float]) -> d
     }
 
 
+_NOTHING_ELAPSED = {"wall_s": 0.0, "train_steps": 0, "eval_steps": 0, "sessions": 0}
+
+
 class UnitRun:
     """One system on one seed, from epoch 0 (or a checkpoint) to the end.
 
@@ -239,16 +243,29 @@ class UnitRun:
             self.eval_rng: np.random.Generator = state["eval_rng"]
             self.records: dict[str, Any] = state["records"]
             torch.set_rng_state(state["torch_rng"])
+            # wall time and steps of the sessions before this one (absent in older checkpoints)
+            self.earlier: dict[str, float] = dict(state.get("elapsed", _NOTHING_ELAPSED))
         else:
             self.agent = build_agent(config, system, agent_seed)
             self.eval_rng = np.random.default_rng(eval_seed)
             self.records = _empty_records(config, system, seed_index)
+            self.earlier = dict(_NOTHING_ELAPSED)
         self.world = make_world(self.task, config.backend, 1, **(world_kwargs or {}))
         self.eval_world = make_eval_world(self.task, config.backend)
         self.resumed_from = int(self.records["epochs_done"])
         #: the agent and the evaluation stream just before the last evaluation (set at the
         #: end of training): what ``hgrail-bench evaluate`` re-evaluates on any backend
         self.final_state: dict[str, Any] | None = None
+        self._session_start = time.perf_counter()
+
+    def elapsed(self) -> dict[str, float]:
+        """Wall time and control steps of this seed so far, over every session it ran in."""
+        return {
+            "wall_s": self.earlier["wall_s"] + time.perf_counter() - self._session_start,
+            "train_steps": self.earlier["train_steps"] + self.world.steps_taken,
+            "eval_steps": self.earlier["eval_steps"] + self.eval_world.steps_taken,
+            "sessions": self.earlier["sessions"] + 1,
+        }
 
     def _save_checkpoint(self) -> None:
         if self.checkpoint is None:
@@ -258,6 +275,7 @@ class UnitRun:
             "eval_rng": self.eval_rng,
             "records": self.records,
             "torch_rng": torch.get_rng_state(),
+            "elapsed": self.elapsed(),
         }
         atomic_write_bytes(self.checkpoint, pickle.dumps(state))
 
@@ -330,6 +348,7 @@ class UnitRun:
             :class:`UnitStopped` raised (a rerun continues from there, as after a checkpoint).
         """
         protocol = self.config.protocol
+        self._session_start = time.perf_counter()
         start = self.records["epochs_done"]
         if start == 0 and not self.records["evals"]:
             self._evaluate(0)

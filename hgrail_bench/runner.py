@@ -9,7 +9,8 @@ Layout of a run directory::
     agents/<system>/seed_<k>.pkl the final agent (re-evaluated by ``hgrail-bench evaluate``)
     evaluations/<backend>/...    those re-evaluations, one JSON per seed
     timing/<system>/seed_<k>.json  wall time and control steps (training and evaluation) of
-                             the unit's last session (not part of the results)
+                             the unit, summed over the sessions it ran in (not part of
+                             the results)
     tb/<system>/seed_<k>/    TensorBoard events, written from the records
     summary.json             every metric, recomputed from raw/
     plots/                   learning curves
@@ -276,17 +277,14 @@ def run_unit(
         return _orphaned() or (stop is not None and stop.is_set())
 
     unit_run = UnitRun(config, unit.system, unit.seed_index, checkpoint)
-    start = time.perf_counter()
     records = unit_run.run(report, should_stop)
-    wall = time.perf_counter() - start
-    steps = unit_run.world.steps_taken + unit_run.eval_world.steps_taken
+    elapsed = unit_run.elapsed()
+    wall, steps = elapsed["wall_s"], elapsed["train_steps"] + elapsed["eval_steps"]
     atomic_write_json(
         run_dir.timing(unit),
         {
             "backend": config.backend,
-            "wall_s": wall,
-            "train_steps": unit_run.world.steps_taken,
-            "eval_steps": unit_run.eval_world.steps_taken,
+            **elapsed,
             "steps_per_s": steps / wall if wall > 0 else None,
             "resumed_from_epoch": unit_run.resumed_from,
         },

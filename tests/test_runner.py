@@ -239,6 +239,13 @@ def test_first_interrupt_finishes_the_epoch_then_a_rerun_resumes(
     ) in err
     reference = run(config, tmp_path / "whole", workers=1, show_progress=False)
     assert _strip_volatile(summary) == _strip_volatile(reference)
+    # The resumed seed's timing sums both sessions: its steps are all the records' steps.
+    timing = json.loads((out / "timing" / "random" / "seed_001.json").read_text())
+    raw = json.loads((out / "raw" / "random" / "seed_001.json").read_text())
+    assert timing["sessions"] == 2 and timing["resumed_from_epoch"] == 2
+    assert timing["train_steps"] == sum(map(sum, raw["train"]["steps"]))
+    whole = json.loads((tmp_path / "whole" / "timing" / "random" / "seed_001.json").read_text())
+    assert timing["eval_steps"] == whole["eval_steps"] and whole["sessions"] == 1
 
 
 def test_an_interrupt_during_the_last_epoch_is_not_an_interruption(
