@@ -93,10 +93,19 @@ def score_matrices(
     return Scores(matrices, list(tasks), seeds)
 
 
-def _iqm_and_mean(scores: np.ndarray) -> np.ndarray:
-    from rliable import metrics
+def _iqm(scores: np.ndarray) -> float:
+    """The 25%-trimmed mean of all scores: the operations of ``rliable.metrics.aggregate_iqm``
+    (scipy's ``trim_mean``, whose argument checks cost twenty times the arithmetic on one
+    bootstrap resample), so the results are the same to the bit."""
+    flat = np.ravel(np.asarray(scores, dtype=float))
+    cut = int(0.25 * flat.size)
+    kept = np.partition(flat, (cut, flat.size - cut - 1))[cut : flat.size - cut]
+    return float(np.mean(kept))
 
-    return np.array([metrics.aggregate_iqm(scores), metrics.aggregate_mean(scores)])
+
+def _iqm_and_mean(scores: np.ndarray) -> np.ndarray:
+    """IQM and mean over tasks of the per-task means (``rliable.metrics.aggregate_mean``)."""
+    return np.array([_iqm(scores), np.mean(np.mean(scores, axis=0))])
 
 
 def interval_estimates(

@@ -28,6 +28,17 @@ def test_iqm_and_mean_are_over_every_seed_and_task() -> None:
         assert iqm.lo <= iqm.point <= iqm.hi and mean.lo <= mean.point <= mean.hi
 
 
+def test_the_resample_statistic_is_rliables_to_the_bit() -> None:
+    # Committed leaderboard numbers were computed with rliable's own functions.
+    from rliable import metrics
+
+    rng = np.random.default_rng(1)
+    for seeds, tasks in [(1, 1), (3, 1), (5, 3), (10, 10), (20, 7)]:
+        for matrix in (rng.random((seeds, tasks)), rng.integers(0, 9, (seeds, tasks)) / 8):
+            expected = [metrics.aggregate_iqm(matrix), metrics.aggregate_mean(matrix)]
+            assert aggregate._iqm_and_mean(matrix).tolist() == expected
+
+
 def test_the_bootstrap_is_deterministic_and_leaves_the_global_generator_alone() -> None:
     scores = {"a": np.random.default_rng(1).random((6, 4))}
     np.random.seed(123)
