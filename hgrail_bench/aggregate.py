@@ -95,8 +95,8 @@ def score_matrices(
 
 def _iqm(scores: np.ndarray) -> float:
     """The 25%-trimmed mean of all scores: the operations of ``rliable.metrics.aggregate_iqm``
-    (scipy's ``trim_mean``, whose argument checks cost twenty times the arithmetic on one
-    bootstrap resample), so the results are the same to the bit."""
+    (scipy's ``trim_mean``, whose argument handling costs several times the arithmetic on
+    one bootstrap resample), so the results are the same to the bit."""
     flat = np.ravel(np.asarray(scores, dtype=float))
     cut = int(0.25 * flat.size)
     kept = np.partition(flat, (cut, flat.size - cut - 1))[cut : flat.size - cut]
