@@ -24,6 +24,8 @@ from typing import Any
 
 import numpy as np
 
+from .metrics import iqm
+
 #: bootstrap resamples of the aggregate curves and performance profiles (rliable's default
 #: for profiles) and of the probability of improvement (a Mann-Whitney U per task per
 #: resample); the interval estimates use the config's ``metrics.bootstrap``
@@ -93,19 +95,10 @@ def score_matrices(
     return Scores(matrices, list(tasks), seeds)
 
 
-def _iqm(scores: np.ndarray) -> float:
-    """The 25%-trimmed mean of all scores: the operations of ``rliable.metrics.aggregate_iqm``
-    (scipy's ``trim_mean``, whose argument handling costs several times the arithmetic on
-    one bootstrap resample), so the results are the same to the bit."""
-    flat = np.ravel(np.asarray(scores, dtype=float))
-    cut = int(0.25 * flat.size)
-    kept = np.partition(flat, (cut, flat.size - cut - 1))[cut : flat.size - cut]
-    return float(np.mean(kept))
-
-
 def _iqm_and_mean(scores: np.ndarray) -> np.ndarray:
-    """IQM and mean over tasks of the per-task means (``rliable.metrics.aggregate_mean``)."""
-    return np.array([_iqm(scores), np.mean(np.mean(scores, axis=0))])
+    """rliable's ``aggregate_iqm`` and ``aggregate_mean`` (the mean over tasks of the per-task
+    means), computed as they are, to the bit."""
+    return np.array([iqm(scores), np.mean(np.mean(scores, axis=0))])
 
 
 def interval_estimates(

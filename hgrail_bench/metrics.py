@@ -234,10 +234,12 @@ def mean_curve_crossing(
 def iqm(values: Sequence[float]) -> float:
     """Interquartile mean: the mean of the middle 50% after sorting, cutting
     ``floor(0.25 n)`` values from each end. This is ``scipy.stats.trim_mean(x, 0.25)``, which
-    is what rliable reports as IQM (whole values trimmed, no fractional weights)."""
-    x = np.sort(np.asarray(values, dtype=np.float64))
+    is what rliable reports as IQM (whole values trimmed, no fractional weights), by scipy's
+    own operations (a partition, then the mean), so the two agree to the bit; without scipy's
+    argument handling, which costs several times the arithmetic on one bootstrap resample."""
+    x = np.ravel(np.asarray(values, dtype=np.float64))
     cut = int(0.25 * x.size)
-    return float(x[cut : x.size - cut].mean())
+    return float(np.mean(np.partition(x, (cut, x.size - cut - 1))[cut : x.size - cut]))
 
 
 _RESAMPLE_CHUNK = 2_000_000  # indices drawn at once (16 MB)
