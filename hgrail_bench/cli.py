@@ -65,10 +65,41 @@ def _load(args: argparse.Namespace):  # -> RunConfig
         if unknown:
             raise UserError(
                 f"--systems: {', '.join(unknown)} not in the config "
-                f"(it has: {', '.join(config.systems)})"
+                f"(it has: {', '.join(config.systems)}){_where_systems_are(unknown, args.config)}"
             )
         config.systems = {name: config.systems[name] for name in wanted}
     return config
+
+
+def _where_systems_are(names: Sequence[str], config_path: str) -> str:
+    """A hint for systems missing from a config: the configs beside it that hold them all (those
+    of the same world and protocol first), or how to add one."""
+    import yaml
+
+    def read(path: Path) -> dict[str, Any]:
+        try:
+            data = yaml.safe_load(path.read_text())
+        except (OSError, yaml.YAMLError):
+            return {}
+        return data if isinstance(data, dict) else {}
+
+    given = read(Path(config_path))
+    holders, twins = [], []
+    for path in sorted(Path(config_path).parent.glob("*.yaml")):
+        data = read(path)
+        systems = data.get("systems")
+        if isinstance(systems, dict) and all(name in systems for name in names):
+            holders.append(str(path))
+            if all(data.get(key) == given.get(key) for key in ("world", "protocol")):
+                twins.append(str(path))
+
+    def held_by(paths: list[str]) -> str:
+        return f"; {', '.join(paths)} {'has' if len(paths) == 1 else 'have'} them"
+
+    if twins:
+        return held_by(twins)
+    added = f"; a registered system is added with its defaults by --set 'systems.{names[0]}={{}}'"
+    return (held_by(holders) if holders else "") + added
 
 
 def cmd_run(args: argparse.Namespace) -> None:

@@ -48,6 +48,23 @@ def test_a_file_is_not_a_run_directory(
     assert existing.read_text() == "not a run"
 
 
+def test_systems_missing_from_a_config_are_pointed_to_the_config_that_has_them(
+    tmp_path: Path, tiny_data: dict[str, Any], capsys: pytest.CaptureFixture[str]
+) -> None:
+    (tmp_path / "base.yaml").write_text(yaml.safe_dump(tiny_data))
+    same_world = {**tiny_data, "systems": {"hgrail": {}}}
+    (tmp_path / "with_hgrail.yaml").write_text(yaml.safe_dump(same_world))
+    other_world = {**same_world, "protocol": {**tiny_data["protocol"], "epochs": 3}}
+    (tmp_path / "longer.yaml").write_text(yaml.safe_dump(other_world))
+    argv = ["run", str(tmp_path / "base.yaml"), "--out", str(tmp_path / "run"), "--quiet"]
+    assert main([*argv, "--systems", "hgrail"]) == 2
+    error = capsys.readouterr().err.strip()
+    assert error.endswith(f"; {tmp_path / 'with_hgrail.yaml'} has them"), error
+    assert main([*argv, "--systems", "nosuch"]) == 2
+    assert "--set 'systems.nosuch={}'" in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()
+
+
 def test_bench_prints_json(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["bench", "--batch", "64", "--gym-steps", "500", "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
