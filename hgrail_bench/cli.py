@@ -73,24 +73,20 @@ def _load(args: argparse.Namespace):  # -> RunConfig
 
 def _where_systems_are(names: Sequence[str], config_path: str) -> str:
     """A hint for systems missing from a config: the configs beside it that hold them all (those
-    of the same world and protocol first), or how to add one."""
-    import yaml
+    whose numbers would be comparable, by the leaderboard's test, first), or how to add one."""
+    from .config import load_config
+    from .report import protocol_part
 
-    def read(path: Path) -> dict[str, Any]:
-        try:
-            data = yaml.safe_load(path.read_text())
-        except (OSError, yaml.YAMLError):
-            return {}
-        return data if isinstance(data, dict) else {}
-
-    given = read(Path(config_path))
+    given = protocol_part(load_config(config_path), False)
     holders, twins = [], []
     for path in sorted(Path(config_path).parent.glob("*.yaml")):
-        data = read(path)
-        systems = data.get("systems")
-        if isinstance(systems, dict) and all(name in systems for name in names):
+        try:
+            other = load_config(path)
+        except UserError:
+            continue
+        if all(name in other.systems for name in names):
             holders.append(str(path))
-            if all(data.get(key) == given.get(key) for key in ("world", "protocol")):
+            if protocol_part(other, False) == given:
                 twins.append(str(path))
 
     def held_by(paths: list[str]) -> str:
