@@ -42,7 +42,14 @@ import yaml
 from .config import RunConfig, parse_config
 from .envs.calibration import backend_calibration, stored_calibration
 from .errors import UserError
-from .storage import atomic_write_bytes, atomic_write_json, atomic_write_text, load_json, read_json
+from .storage import (
+    atomic_write_bytes,
+    atomic_write_json,
+    atomic_write_text,
+    load_json,
+    make_output_dir,
+    read_json,
+)
 
 PACKAGES = (
     "hgrail-bench",
@@ -154,7 +161,7 @@ class RunDir:
             return
         if self.root.exists() and any(self.root.iterdir()):
             raise UserError(f"{self.root} exists and is not a run directory: choose another --out")
-        self.root.mkdir(parents=True, exist_ok=True)
+        make_output_dir(self.root)
         atomic_write_text(self.config_file, yaml.safe_dump(config.resolved(), sort_keys=False))
         atomic_write_json(
             self.root / "manifest.json",

@@ -59,6 +59,18 @@ def load_json(path: Path) -> Any:
         raise UserError(f"{path} is not readable JSON ({type(error).__name__})") from None
 
 
+def make_output_dir(path: Path, option: str = "--out") -> None:
+    """Create ``path`` (and its parents) and check that files can be written in it, before any
+    work starts: a folder that cannot hold results is a one-line UserError naming ``option``."""
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        probe = tempfile.NamedTemporaryFile(dir=path, prefix=".write-test.")
+        probe.close()
+    except OSError as error:
+        reason = error.strerror or type(error).__name__
+        raise UserError(f"{option} {path}: cannot write there ({reason})") from None
+
+
 def safe_filename(name: str) -> str:
     """``name`` with anything but letters, digits, ``_.-`` turned into ``_``."""
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", name).strip("_") or "unnamed"

@@ -30,7 +30,7 @@ from rich.table import Table
 from .config import ConfigError, RunConfig, _deep_merge, apply_override, parse_config
 from .envs.graphs import SPLITS, graph_depth, split_graphs
 from .errors import UserError
-from .storage import atomic_write_json, load_json, safe_filename
+from .storage import atomic_write_json, load_json, make_output_dir, safe_filename
 
 SUITE_KEYS = {"purpose", "defaults", "tasks", "random_graphs"}
 RANDOM_KEYS = {"split", "depths", "per_depth"}
@@ -184,6 +184,7 @@ def _prepare(out: Path, suite: Suite) -> None:
         return
     if out.exists() and any(out.iterdir()):
         raise UserError(f"{out} exists and is not a suite directory: choose another --out")
+    make_output_dir(out)
     atomic_write_json(path, manifest)
 
 

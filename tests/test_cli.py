@@ -124,3 +124,14 @@ def test_render_lists_only_the_flags_it_uses() -> None:
 def test_compare_help_states_its_rule() -> None:
     text = " ".join(_subcommands()["compare"].format_help().split())
     assert "Only runs of one protocol compare" in text
+
+
+def test_an_out_folder_that_cannot_be_written_is_one_line_before_any_run(
+    tmp_path: Path, tiny_data: dict[str, Any], capsys: pytest.CaptureFixture[str]
+) -> None:
+    config = tmp_path / "tiny.yaml"
+    config.write_text(yaml.safe_dump(tiny_data))
+    assert main(["run", str(config), "--out", "/proc/nope", "--quiet"]) == 2
+    assert main(["run", "--suite", "random-test", "--out", "/proc/nope", "--quiet"]) == 2
+    error = "hgrail-bench run: error: --out /proc/nope: cannot write there"
+    assert capsys.readouterr().err.splitlines() == [f"{error} (No such file or directory)"] * 2
