@@ -11,6 +11,8 @@ broken. The contracts, each a name in :data:`CONTRACTS`:
 - *actions for batches*: ``act`` returns ``(B, 3)`` finite values in ``[-1, 1]`` for batches
   of worlds, in training and in evaluation (a ``paper``-perception agent that reads the
   wrist or offsets, NaN for it, fails here);
+- *goals in range*: ``select_goal`` (in training) and ``next_subgoal`` (in evaluation) return
+  a button index in ``0 .. n - 1``;
 - *same seed, same records*: two runs with one seed give identical raw records;
 - *evaluation changes nothing*: ``state_dict`` is identical before and after an evaluation,
   and training after an evaluation is training without one;
@@ -40,7 +42,7 @@ from .config import RunConfig, parse_config
 from .envs.kinematic import KinematicWorld
 from .envs.task import ButtonTask, Graph, Schedule
 from .errors import UserError
-from .protocol import UnitRun, build_agent
+from .protocol import GoalOutOfRange, UnitRun, build_agent
 from .systems import resolve_system
 
 CONTRACTS = (
@@ -48,6 +50,7 @@ CONTRACTS = (
     "Params reject unknown keys",
     "declares what it reads",
     "actions for batches",
+    "goals in range",
     "same seed, same records",
     "evaluation changes nothing",
     "picklable",
@@ -232,9 +235,16 @@ def _check_actions(config: RunConfig, cls: type[Agent]) -> None:
                 )
 
 
-def _check_same_seed(config: RunConfig) -> tuple[dict[str, Any], UnitRun]:
-    first = UnitRun(config, NAME, 0)
-    one = _records(first.run())
+def _check_goals(config: RunConfig) -> tuple[dict[str, Any], UnitRun]:
+    """A whole tiny run, whose goals the protocol checks; its records and the run."""
+    run = UnitRun(config, NAME, 0)
+    try:
+        return _records(run.run()), run
+    except GoalOutOfRange as error:
+        raise AgentContractError("goals in range", str(error)) from None
+
+
+def _check_same_seed(config: RunConfig, one: dict[str, Any]) -> None:
     two = _records(UnitRun(config, NAME, 0).run())
     if (where := difference(one, two, "records")) is not None:
         raise AgentContractError(
@@ -242,7 +252,6 @@ def _check_same_seed(config: RunConfig) -> tuple[dict[str, Any], UnitRun]:
             f"two runs with seed 0 differ at {where}: draw every random number from self.rng "
             "(training) or the rng passed to act (evaluation), never a global generator",
         )
-    return one, first
 
 
 def _check_evaluation(config: RunConfig) -> None:
@@ -324,7 +333,8 @@ def check_agent(system: str | type[Agent], params: Mapping[str, Any] | None = No
     _check_declarations(cls)
     config = _config(spec, params or {})
     _check_actions(config, cls)
-    straight, run = _check_same_seed(config)
+    straight, run = _check_goals(config)
+    _check_same_seed(config, straight)
     _check_evaluation(config)
     _check_pickle(cls, run.agent)
     _check_resume(config, straight)

@@ -5,6 +5,7 @@ separate world."""
 from __future__ import annotations
 
 import copy
+import operator
 import pickle
 import time
 from collections.abc import Callable
@@ -20,6 +21,7 @@ from .config import RunConfig
 from .envs.gym_env import make_world
 from .envs.task import ButtonTask, Graph
 from .envs.world import World
+from .errors import UserError
 from .storage import atomic_write_bytes
 from .systems import resolve_system
 
@@ -32,6 +34,26 @@ class UnitStopped(Exception):
     def __init__(self, epochs_done: int) -> None:
         super().__init__(epochs_done)
         self.epochs_done = epochs_done
+
+
+class GoalOutOfRange(UserError):
+    """A system chose a goal that is not one of the task's buttons."""
+
+
+def checked_goal(goal: Any, n_goals: int, system: str, method: str) -> Any:
+    """``goal`` unchanged if it is a button index in ``0 .. n_goals - 1``; otherwise a one-line
+    :class:`GoalOutOfRange` naming the system and the value (not an IndexError deep in a step).
+    """
+    try:
+        index = operator.index(goal)
+    except TypeError:
+        index = None
+    if index is None or isinstance(goal, bool) or not 0 <= index < n_goals:
+        raise GoalOutOfRange(
+            f"system {system!r}: {method} returned {goal!r}, not a goal index in "
+            f"0..{n_goals - 1} (one per button)"
+        )
+    return goal
 
 
 def unit_seeds(base_seed: int, seed_index: int) -> tuple[int, int]:
@@ -101,7 +123,9 @@ def _run_trials(
     def choose(which: np.ndarray) -> None:
         for b in which:
             if chain:
-                goals[b] = agent.next_subgoal(int(targets[b]), perception.lit[b])
+                subgoal = agent.next_subgoal(int(targets[b]), perception.lit[b])
+                n_goals = perception.lit.shape[1]
+                goals[b] = checked_goal(subgoal, n_goals, type(agent).__name__, "next_subgoal")
             if trace is not None:
                 trace.subgoals[b].append(int(goals[b]))
 
@@ -311,7 +335,9 @@ class UnitRun:
         goals, targets, successes, steps = [], [], [], []
         for _ in range(protocol.trials_per_epoch):
             lit_before = perception.lit[0].copy()
-            goal = agent.select_goal(lit_before)
+            goal = checked_goal(
+                agent.select_goal(lit_before), self.task.n, self.system, "select_goal"
+            )
             goal_batch = np.array([goal])
             success, t = False, 0
             while t < protocol.trial_steps and not success:

@@ -70,6 +70,16 @@ class GlobalRandom(RandomAgent):
         return int(np.random.randint(self.n))  # the global generator: not reproducible
 
 
+class ChoosesNinetyNine(RandomAgent):
+    def select_goal(self, lit: np.ndarray) -> int:
+        return 99  # there are 6 buttons
+
+
+class ChainsOutOfRange(RandomAgent):
+    def next_subgoal(self, target: int, lit: np.ndarray) -> int:
+        return -1
+
+
 class LearnsInEvaluation(RandomAgent):
     def act(self, goals, perception, explore, rng) -> np.ndarray:  # type: ignore[no-untyped-def]
         return self.rng.uniform(-1.0, 1.0, size=(len(goals), 3))  # its training stream
@@ -109,6 +119,8 @@ BROKEN = [
     ("test_agent_checker:FlatActions", "actions for batches", "expected (1, 3)"),
     ("test_agent_checker:TooFast", "actions for batches", "outside [-1, 1]"),
     ("test_agent_checker:PaperReadsOffsets", "actions for batches", "NaN"),
+    ("test_agent_checker:ChoosesNinetyNine", "goals in range", "select_goal returned 99"),
+    ("test_agent_checker:ChainsOutOfRange", "goals in range", "next_subgoal returned -1"),
     ("test_agent_checker:GlobalRandom", "same seed, same records", "global generator"),
     ("test_agent_checker:LearnsInEvaluation", "evaluation changes nothing", "state['rng']"),
     ("test_agent_checker:HoldsALambda", "picklable", "does not pickle"),

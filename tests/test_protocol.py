@@ -6,9 +6,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pytest
+import yaml
 
 from hgrail_bench.config import RunConfig, parse_config
-from hgrail_bench.protocol import UnitRun, evaluate, unit_seeds
+from hgrail_bench.protocol import GoalOutOfRange, UnitRun, checked_goal, evaluate, unit_seeds
 
 
 def test_oracle_is_perfect_and_random_is_far_below(tiny_config: RunConfig) -> None:
@@ -95,3 +97,26 @@ def test_evaluations_record_the_executed_chains(tiny_config: RunConfig) -> None:
         ):
             assert order == subgoals and order[-1] == goal
             assert sorted(order[:-1]) == np.flatnonzero(graph.ancestors()[goal]).tolist()
+
+
+def test_a_goal_out_of_range_is_a_one_line_error_naming_the_system(
+    tmp_path: Path, tiny_data: dict[str, Any], capsys: pytest.CaptureFixture[str]
+) -> None:
+    from hgrail_bench.cli import main
+
+    tiny_data["systems"] = {"mine": {"type": "test_agent_checker:ChoosesNinetyNine"}}
+    with pytest.raises(GoalOutOfRange, match=r"^system 'mine': select_goal returned 99, not"):
+        UnitRun(parse_config(tiny_data), "mine", 0).run()
+    config = tmp_path / "bad.yaml"
+    config.write_text(yaml.safe_dump(tiny_data))
+    argv = ["run", str(config), "--out", str(tmp_path / "run"), "--workers", "1", "--quiet"]
+    assert main(argv) == 2
+    error = capsys.readouterr().err
+    assert error.count("\n") == 1 and "select_goal returned 99" in error
+
+
+@pytest.mark.parametrize("goal", [6, -1, 2.0, True, None])
+def test_checked_goal_takes_only_button_indices(goal: Any) -> None:
+    with pytest.raises(GoalOutOfRange):
+        checked_goal(goal, 6, "mine", "select_goal")
+    assert checked_goal(np.int64(5), 6, "mine", "select_goal") == 5
