@@ -251,3 +251,30 @@ def test_unknown_nested_system_setting_is_refused(tiny_data: dict[str, Any]) -> 
     tiny_data["systems"] = {"hgrail": {"subgoal_selector": {"epsilonn": 0.2}}}
     with pytest.raises(ConfigError, match=r"systems\.hgrail\.subgoal_selector\.epsilonn"):
         parse_config(tiny_data)
+
+
+@pytest.mark.parametrize(
+    ("data", "message"),
+    [
+        ({"system": {"random": {}}}, "unknown key 'system' (did you mean 'systems'?)"),
+        (
+            {"systems": {"random": {}}, "protocol": {"epoch": 3}},
+            "protocol: unknown key 'epoch' (did you mean 'epochs'?)",
+        ),
+        (
+            {"systems": {"random": {}}, "world": {"schedule": [{"from_epoch": 0, "grph": "G1"}]}},
+            "world.schedule.0: unknown key 'grph' (did you mean 'graph'?)",
+        ),
+        (
+            {"systems": {"random": {}}, "zzz": 1},
+            "unknown key 'zzz' (known: name, seed, seeds, backend, world, protocol, metrics, "
+            "systems)",
+        ),
+    ],
+)
+def test_an_unknown_key_is_named_with_the_closest_known_one(
+    data: dict[str, Any], message: str
+) -> None:
+    with pytest.raises(ConfigError) as error:
+        parse_config(data)
+    assert str(error.value) == message
