@@ -98,10 +98,20 @@ def _where_systems_are(names: Sequence[str], config_path: str) -> str:
     return (held_by(holders) if holders else "") + added
 
 
+def _check_gl(backends: Sequence[str]) -> None:
+    """Before a robot run starts: the GL library that MUJOCO_GL names must load (mujoco
+    loads it in every worker)."""
+    if "robosuite" in backends:
+        from .envs.gl_check import check_user_gl
+
+        check_user_gl()
+
+
 def cmd_run(args: argparse.Namespace) -> None:
     if args.suite or not args.config:
         return _run_suite(args)
     config = _load(args)  # before the heavy imports: a bad config fails at once
+    _check_gl([config.backend])
     from .report import report
     from .runner import run
 
@@ -123,6 +133,7 @@ def _run_suite(args: argparse.Namespace) -> None:
     from .suites import load_suite, run_suite, select_systems
 
     suite = load_suite(args.suite, _config_overrides(args))  # every task checked before any runs
+    _check_gl([config.backend for config in suite.tasks.values()])
     if args.systems:
         select_systems(suite, [name.strip() for name in args.systems.split(",") if name.strip()])
     out = Path(args.out) if args.out else Path("runs") / suite.name
@@ -183,6 +194,9 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
     from .evaluate import evaluate_run, print_retention, retention_table
 
     systems = [n.strip() for n in args.systems.split(",") if n.strip()] if args.systems else None
+    from .runner import RunDir
+
+    _check_gl([args.backend or RunDir(Path(args.dir)).load_config().backend])
     results = evaluate_run(Path(args.dir), args.backend, systems, workers=args.workers or 1)
     print_retention(retention_table(results), _console())
 
@@ -212,6 +226,7 @@ def cmd_bench(args: argparse.Namespace) -> None:
             "steps/s (target 2,000,000)",
         ]
     else:
+        _check_gl(["robosuite"])
         from .bench_robot import bench_robosuite
 
         result = bench_robosuite(steps=args.steps)
@@ -225,6 +240,7 @@ def cmd_render(args: argparse.Namespace) -> None:
     if problem := check_video_path(args.out):
         raise UserError(f"--out: {problem}")
     config = _load(args)
+    _check_gl([config.backend])
     from .render import render_epoch
 
     if args.system not in config.systems:
@@ -259,33 +275,90 @@ def cmd_submit(args: argparse.Namespace) -> None:
 def cmd_leaderboard(args: argparse.Namespace) -> None:
     from .leaderboard import build
 
-    html = None if args.no_html else Path(args.html)
-    print(build(Path(args.submissions), Path(args.out), rerun=args.rerun, out_html=html))
-    if html is not None:
-        print(f"wrote {args.out} and {html}")
+    out = Path(args.out)
+    html = None if args.no_html else (Path(args.html) if args.html else out.parent / "index.html")
+    result = build(
+        Path(args.submissions),
+        out,
+        rerun=_rerun_count(args.rerun),
+        out_html=html,
+        min_seeds=args.min_seeds,
+        progress=lambda line: print(line, file=sys.stderr, flush=True),
+    )
+    ranked = sum(e["verified"] for e in result.entries)
+    print(
+        f"wrote {out}"
+        + (f" and {html}" if html is not None else "")
+        + f": {ranked} of {len(result.entries)} entries verified and ranked"
+    )
+    if result.refused:
+        for name, why in result.refused:
+            print(f"refused {name}: {why}", file=sys.stderr)
+        raise UserError(f"{len(result.refused)} submissions refused (listed in {out})")
+
+
+def _rerun_count(value: str | None) -> int:
+    """``--rerun K`` or ``--rerun all`` (every seed)."""
+    if value is None:
+        return 0
+    if value == "all":
+        return 10**9
+    return int(value)
+
+
+def _rerun_arg(text: str) -> str:
+    if text == "all" or (text.isdigit() and int(text) > 0):
+        return text
+    raise argparse.ArgumentTypeError(f"{text!r} is not a positive number or 'all'")
+
+
+def _seed_list(text: str) -> list[int]:
+    try:
+        seeds = [int(part) for part in text.split(",") if part.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not a comma-separated list of seeds"
+        ) from None
+    if not seeds or min(seeds) < 0:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a comma-separated list of seeds")
+    return seeds
 
 
 def cmd_verify(args: argparse.Namespace) -> None:
     from .leaderboard import verify
 
-    result = verify(Path(args.submission), rerun=args.rerun)
+    ledger = Path(args.ledger) if args.ledger else None
+    result = verify(
+        Path(args.submission), rerun=_rerun_count(args.rerun), seeds=args.seeds, ledger=ledger
+    )
+    reran = sum(len(seeds) for seeds in result["rerun"].values())
+    replicated = (
+        f"; {reran} seeds re-run ({_seeds_text(result['rerun'])}): outcomes identical, "
+        "diagnostics within tolerance; written to the ledger"
+        if reran
+        else "; not re-run (unverified: --rerun K re-runs K seeds)"
+    )
     if result.get("suite"):
         iqm = result["final"]["task_competence"]["IQM"]
-        reran = sum(len(seeds) for seeds in result["rerun"].values())
         print(
             f"{args.submission}: ok: {result['name']} / {result['system']} on suite "
             f"{result['suite']}, {len(result['tasks'])} tasks x {result['seeds']} seeds, IQM "
-            f"final task competence {iqm.point:.2f} [{iqm.lo:.2f}, {iqm.hi:.2f}]"
-            + (f"; {reran} seeds re-run to the same bytes" if reran else "")
+            f"final task competence {iqm.point:.2f} [{iqm.lo:.2f}, {iqm.hi:.2f}]" + replicated
         )
         return
     task = result["summary"]["task_competence"]["final"]
     print(
         f"{args.submission}: ok: {result['name']} / {result['system']} on {result['protocol']}, "
         f"{result['seeds']} seeds, final task competence {task['mean']:.2f}"
-        + (f"; seeds {result['rerun']} re-run to the same bytes" if result["rerun"] else "")
+        + replicated
         + (" (legacy: no versions or commit)" if result["legacy"] else "")
     )
+
+
+def _seeds_text(seeds: dict[str, list[int]]) -> str:
+    if len(seeds) == 1:
+        return "seeds " + ", ".join(str(s) for s in next(iter(seeds.values())))
+    return "; ".join(f"{part}: {', '.join(str(s) for s in found)}" for part, found in seeds.items())
 
 
 def cmd_systems(args: argparse.Namespace) -> None:
@@ -468,22 +541,45 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--html",
-        default="leaderboard/index.html",
-        help="self-contained HTML page to write (default: %(default)s)",
+        default=None,
+        help="self-contained HTML page to write (default: index.html beside --out)",
     )
     p.add_argument("--no-html", action="store_true", help="write the Markdown only")
     p.add_argument(
         "--rerun",
-        type=_positive,
-        default=0,
+        type=_rerun_arg,
+        default=None,
         metavar="K",
-        help="re-run K seeds of each submission (of each task, for a suite)",
+        help="re-run K seeds of each submission (of each task, for a suite), or 'all', into "
+        "the ledger beside the submissions",
+    )
+    p.add_argument(
+        "--min-seeds",
+        type=_positive,
+        default=None,
+        metavar="K",
+        help="seeds the ledger must show re-run for an entry to be ranked (default: 2)",
     )
     p.set_defaults(func=cmd_leaderboard)
 
-    p = sub.add_parser("verify", help="check one submission (and re-run some of its seeds)")
+    p = sub.add_parser(
+        "verify",
+        help="check one submission; with --rerun, re-run seeds of it into the ledger",
+    )
     p.add_argument("submission", help="the submission file (.json or .json.gz)")
-    p.add_argument("--rerun", type=_positive, default=0, metavar="K", help="re-run K of its seeds")
+    p.add_argument(
+        "--rerun",
+        type=_rerun_arg,
+        default=None,
+        metavar="K",
+        help="re-run K of its seeds (of each task, for a suite), drawn by the verifier, or 'all'",
+    )
+    p.add_argument(
+        "--seeds", type=_seed_list, default=None, metavar="I,J", help="re-run these seeds"
+    )
+    p.add_argument(
+        "--ledger", default=None, help="the ledger to write (default: ledger.jsonl beside the file)"
+    )
     p.set_defaults(func=cmd_verify)
     return parser
 

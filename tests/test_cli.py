@@ -135,3 +135,69 @@ def test_an_out_folder_that_cannot_be_written_is_one_line_before_any_run(
     assert main(["run", "--suite", "random-test", "--out", "/proc/nope", "--quiet"]) == 2
     error = "hgrail-bench run: error: --out /proc/nope: cannot write there"
     assert capsys.readouterr().err.splitlines() == [f"{error} (No such file or directory)"] * 2
+
+
+def test_a_gl_library_named_by_mujoco_gl_but_missing_is_one_line_before_a_robot_run(
+    tmp_path: Path,
+    tiny_data: dict[str, Any],
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from hgrail_bench.envs import gl_check
+
+    monkeypatch.setattr(gl_check, "library_loads", lambda name, sonames: False)
+    monkeypatch.setenv("MUJOCO_GL", "osmesa")
+    config = tmp_path / "tiny.yaml"
+    config.write_text(yaml.safe_dump(tiny_data))
+    out = tmp_path / "robot"
+    assert main(["run", str(config), "--out", str(out), "--backend", "robosuite", "--quiet"]) == 2
+    (error,) = capsys.readouterr().err.splitlines()
+    assert "MUJOCO_GL=osmesa but libOSMesa is not installed" in error
+    assert "apt-get install libosmesa6" in error and "unset MUJOCO_GL" in error
+    assert not out.exists()
+    assert main(["bench", "--backend", "robosuite", "--steps", "1"]) == 2
+    assert "libosmesa6" in capsys.readouterr().err
+    # a kinematic run loads no GL: nothing to check
+    assert (
+        main(
+            [
+                "run",
+                str(config),
+                "--out",
+                str(out),
+                "--epochs",
+                "1",
+                "--seeds",
+                "1",
+                "--systems",
+                "oracle",
+                "--quiet",
+                "--workers",
+                "1",
+            ]
+        )
+        == 0
+    )
+
+
+@pytest.mark.parametrize(
+    ("value", "loads", "refused"),
+    [
+        ("osmesa", False, True),
+        ("osmesa", True, False),
+        ("egl", False, True),
+        ("glfw", False, False),
+        ("disable", False, False),
+        (None, False, False),
+    ],
+)
+def test_check_user_gl(value: str | None, loads: bool, refused: bool) -> None:
+    from hgrail_bench.envs.gl_check import check_user_gl
+    from hgrail_bench.errors import UserError
+
+    environ = {} if value is None else {"MUJOCO_GL": value}
+    if refused:
+        with pytest.raises(UserError, match=f"MUJOCO_GL={value} but lib"):
+            check_user_gl(environ, lambda name, sonames: loads)
+    else:
+        check_user_gl(environ, lambda name, sonames: loads)
