@@ -113,7 +113,10 @@ def cmd_run(args: argparse.Namespace) -> None:
     config = _load(args)  # before the heavy imports: a bad config fails at once
     _check_gl([config.backend])
     from .report import report
-    from .runner import run
+    from .runner import budget_warning, run
+
+    if warning := budget_warning([config], args.workers):
+        print(warning, file=sys.stderr)
 
     out = Path(args.out) if args.out else Path("runs") / config.name
     run(config, out, workers=args.workers, use_ray=args.ray, show_progress=not args.quiet)
@@ -128,12 +131,14 @@ def _run_suite(args: argparse.Namespace) -> None:
             if args.suite
             else "give a config, or --suite NAME_OR_FILE"
         )
-    from .runner import run
+    from .runner import budget_warning, run
     from .suite_report import report_suite
     from .suites import load_suite, run_suite, select_systems
 
     suite = load_suite(args.suite, _config_overrides(args))  # every task checked before any runs
     _check_gl([config.backend for config in suite.tasks.values()])
+    if warning := budget_warning(list(suite.tasks.values()), args.workers):
+        print(warning, file=sys.stderr)
     if args.systems:
         select_systems(suite, [name.strip() for name in args.systems.split(",") if name.strip()])
     out = Path(args.out) if args.out else Path("runs") / suite.name

@@ -5,8 +5,9 @@ Layout of a run directory::
     config.yaml              the resolved config (every default filled in)
     manifest.json            config hash, package versions, git commit, each system's code
     raw/<system>/seed_<k>.json   one finished seed's records (the benchmark's raw data)
-    ckpt/<system>/seed_<k>.pkl   the state of an unfinished seed (removed when it finishes)
-    agents/<system>/seed_<k>.pkl the final agent (re-evaluated by ``hgrail-bench evaluate``)
+    ckpt/<system>/seed_<k>.npz   the state of an unfinished seed (removed when it finishes)
+    agents/<system>/seed_<k>.npz the final agent (re-evaluated by ``hgrail-bench evaluate``)
+                             (both JSON and arrays, never pickles: ``state_io.py``)
     evaluations/<backend>/...    those re-evaluations, one JSON per seed
     timing/<system>/seed_<k>.json  wall time and control steps (training and evaluation) of
                              the unit, summed over the sessions it ran in (not part of
@@ -20,7 +21,6 @@ from __future__ import annotations
 
 import json
 import os
-import pickle
 import platform
 import shutil
 import signal
@@ -42,8 +42,9 @@ import yaml
 from .config import RunConfig, parse_config
 from .envs.calibration import backend_calibration, stored_calibration
 from .errors import UserError
+from .machine import cpu_identity
+from .state_io import load_state, save_state
 from .storage import (
-    atomic_write_bytes,
     atomic_write_json,
     atomic_write_text,
     load_json,
@@ -113,10 +114,20 @@ class RunDir:
         return self.root / "raw" / unit.system / f"{unit.stem}.json"
 
     def checkpoint(self, unit: Unit) -> Path:
-        return self.root / "ckpt" / unit.system / f"{unit.stem}.pkl"
+        return self.root / "ckpt" / unit.system / f"{unit.stem}.npz"
 
     def final_agent(self, unit: Unit) -> Path:
-        return self.root / "agents" / unit.system / f"{unit.stem}.pkl"
+        return self.root / "agents" / unit.system / f"{unit.stem}.npz"
+
+    def refuse_pickled(self, path: Path, what: str, how: str) -> None:
+        """A UserError when ``path``'s pickle of an older version (``.pkl``) is there: it is
+        never opened, since unpickling a file can run any code (``docs/trust.md``)."""
+        old = path.with_suffix(".pkl")
+        if old.exists():
+            raise UserError(
+                f"{old} is {what} in the pickle format of older versions, which is never opened "
+                f"(unpickling a file can run any code): {how}"
+            )
 
     def timing(self, unit: Unit) -> Path:
         return self.root / "timing" / unit.system / f"{unit.stem}.json"
@@ -169,6 +180,7 @@ class RunDir:
                 "config_hash": config.config_hash(),
                 "versions": package_versions(),
                 "git_commit": git_commit(),
+                "cpu": cpu_identity(),  # which SIMD kernels computed the floats
                 "calibration": backend_calibration(config.backend),
                 # what code each system is (an outside system's distribution and commit)
                 "systems": {
@@ -214,29 +226,37 @@ class RunDir:
 def write_tensorboard(path: Path, records: dict[str, Any]) -> None:
     """TensorBoard events of one seed, derived from its records (so a resumed run writes
     exactly what an uninterrupted one does)."""
-    from torch.utils.tensorboard import SummaryWriter
+    # TensorBoard's own writer, the one torch's SummaryWriter wraps: not torch (seconds).
+    from tensorboard.compat.proto.event_pb2 import Event
+    from tensorboard.compat.proto.summary_pb2 import Summary
+    from tensorboard.summary.writer.event_file_writer import EventFileWriter
 
     # Written aside, then moved in: a worker of a killed run that is still finishing the same
     # seed (Ray's are reaped late) must not delete the files this one is writing.
     staging = path.with_name(f"{path.name}.writing-{os.getpid()}")
     shutil.rmtree(staging, ignore_errors=True)
     buttons = records["buttons"]
-    writer = SummaryWriter(str(staging))
+    events = EventFileWriter(str(staging))
+
+    def add_scalar(tag: str, value: float, step: int) -> None:
+        summary = Summary(value=[Summary.Value(tag=tag, simple_value=float(value))])
+        events.add_event(Event(wall_time=time.time(), step=step, summary=summary))
+
     for evaluation in records["evals"]:
         epoch = evaluation["epoch"]
-        writer.add_scalar("competence/task", evaluation["task_competence"], epoch)
-        writer.add_scalar("competence/skill", evaluation["skill_competence"], epoch)
+        add_scalar("competence/task", evaluation["task_competence"], epoch)
+        add_scalar("competence/skill", evaluation["skill_competence"], epoch)
         for name, task, skill in zip(buttons, evaluation["task"], evaluation["skill"], strict=True):
-            writer.add_scalar(f"competence_task/{name}", task, epoch)
-            writer.add_scalar(f"competence_skill/{name}", skill, epoch)
+            add_scalar(f"competence_task/{name}", task, epoch)
+            add_scalar(f"competence_skill/{name}", skill, epoch)
         for name, value in evaluation["scalars"].items():
-            writer.add_scalar(name, value, epoch)
+            add_scalar(name, value, epoch)
     train = records["train"]
     for epoch, (goals, successes) in enumerate(zip(train["goal"], train["success"], strict=True)):
-        writer.add_scalar("charts/train_success", sum(successes) / len(successes), epoch + 1)
+        add_scalar("charts/train_success", sum(successes) / len(successes), epoch + 1)
         for b, name in enumerate(buttons):
-            writer.add_scalar(f"selection/{name}", goals.count(b), epoch + 1)
-    writer.close()
+            add_scalar(f"selection/{name}", goals.count(b), epoch + 1)
+    events.close()
     shutil.rmtree(path, ignore_errors=True)
     try:
         staging.rename(path)
@@ -263,14 +283,12 @@ def run_unit(
 
     :raises UnitStopped: when ``stop`` is set; the unit is checkpointed at the end of its epoch.
     """
-    import torch
-
-    from .protocol import UnitRun, UnitStopped
+    from .protocol import UnitRun, UnitStopped, single_threaded_torch
 
     if stop is not None and stop.is_set():  # queued before the stop: do not start it
         raise UnitStopped(0)
-    torch.set_num_threads(1)  # seeds are the parallelism; also keeps numbers reproducible
     config = parse_config(config_data)
+    single_threaded_torch(config, unit.system)
     run_dir = RunDir(Path(root))
     checkpoint = run_dir.checkpoint(unit)
 
@@ -298,7 +316,7 @@ def run_unit(
     )
     records["config_hash"] = config.config_hash()
     if unit_run.final_state is not None:
-        atomic_write_bytes(run_dir.final_agent(unit), pickle.dumps(unit_run.final_state))
+        save_state(run_dir.final_agent(unit), unit_run.final_state, unit_run.state_modules)
     write_tensorboard(run_dir.tensorboard(unit), records)
     atomic_write_json(run_dir.raw(unit), records)
     checkpoint.unlink(missing_ok=True)
@@ -309,8 +327,8 @@ def _resumed_epochs(run_dir: RunDir, unit: Unit) -> int:
     """Epochs already done by an unfinished unit, for the progress bar."""
     path = run_dir.checkpoint(unit)
     try:
-        return int(pickle.loads(path.read_bytes())["records"]["epochs_done"])
-    except (OSError, pickle.UnpicklingError, EOFError, KeyError):
+        return int(load_state(path, part="records")["epochs_done"])
+    except (UserError, KeyError, TypeError, ValueError):
         return 0
 
 
@@ -600,6 +618,42 @@ def _run_ray(
     return []
 
 
+#: world steps per second of one worker, whole protocol (training and evaluation), by backend:
+#: kinematic, H-GRAIL on exp1 (1,337 and M-GRAIL 1,249 on a shared 2-core machine:
+#: ``hgrail-bench run configs/exp1.yaml --systems hgrail,mgrail --seeds 1 --epochs 20``,
+#: ``timing/``); robot, the README's whole H-GRAIL run (158 control steps/s). A rough figure:
+#: systems differ (SB3 skills are slower), and so do machines.
+STATED_STEPS_PER_S = {"kinematic": 1300.0, "robosuite": 158.0}
+#: a budget estimated above this many hours gets a warning before it starts
+WARN_ABOVE_HOURS = 24.0
+
+
+def budget_warning(configs: Sequence[RunConfig], workers: int | None) -> str | None:
+    """A warning when ``configs`` would take more than :data:`WARN_ABOVE_HOURS`: the training
+    steps they can take (every trial to its timeout) at :data:`STATED_STEPS_PER_S`, shared by
+    the workers; ``None`` for an ordinary budget."""
+    steps = hours = 0.0
+    units = 0
+    for config in configs:
+        protocol = config.protocol
+        unit_steps = protocol.epochs * protocol.trials_per_epoch * protocol.trial_steps
+        config_units = len(config.systems) * config.seeds
+        steps += config_units * unit_steps
+        units += config_units
+        hours += config_units * unit_steps / STATED_STEPS_PER_S[config.backend] / 3600
+    parallel = max(1, min(workers or os.cpu_count() or 1, units))
+    hours /= parallel
+    if hours <= WARN_ABOVE_HOURS:
+        return None
+    span = f"{hours / 24:,.0f} days" if hours < 24 * 365 else f"{hours / (24 * 365):,.0f} years"
+    return (
+        f"warning: this budget is up to {steps:,.0f} world steps of training ({units} runs, "
+        f"every trial to its timeout); at about {STATED_STEPS_PER_S[configs[0].backend]:,.0f} "
+        f"steps/s per worker on {parallel} workers that is roughly {span} (a rough figure: "
+        "systems and machines differ); Ctrl-C stops it, and a rerun resumes"
+    )
+
+
 def _resume_message(root: Path, units: int, kept: int, continued: Sequence[int]) -> str | None:
     """What a rerun resumes: finished units kept, unfinished ones continued from epoch N."""
     if not kept and not continued:
@@ -630,6 +684,13 @@ def run(
     run_dir.prepare(config)
     units = [Unit(s, k) for s in config.systems for k in range(config.seeds)]
     pending = [unit for unit in units if not run_dir.finished(unit, config)]
+    for unit in pending:
+        run_dir.refuse_pickled(
+            run_dir.checkpoint(unit),
+            "a checkpoint",
+            f"delete it to rerun {unit.system} seed {unit.seed_index} from the start (runs are "
+            "deterministic: the same records; finished seeds are kept)",
+        )
     epochs = config.protocol.epochs
     workers = workers or os.cpu_count() or 1
     resumed = [_resumed_epochs(run_dir, unit) for unit in pending]

@@ -37,7 +37,7 @@ def test_run_directory_contents(tiny_config: RunConfig, tmp_path: Path) -> None:
             records = read_json(out / "raw" / system / f"seed_{k:03d}.json")
             assert records["epochs_done"] == 6
             assert list((out / "tb" / system / f"seed_{k:03d}").glob("events.out.tfevents.*"))
-    assert not list((out / "ckpt").rglob("*.pkl")) if (out / "ckpt").exists() else True
+    assert not list((out / "ckpt").rglob("*.npz")) if (out / "ckpt").exists() else True
     oracle = summary["systems"]["oracle"]["task_competence"]["final"]
     assert oracle["mean"] == 1.0
     assert summary["systems"]["random"]["task_competence"]["final"]["mean"] < 0.5
@@ -341,3 +341,24 @@ def test_progress_writes_plain_lines_to_a_log(capsys: pytest.CaptureFixture) -> 
     quiet = runner.RunProgress("runs/mine", 4, 1, 10, 10, show=False, log_every_s=0.0)
     quiet.advance(5)
     assert capsys.readouterr().err == ""
+
+
+def test_a_huge_budget_is_warned_about_with_its_estimated_cost(
+    tiny_config: RunConfig, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from hgrail_bench.cli import main
+
+    assert runner.budget_warning([tiny_config], workers=2) is None
+    huge = tiny_config.model_copy(deep=True)
+    huge.protocol.epochs = 100_000_000
+    warning = runner.budget_warning([huge], workers=2)
+    steps = 4 * 100_000_000 * 8 * 70  # runs x epochs x trials x steps
+    assert warning is not None and f"up to {steps:,} world steps of training (4 runs" in warning
+    years = steps / runner.STATED_STEPS_PER_S["kinematic"] / 2 / 3600 / 24 / 365
+    assert f"roughly {years:,.0f} years" in warning
+    config = tmp_path / "tiny.yaml"
+    config.write_text(yaml.safe_dump(tiny_config.resolved()))
+    argv = ["run", str(config), "--epochs", "100000000", "--workers", "2", "--out", "/proc/nope"]
+    assert main(argv) == 2  # the warning comes first, then the folder is refused
+    first, second = capsys.readouterr().err.splitlines()
+    assert first == warning and "/proc/nope" in second
