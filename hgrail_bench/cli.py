@@ -420,10 +420,25 @@ def _config_arguments(
     )
 
 
+def _version() -> str:
+    """The installed distribution's version (what ``pip`` sees), else the package's own."""
+    from importlib import metadata
+
+    from . import __version__
+
+    try:
+        return metadata.version("hgrail-bench")
+    except metadata.PackageNotFoundError:
+        return __version__
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="hgrail-bench",
         description="Benchmark of autonomous open-ended learning of interdependent tasks.",
+    )
+    parser.add_argument(
+        "--version", action="version", version=f"%(prog)s {_version()}", help="print the version"
     )
     sub = parser.add_subparsers(dest="command", required=True)
 

@@ -201,3 +201,12 @@ def test_check_user_gl(value: str | None, loads: bool, refused: bool) -> None:
             check_user_gl(environ, lambda name, sonames: loads)
     else:
         check_user_gl(environ, lambda name, sonames: loads)
+
+
+def test_version(capsys: pytest.CaptureFixture[str]) -> None:
+    from hgrail_bench import __version__
+
+    with pytest.raises(SystemExit) as exit_:
+        main(["--version"])
+    assert exit_.value.code == 0
+    assert capsys.readouterr().out == f"hgrail-bench {__version__}\n"
