@@ -80,6 +80,35 @@ def load_records(run_dir: Path, config: RunConfig) -> dict[str, list[dict[str, A
     return RunDir(run_dir).load_records(config)
 
 
+def _readable_records(run_dir: Path, config: RunConfig) -> dict[str, list[dict[str, Any]]]:
+    """:func:`load_records`, an unreadable raw file a one-line error that says how to redo it."""
+    try:
+        return load_records(run_dir, config)
+    except UserError as error:
+        raise UserError(
+            f"{error}: a damaged raw record; rerun the run's command with --out {run_dir} to "
+            "recompute that seed (finished seeds are kept)"
+        ) from None
+
+
+def _missing_records(
+    run_dir: Path, systems: Mapping[str, Any], records: Mapping[str, Sequence[Any]]
+) -> list[str]:
+    """What a finished run's ``summary.json`` counts that its ``raw/`` no longer holds."""
+    warnings = []
+    for name, summary in systems.items():
+        held, counted = len(records.get(name, ())), summary.get("seeds")
+        folder = run_dir / "raw" / name
+        if not held:
+            warnings.append(f"{folder} holds no records: {name} is left out of the tables")
+        elif counted is not None and held != counted:
+            warnings.append(
+                f"{folder} holds {held} seeds' records, summary.json counts {counted}: the "
+                f"tables show summary.json's, the plots the {held} seeds"
+            )
+    return warnings
+
+
 def protocol_part(config: RunConfig, with_metrics: bool = True) -> dict[str, Any]:
     """What must be equal for two runs' numbers to be comparable: the backend, the world (graphs
     and schedule included), the protocol and, for stored summaries, the metric settings."""
@@ -448,8 +477,13 @@ def report(run_dir: Path, console: Console) -> None:
     :param console: where the tables go.
     """
     config = load_run_config(run_dir)
+    records = _readable_records(run_dir, config)  # before any table: a damaged file stops here
     summary = current_summary(run_dir, config, allow_unfinished=True)
     systems = _ordered(summary["systems"], list(config.systems))
+    if "unfinished" not in summary:
+        for warning in _missing_records(run_dir, systems, records):
+            console.print(f"[bold]warning[/bold]: {warning}", highlight=False)
+        systems = {name: s for name, s in systems.items() if records.get(name)}
     schedule = config.task().schedule
     changes = describe_changes(schedule)
     if "unfinished" in summary:
@@ -469,7 +503,6 @@ def report(run_dir: Path, console: Console) -> None:
     for table in (_per_goal_table(systems, list(config.world.buttons)), _scalar_table(systems)):
         if table is not None:
             console.print(table)
-    records = load_records(run_dir, config)
     if not any(records.values()):
         console.print(f"no raw records under {run_dir / 'raw'}: no plots")
         return

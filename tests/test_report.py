@@ -250,3 +250,43 @@ def test_a_summary_from_before_depths_is_recomputed_from_the_raw_records(tmp_pat
     report(run, console)
     assert "final by depth 0/1/2/3" in console.file.getvalue()
     assert "by_depth" in json.loads(path.read_text())["systems"]["oracle"]
+
+
+def test_a_missing_raw_folder_is_warned_about_first_and_its_system_left_out(
+    tmp_path: Path,
+) -> None:
+    import shutil
+
+    run = fake_run(tmp_path / "run", tiny_config())
+    shutil.rmtree(run / "raw" / "oracle")
+    (run / "raw" / "random" / "seed_002.json").unlink()
+    console = _console()
+    report(run, console)
+    lines = console.file.getvalue().splitlines()
+    raw = run / "raw"
+    assert lines[:2] == [
+        f"warning: {raw / 'random'} holds 2 seeds' records, summary.json counts 3: the tables "
+        "show summary.json's, the plots the 2 seeds",
+        f"warning: {raw / 'oracle'} holds no records: oracle is left out of the tables",
+    ]
+    rows = [line for line in lines if line.startswith("│")]
+    assert rows and not any("oracle" in row for row in rows)
+    assert not (run / "plots" / "skill_per_goal_oracle.png").exists()
+
+
+def test_a_truncated_raw_file_is_one_error_before_any_table(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from hgrail_bench.cli import main
+
+    run = fake_run(tmp_path / "run", tiny_config())
+    path = run / "raw" / "oracle" / "seed_001.json"
+    path.write_text(path.read_text()[:100])
+    assert main(["report", str(run)]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    assert captured.err.splitlines() == [
+        f"hgrail-bench report: error: {path} is not readable JSON (JSONDecodeError): a damaged "
+        f"raw record; rerun the run's command with --out {run} to recompute that seed "
+        "(finished seeds are kept)"
+    ]
