@@ -374,7 +374,10 @@ def _new_axes(
     # The object API with the Agg canvas: no pyplot global state, no display needed.
     from matplotlib.figure import Figure
 
-    figure = Figure(figsize=(7, 4), layout="constrained")
+    figure = Figure(figsize=(7, 4))
+    # Fixed margins rather than a layout engine, which draws every figure twice (about a
+    # third of a report's plotting time); room for the title, the labels and four-digit ticks.
+    figure.subplots_adjust(left=0.09, right=0.98, bottom=0.12, top=0.92)
     axes = figure.add_subplot()
     axes.set_title(title)
     axes.set_xlabel("epoch")
@@ -484,6 +487,13 @@ def report(run_dir: Path, console: Console) -> None:
         for warning in _missing_records(run_dir, systems, records):
             console.print(f"[bold]warning[/bold]: {warning}", highlight=False)
         systems = {name: s for name, s in systems.items() if records.get(name)}
+        if not_run := [name for name in config.systems if name not in summary["systems"]]:
+            seeds = ", ".join(f"{n} {len(records.get(n, ()))}/{config.seeds}" for n in not_run)
+            console.print(
+                f"not in the tables: {seeds} seeds finished (a run of some of the config's "
+                "systems; the same run command without --systems finishes them)",
+                highlight=False,
+            )
     schedule = config.task().schedule
     changes = describe_changes(schedule)
     if "unfinished" in summary:

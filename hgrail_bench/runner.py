@@ -101,6 +101,19 @@ def git_commit() -> str | None:
     return out.stdout.strip() or None
 
 
+def only_systems(config: RunConfig, systems: Sequence[str]) -> RunConfig:
+    """A copy of ``config`` with only ``systems`` (of its own), in its order."""
+    kept = {name: entry for name, entry in config.systems.items() if name in systems}
+    return config.model_copy(update={"systems": kept}, deep=True)
+
+
+def _is_subset(config: RunConfig, held: RunConfig) -> bool:
+    """Whether ``config`` is ``held`` with fewer systems (each with the same settings)."""
+    if not set(config.systems) <= set(held.systems):
+        return False
+    return only_systems(held, list(config.systems)).config_hash() == config.config_hash()
+
+
 class RunDir:
     """Paths and checks of a run directory.
 
@@ -157,19 +170,24 @@ class RunDir:
             raise UserError(f"{path} does not hold a config mapping")
         return parse_config(data)
 
-    def prepare(self, config: RunConfig) -> None:
-        """Create the directory, or check that it holds this very config (to resume)."""
+    def prepare(self, config: RunConfig) -> RunConfig:
+        """Create the directory, or check that it holds this very config, or a config of which
+        ``config`` is a subset of the systems (``--systems``), to resume.
+
+        :return: the config the directory holds, under which its units run (a unit of a subset
+            then gives the very records of a full run: same config, same hash).
+        """
         if self.root.exists() and not self.root.is_dir():
             raise UserError(f"{self.root} is a file, not a directory: choose another --out")
         if self.config_file.exists():
-            held = self.load_config().config_hash()
-            if held != config.config_hash():
+            held = self.load_config()
+            if held.config_hash() != config.config_hash() and not _is_subset(config, held):
                 raise UserError(
-                    f"{self.root} holds a different config (hash {held}, this one "
+                    f"{self.root} holds a different config (hash {held.config_hash()}, this one "
                     f"{config.config_hash()}): choose another --out or delete it"
                 )
             self._check_calibration(config.backend)
-            return
+            return held
         if self.root.exists() and any(self.root.iterdir()):
             raise UserError(f"{self.root} exists and is not a run directory: choose another --out")
         make_output_dir(self.root)
@@ -189,6 +207,7 @@ class RunDir:
                 },
             },
         )
+        return config
 
     def _check_calibration(self, backend: str) -> None:
         """A run is resumed only under the backend calibration it was started with."""
@@ -278,9 +297,11 @@ def run_unit(
     root: str,
     progress: ProgressQueue | None = None,
     stop: StopFlag | None = None,
+    isolated: bool = False,
 ) -> Unit:
     """Run one unit to the end in this process and store it (a worker's whole job).
 
+    :param isolated: the agent runs in its own process (``isolation.py``).
     :raises UnitStopped: when ``stop`` is set; the unit is checkpointed at the end of its epoch.
     """
     from .protocol import UnitRun, UnitStopped, single_threaded_torch
@@ -301,7 +322,7 @@ def run_unit(
         # unseen, writing into a run directory that a resumed run may be writing as well.
         return _orphaned() or (stop is not None and stop.is_set())
 
-    unit_run = UnitRun(config, unit.system, unit.seed_index, checkpoint)
+    unit_run = UnitRun(config, unit.system, unit.seed_index, checkpoint, isolated=isolated)
     records = unit_run.run(report, should_stop)
     elapsed = unit_run.elapsed()
     wall, steps = elapsed["wall_s"], elapsed["train_steps"] + elapsed["eval_steps"]
@@ -528,7 +549,11 @@ def _start_manager() -> None:
 
 
 def _run_sequential(
-    data: dict[str, Any], units: Sequence[Unit], root: Path, progress: RunProgress
+    data: dict[str, Any],
+    units: Sequence[Unit],
+    root: Path,
+    progress: RunProgress,
+    isolated: bool = False,
 ) -> list[Unit]:
     from .protocol import UnitStopped  # late: the protocol imports torch
 
@@ -536,7 +561,7 @@ def _run_sequential(
     with _StopOnInterrupt(stop, progress):
         for i, unit in enumerate(units):
             try:
-                run_unit(data, unit, str(root), _LocalProgress(progress), stop)
+                run_unit(data, unit, str(root), _LocalProgress(progress), stop, isolated)
             except UnitStopped:
                 return list(units[i:])
             progress.unit_finished()
@@ -546,14 +571,19 @@ def _run_sequential(
 
 
 def _run_local(
-    config: RunConfig, units: Sequence[Unit], root: Path, workers: int, progress: RunProgress
+    config: RunConfig,
+    units: Sequence[Unit],
+    root: Path,
+    workers: int,
+    progress: RunProgress,
+    isolated: bool = False,
 ) -> list[Unit]:
     """Run ``units`` in ``workers`` processes; return those left unfinished by a Ctrl-C."""
     from .protocol import UnitStopped
 
     data = config.resolved()
     if workers <= 1:
-        return _run_sequential(data, units, root, progress)
+        return _run_sequential(data, units, root, progress, isolated)
     context = get_context("spawn")  # no torch or MuJoCo state inherited by a fork
     manager = SyncManager(ctx=context)
     manager.start(_start_manager)
@@ -564,7 +594,8 @@ def _run_local(
         pool = ProcessPoolExecutor(workers, mp_context=context, initializer=_ignore_interrupts)
         try:
             futures = {
-                pool.submit(_run_unit_in_worker, data, u, str(root), queue, stop): u for u in units
+                pool.submit(_run_unit_in_worker, data, u, str(root), queue, stop, isolated): u
+                for u in units
             }
             pending: set[Future[Unit]] = set(futures)
             last: dict[Unit, int] = {}
@@ -600,7 +631,11 @@ def _run_local(
 
 
 def _run_ray(
-    config: RunConfig, units: Sequence[Unit], root: Path, progress: RunProgress
+    config: RunConfig,
+    units: Sequence[Unit],
+    root: Path,
+    progress: RunProgress,
+    isolated: bool = False,
 ) -> list[Unit]:
     try:
         import ray
@@ -610,7 +645,7 @@ def _run_ray(
         ray.init(address=os.environ.get("RAY_ADDRESS"), ignore_reinit_error=True)
     remote = ray.remote(num_cpus=1)(run_unit)
     data = config.resolved()
-    pending = [remote.remote(data, unit, str(root), None) for unit in units]
+    pending = [remote.remote(data, unit, str(root), None, None, isolated) for unit in units]
     while pending:
         done, pending = ray.wait(pending, num_returns=1)
         ray.get(done)
@@ -673,16 +708,21 @@ def run(
     workers: int | None = None,
     use_ray: bool = False,
     show_progress: bool = True,
+    isolated: bool = False,
 ) -> dict[str, Any]:
     """Run (or resume) every system on every seed, then write ``summary.json``.
+
+    With ``isolated`` each agent runs in its own process, where only what its ``TaskView``
+    allows reaches it (``isolation.py``); the records are the same.
 
     The first Ctrl-C lets the units in progress finish their epoch and checkpoint (and starts
     no new one), the second stops at once; either way :class:`RunInterrupted` is raised when a
     unit is left unfinished, and a rerun resumes.
     """
     run_dir = RunDir(out)
-    run_dir.prepare(config)
-    units = [Unit(s, k) for s in config.systems for k in range(config.seeds)]
+    wanted = list(config.systems)
+    config = run_dir.prepare(config)  # a subset of systems runs under the directory's config
+    units = [Unit(s, k) for s in wanted for k in range(config.seeds)]
     pending = [unit for unit in units if not run_dir.finished(unit, config)]
     for unit in pending:
         run_dir.refuse_pickled(
@@ -703,10 +743,10 @@ def run(
         progress.say(message)
     with progress:
         if use_ray:
-            unfinished = _run_ray(config, pending, out, progress)
+            unfinished = _run_ray(config, pending, out, progress, isolated)
         else:
             workers = workers if len(pending) > 1 else 1
-            unfinished = _run_local(config, pending, out, workers, progress)
+            unfinished = _run_local(config, pending, out, workers, progress, isolated)
     if unfinished:
         raise RunInterrupted(
             f"interrupted: {len(unfinished)} of {len(units)} runs unfinished (finished runs "
@@ -716,14 +756,22 @@ def run(
 
 
 def write_summary(run_dir: RunDir, config: RunConfig) -> dict[str, Any]:
-    """Recompute every metric from the raw records and store ``summary.json``."""
+    """Recompute every metric from the raw records and store ``summary.json``: every system of
+    ``config`` whose seeds are all finished (a run of a subset of its systems leaves the others
+    out until they are run)."""
     from .metrics import summarize
 
     manifest = read_json(run_dir.root / "manifest.json")
+    finished = [
+        name
+        for name in config.systems
+        if all(run_dir.raw(Unit(name, k)).exists() for k in range(config.seeds))
+    ]
+    summarized = only_systems(config, finished)
     summary = {
         "config_hash": config.config_hash(),
         "versions": manifest["versions"],
-        "systems": summarize(config, run_dir.load_records(config)),
+        "systems": summarize(summarized, run_dir.load_records(summarized)),
     }
     atomic_write_json(run_dir.root / "summary.json", summary)
     return summary

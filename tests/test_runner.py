@@ -118,6 +118,36 @@ def test_a_directory_with_another_config_is_refused(
         run(parse_config(tiny_data), tmp_path / "run", workers=1, show_progress=False)
 
 
+def test_a_run_directory_resumes_with_a_subset_of_its_systems_to_the_same_bytes(
+    tiny_data: dict[str, Any], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from hgrail_bench.cli import main
+
+    tiny_data["systems"] = {"random": {}, "oracle": {}, "hgrail": {}}
+    full = parse_config(tiny_data)
+    whole = run(full, tmp_path / "whole", workers=1, show_progress=False)
+    part = tmp_path / "part"
+    RunDir(part).prepare(full)  # as a run of the whole config interrupted before any seed
+    config = tmp_path / "three.yaml"
+    config.write_text(yaml.safe_dump(tiny_data))
+    argv = ["run", str(config), "--out", str(part), "--workers", "1", "--quiet"]
+    assert main([*argv, "--systems", "oracle,random"]) == 0
+    assert "not in the tables: hgrail 0/2 seeds finished" in capsys.readouterr().out
+    summary = read_json(part / "summary.json")
+    assert sorted(summary["systems"]) == ["oracle", "random"]
+    assert summary["config_hash"] == full.config_hash()  # the directory's config
+    assert not (part / "raw" / "hgrail").exists()
+    assert main([*argv, "--systems", "hgrail"]) == 0
+    for raw in sorted((tmp_path / "whole" / "raw").glob("*/*.json")):
+        assert raw.read_bytes() == (part / raw.relative_to(tmp_path / "whole")).read_bytes()
+    assert _strip_volatile(read_json(part / "summary.json")) == _strip_volatile(whole)
+    # another setting of a system is not a subset: refused as another config
+    tiny_data["systems"]["oracle"] = {"type": "random"}
+    config.write_text(yaml.safe_dump(tiny_data))
+    assert main([*argv, "--systems", "oracle"]) == 2
+    assert "holds a different config" in capsys.readouterr().err
+
+
 def test_a_run_of_another_backend_calibration_is_not_resumed(
     tiny_config: RunConfig, tmp_path: Path
 ) -> None:
