@@ -233,9 +233,24 @@ def _has_change(systems: Mapping[str, Any]) -> bool:
     return any("drop" in s.get("task_competence", {}) for s in systems.values())
 
 
+def change_columns(summaries: Iterable[Mapping[str, Any]]) -> list[tuple[str, str, int]]:
+    """The drop and recovery columns, ``(header, metric key, digits)``: one pair per change of
+    the schedule (``drop @600``, ``recovery epochs @600``, ...) where the summaries hold more
+    than one change (``drop@600``...), else the first change's pair; none without a change."""
+    keys = {key for summary in summaries for key in summary}
+    at = sorted({int(key.partition("@")[2]) for key in keys if key.startswith("drop@")})
+    if not at:
+        return list(_CHANGE_COLUMNS) if "drop" in keys else []
+    return [
+        (f"{header} @{change}", f"{metric}@{change}", digits)
+        for change in at
+        for header, metric, digits in _CHANGE_COLUMNS
+    ]
+
+
 def _curve_table(title: str, key: str, systems: Mapping[str, Any]) -> Table:
     change = _has_change(systems)
-    columns = _CURVE_COLUMNS + (_CHANGE_COLUMNS if change else ())
+    columns = (*_CURVE_COLUMNS, *change_columns(s.get(key, {}) for s in systems.values()))
     depths = depth_keys(systems.values(), key)
     caption = _caption(change)
     if depths:
@@ -551,7 +566,8 @@ def compare(run_dirs: Sequence[Path], console: Console) -> None:
     )
     table.add_column("run/system", style="bold", no_wrap=True)
     table.add_column("seeds", justify="right")
-    curves = (*_CURVE_COLUMNS, *(_CHANGE_COLUMNS if change else ()))
+    task_metrics = [summary.get("task_competence", {}) for _, summary in rows]
+    curves = (*_CURVE_COLUMNS, *change_columns(task_metrics))
     depths = depth_keys([summary for _, summary in rows], "task_competence")
     table.add_column("task final", justify="right")
     table.add_column("task IQM", justify="right", no_wrap=True)  # the caption promises it

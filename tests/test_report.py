@@ -290,3 +290,27 @@ def test_a_truncated_raw_file_is_one_error_before_any_table(
         f"raw record; rerun the run's command with --out {run} to recompute that seed "
         "(finished seeds are kept)"
     ]
+
+
+def test_every_change_of_the_schedule_has_its_drop_and_recovery_columns(tmp_path: Path) -> None:
+    schedule = [
+        {"from_epoch": 0, "graph": "G1"},
+        {"from_epoch": 20, "graph": "G2"},
+        {"from_epoch": 30, "graph": "G1"},
+    ]
+    config = tiny_config(change=False, world={"schedule": schedule})
+    run = fake_run(tmp_path / "run", config)
+    task = json.loads((run / "summary.json").read_text())["systems"]["random"]["task_competence"]
+    assert {"drop@20", "drop@30", "recovery_epochs@20", "recovery_epochs@30"} <= set(task)
+    headers = ["drop @20", "recovery epochs @20", "drop @30", "recovery epochs @30"]
+    assert [h for h, _, _ in report_module.change_columns([task])] == headers
+    console = Console(file=io.StringIO(), width=400, color_system=None)
+    report(run, console)
+    compare([run], console)
+    text = console.file.getvalue()
+    assert text.count("drop @30") == 4  # task, skill, training success tables and compare
+    assert text.count("recovery epochs @20") == 4
+    assert report_module.change_columns([{"drop": {}, "recovery_epochs": {}}]) == [
+        ("drop", "drop", 2),
+        ("recovery epochs", "recovery_epochs", 0),
+    ]
