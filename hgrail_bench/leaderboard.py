@@ -3,19 +3,24 @@ here (every number recomputed from the raw records, never taken from the submiss
 
 A submission is one JSON file::
 
-    {"format": 2, "name": "...", "system": "...", "config": {resolved config},
+    {"format": 3, "name": "...", "system": "...", "config": {resolved config},
      "config_hash": "...", "protocol": "exp1" | "exp2", "versions": {package: version},
-     "git_commit": "..." | null, "runs": [per-seed raw records, ...],
-     "code": {"distribution", "version", "commit"}}
+     "git_commit": "..." | null, "cpu": {"machine", "model", "simd"},
+     "runs": [per-seed raw records, ...], "code": {"distribution", "version", "commit"}}
 
-``code`` says what code produced the records (recorded when the run started); an entry whose
-code is not installed where the table is built is marked "not replicated".
+``code`` says what code the submitter says produced the records; the table never shows it
+as fact: it shows what the verifier resolved (a built-in, or an installed distribution).
+``versions``, ``git_commit`` and ``cpu`` come from the run's ``manifest.json``: what a re-run
+needs to reproduce it. Format 2 is the same without ``cpu``; format 1 (without versions and
+commit) is accepted as *legacy* and marked so. Unknown keys, in the file or in a record, are
+refused.
 
-``versions`` and ``git_commit`` come from the run's ``manifest.json``: what a re-run needs to
-reproduce it. Format 1 (the same without them) is accepted as *legacy* and marked so.
+Reading, checking and tabulating a submission imports nothing that it names: only built-in
+systems and installed entry points are resolved, and only when a re-run is asked for.
 ``submit`` builds one from a run directory, ``verify`` checks and scores one (and re-runs
-some of its seeds when asked), ``build`` turns a folder of them into the Markdown tables of
-``leaderboard/README.md``.
+some of its seeds when asked, writing the verification ledger, :mod:`hgrail_bench.ledger`),
+``build`` turns a folder of them into the Markdown tables of ``leaderboard/README.md``,
+ranking only entries that the ledger shows re-run.
 """
 
 from __future__ import annotations
@@ -23,8 +28,10 @@ from __future__ import annotations
 import gzip
 import json
 import math
+import re
 import zlib
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -32,6 +39,7 @@ from pydantic import ValidationError
 
 from .config import RunConfig, load_config, parse_config
 from .errors import UserError
+from .ledger import ledger_path
 from .metrics import DROP_WINDOW, eval_curve, summarize
 from .report import (
     depth_keys,
@@ -45,12 +53,41 @@ from .report import (
 )
 from .runner import RunDir
 from .storage import atomic_write_bytes, atomic_write_text, load_json, safe_filename
+from .tracks import (
+    DESCRIPTIONS,
+    GIVEN,
+    LEARNT,
+    PRIVILEGED,
+    TRACK_COLUMNS,
+    Track,
+    by_track,
+    entry_fields,
+    open_problems_line,
+    refuse_identical_seeds,
+)
 
 if TYPE_CHECKING:
     from .suites import Suite
 
-FORMAT = 2
+FORMAT = 3
+PREVIOUS_FORMATS = (2,)  # before submissions carried the CPU
 LEGACY_FORMATS = (1,)  # before submissions carried versions and commit
+#: the keys a protocol submission may have (format 1 has fewer), a suite's, a suite task's
+PROTOCOL_KEYS = frozenset(
+    {"format", "name", "system", "config", "config_hash", "protocol", "versions"}
+    | {"git_commit", "cpu", "runs", "code"}
+)
+SUITE_KEYS = frozenset({"format", "name", "system", "suite", "tasks", "cpu"})
+TASK_KEYS = frozenset({"config", "config_hash", "versions", "git_commit", "runs", "code"})
+#: the keys of one seed's records, of its training log and of one evaluation (as the
+#: protocol writes them: hgrail_bench/protocol.py); the evaluation's last two are optional
+#: (records made before executed chains were kept)
+RUN_KEYS = frozenset(
+    {"system", "type", "seed_index", "buttons", "epochs_done", "train", "evals", "config_hash"}
+)
+TRAIN_KEYS = frozenset({"goal", "target", "success", "steps"})
+EVAL_KEYS = frozenset({"epoch", "task", "skill", "task_competence", "skill_competence", "scalars"})
+EVAL_OPTIONAL_KEYS = frozenset({"task_subgoals", "task_lit_order"})
 OFFICIAL = {
     "exp1": "exp1.yaml",  # the paper's experiment 1: stationary graph
     "exp2": "exp2.yaml",  # experiment 2: the graph changes half-way
@@ -159,6 +196,7 @@ def submit(
             f"{run_dir}: {len(finished)} of {config.seeds} seeds of {system} are finished; "
             "finish the run first"
         )
+    refuse_identical_seeds(system, finished)  # tracks: a deterministic agent is told what to do
     manifest = load_json(RunDir(run_dir).root / "manifest.json")
     if not isinstance(manifest, dict) or not isinstance(manifest.get("versions"), dict):
         raise UserError(f"{run_dir}/manifest.json has no package versions")
@@ -171,6 +209,7 @@ def submit(
         "protocol": protocol,
         "versions": manifest["versions"],
         "git_commit": manifest.get("git_commit"),
+        "cpu": manifest.get("cpu"),
         "runs": finished,
         "code": run_code(run_dir, config, system),
     }
@@ -198,24 +237,44 @@ def run_code(run_dir: Path, config: RunConfig, system: str) -> dict[str, Any] | 
         return config.system_code(system)
 
 
-def code_label(code: Mapping[str, Any] | None, system_type: str) -> str:
-    """How the table shows an entry's code: ``built-in``, or ``distribution version @ commit``
-    followed by "(not replicated)" when that distribution and version are not installed."""
-    from .agents.registry import SYSTEMS
-    from .systems import installed_version
+def system_source(system_type: str) -> dict[str, Any]:
+    """Where ``system_type`` comes from *here*, found without importing anything it names:
+    ``{"origin", "distribution", "version", "rerunnable"}``. Only a built-in or an installed
+    entry point can be re-run by a verifier; an import path names code that a verifier does
+    not run (package it with an entry point, ``docs/byo_agent.md``)."""
+    from .agents import registry
+    from .systems import _entry_points, installed_version
 
-    if code is None:  # submitted before code identities were recorded
-        return "built-in" if system_type in SYSTEMS else "unknown (not replicated)"
-    if code.get("distribution") == "hgrail-bench":
+    if ":" not in system_type and system_type in registry.TARGETS:
+        version = installed_version("hgrail-bench")
+        return {
+            "origin": "built-in",
+            "distribution": "hgrail-bench",
+            "version": version,
+            "rerunnable": True,
+        }
+    if ":" not in system_type and (ep := _entry_points().get(system_type)) is not None:
+        dist = ep.dist
+        return {
+            "origin": "entry point",
+            "distribution": dist.name if dist else None,
+            "version": dist.version if dist else None,
+            "rerunnable": True,
+        }
+    origin = "import path" if ":" in system_type else "not installed here"
+    return {"origin": origin, "distribution": None, "version": None, "rerunnable": False}
+
+
+def code_label(source: Mapping[str, Any]) -> str:
+    """How the table shows an entry's code: what the verifier resolved (:func:`system_source`,
+    or the ledger's record of what it re-ran), never what the submission says."""
+    if source["origin"] == "built-in":
         return "built-in"
-    if code.get("distribution") is None:
-        return "unknown (not replicated)"
-    label = f"{code['distribution']} {code.get('version')}"
-    if code.get("commit"):
-        label += f" @ {str(code['commit'])[:7]}"
-    if installed_version(code["distribution"]) != code.get("version"):
-        label += " (not replicated)"
-    return label
+    if source["origin"] == "entry point":
+        return f"{source.get('distribution')} {source.get('version')}"
+    if source["origin"] == "import path":
+        return "import path (not re-runnable here)"
+    return "not installed here"
 
 
 def submission_files(submissions_dir: Path) -> list[Path]:
@@ -249,9 +308,17 @@ def _is_outcome_list(value: Any, size: int) -> bool:
     )
 
 
+def _unknown(keys: Any, allowed: frozenset[str]) -> str | None:
+    """The first key of ``keys`` that is not in ``allowed``, or ``None``."""
+    extra = sorted(str(k) for k in keys if k not in allowed)
+    return extra[0] if extra else None
+
+
 def _check_train(train: Any, epochs: int, trials: int, steps: int, goals: int) -> str | None:
     if not isinstance(train, dict):
         return "train is not a mapping"
+    if (key := _unknown(train, TRAIN_KEYS)) is not None:
+        return f"train has an unknown key {key!r}"
     for key in ("goal", "target", "success", "steps"):
         rows = train.get(key)
         if not isinstance(rows, list) or len(rows) != epochs:
@@ -295,9 +362,14 @@ def _check_evals(evals: Any, expected: list[int], goals: int, trials: int) -> st
             f"evaluation epochs are not the protocol's ({len(expected)} from 0 to {expected[-1]})"
         )
     for e in evals:
+        if (key := _unknown(e, EVAL_KEYS | EVAL_OPTIONAL_KEYS)) is not None:
+            return f"evals at epoch {e['epoch']}: unknown key {key!r}"
         for key in ("task", "skill"):
             if not _is_outcome_list(e.get(key), goals):
                 return f"evals at epoch {e['epoch']}: {key} is not {goals} outcomes of 0/1"
+            # the per-goal outcomes decide the metrics; their mean must say the same
+            if e.get(f"{key}_competence") != float(sum(e[key]) / goals):
+                return f"evals at epoch {e['epoch']}: {key}_competence is not the mean of {key}"
         scalars = e.get("scalars", {})
         if not isinstance(scalars, dict) or any(
             isinstance(v, bool) or not isinstance(v, int | float) for v in scalars.values()
@@ -316,6 +388,8 @@ def _check_run(run: Any, system: str, config: RunConfig, config_hash: str) -> st
     """Why one seed's records do not have the protocol's shape, or ``None``."""
     if not isinstance(run, dict):
         return "is not a mapping"
+    if (key := _unknown(run, RUN_KEYS)) is not None:
+        return f"has an unknown key {key!r}"
     protocol = config.protocol
     if run.get("system") != system:
         return f"is of system {run.get('system')!r}, not {system!r}"
@@ -356,8 +430,13 @@ def _read_submission(path: Path) -> dict[str, Any]:
         raise SubmissionError(path, f"not readable JSON ({type(error).__name__})") from None
     if not isinstance(data, dict):
         raise SubmissionError(path, "not a JSON object")
-    if data.get("format") not in (FORMAT, *LEGACY_FORMATS):
+    if data.get("format") not in (FORMAT, *PREVIOUS_FORMATS, *LEGACY_FORMATS):
         raise SubmissionError(path, f"format is {data.get('format')!r}, expected {FORMAT}")
+    allowed = SUITE_KEYS if "suite" in data else PROTOCOL_KEYS
+    if (key := _unknown(data, allowed)) is not None:
+        raise SubmissionError(
+            path, f"unknown key {key!r} (a submission holds only {_keys(allowed)})"
+        )
     for key in ("name", "system"):
         if not isinstance(data.get(key), str):
             raise SubmissionError(path, f"{key!r} is missing or not a str")
@@ -366,9 +445,15 @@ def _read_submission(path: Path) -> dict[str, Any]:
     return data
 
 
+def _keys(allowed: frozenset[str]) -> str:
+    return ", ".join(sorted(allowed))
+
+
 def check_fields(path: Path, data: Mapping[str, Any], legacy: bool, where: str = "") -> None:
     """The fields of one config's results: ``config``, ``config_hash``, ``runs`` and (unless
     ``legacy``) ``versions`` and ``git_commit``, of the right types."""
+    if where and (key := _unknown(data, TASK_KEYS)) is not None:
+        raise SubmissionError(path, f"{where}unknown key {key!r}")
     for key, kind in (("config", dict), ("config_hash", str)):
         if not isinstance(data.get(key), kind):
             raise SubmissionError(path, f"{where}{key!r} is missing or not a {kind.__name__}")
@@ -382,14 +467,37 @@ def check_fields(path: Path, data: Mapping[str, Any], legacy: bool, where: str =
         raise SubmissionError(path, f"{where}'runs' is missing or empty")
 
 
+def outcome_body(run: Mapping[str, Any]) -> str:
+    """A seed's records without its index, config hash and float diagnostics: what two runs
+    share when one is a copy of the other (a nudged loss does not make a copy new)."""
+    from .replicate import is_diagnostic
+
+    evals = [
+        {
+            **e,
+            "scalars": {
+                k: v
+                for k, v in e.get("scalars", {}).items()
+                if not is_diagnostic(("evals", 0, "scalars", k))
+            },
+        }
+        for e in run["evals"]
+    ]
+    body = {k: v for k, v in run.items() if k not in ("seed_index", "config_hash", "evals")}
+    return json.dumps({**body, "evals": evals}, sort_keys=True)
+
+
 def _check_distinct(path: Path, runs: Sequence[dict[str, Any]], where: str = "") -> None:
-    """Refuse seeds whose records are the same apart from their index (one seed copied)."""
+    """Refuse seeds whose outcomes are the same (one seed copied, diagnostics nudged)."""
     seen: dict[str, int] = {}
     for run in runs:
-        body = json.dumps({k: v for k, v in run.items() if k != "seed_index"}, sort_keys=True)
+        body = outcome_body(run)
         if body in seen:
             raise SubmissionError(
-                path, f"{where}seeds {seen[body]} and {run['seed_index']} have identical records"
+                path,
+                f"{where}seeds {seen[body]} and {run['seed_index']} have identical outcomes: "
+                "a seed copied, or an agent that never draws from self.rng (draw from it, so "
+                "that seeds differ)",
             )
         seen[body] = run["seed_index"]
 
@@ -444,6 +552,10 @@ def check_records(
         raise SubmissionError(
             path, f"{where}{len(runs)} seeds; the official {label} needs at least {reference.seeds}"
         )
+    if len(runs) != config.seeds:
+        raise SubmissionError(
+            path, f"{where}{len(runs)} seeds, but its config runs {config.seeds}: submit them all"
+        )
     indices = [run.get("seed_index") if isinstance(run, dict) else None for run in runs]
     if {i for i in indices if _is_int(i, 0, len(runs))} != set(range(len(runs))):
         raise SubmissionError(path, f"{where}seed indices are not 0..{len(runs) - 1}, each once")
@@ -454,37 +566,69 @@ def check_records(
     _check_distinct(path, runs, where)
 
 
-def verify(submission: Path, official_dir: Path | None = None, rerun: int = 0) -> dict[str, Any]:
-    """Check a submission and score it from its raw records.
+def verify(
+    submission: Path,
+    official_dir: Path | None = None,
+    rerun: int = 0,
+    seeds: Sequence[int] | None = None,
+    ledger: Path | None = None,
+) -> dict[str, Any]:
+    """Check a submission and score it from its raw records; with ``rerun`` or ``seeds``,
+    re-run seeds of it and write the result to the verification ledger.
 
-    Checks: the format (format 1, without versions and commit, is accepted as legacy); the
-    config hashes to ``config_hash``; its backend, world and protocol equal the stated
-    official protocol's, with its base seed and at least its number of seeds; every seed's
-    records have the protocol's shape (epochs, trials, evaluation epochs, one outcome per
-    goal), the submission's system, type and config hash, goals, outcomes and step counts in
-    range and of the runner's types, finite scalars; no two seeds have the same records.
-    Then every metric is recomputed with :func:`hgrail_bench.metrics.summarize` under the
-    official metric settings; any number in the submission is ignored. With ``rerun``, that
-    many seeds (:func:`~hgrail_bench.replicate.draw_seeds`) of a system registered here are
-    run again at the recorded config and must give the submitted records byte for byte (a
-    legacy submission: on the fields it records).
+    Checks: the format (format 1, without versions and commit, is accepted as legacy) and no
+    unknown key in the file or its records; the config hashes to ``config_hash``; its
+    backend, world and protocol equal the stated official protocol's, with its base seed, at
+    least its number of seeds and exactly the config's; every seed's records have the
+    protocol's shape (epochs, trials, evaluation epochs, one outcome per goal, competences
+    that are the means of the outcomes), the submission's system, type and config hash,
+    goals, outcomes and step counts in range and of the runner's types, finite scalars; no
+    two seeds have the same outcomes. Then every metric is recomputed with
+    :func:`hgrail_bench.metrics.summarize` under the official metric settings; any number in
+    the submission is ignored. Nothing the submission names is imported.
+
+    With ``rerun`` (that many seeds, drawn by :func:`~hgrail_bench.replicate.draw_seeds`
+    from the verifier's own randomness) or ``seeds`` (the verifier's choice), a built-in or
+    installed system is run again at the recorded config (an outside one in its own
+    process) and must reproduce the records under the replication rule of
+    :mod:`hgrail_bench.replicate`; the result, passed or failed, is appended to ``ledger``
+    (default: ``ledger.jsonl`` beside the submission).
 
     :param submission: the JSON file.
     :param official_dir: where ``exp1.yaml``/``exp2.yaml`` are (default: the repo's configs/).
     :param rerun: how many seeds to re-run (0: none).
-    :return: ``{"file", "name", "system", "type", "privileged", "legacy", "git_commit",
-        "protocol", "config_hash", "code", "code_label", "seeds", "rerun", "summary", "curves"}``,
-        where ``rerun`` lists the seeds re-run, ``summary`` is the system's entry of
-        :func:`summarize` and ``curves`` holds the evaluation ``epochs`` and each seed's
-        ``task_competence`` and ``skill_competence`` there (recomputed from the outcomes).
-    :raises SubmissionError: (a :class:`UserError`) naming the file and the reason.
+    :param seeds: which seeds to re-run (instead of a draw).
+    :param ledger: the ledger to write re-runs to.
+    :return: ``{"file", "sha256", "name", "system", "type", "privileged", "legacy",
+        "git_commit", "protocol", "config_hash", "source", "code_label", "seeds", "rerun",
+        "summary", "curves"}``, where ``source`` is :func:`system_source`, ``rerun`` lists the
+        seeds re-run, ``summary`` is the system's entry of :func:`summarize` and ``curves``
+        holds the evaluation ``epochs`` and each seed's ``task_competence`` and
+        ``skill_competence`` there (recomputed from the outcomes).
+    :raises SubmissionError: (a :class:`UserError`) naming the file and the reason; a re-run
+        that does not replicate is written to the ledger first.
     """
+    from .ledger import file_digest
+
     path = Path(submission)
     data = _read_submission(path)
     if "suite" in data:
         from .leaderboard_suites import verify_suite
 
-        return verify_suite(path, data, official_dir, rerun)
+        entry = verify_suite(path, data, official_dir)
+    else:
+        entry = _verify_protocol(path, data, official_dir)
+    entry["sha256"] = file_digest(path)
+    if rerun or seeds:
+        parts = data["tasks"] if "suite" in data else {data["protocol"]: data}
+        out = ledger if ledger is not None else ledger_path(path.parent)
+        entry["rerun"] = rerun_entry(path, entry, parts, rerun, seeds, out)
+    return entry
+
+
+def _verify_protocol(
+    path: Path, data: Mapping[str, Any], official_dir: Path | None
+) -> dict[str, Any]:
     config = checked_config(path, data)
     official = official_configs(official_dir)
     protocol = data.get("protocol")
@@ -495,8 +639,7 @@ def verify(submission: Path, official_dir: Path | None = None, rerun: int = 0) -
     system, runs = data["system"], data["runs"]
     check_records(path, config, reference, protocol, system, runs, data["config_hash"])
     kind = config.system_type(system)
-    legacy = data["format"] in LEGACY_FORMATS
-    reran = replicate(path, data, system, rerun, legacy) if rerun else []
+    source = system_source(kind)
     # Score under the official metric settings, whatever the submitted config says.
     scoring = config.model_copy(update={"metrics": reference.metrics})
     return {
@@ -505,15 +648,16 @@ def verify(submission: Path, official_dir: Path | None = None, rerun: int = 0) -
         "system": system,
         "type": kind,
         "privileged": is_privileged(kind),
-        "legacy": legacy,
+        "legacy": data["format"] in LEGACY_FORMATS,
         "git_commit": data.get("git_commit"),
         "protocol": protocol,
         "config_hash": data["config_hash"],
-        "code": data.get("code"),
-        "code_label": code_label(data.get("code"), config.system_type(system)),
+        "source": source,
+        "code_label": code_label(source),
         "seeds": len(runs),
-        "rerun": reran,
+        "rerun": {},
         "summary": summarize(scoring, {system: runs})[system],
+        **entry_fields(kind, runs),  # tracks: what decides the entry's track (tracks.py)
         "curves": {
             "epochs": [int(e["epoch"]) for e in runs[0]["evals"]],
             **{
@@ -524,48 +668,135 @@ def verify(submission: Path, official_dir: Path | None = None, rerun: int = 0) -
 
 
 def is_privileged(system_type: str) -> bool:
-    """Whether the system declares privileged reads (an outside system that is not installed
-    here counts as a learner)."""
-    from .systems import resolve_system  # late: it imports torch and SB3
+    """Whether a built-in system declares privileged reads. Anything else is not imported to
+    find out: its re-run records what it declares (``ledger.jsonl``), and until then it
+    counts as an unverified learner."""
+    from .agents import registry
 
-    try:
-        return bool(resolve_system(system_type).privileged)
-    except UserError:
+    if ":" in system_type or system_type not in registry.TARGETS:
         return False
+    return bool(registry.load(system_type).privileged)
+
+
+def _declared(system_type: str) -> dict[str, Any]:
+    """What a system class declares, read when it is resolved for a re-run."""
+    from .systems import resolve_system
+
+    cls = resolve_system(system_type)
+    return {
+        "privileged": list(cls.privileged),
+        "perception": cls.perception,
+        "scripted_motion": bool(getattr(cls, "scripted_motion", False)),
+    }
+
+
+def rerun_entry(
+    path: Path,
+    entry: Mapping[str, Any],
+    parts: Mapping[str, Mapping[str, Any]],
+    count: int,
+    seeds: Sequence[int] | None,
+    ledger: Path,
+) -> dict[str, list[int]]:
+    """Re-run seeds of every part of a submission (the protocol's results, or each task of a
+    suite: ``{part: results}``), write one ledger line, and return the seeds re-run by part.
+
+    :raises SubmissionError: on the first seed that does not replicate (after writing the
+        failure to the ledger), or when the system cannot be re-run here.
+    """
+    from . import ledger as ledger_io
+    from .machine import cpu_identity
+    from .replicate import DIAGNOSTIC_RTOL
+    from .runner import git_commit, package_versions
+
+    source = entry["source"]
+    if not source["rerunnable"]:
+        raise SubmissionError(
+            path,
+            f"system type {entry['type']!r} cannot be re-run here ({source['origin']}): only "
+            "built-in systems and installed entry points are run by a verifier",
+        )
+    line: dict[str, Any] = {
+        "file": path.name,
+        "sha256": entry["sha256"],
+        "name": entry["name"],
+        "system": entry["system"],
+        "when": ledger_io.now(),
+        "cpu": cpu_identity(),
+        "versions": package_versions(),
+        "commit": git_commit(),
+        "source": source,
+        "declared": _declared(entry["type"]),
+        "rule": {"outcomes": "identical", "diagnostics_rtol": DIAGNOSTIC_RTOL},
+        "seeds": {},
+        "passed": False,
+        "reason": None,
+    }
+    within, largest = 0, 0.0
+    try:
+        for part, results in parts.items():
+            where = f"task {part}: " if entry.get("suite") else ""
+            reran, w, big = replicate(path, results, entry["system"], count, seeds, where)
+            line["seeds"][part] = reran
+            within, largest = within + w, max(largest, big)
+    except SubmissionError as error:
+        line["reason"] = str(error)
+        ledger_io.append(ledger, line)
+        raise
+    line.update(passed=True, diagnostics_within_tolerance=within, largest_relative=largest)
+    ledger_io.append(ledger, line)
+    return line["seeds"]
 
 
 def replicate(
-    path: Path, data: Mapping[str, Any], system: str, count: int, legacy: bool, where: str = ""
-) -> list[int]:
-    """Re-run ``count`` drawn seeds of the results ``data`` (``config``, ``config_hash``,
-    ``runs``, ``versions``, ``git_commit``); the indices re-run, or a SubmissionError (its
-    reason prefixed by ``where``) on the first that differs, naming the versions or commit
-    that differ from this checkout's."""
+    path: Path,
+    data: Mapping[str, Any],
+    system: str,
+    count: int,
+    seeds: Sequence[int] | None = None,
+    where: str = "",
+) -> tuple[list[int], int, float]:
+    """Re-run ``seeds`` (else ``count`` drawn ones) of the results ``data`` (``config``,
+    ``config_hash``, ``runs``, ``versions``, ``git_commit``), an outside system in its own
+    process.
+
+    :return: the indices re-run, how many diagnostics differed within the tolerance, and the
+        largest relative difference among them.
+    :raises SubmissionError: (its reason prefixed by ``where``) at the first seed that does
+        not replicate, naming the divergence and the versions or commit that differ here.
+    """
     from .replicate import draw_seeds, replication_problem
     from .runner import git_commit, package_versions
-    from .systems import resolve_system
 
     config = parse_config(data["config"])  # the systems' parameters validated here
-    try:
-        resolve_system(config.system_type(system))
-    except UserError:
-        raise SubmissionError(
-            path, f"{where}system type {config.system_type(system)!r} is not installed here"
-        ) from None
     runs = {run["seed_index"]: run for run in data["runs"]}
-    drawn = draw_seeds(data["runs"], count)
+    if seeds:
+        unknown = sorted(set(seeds) - set(runs))
+        if unknown:
+            raise SubmissionError(path, f"{where}has no seed {unknown[0]} to re-run")
+        drawn = sorted(set(seeds))
+    else:
+        drawn = draw_seeds(data["runs"], count)
+    isolated = system_source(config.system_type(system))["origin"] != "built-in"
+    legacy = data.get("format") in LEGACY_FORMATS or "versions" not in data
+    within, largest = 0, 0.0
     for index in drawn:
-        problem = replication_problem(config, data["config_hash"], system, runs[index], legacy)
+        problem, comparison = replication_problem(
+            config, data["config_hash"], system, runs[index], legacy, isolated
+        )
+        within += comparison.within_tolerance
+        largest = max(largest, comparison.largest_relative)
         if problem is None:
             continue
+        reason = f"seed {index} does not replicate: {problem.describe()}"
         here = package_versions()
         differ = sorted(k for k, v in data.get("versions", {}).items() if here.get(k) != v)
         if differ:
-            problem += f" (versions differ here: {', '.join(differ)})"
+            reason += f" (versions differ here: {', '.join(differ)})"
         elif data.get("git_commit") and data["git_commit"] != git_commit():
-            problem += f" (it was run at commit {data['git_commit'][:12]})"
-        raise SubmissionError(path, where + problem)
-    return drawn
+            reason += f" (it was run at commit {data['git_commit'][:12]})"
+        raise SubmissionError(path, where + reason)
+    return drawn, within, largest
 
 
 # -- the table --------------------------------------------------------------------------------
@@ -573,6 +804,17 @@ def replicate(
 
 def escape_cell(text: str) -> str:
     return text.replace("|", "\\|").replace("\n", " ")
+
+
+#: columns whose text comes from the submitter: escaped so that it renders as plain text
+SUBMITTED_COLUMNS = frozenset({"name", "system"})
+_MARKDOWN_SPECIAL = re.compile(r"([\\`*_{}\[\]()<>|~])")
+
+
+def markdown_text(text: str) -> str:
+    """``text`` shown literally in a Markdown table cell: no link, emphasis, HTML or code."""
+    one_line = " ".join(text.split())
+    return _MARKDOWN_SPECIAL.sub(r"\\\1", one_line.replace("&", "&amp;"))
 
 
 def describe_protocol(config: RunConfig) -> str:
@@ -588,19 +830,46 @@ def describe_protocol(config: RunConfig) -> str:
     return text + f", at least {config.seeds} seeds, {config.backend} backend"
 
 
-def _provenance(entry: Mapping[str, Any]) -> str:
-    if entry["legacy"]:
-        return "legacy (no versions, commit)"
-    commit = entry.get("git_commit")
-    return f"`{commit[:10]}`" if commit else "unknown commit"
+def verification_cell(entry: Mapping[str, Any]) -> str:
+    """What the ledger says: seeds re-run (fewest over a suite's tasks), when, on what CPU."""
+    from .machine import describe_cpu
+
+    verification = entry.get("verification") or {}
+    latest = verification.get("latest")
+    if not latest:
+        return verification.get("status", "not re-run")
+    legacy = "; legacy file (no versions, commit)" if entry["legacy"] else ""
+    return (
+        f"{verification['seeds']} seeds re-run, {str(latest.get('when'))[:10]}, "
+        f"{describe_cpu(latest.get('cpu'))}{legacy}"
+    )
 
 
 #: how the learners are ranked, stated on the Markdown table and the HTML page
 RANKING_RULE = (
-    "Learners are ranked by the mean over seeds of the final task competence (ties: its AUC, "
-    "then the name). Privileged systems (told the dependency graph, such as the oracle) are "
-    "bounds, listed apart and not ranked."
+    "Only entries whose seeds a verifier re-ran (the verification ledger) are ranked; the "
+    "others are listed apart as unverified. Every protocol and suite has one table per track, "
+    "each with its ranking rule: learnt skills (the paper's problem), given skills (skills "
+    "scripted or competent before training: goal discovery and practice allocation only) and "
+    "privileged (told the dependency graph, such as the oracle: bounds, not ranked). The "
+    "track is measured from the records where it can be (skill competence at epoch 0, before "
+    "any training, above random's plus a margin puts an entry in given skills) and declared "
+    "by the agent where it cannot (scripted motion); definitions in `docs/metrics.md`, "
+    '"Tracks".'
 )
+
+
+@dataclass(frozen=True)
+class TrackRanking:
+    """How one track's table is ordered, and the rule stated above it.
+
+    :param rule: the ranking rule, one sentence.
+    :param order: the entries in that order.
+    """
+
+    rule: str
+    order: Order
+
 
 Column = tuple[str, Callable[[Mapping[str, Any]], str]]
 
@@ -617,6 +886,7 @@ def table_columns(change: bool, depths: Sequence[str]) -> list[Column]:
         ("system", lambda e: e["system"]),
         ("code", lambda e: e["code_label"]),
         ("seeds", lambda e: str(e["seeds"])),
+        *TRACK_COLUMNS,
         ("task competence: final [95% CI]", lambda e: format_agg(_task(e)["final"])),
         ("task competence: IQM of final", lambda e: f"{_task(e)['final']['iqm']:.2f}"),
     ]
@@ -661,19 +931,64 @@ def table_columns(change: bool, depths: Sequence[str]) -> list[Column]:
         ]
     columns += [
         ("config hash", lambda e: f"`{e['config_hash']}`"),
-        ("run at", _provenance),
+        ("verified (seeds re-run, when, CPU)", verification_cell),
     ]
     return columns
 
 
 def ranked(entries: Sequence[Mapping[str, Any]]) -> list[Mapping[str, Any]]:
-    """Entries in the order of :data:`RANKING_RULE`."""
+    """Entries by the mean final task competence (ties: its AUC, then the name)."""
 
     def key(entry: Mapping[str, Any]) -> tuple:
         task = _task(entry)
         return (-task["final"]["mean"], -task["auc"]["mean"], entry["name"])
 
     return sorted(entries, key=key)
+
+
+def ranked_by_auc(entries: Sequence[Mapping[str, Any]]) -> list[Mapping[str, Any]]:
+    """Entries by the mean task-competence AUC (ties: fewer epochs to 90%, first hit, then
+    the name): sample efficiency, for a track whose final level saturates."""
+
+    def key(entry: Mapping[str, Any]) -> tuple:
+        task = _task(entry)
+        return (-task["auc"]["mean"], task["epochs_to_90"]["mean"], entry["name"])
+
+    return sorted(entries, key=key)
+
+
+#: each track's order and rule on a protocol's tables
+PROTOCOL_RANKINGS: dict[Track, TrackRanking] = {
+    LEARNT: TrackRanking(
+        "Ranked by the mean over seeds of the final task competence (ties: its AUC, then the "
+        "name); both perceptions are ranked together (the perception column says which one "
+        "each entry reads).",
+        ranked,
+    ),
+    GIVEN: TrackRanking(
+        "Ranked by the mean over seeds of the task-competence AUC, that is sample efficiency, "
+        "since the final level saturates (ties: fewer epochs to 90%, first hit, then the name).",
+        ranked_by_auc,
+    ),
+    PRIVILEGED: TrackRanking(
+        "Bounds, not ranked (listed by final task competence).",
+        ranked,
+    ),
+}
+
+
+def protocol_best_by_depth(entries: Sequence[Mapping[str, Any]]) -> dict[str, tuple[float, str]]:
+    """For each goal depth, the best mean final task competence of ``entries`` there and the
+    entry that has it (``name / system``)."""
+    best: dict[str, tuple[float, str]] = {}
+    for entry in entries:
+        for depth, found in (
+            entry["summary"].get("by_depth", {}).get("task_competence") or {}
+        ).items():
+            value = found.get("final", {}).get("mean")
+            if value is not None and (depth not in best or value > best[depth][0]):
+                best[depth] = (float(value), f"{entry['name']} / {entry['system']}")
+    return best
 
 
 def protocol_depths(entries: Sequence[Mapping[str, Any]]) -> list[str]:
@@ -688,30 +1003,40 @@ def _rows(
 ) -> list[str]:
     lines = []
     for rank, entry in enumerate(order(entries), start=1):
-        row = [str(rank) if ranked_ else "-"] + [escape_cell(cell(entry)) for _, cell in columns]
+        row = [str(rank) if ranked_ else "-"] + [
+            markdown_text(cell(entry)) if title in SUBMITTED_COLUMNS else escape_cell(cell(entry))
+            for title, cell in columns
+        ]
         lines.append("| " + " | ".join(row) + " |")
     return lines
 
 
 def markdown_tables(
-    entries: Sequence[Mapping[str, Any]], columns: Sequence[Column], order: Order = ranked
+    entries: Sequence[Mapping[str, Any]],
+    columns: Sequence[Column],
+    heading: str,
+    rankings: Mapping[Track, TrackRanking] = PROTOCOL_RANKINGS,
+    best_by_depth: Callable[[Sequence[Mapping[str, Any]]], Mapping[str, tuple[float, str]]] = (
+        protocol_best_by_depth
+    ),
+    level: float = 0.9,
 ) -> list[str]:
-    """The learners' table, ranked in ``order``, then the privileged systems' apart."""
+    """One table per track that has entries (:func:`~hgrail_bench.tracks.by_track`), each
+    under a heading ``heading: track`` with its ranking rule, then which goal depths no entry
+    of the track solves (final below ``level``)."""
     header = ["rank"] + [title for title, _ in columns]
     table = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    learners = [e for e in entries if not e["privileged"]]
-    privileged = [e for e in entries if e["privileged"]]
     lines = []
-    if learners:
-        lines += [*table, *_rows(learners, columns, True, order), ""]
-    if privileged:
+    for track, mine in by_track(entries):
+        ranking = rankings[track]
         lines += [
-            "Privileged systems (told the dependency graph; bounds, not ranked with learners):",
+            f"### {heading}: {track}",
             "",
-            *table,
-            *_rows(privileged, columns, False, order),
-            "",
+            f"{DESCRIPTIONS[track].capitalize()}. {ranking.rule}",
         ]
+        lines += ["", *table, *_rows(mine, columns, track != PRIVILEGED, ranking.order), ""]
+        if problems := open_problems_line(track, best_by_depth(mine), level):
+            lines += [problems, ""]
     return lines
 
 
@@ -723,7 +1048,70 @@ def _protocol_table(name: str, reference: RunConfig | None, entries: Sequence[di
     if not entries:
         return [*lines, "No submissions yet.", ""]
     change = bool(reference.task().schedule.change_epochs)
-    return lines + markdown_tables(entries, table_columns(change, protocol_depths(entries)))
+    columns = table_columns(change, protocol_depths(entries))
+    return lines + markdown_tables(entries, columns, name, level=reference.metrics.threshold)
+
+
+@dataclass
+class Build:
+    """What :func:`build` made: the Markdown text, the entries (each with its
+    ``verification``), and the refused files with their one-line reasons."""
+
+    text: str
+    entries: list[dict[str, Any]]
+    refused: list[tuple[str, str]]
+
+
+def apply_ledger(
+    entry: dict[str, Any], lines: Sequence[Mapping[str, Any]], min_seeds: int
+) -> dict[str, Any]:
+    """Mark ``entry`` verified when the ledger holds passing re-runs of that very file (its
+    SHA-256) covering at least ``min_seeds`` seeds (of every task, for a suite; all of them
+    when it has fewer) and no failed one; a verified entry shows what the verifier resolved
+    when it re-ran it (the code, and whether the system is privileged)."""
+    from .ledger import standing
+
+    found = standing(lines, entry["sha256"])
+    parts = entry["tasks"] if entry.get("suite") else [entry["protocol"]]
+    seeds = found.fewest_seeds(parts)
+    needed = min(min_seeds, entry["seeds"])
+    if found.failure is not None:
+        status = f"failed re-run: {found.failure.get('reason')}"
+    elif seeds == 0:
+        status = "not re-run"
+    elif seeds < needed:
+        status = f"{seeds} of the {needed} seeds needed re-run"
+    else:
+        status = "verified"
+    entry["verification"] = {"status": status, "seeds": seeds, "latest": found.latest}
+    entry["verified"] = status == "verified"
+    if entry["verified"] and found.latest is not None:
+        declared = found.latest.get("declared") or {}
+        entry["privileged"] = bool(declared.get("privileged", entry["privileged"]))
+        entry["source"] = found.latest.get("source", entry["source"])
+        entry["code_label"] = code_label(entry["source"])
+    return entry
+
+
+def _unverified_table(entries: Sequence[Mapping[str, Any]]) -> list[str]:
+    if not entries:
+        return []
+    lines = [
+        "Not verified (no passing re-run in the ledger; not ranked):",
+        "",
+        "| name | system | code | seeds | task competence: final [95% CI] | status |",
+        "|---|---|---|---|---|---|",
+    ]
+    for e in sorted(entries, key=lambda e: (e["name"], e["system"])):
+        final = format_agg(_task(e)["final"]) if e.get("summary") else f"IQM {_suite_iqm(e):.2f}"
+        cells = [e["name"], e["system"], e["code_label"], str(e["seeds"]), final]
+        cells.append(e["verification"]["status"])
+        lines.append("| " + " | ".join(markdown_text(c) for c in cells) + " |")
+    return [*lines, ""]
+
+
+def _suite_iqm(entry: Mapping[str, Any]) -> float:
+    return float(entry["final"]["task_competence"]["IQM"].point)
 
 
 def build(
@@ -732,26 +1120,51 @@ def build(
     official_dir: Path | None = None,
     rerun: int = 0,
     out_html: Path | None = None,
-) -> str:
-    """Verify every ``*.json`` and ``*.json.gz`` in ``submissions_dir``; write the Markdown
-    (and, with ``out_html``, the HTML page of :mod:`hgrail_bench.leaderboard_page`).
+    min_seeds: int | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> Build:
+    """Verify every ``*.json`` and ``*.json.gz`` in ``submissions_dir`` (re-running ``rerun``
+    seeds of each when asked, into the ledger beside them), read the verification ledger,
+    and write the Markdown (and, with ``out_html``, the HTML page of
+    :mod:`hgrail_bench.leaderboard_page`).
 
-    One table per official protocol, learners ranked by the mean final task competence over
-    seeds (ties: AUC, then name) and privileged systems listed apart, then one per official
+    One table per official protocol of the verified entries (:func:`apply_ledger`), learners
+    ranked by the mean final task competence over seeds (ties: AUC, then name) and privileged
+    systems listed apart, the unverified entries listed apart, unranked; then one per official
     suite that has entries (:mod:`hgrail_bench.leaderboard_suites`, ranked by the IQM over
-    tasks and seeds), every number recomputed by :func:`verify`.
+    tasks and seeds), every number recomputed by :func:`verify`. A file that fails its checks
+    is listed with its reason and does not stop the others.
 
     :param submissions_dir: the folder of submission files.
     :param out_md: the Markdown file to write (``leaderboard/README.md``).
     :param official_dir: where ``exp1.yaml``/``exp2.yaml`` are (default: the repo's configs/).
     :param rerun: seeds of each submission to re-run (:func:`verify`).
     :param out_html: the HTML page to write (``leaderboard/index.html``), or ``None``.
-    :return: the Markdown text written.
-    :raises SubmissionError: on the first submission that fails verification.
+    :param min_seeds: seeds re-run that rank an entry (default
+        :data:`~hgrail_bench.ledger.DEFAULT_MIN_SEEDS`).
+    :param progress: told one line per file as it is checked.
     """
+    from .ledger import DEFAULT_MIN_SEEDS, read_ledger
+
     if not submissions_dir.is_dir():
         raise UserError(f"{submissions_dir} is not a folder of submissions")
-    entries = [verify(path, official_dir, rerun) for path in submission_files(submissions_dir)]
+    ledger = ledger_path(submissions_dir)
+    read_ledger(ledger)  # a corrupt ledger is refused before any re-run
+    files = submission_files(submissions_dir)
+    entries: list[dict[str, Any]] = []
+    refused: list[tuple[str, str]] = []
+    for number, path in enumerate(files, start=1):
+        if progress is not None:
+            progress(f"[{number}/{len(files)}] {path.name}")
+        try:
+            entries.append(verify(path, official_dir, rerun, ledger=ledger))
+        except SubmissionError as error:
+            refused.append((path.name, str(error).removeprefix(f"{path}: ")))
+    lines_ = read_ledger(ledger)
+    need = DEFAULT_MIN_SEEDS if min_seeds is None else min_seeds
+    for entry in entries:
+        apply_ledger(entry, lines_, need)
+    verified = [e for e in entries if e["verified"]]
     official = official_configs(official_dir)
     lines = [
         "# hgrail-bench leaderboard",
@@ -763,8 +1176,9 @@ def build(
         "Epochs to 90%: the first evaluation at 0.9 or above (first hit), the first from which "
         "it stays there until the end or the change (sustained), and where the mean curve over "
         "seeds crosses it (the paper's statistic); definitions in `docs/metrics.md`. "
-        "`run at`: the commit the submission was run at; legacy entries predate submissions "
-        "carrying it. `hgrail-bench leaderboard --rerun K` re-runs K seeds of each. "
+        f"`verified`: the seeds a verifier re-ran (at least {need}, drawn by the verifier) "
+        "with when and on what CPU, from `submissions/ledger.jsonl` (written by `hgrail-bench "
+        "verify FILE --rerun K`; the replication rule is in `docs/trust.md`). "
         f'{RANKING_RULE} "never": no seed reached the level (or the mean curve never '
         "crossed it); by goal depth: the mean final competence over the goals of each depth "
         "(the length of the longest precondition chain) in the graph in force. The same "
@@ -772,19 +1186,30 @@ def build(
         "",
     ]
     for name in OFFICIAL:
-        mine = [e for e in entries if e["protocol"] == name]
-        lines += _protocol_table(name, official.get(name), mine)
+        lines += _protocol_table(
+            name, official.get(name), [e for e in verified if e["protocol"] == name]
+        )
+        lines += _unverified_table(
+            [e for e in entries if e["protocol"] == name and not e["verified"]]
+        )
     suites = official_suites(official_dir) if any(e.get("suite") for e in entries) else {}
     if suites:
         from .leaderboard_suites import suite_section
 
         for name, suite in suites.items():
-            mine = [e for e in entries if e.get("suite") == name]
-            lines += suite_section(suite, mine) if mine else []
+            mine = [e for e in verified if e.get("suite") == name]
+            lines += suite_section(suite, mine) if mine else [f"## {name}", ""]
+            lines += _unverified_table(
+                [e for e in entries if e.get("suite") == name and not e["verified"]]
+            )
+    if refused:
+        lines += ["## Refused submissions", "", "| file | reason |", "|---|---|"]
+        lines += [f"| {markdown_text(f)} | {markdown_text(why)} |" for f, why in refused]
+        lines.append("")
     text = "\n".join(lines)
     atomic_write_text(out_md, text)
     if out_html is not None:
         from .leaderboard_page import write_page
 
-        write_page(entries, official, out_html, suites)
-    return text
+        write_page(verified, official, out_html, suites, entries, refused)
+    return Build(text, entries, refused)

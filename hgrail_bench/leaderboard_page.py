@@ -1,7 +1,8 @@
 """The leaderboard as one self-contained HTML page (``leaderboard/index.html``).
 
 The same tables as ``leaderboard/README.md`` (:func:`hgrail_bench.leaderboard.table_columns`,
-ranked by :data:`~hgrail_bench.leaderboard.RANKING_RULE`, privileged entries apart and marked),
+one per track, each ranked by its rule (:data:`~hgrail_bench.leaderboard.PROTOCOL_RANKINGS`)
+with the goal depths no entry of the track solves, privileged entries marked),
 and per official protocol the learning curves (mean over seeds with 95% bootstrap bands) and the
 performance profile of the final task competence over seeds (rliable); then, per official suite
 with entries, its table across tasks (:func:`hgrail_bench.leaderboard_suites.suite_columns`) and
@@ -15,7 +16,7 @@ import base64
 import html
 import io
 import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -26,17 +27,21 @@ from .config import RunConfig
 from .leaderboard import (
     OFFICIAL,
     OFFICIAL_SUITES,
+    PROTOCOL_RANKINGS,
     RANKING_RULE,
+    SUBMITTED_COLUMNS,
     Column,
     Order,
+    TrackRanking,
     describe_protocol,
+    protocol_best_by_depth,
     protocol_depths,
-    ranked,
     table_columns,
 )
 from .report import bootstrap_band
 from .storage import atomic_write_text
 from .suites import Suite
+from .tracks import DESCRIPTIONS, Track, by_track, open_problems_line
 
 STYLE = """
 body { font-family: system-ui, sans-serif; margin: 2em auto; max-width: 1400px; color: #222; }
@@ -116,8 +121,27 @@ def _cell(text: str) -> str:
     return re.sub(r"`([^`]*)`", r"<code>\1</code>", html.escape(text))
 
 
-def _table(entries: Sequence[Mapping[str, Any]], change: bool, ranked_: bool) -> list[str]:
-    return _html_table(entries, table_columns(change, protocol_depths(entries)), ranked)
+def _track_tables(
+    entries: Sequence[Mapping[str, Any]],
+    columns: Sequence[Column],
+    rankings: Mapping[Track, TrackRanking],
+    best_by_depth: Callable[[Sequence[Mapping[str, Any]]], Mapping[str, tuple[float, str]]],
+    level: float,
+) -> tuple[list[str], list[Mapping[str, Any]]]:
+    """One table per track with entries, each with its rule and its open problems (as
+    :func:`hgrail_bench.leaderboard.markdown_tables`); and every entry in the tables' order."""
+    out: list[str] = []
+    every: list[Mapping[str, Any]] = []
+    for track, mine in by_track(entries):
+        ranking = rankings[track]
+        out.append(f"<h3>{html.escape(track.capitalize())}</h3>")
+        text = f"{DESCRIPTIONS[track].capitalize()}. {ranking.rule}"
+        out.append(f"<p><strong>Ranking.</strong> {_cell(text)}</p>")
+        out += _html_table(mine, columns, ranking.order)
+        if problems := open_problems_line(track, best_by_depth(mine), level):
+            out.append(f'<p class="open-problems">{html.escape(problems)}</p>')
+        every += ranking.order(mine)
+    return out, every
 
 
 def _html_table(
@@ -129,7 +153,10 @@ def _html_table(
     for rank, entry in enumerate(order(entries), start=1):
         privileged = entry["privileged"]
         first = '<span class="badge">privileged</span>' if privileged else str(rank)
-        cells = "".join(f"<td>{_cell(cell(entry))}</td>" for _, cell in columns)
+        cells = "".join(
+            f"<td>{html.escape(text) if title in SUBMITTED_COLUMNS else _cell(text)}</td>"
+            for title, text in ((title, cell(entry)) for title, cell in columns)
+        )
         css = ' class="privileged"' if privileged else ""
         out.append(f"<tr{css}><td>{first}</td>{cells}</tr>")
     return [*out, "</tbody>", "</table>"]
@@ -152,16 +179,11 @@ def _protocol_section(
     if not entries:
         return [*out, "<p>No submissions yet.</p>", "</section>"]
     changes = reference.task().schedule.change_epochs
-    learners = [e for e in entries if not e["privileged"]]
-    privileged = [e for e in entries if e["privileged"]]
-    if learners:
-        out += ["<h3>Learners, ranked</h3>", *_table(learners, bool(changes), True)]
-    if privileged:
-        out += [
-            "<h3>Privileged systems (told the dependency graph; bounds, not ranked)</h3>",
-            *_table(privileged, bool(changes), False),
-        ]
-    every = [*ranked(learners), *ranked(privileged)]
+    columns = table_columns(bool(changes), protocol_depths(entries))
+    tables, every = _track_tables(
+        entries, columns, PROTOCOL_RANKINGS, protocol_best_by_depth, reference.metrics.threshold
+    )
+    out += tables
     for key, title in CURVE_TITLES.items():
         png = _png(curves_figure(every, key, changes, name))
         caption = (
@@ -198,10 +220,12 @@ def _suite_section(suite: Suite, entries: Sequence[Mapping[str, Any]]) -> list[s
     from .leaderboard_suites import (
         SUITE_METHOD,
         SUITE_RANKING_RULE,
+        SUITE_RANKINGS,
         describe_suite,
-        ranked_suite,
+        suite_best_by_depth,
         suite_columns,
         suite_depths,
+        suite_level,
     )
 
     out = [f'<section id="suite-{suite.name}">', f"<h2>Suite {html.escape(suite.name)}</h2>"]
@@ -209,16 +233,10 @@ def _suite_section(suite: Suite, entries: Sequence[Mapping[str, Any]]) -> list[s
     rule = f"{SUITE_RANKING_RULE} Numbers: {SUITE_METHOD}"
     out.append(f"<p><strong>Ranking.</strong> {_cell(rule)}</p>")
     columns = suite_columns(suite_depths(entries))
-    learners = [e for e in entries if not e["privileged"]]
-    privileged = [e for e in entries if e["privileged"]]
-    if learners:
-        out += ["<h3>Learners, ranked</h3>", *_html_table(learners, columns, ranked_suite)]
-    if privileged:
-        out += [
-            "<h3>Privileged systems (told the dependency graph; bounds, not ranked)</h3>",
-            *_html_table(privileged, columns, ranked_suite),
-        ]
-    every = [*ranked_suite(learners), *ranked_suite(privileged)]
+    tables, every = _track_tables(
+        entries, columns, SUITE_RANKINGS, suite_best_by_depth, suite_level(suite)
+    )
+    out += tables
     caption = (
         "Performance profile (rliable score distribution): the fraction of an entry's (seed, "
         "task) runs whose final task competence is above each threshold tau, with a 95% "
@@ -292,7 +310,41 @@ def write_page(
     official: Mapping[str, RunConfig],
     path: Path,
     suites: Mapping[str, Suite] | None = None,
+    every: Sequence[Mapping[str, Any]] = (),
+    refused: Sequence[tuple[str, str]] = (),
 ) -> Path:
-    """Write :func:`render_page` to ``path`` (atomically)."""
-    atomic_write_text(path, render_page(entries, official, suites))
+    """Write :func:`render_page` of the verified ``entries`` to ``path`` (atomically), with
+    the unverified ones of ``every`` and the ``refused`` files listed apart."""
+    page = render_page(entries, official, suites)
+    apart = _apart_html([e for e in every if not e.get("verified")], refused)
+    atomic_write_text(path, page.replace("</body></html>", apart + "</body></html>", 1))
     return path
+
+
+def _apart_html(unverified: Sequence[Mapping[str, Any]], refused: Sequence[tuple[str, str]]) -> str:
+    """The entries not ranked: unverified ones with their status, refused files with why."""
+    out: list[str] = []
+    if unverified:
+        out += [
+            "<h2>Not verified (not ranked)</h2>",
+            "<table><thead><tr><th>name</th><th>system</th><th>protocol or suite</th>"
+            "<th>code</th><th>status</th></tr></thead><tbody>",
+        ]
+        for e in sorted(unverified, key=lambda e: (e["name"], e["system"])):
+            cells = [
+                e["name"],
+                e["system"],
+                e.get("protocol") or e.get("suite") or "",
+                e["code_label"],
+            ]
+            cells.append(e["verification"]["status"])
+            out.append("<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in cells) + "</tr>")
+        out.append("</tbody></table>")
+    if refused:
+        out += ["<h2>Refused submissions</h2>", "<table><thead><tr><th>file</th><th>reason</th>"]
+        out.append("</tr></thead><tbody>")
+        out += [
+            f"<tr><td>{html.escape(f)}</td><td>{html.escape(why)}</td></tr>" for f, why in refused
+        ]
+        out.append("</tbody></table>")
+    return "\n".join(out) + ("\n" if out else "")

@@ -19,14 +19,18 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from . import aggregate
 from .config import RunConfig
 from .envs.graphs import graph_depth
 from .errors import UserError
 from .leaderboard import (
     FORMAT,
+    PREVIOUS_FORMATS,
     Column,
     SubmissionError,
+    TrackRanking,
     check_fields,
     check_records,
     checked_config,
@@ -35,10 +39,12 @@ from .leaderboard import (
     markdown_tables,
     mismatch,
     official_suites,
-    replicate,
     run_code,
+    system_source,
+    verification_cell,
     write_submission,
 )
+from .machine import cpu_identity
 from .metrics import summarize
 from .report import load_records, load_run_config
 from .storage import load_json, safe_filename
@@ -50,12 +56,21 @@ from .suite_report import (
     format_interval,
 )
 from .suites import Suite
+from .tracks import (
+    GIVEN,
+    LEARNT,
+    PRIVILEGED,
+    TRACK_COLUMNS,
+    Track,
+    entry_fields,
+    refuse_identical_seeds,
+)
 
-#: how a suite's learners are ranked, stated on the Markdown table and the HTML page
+#: how a suite's entries are ranked, stated on the Markdown table and the HTML page
 SUITE_RANKING_RULE = (
-    "Learners are ranked by the IQM over every (seed, task) run of the final task competence "
-    "(ties: its mean, then the name). Privileged systems (told the dependency graph, such as "
-    "the oracle) are bounds, listed apart and not ranked."
+    "One table per track (learnt skills, given skills, privileged; `docs/metrics.md`, "
+    '"Tracks"), each with its ranking rule. Privileged systems (told the dependency graph, '
+    "such as the oracle) are bounds, not ranked."
 )
 #: what the numbers of a suite's table are, under its ranking rule
 SUITE_METHOD = (
@@ -118,6 +133,7 @@ def submit_suite(
         "system": system,
         "suite": suite.name,
         "tasks": tasks,
+        "cpu": cpu_identity(),
     }
     stem = "_".join(safe_filename(part) for part in (name, suite.name, system))
     return write_submission(submission, out, stem)
@@ -150,6 +166,7 @@ def _task_results(
             f"task {task} is unfinished: {len(finished)} of {config.seeds} seeds of {system}; "
             "finish the suite's run first",
         )
+    refuse_identical_seeds(system, finished, f"task {task}: ")  # tracks: deterministic agents
     manifest = load_json(task_dir / "manifest.json")
     if not isinstance(manifest, dict) or not isinstance(manifest.get("versions"), dict):
         raise SubmissionError(suite_dir, f"task {task}: manifest.json has no package versions")
@@ -167,7 +184,7 @@ def _task_results(
 
 
 def verify_suite(
-    path: Path, data: Mapping[str, Any], official_dir: Path | None = None, rerun: int = 0
+    path: Path, data: Mapping[str, Any], official_dir: Path | None = None
 ) -> dict[str, Any]:
     """Check a suite submission (read by :func:`hgrail_bench.leaderboard.verify`) and score it.
 
@@ -177,16 +194,17 @@ def verify_suite(
     seed, at least its seeds, every seed's records); the system runs with the same type and
     parameters in every task. Each task is summarised under the official metric settings
     from its raw records alone, and the tasks are aggregated by :func:`suite_aggregates`.
-    With ``rerun``, that many seeds of every task are re-run and must give the same bytes.
+    Re-runs are :func:`hgrail_bench.leaderboard.verify`'s (seeds of every task: a task's
+    runs copied into another do not re-run there).
 
     :return: ``{"file", "name", "system", "type", "privileged", "legacy", "git_commit",
         "commits", "protocol": None, "suite", "code", "code_label", "tasks", "seeds",
         "rerun", "task_summaries", "scores", "final", "by_depth"}``: ``commits`` are the
-        tasks' distinct commits, ``rerun`` maps a task to the seeds re-run, ``seeds`` is the
-        fewest any task has, the rest as :func:`suite_aggregates` returns them.
+        tasks' distinct commits, ``rerun`` maps a task to the seeds re-run (none here),
+        ``seeds`` is the fewest any task has, the rest as :func:`suite_aggregates` returns them.
     :raises SubmissionError: naming the file, the task and the reason.
     """
-    if data["format"] != FORMAT:
+    if data["format"] not in (FORMAT, *PREVIOUS_FORMATS):
         raise SubmissionError(path, f"a suite submission is format {FORMAT}, not {data['format']}")
     suite = _official_suite(path, data["suite"], official_dir)
     tasks = data.get("tasks")
@@ -196,7 +214,6 @@ def verify_suite(
     system = data["system"]
     configs: dict[str, RunConfig] = {}
     summaries: dict[str, dict[str, Any]] = {}
-    reran: dict[str, list[int]] = {}
     for task, reference in suite.tasks.items():
         where, results = f"task {task}: ", tasks[task]
         check_fields(path, results, legacy=False, where=where)
@@ -205,8 +222,6 @@ def verify_suite(
         label = f"{suite.name} task"
         check_records(path, config, reference, label, system, runs, results["config_hash"], where)
         _check_same_system(path, system, task, config, configs)
-        if rerun:
-            reran[task] = replicate(path, results, system, rerun, False, where)
         configs[task] = config
         # Score under the official metric settings, seeds in their order (as a run stores them).
         scoring = config.model_copy(update={"metrics": reference.metrics})
@@ -217,9 +232,7 @@ def verify_suite(
     kind = next(iter(configs.values())).system_type(system)
     commits = [tasks[t].get("git_commit") for t in suite.tasks]
     known = sorted({c for c in commits if c})
-    codes = [tasks[t].get("code") for t in suite.tasks]
-    labels = {code_label(code, kind) for code in codes}
-    label = code_label(codes[0], kind) + (" (differs across tasks)" if len(labels) > 1 else "")
+    source = system_source(kind)
     return {
         "file": str(path),
         "name": data["name"],
@@ -231,12 +244,13 @@ def verify_suite(
         "commits": known,
         "protocol": None,
         "suite": suite.name,
-        "code": codes[0],
-        "code_label": label,
+        "source": source,
+        "code_label": code_label(source),
         "tasks": list(suite.tasks),
         "seeds": found["scores"]["task_competence"].seeds,
-        "rerun": reran,
+        "rerun": {},
         "task_summaries": summaries,
+        **entry_fields(kind, [r for t in suite.tasks for r in tasks[t]["runs"]]),  # tracks
         **found,
     }
 
@@ -323,15 +337,6 @@ def suite_depths(entries: Sequence[Mapping[str, Any]]) -> dict[str, int]:
     return {d: found[d] for d in sorted(found, key=int)}
 
 
-def _provenance(entry: Mapping[str, Any]) -> str:
-    commits = entry["commits"]  # the tasks' commits, distinct
-    if not commits:
-        return "unknown commit"
-    if len(commits) > 1:
-        return f"{len(commits)} commits across tasks"
-    return f"`{commits[0][:10]}`"
-
-
 def suite_columns(depths: Mapping[str, int]) -> list[Column]:
     """The suite table's columns, each header naming its metric and statistic; the Markdown
     table and the HTML page show the same."""
@@ -354,17 +359,20 @@ def suite_columns(depths: Mapping[str, int]) -> list[Column]:
         ("code", lambda e: e["code_label"]),
         ("tasks", lambda e: str(len(e["tasks"]))),
         ("seeds per task", lambda e: str(e["seeds"])),
+        *TRACK_COLUMNS,
         estimate("task_competence", "IQM"),
         estimate("task_competence", "mean"),
         *[at_depth(depth, tasks) for depth, tasks in depths.items()],
+        ("task competence: AUC, mean over tasks", lambda e: f"{mean_over_tasks(e, 'auc'):.2f}"),
         estimate("skill_competence", "IQM"),
         estimate("skill_competence", "mean"),
-        ("run at", _provenance),
+        ("verified (seeds re-run per task, when, CPU)", verification_cell),
     ]
 
 
 def ranked_suite(entries: Sequence[Mapping[str, Any]]) -> list[Mapping[str, Any]]:
-    """Entries in the order of :data:`SUITE_RANKING_RULE`."""
+    """Entries by the IQM over every (seed, task) run of the final task competence (ties: its
+    mean, then the name)."""
 
     def key(entry: Mapping[str, Any]) -> tuple:
         task = entry["final"]["task_competence"]
@@ -373,8 +381,72 @@ def ranked_suite(entries: Sequence[Mapping[str, Any]]) -> list[Mapping[str, Any]
     return sorted(entries, key=key)
 
 
+def mean_over_tasks(entry: Mapping[str, Any], metric: str) -> float:
+    """The mean over the suite's tasks of a task-competence metric's mean over seeds
+    (``auc``, ``epochs_to_90``)."""
+    summaries = entry["task_summaries"].values()
+    return float(np.mean([s["task_competence"][metric]["mean"] for s in summaries]))
+
+
+def ranked_suite_by_auc(entries: Sequence[Mapping[str, Any]]) -> list[Mapping[str, Any]]:
+    """Entries by the mean over tasks of the task-competence AUC (ties: fewer epochs to 90%,
+    first hit, mean over tasks; then the name): sample efficiency."""
+
+    def key(entry: Mapping[str, Any]) -> tuple:
+        return (
+            -mean_over_tasks(entry, "auc"),
+            mean_over_tasks(entry, "epochs_to_90"),
+            entry["name"],
+        )
+
+    return sorted(entries, key=key)
+
+
+#: each track's order and rule on a suite's tables
+SUITE_RANKINGS: dict[Track, TrackRanking] = {
+    LEARNT: TrackRanking(
+        "Ranked by the IQM over every (seed, task) run of the final task competence (ties: "
+        "its mean, then the name); both perceptions are ranked together (the perception "
+        "column).",
+        ranked_suite,
+    ),
+    GIVEN: TrackRanking(
+        "Ranked by the mean over tasks of the task-competence AUC (mean over seeds), that is "
+        "sample efficiency, since the final level saturates (ties: fewer epochs to 90%, first "
+        "hit, mean over tasks; then the name).",
+        ranked_suite_by_auc,
+    ),
+    PRIVILEGED: TrackRanking("Bounds, not ranked (listed by the IQM of the final).", ranked_suite),
+}
+
+
+def suite_best_by_depth(entries: Sequence[Mapping[str, Any]]) -> dict[str, tuple[float, str]]:
+    """For each goal depth, the best mean final task competence of ``entries`` over the tasks
+    that have it, and the entry that has it (``name / system``)."""
+    best: dict[str, tuple[float, str]] = {}
+    for entry in entries:
+        for depth, found in entry["by_depth"].items():
+            value = float(found["mean"].point)
+            if depth not in best or value > best[depth][0]:
+                best[depth] = (value, f"{entry['name']} / {entry['system']}")
+    return best
+
+
+def suite_level(suite: Suite) -> float:
+    """What counts as solving a goal in the suite: its tasks' threshold (the lowest)."""
+    return min(c.metrics.threshold for c in suite.tasks.values())
+
+
 def suite_section(suite: Suite, entries: Sequence[Mapping[str, Any]]) -> list[str]:
-    """The Markdown section of one official suite with entries."""
+    """The Markdown section of one official suite with entries: one table per track."""
     lines = [f"## Suite {suite.name}", "", describe_suite(suite) + ".", ""]
     lines += [f"{SUITE_RANKING_RULE} Numbers: {SUITE_METHOD}", ""]
-    return lines + markdown_tables(entries, suite_columns(suite_depths(entries)), ranked_suite)
+    columns = suite_columns(suite_depths(entries))
+    return lines + markdown_tables(
+        entries,
+        columns,
+        f"Suite {suite.name}",
+        SUITE_RANKINGS,
+        suite_best_by_depth,
+        suite_level(suite),
+    )

@@ -1,17 +1,30 @@
-"""Re-running a submission's seeds: runs are deterministic, so a seed re-run at the recorded
-config must give the submitted raw records byte for byte (``leaderboard --rerun K``)."""
+"""Re-running a submission's seeds, and what a re-run must reproduce.
+
+Runs are deterministic, but the last digits of a float computed by NumPy, OpenBLAS or torch
+depend on the SIMD kernels the CPU selects at run time. So a re-run must reproduce the
+protocol's *outcomes* exactly (every training and evaluation record: goals, targets,
+successes, step counts, per-goal outcomes, executed chains, and the ``curriculum_*``
+scalars that reports plot: every number a metric is computed from), and the logged float
+*diagnostics* (the other ``evals[].scalars``: losses, values, motivations) within
+:data:`DIAGNOSTIC_RTOL`. ``docs/trust.md`` states the rule.
+"""
 
 from __future__ import annotations
 
-import hashlib
 import json
+import math
+import secrets
+import sys
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
-
 from .config import RunConfig
-from .report import first_difference
+
+#: relative tolerance on a logged float diagnostic between a record and its re-run
+DIAGNOSTIC_RTOL = 1e-6
+#: absolute tolerance under it, for diagnostics that are (nearly) zero
+DIAGNOSTIC_ATOL = 1e-12
 
 
 def raw_bytes(records: Any) -> bytes:
@@ -20,17 +33,14 @@ def raw_bytes(records: Any) -> bytes:
 
 
 def draw_seeds(runs: Sequence[Any], count: int) -> list[int]:
-    """``count`` seed indices drawn without replacement, from a generator seeded by the digest
-    of the submitted records: the same submission always re-runs the same seeds, and which
-    ones cannot be known before the records are fixed.
+    """``count`` seed indices drawn without replacement from the verifier's own randomness
+    (the operating system's), never from anything a submitter controls.
 
     :param runs: the submission's per-seed records.
     :param count: how many (all of them when it is at least their number).
     """
-    digest = hashlib.sha256(json.dumps(runs, sort_keys=True).encode()).digest()
-    rng = np.random.default_rng(int.from_bytes(digest[:8], "little"))
-    indices = [run["seed_index"] for run in runs]
-    return sorted(int(i) for i in rng.choice(indices, size=min(count, len(runs)), replace=False))
+    indices = sorted(int(run["seed_index"]) for run in runs)
+    return sorted(secrets.SystemRandom().sample(indices, min(count, len(indices))))
 
 
 def like(new: Any, old: Any) -> Any:
@@ -44,36 +54,161 @@ def like(new: Any, old: Any) -> Any:
     return new
 
 
-def rerun_seed(config: RunConfig, system: str, seed_index: int, config_hash: str) -> dict[str, Any]:
+def is_diagnostic(path: Sequence[str | int]) -> bool:
+    """Whether the record field at ``path`` is a float diagnostic (compared within the
+    tolerance): a scalar logged at an evaluation, other than the ``curriculum_*`` readouts."""
+    return (
+        len(path) == 4
+        and path[0] == "evals"
+        and path[2] == "scalars"
+        and not str(path[3]).startswith("curriculum_")
+    )
+
+
+@dataclass(frozen=True)
+class Divergence:
+    """Where a re-run first departs from the submitted records.
+
+    :param where: the dotted path of the field (``evals.3.task.2``).
+    :param kind: ``outcome`` (must be identical) or ``diagnostic`` (beyond the tolerance).
+    :param rerun: the re-run's value there (``None`` when absent).
+    :param submitted: the submitted value there.
+    """
+
+    where: str
+    kind: str
+    rerun: Any
+    submitted: Any
+
+    def describe(self) -> str:
+        if self.kind == "diagnostic":
+            return (
+                f"diagnostic {self.where} is {self.rerun!r} on re-run, {self.submitted!r} "
+                f"submitted (beyond the relative tolerance {DIAGNOSTIC_RTOL:g})"
+            )
+        rerun, submitted = _short(self.rerun), _short(self.submitted)
+        return f"outcome {self.where} is {rerun} on re-run, {submitted} submitted"
+
+
+def _short(value: Any) -> str:
+    text = json.dumps(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+@dataclass
+class Comparison:
+    """A re-run against its submitted records: the first outcome that differs, the first
+    diagnostic beyond the tolerance, and how many diagnostics differ within it."""
+
+    outcome: Divergence | None = None
+    diagnostic: Divergence | None = None
+    within_tolerance: int = 0
+    largest_relative: float = 0.0
+
+    @property
+    def divergence(self) -> Divergence | None:
+        """What makes the re-run fail (an outcome first), or ``None`` when it replicates."""
+        return self.outcome or self.diagnostic
+
+
+def _same(a: Any, b: Any) -> bool:
+    """Equal and of the same JSON type (``1`` is not ``1.0`` nor ``true``)."""
+    return type(a) is type(b) and a == b
+
+
+def _close(a: Any, b: Any) -> tuple[bool, float]:
+    numbers = all(isinstance(v, int | float) and not isinstance(v, bool) for v in (a, b))
+    if not numbers or not (math.isfinite(a) and math.isfinite(b)):
+        return a == b, 0.0
+    gap = abs(a - b)
+    relative = gap / max(abs(a), abs(b)) if gap else 0.0
+    return gap <= DIAGNOSTIC_ATOL or relative <= DIAGNOSTIC_RTOL, relative
+
+
+def compare_records(rerun: Any, submitted: Any) -> Comparison:
+    """Compare a re-run seed's records with the submitted ones under the replication rule
+    (outcomes identical, diagnostics within :data:`DIAGNOSTIC_RTOL`)."""
+    found = Comparison()
+    _walk(rerun, submitted, (), found)
+    return found
+
+
+def _walk(a: Any, b: Any, path: tuple[str | int, ...], found: Comparison) -> None:
+    if found.outcome is not None:
+        return
+    where = ".".join(str(p) for p in path) or "(top)"
+    if isinstance(a, dict) and isinstance(b, dict):
+        for key in sorted(set(a) | set(b), key=str):
+            if key not in a or key not in b:
+                if found.outcome is None:
+                    found.outcome = Divergence(
+                        f"{where}.{key}" if path else str(key), "outcome", a.get(key), b.get(key)
+                    )
+                return
+            _walk(a[key], b[key], (*path, key), found)
+        return
+    if isinstance(a, list) and isinstance(b, list) and len(a) == len(b):
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            _walk(x, y, (*path, i), found)
+        return
+    if is_diagnostic(path):
+        _diagnostic(a, b, where, found)
+    elif not _same(a, b):
+        found.outcome = Divergence(where, "outcome", a, b)
+
+
+def _diagnostic(a: Any, b: Any, where: str, found: Comparison) -> None:
+    if _same(a, b):
+        return
+    close, relative = _close(a, b)
+    if close:
+        found.within_tolerance += 1
+        found.largest_relative = max(found.largest_relative, relative)
+    elif found.diagnostic is None:
+        found.diagnostic = Divergence(where, "diagnostic", a, b)
+
+
+def rerun_seed(
+    config: RunConfig, system: str, seed_index: int, config_hash: str, isolated: bool = False
+) -> dict[str, Any]:
     """One seed run from scratch in this process, as a worker runs it, with the config hash
     the runner adds: the submission's, which is the hash of its config as recorded (a
     config recorded before a parameter existed resolves here with that parameter's default,
-    so it hashes differently although it runs the same)."""
-    import torch
+    so it hashes differently although it runs the same).
 
+    :param isolated: run the agent in its own process (:mod:`hgrail_bench.isolation`), for
+        systems that are not built in.
+    """
     from .protocol import UnitRun
 
-    torch.set_num_threads(1)  # as run_unit: seeds are the parallelism, numbers reproducible
-    records = UnitRun(config, system, seed_index).run()
+    if "torch" in sys.modules:  # as run_unit: seeds are the parallelism, numbers reproducible
+        sys.modules["torch"].set_num_threads(1)
+    options = {"isolated": True} if isolated else {}
+    records = UnitRun(config, system, seed_index, **options).run()
     records["config_hash"] = config_hash
     return records
 
 
 def replication_problem(
-    config: RunConfig, config_hash: str, system: str, submitted: Mapping[str, Any], legacy: bool
-) -> str | None:
-    """Why one submitted seed does not re-run to the same bytes, or ``None``.
+    config: RunConfig,
+    config_hash: str,
+    system: str,
+    submitted: Mapping[str, Any],
+    legacy: bool,
+    isolated: bool = False,
+) -> tuple[Divergence | None, Comparison]:
+    """Re-run one submitted seed and compare it under the replication rule.
 
     :param config: the submission's config (as recorded, defaults filled in).
     :param config_hash: the submission's config hash.
     :param system: the submitted system.
     :param submitted: that seed's submitted records.
     :param legacy: compare only the fields the submitted records have (see :func:`like`).
+    :param isolated: run the agent in its own process.
+    :return: the divergence that fails it (``None`` when it replicates) and the comparison.
     """
-    records = rerun_seed(config, system, int(submitted["seed_index"]), config_hash)
+    records = rerun_seed(config, system, int(submitted["seed_index"]), config_hash, isolated)
     if legacy:
         records = like(records, submitted)
-    if raw_bytes(records) == raw_bytes(submitted):
-        return None
-    where = first_difference(json.loads(raw_bytes(records)), json.loads(raw_bytes(submitted)))
-    return f"seed {submitted['seed_index']} re-run differs from its records at {where}"
+    comparison = compare_records(json.loads(raw_bytes(records)), submitted)
+    return comparison.divergence, comparison

@@ -1,5 +1,6 @@
 """Leaderboard: submit -> verify -> build on synthetic records, every tampering case refused,
-and re-runs that must reproduce a submission byte for byte."""
+and re-runs that must reproduce a submission (outcomes exactly, diagnostics within the
+tolerance)."""
 
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ import yaml
 # import mode, as it has no __init__.py).
 from test_report import fake_run, tiny_config
 
+from hgrail_bench import ledger
 from hgrail_bench.cli import main
 from hgrail_bench.config import RunConfig, parse_config
 from hgrail_bench.errors import UserError
@@ -40,6 +42,22 @@ def submission(tmp_path: Path, official: Path) -> Path:
     return submit(run, "oracle", tmp_path / "oracle.json", "Oracle team", official)
 
 
+def mark_verified(folder: Path, path: Path, seeds: int = 2) -> None:
+    """A ledger line saying the file's seeds re-ran (the synthetic records here cannot be
+    re-run: the ranking, not the re-run, is under test)."""
+    data = json.loads(
+        gzip.decompress(path.read_bytes()) if path.suffix == ".gz" else path.read_text()
+    )
+    parts = list(data["tasks"]) if "tasks" in data else [data["protocol"]]
+    line = {
+        "sha256": ledger.file_digest(path),
+        "passed": True,
+        "when": "2026-01-01T00:00:00",
+        "seeds": {part: list(range(seeds)) for part in parts},
+    }
+    ledger.append(ledger.ledger_path(folder), line)
+
+
 def _rewrite(path: Path, change: Any) -> Path:
     data = json.loads(path.read_text())
     change(data)
@@ -49,7 +67,7 @@ def _rewrite(path: Path, change: Any) -> Path:
 
 def test_round_trip(tmp_path: Path, official: Path, submission: Path) -> None:
     data = json.loads(submission.read_text())
-    assert data["protocol"] == "exp2" and data["format"] == 2 and len(data["runs"]) == 3
+    assert data["protocol"] == "exp2" and data["format"] == 3 and len(data["runs"]) == 3
     assert "versions" in data and "git_commit" in data  # from the run's manifest.json
     result = verify(submission, official)
     assert result["privileged"] and not result["legacy"]
@@ -59,10 +77,14 @@ def test_round_trip(tmp_path: Path, official: Path, submission: Path) -> None:
     folder = tmp_path / "submissions"
     folder.mkdir()
     submission.rename(folder / submission.name)
-    submit(tmp_path / "run", "random", folder, "Uniform", official)
+    uniform = submit(tmp_path / "run", "random", folder, "Uniform", official)
     (folder / "README.md").write_text("not a submission")
     out = tmp_path / "README.md"
-    text = build(folder, out, official)
+    unverified = build(folder, out, official).text
+    assert "Not verified" in unverified and "| 1 |" not in unverified  # nothing re-run: no rank
+    for path in (folder / submission.name, uniform):
+        mark_verified(folder, path)
+    text = build(folder, out, official).text
     assert out.read_text() == text
     exp2 = text.split("## exp2")[1]
     # The oracle is told the graph: listed apart, after the ranked learners.
@@ -71,17 +93,24 @@ def test_round_trip(tmp_path: Path, official: Path, submission: Path) -> None:
     assert "No submissions yet." in text.split("## exp2")[0]
 
 
-def test_submitted_numbers_are_ignored(official: Path, submission: Path) -> None:
+def test_submitted_numbers_never_reach_the_table(official: Path, submission: Path) -> None:
+    """Guards that scores typed into the file are refused (an unknown key, competences that
+    are not the means of the outcomes), and the scores are the records' own."""
     honest = verify(submission, official)["summary"]
-
-    def tamper(data: dict) -> None:
-        data["summary"] = {"task_competence": {"final": {"mean": 1.0}}}
-        for run in data["runs"]:
-            for evaluation in run["evals"]:
-                evaluation["task_competence"] = 1.0
-                evaluation["skill_competence"] = 1.0
-
-    assert verify(_rewrite(submission, tamper), official)["summary"] == honest
+    data = json.loads(submission.read_text())
+    assert (
+        honest
+        == json.loads((submission.parent / "run" / "summary.json").read_text())["systems"]["oracle"]
+    )
+    _rewrite(submission, lambda d: d.update(summary={"task_competence": 1.0}))
+    with pytest.raises(UserError, match="unknown key 'summary'"):
+        verify(submission, official)
+    for run in data["runs"]:
+        for evaluation in run["evals"]:
+            evaluation["skill_competence"] = 0.123
+    submission.write_text(json.dumps(data))
+    with pytest.raises(UserError, match="skill_competence is not the mean of skill"):
+        verify(submission, official)
 
 
 def test_official_metric_settings_are_used(official: Path, tmp_path: Path) -> None:
@@ -114,7 +143,7 @@ def _shop_for_a_seed(data: dict) -> None:
         (lambda d: d.update(config_hash="0" * 16), "config_hash"),
         (lambda d: d.update(protocol="exp1"), "differs from the official exp1"),
         (lambda d: d.update(protocol="exp9"), "unknown protocol"),
-        (lambda d: d.update(format=3), "format"),
+        (lambda d: d.update(format=4), "format"),
         (lambda d: d["runs"].pop(), "seeds"),
         (lambda d: d["runs"][1].update(seed_index=0), "seed indices"),
         (lambda d: d["runs"][0]["evals"].pop(), "evaluation epochs"),
@@ -122,7 +151,7 @@ def _shop_for_a_seed(data: dict) -> None:
         (lambda d: d["runs"][0]["train"]["success"][3].append(1), "trials"),
         (lambda d: d["runs"][2].update(system="random"), "seed 2 is of system"),
         # the tampering cases of issue 8
-        (_copy_best_seed, "identical records"),
+        (_copy_best_seed, "identical outcomes"),
         (_shop_for_a_seed, "base seed 7"),
         (lambda d: d["runs"][1].update(config_hash="0" * 16), "seed 1 was run under config"),
         (lambda d: d["runs"][1].update(type="random"), "seed 1 is of type 'random'"),
@@ -152,9 +181,12 @@ def test_a_relabelled_oracle_is_still_ranked_apart(tmp_path: Path, official: Pat
     run = fake_run(tmp_path / "run", config)
     folder = tmp_path / "subs"
     folder.mkdir()
-    submit(run, "my_method", folder, "Mine", official)
-    submit(run, "random", folder, "Uniform", official)
-    exp2 = build(folder, tmp_path / "board.md", official).split("## exp2")[1]
+    for path in (
+        submit(run, "my_method", folder, "Mine", official),
+        submit(run, "random", folder, "Uniform", official),
+    ):
+        mark_verified(folder, path)
+    exp2 = build(folder, tmp_path / "board.md", official).text.split("## exp2")[1]
     assert "| 1 | Uniform |" in exp2
     assert exp2.index("Privileged") < exp2.index("| - | Mine | my_method |")
 
@@ -192,7 +224,8 @@ def test_corrupt_gzip_stream_exits_2(tmp_path: Path, capsys: pytest.CaptureFixtu
     argv = ["leaderboard", "--submissions", str(folder), "--out", str(tmp_path / "board.md")]
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()
-    assert "broken.json.gz" in err and "not a readable file" in err and len(err.splitlines()) == 1
+    assert "refused broken.json.gz: not a readable file" in err and "Traceback" not in err
+    assert err.splitlines()[-1] == "1 submissions refused (listed in " + argv[-1] + ")"
 
 
 def test_unofficial_run_cannot_be_submitted(tmp_path: Path, official: Path) -> None:
@@ -215,7 +248,7 @@ def test_gzipped_submissions_are_read_and_reproducible(tmp_path: Path, official:
     first = path.read_bytes()
     assert submit(run, "oracle", folder, "Zipped", official).read_bytes() == first
     assert verify(path, official)["system"] == "oracle"
-    assert "Zipped" in build(folder, tmp_path / "board.md", official)
+    assert "Zipped" in build(folder, tmp_path / "board.md", official).text
 
 
 @pytest.fixture
@@ -238,10 +271,14 @@ def real_submission(tmp_path: Path) -> tuple[Path, Path]:
 
 
 def test_rerun_reproduces_an_honest_submission(real_submission: tuple[Path, Path]) -> None:
-    """Guards that re-running drawn seeds at the recorded config gives the same bytes."""
+    """Guards that re-running drawn seeds at the recorded config reproduces them, and that
+    each re-run is a passing line of the ledger beside the file."""
     path, official = real_submission
-    assert verify(path, official, rerun=2)["rerun"] == verify(path, official, rerun=2)["rerun"]
-    assert len(verify(path, official, rerun=2)["rerun"]) == 2
+    assert len(verify(path, official, rerun=2)["rerun"]["exp1"]) == 2
+    assert verify(path, official, seeds=[0, 2])["rerun"] == {"exp1": [0, 2]}
+    lines = ledger.read_ledger(ledger.ledger_path(path.parent))
+    assert [line["passed"] for line in lines] == [True, True]
+    assert {line["sha256"] for line in lines} == {ledger.file_digest(path)}
 
 
 def test_rerun_refuses_edited_records(real_submission: tuple[Path, Path]) -> None:
@@ -255,8 +292,10 @@ def test_rerun_refuses_edited_records(real_submission: tuple[Path, Path]) -> Non
 
     _rewrite(path, nudge)
     verify(path, official)  # passes the cheap checks
-    with pytest.raises(UserError, match=r"re-run differs from its records at evals\.2\.scalars"):
+    with pytest.raises(UserError, match=r"does not replicate: diagnostic evals\.2\.scalars"):
         verify(path, official, rerun=2)
+    failed = ledger.read_ledger(ledger.ledger_path(path.parent))[-1]
+    assert not failed["passed"] and "values/red" in failed["reason"]
 
 
 def test_rerun_of_a_legacy_submission_recorded_before_a_parameter_existed(
@@ -278,7 +317,7 @@ def test_rerun_of_a_legacy_submission_recorded_before_a_parameter_existed(
                 del evaluation["task_subgoals"], evaluation["task_lit_order"]
 
     _rewrite(path, make_legacy)
-    assert verify(path, official, rerun=3)["rerun"] == [0, 1, 2]
+    assert verify(path, official, rerun=3)["rerun"] == {"exp1": [0, 1, 2]}
 
 
 REFERENCE = Path(__file__).resolve().parents[1] / "leaderboard" / "submissions"
@@ -290,11 +329,11 @@ def test_rerun_2_passes_on_a_reference_and_fails_edited(name: str, tmp_path: Pat
     """Guards that the committed reference results replicate on this checkout (2 seeds), and
     that an edit is caught (made in every seed: editing the records changes the draw)."""
     path = REFERENCE / f"{name}.json.gz"
-    assert len(verify(path, rerun=2)["rerun"]) == 2
+    assert len(verify(path, rerun=2, ledger=tmp_path / "ledger.jsonl")["rerun"]["exp1"]) == 2
     data = json.loads(gzip.decompress(path.read_bytes()))
     for run in data["runs"]:
         run["train"]["success"][-1][0] = 1 - run["train"]["success"][-1][0]
     edited = tmp_path / "edited.json"
     edited.write_text(json.dumps(data))
-    with pytest.raises(UserError, match="re-run differs"):
+    with pytest.raises(UserError, match="does not replicate: outcome"):
         verify(edited, rerun=2)

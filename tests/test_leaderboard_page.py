@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+from test_leaderboard import mark_verified
 from test_report import fake_run, tiny_config
 
 from hgrail_bench.leaderboard import RANKING_RULE, build, submit
@@ -32,7 +33,7 @@ def page(tmp_path: Path) -> Path:
     folder = tmp_path / "submissions"
     folder.mkdir()
     for system in ("random", "oracle"):
-        submit(run, system, folder, "Team", official)
+        mark_verified(folder, submit(run, system, folder, "Team", official))
     out = tmp_path / "index.html"
     build(folder, tmp_path / "README.md", official, out_html=out)
     return out
@@ -49,7 +50,9 @@ def test_the_page_says_what_every_column_measures(page: Path) -> None:
     assert RANKING_RULE in text
     headers = re.findall(r"<th>([^<]*)</th>", text)
     metric_headers = [h for h in headers if h not in ("rank", "name", "system", "code", "seeds")]
-    metric_headers = [h for h in metric_headers if h not in ("config hash", "run at")]
+    metric_headers = [
+        h for h in metric_headers if h not in ("config hash", "verified (seeds re-run, when, CPU)")
+    ]
     assert metric_headers and all(re.match(r"(task|skill) competence", h) for h in metric_headers)
     assert "task competence, epochs to 90%: first hit (seeds reached)" in headers
     assert "task competence: final by goal depth 0/1/2/3" in headers
@@ -88,7 +91,7 @@ def test_the_committed_page_is_regenerated_from_the_submissions(tmp_path: Path) 
     if not list((root / "submissions").glob("*.json*")):
         pytest.skip("no committed submissions")
     out = tmp_path / "index.html"
-    text = build(root / "submissions", tmp_path / "README.md", out_html=out)
+    text = build(root / "submissions", tmp_path / "README.md", out_html=out).text
     assert text == (root / "README.md").read_text()
     # every table and caption as committed (the PNGs' bytes depend on fonts and versions)
     assert _without_images(out.read_text()) == _without_images((root / "index.html").read_text())

@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 import yaml
 from rich.console import Console
+from test_leaderboard import mark_verified
 from test_report import EPOCHS, EVERY, K, fake_run, tiny_config
 
 from hgrail_bench import leaderboard
@@ -115,8 +116,10 @@ def test_a_suite_run_is_submitted_verified_and_tabled(
             assert held["tasks"] == by_depth[depth]["tasks"]
             assert held["mean"].as_dict() == by_depth[depth]["systems"][system]["mean"]
 
+    for path in paths.values():
+        mark_verified(folder, path)
     html_path = tmp_path / "index.html"
-    text = build(folder, tmp_path / "README.md", world["official"], out_html=html_path)
+    text = build(folder, tmp_path / "README.md", world["official"], out_html=html_path).text
     section = text.split("## Suite random-test")[1]
     assert SUITE_RANKING_RULE in section
     header = next(line for line in section.splitlines() if line.startswith("| rank |"))
@@ -150,7 +153,10 @@ def test_varied_scores_give_the_suite_reports_intervals(tmp_path: Path) -> None:
         for path in sorted((task_dir / "raw").glob("*/seed_*.json")):
             records = json.loads(path.read_text())  # the last evaluation drawn per seed
             outcomes = (rng.random(len(config.world.buttons)) < 0.5).astype(float).tolist()
-            records["evals"][-1].update(task=outcomes, skill=outcomes)
+            mean = sum(outcomes) / len(outcomes)
+            records["evals"][-1].update(
+                task=outcomes, skill=outcomes, task_competence=mean, skill_competence=mean
+            )
             path.write_text(json.dumps(records))
         write_summary(RunDir(task_dir), config)
         manifest["tasks"][task] = config.config_hash()
@@ -175,7 +181,9 @@ def test_without_suite_entries_the_page_says_none_exists(
 ) -> None:
     folder = tmp_path / "submissions"
     folder.mkdir()
-    text = build(folder, tmp_path / "README.md", world["official"], out_html=tmp_path / "i.html")
+    text = build(
+        folder, tmp_path / "README.md", world["official"], out_html=tmp_path / "i.html"
+    ).text
     assert "Suite" not in text
     page = (tmp_path / "i.html").read_text()
     assert "official suites (random-test); no suite submission exists yet" in page
@@ -239,11 +247,11 @@ def _with_extra_task(data: dict) -> None:
             lambda d: _task(d)["runs"][0]["train"]["success"][0].__setitem__(0, True),
             "task rand_test_d1_0: seed 0 train.success holds values other than the integers",
         ),
-        (_copied_seed, "task rand_test_d1_0: seeds 0 and 1 have identical records"),
+        (_copied_seed, "task rand_test_d1_0: seeds 0 and 1 have identical outcomes"),
         (lambda d: _task(d)["runs"].pop(), "task rand_test_d1_0: 2 seeds; the official"),
         (lambda d: _task(d, 1).pop("versions"), "task rand_test_d2_0: 'versions' is missing"),
         (lambda d: d.update(suite="random-dev"), "suite 'random-dev' is not an official suite"),
-        (lambda d: d.update(format=1), "a suite submission is format 2"),
+        (lambda d: d.update(format=1), "a suite submission is format 3"),
     ],
 )
 def test_bad_suite_submissions_are_refused(
@@ -257,16 +265,21 @@ def test_bad_suite_submissions_are_refused(
     assert str(submission) in str(error.value) and "\n" not in str(error.value)
 
 
-def test_submitted_numbers_are_ignored(world: dict[str, Path], submission: Path) -> None:
-    honest = verify(submission, world["official"])["final"]
+def test_submitted_numbers_are_refused(world: dict[str, Path], submission: Path) -> None:
+    """Guards that a number typed into the file cannot reach the table: a score the
+    protocol does not write is an unknown key, a competence that is not the mean of its
+    outcomes is refused."""
     data = json.loads(submission.read_text())
-    data["final"] = {"task_competence": {"IQM": 1.0}}
+    submission.write_text(json.dumps({**data, "final": {"task_competence": {"IQM": 1.0}}}))
+    with pytest.raises(UserError, match="unknown key 'final'"):
+        verify(submission, world["official"])
     for task in data["tasks"].values():
         for run in task["runs"]:
             for evaluation in run["evals"]:
-                evaluation["task_competence"] = 1.0
+                evaluation["task_competence"] = 0.123
     submission.write_text(json.dumps(data))
-    assert verify(submission, world["official"])["final"] == honest
+    with pytest.raises(UserError, match="task_competence is not the mean of task"):
+        verify(submission, world["official"])
 
 
 def _drop_task_from_manifest(suite_dir: Path) -> None:

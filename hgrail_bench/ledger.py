@@ -1,0 +1,99 @@
+"""The verification ledger: which submissions a verifier re-ran, which seeds, when, on what
+CPU and code, and with what result (``ledger.jsonl`` beside the submissions, one JSON object
+a line). ``hgrail-bench verify --rerun`` appends to it; ``hgrail-bench leaderboard`` ranks an
+entry only when the ledger holds a passing re-run of that very file (its SHA-256), so a
+build need not re-run every entry, and an edited file no longer matches its line.
+
+The ledger is the verifier's own record: it is trusted as much as whoever wrote it, and
+anyone can rebuild theirs with ``verify --rerun``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+from .errors import UserError
+from .storage import atomic_write_text
+
+LEDGER_NAME = "ledger.jsonl"
+#: seeds (of each task, for a suite) that must have re-run for an entry to be ranked
+DEFAULT_MIN_SEEDS = 2
+
+
+def ledger_path(submissions_dir: Path) -> Path:
+    return submissions_dir / LEDGER_NAME
+
+
+def file_digest(path: Path) -> str:
+    """The SHA-256 of the submission file's bytes (as stored: gzipped or not)."""
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def now() -> str:
+    return datetime.now(timezone.utc).replace(microsecond=0).isoformat()
+
+
+def read_ledger(path: Path) -> list[dict[str, Any]]:
+    """Every line of the ledger at ``path`` (none when it does not exist); a line that is not
+    a JSON object with a ``sha256`` is a one-line UserError naming the line."""
+    if not path.exists():
+        return []
+    lines = []
+    for number, text in enumerate(path.read_text().splitlines(), start=1):
+        if not text.strip():
+            continue
+        try:
+            line = json.loads(text)
+        except json.JSONDecodeError:
+            raise UserError(f"{path}:{number}: not a JSON line") from None
+        if not isinstance(line, dict) or not isinstance(line.get("sha256"), str):
+            raise UserError(f"{path}:{number}: not a ledger line (no 'sha256')")
+        lines.append(line)
+    return lines
+
+
+def append(path: Path, line: Mapping[str, Any]) -> None:
+    """Add one line to the ledger (the whole file rewritten atomically: it stays small)."""
+    before = path.read_text() if path.exists() else ""
+    if before and not before.endswith("\n"):
+        before += "\n"
+    atomic_write_text(path, before + json.dumps(line, sort_keys=True) + "\n")
+
+
+@dataclass
+class Standing:
+    """What the ledger says of one file: the seeds that re-ran (by protocol or task), the
+    lines that passed, and the first failure, if any (a failed re-run is conclusive)."""
+
+    seeds: dict[str, set[int]] = field(default_factory=dict)
+    passed: list[dict[str, Any]] = field(default_factory=list)
+    failure: dict[str, Any] | None = None
+
+    def fewest_seeds(self, parts: Sequence[str]) -> int:
+        """The fewest seeds re-run over ``parts`` (the protocol, or every task of a suite)."""
+        return min((len(self.seeds.get(part, ())) for part in parts), default=0)
+
+    @property
+    def latest(self) -> dict[str, Any] | None:
+        return self.passed[-1] if self.passed else None
+
+
+def standing(lines: Sequence[Mapping[str, Any]], digest: str) -> Standing:
+    """The ledger's verdict on the file whose SHA-256 is ``digest``."""
+    found = Standing()
+    for line in lines:
+        if line.get("sha256") != digest:
+            continue
+        if not line.get("passed"):
+            found.failure = found.failure or dict(line)
+            continue
+        found.passed.append(dict(line))
+        for part, seeds in (line.get("seeds") or {}).items():
+            found.seeds.setdefault(str(part), set()).update(int(s) for s in seeds)
+    return found
