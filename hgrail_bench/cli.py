@@ -119,7 +119,14 @@ def cmd_run(args: argparse.Namespace) -> None:
         print(warning, file=sys.stderr)
 
     out = Path(args.out) if args.out else Path("runs") / config.name
-    run(config, out, workers=args.workers, use_ray=args.ray, show_progress=not args.quiet)
+    run(
+        config,
+        out,
+        workers=args.workers,
+        use_ray=args.ray,
+        show_progress=not args.quiet,
+        isolated=args.isolated,
+    )
     report(out, _console())
     print(f"run directory: {out}")
 
@@ -146,7 +153,12 @@ def _run_suite(args: argparse.Namespace) -> None:
         suite,
         out,
         lambda config, task_dir: run(
-            config, task_dir, workers=args.workers, use_ray=args.ray, show_progress=not args.quiet
+            config,
+            task_dir,
+            workers=args.workers,
+            use_ray=args.ray,
+            show_progress=not args.quiet,
+            isolated=args.isolated,
         ),
     )
     report_suite(out, _console())
@@ -165,11 +177,28 @@ def cmd_compare(args: argparse.Namespace) -> None:
     from .report import compare
     from .suite_report import compare_suites, is_suite_dir
 
-    dirs = [Path(d) for d in args.dirs]
-    suites = [is_suite_dir(d) for d in dirs]
+    paths = [Path(d) for d in args.dirs]
+    if args.references or any(p.name.endswith((".json", ".json.gz")) for p in paths):
+        return _compare_with_submissions(paths, args)
+    suites = [is_suite_dir(d) for d in paths]
     if any(suites) and not all(suites):
         raise UserError("compare takes run directories or suite directories, not a mix")
-    (compare_suites if all(suites) else compare)(dirs, _console())
+    (compare_suites if all(suites) else compare)(paths, _console())
+
+
+def _compare_with_submissions(paths: list[Path], args: argparse.Namespace) -> None:
+    """Run directories beside submission files and/or an official protocol's references."""
+    from .references import is_submission_file, reference_files, submitted
+    from .report import compare
+
+    files = [p for p in paths if is_submission_file(p)]
+    dirs = [p for p in paths if p not in files]
+    if not dirs:
+        raise UserError("compare needs at least one run directory (it sets the protocol)")
+    if args.references:
+        folder = Path(args.submissions) if args.submissions else None
+        files += [f for f in reference_files(args.references, folder) if f not in files]
+    compare(dirs, _console(), submitted(files))
 
 
 def cmd_trace(args: argparse.Namespace) -> None:
@@ -207,7 +236,23 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
 
 
 def cmd_bench(args: argparse.Namespace) -> None:
-    if args.sb3:
+    if args.learners:
+        from .bench_learners import bench_learners
+
+        result = bench_learners(epochs=args.epochs)
+        lines = [
+            f"{name}: training {timed['numpy_us_per_step']} us/step NumPy, "
+            f"{timed['compiled_us_per_step']} compiled (x{timed['ratio']}); evaluation "
+            f"{timed['eval']['numpy_us_per_step']} and {timed['eval']['compiled_us_per_step']} "
+            f"(x{timed['eval']['ratio']}); whole training step x{timed['whole_train_step']['ratio']}"
+            for name, timed in result["systems"].items()
+        ]
+        reference = result["reference"]
+        lines.append(
+            f"reference, same run: CartPole-v1 {reference['cartpole_v1_steps_per_s']:,} steps/s, "
+            f"NumPy kernel {reference['numpy_kernel_calls_per_s']:,} calls/s"
+        )
+    elif args.sb3:
         from .bench_sb3 import bench_sb3
 
         result = bench_sb3(epochs=args.epochs)
@@ -384,7 +429,7 @@ def cmd_systems(args: argparse.Namespace) -> None:
 
 
 def cmd_check_agent(args: argparse.Namespace) -> None:
-    from .agent_checker import check_agent
+    from .agent_checker import check_agent, track_report
     from .config import apply_override
 
     params: dict[str, Any] = {}
@@ -393,6 +438,8 @@ def cmd_check_agent(args: argparse.Namespace) -> None:
     for passed in check_agent(args.type, params):
         print(f"ok  {passed}")
     print(f"{args.type}: keeps every contract of the protocol")
+    for line in track_report(args.type, params):  # its leaderboard track (tracks.py)
+        print(line)
 
 
 def _config_arguments(
@@ -449,6 +496,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=_positive, help="worker processes (default: CPU count)")
     p.add_argument("--ray", action="store_true", help="run the seeds on a Ray cluster")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--isolated",
+        action="store_true",
+        help="run each agent in its own process, where only its TaskView reaches it "
+        "(slower; the same records)",
+    )
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser(
@@ -470,7 +523,21 @@ def build_parser() -> argparse.ArgumentParser:
         "directories of the same tasks compare by their aggregates across tasks (rliable).",
     )
     p.add_argument(
-        "dirs", nargs="+", metavar="DIR", help="run directories (the first sets the protocol)"
+        "dirs",
+        nargs="+",
+        metavar="DIR",
+        help="run directories (the first sets the protocol), or leaderboard submission files "
+        "(.json, .json.gz) to show beside them",
+    )
+    p.add_argument(
+        "--references",
+        metavar="PROTOCOL",
+        help="also the leaderboard's reference submissions of this official protocol (exp1, "
+        "exp2): nothing is re-run",
+    )
+    p.add_argument(
+        "--submissions",
+        help="folder of the reference submissions (default: the leaderboard's own)",
     )
     p.set_defaults(func=cmd_compare)
 
@@ -522,7 +589,17 @@ def build_parser() -> argparse.ArgumentParser:
         help="SB3 inside the protocol beside SB3's own learn() loop (same SAC), and the "
         "SB3-skill systems' speed",
     )
-    p.add_argument("--epochs", type=_positive, default=20, help="protocol epochs timed by --sb3")
+    p.add_argument(
+        "--learners",
+        action="store_true",
+        help="the built-in kinematic learners, NumPy path beside the compiled one (µs per step)",
+    )
+    p.add_argument(
+        "--epochs",
+        type=_positive,
+        default=20,
+        help="protocol epochs timed by --sb3, and by --learners per system and path",
+    )
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_bench)
 
