@@ -14,6 +14,8 @@ from typing import Literal
 import numpy as np
 
 Output = Literal["linear", "sigmoid"]
+#: Adam's moment decays and denominator offset (its defaults)
+BETA1, BETA2, EPS = 0.9, 0.999, 1e-8
 
 
 class MLP:
@@ -106,15 +108,22 @@ class MLP:
             grad = grad * out * (1.0 - out)
         grad_h = (grad @ w2.T) * (1.0 - h * h)
         grads = [x.T @ grad_h, grad_h.sum(0), h.T @ grad, grad.sum(0)]
-        self.updates[member] += 1
-        t = int(self.updates[member])
-        beta1, beta2, eps = 0.9, 0.999, 1e-8
-        scale = self.lr * np.sqrt(1.0 - beta2**t) / (1.0 - beta1**t)
+        scale = self.adam_step(member)
         for k, g in enumerate(grads):
             m, v = self._m[k][member], self._v[k][member]  # views: updated in place
-            m *= beta1
-            m += (1.0 - beta1) * g
-            v *= beta2
-            v += (1.0 - beta2) * g * g
-            self.params[k][member] -= scale * m / (np.sqrt(v) + eps)
+            m *= BETA1
+            m += (1.0 - BETA1) * g
+            v *= BETA2
+            v += (1.0 - BETA2) * g * g
+            self.params[k][member] -= scale * m / (np.sqrt(v) + EPS)
         return loss
+
+    def adam_step(self, member: int) -> float:
+        """Count one more update of network ``member`` and return Adam's bias-corrected step
+        size for it.
+
+        :param member: which network.
+        """
+        self.updates[member] += 1
+        t = int(self.updates[member])
+        return self.lr * np.sqrt(1.0 - BETA2**t) / (1.0 - BETA1**t)

@@ -14,6 +14,7 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from . import kernels
 from .mlp import MLP
 from .world_model import WorldModel
 
@@ -138,6 +139,8 @@ class UtilitySkills:
         :param explore: softmax (or novelty before traces) when learning; argmax otherwise.
         :param rng: the generator for candidates and choices.
         """
+        if (fast := kernels.compiled()) is not None:
+            return fast.act(self, goals, distances, lit, world_model, explore, rng)
         batch = len(goals)
         cands = rng.uniform(-1.0, 1.0, size=(batch, self.params.candidates, 3))
         predicted = world_model.predict(distances, cands)  # (B, C, n)
@@ -235,6 +238,8 @@ class UtilitySkills:
         :param goal: the skill.
         :param rng: draws the batches.
         """
+        if (fast := kernels.compiled()) is not None:
+            return fast.train_skill(self, goal, rng)
         pos, neg = int(self.pos_size[goal]), int(self.neg_size[goal])
         if pos == 0:
             return

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from . import kernels
 from .mlp import MLP
 
 
@@ -85,6 +86,8 @@ class WorldModel:
 
         :param rng: draws the batches.
         """
+        if (fast := kernels.compiled()) is not None:
+            return fast.train_world_model(self, rng)
         if self.size < self.params.batch:
             return
         for _ in range(self.params.train_steps):

@@ -48,7 +48,66 @@ def bench_batched(batch: int = 4096, steps: int = 500, seed: int = 0) -> float:
     return batch * steps / elapsed
 
 
+def cartpole_steps_per_s(steps: int = 20_000, seed: int = 0) -> float:
+    """Steps/s of Gymnasium's ``CartPole-v1`` through ``gymnasium.make`` (all its wrappers),
+    random actions, resets included: a reference that moves with the machine's load."""
+    import gymnasium as gym
+
+    env = gym.make("CartPole-v1")
+    env.reset(seed=seed)
+    actions = np.random.default_rng(seed).integers(0, 2, steps)
+
+    def step(i: int) -> None:
+        _, _, terminated, truncated, _ = env.step(int(actions[i]))
+        if terminated or truncated:
+            env.reset()
+
+    env.step(int(actions[0]))  # the first step runs the passive checker
+    rate = steps / _timed(step, steps)
+    env.close()
+    return rate
+
+
+#: the fixed NumPy reference kernel: a world-model-sized forward pass on 32 candidates
+NUMPY_KERNEL = "tanh(x @ w1 + b1) @ w2 + b2, x (32, 9), 32 tanh units, 6 outputs, float64"
+
+
+def numpy_kernel_calls_per_s(calls: int = 20_000, seed: int = 0) -> float:
+    """Calls/s of :data:`NUMPY_KERNEL`: small-array NumPy, the learners' kind of work."""
+    rng = np.random.default_rng(seed)
+    x, w1, b1 = rng.normal(size=(32, 9)), rng.normal(size=(9, 32)), rng.normal(size=32)
+    w2, b2 = rng.normal(size=(32, 6)), rng.normal(size=6)
+
+    def call(_: int) -> None:
+        np.tanh(x @ w1 + b1) @ w2 + b2
+
+    call(0)
+    return calls / _timed(call, calls)
+
+
+def reference_rates() -> dict[str, Any]:
+    """The references every bench measures in its own run, so that figures taken on
+    different days (or under different loads) compare through them."""
+    return {
+        "cartpole_v1_steps_per_s": round(cartpole_steps_per_s()),
+        "numpy_kernel_calls_per_s": round(numpy_kernel_calls_per_s()),
+        "numpy_kernel": NUMPY_KERNEL,
+    }
+
+
+def relative_rates(rates: dict[str, float], reference: dict[str, Any]) -> dict[str, Any]:
+    """Each rate (per second) divided by each reference rate of the same run."""
+    return {
+        key: {
+            "per_cartpole_step": round(rate / reference["cartpole_v1_steps_per_s"], 4),
+            "per_numpy_kernel_call": round(rate / reference["numpy_kernel_calls_per_s"], 4),
+        }
+        for key, rate in rates.items()
+    }
+
+
 def bench_kinematic(batch: int = 4096, gym_steps: int = 100_000, batched_steps: int = 500) -> dict:
+    reference = reference_rates()
     gym_rate = bench_gym_env(gym_steps)
     batched_rate = bench_batched(batch, batched_steps)
     return {
@@ -57,4 +116,8 @@ def bench_kinematic(batch: int = 4096, gym_steps: int = 100_000, batched_steps: 
         "batch": batch,
         "batched_steps_per_s": round(batched_rate),
         "targets": {"gym_env_steps_per_s": 30_000, "batched_steps_per_s": 2_000_000},
+        "reference": reference,
+        "relative": relative_rates(
+            {"gym_env_steps_per_s": gym_rate, "batched_steps_per_s": batched_rate}, reference
+        ),
     }

@@ -1,0 +1,326 @@
+"""The hot paths of the utility-model skills, world model and MLP, compiled by numba.
+
+The same maths as ``agents/utility.py``, ``agents/world_model.py`` and ``agents/mlp.py`` (the
+readable reference), operation by operation, with the random numbers drawn by the same calls
+in the same order in Python; each function here replaces the method of the same name when
+``agents/kernels.py`` selects the compiled path. Products are explicit loops in a fixed
+order and ``fastmath`` is off, so that results do not depend on the CPU's BLAS kernels;
+they differ from the NumPy path's by rounding (BLAS sums in its own order, with fused
+multiply-adds, and NumPy has its own ``exp`` and ``tanh``), not in what is computed.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numba import njit
+
+from .mlp import BETA1, BETA2, EPS, MLP
+
+if TYPE_CHECKING:
+    from .utility import UtilitySkills
+    from .world_model import WorldModel
+
+_NO_DRAWS = np.zeros(0)
+_NO_ROWS = np.zeros(0, dtype=np.int64)
+
+
+@njit(cache=True)
+def _shared_layer(x, divisor, w1, offset, bias):  # type: ignore[no-untyped-def]
+    """``(x / divisor) @ w1[offset:offset+len(x)] + bias``: the part of a first layer that a
+    world's candidates share (the world model's distances, or the lit vector of a skill
+    with context)."""
+    out = np.zeros(w1.shape[1])
+    for k in range(len(x)):
+        xk = x[k] / divisor
+        for j in range(len(out)):
+            out[j] += xk * w1[offset + k, j]
+    for j in range(len(out)):
+        out[j] += bias[j]
+    return out
+
+
+@njit(cache=True)
+def _predict_candidate(distances, action, shared, w1, w2, b2, step_size, h, out):  # type: ignore[no-untyped-def]
+    """``WorldModel.predict`` of one candidate, into ``out`` (n,); ``h``: scratch."""
+    n = len(distances)
+    h[:] = 0.0
+    for k in range(3):
+        for j in range(len(h)):
+            h[j] += action[k] * w1[n + k, j]
+    for j in range(len(h)):
+        h[j] = np.tanh(shared[j] + h[j])
+    out[:] = 0.0
+    for j in range(len(h)):
+        for i in range(n):
+            out[i] += h[j] * w2[j, i]
+    for i in range(n):
+        out[i] = distances[i] + step_size * (out[i] + b2[i])
+
+
+@njit(cache=True)
+def _logit(x, w1, bias, w2, b2, inverse_scale, scale_first, pre):  # type: ignore[no-untyped-def]
+    """The pre-sigmoid utility of one predicted perception ``x`` (``UtilitySkills._logits``:
+    a single world scales the inputs before the product, a batch scales the product);
+    ``pre``: scratch."""
+    pre[:] = 0.0
+    for k in range(len(x)):
+        xk = x[k] * inverse_scale if scale_first else x[k]
+        for j in range(len(pre)):
+            pre[j] += xk * w1[k, j]
+    logit = 0.0
+    for j in range(len(pre)):
+        z = pre[j] if scale_first else pre[j] * inverse_scale
+        logit += np.tanh(z + bias[j]) * w2[j, 0]
+    return logit + b2[0]
+
+
+@njit(cache=True)
+def _act(distances, cands, lit, goals, has_traces, wm, skill, uniforms):  # type: ignore[no-untyped-def]
+    """``WorldModel.predict``, ``UtilitySkills._logits`` and the choice of
+    ``UtilitySkills.act``: the predicted distances ``(B, C, n)``, the chosen actions
+    ``(B, 3)`` and the candidate each world takes (softmax on ``uniforms``, one per world, or
+    argmax without them; -1, with its action left to fill, where the skill has no trace
+    yet). Every sum runs over its terms in the order the NumPy path writes them (the
+    innermost loops run across outputs, not terms)."""
+    w1, b1, w2, b2, distance_scale, step_size = wm
+    u1, c1, u2, c2, inverse_scale, context, temperature = skill
+    batch, count, _ = cands.shape
+    n = distances.shape[1]
+    predicted = np.empty((batch, count, n))
+    actions = np.zeros((batch, 3))
+    chosen = np.empty(batch, dtype=np.int64)
+    logits = np.empty(count)
+    h, pre = np.empty(w1.shape[2]), np.empty(u1.shape[2])
+    for b in range(batch):
+        shared = _shared_layer(distances[b], distance_scale, w1[0], 0, b1[0])
+        g = goals[b]
+        on = np.where(lit[b], 1.0, 0.0)
+        bias = _shared_layer(on, 1.0, u1[g], n, c1[g]) if context else c1[g]
+        for c in range(count):
+            x = predicted[b, c]
+            _predict_candidate(
+                distances[b], cands[b, c], shared, w1[0], w2[0], b2[0], step_size, h, x
+            )
+            logits[c] = _logit(x, u1[g], bias, u2[g], c2[g], inverse_scale, batch == 1, pre)
+        if not has_traces[g]:
+            chosen[b] = -1
+            continue
+        if len(uniforms) == 0:
+            chosen[b] = np.argmax(logits)
+        else:
+            chosen[b] = _softmax_choice(logits, uniforms[b], temperature)
+        actions[b] = cands[b, chosen[b]]
+    return predicted, actions, chosen
+
+
+@njit(cache=True)
+def _softmax_choice(logits, uniform, temperature):  # type: ignore[no-untyped-def]
+    count = len(logits)
+    values = 1.0 / (1.0 + np.exp(-logits))
+    top = values.max()
+    cdf = np.empty(count)
+    total = 0.0
+    for c in range(count):
+        total += np.exp((values[c] - top) / temperature)
+        cdf[c] = total
+    threshold = uniform * cdf[count - 1]
+    below = 0
+    for c in range(count):
+        below += cdf[c] < threshold
+    return below
+
+
+def act(
+    skills: UtilitySkills,
+    goals: np.ndarray,
+    distances: np.ndarray,
+    lit: np.ndarray,
+    world_model: WorldModel,
+    explore: bool,
+    rng: np.random.Generator,
+) -> np.ndarray:
+    """``UtilitySkills.act``, compiled (the same draws: candidates, then the softmax's
+    uniforms, then the fallbacks')."""
+    p = skills.params
+    batch = len(goals)
+    cands = rng.uniform(-1.0, 1.0, size=(batch, p.candidates, 3))
+    uniforms = rng.random(batch) if explore and p.selection == "softmax" else _NO_DRAWS
+    wm = (*world_model.net.params, world_model.params.distance_scale, world_model.step_size)
+    skill = (*skills.nets.params, 1.0 / p.distance_scale, skills.context, p.temperature)
+    has_traces = skills.pos_size > 0
+    predicted, actions, chosen = _act(distances, cands, lit, goals, has_traces, wm, skill, uniforms)
+    if chosen.min() < 0:
+        for b in np.flatnonzero(chosen < 0):
+            actions[b] = cands[b, skills._fallback(int(goals[b]), predicted[b], explore, rng)]
+    return actions
+
+
+@njit(cache=True)
+def _gather(x_a, y_a, rows_a, x_b, rows_b):  # type: ignore[no-untyped-def]
+    """The batch: rows ``rows_a`` of ``(x_a, y_a)``, then rows ``rows_b`` of ``x_b`` with
+    target 0 (anti-traces)."""
+    size_a = len(rows_a)
+    x = np.empty((size_a + len(rows_b), x_a.shape[1]))
+    y = np.zeros((len(x), y_a.shape[1]))
+    for r in range(size_a):
+        x[r] = x_a[rows_a[r]]
+        y[r] = y_a[rows_a[r]]
+    for r in range(len(rows_b)):
+        x[size_a + r] = x_b[rows_b[r]]
+    return x, y
+
+
+@njit(cache=True)
+def _forward(x, w1, b1, w2, b2, sigmoid):  # type: ignore[no-untyped-def]
+    """Hidden activations ``(B, H)`` and outputs ``(B, out)`` of one network."""
+    h = np.zeros((len(x), w1.shape[1]))
+    out = np.zeros((len(x), w2.shape[1]))
+    for r in range(len(x)):
+        for k in range(x.shape[1]):
+            for j in range(h.shape[1]):
+                h[r, j] += x[r, k] * w1[k, j]
+        for j in range(h.shape[1]):
+            h[r, j] = np.tanh(h[r, j] + b1[j])
+            for o in range(out.shape[1]):
+                out[r, o] += h[r, j] * w2[j, o]
+        for o in range(out.shape[1]):
+            z = out[r, o] + b2[o]
+            out[r, o] = 1.0 / (1.0 + np.exp(-z)) if sigmoid else z
+    return h, out
+
+
+@njit(cache=True)
+def _gradients(x, y, h, out, w2, sigmoid):  # type: ignore[no-untyped-def]
+    """The mean squared error and its gradients with respect to ``(w1, b1, w2, b2)``."""
+    count = out.size
+    grad = np.empty(out.shape)
+    total = 0.0
+    for r in range(len(out)):
+        for o in range(out.shape[1]):
+            err = out[r, o] - y[r, o]
+            total += err * err
+            g = 2.0 * err / count
+            grad[r, o] = g * out[r, o] * (1.0 - out[r, o]) if sigmoid else g
+    g_w1, g_b1 = np.zeros((x.shape[1], h.shape[1])), np.zeros(h.shape[1])
+    g_w2, g_b2 = np.zeros(w2.shape), np.zeros(out.shape[1])
+    grad_h = np.zeros(h.shape[1])
+    for r in range(len(x)):
+        grad_h[:] = 0.0
+        for j in range(h.shape[1]):
+            for o in range(out.shape[1]):
+                grad_h[j] += grad[r, o] * w2[j, o]
+            grad_h[j] *= 1.0 - h[r, j] * h[r, j]
+        for k in range(x.shape[1]):
+            for j in range(h.shape[1]):
+                g_w1[k, j] += x[r, k] * grad_h[j]
+        for j in range(h.shape[1]):
+            g_b1[j] += grad_h[j]
+            for o in range(out.shape[1]):
+                g_w2[j, o] += h[r, j] * grad[r, o]
+        for o in range(out.shape[1]):
+            g_b2[o] += grad[r, o]
+    return total / count, (g_w1, g_b1, g_w2, g_b2)
+
+
+@njit(cache=True)
+def _adam(param, m, v, grad, step):  # type: ignore[no-untyped-def]
+    """``MLP.fit_batch``'s Adam update of one parameter array, in place."""
+    param, m, v, grad = param.reshape(-1), m.reshape(-1), v.reshape(-1), grad.reshape(-1)
+    for i in range(len(param)):
+        m[i] = m[i] * BETA1 + (1.0 - BETA1) * grad[i]
+        v[i] = v[i] * BETA2 + (1.0 - BETA2) * grad[i] * grad[i]
+        param[i] -= step * m[i] / (np.sqrt(v[i]) + EPS)
+
+
+@njit(cache=True)
+def _fit(x_a, y_a, rows_a, x_b, rows_b, params, m, v, member, step, sigmoid):  # type: ignore[no-untyped-def]
+    """``MLP.fit_batch`` (no sample weights) of network ``member`` on :func:`_gather`'s
+    batch; ``params``, ``m``, ``v``: the MLP's ``(w1, b1, w2, b2)`` and Adam moments;
+    ``step``: Adam's bias-corrected step size. Returns the loss."""
+    w1, b1, w2, b2 = params[0][member], params[1][member], params[2][member], params[3][member]
+    x, y = _gather(x_a, y_a, rows_a, x_b, rows_b)
+    h, out = _forward(x, w1, b1, w2, b2, sigmoid)
+    loss, grads = _gradients(x, y, h, out, w2, sigmoid)
+    _adam(w1, m[0][member], v[0][member], grads[0], step)
+    _adam(b1, m[1][member], v[1][member], grads[1], step)
+    _adam(w2, m[2][member], v[2][member], grads[2], step)
+    _adam(b2, m[3][member], v[3][member], grads[3], step)
+    return loss
+
+
+def _fit_rows(
+    net: MLP,
+    member: int,
+    x_a: np.ndarray,
+    y_a: np.ndarray,
+    rows_a: np.ndarray,
+    x_b: np.ndarray,
+    rows_b: np.ndarray,
+) -> float:
+    step = net.adam_step(member)
+    sigmoid = net.output == "sigmoid"
+    moments = (tuple(net._m), tuple(net._v))
+    return float(
+        _fit(x_a, y_a, rows_a, x_b, rows_b, tuple(net.params), *moments, member, step, sigmoid)
+    )
+
+
+def train_skill(skills: UtilitySkills, goal: int, rng: np.random.Generator) -> None:
+    """``UtilitySkills.train``, compiled."""
+    pos, neg = int(skills.pos_size[goal]), int(skills.neg_size[goal])
+    if pos == 0:
+        return
+    p = skills.params
+    half = p.batch // 2 if neg else p.batch
+    targets = skills.pos_y[goal].reshape(-1, 1)  # a contiguous view, as every array here
+    for _ in range(p.train_steps):
+        ip = rng.integers(0, pos, half)
+        ineg = rng.integers(0, neg, p.batch - half) if neg else _NO_ROWS
+        skills.loss[goal] = _fit_rows(
+            skills.nets, goal, skills.pos_x[goal], targets, ip, skills.neg_x[goal], ineg
+        )
+
+
+def train_world_model(model: WorldModel, rng: np.random.Generator) -> None:
+    """``WorldModel.train``, compiled."""
+    p = model.params
+    if model.size < p.batch:
+        return
+    for _ in range(p.train_steps):
+        idx = rng.integers(0, model.size, p.batch)
+        model.loss = _fit_rows(
+            model.net, 0, model.inputs, model.targets, idx, model.inputs, _NO_ROWS
+        )
+
+
+def warm_up() -> None:
+    """Compile every kernel (or load it from numba's cache) on tiny models, so that the
+    first real call does not pay for it (the benches time after this)."""
+    from .utility import UtilityParams, UtilitySkills
+    from .world_model import WorldModel, WorldModelParams
+
+    rng = np.random.default_rng(0)
+    n = 2
+    model = WorldModel(n, 0.02, WorldModelParams(batch=2, train_steps=1), rng)
+    for _ in range(2):
+        model.add(np.zeros(n), np.zeros(3), np.ones(n))
+    train_world_model(model, rng)
+    lit = np.zeros((1, n), dtype=bool)
+    for context in (False, True):
+        skills = UtilitySkills(n, context, UtilityParams(batch=2, train_steps=1), rng)
+        inputs = skills.features(np.zeros((1, n)), lit)
+        skills._store(0, inputs, np.ones(1), positive=True)
+        skills._store(0, inputs, np.zeros(1), positive=False)
+        train_skill(skills, 0, rng)
+        for explore in (True, False):
+            act(
+                skills,
+                np.array([0, 1]),
+                np.zeros((2, n)),
+                np.repeat(lit, 2, 0),
+                model,
+                explore,
+                rng,
+            )

@@ -1,0 +1,211 @@
+"""Speed of the built-in kinematic learners: the NumPy reference path beside the compiled
+path (``agents/kernels.py``), in the same run.
+
+Each system trains one seed under experiment 1's protocol (graph G1, K=8 trials of T=70
+steps) twice, once per path, the two runs alternating epoch by epoch so that a change of
+the machine's load falls on both; then each is evaluated. A step's time is the time spent
+in the agent's calls (``select_goal``, ``act``, ``observe``, ``end_trial``, ... in training;
+``act`` and ``next_subgoal`` in evaluation) per world step, the learner's own cost; the
+whole step (world and protocol included) is given beside it.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+from .agents import kernels
+from .agents.base import Agent
+from .bench import reference_rates
+from .config import RunConfig, parse_config
+from .protocol import UnitRun
+
+#: the built-in systems whose skills are utility models over a world model
+LEARNERS = ("hgrail", "mgrail", "mgrail_chain", "bandit_mdb")
+#: the agent calls that count as the learner's time (``scalars`` is logging, not a step)
+TIMED_CALLS = frozenset(
+    {
+        "begin_epoch",
+        "select_goal",
+        "act",
+        "observe",
+        "end_trial",
+        "end_epoch",
+        "next_subgoal",
+        "current_target",
+        "observe_graph",
+    }
+)
+PATHS = ("numpy", "compiled")
+
+
+class TimedAgent:
+    """An agent whose calls in :data:`TIMED_CALLS` add their wall time to :attr:`seconds`.
+
+    :param agent: the agent to time.
+    """
+
+    def __init__(self, agent: Agent) -> None:
+        self.agent = agent
+        self.seconds = 0.0
+
+    def __getattr__(self, name: str) -> Any:
+        value = getattr(self.agent, name)
+        if name not in TIMED_CALLS:
+            return value
+
+        def timed(*args: Any, **kwargs: Any) -> Any:
+            start = time.perf_counter()
+            try:
+                return value(*args, **kwargs)
+            finally:
+                self.seconds += time.perf_counter() - start
+
+        return timed
+
+
+def bench_config(systems: tuple[str, ...] = LEARNERS) -> RunConfig:
+    """Experiment 1's protocol and graph, one seed of each of ``systems``."""
+    return parse_config(
+        {
+            "name": "bench_learners",
+            "seeds": 1,
+            "world": {"schedule": [{"from_epoch": 0, "graph": "G1"}]},
+            "protocol": {"epochs": 500, "trials_per_epoch": 8, "trial_steps": 70},
+            "systems": {name: {} for name in systems},
+        }
+    )
+
+
+def _per_step(seconds: float, steps: int) -> float:
+    return seconds / max(steps, 1) * 1e6
+
+
+def _side_by_side(numpy_us: float, compiled_us: float) -> dict[str, float]:
+    return {
+        "numpy_us_per_step": round(numpy_us, 1),
+        "compiled_us_per_step": round(compiled_us, 1),
+        "ratio": round(numpy_us / compiled_us, 2),
+    }
+
+
+def bench_system(config: RunConfig, system: str, epochs: int, evaluations: int) -> dict[str, Any]:
+    """One system's training and evaluation steps on both paths (see the module docstring).
+
+    :param config: from :func:`bench_config`.
+    :param system: a name under ``config.systems``.
+    :param epochs: training epochs per path.
+    :param evaluations: evaluations per path after training.
+    """
+    from .agents.compiled import warm_up  # late: imports numba
+
+    warm_up()  # compiling is not a step
+    units: dict[str, UnitRun] = {}
+    agents: dict[str, TimedAgent] = {}
+    whole = dict.fromkeys(PATHS, 0.0)
+    for path in PATHS:
+        kernels.use(path)
+        units[path] = UnitRun(config, system, 0)
+        agents[path] = TimedAgent(units[path].agent)
+        units[path].agent = agents[path]  # type: ignore[assignment]
+        units[path]._evaluate(0)  # warm-up: the compiled path loads its kernels here
+    for epoch in range(epochs):
+        for path in PATHS:
+            kernels.use(path)
+            start = time.perf_counter()
+            units[path].train_epoch(epoch)
+            whole[path] += time.perf_counter() - start
+    train_steps = {path: units[path].world.steps_taken for path in PATHS}
+    learner = {path: agents[path].seconds for path in PATHS}
+    eval_learner = dict.fromkeys(PATHS, 0.0)
+    eval_whole = dict.fromkeys(PATHS, 0.0)
+    eval_start = {path: units[path].eval_world.steps_taken for path in PATHS}
+    for _ in range(evaluations):
+        for path in PATHS:
+            kernels.use(path)
+            agents[path].seconds = 0.0
+            start = time.perf_counter()
+            units[path]._evaluate(epochs)
+            eval_whole[path] += time.perf_counter() - start
+            eval_learner[path] += agents[path].seconds
+    eval_steps = {path: units[path].eval_world.steps_taken - eval_start[path] for path in PATHS}
+    for unit in units.values():
+        unit.close()
+    return {
+        **_side_by_side(
+            _per_step(learner["numpy"], train_steps["numpy"]),
+            _per_step(learner["compiled"], train_steps["compiled"]),
+        ),
+        "train_steps": train_steps["numpy"],
+        "whole_train_step": _side_by_side(
+            _per_step(whole["numpy"], train_steps["numpy"]),
+            _per_step(whole["compiled"], train_steps["compiled"]),
+        ),
+        "eval": _side_by_side(
+            _per_step(eval_learner["numpy"], eval_steps["numpy"]),
+            _per_step(eval_learner["compiled"], eval_steps["compiled"]),
+        ),
+        "eval_steps": eval_steps["numpy"],
+        "whole_eval_step": _side_by_side(
+            _per_step(eval_whole["numpy"], eval_steps["numpy"]),
+            _per_step(eval_whole["compiled"], eval_steps["compiled"]),
+        ),
+    }
+
+
+def _in_reference(us_per_step: float, reference: dict[str, Any]) -> dict[str, float]:
+    """A step's time as the number of reference steps (calls) that take as long."""
+    return {
+        "in_cartpole_steps": round(us_per_step * reference["cartpole_v1_steps_per_s"] / 1e6, 3),
+        "in_numpy_kernel_calls": round(
+            us_per_step * reference["numpy_kernel_calls_per_s"] / 1e6, 3
+        ),
+    }
+
+
+def bench_learners(
+    epochs: int = 10, evaluations: int = 2, systems: tuple[str, ...] = LEARNERS
+) -> dict[str, Any]:
+    """µs per training and evaluation step of each learner on both paths, with the ratios,
+    and each figure in units of the references measured in the same run
+    (:func:`~hgrail_bench.bench.reference_rates`, before and after the systems; their mean).
+
+    :param epochs: training epochs per system and path (from a fresh agent).
+    :param evaluations: evaluations per system and path after training.
+    :param systems: which learners.
+    """
+    before = reference_rates()
+    config = bench_config(systems)
+    chosen = kernels.active()
+    try:
+        results = {name: bench_system(config, name, epochs, evaluations) for name in systems}
+    finally:
+        kernels.use(chosen)
+    after = reference_rates()
+    reference = {
+        **before,
+        "cartpole_v1_steps_per_s": round(
+            (before["cartpole_v1_steps_per_s"] + after["cartpole_v1_steps_per_s"]) / 2
+        ),
+        "numpy_kernel_calls_per_s": round(
+            (before["numpy_kernel_calls_per_s"] + after["numpy_kernel_calls_per_s"]) / 2
+        ),
+        "before": before,
+        "after": after,
+    }
+    for result in results.values():
+        result["relative"] = {
+            path: {
+                "train": _in_reference(result[f"{path}_us_per_step"], reference),
+                "eval": _in_reference(result["eval"][f"{path}_us_per_step"], reference),
+            }
+            for path in PATHS
+        }
+    return {
+        "epochs": epochs,
+        "evaluations": evaluations,
+        "protocol": "exp1 (G1, K=8, T=70), one seed per system and path",
+        "systems": results,
+        "reference": reference,
+        "goal": {"ratio_at_least": 5},
+    }

@@ -1,0 +1,155 @@
+"""The compiled kernels (``agents/compiled.py``) against the NumPy reference path: the same
+draws and outcomes, floats within a rounding tolerance; the switch (``agents/kernels.py``)."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from hgrail_bench.agents import kernels
+from hgrail_bench.agents.utility import UtilityParams, UtilitySkills
+from hgrail_bench.agents.world_model import WorldModel, WorldModelParams
+from hgrail_bench.config import RunConfig, parse_config
+from hgrail_bench.errors import UserError
+from hgrail_bench.protocol import UnitRun
+from hgrail_bench.runner import run
+from hgrail_bench.storage import read_json
+
+#: the built-in systems whose skills run on the kernels
+LEARNERS = ("hgrail", "mgrail", "mgrail_chain", "bandit_mdb")
+#: the compiled path sums in its own fixed order where NumPy calls BLAS, and NumPy has its
+#: own tanh: the floats agree to rounding, relatively (measured: below 1e-15 over 30 epochs)
+RTOL = 1e-9
+
+
+@pytest.fixture(autouse=True)
+def _restore_kernels(monkeypatch: pytest.MonkeyPatch) -> Iterator[None]:
+    monkeypatch.delenv(kernels.ENV_VAR, raising=False)
+    chosen = kernels.active()
+    yield
+    kernels.use(chosen)
+
+
+def _config(systems: tuple[str, ...] = LEARNERS) -> RunConfig:
+    return parse_config(
+        {
+            "name": "kernels",
+            "seeds": 2,
+            "protocol": {"epochs": 4, "trials_per_epoch": 8, "trial_steps": 70, "eval_every": 2},
+            "metrics": {"bootstrap": 200},
+            "systems": {name: {} for name in systems},
+        }
+    )
+
+
+def _records(config: RunConfig, system: str, path: str) -> dict[str, Any]:
+    kernels.use(path)
+    return UnitRun(config, system, 0).run()
+
+
+def _floats_close(a: Any, b: Any) -> bool:
+    if isinstance(a, dict):
+        return a.keys() == b.keys() and all(_floats_close(a[k], b[k]) for k in a)
+    if isinstance(a, list):
+        return len(a) == len(b) and all(_floats_close(x, y) for x, y in zip(a, b))
+    if isinstance(a, float):
+        return bool(np.isclose(a, b, rtol=RTOL, atol=0.0, equal_nan=True))
+    return a == b
+
+
+@pytest.mark.parametrize("system", LEARNERS)
+def test_compiled_path_agrees_with_numpy_on_a_short_seed(system: str) -> None:
+    config = _config((system,))
+    reference, compiled = _records(config, system, "numpy"), _records(config, system, "compiled")
+    assert reference["train"] == compiled["train"]  # every goal, target, success, step count
+    assert sum(map(sum, reference["train"]["success"])) > 0  # the skills learned something
+    for ours, theirs in zip(reference["evals"], compiled["evals"], strict=True):
+        for key in ("task", "skill", "task_subgoals", "task_lit_order"):
+            assert ours[key] == theirs[key]
+        assert _floats_close(ours["scalars"], theirs["scalars"])
+
+
+def _trained(context: bool, seed: int = 3) -> tuple[UtilitySkills, WorldModel]:
+    """Skills with traces and anti-traces, and a world model with transitions."""
+    rng = np.random.default_rng(seed)
+    n = 4
+    model = WorldModel(n, 0.02, WorldModelParams(batch=16), rng)
+    skills = UtilitySkills(n, context, UtilityParams(batch=8), rng)
+    for _ in range(40):
+        d = rng.uniform(0, 0.4, n)
+        model.add(d, rng.uniform(-1, 1, 3), d + rng.normal(0, 0.01, n))
+    for goal in range(n - 1):  # the last skill has no trace: it falls back
+        lit = rng.random(n) < 0.5
+        inputs = skills.features(rng.uniform(0, 0.4, (5, n)), lit)
+        skills._store(goal, inputs, skills.trace_labels(5), positive=True)
+        skills._store(goal, inputs[::-1], np.zeros(5), positive=False)
+    return skills, model
+
+
+def _train_and_act(path: str, context: bool) -> tuple[Any, ...]:
+    kernels.use(path)
+    skills, model = _trained(context)
+    rng = np.random.default_rng(7)
+    model.train(rng)
+    for goal in range(3):
+        skills.train(goal, rng)
+    n = skills.n
+    distances = rng.uniform(0, 0.4, (n, n))
+    lit = rng.random((n, n)) < 0.5
+    goals = np.arange(n)
+    actions = [
+        skills.act(goals[:1], distances[:1], lit[:1], model, True, rng),
+        skills.act(goals, distances, lit, model, True, rng),
+        skills.act(goals, distances, lit, model, False, rng),
+    ]
+    state = [*model.net.params, *model.net._m, *skills.nets.params, *skills.nets._v]
+    return actions, state, skills.loss, model.loss, rng.random()
+
+
+@pytest.mark.parametrize("context", [False, True])
+def test_kernels_draw_alike_and_agree_to_rounding(context: bool) -> None:
+    ref_actions, ref_state, ref_loss, ref_model_loss, ref_next = _train_and_act("numpy", context)
+    actions, state, loss, model_loss, next_draw = _train_and_act("compiled", context)
+    assert next_draw == ref_next  # the same number of draws from the generator
+    for ours, theirs in zip(ref_actions, actions, strict=True):
+        np.testing.assert_array_equal(ours, theirs)  # the same candidates chosen
+    for ours, theirs in zip(ref_state, state, strict=True):
+        np.testing.assert_allclose(theirs, ours, rtol=RTOL, atol=1e-15)
+    np.testing.assert_allclose(loss, ref_loss, rtol=RTOL)
+    assert model_loss == pytest.approx(ref_model_loss, rel=RTOL)
+
+
+def test_the_switch_reads_the_environment_and_refuses_unknown_paths(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    assert kernels.DEFAULT == "numpy"
+    monkeypatch.setattr(kernels, "_active", None)
+    monkeypatch.setenv(kernels.ENV_VAR, "compiled")
+    assert kernels.active() == "compiled"
+    assert kernels.compiled() is not None
+    kernels.use("numpy")
+    assert kernels.compiled() is None
+    import os
+
+    assert os.environ[kernels.ENV_VAR] == "numpy"  # worker processes follow
+    with pytest.raises(UserError, match="HGRAIL_KERNELS"):
+        kernels.use("fortran")
+    monkeypatch.setattr(kernels, "_active", None)
+    monkeypatch.setenv(kernels.ENV_VAR, "fast")
+    with pytest.raises(UserError, match="numpy, compiled"):
+        kernels.active()
+
+
+def test_compiled_records_do_not_depend_on_the_worker_count(tmp_path: Path) -> None:
+    kernels.use("compiled")  # and so the worker processes, through the environment
+    config = _config(("bandit_mdb",)).model_copy(update={"seeds": 2})
+    run(config, tmp_path / "one", workers=1, show_progress=False)
+    run(config, tmp_path / "two", workers=2, show_progress=False)
+    for system in ("bandit_mdb",):
+        for k in range(2):
+            name = Path("raw") / system / f"seed_{k:03d}.json"
+            assert read_json(tmp_path / "one" / name) == read_json(tmp_path / "two" / name)
