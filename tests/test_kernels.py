@@ -55,7 +55,7 @@ def _floats_close(a: Any, b: Any) -> bool:
     if isinstance(a, dict):
         return a.keys() == b.keys() and all(_floats_close(a[k], b[k]) for k in a)
     if isinstance(a, list):
-        return len(a) == len(b) and all(_floats_close(x, y) for x, y in zip(a, b))
+        return len(a) == len(b) and all(_floats_close(x, y) for x, y in zip(a, b, strict=True))
     if isinstance(a, float):
         return bool(np.isclose(a, b, rtol=RTOL, atol=0.0, equal_nan=True))
     return a == b
