@@ -8,7 +8,6 @@ from typing import ClassVar
 import numpy as np
 from pydantic import Field
 
-from ..envs.task import Graph
 from .base import Params, TaskView
 from .grail import GrailParams, UtilitySystem
 from .selectors import Bandit, BanditParams
@@ -54,8 +53,8 @@ class BanditMDB(UtilitySystem):
         super().end_trial(goal, success, lit_before, lit)
         self.bandit.update(goal, self.motivation(goal))
 
-    def scalars(self, graph: Graph) -> dict[str, float]:
-        out = super().scalars(graph)
+    def scalars(self) -> dict[str, float]:
+        out = super().scalars()
         for g, name in enumerate(self.task.names):
             out[f"values/{name}"] = float(self.bandit.values[g])
         return out

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import inspect
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import Any, ClassVar, Literal, get_args
@@ -88,6 +89,18 @@ class Agent(ABC):
     privileged: ClassVar[tuple[Privilege, ...]] = ()
     #: what its perceptions hold: ``vector`` (everything) or the paper's ``(d, s)``.
     perception: ClassVar[ObsMode] = "vector"
+    #: whether its motion is scripted (e.g. :func:`reach`) rather than learnt: such a system
+    #: solves goal discovery and practice allocation only, and the leaderboard puts it in the
+    #: *given skills* track (``hgrail_bench/tracks.py``; measured as well as declared).
+    scripted_motion: ClassVar[bool] = False
+    #: whether it draws from torch's generator (networks): the protocol seeds torch, and
+    #: checkpoints its state, only for such systems, so that a NumPy system never imports
+    #: torch. True unless a system says otherwise, which keeps any system's numbers.
+    uses_torch: ClassVar[bool] = True
+    #: whether :meth:`next_subgoal` holds a stored curriculum (H-GRAIL's sub-goal policy):
+    #: the protocol then scores the curriculum it implies against the graph in force and
+    #: logs ``curriculum_precision`` and ``curriculum_recall`` (the agent never sees the graph).
+    stores_curriculum: ClassVar[bool] = False
 
     def __init__(self, task: TaskView, params: Params, seed: int) -> None:
         self.task = task
@@ -141,9 +154,9 @@ class Agent(ABC):
         """The target the system is pursuing when it differs from the executed goal."""
         return None
 
-    def scalars(self, graph: Graph) -> dict[str, float]:
-        """Numbers to log at each evaluation (values, motivations, losses...). ``graph`` is
-        the graph in force, for scoring what the agent believes (never for acting)."""
+    def scalars(self) -> dict[str, float]:
+        """Numbers to log at each evaluation (values, motivations, losses...). No graph is
+        given: the protocol scores a stored curriculum itself (:attr:`stores_curriculum`)."""
         return {}
 
     def state_dict(self) -> dict[str, Any]:
@@ -154,7 +167,35 @@ class Agent(ABC):
         vars(self).update(copy.deepcopy(state))
 
 
+def interface_problem(cls: type[Agent]) -> str | None:
+    """Why ``cls`` does not fit the current interface, or ``None``: today, a ``scalars``
+    that still wants the graph (the signature before the graph stopped reaching learners)."""
+    try:
+        inspect.signature(cls.scalars).bind(None)  # self only
+    except TypeError:
+        return (
+            f"{cls.__qualname__}.scalars takes a graph: scalars(self) takes none now, since "
+            "no learner is handed the graph (declare stores_curriculum = True and the "
+            "protocol scores the curriculum of next_subgoal itself)"
+        )
+    except ValueError:  # no signature to read (a builtin): nothing to say
+        return None
+    return None
+
+
 def reach(offsets: np.ndarray, step_size: float) -> np.ndarray:
     """Scripted straight-line reaching: the action that moves the wrist onto a target at
     ``offsets`` (``(B, 3)``), one step of at most ``step_size`` per axis at a time."""
     return np.clip(offsets / step_size, -1.0, 1.0)
+
+
+def press(goals: np.ndarray, perception: Perception, task: TaskView) -> np.ndarray:
+    """Scripted pressing of ``goals`` (``(B,)``): :func:`reach` onto each goal's cap, and,
+    resting on a lit goal's cap, a lift off so that the next contact is a new press (unlit
+    goals are never lifted from: on the robot contact comes only at the cap)."""
+    rows = np.arange(len(goals))
+    action = reach(perception.offsets[rows, goals], task.step_size)
+    on_cap = perception.distances[rows, goals] < 0.5 * task.press_radius
+    resting = on_cap & perception.lit[rows, goals]
+    action[resting] = (0.0, 0.0, 1.0)
+    return action

@@ -10,7 +10,6 @@ from typing import ClassVar
 import numpy as np
 from pydantic import Field
 
-from ..envs.task import Graph
 from ..envs.world import Perception
 from .base import Agent, Params, TaskView
 from .competence import Competence, CompetenceParams
@@ -55,6 +54,7 @@ class GrailSystem(Agent):
     params: GrailParams
     #: whether skills see the lit vector (Bandit-MDB) or not (M-GRAIL, H-GRAIL).
     context: ClassVar[bool] = False
+    uses_torch: ClassVar[bool] = False  # NumPy skills; the SB3 ones say otherwise
 
     def __init__(self, task: TaskView, params: Params, seed: int) -> None:
         super().__init__(task, params, seed)
@@ -86,7 +86,7 @@ class GrailSystem(Agent):
     ) -> None:
         """Skill ``goal``'s trial ended (``success``: its goal was achieved)."""
 
-    def _skill_scalars(self, graph: Graph) -> dict[str, float]:
+    def _skill_scalars(self) -> dict[str, float]:
         return {}
 
     def motivation(self, goal: int) -> float:
@@ -120,14 +120,14 @@ class GrailSystem(Agent):
         """Clear the per-trial record (call at the start of :meth:`select_goal`)."""
         self.activated[:] = False
 
-    def scalars(self, graph: Graph) -> dict[str, float]:
+    def scalars(self) -> dict[str, float]:
         out: dict[str, float] = {}
         recent = self.recent[self.recent >= 0]
         for g, name in enumerate(self.task.names):
             out[f"competence/{name}"] = float(self.competence.value[g])
             out[f"motivation/{name}"] = self.motivation(g)
             out[f"frequency/{name}"] = float(np.mean(recent == g)) if len(recent) else 0.0
-        out.update(self._skill_scalars(graph))
+        out.update(self._skill_scalars())
         return out
 
 
@@ -185,7 +185,7 @@ class UtilitySystem(GrailSystem):
         self.world_model.train(self.rng)
         self._inputs = []
 
-    def _skill_scalars(self, graph: Graph) -> dict[str, float]:
+    def _skill_scalars(self) -> dict[str, float]:
         out: dict[str, float] = {}
         losses = self.skills.loss[~np.isnan(self.skills.loss)]
         if len(losses):

@@ -13,7 +13,6 @@ from typing import Any, ClassVar
 import numpy as np
 from pydantic import Field, create_model
 
-from ..envs.task import Graph
 from ..envs.world import ObsMode, Perception
 from .bandit_mdb import BanditMDB, BanditMDBParams
 from .base import Params, TaskView
@@ -67,6 +66,7 @@ class SB3SkillSystem(GrailSystem):
     """
 
     perception: ClassVar[ObsMode] = "vector"
+    uses_torch: ClassVar[bool] = True
     skills: SB3Skills
 
     def _build_skills(self, task: TaskView, seed: int) -> None:
@@ -92,8 +92,8 @@ class SB3SkillSystem(GrailSystem):
     ) -> None:
         self.skills.end_trial(goal, success, lit_before, lit)
 
-    def _skill_scalars(self, graph: Graph) -> dict[str, float]:
-        return self.skills.scalars(graph)
+    def _skill_scalars(self) -> dict[str, float]:
+        return self.skills.scalars()
 
     def state_dict(self) -> dict[str, Any]:
         skills = self.skills

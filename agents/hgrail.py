@@ -7,10 +7,8 @@ from __future__ import annotations
 import numpy as np
 from pydantic import Field
 
-from ..envs.task import Graph
 from .base import Params, TaskView
 from .competence import Competence
-from .curriculum import edge_scores, implied_ancestors
 from .grail import GrailParams, UtilitySystem
 from .motivation import motivation
 from .selectors import Bandit, BanditParams, QLearning, QParams, lit_index
@@ -55,6 +53,7 @@ class HGrail(UtilitySystem):
 
     Params = HGrailParams
     params: HGrailParams
+    stores_curriculum = True  # the protocol scores the sub-goal policy's implied curriculum
 
     def __init__(self, task: TaskView, params: Params, seed: int) -> None:
         super().__init__(task, params, seed)
@@ -116,13 +115,9 @@ class HGrail(UtilitySystem):
             return target  # nothing learnt from here: try the target itself
         return self.subgoals.best(state)
 
-    def scalars(self, graph: Graph) -> dict[str, float]:
-        out = super().scalars(graph)
+    def scalars(self) -> dict[str, float]:
+        out = super().scalars()
         for g, name in enumerate(self.task.names):
             out[f"values/{name}"] = float(self.bandit.values[g])
             out[f"target_competence/{name}"] = float(self.target_competence.value[g])
-        implied = implied_ancestors(self.next_subgoal, self.n)
-        precision, recall = edge_scores(implied, graph.ancestors())
-        out["curriculum_precision"] = precision
-        out["curriculum_recall"] = recall
         return out

@@ -23,7 +23,6 @@ from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
 
-from ..envs.task import Graph
 from ..envs.world import ObsMode, Perception
 from .base import Agent, Params, TaskView
 from .sb3 import REPLAY_ARRAYS, SB3Generators, SpacesEnv, buffer_state, load_buffer
@@ -240,8 +239,8 @@ class HierSB3(Agent):
     def next_subgoal(self, target: int, lit: np.ndarray) -> int:
         return self._greedy(self._observation(lit, target))
 
-    def scalars(self, graph: Graph) -> dict[str, float]:
-        out = {f"skills/{k}": v for k, v in self.skills.scalars(graph).items()}
+    def scalars(self) -> dict[str, float]:
+        out = {f"skills/{k}": v for k, v in self.skills.scalars().items()}
         out["high_level/epsilon"] = self.epsilon()
         out["high_level/option_steps"] = float(self.option_steps)
         for key, value in self.model.logger.name_to_value.items():

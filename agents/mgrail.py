@@ -8,7 +8,6 @@ from typing import ClassVar, Literal
 import numpy as np
 from pydantic import Field
 
-from ..envs.task import Graph
 from .base import Params, TaskView
 from .competence import CompetenceParams
 from .grail import GrailParams, UtilitySystem
@@ -77,8 +76,8 @@ class MGrail(UtilitySystem):
             return target  # the target is (one of) the best
         return int(np.argmax(values))
 
-    def scalars(self, graph: Graph) -> dict[str, float]:
-        out = super().scalars(graph)
+    def scalars(self) -> dict[str, float]:
+        out = super().scalars()
         reset = self.selector.q[0]
         for g, name in enumerate(self.task.names):
             out[f"values/{name}"] = float(reset[g])

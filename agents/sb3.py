@@ -25,7 +25,6 @@ from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.logger import Logger
 
-from ..envs.task import Graph
 from ..envs.world import Perception
 from .base import Agent, Params, TaskView
 from .sb3_actor import NumpySACActor
@@ -226,7 +225,7 @@ class FlatSB3(Agent):
         actions, _ = self.model.policy.predict(obs, deterministic=True)
         return np.clip(np.asarray(actions, dtype=np.float64), -1.0, 1.0)
 
-    def scalars(self, graph: Graph) -> dict[str, float]:
+    def scalars(self) -> dict[str, float]:
         out = {"sb3/timesteps": float(self.steps)}
         for key, value in self.model.logger.name_to_value.items():
             if key.startswith("train/") and np.isfinite(value):

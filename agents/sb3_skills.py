@@ -15,7 +15,6 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from pydantic import Discriminator, Field, Tag
 
-from ..envs.task import Graph
 from ..envs.world import Perception
 from .base import Params, TaskView
 from .sb3 import FlatPPO, FlatSAC, FlatSB3, PPOParams, SACParams
@@ -144,8 +143,8 @@ class SB3Skills:
         """The trial (episode) of skill ``goal`` ended: truncated unless ``success``."""
         self.driver.end_trial(goal, success, lit_before, lit)
 
-    def scalars(self, graph: Graph) -> dict[str, float]:
-        return self.driver.scalars(graph)
+    def scalars(self) -> dict[str, float]:
+        return self.driver.scalars()
 
     def state_dict(self) -> dict[str, Any]:
         return self.driver.state_dict()

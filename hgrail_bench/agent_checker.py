@@ -17,19 +17,24 @@ broken. The contracts, each a name in :data:`CONTRACTS`:
 - *evaluation changes nothing*: ``state_dict`` is identical before and after an evaluation,
   and training after an evaluation is training without one;
 - *picklable*: the class pickles by reference (worker processes import it) and so do the
-  agent and its ``state_dict`` (checkpoints);
-- *state_dict round-trips*: a run resumed from a checkpoint equals an uninterrupted one;
+  agent and its ``state_dict``;
 - *does not read the graph*: no dependency graph, schedule or task is reachable from the
-  agent after a run, unless it declares ``privileged = ("graph",)``.
+  agent after a run, nor any array equal to a graph's preconditions or ancestors (or their
+  transposes, as bools, ints or floats) in the agent, its ``state_dict``, its classes or its
+  module, unless it declares ``privileged = ("graph",)``. What this proves and what it
+  cannot: ``docs/byo_agent.md``;
+- *state_dict round-trips*: its ``state_dict`` fits a state file (``state_io.py``: no pickle)
+  and a run resumed from a checkpoint equals an uninterrupted one.
 """
 
 from __future__ import annotations
 
 import json
 import pickle
+import sys
 import tempfile
 import types
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -37,12 +42,13 @@ import numpy as np
 import torch
 from pydantic import ValidationError
 
-from .agents.base import PRIVILEGES, Agent, perceived
+from .agents.base import PRIVILEGES, Agent, interface_problem, perceived
 from .config import RunConfig, parse_config
 from .envs.kinematic import KinematicWorld
 from .envs.task import ButtonTask, Graph, Schedule
 from .errors import UserError
 from .protocol import GoalOutOfRange, UnitRun, build_agent
+from .state_io import StateFileError
 from .systems import resolve_system
 
 CONTRACTS = (
@@ -54,8 +60,8 @@ CONTRACTS = (
     "same seed, same records",
     "evaluation changes nothing",
     "picklable",
-    "state_dict round-trips",
     "does not read the graph",
+    "state_dict round-trips",  # last: a state file refuses what a cheat keeps (a Schedule)
 )
 NAME = "agent"  # the system's name in the checker's config
 UNKNOWN_KEY = "surely_not_a_parameter"
@@ -131,12 +137,69 @@ def _records(records: dict[str, Any]) -> Any:
     return json.loads(json.dumps(records))  # the form raw records are stored in
 
 
-def find_graph(agent: Agent, limit: int = 200_000) -> str | None:
+def graph_arrays(graphs: Iterable[Graph]) -> list[tuple[str, np.ndarray]]:
+    """What no array of a learner may equal: each graph's preconditions and ancestors (its
+    transitive closure) and their transposes, as ``(n, n)`` floats (so that bool, int and
+    float copies all match). A graph without edges is left out: a zero matrix tells nothing.
+    """
+    derived: list[tuple[str, np.ndarray]] = []
+    for graph in graphs:
+        for name, matrix in (
+            ("preconditions", graph.preconditions),
+            ("ancestors", graph.ancestors()),
+        ):
+            if matrix.any():
+                square = matrix.astype(np.float64)
+                derived += [(name, square), (f"{name} transposed", square.T)]
+    return derived
+
+
+def _equal_to_graph(value: Any, derived: list[tuple[str, np.ndarray]]) -> str | None:
+    """Which of ``derived`` the array (or tensor, or nested list) ``value`` equals, flat or
+    square, or ``None``."""
+    if isinstance(value, torch.Tensor):
+        value = value.detach().cpu().numpy()
+    try:
+        array = np.asarray(value)
+    except Exception:  # a ragged list, a list of tensors that need grad: not a matrix
+        return None
+    for name, matrix in derived:
+        if array.dtype.kind not in "biuf" or array.size != matrix.size:
+            continue
+        if np.array_equal(array.reshape(matrix.shape).astype(np.float64), matrix):
+            return name
+    return None
+
+
+def _agent_roots(agent: Agent) -> list[tuple[Any, str]]:
+    """Where a learner could keep what it read: the agent, its ``state_dict()``, the
+    attributes of its classes and the globals of their modules (outside this package)."""
+    roots: list[tuple[Any, str]] = [(agent, "agent"), (agent.state_dict(), "agent.state_dict()")]
+    for cls in type(agent).__mro__:
+        if cls.__module__.startswith(("hgrail_bench.", "builtins", "abc")):
+            continue
+        roots.append((dict(vars(cls)), cls.__qualname__))
+        module = sys.modules.get(cls.__module__)
+        if module is not None:
+            roots.append((dict(vars(module)), f"module {cls.__module__}"))
+    return roots
+
+
+def find_graph(
+    agent: Agent, limit: int = 200_000, graphs: Iterable[Graph] | None = None
+) -> str | None:
     """The attribute path by which a dependency graph, schedule or task is reachable from
-    ``agent`` (through attributes, containers, bound methods and closures), or ``None``."""
+    ``agent`` (through attributes, containers, bound methods and closures), or ``None``.
+
+    :param graphs: when given, also an array (or tensor, or nested list) equal to anything
+        :func:`graph_arrays` derives from them, anywhere in the agent, its ``state_dict()``,
+        its classes and their modules' globals.
+    """
     forbidden = (Graph, Schedule, ButtonTask)
-    atoms = (str, bytes, int, float, complex, bool, type, types.ModuleType, np.ndarray, np.generic)
-    stack: list[tuple[Any, str]] = [(agent, "agent")]
+    atoms = (str, bytes, int, float, complex, bool, type, types.ModuleType, np.generic)
+    derived = graph_arrays(graphs) if graphs is not None else []
+    sizes = {matrix.size for _, matrix in derived} | {matrix.shape[0] for _, matrix in derived}
+    stack = _agent_roots(agent)[::-1] if derived else [(agent, "agent")]
     seen: set[int] = set()
     while stack and len(seen) < limit:
         obj, path = stack.pop()
@@ -145,7 +208,11 @@ def find_graph(agent: Agent, limit: int = 200_000) -> str | None:
         seen.add(id(obj))
         if isinstance(obj, forbidden):
             return f"{path} (a {type(obj).__name__})"
-        if isinstance(obj, torch.Tensor):
+        is_array = isinstance(obj, np.ndarray | torch.Tensor)
+        if derived and (is_array or (isinstance(obj, list | tuple) and len(obj) in sizes)):
+            if (name := _equal_to_graph(obj, derived)) is not None:
+                return f"{path} (an array equal to the graph's {name})"
+        if is_array:
             continue
         if isinstance(obj, Mapping):
             stack.extend((v, f"{path}[{k!r}]") for k, v in obj.items())
@@ -303,9 +370,12 @@ def _check_pickle(cls: type[Agent], agent: Agent) -> None:
 
 def _check_resume(config: RunConfig, straight: dict[str, Any]) -> None:
     with tempfile.TemporaryDirectory() as folder:
-        checkpoint = Path(folder) / "unit.pkl"
-        UnitRun(config, NAME, 0, checkpoint).run()  # leaves the checkpoint of epoch 2
-        resumed = _records(UnitRun(config, NAME, 0, checkpoint).run())
+        checkpoint = Path(folder) / "unit.npz"
+        try:
+            UnitRun(config, NAME, 0, checkpoint).run()  # leaves the checkpoint of epoch 2
+            resumed = _records(UnitRun(config, NAME, 0, checkpoint).run())
+        except StateFileError as error:  # state_dict() holds what a state file cannot keep
+            raise AgentContractError("state_dict round-trips", str(error)) from None
     if (where := difference(straight, resumed, "records")) is not None:
         raise AgentContractError(
             "state_dict round-trips",
@@ -329,6 +399,8 @@ def check_agent(system: str | type[Agent], params: Mapping[str, Any] | None = No
         cls = resolve_system(spec, "type")
     except UserError as error:
         raise AgentContractError("is an agent", str(error)) from None
+    if (problem := interface_problem(cls)) is not None:
+        raise AgentContractError("is an agent", problem)
     _check_params(cls)
     _check_declarations(cls)
     config = _config(spec, params or {})
@@ -337,11 +409,74 @@ def check_agent(system: str | type[Agent], params: Mapping[str, Any] | None = No
     _check_same_seed(config, straight)
     _check_evaluation(config)
     _check_pickle(cls, run.agent)
-    _check_resume(config, straight)
-    if "graph" not in cls.privileged and (where := find_graph(run.agent)) is not None:
+    graphs = [graph for _, graph in config.task().schedule.entries]
+    if "graph" not in cls.privileged and (where := find_graph(run.agent, graphs=graphs)):
         raise AgentContractError(
             "does not read the graph",
             f"{where} is reachable from a learner: agents get a TaskView; only a system "
             "with privileged = ('graph',) is told the graph",
         )
+    _check_resume(config, straight)
     return list(CONTRACTS)
+
+
+# -- the track the leaderboard will give it (hgrail_bench/tracks.py) ------------------------------
+
+#: seeds of the short run that measures the skill competence at the first evaluation
+TRACK_SEEDS = 5
+
+
+def _track_config(spec: str, params: Mapping[str, Any]) -> RunConfig:
+    """The first evaluation as the official protocols run it: K = 8 trials of T = 70 steps."""
+    config = _config(spec, params)
+    protocol = config.protocol.model_copy(
+        update={"epochs": 1, "trials_per_epoch": 8, "trial_steps": 70, "eval_every": 1}
+    )
+    return config.model_copy(update={"protocol": protocol, "seeds": TRACK_SEEDS})
+
+
+def track_report(system: str | type[Agent], params: Mapping[str, Any] | None = None) -> list[str]:
+    """What decides the agent's leaderboard track, measured on a short run: its declarations,
+    its skill competence at the first evaluation (epoch 0, before any training, over
+    :data:`TRACK_SEEDS` seeds) and the track they give; then, if two seeds of the tiny run
+    have identical records, the one line that says what to do.
+
+    :param system: a system name, an import path ``package.module:Class``, or the class.
+    :param params: its parameters; defaults if ``None``.
+    :return: the report's lines.
+    """
+    from .tracks import (
+        LEARNT_SKILL_BOUND,
+        assign,
+        deterministic_message,
+        first_skill_competence,
+        format_perception,
+        format_scripted,
+        identical_seeds,
+        reason,
+    )
+
+    spec = _class_spec(system)
+    cls = resolve_system(spec, "type")
+    scripted = bool(cls.scripted_motion)
+    privileged = bool(cls.privileged)
+    config = _track_config(spec, params or {})
+    firsts = []
+    for index in range(TRACK_SEEDS):
+        run = UnitRun(config, NAME, index)
+        run._evaluate(0)
+        firsts.append(run.records)
+    first = first_skill_competence(firsts)
+    track = assign(privileged, scripted, first)
+    lines = [
+        f"track: declares scripted motion: {format_scripted(scripted)}; perception: "
+        f"{format_perception(cls.perception)}; privileged: {', '.join(cls.privileged) or 'no'}",
+        f"track: skill competence at the first evaluation (epoch 0, {TRACK_SEEDS} seeds, "
+        f"T = 70): {first:.2f} (learnt skills admit at most {LEARNT_SKILL_BOUND:.2f})",
+        f"track: the leaderboard will put it in {track} ({reason(track, scripted, first)})",
+    ]
+    tiny = _config(spec, params or {})
+    pair = identical_seeds([_records(UnitRun(tiny, NAME, i).run()) for i in (0, 1)])
+    if pair is not None:
+        lines.append(f"seeds: {deterministic_message(_class_spec(system), pair)}")
+    return lines

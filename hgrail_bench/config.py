@@ -362,6 +362,7 @@ def _check_world(world: WorldConfig) -> None:
 
 
 def _check_systems(config: RunConfig) -> dict[str, dict[str, Any]]:
+    from .agents.base import interface_problem
     from .systems import code_identity, resolve_system  # late: it imports this module
 
     if not config.systems:
@@ -371,7 +372,10 @@ def _check_systems(config: RunConfig) -> dict[str, dict[str, Any]]:
         raw = dict(raw or {})
         kind = str(raw.pop("type", name))
         raw.pop(CODE_KEY, None)  # recorded from the code in use, never read
-        cls = resolve_system(kind, f"systems.{name}.type" if name != kind else f"systems.{name}")
+        field = f"systems.{name}.type" if name != kind else f"systems.{name}"
+        cls = resolve_system(kind, field)
+        if (problem := interface_problem(cls)) is not None:
+            raise ConfigError(field, problem)
         try:
             # Partial nested settings keep the system's own defaults for the other fields
             # (H-GRAIL's sub-goal selector is not a plain QParams()).

@@ -1,6 +1,6 @@
 """Re-evaluate a run's final agents, on the same backend or another, without retraining.
 
-Every finished unit of a run keeps its final agent (``agents/<system>/seed_<k>.pkl``: the
+Every finished unit of a run keeps its final agent (``agents/<system>/seed_<k>.npz``: the
 agent's state and the evaluation stream just before the run's last evaluation). This module
 loads it, puts it in a fresh evaluation world of the named backend, runs the protocol's
 evaluation (:func:`~hgrail_bench.protocol.evaluate`: task and skill competence, same budgets,
@@ -12,7 +12,6 @@ holds there.
 
 from __future__ import annotations
 
-import pickle
 from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
 from pathlib import Path
@@ -36,6 +35,8 @@ def _units(run_dir: RunDir, config: RunConfig, systems: list[str] | None) -> lis
             f"--systems: {', '.join(unknown)} not in the run (it has: {', '.join(config.systems)})"
         )
     units = [Unit(system, k) for system in wanted for k in range(config.seeds)]
+    for unit in units:
+        _refuse_pickled(run_dir, unit)
     missing = [u for u in units if not run_dir.final_agent(u).exists()]
     if len(missing) == len(units):
         raise UserError(
@@ -45,11 +46,23 @@ def _units(run_dir: RunDir, config: RunConfig, systems: list[str] | None) -> lis
     return [u for u in units if u not in missing]
 
 
-def _load_final(config: RunConfig, run_dir: RunDir, unit: Unit) -> tuple[Agent, dict[str, Any]]:
-    from .protocol import build_agent, unit_seeds
+def _refuse_pickled(run_dir: RunDir, unit: Unit) -> None:
+    run_dir.refuse_pickled(
+        run_dir.final_agent(unit),
+        "a final agent",
+        "rerun the run with this version into a new directory to keep its final agents "
+        "(runs are deterministic: the same records)",
+    )
 
-    state = pickle.loads(run_dir.final_agent(unit).read_bytes())
+
+def _load_final(config: RunConfig, run_dir: RunDir, unit: Unit) -> tuple[Agent, dict[str, Any]]:
+    from .isolation import in_process_state
+    from .protocol import build_agent, unit_seeds
+    from .state_io import load_state, system_modules
+
     agent = build_agent(config, unit.system, unit_seeds(config.seed, unit.seed_index)[0])
+    state = load_state(run_dir.final_agent(unit), system_modules(type(agent)))
+    state = in_process_state(state, type(agent))  # that of an isolated run opens here too
     agent.load_state_dict(state["agent"])
     return agent, state
 
@@ -65,6 +78,7 @@ def load_final_agent(root: Path, system: str, seed_index: int = 0) -> Agent:
     run_dir = RunDir(Path(root))
     config = run_dir.load_config()
     unit = Unit(system, seed_index)
+    _refuse_pickled(run_dir, unit)
     if not run_dir.final_agent(unit).exists():
         raise UserError(f"{root} keeps no final agent of {system} seed {seed_index}")
     return _load_final(config, run_dir, unit)[0]
@@ -72,15 +86,13 @@ def load_final_agent(root: Path, system: str, seed_index: int = 0) -> Agent:
 
 def evaluate_unit(config_data: dict[str, Any], unit: Unit, root: str, backend: str) -> Unit:
     """Evaluate one final agent on ``backend`` and store the result (a worker's whole job)."""
-    import torch
+    from .protocol import evaluate, make_eval_world, set_torch_rng_state, single_threaded_torch
 
-    from .protocol import evaluate, make_eval_world
-
-    torch.set_num_threads(1)
     config = parse_config(config_data)
+    single_threaded_torch(config, unit.system)
     run_dir = RunDir(Path(root))
     agent, state = _load_final(config, run_dir, unit)
-    torch.set_rng_state(state["torch_rng"])
+    set_torch_rng_state(state["torch_rng"])
     task = config.task()
     epoch = int(state["epoch"])
     graph = task.schedule.graph_at(epoch)

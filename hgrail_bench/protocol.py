@@ -6,23 +6,24 @@ from __future__ import annotations
 
 import copy
 import operator
-import pickle
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from types import ModuleType
 from typing import Any
 
 import numpy as np
-import torch
 
-from .agents.base import Agent, TaskView, perceived
+from .agents.base import Agent, TaskView, interface_problem, perceived
+from .agents.curriculum import edge_scores, implied_ancestors
 from .config import RunConfig
 from .envs.gym_env import make_world
 from .envs.task import ButtonTask, Graph
 from .envs.world import World
 from .errors import UserError
-from .storage import atomic_write_bytes
+from .isolation import IsolatedAgent, in_process_state
+from .state_io import load_state, save_state, system_modules
 from .systems import resolve_system
 
 EpochCallback = Callable[[int], None]
@@ -66,9 +67,64 @@ def unit_seeds(base_seed: int, seed_index: int) -> tuple[int, int]:
 def build_agent(config: RunConfig, system: str, seed: int) -> Agent:
     """System ``system`` of ``config``, told only its :class:`TaskView` of the task."""
     cls = resolve_system(config.system_type(system), f"systems.{system}.type")
-    params = cls.Params.model_validate(config.system_params(system))
-    torch.manual_seed(seed)  # networks initialised from the run's seed
-    return cls(TaskView.of(config.task(), cls.perception), params, seed)
+    return make_agent(
+        cls, config.system_params(system), TaskView.of(config.task(), cls.perception), seed
+    )
+
+
+def make_agent(cls: type[Agent], params: Mapping[str, Any], view: TaskView, seed: int) -> Agent:
+    """An agent of class ``cls`` from what it may know: its parameters (validated here), its
+    view of the task and its seed (also torch's, when it uses torch). Built this way in this
+    process (:func:`build_agent`) and in an isolated agent's own (``isolation.py``)."""
+    if (problem := interface_problem(cls)) is not None:
+        raise UserError(problem)
+    validated = cls.Params.model_validate(dict(params))
+    if cls.uses_torch:
+        _torch().manual_seed(seed)  # networks initialised from the run's seed
+    return cls(view, validated, seed)
+
+
+def start_agent(config: RunConfig, system: str, seed: int, isolated: bool) -> Agent:
+    """:func:`build_agent`, or, when ``isolated``, the same agent in its own process
+    (:class:`~hgrail_bench.isolation.IsolatedAgent`)."""
+    return IsolatedAgent(config, system, seed) if isolated else build_agent(config, system, seed)
+
+
+def curriculum_scalars(agent: Agent, graph: Graph) -> dict[str, float]:
+    """``curriculum_precision`` and ``curriculum_recall`` of the curriculum that a system
+    which stores one (:attr:`Agent.stores_curriculum`) implies through its greedy
+    ``next_subgoal``, scored here against ``graph``, which the agent never sees."""
+    if not agent.stores_curriculum:
+        return {}
+    implied = implied_ancestors(agent.next_subgoal, agent.n)
+    precision, recall = edge_scores(implied, graph.ancestors())
+    return {"curriculum_precision": precision, "curriculum_recall": recall}
+
+
+def _torch() -> ModuleType:
+    import torch  # late: only a system that uses torch pays for its import (seconds)
+
+    return torch
+
+
+def torch_rng_state(agent: Agent) -> Any:
+    """torch's generator state if ``agent`` uses torch (:attr:`Agent.uses_torch`), else
+    ``None`` (and torch is not imported)."""
+    return _torch().get_rng_state() if agent.uses_torch else None
+
+
+def set_torch_rng_state(state: Any) -> None:
+    """Restore what :func:`torch_rng_state` returned (``None``: nothing to restore)."""
+    if state is not None:
+        _torch().set_rng_state(state)
+
+
+def single_threaded_torch(config: RunConfig, system: str) -> None:
+    """One torch thread in this process when ``system`` uses torch (seeds are the
+    parallelism; it also keeps numbers reproducible); torch is not imported otherwise."""
+    cls = resolve_system(config.system_type(system), f"systems.{system}.type")
+    if cls.uses_torch:
+        _torch().set_num_threads(1)
 
 
 @dataclass
@@ -241,6 +297,8 @@ class UnitRun:
     :param seed_index: which repetition.
     :param checkpoint: where to keep the state of an unfinished run, or ``None``.
     :param world_kwargs: backend options of the training world (e.g. rendering).
+    :param isolated: run the agent in its own process, where only what its
+        :class:`TaskView` allows crosses (``isolation.py``); the records are the same.
     """
 
     #: called with the training world after every training step (recording a video)
@@ -253,6 +311,7 @@ class UnitRun:
         seed_index: int,
         checkpoint: Path | None = None,
         world_kwargs: dict[str, Any] | None = None,
+        isolated: bool = False,
     ) -> None:
         self.config = config
         self.system = system
@@ -261,16 +320,18 @@ class UnitRun:
         self.task: ButtonTask = config.task()
         agent_seed, eval_seed = unit_seeds(config.seed, seed_index)
         if checkpoint is not None and checkpoint.exists():
-            state = pickle.loads(checkpoint.read_bytes())
-            self.agent = build_agent(config, system, agent_seed)
+            self.agent = start_agent(config, system, agent_seed, isolated)
+            state = load_state(checkpoint, self.state_modules)
+            if not isolated:  # a checkpoint of an isolated run opens here too
+                state = in_process_state(state, type(self.agent))
             self.agent.load_state_dict(state["agent"])
             self.eval_rng: np.random.Generator = state["eval_rng"]
             self.records: dict[str, Any] = state["records"]
-            torch.set_rng_state(state["torch_rng"])
+            set_torch_rng_state(state["torch_rng"])
             # wall time and steps of the sessions before this one (absent in older checkpoints)
             self.earlier: dict[str, float] = dict(state.get("elapsed", _NOTHING_ELAPSED))
         else:
-            self.agent = build_agent(config, system, agent_seed)
+            self.agent = start_agent(config, system, agent_seed, isolated)
             self.eval_rng = np.random.default_rng(eval_seed)
             self.records = _empty_records(config, system, seed_index)
             self.earlier = dict(_NOTHING_ELAPSED)
@@ -291,6 +352,12 @@ class UnitRun:
             "sessions": self.earlier["sessions"] + 1,
         }
 
+    @property
+    def state_modules(self) -> frozenset[str]:
+        """The modules whose classes this run's state files (checkpoint, final agent) may
+        hold, beside the package's agents (``state_io.py``)."""
+        return system_modules(type(self.agent))
+
     def _save_checkpoint(self) -> None:
         if self.checkpoint is None:
             return
@@ -298,10 +365,10 @@ class UnitRun:
             "agent": self.agent.state_dict(),
             "eval_rng": self.eval_rng,
             "records": self.records,
-            "torch_rng": torch.get_rng_state(),
+            "torch_rng": torch_rng_state(self.agent),
             "elapsed": self.elapsed(),
         }
-        atomic_write_bytes(self.checkpoint, pickle.dumps(state))
+        save_state(self.checkpoint, state, self.state_modules)
 
     def final_agent_state(self) -> dict[str, Any]:
         """What a later evaluation needs to redo this one exactly: the agent's state, the
@@ -310,7 +377,7 @@ class UnitRun:
             {
                 "agent": self.agent.state_dict(),
                 "eval_rng": self.eval_rng,
-                "torch_rng": torch.get_rng_state(),
+                "torch_rng": torch_rng_state(self.agent),
                 "epoch": self.records["epochs_done"],
             }
         )
@@ -321,7 +388,8 @@ class UnitRun:
             self.agent.observe_graph(graph)
         positions = self.task.positions_at(epoch)
         result = evaluate(self.agent, self.eval_world, graph, self.config, self.eval_rng, positions)
-        self.records["evals"].append(_eval_record(epoch, result, self.agent.scalars(graph)))
+        scalars = {**self.agent.scalars(), **curriculum_scalars(self.agent, graph)}
+        self.records["evals"].append(_eval_record(epoch, result, scalars))
 
     def train_epoch(self, epoch: int) -> None:
         """One training epoch: reset, K trials, each until its goal lights or T steps."""
@@ -399,3 +467,5 @@ class UnitRun:
     def close(self) -> None:
         self.world.close()
         self.eval_world.close()
+        if isinstance(self.agent, IsolatedAgent):
+            self.agent.close()

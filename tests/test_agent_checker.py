@@ -4,7 +4,8 @@ agent with a message naming the contract. The broken agents are small variations
 
 from __future__ import annotations
 
-from typing import Any
+import inspect
+from typing import Any, ClassVar
 
 import numpy as np
 import pytest
@@ -110,7 +111,40 @@ class PeeksAtTheDefaults(RandomAgent):
         self.cheat = {"schedule": ButtonTask.default().schedule}  # the default graphs
 
 
+def graph_on_the_stack() -> Graph | None:
+    """The protocol's local graph, for the cheats below (``tests/test_isolation.py``)."""
+    for frame in inspect.stack():
+        for value in frame.frame.f_locals.values():
+            if isinstance(value, Graph):
+                return value
+    return None
+
+
+class KeepsTheAncestors(RandomAgent):
+    """Holds no Graph, only an array made from one: the ancestors, transposed, as int8."""
+
+    def end_epoch(self, epoch: int) -> None:
+        if (graph := graph_on_the_stack()) is not None:
+            self.belief = graph.ancestors().T.astype(np.int8)
+
+
+class StashesInItsClass(RandomAgent):
+    """Keeps the preconditions, as nested lists, out of its own state: in a class attribute."""
+
+    stash: ClassVar[list[Any]] = []
+
+    def end_epoch(self, epoch: int) -> None:
+        if (graph := graph_on_the_stack()) is not None:
+            StashesInItsClass.stash[:] = [graph.preconditions.tolist()]
+
+
+class OldScalars(RandomAgent):
+    def scalars(self, graph: Graph) -> dict[str, float]:  # type: ignore[override]
+        return {}
+
+
 BROKEN = [
+    ("test_agent_checker:OldScalars", "is an agent", "scalars takes a graph"),
     ("test_agent_checker:NotAnAgent", "is an agent", "not an agent"),
     ("test_agent_checker:NoSuchClass", "is an agent", "no attribute"),
     ("no_such_package.agents:Agent", "is an agent", "cannot import"),
@@ -126,6 +160,16 @@ BROKEN = [
     ("test_agent_checker:HoldsALambda", "picklable", "does not pickle"),
     ("test_agent_checker:ForgetsOnResume", "state_dict round-trips", "resumed"),
     ("test_agent_checker:PeeksAtTheDefaults", "does not read the graph", "agent.cheat['sch"),
+    (
+        "test_agent_checker:KeepsTheAncestors",
+        "does not read the graph",
+        "agent.belief (an array equal to the graph's ancestors transposed)",
+    ),
+    (
+        "test_agent_checker:StashesInItsClass",
+        "does not read the graph",
+        "StashesInItsClass['stash'][0] (an array equal to the graph's preconditions)",
+    ),
 ]
 
 
@@ -165,3 +209,14 @@ def test_find_graph_follows_methods_and_closures() -> None:
     agent.hook = (lambda: graph.order,)  # type: ignore[attr-defined]
     assert find_graph(agent) == "agent.hook[0].<closure> (a Graph)"
     assert isinstance(agent, Agent)
+
+
+def test_find_graph_looks_for_arrays_made_from_the_graph() -> None:
+    graph = Graph.from_mapping(("a", "b", "c"), {"b": ["a"], "c": ["b"]})
+    agent = RandomAgent.__new__(RandomAgent)
+    agent.task = [graph.ancestors().astype(float).ravel()]  # type: ignore[assignment]
+    assert find_graph(agent) is None  # arrays are looked for only against given graphs
+    found = find_graph(agent, graphs=[graph])
+    assert found == "agent.task[0] (an array equal to the graph's ancestors)"
+    agent.task = [np.zeros((3, 3))]  # type: ignore[assignment]
+    assert find_graph(agent, graphs=[graph]) is None

@@ -15,7 +15,6 @@ from pydantic import Field
 from hgrail_bench.agents import base
 from hgrail_bench.agents.grail import GrailParams, UtilitySystem
 from hgrail_bench.agents.selectors import lit_index
-from hgrail_bench.envs.task import Graph
 
 
 class CountNoveltyParams(GrailParams):
@@ -61,8 +60,8 @@ class CountNovelty(UtilitySystem):
         self.counts[lit_index(lit), goal] += 1
         return goal
 
-    def scalars(self, graph: Graph) -> dict[str, float]:
-        out = super().scalars(graph)
+    def scalars(self) -> dict[str, float]:
+        out = super().scalars()
         reset = self.bonus(np.zeros(self.n, dtype=bool))
         for g, name in enumerate(self.task.names):
             out[f"novelty/{name}"] = float(reset[g])
