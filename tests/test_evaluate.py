@@ -31,8 +31,8 @@ def tiny_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_final_agents_and_timings_are_kept(tiny_run: Path) -> None:
     for system in TINY["systems"]:
         assert sorted(p.name for p in (tiny_run / "agents" / system).iterdir()) == [
-            "seed_000.pkl",
-            "seed_001.pkl",
+            "seed_000.npz",
+            "seed_001.npz",
         ]
         timing = json.loads((tiny_run / "timing" / system / "seed_000.json").read_text())
         raw = json.loads((tiny_run / "raw" / system / "seed_000.json").read_text())

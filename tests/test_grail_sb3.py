@@ -110,7 +110,7 @@ def test_same_seed_same_records_and_exact_resume(system: str, tmp_path: Path) ->
     straight = UnitRun(config, system, 0).run()
     assert UnitRun(config, system, 0).run() == straight
     assert UnitRun(config, system, 1).run() != straight
-    checkpoint = tmp_path / "unit.pkl"
+    checkpoint = tmp_path / "unit.npz"
     UnitRun(config, system, 0, checkpoint).run()  # leaves the epoch-3 checkpoint behind
     resumed = UnitRun(config, system, 0, checkpoint)
     assert resumed.records["epochs_done"] == 3

@@ -68,7 +68,7 @@ def test_resume_from_checkpoint_gives_the_same_records(
     tiny_config: RunConfig, tmp_path: Path
 ) -> None:
     whole = UnitRun(tiny_config, "random", 0).run()
-    checkpoint = tmp_path / "ckpt.pkl"
+    checkpoint = tmp_path / "ckpt.npz"
 
     class Stop(Exception):
         pass

@@ -120,7 +120,7 @@ def test_a_killed_ray_run_resumes_to_the_same_records(
     )
     try:
         deadline = time.monotonic() + 300  # a loaded machine starts Ray slowly
-        while not list(out.glob("ckpt/*/*.pkl")):  # half-way: a seed has checkpointed
+        while not list(out.glob("ckpt/*/*.npz")):  # half-way: a seed has checkpointed
             assert driver.poll() is None, driver.stderr.read().decode() if driver.stderr else ""
             assert time.monotonic() < deadline, "no checkpoint within 300 s"
             time.sleep(0.2)

@@ -91,7 +91,7 @@ def test_same_seed_same_records_and_global_generators_untouched(system: str) -> 
 def test_resumed_run_continues_with_the_same_numbers(system: str, tmp_path: Path) -> None:
     config = tiny(system, 6, checkpoint_every=3)
     straight = UnitRun(config, system, 0).run()
-    checkpoint = tmp_path / "unit.pkl"
+    checkpoint = tmp_path / "unit.npz"
     UnitRun(config, system, 0, checkpoint).run()  # leaves the epoch-3 checkpoint behind
     resumed = UnitRun(config, system, 0, checkpoint)
     assert resumed.records["epochs_done"] == 3

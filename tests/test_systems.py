@@ -38,7 +38,7 @@ def test_runs_and_logs_scalars(system: str) -> None:
 def test_resumed_run_continues_with_the_same_numbers(system: str, tmp_path: Path) -> None:
     config = parse_config(tiny(system, 6, eval_every=2, checkpoint_every=3))
     straight = UnitRun(config, system, 0).run()
-    checkpoint = tmp_path / "unit.pkl"
+    checkpoint = tmp_path / "unit.npz"
     UnitRun(config, system, 0, checkpoint).run()  # leaves the epoch-3 checkpoint behind
     resumed = UnitRun(config, system, 0, checkpoint)
     assert resumed.records["epochs_done"] == 3
