@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import io
 from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -18,7 +19,7 @@ from rich.table import Table
 from .config import RunConfig
 from .envs.task import Schedule
 from .errors import UserError
-from .metrics import DROP_WINDOW, eval_curve, train_success_curve
+from .metrics import DROP_WINDOW, eval_curve, summarize, train_success_curve
 from .runner import RunDir
 from .storage import atomic_write_bytes, load_json, safe_filename
 
@@ -58,8 +59,6 @@ def current_summary(
         under ``unfinished`` (system -> ``[finished, total]``).
     """
     if allow_unfinished and not (run_dir / "summary.json").exists():
-        from .metrics import summarize
-
         records = load_records(run_dir, config)
         if not any(records.values()):
             raise UserError(f"{run_dir} has no finished seed yet: nothing to report")
@@ -389,12 +388,14 @@ def _new_axes(
     # The object API with the Agg canvas: no pyplot global state, no display needed.
     from matplotlib.figure import Figure
 
-    figure = Figure(figsize=(7, 4))
+    figure = Figure(figsize=(7 + LEGEND_WIDTH, 4))
     # Fixed margins rather than a layout engine, which draws every figure twice (about a
-    # third of a report's plotting time); room for the title, the labels and four-digit ticks.
-    figure.subplots_adjust(left=0.09, right=0.98, bottom=0.12, top=0.92)
+    # third of a report's plotting time); room for the title, the labels and four-digit ticks,
+    # and right of the plot area for the legend.
+    right = (7 * 0.98) / (7 + LEGEND_WIDTH)
+    figure.subplots_adjust(left=0.09 * 7 / (7 + LEGEND_WIDTH), right=right, bottom=0.12, top=0.92)
     axes = figure.add_subplot()
-    axes.set_title(title)
+    axes.set_title(title, loc="left")  # long titles run on over the legend's margin
     axes.set_xlabel("epoch")
     axes.set_ylabel(ylabel)
     axes.set_ylim(-0.02, 1.02)
@@ -403,6 +404,14 @@ def _new_axes(
         axes.axvline(change, color="grey", linestyle="--", linewidth=1, label=label)
     axes.grid(alpha=0.3)
     return figure, axes
+
+
+#: inches right of the plot area for the legend, which there covers no curve
+LEGEND_WIDTH = 3.5
+
+
+def _legend_outside(axes: Any) -> None:
+    axes.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small", borderaxespad=0)
 
 
 # Every goal's line also has its own marker and dash: some button colours are hard to tell
@@ -441,14 +450,17 @@ def per_goal_figure(
         mean, lo, hi = bootstrap_band(y)
         (line,) = axes.plot(x, mean, label=button, **goal_style(g, button))
         axes.fill_between(x, lo, hi, color=line.get_color(), alpha=0.12, linewidth=0)
-    axes.legend(loc="lower right", fontsize="small", ncols=2)
+    _legend_outside(axes)
     return figure
 
 
 def plot_curves(
-    run_dir: Path, config: RunConfig, records_by_system: Mapping[str, Sequence[Mapping[str, Any]]]
+    run_dir: Path,
+    config: RunConfig,
+    records_by_system: Mapping[str, Sequence[Mapping[str, Any]]],
+    plots: Path | None = None,
 ) -> list[Path]:
-    """Write the learning curves under ``run_dir/plots/`` and return their paths.
+    """Write the learning curves under ``run_dir/plots/`` (or ``plots``) and return their paths.
 
     ``task_competence.png``, ``skill_competence.png`` and ``train_success.png``: one line per
     system, the mean over seeds with its 95% bootstrap band (:func:`bootstrap_band`), the
@@ -456,7 +468,7 @@ def plot_curves(
     ``skill_per_goal_<system>.png``: each goal's skill competence (:func:`per_goal_figure`).
     Every title names the metric, every legend or title the number of seeds.
     """
-    plots = run_dir / "plots"
+    plots = run_dir / "plots" if plots is None else plots
     schedule = config.task().schedule
     changes = [c for c in schedule.change_epochs if c < config.protocol.epochs]
     noun = change_noun(schedule)
@@ -475,7 +487,7 @@ def plot_curves(
             mean, lo, hi = bootstrap_band(y)
             (line,) = axes.plot(x, mean, label=f"{name} (n={len(y)} seeds)")
             axes.fill_between(x, lo, hi, color=line.get_color(), alpha=0.2, linewidth=0)
-        axes.legend(loc="lower right", fontsize="small")
+        _legend_outside(axes)
         written.append(plots / f"{key}.png")
         _save(figure, written[-1])
     for name, records in systems.items():
@@ -535,17 +547,63 @@ def report(run_dir: Path, console: Console) -> None:
     console.print(f"plots: {len(written)} PNG files in {run_dir / 'plots'}")
 
 
-def compare(run_dirs: Sequence[Path], console: Console) -> None:
-    """One table of several runs (rows ``dir/system``), refusing runs of another protocol.
+@dataclass(frozen=True)
+class Submitted:
+    """One system's seeds from elsewhere than a run directory (a leaderboard submission).
+
+    :param source: the file, for messages.
+    :param label: the row's name (``reference-exp1/hgrail``).
+    :param config: the config the seeds were run under (resolved).
+    :param system: the system's name in it.
+    :param records: its seeds' raw records, in seed order.
+    """
+
+    source: Path
+    label: str
+    config: RunConfig
+    system: str
+    records: Sequence[Mapping[str, Any]]
+
+
+def _submitted_rows(
+    submitted: Sequence[Submitted], run_dir: Path, config: RunConfig
+) -> list[tuple[str, Mapping[str, Any], Sequence[Mapping[str, Any]]]]:
+    """Rows of submitted seeds beside ``run_dir`` (of ``config``): refused in one line unless
+    of its protocol (backend, world, protocol: :func:`protocol_part`, the leaderboard's test);
+    summarised under ``config``'s metric settings, so that every row is computed alike."""
+    wanted = protocol_part(config, False)
+    rows = []
+    for entry in submitted:
+        where = first_difference(wanted, protocol_part(entry.config, False))
+        if where is not None:
+            raise UserError(
+                f"{entry.source}: its protocol differs from {run_dir}'s at {where}; only runs "
+                "of one protocol compare"
+            )
+        alike = entry.config.model_copy(update={"metrics": config.metrics}, deep=True)
+        summary = summarize(alike, {entry.system: entry.records})[entry.system]
+        rows.append((entry.label, summary, entry.records))
+    return rows
+
+
+def compare(
+    run_dirs: Sequence[Path], console: Console, submitted: Sequence[Submitted] = ()
+) -> None:
+    """One table of several runs (rows ``dir/system``), refusing runs of another protocol, and
+    their learning curves in ``<first run>/plots/compare/``.
 
     :param run_dirs: run directories with ``config.yaml`` and ``summary.json``; the first one
         sets the protocol (backend, world, protocol and metric settings) the others must share.
     :param console: where the table goes.
+    :param submitted: seeds from submissions (the leaderboard's references), rows after the
+        runs' (nothing is re-run: their metrics are recomputed from their records).
     """
     if not run_dirs:
-        raise UserError("compare needs at least one run directory")
-    reference = protocol_part(load_run_config(run_dirs[0]))
+        raise UserError("compare needs at least one run directory (it sets the protocol)")
+    first_config = load_run_config(run_dirs[0])
+    reference = protocol_part(first_config)
     rows: list[tuple[str, Mapping[str, Any]]] = []
+    seeds_by_row: dict[str, Sequence[Mapping[str, Any]]] = {}
     for run_dir in run_dirs:
         config = load_run_config(run_dir)
         where = first_difference(reference, protocol_part(config))
@@ -558,8 +616,13 @@ def compare(run_dirs: Sequence[Path], console: Console) -> None:
         if "unfinished" in summary_of_run:
             console.print(f"{run_dir}: unfinished run, the seeds finished so far")
         systems = _ordered(summary_of_run["systems"], list(config.systems))
+        records = load_records(run_dir, config)
         for system, summary in systems.items():
             rows.append((f"{run_dir}/{system}", summary))
+            seeds_by_row[f"{run_dir}/{system}"] = records.get(system, [])
+    for label, summary, seeds in _submitted_rows(submitted, run_dirs[0], first_config):
+        rows.append((label, summary))
+        seeds_by_row[label] = seeds
     change = _has_change(dict(rows))
     table = Table(
         title="Comparison", title_justify="left", caption=_caption(change), caption_justify="left"
@@ -587,3 +650,6 @@ def compare(run_dirs: Sequence[Path], console: Console) -> None:
         row += [format_agg(summary.get("skill_competence", {}).get("final"))]
         table.add_row(*row)
     console.print(table)
+    plots = run_dirs[0] / "plots" / "compare"
+    written = plot_curves(run_dirs[0], first_config, seeds_by_row, plots)
+    console.print(f"plots: {len(written)} PNG files in {plots}")

@@ -79,12 +79,18 @@ def test_walk_through(
         "check-agent",
         "run",
         "report",
+        "compare",
         "submit",
         "leaderboard",
     ]
     site = sandbox / "site"
     install_example(site, sandbox)
     monkeypatch.syspath_prepend(str(site))
+    # the leaderboard's reference of the (tiny) experiment 1, for the doc's compare
+    reference = ["run", "configs/exp1.yaml", "--systems", "hgrail", "--out", "runs/reference"]
+    assert main([*reference, "--workers", "1", "--quiet"]) == 0
+    leaderboard.submit(sandbox / "runs" / "reference", "hgrail", None, "reference-exp1")
+    capsys.readouterr()
     outputs = {}
     for command in commands[1:]:
         args = shlex.split(command)[1:]
@@ -98,7 +104,12 @@ def test_walk_through(
     assert all(f"ok  {contract}" in outputs["check-agent"] for contract in CONTRACTS)
     for system in ("novelty", "hgrail", "bandit_mdb"):
         assert f"│ {system}" in outputs["report"]
-    (submission,) = (sandbox / "leaderboard" / "submissions").glob("*.json.gz")
+    for row in ("runs/exp1-novelty/novelty", "reference-exp1/hgrail"):
+        assert f"│ {row}" in outputs["compare"]
+    assert (
+        sandbox / "runs" / "exp1-novelty" / "plots" / "compare" / "task_competence.png"
+    ).exists()
+    (submission,) = (sandbox / "leaderboard" / "submissions").glob("Count*.json.gz")
     verified = leaderboard.verify(submission)
     assert verified["code"]["distribution"] == "hgrail-novelty"
     assert verified["code"]["version"] == "0.1.0"

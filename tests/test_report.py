@@ -163,8 +163,8 @@ def test_every_plot_names_its_metric_and_n(tmp_path: Path, monkeypatch: pytest.M
     for name, figure in figures.items():
         axes = figure.axes[0]
         legend = " ".join(text.get_text() for text in axes.get_legend().get_texts())
-        assert metrics[name] in axes.get_title()
-        assert "n=3 seeds" in axes.get_title() + legend
+        assert metrics[name] in axes.get_title("left")
+        assert "n=3 seeds" in axes.get_title("left") + legend
 
 
 def test_report_without_change_has_no_drop_column(tmp_path: Path) -> None:
@@ -314,3 +314,24 @@ def test_every_change_of_the_schedule_has_its_drop_and_recovery_columns(tmp_path
         ("drop", "drop", 2),
         ("recovery epochs", "recovery_epochs", 0),
     ]
+
+
+def test_compare_puts_submitted_seeds_beside_a_run_with_its_plots(tmp_path: Path) -> None:
+    config = tiny_config()
+    run = fake_run(tmp_path / "run", config)
+    seeds = [synthetic_records(config, "random", k) for k in range(2)]
+    other = report_module.Submitted(
+        tmp_path / "s.json", "reference-x/random", config, "random", seeds
+    )
+    console = Console(file=io.StringIO(), width=400, color_system=None)
+    compare([run], console, [other])
+    text = console.file.getvalue()
+    row = next(line for line in text.splitlines() if "reference-x/random" in line)
+    expected = summarize(config, {"random": seeds})["random"]["task_competence"]["auc"]
+    cells = [cell.strip() for cell in row.split("│")]
+    assert cells[2] == "2" and format_agg(expected) in cells
+    assert (run / "plots" / "compare" / "skill_per_goal_reference-x_random.png").exists()
+    changed = tiny_config(change=False)
+    elsewhere = report_module.Submitted(tmp_path / "s.json", "x/random", changed, "random", seeds)
+    with pytest.raises(UserError, match=r"s\.json: its protocol differs from .* world\.schedule"):
+        compare([run], _console(), [elsewhere])

@@ -1,0 +1,56 @@
+"""The leaderboard's reference submissions as rows of ``compare``: a user's run beside them,
+nothing re-run (every number recomputed from the submitted records, as the leaderboard does).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+from . import leaderboard
+from .errors import UserError
+from .leaderboard import OFFICIAL, _read_submission, checked_config
+from .report import Submitted
+
+#: what a submission file is called (anything else given to ``compare`` is a run directory)
+SUBMISSION_SUFFIXES = (".json", ".json.gz")
+
+
+def is_submission_file(path: Path) -> bool:
+    return path.is_file() and path.name.endswith(SUBMISSION_SUFFIXES)
+
+
+def read_submitted(path: Path) -> Submitted:
+    """One submission's seeds, its config checked as the leaderboard checks it (resolved,
+    hashing to its ``config_hash``); a suite's submission is refused (compare suites by their
+    directories)."""
+    data = _read_submission(path)
+    if "suite" in data:
+        raise UserError(
+            f"{path}: a suite's submission ({data['suite']}); compare takes one protocol's "
+            "submissions (suite directories compare with each other)"
+        )
+    config = checked_config(path, data)
+    runs = sorted(data["runs"], key=lambda run: run["seed_index"])
+    return Submitted(path, f"{data['name']}/{data['system']}", config, data["system"], runs)
+
+
+def reference_files(protocol: str, submissions_dir: Path | None = None) -> list[Path]:
+    """The reference submissions of an official protocol (``reference-<protocol>_*``)."""
+    if protocol not in OFFICIAL:
+        raise UserError(
+            f"--references: {protocol!r} is not an official protocol (known: {', '.join(OFFICIAL)})"
+        )
+    folder = leaderboard.DEFAULT_SUBMISSIONS_DIR if submissions_dir is None else submissions_dir
+    found = sorted(
+        path
+        for suffix in SUBMISSION_SUFFIXES
+        for path in folder.glob(f"reference-{protocol}_*{suffix}")
+    )
+    if not found:
+        raise UserError(f"--references: no reference-{protocol}_* submission in {folder}")
+    return found
+
+
+def submitted(paths: Sequence[Path]) -> list[Submitted]:
+    return [read_submitted(path) for path in paths]
