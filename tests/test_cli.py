@@ -210,3 +210,26 @@ def test_version(capsys: pytest.CaptureFixture[str]) -> None:
         main(["--version"])
     assert exit_.value.code == 0
     assert capsys.readouterr().out == f"hgrail-bench {__version__}\n"
+
+
+def test_compare_refuses_a_reference_of_another_protocol_in_one_line(
+    tmp_path: Path, tiny_data: dict[str, Any], capsys: pytest.CaptureFixture[str]
+) -> None:
+    config = tmp_path / "tiny.yaml"
+    config.write_text(yaml.safe_dump(tiny_data))
+    out = tmp_path / "run"
+    argv = ["run", str(config), "--out", str(out), "--systems", "oracle", "--seeds", "1"]
+    assert main([*argv, "--epochs", "2", "--workers", "1", "--quiet"]) == 0
+    capsys.readouterr()
+    reference = Path(__file__).parents[1] / "leaderboard/submissions/reference-exp1_random.json.gz"
+    assert main(["compare", str(out), str(reference)]) == 2
+    assert main(["compare", str(out), "--references", "exp9"]) == 2
+    assert main(["compare", str(reference)]) == 2
+    assert capsys.readouterr().err.splitlines() == [
+        f"hgrail-bench compare: error: {reference}: its protocol differs from {out}'s at "
+        "protocol.checkpoint_every; only runs of one protocol compare",
+        "hgrail-bench compare: error: --references: 'exp9' is not an official protocol "
+        "(known: exp1, exp2)",
+        "hgrail-bench compare: error: compare needs at least one run directory (it sets the "
+        "protocol)",
+    ]
