@@ -3,12 +3,18 @@
 Importing robosuite logs five warnings: no private macro file, robosuite_models and mink not
 installed (other robots and the GR1 IK, which the Baxter task never uses). robosuite sets its
 logger's level when it creates it, so a level set beforehand does not hold; a filter does.
-Its other messages, and our own logging, pass.
+Its INFO lines (one "Loading controller configuration" per world made) pass only with
+``--verbose`` (the environment variable :data:`VERBOSE_ENV`, which worker processes inherit);
+its warnings and errors, and our own logging, pass.
 """
 
 from __future__ import annotations
 
 import logging
+import os
+
+#: set to "1" (``hgrail-bench --verbose``) to see robosuite's INFO lines
+VERBOSE_ENV = "HGRAIL_BENCH_VERBOSE"
 
 IRRELEVANT_STARTUP = (
     "No private macro file found",
@@ -20,7 +26,9 @@ IRRELEVANT_STARTUP = (
 
 
 def _relevant(record: logging.LogRecord) -> bool:
-    return not str(record.msg).startswith(IRRELEVANT_STARTUP)
+    if str(record.msg).startswith(IRRELEVANT_STARTUP):
+        return False
+    return record.levelno >= logging.WARNING or os.environ.get(VERBOSE_ENV) == "1"
 
 
 def quiet_robosuite_startup() -> None:
