@@ -6,11 +6,15 @@ in the same order in Python; each function here replaces the method of the same 
 ``agents/kernels.py`` selects the compiled path. Products are explicit loops in a fixed
 order and ``fastmath`` is off, so that results do not depend on the CPU's BLAS kernels;
 they differ from the NumPy path's by rounding (BLAS sums in its own order, with fused
-multiply-adds, and NumPy has its own ``exp`` and ``tanh``), not in what is computed.
+multiply-adds; NumPy has its own ``exp`` and ``tanh``, and so do these kernels: a tanh
+in plain arithmetic, :func:`_tanh`, that runs in SIMD lanes), not in what is computed.
+``error_model="numpy"``: a float division by zero gives inf or NaN rather than raising,
+which is what lets the loops run in SIMD lanes (it changes no value).
 """
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -25,8 +29,74 @@ if TYPE_CHECKING:
 _NO_DRAWS = np.zeros(0)
 _NO_ROWS = np.zeros(0, dtype=np.int64)
 
+#: Taylor coefficients of tanh(x) / x in x^2 (from the Bernoulli numbers), enough below 0.35
+TANH_TAYLOR = (
+    1.0,
+    -0.3333333333333333,
+    0.13333333333333333,
+    -0.05396825396825397,
+    0.021869488536155203,
+    -0.008863235529902197,
+    0.003592128036572481,
+    -0.0014558343870513183,
+    0.000590027440945586,
+    -0.00023912911424355248,
+    9.691537956929451e-05,
+    -3.927832388331683e-05,
+    1.5918905069328964e-05,
+    -6.451689215655431e-06,
+    2.6147711512907546e-06,
+)
+#: Taylor coefficients of exp(r) to r^13 (|r| <= ln 2 / 2 after range reduction)
+EXP_TAYLOR = tuple(1.0 / math.factorial(k) for k in range(14))
+#: ln 2 in two parts (Cody and Waite): ``k * LN2_HI`` is exact for the k used here
+LN2_HI, LN2_LO = 6.93147180369123816490e-01, 1.90821492927058770002e-10
 
-@njit(cache=True)
+
+@njit(inline="always", error_model="numpy")
+def _horner(coefficients, x):  # type: ignore[no-untyped-def]
+    out = 0.0
+    for i in range(len(coefficients) - 1, -1, -1):
+        out = out * x + coefficients[i]
+    return out
+
+
+@njit(inline="always", error_model="numpy")
+def _pow2_neg(k):  # type: ignore[no-untyped-def]
+    """``2 ** -k`` for a whole ``k`` in [0, 63], by exact products (no table, no bits)."""
+    p = 1.0
+    for bit in (32.0, 16.0, 8.0, 4.0, 2.0, 1.0):
+        take = k >= bit
+        p = p * 2.0**-bit if take else p
+        k = k - bit if take else k
+    return p
+
+
+@njit(inline="always", error_model="numpy")
+def _tanh(x):  # type: ignore[no-untyped-def]
+    """tanh in plain arithmetic, so that a loop of it runs in SIMD lanes (libm's tanh is a
+    call per element): within 3 ulp of NumPy's tanh, as libm's is (tests/test_kernels.py).
+    Below 0.35 its Taylor series; above, ``(1 - t) / (1 + t)`` with ``t = exp(-2|x|)``."""
+    a = abs(x)
+    small = x * _horner(TANH_TAYLOR, a * a)
+    y = -2.0 * (a if a < 20.0 else 20.0)  # tanh(20) is 1 in float64
+    k = np.floor(y / LN2_HI + 0.5)
+    t = _horner(EXP_TAYLOR, (y - k * LN2_HI) - k * LN2_LO) * _pow2_neg(-k)
+    big = (1.0 - t) / (1.0 + t)
+    out = small if a < 0.35 else (big if x > 0.0 else -big)
+    return out if x == x else x  # NaN stays NaN
+
+
+@njit(cache=True, error_model="numpy")
+def tanh_array(x):  # type: ignore[no-untyped-def]
+    """:func:`_tanh` of every element of a 1-D array (for the tests)."""
+    out = np.empty_like(x)
+    for i in range(len(x)):
+        out[i] = _tanh(x[i])
+    return out
+
+
+@njit(cache=True, error_model="numpy")
 def _shared_layer(x, divisor, w1, offset, bias):  # type: ignore[no-untyped-def]
     """``(x / divisor) @ w1[offset:offset+len(x)] + bias``: the part of a first layer that a
     world's candidates share (the world model's distances, or the lit vector of a skill
@@ -41,7 +111,7 @@ def _shared_layer(x, divisor, w1, offset, bias):  # type: ignore[no-untyped-def]
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _predict_candidate(distances, action, shared, w1, w2, b2, step_size, h, out):  # type: ignore[no-untyped-def]
     """``WorldModel.predict`` of one candidate, into ``out`` (n,); ``h``: scratch."""
     n = len(distances)
@@ -50,7 +120,7 @@ def _predict_candidate(distances, action, shared, w1, w2, b2, step_size, h, out)
         for j in range(len(h)):
             h[j] += action[k] * w1[n + k, j]
     for j in range(len(h)):
-        h[j] = np.tanh(shared[j] + h[j])
+        h[j] = _tanh(shared[j] + h[j])
     out[:] = 0.0
     for j in range(len(h)):
         for i in range(n):
@@ -59,7 +129,7 @@ def _predict_candidate(distances, action, shared, w1, w2, b2, step_size, h, out)
         out[i] = distances[i] + step_size * (out[i] + b2[i])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _logit(x, w1, bias, w2, b2, inverse_scale, scale_first, pre):  # type: ignore[no-untyped-def]
     """The pre-sigmoid utility of one predicted perception ``x`` (``UtilitySkills._logits``:
     a single world scales the inputs before the product, a batch scales the product);
@@ -69,21 +139,24 @@ def _logit(x, w1, bias, w2, b2, inverse_scale, scale_first, pre):  # type: ignor
         xk = x[k] * inverse_scale if scale_first else x[k]
         for j in range(len(pre)):
             pre[j] += xk * w1[k, j]
-    logit = 0.0
     for j in range(len(pre)):
         z = pre[j] if scale_first else pre[j] * inverse_scale
-        logit += np.tanh(z + bias[j]) * w2[j, 0]
+        pre[j] = _tanh(z + bias[j])
+    logit = 0.0
+    for j in range(len(pre)):
+        logit += pre[j] * w2[j, 0]
     return logit + b2[0]
 
 
-@njit(cache=True)
-def _act(distances, cands, lit, goals, has_traces, wm, skill, uniforms):  # type: ignore[no-untyped-def]
+@njit(cache=True, error_model="numpy")
+def _act(distances, cands, lit, goals, traces, wm, skill, uniforms):  # type: ignore[no-untyped-def]
     """``WorldModel.predict``, ``UtilitySkills._logits`` and the choice of
     ``UtilitySkills.act``: the predicted distances ``(B, C, n)``, the chosen actions
-    ``(B, 3)`` and the candidate each world takes (softmax on ``uniforms``, one per world, or
-    argmax without them; -1, with its action left to fill, where the skill has no trace
-    yet). Every sum runs over its terms in the order the NumPy path writes them (the
-    innermost loops run across outputs, not terms)."""
+    ``(B, 3)``, the candidate each world takes (softmax on ``uniforms``, one per world, or
+    argmax without them) and how many worlds fall back: those whose skill has no trace
+    yet (``traces[goal] == 0``) get -1 and their action is left to fill. Every sum runs over
+    its terms in the order the NumPy path writes them (the innermost loops run across
+    outputs, not terms)."""
     w1, b1, w2, b2, distance_scale, step_size = wm
     u1, c1, u2, c2, inverse_scale, context, temperature = skill
     batch, count, _ = cands.shape
@@ -92,6 +165,7 @@ def _act(distances, cands, lit, goals, has_traces, wm, skill, uniforms):  # type
     actions = np.zeros((batch, 3))
     chosen = np.empty(batch, dtype=np.int64)
     logits = np.empty(count)
+    fallbacks = 0
     h, pre = np.empty(w1.shape[2]), np.empty(u1.shape[2])
     for b in range(batch):
         shared = _shared_layer(distances[b], distance_scale, w1[0], 0, b1[0])
@@ -104,18 +178,19 @@ def _act(distances, cands, lit, goals, has_traces, wm, skill, uniforms):  # type
                 distances[b], cands[b, c], shared, w1[0], w2[0], b2[0], step_size, h, x
             )
             logits[c] = _logit(x, u1[g], bias, u2[g], c2[g], inverse_scale, batch == 1, pre)
-        if not has_traces[g]:
+        if traces[g] == 0:
             chosen[b] = -1
+            fallbacks += 1
             continue
         if len(uniforms) == 0:
             chosen[b] = np.argmax(logits)
         else:
             chosen[b] = _softmax_choice(logits, uniforms[b], temperature)
         actions[b] = cands[b, chosen[b]]
-    return predicted, actions, chosen
+    return predicted, actions, chosen, fallbacks
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _softmax_choice(logits, uniform, temperature):  # type: ignore[no-untyped-def]
     count = len(logits)
     values = 1.0 / (1.0 + np.exp(-logits))
@@ -149,15 +224,16 @@ def act(
     uniforms = rng.random(batch) if explore and p.selection == "softmax" else _NO_DRAWS
     wm = (*world_model.net.params, world_model.params.distance_scale, world_model.step_size)
     skill = (*skills.nets.params, 1.0 / p.distance_scale, skills.context, p.temperature)
-    has_traces = skills.pos_size > 0
-    predicted, actions, chosen = _act(distances, cands, lit, goals, has_traces, wm, skill, uniforms)
-    if chosen.min() < 0:
+    predicted, actions, chosen, fallbacks = _act(
+        distances, cands, lit, goals, skills.pos_size, wm, skill, uniforms
+    )
+    if fallbacks:
         for b in np.flatnonzero(chosen < 0):
             actions[b] = cands[b, skills._fallback(int(goals[b]), predicted[b], explore, rng)]
     return actions
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _gather(x_a, y_a, rows_a, x_b, rows_b):  # type: ignore[no-untyped-def]
     """The batch: rows ``rows_a`` of ``(x_a, y_a)``, then rows ``rows_b`` of ``x_b`` with
     target 0 (anti-traces)."""
@@ -172,7 +248,7 @@ def _gather(x_a, y_a, rows_a, x_b, rows_b):  # type: ignore[no-untyped-def]
     return x, y
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _forward(x, w1, b1, w2, b2, sigmoid):  # type: ignore[no-untyped-def]
     """Hidden activations ``(B, H)`` and outputs ``(B, out)`` of one network."""
     h = np.zeros((len(x), w1.shape[1]))
@@ -182,7 +258,8 @@ def _forward(x, w1, b1, w2, b2, sigmoid):  # type: ignore[no-untyped-def]
             for j in range(h.shape[1]):
                 h[r, j] += x[r, k] * w1[k, j]
         for j in range(h.shape[1]):
-            h[r, j] = np.tanh(h[r, j] + b1[j])
+            h[r, j] = _tanh(h[r, j] + b1[j])
+        for j in range(h.shape[1]):
             for o in range(out.shape[1]):
                 out[r, o] += h[r, j] * w2[j, o]
         for o in range(out.shape[1]):
@@ -191,7 +268,7 @@ def _forward(x, w1, b1, w2, b2, sigmoid):  # type: ignore[no-untyped-def]
     return h, out
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _gradients(x, y, h, out, w2, sigmoid):  # type: ignore[no-untyped-def]
     """The mean squared error and its gradients with respect to ``(w1, b1, w2, b2)``."""
     count = out.size
@@ -224,7 +301,7 @@ def _gradients(x, y, h, out, w2, sigmoid):  # type: ignore[no-untyped-def]
     return total / count, (g_w1, g_b1, g_w2, g_b2)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _adam(param, m, v, grad, step):  # type: ignore[no-untyped-def]
     """``MLP.fit_batch``'s Adam update of one parameter array, in place."""
     param, m, v, grad = param.reshape(-1), m.reshape(-1), v.reshape(-1), grad.reshape(-1)
@@ -234,7 +311,7 @@ def _adam(param, m, v, grad, step):  # type: ignore[no-untyped-def]
         param[i] -= step * m[i] / (np.sqrt(v[i]) + EPS)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _fit(x_a, y_a, rows_a, x_b, rows_b, params, m, v, member, step, sigmoid):  # type: ignore[no-untyped-def]
     """``MLP.fit_batch`` (no sample weights) of network ``member`` on :func:`_gather`'s
     batch; ``params``, ``m``, ``v``: the MLP's ``(w1, b1, w2, b2)`` and Adam moments;

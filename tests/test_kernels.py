@@ -123,6 +123,18 @@ def test_kernels_draw_alike_and_agree_to_rounding(context: bool) -> None:
     assert model_loss == pytest.approx(ref_model_loss, rel=RTOL)
 
 
+def test_compiled_tanh_is_within_3_ulp_of_numpys() -> None:
+    from hgrail_bench.agents.compiled import tanh_array
+
+    rng = np.random.default_rng(0)
+    x = np.concatenate([rng.normal(0, scale, 20_000) for scale in (1e-3, 0.3, 1, 3, 30)])
+    ulps = np.abs(tanh_array(x) - np.tanh(x)) / np.spacing(np.abs(np.tanh(x)))
+    assert ulps.max() <= 3
+    special = np.array([0.0, -0.0, np.nan, np.inf, -np.inf, 1e-300, 0.35, -0.35, 20.0, 710.0])
+    np.testing.assert_array_equal(tanh_array(special), np.tanh(special))
+    assert list(np.signbit(tanh_array(special))) == list(np.signbit(np.tanh(special)))
+
+
 def test_the_switch_reads_the_environment_and_refuses_unknown_paths(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
