@@ -9,6 +9,10 @@ import numpy as np
 
 from .envs.kinematic import KinematicWorld
 from .envs.task import ButtonTask
+from .progress import Progress
+
+#: what bench_kinematic times: the reference rates, the Gymnasium env, the batched world
+KINEMATIC_TIMINGS = 3
 
 
 def _timed(step: Any, count: int) -> float:
@@ -106,10 +110,20 @@ def relative_rates(rates: dict[str, float], reference: dict[str, Any]) -> dict[s
     }
 
 
-def bench_kinematic(batch: int = 4096, gym_steps: int = 100_000, batched_steps: int = 500) -> dict:
+def bench_kinematic(
+    batch: int = 4096,
+    gym_steps: int = 100_000,
+    batched_steps: int = 500,
+    progress: Progress | None = None,
+) -> dict:
+    """The kinematic world's speeds (``progress``: told as each of the 3 timings ends)."""
+    progress = progress or Progress("bench", KINEMATIC_TIMINGS, "timings", show=False)
     reference = reference_rates()
+    progress.advance("reference rates")
     gym_rate = bench_gym_env(gym_steps)
+    progress.advance("gymnasium env")
     batched_rate = bench_batched(batch, batched_steps)
+    progress.advance("batched world")
     return {
         "backend": "kinematic",
         "gym_env_steps_per_s": round(gym_rate),

@@ -15,6 +15,8 @@ from typing import Any
 
 import numpy as np
 
+from .progress import Progress
+
 
 @contextlib.contextmanager
 def stock_nullspace_gain(gain: float) -> Iterator[None]:
@@ -60,7 +62,9 @@ def _run(step: Any, eef: Any, actions: np.ndarray, commands: np.ndarray) -> tupl
     return len(actions) / elapsed, float(errors.mean()), float(errors.max())
 
 
-def bench_robosuite(steps: int = 300, seed: int = 0, fidelity: bool = True) -> dict[str, Any]:
+def bench_robosuite(
+    steps: int = 300, seed: int = 0, fidelity: bool = True, progress: Progress | None = None
+) -> dict[str, Any]:
     """Control steps/s and tracking error of our env and of stock robosuite, same run, same
     controller settings; and the twin's fidelity to our robot.
 
@@ -86,6 +90,7 @@ def bench_robosuite(steps: int = 300, seed: int = 0, fidelity: bool = True) -> d
     """
     import dataclasses
 
+    progress = progress or Progress("bench", 3 + fidelity, "timings", show=False)
     # The robot backend first: it decides which GL library (none) mujoco loads.
     from hgrail_bench.envs.baxter import BaxterWorld, osc_position_config  # isort: skip
     import mujoco
@@ -167,6 +172,7 @@ def bench_robosuite(steps: int = 300, seed: int = 0, fidelity: bool = True) -> d
             results[f"{name}_steps_per_s"] = rate
             results[f"{name}_tracking_error_m"] = mean
             results[f"{name}_tracking_error_max_m"] = worst
+            progress.advance(f"{name} env")
     results["ratio"] = results["ours_steps_per_s"] / results["stock_steps_per_s"]
     m, d = env.sim.model._model, env.sim.data._data
     substeps = round(env.control_timestep / env.model_timestep)
@@ -179,8 +185,10 @@ def bench_robosuite(steps: int = 300, seed: int = 0, fidelity: bool = True) -> d
     for _ in range(steps * substeps // 4):
         mujoco.mj_step(m, d)
     results["raw_mujoco_steps_per_s"] = (steps // 4) / (time.perf_counter() - start)
+    progress.advance("raw MuJoCo")
     if fidelity:
         results["fidelity"] = twin_fidelity(task, world)
+        progress.advance("twin fidelity")
     world.close()
     stock.close()
     return results

@@ -22,6 +22,7 @@ from .agents.sb3 import FlatSAC
 from .config import parse_config
 from .envs.kinematic import KinematicWorld
 from .envs.world import Perception
+from .progress import Progress
 from .protocol import UnitRun, build_agent
 
 #: the speed settings of the SB3 skills (``agents/sb3_skills.py``), HER off
@@ -123,17 +124,25 @@ def sb3_learn_rate(params: dict[str, Any], steps: int) -> dict:
     }
 
 
-def bench_sb3(epochs: int = 20, systems: tuple[str, ...] = ("hgrail_sac", "hier_sb3")) -> dict:
+def bench_sb3(
+    epochs: int = 20,
+    systems: tuple[str, ...] = ("hgrail_sac", "hier_sb3"),
+    progress: Progress | None = None,
+) -> dict:
     """Ours (``flat_sac`` in the protocol) beside SB3's ``learn()`` on the same SAC, their
     ratio, and the protocol's speed for the SB3-skill systems with the 20-seed exp1 wall time
     it implies on 2 workers (an upper bound: every trial timing out).
 
     :param epochs: protocol epochs timed (8 x 70 world steps at most each).
     :param systems: SB3-skill systems timed through the whole protocol.
+    :param progress: told as each timing ends (``2 + len(systems)`` of them).
     """
+    progress = progress or Progress("bench", 2 + len(systems), "timings", show=False)
     torch.set_num_threads(1)
     ours = protocol_rate("flat_sac", BENCH_SAC, epochs, evaluate=False)
+    progress.advance("flat_sac in the protocol")
     theirs = sb3_learn_rate(BENCH_SAC, ours["world_steps"])
+    progress.advance("SB3 SAC.learn()")
     result: dict[str, Any] = {
         "settings": {"sac": {**BENCH_SAC, "her": False, "net_arch": [64, 64]}, "epochs": epochs},
         "protocol_flat_sac": ours,
@@ -144,6 +153,7 @@ def bench_sb3(epochs: int = 20, systems: tuple[str, ...] = ("hgrail_sac", "hier_
     for system in systems:
         timed = protocol_rate(system, {}, epochs, evaluate=True)
         hours = EXP1_WORLD_STEPS / (2 * timed["steps_per_s"]) / 3600
+        progress.advance(system)
         result["systems"][system] = {
             **timed,
             "exp1_20_seeds_2_workers_hours_at_most": round(hours, 2),

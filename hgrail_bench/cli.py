@@ -217,7 +217,7 @@ def cmd_trace(args: argparse.Namespace) -> None:
 def cmd_tuning(args: argparse.Namespace) -> None:
     from .tuning import choose, read_settings, tuning_json, tuning_table
 
-    settings = read_settings(Path(args.dir))
+    settings = read_settings(Path(args.dir), show_progress=True)
     chosen = choose(settings, args.margin)
     if args.json:
         print(json.dumps(tuning_json(settings, chosen), indent=1))
@@ -232,11 +232,15 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
     from .runner import RunDir
 
     _check_gl([args.backend or RunDir(Path(args.dir)).load_config().backend])
-    results = evaluate_run(Path(args.dir), args.backend, systems, workers=args.workers or 1)
+    results = evaluate_run(
+        Path(args.dir), args.backend, systems, workers=args.workers or 1, show_progress=True
+    )
     print_retention(retention_table(results), _console())
 
 
 def cmd_bench(args: argparse.Namespace) -> None:
+    from .progress import Progress
+
     if args.learners:
         from .bench_learners import bench_learners
 
@@ -256,7 +260,7 @@ def cmd_bench(args: argparse.Namespace) -> None:
     elif args.sb3:
         from .bench_sb3 import bench_sb3
 
-        result = bench_sb3(epochs=args.epochs)
+        result = bench_sb3(epochs=args.epochs, progress=Progress("bench --sb3", 4, "timings"))
         lines = [
             f"flat_sac in the protocol: {result['protocol_flat_sac']['steps_per_s']:,} world "
             f"steps/s; SB3 SAC.learn(): {result['sb3_learn']['steps_per_s']:,} steps/s; "
@@ -268,9 +272,13 @@ def cmd_bench(args: argparse.Namespace) -> None:
             ),
         ]
     elif args.backend == "kinematic":
-        from .bench import bench_kinematic
+        from .bench import KINEMATIC_TIMINGS, bench_kinematic
 
-        result = bench_kinematic(batch=args.batch, gym_steps=args.gym_steps)
+        result = bench_kinematic(
+            batch=args.batch,
+            gym_steps=args.gym_steps,
+            progress=Progress("bench", KINEMATIC_TIMINGS, "timings"),
+        )
         lines = [
             f"gymnasium env (batch 1): {result['gym_env_steps_per_s']:,} steps/s (target 30,000)",
             f"batched world (batch {result['batch']}): {result['batched_steps_per_s']:,} "
@@ -280,7 +288,9 @@ def cmd_bench(args: argparse.Namespace) -> None:
         _check_gl(["robosuite"])
         from .bench_robot import bench_robosuite
 
-        result = bench_robosuite(steps=args.steps)
+        result = bench_robosuite(
+            steps=args.steps, progress=Progress("bench --backend robosuite", 4, "timings")
+        )
         lines = [f"{key}: {value}" for key, value in result.items()]
     print(json.dumps(result, indent=1) if args.json else "\n".join(lines))
 

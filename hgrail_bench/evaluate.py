@@ -12,7 +12,7 @@ holds there.
 
 from __future__ import annotations
 
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from multiprocessing import get_context
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any
 from .config import RunConfig, parse_config
 from .envs.calibration import backend_calibration, stored_calibration
 from .errors import UserError
+from .progress import Progress
 from .runner import RunDir, Unit
 from .storage import atomic_write_json, load_json
 
@@ -125,11 +126,16 @@ def evaluate_unit(config_data: dict[str, Any], unit: Unit, root: str, backend: s
 
 
 def evaluate_run(
-    root: Path, backend: str | None = None, systems: list[str] | None = None, workers: int = 1
+    root: Path,
+    backend: str | None = None,
+    systems: list[str] | None = None,
+    workers: int = 1,
+    show_progress: bool = False,
 ) -> dict[str, list[dict[str, Any]]]:
     """Evaluate every kept final agent of the run in ``root`` on ``backend`` (default: the
     run's own); returns the stored results by system. Results already stored are kept,
-    unless they were made under another calibration of the backend (they are redone)."""
+    unless they were made under another calibration of the backend (they are redone).
+    ``show_progress``: a line on stderr as each seed's evaluation ends (seeds done, ETA)."""
     run_dir = RunDir(root)
     config = run_dir.load_config()
     backend = backend or config.backend
@@ -137,15 +143,26 @@ def evaluate_run(
     calibration = backend_calibration(backend)
     pending = [u for u in units if not _current(run_dir.evaluation(backend, u), calibration)]
     data = config.resolved()
+    progress = Progress(
+        f"evaluate {root} on {backend}",
+        len(pending),
+        "seeds",
+        show_progress,
+    )
+    if pending and len(pending) < len(units):
+        kept = len(units) - len(pending)
+        progress.say(f"{kept} of {len(units)} seeds already evaluated on {backend} (kept)")
     if workers <= 1 or len(pending) <= 1:
         for unit in pending:
             evaluate_unit(data, unit, str(root), backend)
+            progress.advance(f"{unit.system} seed {unit.seed_index}")
     else:
         with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-            for future in [
-                pool.submit(evaluate_unit, data, u, str(root), backend) for u in pending
-            ]:
+            futures = {pool.submit(evaluate_unit, data, u, str(root), backend): u for u in pending}
+            for future in as_completed(futures):
                 future.result()
+                unit = futures[future]
+                progress.advance(f"{unit.system} seed {unit.seed_index}")
     results: dict[str, list[dict[str, Any]]] = {}
     for unit in units:
         results.setdefault(unit.system, []).append(load_json(run_dir.evaluation(backend, unit)))

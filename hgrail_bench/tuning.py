@@ -20,6 +20,7 @@ import yaml
 from rich.table import Table
 
 from .errors import UserError
+from .progress import Progress
 from .storage import load_json
 
 #: how much better than the defaults a setting must be to replace them (docs/tuning.md)
@@ -52,8 +53,9 @@ def _wall(task_dir: Path, name: str) -> list[float]:
     ]
 
 
-def read_settings(suite_dir: Path) -> list[Setting]:
-    """Every setting of a finished tuning suite run, in the suite's order.
+def read_settings(suite_dir: Path, show_progress: bool = False) -> list[Setting]:
+    """Every setting of a finished tuning suite run, in the suite's order (``show_progress``:
+    a line on stderr as each task is read).
 
     :raises UserError: not a suite directory, or a task not finished (no ``summary.json``).
     """
@@ -63,6 +65,7 @@ def read_settings(suite_dir: Path) -> list[Setting]:
     tasks = list(load_json(manifest)["tasks"])
     scores: dict[str, dict[str, list[float]]] = {}
     systems: dict[str, str] = {}
+    progress = Progress(f"tuning {suite_dir}", len(tasks), "tasks read", show_progress)
     for task in tasks:
         task_dir = suite_dir / "tasks" / task
         if not (task_dir / "summary.json").is_file():
@@ -75,6 +78,7 @@ def read_settings(suite_dir: Path) -> list[Setting]:
             got["task"] += summary[name]["task_competence"]["auc"]["per_seed"]
             got["skill"] += summary[name]["skill_competence"]["auc"]["per_seed"]
             got["wall"] += _wall(task_dir, name)
+        progress.advance(task)
     return [
         Setting(
             name=name,

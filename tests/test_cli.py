@@ -67,7 +67,10 @@ def test_systems_missing_from_a_config_are_pointed_to_the_config_that_has_them(
 
 def test_bench_prints_json(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["bench", "--batch", "64", "--gym-steps", "500", "--json"]) == 0
-    result = json.loads(capsys.readouterr().out)
+    captured = capsys.readouterr()
+    result = json.loads(captured.out)
+    progress = [line.split(",")[0] for line in captured.err.splitlines()]
+    assert progress == [f"bench: {k}/3 timings done" for k in (1, 2, 3)]
     assert result["gym_env_steps_per_s"] > 0 and result["batched_steps_per_s"] > 0
 
 

@@ -82,3 +82,16 @@ def test_evaluate_errors(tiny_run: Path, tmp_path: Path, capsys: pytest.CaptureF
     (bare / "config.yaml").write_text((tiny_run / "config.yaml").read_text())
     with pytest.raises(UserError, match="keeps no final agents"):
         evaluate_run(bare)
+
+
+def test_evaluate_says_its_progress_per_seed(tiny_run: Path, capsys: pytest.CaptureFixture) -> None:
+    for path in (tiny_run / "evaluations").rglob("oracle/*.json"):
+        path.unlink()  # evaluated afresh, so that there is progress to report
+    assert main(["evaluate", str(tiny_run), "--systems", "oracle"]) == 0
+    lines = capsys.readouterr().err.splitlines()
+    label = f"evaluate {tiny_run} on kinematic"
+    assert [line.split(",")[0] for line in lines] == [
+        f"{label}: 1/2 seeds done",
+        f"{label}: 2/2 seeds done",
+    ]
+    assert lines[0].endswith("(oracle seed 0)") and "ETA" in lines[0]

@@ -69,7 +69,14 @@ def test_a_tiny_tuning_suite_runs_and_is_read_out(
     assert main(["run", "--suite", str(path), "--out", str(out), "--workers", "1", "--quiet"]) == 0
     capsys.readouterr()
     assert main(["tuning", str(out), "--json"]) == 0
-    readout = json.loads(capsys.readouterr().out)
+    captured = capsys.readouterr()
+    readout = json.loads(captured.out)
+    progress = captured.err.splitlines()
+    assert [line.split(": ")[1].split(",")[0] for line in progress] == [
+        "1/2 tasks read done",
+        "2/2 tasks read done",
+    ]
+    assert progress[-1].startswith(f"tuning {out}: 2/2") and "ETA 0:00:00" in progress[-1]
     assert set(readout["settings"]) == {"hgrail", "hgrail-hidden8"}
     assert readout["chosen"]["hgrail"] in readout["settings"]
     # the objective is recomputed from the tasks' summaries: 2 tasks x 1 seed per setting
