@@ -9,7 +9,7 @@ from pydantic import Field
 
 from ..envs.task import Graph
 from ..envs.world import Perception
-from .base import Agent, Params, TaskView, reach
+from .base import Agent, Params, TaskView, press, reach
 
 
 class RandomParams(Params):
@@ -30,6 +30,7 @@ class RandomAgent(Agent):
 
     Params = RandomParams
     params: RandomParams
+    uses_torch = False
 
     def select_goal(self, lit: np.ndarray) -> int:
         return int(self.rng.integers(self.n))
@@ -63,6 +64,8 @@ class OracleAgent(Agent):
     Params = OracleParams
     params: OracleParams
     privileged = ("graph",)
+    scripted_motion = True
+    uses_torch = False
 
     def __init__(self, task: TaskView, params: Params, seed: int) -> None:
         super().__init__(task, params, seed)
@@ -95,11 +98,4 @@ class OracleAgent(Agent):
     def act(
         self, goals: np.ndarray, perception: Perception, explore: bool, rng: np.random.Generator
     ) -> np.ndarray:
-        rows = np.arange(len(goals))
-        action = reach(perception.offsets[rows, goals], self.task.step_size)
-        # Resting on a lit goal's cap: lift off so that the next contact is a new press.
-        # (Unlit goals are never lifted from: on the robot contact comes only at the cap.)
-        on_cap = perception.distances[rows, goals] < 0.5 * self.task.press_radius
-        resting = on_cap & perception.lit[rows, goals]
-        action[resting] = (0.0, 0.0, 1.0)
-        return action
+        return press(goals, perception, self.task)

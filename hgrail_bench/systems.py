@@ -4,7 +4,7 @@ import paths, plus the code identity (distribution, version, commit) a result re
 A config's ``type`` is resolved in this order:
 
 1. ``"package.module:Class"``: imported (the package need not be installed, only importable);
-2. a built-in name (``agents/registry.py``);
+2. a built-in name (``agents/registry.py``: only that system's module is imported);
 3. a name an installed distribution registers in the entry-point group
    ``hgrail_bench.systems`` (``[project.entry-points."hgrail_bench.systems"]`` in its
    ``pyproject.toml``: ``my_name = "my_pkg.agents:MyAgent"``).
@@ -23,6 +23,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from .agents import registry
 from .config import ConfigError
 
 if TYPE_CHECKING:
@@ -49,10 +50,8 @@ class SystemSource:
     version: str | None
 
 
-def _builtins() -> dict[str, type[Agent]]:
-    from .agents.registry import SYSTEMS  # late: heavy (torch, SB3)
-
-    return SYSTEMS
+def _builtins() -> Mapping[str, type[Agent]]:
+    return registry.SYSTEMS  # names only: a system's module is imported when read
 
 
 def _entry_points() -> dict[str, metadata.EntryPoint]:
@@ -65,8 +64,8 @@ def available_systems() -> list[SystemSource]:
     listed: the built-in wins)."""
     own = metadata.version("hgrail-bench")
     sources = [
-        SystemSource(name, f"{cls.__module__}:{cls.__qualname__}", "built-in", "hgrail-bench", own)
-        for name, cls in _builtins().items()
+        SystemSource(name, registry.target(name), "built-in", "hgrail-bench", own)
+        for name in _builtins()
     ]
     taken = {source.name for source in sources}
     for name, ep in sorted(_entry_points().items()):
@@ -160,9 +159,12 @@ def _packages_distributions(search_path: tuple[str, ...]) -> Mapping[str, list[s
 
 def _distribution_of(module_name: str) -> metadata.Distribution | None:
     top = module_name.partition(".")[0]
-    names = _packages_distributions(tuple(sys.path)).get(top, [])
-    if not names and top == "hgrail_bench":
-        names = ["hgrail-bench"]  # an editable install may not list its mapped packages
+    # Our own package is hgrail-bench's (an editable install may not even list its mapped
+    # packages): no scan of every installed distribution, which costs most of a second.
+    if top == "hgrail_bench":
+        names = ["hgrail-bench"]
+    else:
+        names = _packages_distributions(tuple(sys.path)).get(top, [])
     for name in names:
         try:
             return metadata.distribution(name)
