@@ -122,6 +122,17 @@ def test_a_resumed_run_equals_an_uninterrupted_one(system: str, tmp_path: Path) 
     assert json.dumps(resumed.run(), sort_keys=True) == json.dumps(straight, sort_keys=True)
 
 
+def test_an_isolated_agent_checkpoints_as_a_state_file_too(tmp_path: Path) -> None:
+    config = tiny("hgrail", 6, checkpoint_every=3)
+    straight = UnitRun(config, "hgrail", 0).run()
+    checkpoint = tmp_path / "unit.npz"
+    UnitRun(config, "hgrail", 0, checkpoint, isolated=True).run()
+    (inner,) = load_state(checkpoint)["agent"].values()  # the child's state, opaque here
+    assert zipfile.is_zipfile(io.BytesIO(inner))
+    resumed = UnitRun(config, "hgrail", 0, checkpoint, isolated=True).run()
+    assert json.dumps(resumed, sort_keys=True) == json.dumps(straight, sort_keys=True)
+
+
 def test_types_are_kept_exactly() -> None:
     state = {
         "tuple": (1, (2.5, "x"), None),
