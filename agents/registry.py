@@ -30,6 +30,11 @@ TARGETS: dict[str, str] = {
     "mgrail_chain_sac": "grail_sb3:MGrailChainSB3",
     "bandit_mdb_sac": "grail_sb3:BanditMDBSB3",
     "hier_sb3": "hier_sb3:HierSB3",
+    # the given-skills track: scripted skills (scripted_skills.py)
+    "infer_scripted": "scripted_skills:InferredPreconditions",
+    "hgrail_scripted": "scripted_skills:HGrailScripted",
+    "mgrail_scripted": "scripted_skills:MGrailScripted",
+    "random_scripted": "scripted_skills:RandomScripted",
 }
 
 
