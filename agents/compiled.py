@@ -344,6 +344,30 @@ def _fit_rows(
     )
 
 
+@njit(cache=True, error_model="numpy")
+def _store_transition(inputs, targets, row, distances, action, next_distances, scale, step):  # type: ignore[no-untyped-def]
+    n = len(distances)
+    for i in range(n):
+        inputs[row, i] = distances[i] / scale
+        targets[row, i] = (next_distances[i] - distances[i]) / step
+    for k in range(len(action)):
+        inputs[row, n + k] = action[k]
+
+
+def add_transition(
+    model: WorldModel, distances: np.ndarray, action: np.ndarray, next_distances: np.ndarray
+) -> None:
+    """``WorldModel.add``, compiled (element by element, so bit for bit the same)."""
+    buffer = model.params.buffer
+    row = model.writes % buffer
+    scale, step = model.params.distance_scale, model.step_size
+    _store_transition(
+        model.inputs, model.targets, row, distances, action, next_distances, scale, step
+    )
+    model.writes += 1
+    model.size = min(model.size + 1, buffer)
+
+
 def train_skill(skills: UtilitySkills, goal: int, rng: np.random.Generator) -> None:
     """``UtilitySkills.train``, compiled."""
     pos, neg = int(skills.pos_size[goal]), int(skills.neg_size[goal])
@@ -382,7 +406,7 @@ def warm_up() -> None:
     n = 2
     model = WorldModel(n, 0.02, WorldModelParams(batch=2, train_steps=1), rng)
     for _ in range(2):
-        model.add(np.zeros(n), np.zeros(3), np.ones(n))
+        add_transition(model, np.zeros(n), np.zeros(3), np.ones(n))
     train_world_model(model, rng)
     lit = np.zeros((1, n), dtype=bool)
     for context in (False, True):

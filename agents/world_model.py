@@ -73,6 +73,8 @@ class WorldModel:
         :param action: ``(3,)`` displacement.
         :param next_distances: ``(n,)`` after.
         """
+        if (fast := kernels.compiled()) is not None:
+            return fast.add_transition(self, distances, action, next_distances)
         i = self.writes % self.params.buffer
         n = len(distances)
         self.inputs[i, :n] = distances / self.params.distance_scale

@@ -156,6 +156,8 @@ def test_the_switch_reads_the_environment_and_refuses_unknown_paths(
         kernels.active()
 
 
+@pytest.mark.slow  # two worker processes start (tests/test_runner.py, run with
+# HGRAIL_KERNELS=compiled, covers the same)
 def test_compiled_records_do_not_depend_on_the_worker_count(tmp_path: Path) -> None:
     kernels.use("compiled")  # and so the worker processes, through the environment
     config = _config(("bandit_mdb",)).model_copy(update={"seeds": 2})
