@@ -555,7 +555,7 @@ def _run_sequential(
     progress: RunProgress,
     isolated: bool = False,
 ) -> list[Unit]:
-    from .protocol import UnitStopped  # late: the protocol imports torch
+    from .protocol import UnitStopped  # late: the protocol imports the world and the agents
 
     stop = threading.Event()
     with _StopOnInterrupt(stop, progress):
