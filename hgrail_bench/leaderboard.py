@@ -808,7 +808,7 @@ def escape_cell(text: str) -> str:
 
 #: columns whose text comes from the submitter: escaped so that it renders as plain text
 SUBMITTED_COLUMNS = frozenset({"name", "system"})
-_MARKDOWN_SPECIAL = re.compile(r"([\\`*_{}\[\]()<>|~])")
+_MARKDOWN_SPECIAL = re.compile(r"([\\`*_{}\[\]<>|~])")  # no link without [ ]
 
 
 def markdown_text(text: str) -> str:
@@ -854,8 +854,7 @@ RANKING_RULE = (
     "privileged (told the dependency graph, such as the oracle: bounds, not ranked). The "
     "track is measured from the records where it can be (skill competence at epoch 0, before "
     "any training, above random's plus a margin puts an entry in given skills) and declared "
-    "by the agent where it cannot (scripted motion); definitions in `docs/metrics.md`, "
-    '"Tracks".'
+    "by the agent where it cannot (scripted motion); definitions in docs/metrics.md, Tracks."
 )
 
 
@@ -1022,7 +1021,7 @@ def markdown_tables(
     level: float = 0.9,
 ) -> list[str]:
     """One table per track that has entries (:func:`~hgrail_bench.tracks.by_track`), each
-    under a heading ``heading: track`` with its ranking rule, then which goal depths no entry
+    under a heading ``Track (heading)`` with its ranking rule, then which goal depths no entry
     of the track solves (final below ``level``)."""
     header = ["rank"] + [title for title, _ in columns]
     table = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
@@ -1030,7 +1029,7 @@ def markdown_tables(
     for track, mine in by_track(entries):
         ranking = rankings[track]
         lines += [
-            f"### {heading}: {track}",
+            f"### {track.capitalize()} ({heading})",
             "",
             f"{DESCRIPTIONS[track].capitalize()}. {ranking.rule}",
         ]

@@ -183,8 +183,7 @@ def rerun_seed(
 
     if "torch" in sys.modules:  # as run_unit: seeds are the parallelism, numbers reproducible
         sys.modules["torch"].set_num_threads(1)
-    options = {"isolated": True} if isolated else {}
-    records = UnitRun(config, system, seed_index, **options).run()
+    records = UnitRun(config, system, seed_index, isolated=isolated).run()
     records["config_hash"] = config_hash
     return records
 

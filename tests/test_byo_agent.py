@@ -111,8 +111,9 @@ def test_walk_through(
     ).exists()
     (submission,) = (sandbox / "leaderboard" / "submissions").glob("Count*.json.gz")
     verified = leaderboard.verify(submission)
-    assert verified["code"]["distribution"] == "hgrail-novelty"
-    assert verified["code"]["version"] == "0.1.0"
+    # what the verifier resolved (an installed entry point), not what the file says
+    assert verified["source"]["distribution"] == "hgrail-novelty"
+    assert verified["source"]["version"] == "0.1.0" and verified["source"]["rerunnable"]
     table = (sandbox / "leaderboard" / "README.md").read_text()
     row = next(line for line in table.splitlines() if "Count novelty (example)" in line)
     assert "| novelty | hgrail-novelty 0.1.0" in row and "not replicated" not in row
@@ -124,13 +125,13 @@ def test_the_pages_code_is_the_examples() -> None:
     assert [line for line in code.splitlines() if line.strip() not in source] == []
 
 
-def test_code_not_installed_is_marked_not_replicated() -> None:
-    gone = {"distribution": "no-such-agents", "version": "1.0", "commit": "0123456789abcdef"}
-    assert leaderboard.code_label(gone, "gone") == "no-such-agents 1.0 @ 0123456 (not replicated)"
-    assert leaderboard.code_label(None, "hgrail") == "built-in"
-    assert leaderboard.code_label(None, "pkg.mod:Agent") == "unknown (not replicated)"
-    here = {"distribution": "hgrail-bench", "version": "0.1.0", "commit": None}
-    assert leaderboard.code_label(here, "hgrail") == "built-in"
+def test_code_is_what_resolves_here() -> None:
+    """Guards provenance: the code column says what the verifier resolves a type to,
+    without importing it."""
+    label = lambda kind: leaderboard.code_label(leaderboard.system_source(kind))  # noqa: E731
+    assert label("gone") == "not installed here"
+    assert label("hgrail") == "built-in"
+    assert label("pkg.mod:Agent") == "import path (not re-runnable here)"
 
 
 @pytest.mark.skipif(importlib.util.find_spec("mypy") is None, reason="mypy is not installed")
