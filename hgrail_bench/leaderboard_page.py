@@ -45,15 +45,24 @@ from .tracks import DESCRIPTIONS, Track, by_track, open_problems_line
 
 STYLE = """
 body { font-family: system-ui, sans-serif; margin: 2em auto; max-width: 1400px; color: #222; }
-table { border-collapse: collapse; margin: 1em 0; font-size: 13px; }
-th, td { border: 1px solid #ccc; padding: 4px 6px; text-align: right; }
+/* A table wider than the window scrolls sideways inside its own box; the rank and name
+   columns stay in view (sticky). Separate borders: collapsed ones do not move with them. */
+table { display: block; max-width: 100%; overflow-x: auto; border-collapse: separate;
+  border-spacing: 0; border-top: 1px solid #ccc; border-left: 1px solid #ccc;
+  margin: 1em 0; font-size: 13px; }
+th, td { border-right: 1px solid #ccc; border-bottom: 1px solid #ccc; padding: 4px 6px;
+  text-align: right; background: #fff; }
 th { background: #f2f2f2; vertical-align: bottom; }
 td:nth-child(-n+4), th:nth-child(-n+4) { text-align: left; }
+th:first-child, td:first-child { position: sticky; left: 0; z-index: 1;
+  box-sizing: border-box; width: 6.5em; min-width: 6.5em; }
+th:nth-child(2), td:nth-child(2) { position: sticky; left: 6.5em; z-index: 1;
+  box-shadow: 2px 0 2px -1px #bbb; }
 tr.privileged td { background: #fff7e0; font-style: italic; }
 .badge { font-size: 11px; background: #e8a500; color: white; padding: 1px 4px; border-radius: 3px; }
-figure { display: inline-block; margin: 0.5em 1em 0.5em 0; }
+figure { display: inline-block; margin: 0.5em 1em 0.5em 0; max-width: 100%; }
 figcaption { font-size: 13px; max-width: 700px; }
-img { max-width: 700px; }
+img { max-width: 100%; }
 """
 
 CURVE_TITLES = {"task_competence": "Task competence", "skill_competence": "Skill competence"}
@@ -81,7 +90,7 @@ def curves_figure(
     privileged entries dashed."""
     from matplotlib.figure import Figure
 
-    figure = Figure(figsize=(7.5, 4.2), layout="constrained")
+    figure = Figure(figsize=(10.5, 4.2), layout="constrained")  # room for the legend beside
     axes = figure.add_subplot()
     for i, change in enumerate(changes):
         label = "graph change" if i == 0 else None
@@ -98,7 +107,7 @@ def curves_figure(
     axes.set_ylabel(f"{CURVE_TITLES[key].lower()}, mean over goals")
     axes.set_ylim(-0.02, 1.02)
     axes.grid(alpha=0.3)
-    axes.legend(loc="lower right", fontsize="x-small")
+    figure.legend(loc="outside right upper", fontsize="x-small")  # off the curves
     return figure
 
 

@@ -248,11 +248,16 @@ def improvement_table(
 # -- plots ------------------------------------------------------------------------------------
 
 
-def _figure(size: tuple[float, float] = (7, 4)) -> tuple[Any, Any]:
+def _figure(size: tuple[float, float] = (10, 4)) -> tuple[Any, Any]:
+    """A figure with room right of the axes for the legend (:func:`_legend`)."""
     from matplotlib.figure import Figure
 
     figure = Figure(figsize=size, layout="constrained")
     return figure, figure.add_subplot()
+
+
+def _legend(figure: Any) -> None:
+    figure.legend(loc="outside right upper", fontsize="small")  # beside the curves, not on them
 
 
 def _save(figure: Any, path: Path) -> None:
@@ -282,7 +287,7 @@ def profile_figure(
         ticklabelsize="medium",
     )
     axes.set_title(title)
-    axes.legend(loc="lower left", fontsize="small")
+    _legend(figure)
     return figure
 
 
@@ -309,7 +314,7 @@ def curve_figure(
     )
     axes.set_ylim(-0.02, 1.02)
     axes.set_title(title)
-    axes.legend(loc="lower right", fontsize="small")
+    _legend(figure)
     return figure
 
 

@@ -8,6 +8,7 @@ import shutil
 import subprocess
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 from test_leaderboard import mark_verified
@@ -53,6 +54,9 @@ def test_the_page_says_what_every_column_measures(page: Path) -> None:
     metric_headers = [
         h for h in metric_headers if h not in ("config hash", "verified (seeds re-run, when, CPU)")
     ]
+    # of the columns that decide the track (tracks.py), the reason and declarations are no metric
+    not_metrics = {"track: why", "scripted motion (declared)", "perception (declared)"}
+    metric_headers = [h for h in metric_headers if h not in not_metrics]
     assert metric_headers and all(re.match(r"(task|skill) competence", h) for h in metric_headers)
     assert "task competence, epochs to 90%: first hit (seeds reached)" in headers
     assert "task competence: final by goal depth 0/1/2/3" in headers
@@ -95,3 +99,35 @@ def test_the_committed_page_is_regenerated_from_the_submissions(tmp_path: Path) 
     assert text == (root / "README.md").read_text()
     # every table and caption as committed (the PNGs' bytes depend on fonts and versions)
     assert _without_images(out.read_text()) == _without_images((root / "index.html").read_text())
+
+
+def test_tables_scroll_in_their_own_box_with_rank_and_name_in_view() -> None:
+    from hgrail_bench.leaderboard_page import STYLE
+
+    rules = dict(re.findall(r"([^{}]+)\{([^}]*)\}", STYLE))
+    table = next(body for selector, body in rules.items() if selector.strip().endswith("table"))
+    assert "display: block" in table and "overflow-x: auto" in table
+    name = next(v for k, v in rules.items() if "th:nth-child(2)" in k)
+    rank = next(v for k, v in rules.items() if "th:first-child" in k)
+    assert "position: sticky" in name and "left: 6.5em" in name
+    assert "position: sticky" in rank and "width: 6.5em" in rank
+
+
+def test_the_curves_legend_is_outside_the_plot_area() -> None:
+    from hgrail_bench.leaderboard_page import curves_figure
+
+    rng = np.random.default_rng(0)
+    entry = {
+        "name": "Team",
+        "system": "random",
+        "privileged": False,
+        "curves": {"epochs": [0, 10, 20], "task_competence": rng.random((3, 3)).tolist()},
+    }
+    figure = curves_figure([entry], "task_competence", [10], "exp2")
+    (axes,) = figure.axes
+    assert axes.get_legend() is None and len(figure.legends) == 1
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    FigureCanvasAgg(figure).draw()
+    legend = figure.legends[0].get_window_extent()
+    assert legend.x0 >= axes.get_window_extent().x1  # right of the axes: it covers no curve
