@@ -1,11 +1,11 @@
 """Re-evaluate a run's final agents, on the same backend or another, without retraining.
 
-Every finished unit of a run keeps its final agent (``agents/<system>/seed_<k>.npz``: the
+Every finished unit of a run keeps its final agent (``agents/<system>/seed_<kkk>.npz``: the
 agent's state and the evaluation stream just before the run's last evaluation). This module
 loads it, puts it in a fresh evaluation world of the named backend, runs the protocol's
 evaluation (:func:`~hgrail_bench.protocol.evaluate`: task and skill competence, same budgets,
 the graph in force at the end of the run) and stores the result beside the originals in
-``evaluations/<backend>/<system>/seed_<k>.json``. On the run's own backend it reproduces the
+``evaluations/<backend>/<system>/seed_<kkk>.json``. On the run's own backend it reproduces the
 run's last evaluation exactly; on the robot it measures whether what was learnt on the twin
 holds there.
 """

@@ -28,7 +28,7 @@ DIAGNOSTIC_ATOL = 1e-12
 
 
 def raw_bytes(records: Any) -> bytes:
-    """A seed's records as the runner stores them (``raw/<system>/seed_<k>.json``)."""
+    """A seed's records as the runner stores them (``raw/<system>/seed_<kkk>.json``)."""
     return (json.dumps(records, indent=1, sort_keys=True) + "\n").encode()
 
 

@@ -4,17 +4,19 @@ Layout of a run directory::
 
     config.yaml              the resolved config (every default filled in)
     manifest.json            config hash, package versions, git commit, each system's code
-    raw/<system>/seed_<k>.json   one finished seed's records (the benchmark's raw data)
-    ckpt/<system>/seed_<k>.npz   the state of an unfinished seed (removed when it finishes)
-    agents/<system>/seed_<k>.npz the final agent (re-evaluated by ``hgrail-bench evaluate``)
+    raw/<system>/seed_<kkk>.json   one finished seed's records (the benchmark's raw data)
+    ckpt/<system>/seed_<kkk>.npz   the state of an unfinished seed (removed when it finishes)
+    agents/<system>/seed_<kkk>.npz the final agent (re-evaluated by ``hgrail-bench evaluate``)
                              (both JSON and arrays, never pickles: ``state_io.py``)
     evaluations/<backend>/...    those re-evaluations, one JSON per seed
-    timing/<system>/seed_<k>.json  wall time and control steps (training and evaluation) of
+    timing/<system>/seed_<kkk>.json  wall time and control steps (training and evaluation) of
                              the unit, summed over the sessions it ran in (not part of
                              the results)
-    tb/<system>/seed_<k>/    TensorBoard events, written from the records
+    tb/<system>/seed_<kkk>/    TensorBoard events, written from the records
     summary.json             every metric, recomputed from raw/
     plots/                   learning curves
+
+``<kkk>`` is the seed index in three digits: ``seed_000.json`` is seed 0.
 """
 
 from __future__ import annotations

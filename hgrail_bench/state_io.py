@@ -1,6 +1,6 @@
 """Run state on disk without pickle: checkpoints and final agents as JSON plus arrays.
 
-A state file (``ckpt/<system>/seed_<k>.npz``, ``agents/<system>/seed_<k>.npz``) is a zip
+A state file (``ckpt/<system>/seed_<kkk>.npz``, ``agents/<system>/seed_<kkk>.npz``) is a zip
 archive, readable by ``numpy.load``, holding ``state.json`` (the structure of the state) and one
 ``.npy`` member per array, written and read with ``allow_pickle=False``. In ``state.json``,
 ``None``, booleans, ints, floats, strings, lists and string-keyed dicts stand for themselves;

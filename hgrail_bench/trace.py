@@ -1,6 +1,6 @@
 """The goal-selection trace: which goal a system practises when, and which target it pursues.
 
-Read from the raw records alone (``raw/<system>/seed_<k>.json``: ``train.goal`` and
+Read from the raw records alone (``raw/<system>/seed_<kkk>.json``: ``train.goal`` and
 ``train.target``, one list of K trial values per epoch), so any finished run can be traced
 after the fact. The metric is the *share of training trials* whose executed goal (or, in a
 second panel, whose target) is each button, over consecutive windows of epochs; with several

@@ -392,3 +392,10 @@ def test_a_huge_budget_is_warned_about_with_its_estimated_cost(
     assert main(argv) == 2  # the warning comes first, then the folder is refused
     first, second = capsys.readouterr().err.splitlines()
     assert first == warning and "/proc/nope" in second
+
+
+def test_the_docs_name_seed_files_as_the_runner_writes_them() -> None:
+    assert Unit("random", 0).stem == "seed_000" and Unit("random", 12).stem == "seed_012"
+    root = Path(__file__).resolve().parents[1]
+    for page in [root / "README.md", *sorted((root / "docs").glob("*.md"))]:
+        assert "seed_<k>" not in page.read_text(), page  # the files are seed_000.json, ...
