@@ -6,7 +6,9 @@ steps) twice, once per path, the two runs alternating epoch by epoch so that a c
 the machine's load falls on both; then each is evaluated. A step's time is the time spent
 in the agent's calls (``select_goal``, ``act``, ``observe``, ``end_trial``, ... in training;
 ``act`` and ``next_subgoal`` in evaluation) per world step, the learner's own cost; the
-whole step (world and protocol included) is given beside it.
+whole step (world and protocol included) is given beside it. Times are the thread's CPU
+time (``time.thread_time``): on a shared machine wall time also counts the waits for a
+core, which swing with the load (the whole step's wall time is given too).
 """
 
 from __future__ import annotations
@@ -40,7 +42,7 @@ PATHS = ("numpy", "compiled")
 
 
 class TimedAgent:
-    """An agent whose calls in :data:`TIMED_CALLS` add their wall time to :attr:`seconds`.
+    """An agent whose calls in :data:`TIMED_CALLS` add their CPU time to :attr:`seconds`.
 
     :param agent: the agent to time.
     """
@@ -55,11 +57,11 @@ class TimedAgent:
             return value
 
         def timed(*args: Any, **kwargs: Any) -> Any:
-            start = time.perf_counter()
+            start = time.thread_time()
             try:
                 return value(*args, **kwargs)
             finally:
-                self.seconds += time.perf_counter() - start
+                self.seconds += time.thread_time() - start
 
         return timed
 
@@ -103,6 +105,7 @@ def bench_system(config: RunConfig, system: str, epochs: int, evaluations: int) 
     units: dict[str, UnitRun] = {}
     agents: dict[str, TimedAgent] = {}
     whole = dict.fromkeys(PATHS, 0.0)
+    whole_wall = dict.fromkeys(PATHS, 0.0)
     for path in PATHS:
         kernels.use(path)
         units[path] = UnitRun(config, system, 0)
@@ -112,9 +115,10 @@ def bench_system(config: RunConfig, system: str, epochs: int, evaluations: int) 
     for epoch in range(epochs):
         for path in PATHS:
             kernels.use(path)
-            start = time.perf_counter()
+            start, wall = time.thread_time(), time.perf_counter()
             units[path].train_epoch(epoch)
-            whole[path] += time.perf_counter() - start
+            whole[path] += time.thread_time() - start
+            whole_wall[path] += time.perf_counter() - wall
     train_steps = {path: units[path].world.steps_taken for path in PATHS}
     learner = {path: agents[path].seconds for path in PATHS}
     eval_learner = dict.fromkeys(PATHS, 0.0)
@@ -124,9 +128,9 @@ def bench_system(config: RunConfig, system: str, epochs: int, evaluations: int) 
         for path in PATHS:
             kernels.use(path)
             agents[path].seconds = 0.0
-            start = time.perf_counter()
+            start = time.thread_time()
             units[path]._evaluate(epochs)
-            eval_whole[path] += time.perf_counter() - start
+            eval_whole[path] += time.thread_time() - start
             eval_learner[path] += agents[path].seconds
     eval_steps = {path: units[path].eval_world.steps_taken - eval_start[path] for path in PATHS}
     for unit in units.values():
@@ -140,6 +144,10 @@ def bench_system(config: RunConfig, system: str, epochs: int, evaluations: int) 
         "whole_train_step": _side_by_side(
             _per_step(whole["numpy"], train_steps["numpy"]),
             _per_step(whole["compiled"], train_steps["compiled"]),
+        ),
+        "whole_train_step_wall": _side_by_side(
+            _per_step(whole_wall["numpy"], train_steps["numpy"]),
+            _per_step(whole_wall["compiled"], train_steps["compiled"]),
         ),
         "eval": _side_by_side(
             _per_step(eval_learner["numpy"], eval_steps["numpy"]),
@@ -205,6 +213,7 @@ def bench_learners(
         "epochs": epochs,
         "evaluations": evaluations,
         "protocol": "exp1 (G1, K=8, T=70), one seed per system and path",
+        "clock": "thread CPU time (time.thread_time), but whole_train_step_wall",
         "systems": results,
         "reference": reference,
         "goal": {"ratio_at_least": 5},
