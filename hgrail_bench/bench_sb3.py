@@ -47,7 +47,10 @@ class TrialGoalEnv(gym.Env[np.ndarray, np.ndarray]):
         self.world = world
         self.trials_per_epoch = trials_per_epoch
         size = agent.observation_size
-        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (size,), np.float32)
+        # Finite and honest: distances and offsets are at most the task's max_distance (the
+        # workspace diagonal plus a margin), in length_scale units; lit and one-hot are 0/1.
+        bound = max(1.0, world.task.max_distance / agent.params.length_scale)
+        self.observation_space = gym.spaces.Box(-bound, bound, (size,), np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
         self.episodes = 0
         self.goal = 0

@@ -4,6 +4,7 @@ prints both rates and their ratio (the numbers themselves are not asserted)."""
 from __future__ import annotations
 
 import json
+import warnings
 
 import numpy as np
 import pytest
@@ -26,7 +27,9 @@ def _env(trials_per_epoch: int = 2) -> TrialGoalEnv:
 
 
 def test_trial_env_passes_check_env_and_is_a_trial() -> None:
-    check_env(_env(), skip_render_check=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no "Box observation space minimum value is -infinity"
+        check_env(_env(), skip_render_check=True)
     env = _env()
     obs, _ = env.reset(seed=0)
     assert obs.shape == (36,) and obs[30 + env.goal] == 1.0  # the goal's one-hot
