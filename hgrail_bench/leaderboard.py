@@ -849,11 +849,11 @@ def verification_cell(entry: Mapping[str, Any]) -> str:
 RANKING_RULE = (
     "Only entries whose seeds a verifier re-ran (the verification ledger) are ranked; the "
     "others are listed apart as unverified. Every protocol and suite has one table per track, "
-    "each with its ranking rule: learnt skills (the paper's problem), given skills (skills "
+    "each with its ranking rule: learnt skills (the problem of the paper), given skills (skills "
     "scripted or competent before training: goal discovery and practice allocation only) and "
     "privileged (told the dependency graph, such as the oracle: bounds, not ranked). The "
     "track is measured from the records where it can be (skill competence at epoch 0, before "
-    "any training, above random's plus a margin puts an entry in given skills) and declared "
+    "any training, above that of random plus a margin puts an entry in given skills) and declared "
     "by the agent where it cannot (scripted motion); definitions in docs/metrics.md, Tracks."
 )
 

@@ -68,9 +68,9 @@ from .tracks import (
 
 #: how a suite's entries are ranked, stated on the Markdown table and the HTML page
 SUITE_RANKING_RULE = (
-    "One table per track (learnt skills, given skills, privileged; `docs/metrics.md`, "
-    '"Tracks"), each with its ranking rule. Privileged systems (told the dependency graph, '
-    "such as the oracle) are bounds, not ranked."
+    "One table per track (learnt skills, given skills, privileged; docs/metrics.md, Tracks), "
+    "each with its ranking rule. Privileged systems (told the dependency graph, such as the "
+    "oracle) are bounds, not ranked."
 )
 #: what the numbers of a suite's table are, under its ranking rule
 SUITE_METHOD = (
@@ -445,7 +445,7 @@ def suite_section(suite: Suite, entries: Sequence[Mapping[str, Any]]) -> list[st
     return lines + markdown_tables(
         entries,
         columns,
-        f"Suite {suite.name}",
+        f"suite {suite.name}",
         SUITE_RANKINGS,
         suite_best_by_depth,
         suite_level(suite),

@@ -127,7 +127,9 @@ def test_a_suite_run_is_submitted_verified_and_tabled(
     assert "task competence: final at goal depth 2 (1 tasks), mean [95% CI]" in header
     assert "skill competence: mean of final [95% CI]" in header
     uniform = verify(paths["random"], world["official"])["final"]["task_competence"]["IQM"]
-    assert f"| 1 | Uniform | random | built-in | 2 | 3 | {format_interval(uniform)} |" in section
+    row = next(line for line in section.splitlines() if line.startswith("| 1 | Uniform |"))
+    assert row.startswith("| 1 | Uniform | random | built-in | 2 | 3 | no scripted motion; ")
+    assert f" | {format_interval(uniform)} |" in row  # the track's columns, then the IQM
     assert section.index("Privileged") < section.index("| - | Oracle | oracle |")
     assert "No submissions yet." in text.split("## Suite")[0]  # the protocols have none
 
