@@ -58,7 +58,9 @@ def _config_overrides(args: argparse.Namespace) -> list[str]:
 
 def _load(args: argparse.Namespace):  # -> RunConfig
     from .config import load_config
+    from .shipped import resolve_config
 
+    args.config = str(resolve_config(args.config))  # a name (quickstart) or a path
     config = load_config(args.config, _config_overrides(args))
     if getattr(args, "systems", None):
         wanted = [name.strip() for name in args.systems.split(",") if name.strip()]
@@ -460,9 +462,13 @@ def _config_arguments(
     render records one epoch of one system, so they mean nothing there); ``config_optional``:
     run takes a config or a suite."""
     if config_optional:
-        parser.add_argument("config", nargs="?", help="YAML config (see configs/)")
+        parser.add_argument(
+            "config", nargs="?", help="YAML config, or a shipped one's name (quickstart, exp1...)"
+        )
     else:
-        parser.add_argument("config", help="YAML config (see configs/)")
+        parser.add_argument(
+            "config", help="YAML config, or a shipped one's name (quickstart, exp1...)"
+        )
     parser.add_argument(
         "--set",
         action="append",

@@ -30,6 +30,7 @@ from rich.table import Table
 from .config import ConfigError, RunConfig, _deep_merge, apply_override, parse_config
 from .envs.graphs import SPLITS, graph_depth, split_graphs
 from .errors import UserError
+from .shipped import shipped_configs
 from .storage import atomic_write_json, load_json, make_output_dir, safe_filename
 
 SUITE_KEYS = {"purpose", "defaults", "tasks", "random_graphs"}
@@ -37,7 +38,7 @@ RANDOM_KEYS = {"split", "depths", "per_depth"}
 SHORT_SPLIT = {"development": "dev", "test": "test"}  # in task names
 # configs/suites/ of the checkout this module runs from (the strict editable install links
 # back to it); a suite name is looked up in ./configs/suites/ first.
-SHIPPED_SUITES = Path(__file__).resolve().parent.parent / "configs" / "suites"
+SHIPPED_SUITES = shipped_configs() / "suites"
 
 
 @dataclass(frozen=True)
