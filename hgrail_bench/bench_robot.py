@@ -191,6 +191,11 @@ def bench_robosuite(
         progress.advance("twin fidelity")
     world.close()
     stock.close()
+    from .bench import reference_rates, relative_rates
+
+    results["reference"] = reference = reference_rates()  # so that runs on other days compare
+    rates = {key: results[key] for key in ("ours_steps_per_s", "stock_steps_per_s")}
+    results["relative"] = relative_rates(rates, reference)
     return results
 
 

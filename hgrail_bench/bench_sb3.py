@@ -19,6 +19,7 @@ import numpy as np
 import torch
 
 from .agents.sb3 import FlatSAC
+from .bench import reference_rates, relative_rates
 from .config import parse_config
 from .envs.kinematic import KinematicWorld
 from .envs.world import Perception
@@ -161,4 +162,8 @@ def bench_sb3(
             **timed,
             "exp1_20_seeds_2_workers_hours_at_most": round(hours, 2),
         }
+    result["reference"] = reference = reference_rates()  # so that runs on other days compare
+    rates = {"protocol_flat_sac": ours["steps_per_s"], "sb3_learn": theirs["steps_per_s"]}
+    rates |= {name: timed["steps_per_s"] for name, timed in result["systems"].items()}
+    result["relative"] = relative_rates(rates, reference)
     return result

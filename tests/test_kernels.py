@@ -3,6 +3,7 @@ draws and outcomes, floats within a rounding tolerance; the switch (``agents/ker
 
 from __future__ import annotations
 
+import json
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -167,3 +168,21 @@ def test_compiled_records_do_not_depend_on_the_worker_count(tmp_path: Path) -> N
         for k in range(2):
             name = Path("raw") / system / f"seed_{k:03d}.json"
             assert read_json(tmp_path / "one" / name) == read_json(tmp_path / "two" / name)
+
+
+def test_bench_learners_prints_both_paths_their_ratio_and_the_references(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    from hgrail_bench.cli import main
+
+    assert main(["bench", "--learners", "--epochs", "1", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert set(result["systems"]) == set(LEARNERS)
+    for timed in result["systems"].values():
+        for block in (timed, timed["eval"], timed["whole_train_step"]):
+            assert block["numpy_us_per_step"] > 0 and block["compiled_us_per_step"] > 0
+            ratio = block["numpy_us_per_step"] / block["compiled_us_per_step"]
+            assert block["ratio"] == pytest.approx(ratio, abs=0.01)
+        assert timed["relative"]["compiled"]["train"]["in_cartpole_steps"] > 0
+    assert result["reference"]["cartpole_v1_steps_per_s"] > 0
+    assert kernels.active() == "numpy"  # the bench put the path back
