@@ -32,6 +32,7 @@ TARGETS: dict[str, str] = {
     "hier_sb3": "hier_sb3:HierSB3",
     # the given-skills track: scripted skills (scripted_skills.py)
     "infer_scripted": "scripted_skills:InferredPreconditions",
+    "infer_explore_scripted": "scripted_skills:ExploringInferredPreconditions",
     "hgrail_scripted": "scripted_skills:HGrailScripted",
     "mgrail_scripted": "scripted_skills:MGrailScripted",
     "random_scripted": "scripted_skills:RandomScripted",

@@ -2,8 +2,9 @@
 for every goal, so that only goal discovery and practice allocation are left to learn.
 
 - ``infer_scripted``: infers each goal's preconditions as the intersection of what was lit
-  whenever it lit, and chains them on demand (a belief that failed is dropped and re-inferred,
-  so that a changed graph is unlearnt);
+  whenever it lit, and chains them on demand (a belief that failed is dropped and re-inferred);
+  ``infer_explore_scripted`` also tries a target directly one trial in ten, which is what
+  unlearns a changed graph (exp2);
 - ``hgrail_scripted``, ``mgrail_scripted``: H-GRAIL's and M-GRAIL's selectors unchanged over
   scripted skills (their own systems, so that the learners' config hashes stay as they were);
 - ``random_scripted``: uniform goals over scripted skills, with no curriculum (the floor).
@@ -148,6 +149,9 @@ class InferredPreconditions(Agent):
 
     scripted_motion = True
     uses_torch = False
+    #: the probability that a training trial executes its target directly, whatever the
+    #: believed preconditions: 0 here (beliefs only shrink by what lights)
+    explore: ClassVar[float] = 0.0
 
     def __init__(self, task: TaskView, params: Params, seed: int) -> None:
         super().__init__(task, params, seed)
@@ -162,6 +166,8 @@ class InferredPreconditions(Agent):
         if self.target is None:
             unlit = np.flatnonzero(~lit)
             self.target = int(self.rng.choice(unlit if len(unlit) else np.arange(self.n)))
+        if self.explore and self.rng.random() < self.explore:
+            return self.target  # tests a belief that may name a precondition no longer needed
         return self.next_subgoal(self.target, lit)
 
     def current_target(self) -> int | None:
@@ -196,3 +202,19 @@ class InferredPreconditions(Agent):
         self, goals: np.ndarray, perception: Perception, explore: bool, rng: np.random.Generator
     ) -> np.ndarray:
         return press(goals, perception, self.task)
+
+
+class ExploringInferredPreconditions(InferredPreconditions):
+    """:class:`InferredPreconditions` that executes a training trial's target directly one
+    time in ten, whatever its believed preconditions. Without it a changed graph can lock the
+    beliefs: after exp2's change every goal's chain starts at a button that now needs the
+    others (red believed a root needs green, which needs blue, which needs cyan, which is
+    believed to need red), so nothing lights again; a direct try of cyan lights it, and its
+    belief shrinks to what was lit.
+
+    :param task: the buttons and world geometry.
+    :param params: no parameters.
+    :param seed: training seed.
+    """
+
+    explore = 0.1
