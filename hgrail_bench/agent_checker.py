@@ -39,7 +39,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 from pydantic import ValidationError
 
 from .agents.base import PRIVILEGES, Agent, interface_problem, perceived
@@ -93,6 +92,13 @@ def _class_spec(system: str | type[Agent]) -> str:
     return f"{system.__module__}:{system.__qualname__}"
 
 
+def _is_tensor(value: Any) -> bool:
+    """Whether ``value`` is a torch tensor; without torch loaded none can exist, so that
+    checking a NumPy system does not import it."""
+    torch = sys.modules.get("torch")
+    return torch is not None and isinstance(value, torch.Tensor)
+
+
 def difference(a: Any, b: Any, path: str = "state") -> str | None:
     """Where two agent states (or records) first differ, or ``None``: dicts, sequences,
     arrays (NaN equal to NaN), tensors, generators and plain objects are compared by value."""
@@ -104,8 +110,8 @@ def difference(a: Any, b: Any, path: str = "state") -> str | None:
         nan_equal = a.dtype.kind in "fc"
         same = a.shape == b.shape and np.array_equal(a, b, equal_nan=nan_equal)
         return None if same else path
-    if isinstance(a, torch.Tensor):
-        return None if a.shape == b.shape and torch.equal(a, b) else path
+    if _is_tensor(a):
+        return None if a.shape == b.shape and sys.modules["torch"].equal(a, b) else path
     if isinstance(a, np.random.Generator):
         return difference(a.bit_generator.state, b.bit_generator.state, f"{path}.state")
     if isinstance(a, float) and np.isnan(a) and np.isnan(b):
@@ -157,7 +163,7 @@ def graph_arrays(graphs: Iterable[Graph]) -> list[tuple[str, np.ndarray]]:
 def _equal_to_graph(value: Any, derived: list[tuple[str, np.ndarray]]) -> str | None:
     """Which of ``derived`` the array (or tensor, or nested list) ``value`` equals, flat or
     square, or ``None``."""
-    if isinstance(value, torch.Tensor):
+    if _is_tensor(value):
         value = value.detach().cpu().numpy()
     try:
         array = np.asarray(value)
@@ -208,7 +214,7 @@ def find_graph(
         seen.add(id(obj))
         if isinstance(obj, forbidden):
             return f"{path} (a {type(obj).__name__})"
-        is_array = isinstance(obj, np.ndarray | torch.Tensor)
+        is_array = isinstance(obj, np.ndarray) or _is_tensor(obj)
         if derived and (is_array or (isinstance(obj, list | tuple) and len(obj) in sizes)):
             if (name := _equal_to_graph(obj, derived)) is not None:
                 return f"{path} (an array equal to the graph's {name})"
