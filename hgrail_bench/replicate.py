@@ -14,7 +14,6 @@ from __future__ import annotations
 import json
 import math
 import secrets
-import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -179,10 +178,9 @@ def rerun_seed(
     :param isolated: run the agent in its own process (:mod:`hgrail_bench.isolation`), for
         systems that are not built in.
     """
-    from .protocol import UnitRun
+    from .protocol import UnitRun, single_threaded_torch
 
-    if "torch" in sys.modules:  # as run_unit: seeds are the parallelism, numbers reproducible
-        sys.modules["torch"].set_num_threads(1)
+    single_threaded_torch(config, system)  # as run_unit: one torch thread for torch systems
     records = UnitRun(config, system, seed_index, isolated=isolated).run()
     records["config_hash"] = config_hash
     return records
