@@ -183,13 +183,14 @@ class RunDir:
             raise UserError(f"{self.root} is a file, not a directory: choose another --out")
         if self.config_file.exists():
             held = self.load_config()
-            if held.config_hash() != config.config_hash() and not _is_subset(config, held):
+            same = held.config_hash() == config.config_hash()
+            if not same and not _is_subset(config, held):
                 raise UserError(
                     f"{self.root} holds a different config (hash {held.config_hash()}, this one "
                     f"{config.config_hash()}): choose another --out or delete it"
                 )
             self._check_calibration(config.backend)
-            return held
+            return config if same else held
         if self.root.exists() and any(self.root.iterdir()):
             raise UserError(f"{self.root} exists and is not a run directory: choose another --out")
         make_output_dir(self.root)
