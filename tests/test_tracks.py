@@ -106,30 +106,35 @@ def test_a_scripted_agent_that_declares_nothing_lands_in_given_skills(tmp_path: 
     assert "Ranked by the mean over seeds of the task-competence AUC" in text
 
 
-def test_every_reference_learner_lands_in_learnt_skills() -> None:
-    """Read from the committed records (nothing re-run): a learner (no privilege, no scripted
-    motion declared) is in learnt skills, the oracle in privileged, the scripted references in
-    given skills."""
-    figures = tracks.reference_figures(DEFAULT_SUBMISSIONS_DIR)
-    learners = 0
+@pytest.fixture(scope="module")
+def figures() -> list[tuple[str, str, float, tracks.Track]]:
+    """Every committed reference submission's figure and track, read once (nothing re-run)."""
+    return tracks.reference_figures(DEFAULT_SUBMISSIONS_DIR)
+
+
+def test_every_reference_learner_lands_in_learnt_skills(
+    figures: list[tuple[str, str, float, tracks.Track]],
+) -> None:
+    """Read from the committed records: a learner (no privilege, no scripted motion declared)
+    is in learnt skills, the oracle in privileged, the scripted references in given skills."""
+    learners = given = 0
     for name, system, first, track in figures:
         found = tracks.declared(system)
         if found.privileged:
             assert track == tracks.PRIVILEGED, name
         elif found.scripted_motion:
+            given += 1
             assert track == tracks.GIVEN, name
         else:
             learners += 1
             assert track == tracks.LEARNT, f"{name}: epoch-0 skill competence {first:.3f}"
-    assert learners >= 15
+    assert learners >= 15 and given >= 3
 
 
-def test_the_bound_is_randoms_reference_figure_plus_the_margin() -> None:
-    randoms = [
-        first
-        for _, system, first, _ in tracks.reference_figures(DEFAULT_SUBMISSIONS_DIR)
-        if system == "random"
-    ]
+def test_the_bound_is_randoms_reference_figure_plus_the_margin(
+    figures: list[tuple[str, str, float, tracks.Track]],
+) -> None:
+    randoms = [first for _, system, first, _ in figures if system == "random"]
     assert len(randoms) >= 2
     assert max(randoms) == pytest.approx(tracks.UNTRAINED_SKILL_COMPETENCE)
     assert tracks.LEARNT_SKILL_BOUND == pytest.approx(max(randoms) + tracks.UNTRAINED_MARGIN)
