@@ -109,7 +109,7 @@ def only_systems(config: RunConfig, systems: Sequence[str]) -> RunConfig:
     return config.model_copy(update={"systems": kept}, deep=True)
 
 
-def _is_subset(config: RunConfig, held: RunConfig) -> bool:
+def is_subset(config: RunConfig, held: RunConfig) -> bool:
     """Whether ``config`` is ``held`` with fewer systems (each with the same settings)."""
     if not set(config.systems) <= set(held.systems):
         return False
@@ -184,7 +184,7 @@ class RunDir:
         if self.config_file.exists():
             held = self.load_config()
             same = held.config_hash() == config.config_hash()
-            if not same and not _is_subset(config, held):
+            if not same and not is_subset(config, held):
                 raise UserError(
                     f"{self.root} holds a different config (hash {held.config_hash()}, this one "
                     f"{config.config_hash()}): choose another --out or delete it"

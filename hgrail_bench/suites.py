@@ -177,7 +177,7 @@ def _prepare(out: Path, suite: Suite) -> None:
     path = out / "suite.json"
     if path.exists():
         held = load_json(path)
-        if held != manifest:
+        if held != manifest and not _is_subset_run(out, suite, held):
             raise UserError(
                 f"{out} holds another suite or other tasks ({path}): choose another --out "
                 "or delete it"
@@ -187,6 +187,22 @@ def _prepare(out: Path, suite: Suite) -> None:
         raise UserError(f"{out} exists and is not a suite directory: choose another --out")
     make_output_dir(out)
     atomic_write_json(path, manifest)
+
+
+def _is_subset_run(out: Path, suite: Suite, held: Mapping[str, Any]) -> bool:
+    """Whether ``suite`` is the suite ``out`` holds with fewer systems (``--systems``): the
+    same tasks, each task's config a subset of its run directory's (see ``runner.is_subset``)."""
+    from .runner import RunDir, is_subset
+
+    if held.get("suite") != suite.name or list(held.get("tasks", {})) != list(suite.tasks):
+        return False
+    for name, config in suite.tasks.items():
+        if held["tasks"][name] == config.config_hash():
+            continue
+        task_dir = RunDir(out / "tasks" / name)
+        if not task_dir.config_file.exists() or not is_subset(config, task_dir.load_config()):
+            return False
+    return True
 
 
 RunTask = Callable[[RunConfig, Path], Mapping[str, Any]]

@@ -162,3 +162,24 @@ def test_run_needs_a_config_or_a_suite(capsys: pytest.CaptureFixture[str]) -> No
     assert main(["run", "--suite", "paper", "--systems", "oracle"]) == 2
     err = capsys.readouterr().err
     assert "not both" in err and "--systems: oracle not in task exp1" in err
+
+
+def test_a_suite_directory_resumes_with_a_subset_of_its_systems(
+    tmp_path: Path, tiny_data: dict[str, Any], capsys: pytest.CaptureFixture[str]
+) -> None:
+    defaults = {k: v for k, v in tiny_data.items() if k != "name"}
+    suite = {"purpose": "two tasks", "defaults": defaults, "tasks": {"a": {}, "b": {}}}
+    path = _write(tmp_path / "two.yaml", suite)
+    out = tmp_path / "suite"
+    argv = ["run", "--suite", path, "--out", str(out), "--workers", "1", "--quiet"]
+    argv += ["--seeds", "1", "--epochs", "2"]
+    assert main(argv) == 0
+    kept = out / "tasks" / "b" / "raw" / "oracle" / "seed_000.json"
+    redone = out / "tasks" / "b" / "raw" / "random" / "seed_000.json"
+    stamp, before = kept.stat().st_mtime_ns, redone.read_bytes()
+    redone.unlink()  # as if the run had stopped before random's seed on task b
+    assert main([*argv, "--systems", "random"]) == 0
+    assert redone.read_bytes() == before and kept.stat().st_mtime_ns == stamp
+    capsys.readouterr()
+    assert main([*argv, "--systems", "random", "--set", "systems.random.actions=reach"]) == 2
+    assert "holds another suite" in capsys.readouterr().err
