@@ -408,14 +408,20 @@ def _deep_merge(base: dict[str, Any], override: Mapping[str, Any]) -> dict[str, 
     return merged
 
 
-def parse_config(data: Mapping[str, Any]) -> RunConfig:
-    """Validate raw data into a :class:`RunConfig` with every system's defaults filled in."""
+def parse_config(data: Mapping[str, Any], resolve_systems: bool = True) -> RunConfig:
+    """Validate raw data into a :class:`RunConfig` with every system's defaults filled in.
+
+    :param resolve_systems: resolve each system's type (importing its module) and validate
+        its parameters; ``False`` reads an already resolved config (a run directory's) to
+        report on it, importing nothing it names.
+    """
     try:
         config = RunConfig.model_validate(data)
     except ValidationError as error:
         raise _first_problem(error, model=RunConfig) from None
     _check_world(config.world)
-    config.systems = _check_systems(config)
+    if resolve_systems:
+        config.systems = _check_systems(config)
     return config
 
 

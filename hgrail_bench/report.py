@@ -35,8 +35,9 @@ PLOT_BOOTSTRAP = 2000  # resamples per point for the plotted bands (the tables u
 
 
 def load_run_config(run_dir: Path) -> RunConfig:
-    """The resolved config of a run directory (``config.yaml``)."""
-    return RunDir(run_dir).load_config()
+    """The resolved config of a run directory (``config.yaml``), read without importing the
+    systems it names: reporting on results runs no code of theirs."""
+    return RunDir(run_dir).load_config(resolve_systems=False)
 
 
 def load_summary(run_dir: Path) -> dict[str, Any]:
@@ -234,15 +235,18 @@ def _has_change(systems: Mapping[str, Any]) -> bool:
 
 def change_columns(summaries: Iterable[Mapping[str, Any]]) -> list[tuple[str, str, int]]:
     """The drop and recovery columns, ``(header, metric key, digits)``: one pair per change of
-    the schedule (``drop @600``, ``recovery epochs @600``, ...) where the summaries hold more
-    than one change (``drop@600``...), else the first change's pair; none without a change."""
-    keys = {key for summary in summaries for key in summary}
-    at = sorted({int(key.partition("@")[2]) for key in keys if key.startswith("drop@")})
-    if not at:
-        return list(_CHANGE_COLUMNS) if "drop" in keys else []
-    return [
+    the schedule (``drop @600``, ``recovery epochs @600``, ...) for summaries with more than one
+    change (``drop@600``...), the plain pair (``drop``) for those with one (a suite's tasks may
+    mix both); none without a change."""
+    at: set[int] = set()
+    plain = False
+    for summary in summaries:
+        found = {int(key.partition("@")[2]) for key in summary if key.startswith("drop@")}
+        at |= found
+        plain = plain or ("drop" in summary and not found)
+    return list(_CHANGE_COLUMNS if plain else ()) + [
         (f"{header} @{change}", f"{metric}@{change}", digits)
-        for change in at
+        for change in sorted(at)
         for header, metric, digits in _CHANGE_COLUMNS
     ]
 

@@ -157,8 +157,12 @@ class RunDir:
     def config_file(self) -> Path:
         return self.root / "config.yaml"
 
-    def load_config(self) -> RunConfig:
-        """The resolved config (``config.yaml``); missing or unreadable is a UserError."""
+    def load_config(self, resolve_systems: bool = True) -> RunConfig:
+        """The resolved config (``config.yaml``); missing or unreadable is a UserError.
+
+        :param resolve_systems: import the systems it names (to run them); ``False`` to read
+            results only (:func:`~hgrail_bench.config.parse_config`).
+        """
         path = self.config_file
         if self.root.exists() and not self.root.is_dir():
             raise UserError(f"{self.root} is a file, not a run directory")
@@ -170,7 +174,7 @@ class RunDir:
             raise UserError(f"{path} is not readable YAML ({type(error).__name__})") from None
         if not isinstance(data, dict):
             raise UserError(f"{path} does not hold a config mapping")
-        return parse_config(data)
+        return parse_config(data, resolve_systems)
 
     def prepare(self, config: RunConfig) -> RunConfig:
         """Create the directory, or check that it holds this very config, or a config of which

@@ -153,7 +153,7 @@ def trace_run(
     if window is not None and window <= 0:
         raise UserError(f"--window: expected a positive number of epochs, got {window}")
     directory = RunDir(run_dir)
-    config = directory.load_config()
+    config = directory.load_config(resolve_systems=False)
     if system not in config.systems:
         raise UserError(f"--system: {system!r} not in the run ({', '.join(config.systems)})")
     paths = sorted((run_dir / "raw" / system).glob("seed_*.json"))

@@ -329,3 +329,22 @@ def test_the_ledger_records_the_verifiers_facts_not_the_files(
     assert line["declared"] == {"privileged": [], "perception": "paper", "scripted_motion": False}
     text = build(path.parent, path.parent / "board.md", official_dir, min_seeds=1).text
     assert "f" * 10 not in text and "9.9.9" not in text and "| 1 | Real |" in text
+
+
+def test_reporting_on_a_run_directory_imports_nothing_it_names(tmp_path: Path) -> None:
+    """Guards ``report`` (and ``compare``, ``trace``): a downloaded run directory whose
+    config.yaml names an importable module (one in the current folder) is reported on
+    without importing it."""
+    import yaml
+
+    run = fake_run(tmp_path / "run", tiny_config())
+    config = yaml.safe_load((run / "config.yaml").read_text())
+    config["systems"]["random"]["type"] = "planted_module:Agent"
+    (run / "config.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
+    marker = tmp_path / "imported.txt"
+    (tmp_path / "planted_module.py").write_text(f"open({str(marker)!r}, 'w').write('ran')\n")
+    for verb in (["report", str(run)], ["trace", str(run), "--system", "random"]):
+        argv = [sys.executable, "-m", "hgrail_bench", *verb]
+        done = subprocess.run(argv, capture_output=True, text=True, cwd=tmp_path)
+        assert "Traceback" not in done.stderr, done.stderr
+    assert not marker.exists()
