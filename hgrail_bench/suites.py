@@ -224,10 +224,22 @@ def run_suite(suite: Suite, out: Path, run_task: RunTask) -> dict[str, dict[str,
 def suite_table(suite: Suite, summaries: Mapping[str, Mapping[str, Any]]) -> Table:
     """One row per task and system: the headline (task competence) numbers, with the final
     competence by depth of the goals in the graph in force."""
-    from .report import depth_header, depth_keys, describe_changes, format_agg, format_depths
+    from .report import (
+        change_columns,
+        depth_header,
+        depth_keys,
+        describe_changes,
+        format_agg,
+        format_depths,
+    )
 
     every = [s for summary in summaries.values() for s in summary["systems"].values()]
     depths = depth_keys(every, "task_competence")
+    # every change's drop and recovery (drop @c, ...) where a task changes more than once
+    change_cols = change_columns(s.get("task_competence", {}) for s in every) or [
+        ("drop", "drop", 2),
+        ("recovery epochs", "recovery_epochs", 0),
+    ]
     table = Table(
         title=f"Suite {suite.name}: {suite.purpose}",
         title_justify="left",
@@ -238,7 +250,7 @@ def suite_table(suite: Suite, summaries: Mapping[str, Mapping[str, Any]]) -> Tab
     for column in ("task", "depth", "changes", "system", "seeds"):
         table.add_column(column, style="bold" if column == "task" else None, no_wrap=True)
     columns = ["final", *([depth_header(depths)] if depths else [])]
-    for column in (*columns, "AUC", "epochs to 90%", "drop", "recovery epochs"):
+    for column in (*columns, "AUC", "epochs to 90%", *(header for header, _, _ in change_cols)):
         table.add_column(column, justify="right", no_wrap=column in columns)
     for name, config in suite.tasks.items():
         schedule = config.task().schedule
@@ -257,8 +269,7 @@ def suite_table(suite: Suite, summaries: Mapping[str, Mapping[str, Any]]) -> Tab
                 *([format_depths(by_depth, depths)] if depths else []),
                 format_agg(m.get("auc")),
                 format_agg(m.get("epochs_to_90"), 0),
-                format_agg(m.get("drop")),
-                format_agg(m.get("recovery_epochs"), 0),
+                *(format_agg(m.get(metric), digits) for _, metric, digits in change_cols),
             )
     return table
 

@@ -310,10 +310,10 @@ def test_every_change_of_the_schedule_has_its_drop_and_recovery_columns(tmp_path
     text = console.file.getvalue()
     assert text.count("drop @30") == 4  # task, skill, training success tables and compare
     assert text.count("recovery epochs @20") == 4
-    assert report_module.change_columns([{"drop": {}, "recovery_epochs": {}}]) == [
-        ("drop", "drop", 2),
-        ("recovery epochs", "recovery_epochs", 0),
-    ]
+    plain = [("drop", "drop", 2), ("recovery epochs", "recovery_epochs", 0)]
+    assert report_module.change_columns([{"drop": {}, "recovery_epochs": {}}]) == plain
+    mixed = report_module.change_columns([task, {"drop": {}}])  # a suite's tasks
+    assert [h for h, _, _ in mixed] == ["drop", "recovery epochs", *headers]
 
 
 def test_compare_puts_submitted_seeds_beside_a_run_with_its_plots(tmp_path: Path) -> None:

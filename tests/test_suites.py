@@ -183,3 +183,26 @@ def test_a_suite_directory_resumes_with_a_subset_of_its_systems(
     capsys.readouterr()
     assert main([*argv, "--systems", "random", "--set", "systems.random.actions=reach"]) == 2
     assert "holds another suite" in capsys.readouterr().err
+
+
+def test_the_suite_table_has_every_change_s_drop_and_recovery(tiny_data: dict[str, Any]) -> None:
+    import io
+
+    from rich.console import Console
+
+    from hgrail_bench.config import parse_config
+    from hgrail_bench.suites import Suite, suite_table
+
+    schedule = [{"from_epoch": 0, "graph": "G1"}, {"from_epoch": 2, "graph": "G2"}]
+    schedule.append({"from_epoch": 4, "graph": "G1"})
+    twice = parse_config({**tiny_data, "world": {"schedule": schedule}})
+    agg = {"mean": 0.25, "ci95": [0.2, 0.3]}
+    metrics = {f"{key}@{c}": agg for key in ("drop", "recovery_epochs") for c in (2, 4)}
+    summaries = {"twice": {"systems": {"oracle": {"seeds": 1, "task_competence": metrics}}}}
+    table = suite_table(Suite("s", "a suite", {"twice": twice}), summaries)
+    console = Console(file=io.StringIO(), width=400, color_system=None)
+    console.print(table)
+    text = console.file.getvalue()
+    for header in ("drop @2", "recovery epochs @2", "drop @4", "recovery epochs @4"):
+        assert header in text
+    assert text.count("0.25 [0.20, 0.30]") == 2 and text.count("0 [0, 0]") == 2
