@@ -41,6 +41,7 @@ from typing import Any
 
 import yaml
 
+from .agents import kernels
 from .config import RunConfig, parse_config
 from .envs.calibration import backend_calibration, stored_calibration
 from .errors import UserError
@@ -206,6 +207,7 @@ class RunDir:
                 "versions": package_versions(),
                 "git_commit": git_commit(),
                 "cpu": cpu_identity(),  # which SIMD kernels computed the floats
+                "kernels": kernels.active(),  # the learners' NumPy or compiled path
                 "calibration": backend_calibration(config.backend),
                 # what code each system is (an outside system's distribution and commit)
                 "systems": {
