@@ -52,6 +52,7 @@ from .report import (
     protocol_part,
 )
 from .runner import RunDir
+from .shipped import shipped_configs
 from .storage import atomic_write_bytes, atomic_write_text, load_json, safe_filename
 from .tracks import (
     DESCRIPTIONS,
@@ -98,8 +99,7 @@ OFFICIAL = {
 OFFICIAL_SUITES = {
     "random-test": "suites/random-test.yaml",  # held-out random graphs, depths 1 to 5
 }
-# The repository's configs/ (beside the package in a checkout or an editable install).
-DEFAULT_OFFICIAL_DIR = Path(__file__).resolve().parents[1] / "configs"
+DEFAULT_OFFICIAL_DIR = shipped_configs()  # a checkout's configs/, or a wheel's package data
 DEFAULT_SUBMISSIONS_DIR = Path(__file__).resolve().parents[1] / "leaderboard" / "submissions"
 
 
