@@ -10,8 +10,10 @@ anyone can rebuild theirs with ``verify --rerun``.
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import json
+import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
@@ -19,7 +21,6 @@ from pathlib import Path
 from typing import Any
 
 from .errors import UserError
-from .storage import atomic_write_text
 
 LEDGER_NAME = "ledger.jsonl"
 #: seeds (of each task, for a suite) that must have re-run for an entry to be ranked
@@ -59,11 +60,20 @@ def read_ledger(path: Path) -> list[dict[str, Any]]:
 
 
 def append(path: Path, line: Mapping[str, Any]) -> None:
-    """Add one line to the ledger (the whole file rewritten atomically: it stays small)."""
-    before = path.read_text() if path.exists() else ""
-    if before and not before.endswith("\n"):
-        before += "\n"
-    atomic_write_text(path, before + json.dumps(line, sort_keys=True) + "\n")
+    """Add one line to the ledger: one write in append mode under an exclusive lock, so that
+    verifiers re-running entries side by side never lose each other's lines."""
+    text = json.dumps(line, sort_keys=True) + "\n"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "a+b") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        handle.seek(0, os.SEEK_END)
+        if handle.tell():  # a last line without its newline (a crash mid-write) ends here
+            handle.seek(-1, os.SEEK_END)
+            if handle.read(1) != b"\n":
+                text = "\n" + text
+        handle.write(text.encode())
+        handle.flush()
+        os.fsync(handle.fileno())
 
 
 @dataclass
