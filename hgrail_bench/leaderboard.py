@@ -29,6 +29,8 @@ import gzip
 import json
 import math
 import re
+import sys
+import time
 import zlib
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -780,12 +782,21 @@ def replicate(
     isolated = system_source(config.system_type(system))["origin"] != "built-in"
     legacy = data.get("format") in LEGACY_FORMATS or "versions" not in data
     within, largest = 0, 0.0
-    for index in drawn:
+    for number, index in enumerate(drawn, start=1):
+        started = time.perf_counter()
         problem, comparison = replication_problem(
             config, data["config_hash"], system, runs[index], legacy, isolated
         )
         within += comparison.within_tolerance
         largest = max(largest, comparison.largest_relative)
+        took = time.perf_counter() - started
+        verdict = "replicates" if problem is None else "differs"
+        print(
+            f"{path.name}: {where}seed {index} re-run ({number}/{len(drawn)}): {verdict}, "
+            f"{took:.0f} s; about {took * (len(drawn) - number):.0f} s left for this part",
+            file=sys.stderr,
+            flush=True,
+        )
         if problem is None:
             continue
         reason = f"seed {index} does not replicate: {problem.describe()}"
