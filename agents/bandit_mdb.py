@@ -37,11 +37,11 @@ class BanditMDB(UtilitySystem):
     :param seed: training seed.
     """
 
-    Params = BanditMDBParams
+    Params: ClassVar[type[Params]] = BanditMDBParams
     params: BanditMDBParams
     context: ClassVar[bool] = True
 
-    def __init__(self, task: TaskView, params: Params, seed: int) -> None:
+    def __init__(self, task: TaskView, params: BanditMDBParams, seed: int) -> None:
         super().__init__(task, params, seed)
         self.bandit = Bandit(self.n, self.params.goal_selector)
 

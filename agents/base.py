@@ -64,6 +64,10 @@ class Params(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
 
+#: :class:`Params` by a name that the class attribute ``Agent.Params`` does not shadow (mypy).
+_BaseParams = Params
+
+
 class Agent(ABC):
     """A system: it picks which goal to practise each trial and drives the wrist.
 
@@ -102,7 +106,7 @@ class Agent(ABC):
     #: logs ``curriculum_precision`` and ``curriculum_recall`` (the agent never sees the graph).
     stores_curriculum: ClassVar[bool] = False
 
-    def __init__(self, task: TaskView, params: Params, seed: int) -> None:
+    def __init__(self, task: TaskView, params: _BaseParams, seed: int) -> None:
         self.task = task
         self.params = params
         self.n = task.n

@@ -67,7 +67,7 @@ class OracleAgent(Agent):
     scripted_motion = True
     uses_torch = False
 
-    def __init__(self, task: TaskView, params: Params, seed: int) -> None:
+    def __init__(self, task: TaskView, params: OracleParams, seed: int) -> None:
         super().__init__(task, params, seed)
         # No graph until the protocol tells it one (before every epoch and evaluation).
         self._order = list(range(self.n))

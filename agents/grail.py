@@ -10,7 +10,7 @@ from typing import ClassVar
 import numpy as np
 from pydantic import Field
 
-from ..envs.world import Perception
+from ..envs.world import ObsMode, Perception
 from .base import Agent, Params, TaskView
 from .competence import Competence, CompetenceParams
 from .motivation import motivation
@@ -142,7 +142,7 @@ class UtilitySystem(GrailSystem):
     :param seed: seeds every random number drawn in training.
     """
 
-    perception = "paper"  # the paper's (d, s): distances and lit state only
+    perception: ClassVar[ObsMode] = "paper"  # the paper's (d, s): distances and lit state only
 
     def _build_skills(self, task: TaskView, seed: int) -> None:
         p = self.params

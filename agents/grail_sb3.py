@@ -8,7 +8,7 @@ were.
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
+from typing import Any, ClassVar, cast
 
 import numpy as np
 from pydantic import Field, create_model
@@ -19,7 +19,7 @@ from .base import Params, TaskView
 from .grail import GrailSystem
 from .hgrail import HGrail, HGrailParams
 from .mgrail import MGrail, MGrailGreedyChain, MGrailParams
-from .sb3_skills import SACSkillParams, SB3SkillParams, SB3Skills
+from .sb3_skills import PPOSkillParams, SACSkillParams, SB3SkillParams, SB3Skills
 
 
 def with_sb3_skills(base: type[Params]) -> type[Params]:
@@ -70,7 +70,9 @@ class SB3SkillSystem(GrailSystem):
     skills: SB3Skills
 
     def _build_skills(self, task: TaskView, seed: int) -> None:
-        self.skills = SB3Skills(task, self.params.skills, self.context, seed)
+        # self.params is a with_sb3_skills model (built at run time), whose skills are SB3's.
+        skill_params = cast("SACSkillParams | PPOSkillParams", self.params.skills)
+        self.skills = SB3Skills(task, skill_params, self.context, seed)
 
     def act(
         self, goals: np.ndarray, perception: Perception, explore: bool, rng: np.random.Generator
@@ -111,7 +113,8 @@ class SB3SkillSystem(GrailSystem):
         super().load_state_dict(state)
 
 
-class HGrailSB3(SB3SkillSystem, HGrail):
+# SB3 skills replace the utility skills the system inherits.
+class HGrailSB3(SB3SkillSystem, HGrail):  # type: ignore[misc]
     """H-GRAIL (bandit over targets, Q-learning sub-goal selector) over context-free SB3
     skills.
 
@@ -122,7 +125,8 @@ class HGrailSB3(SB3SkillSystem, HGrail):
     Params = HGrailSB3Params
 
 
-class MGrailSB3(SB3SkillSystem, MGrail):
+# SB3 skills replace the utility skills the system inherits.
+class MGrailSB3(SB3SkillSystem, MGrail):  # type: ignore[misc]
     """M-GRAIL (Q-learning goal selector on competence improvement) over context-free SB3
     skills; on demand it runs the asked goal's skill.
 
@@ -132,7 +136,8 @@ class MGrailSB3(SB3SkillSystem, MGrail):
     Params = MGrailSB3Params
 
 
-class MGrailChainSB3(SB3SkillSystem, MGrailGreedyChain):
+# SB3 skills replace the utility skills the system inherits.
+class MGrailChainSB3(SB3SkillSystem, MGrailGreedyChain):  # type: ignore[misc]
     """M-GRAIL over SB3 skills that chains greedily on its own Q-values on demand
     (:class:`~agents.mgrail.MGrailGreedyChain`).
 
@@ -142,7 +147,8 @@ class MGrailChainSB3(SB3SkillSystem, MGrailGreedyChain):
     Params = MGrailSB3Params
 
 
-class BanditMDBSB3(SB3SkillSystem, BanditMDB):
+# SB3 skills replace the utility skills the system inherits.
+class BanditMDBSB3(SB3SkillSystem, BanditMDB):  # type: ignore[misc]
     """Bandit-MDB (competence-improvement bandit) over contextual SB3 skills: the policy sees
     the lit vector and must press the goal's preconditions itself.
 

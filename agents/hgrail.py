@@ -4,6 +4,8 @@ curriculum, which keeps working once intrinsic motivation has vanished."""
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import numpy as np
 from pydantic import Field
 
@@ -51,11 +53,11 @@ class HGrail(UtilitySystem):
     :param seed: training seed.
     """
 
-    Params = HGrailParams
+    Params: ClassVar[type[Params]] = HGrailParams
     params: HGrailParams
     stores_curriculum = True  # the protocol scores the sub-goal policy's implied curriculum
 
-    def __init__(self, task: TaskView, params: Params, seed: int) -> None:
+    def __init__(self, task: TaskView, params: HGrailParams, seed: int) -> None:
         super().__init__(task, params, seed)
         p = self.params
         self.bandit = Bandit(self.n, p.goal_selector)

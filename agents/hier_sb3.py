@@ -125,7 +125,7 @@ class HierSB3(Agent):
     params: HierSB3Params
     perception: ClassVar[ObsMode] = "vector"
 
-    def __init__(self, task: TaskView, params: Params, seed: int) -> None:
+    def __init__(self, task: TaskView, params: HierSB3Params, seed: int) -> None:
         super().__init__(task, params, seed)
         self.skills = SB3Skills(task, self.params.skills, False, seed)
         high_seed = (seed + 1) % 2**32

@@ -46,13 +46,13 @@ class MGrail(UtilitySystem):
     :param seed: training seed.
     """
 
-    Params = MGrailParams
+    Params: ClassVar[type[Params]] = MGrailParams
     params: MGrailParams
     #: how it pursues a goal on demand: its own skill alone (the paper's reading of M-GRAIL),
     #: or a greedy chain on the learnt goal-selection values (:class:`MGrailGreedyChain`).
     on_demand: ClassVar[Literal["own_skill", "greedy_chain"]] = "own_skill"
 
-    def __init__(self, task: TaskView, params: Params, seed: int) -> None:
+    def __init__(self, task: TaskView, params: MGrailParams, seed: int) -> None:
         super().__init__(task, params, seed)
         self.selector = QLearning(1 << self.n, self.n, self.params.goal_selector)
 

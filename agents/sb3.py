@@ -15,7 +15,7 @@ import copy
 import random
 from collections.abc import Iterator
 from contextlib import contextmanager
-from typing import Any, ClassVar, Literal
+from typing import Any, ClassVar, Literal, cast
 
 import gymnasium as gym
 import numpy as np
@@ -23,6 +23,7 @@ import torch as th
 from pydantic import Field
 from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.logger import Logger
 
 from ..envs.world import Perception
@@ -129,6 +130,8 @@ class SpacesEnv(gym.Env[np.ndarray, Any]):
     :param action_space: default: the wrist displacement, ``Box(-1, 1, (3,))``.
     """
 
+    observation_space: gym.spaces.Box
+
     def __init__(self, obs_size: int, action_space: gym.Space[Any] | None = None) -> None:
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (obs_size,), np.float32)
         self.action_space = action_space or gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
@@ -166,7 +169,7 @@ class FlatSB3(Agent):
     params: SB3Params
     model: BaseAlgorithm
 
-    def __init__(self, task: TaskView, params: Params, seed: int, sees_lit: bool = True) -> None:
+    def __init__(self, task: TaskView, params: SB3Params, seed: int, sees_lit: bool = True) -> None:
         super().__init__(task, params, seed)
         self.sees_lit = sees_lit
         self._generators = SB3Generators(seed)
@@ -298,7 +301,7 @@ class FlatPPO(FlatSB3):
     params: PPOParams
     model: PPO
 
-    def __init__(self, task: TaskView, params: Params, seed: int, sees_lit: bool = True) -> None:
+    def __init__(self, task: TaskView, params: PPOParams, seed: int, sees_lit: bool = True) -> None:
         super().__init__(task, params, seed, sees_lit)
         self.episode_start = True
         self._acted: tuple[np.ndarray, np.ndarray, float, float] | None = None
@@ -448,7 +451,7 @@ class FlatSAC(FlatSB3):
     params: SACParams
     model: SAC
 
-    def __init__(self, task: TaskView, params: Params, seed: int, sees_lit: bool = True) -> None:
+    def __init__(self, task: TaskView, params: SACParams, seed: int, sees_lit: bool = True) -> None:
         super().__init__(task, params, seed, sees_lit)
         self._trial: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
         #: the policy in NumPy for acting (torch's per-call overhead dwarfs this small MLP)
@@ -487,7 +490,8 @@ class FlatSAC(FlatSB3):
         self, base: np.ndarray, next_base: np.ndarray, goal: int, action: np.ndarray, hit: bool
     ) -> None:
         goals = np.array([goal])
-        self.model.replay_buffer.add(
+        buffer = cast(ReplayBuffer, self.model.replay_buffer)  # built with the model
+        buffer.add(
             self.with_goals(base[None], goals),
             self.with_goals(next_base[None], goals),
             np.asarray(action, dtype=np.float32)[None],
@@ -539,14 +543,15 @@ class FlatSAC(FlatSB3):
         buffer = model.replay_buffer
         assert buffer is not None
         upto = None if buffer.full else buffer.pos
-        state = {
+        state: dict[str, Any] = {
             "policy": copy.deepcopy(model.policy.state_dict()),
             "actor_optimizer": copy.deepcopy(model.actor.optimizer.state_dict()),
             "critic_optimizer": copy.deepcopy(model.critic.optimizer.state_dict()),
             "buffer": buffer_state(buffer, REPLAY_ARRAYS, upto),
         }
         if model.ent_coef_optimizer is not None:  # a learnt entropy coefficient
-            state["log_ent_coef"] = model.log_ent_coef.detach().clone()
+            log_ent_coef = cast(th.Tensor, model.log_ent_coef)  # learnt with its optimizer
+            state["log_ent_coef"] = log_ent_coef.detach().clone()
             state["ent_coef_optimizer"] = copy.deepcopy(model.ent_coef_optimizer.state_dict())
         return state
 
@@ -557,7 +562,7 @@ class FlatSAC(FlatSB3):
         model.critic.optimizer.load_state_dict(state["critic_optimizer"])
         if model.ent_coef_optimizer is not None:
             with th.no_grad():
-                model.log_ent_coef.copy_(state["log_ent_coef"])
+                cast(th.Tensor, model.log_ent_coef).copy_(state["log_ent_coef"])
             model.ent_coef_optimizer.load_state_dict(state["ent_coef_optimizer"])
         assert model.replay_buffer is not None
         load_buffer(model.replay_buffer, state["buffer"])

@@ -10,6 +10,8 @@ caller's NumPy generator instead of torch's.
 
 from __future__ import annotations
 
+from typing import cast
+
 import numpy as np
 from stable_baselines3.sac.policies import LOG_STD_MAX, LOG_STD_MIN, Actor
 from torch import nn
@@ -43,7 +45,8 @@ class NumpySACActor:
 
         self.hidden = [weights(layer) for layer in layers]
         self.mu = weights(actor.mu)
-        self.log_std = weights(actor.log_std)
+        # without gSDE SB3's log_std is an nn.Linear (SB3 annotates it a Parameter).
+        self.log_std = weights(cast(nn.Module, actor.log_std))
 
     def __call__(
         self, obs: np.ndarray, deterministic: bool, rng: np.random.Generator

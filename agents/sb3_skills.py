@@ -16,7 +16,7 @@ import numpy as np
 from pydantic import Discriminator, Field, Tag
 
 from ..envs.world import Perception
-from .base import Params, TaskView
+from .base import TaskView
 from .sb3 import FlatPPO, FlatSAC, FlatSB3, PPOParams, SACParams
 
 
@@ -81,7 +81,9 @@ class SkillSAC(FlatSAC):
     Params = SACSkillParams
     params: SACSkillParams
 
-    def __init__(self, task: TaskView, params: Params, seed: int, sees_lit: bool = True) -> None:
+    def __init__(
+        self, task: TaskView, params: SACSkillParams, seed: int, sees_lit: bool = True
+    ) -> None:
         super().__init__(task, params, seed, sees_lit)
         self.rewarded = np.zeros(self.n, dtype=bool)  # goals with a reward in the buffer
 

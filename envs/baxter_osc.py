@@ -223,10 +223,11 @@ class LeanOSC:
         self.hold_q0 = np.zeros(0)
         self.jit = jit and self._contiguous()
         if self.jit:
-            self._arm = self._packed(self.dofs, self.qpos, self.actuators)
+            # _contiguous(): every index is a slice here
+            self._arm = self._packed(self.dofs, self.qpos, self.actuators)  # type: ignore[arg-type]
             self._gains = np.array([self.kp, self.kd, self.nkp, self.nkd])
             if self.hold:
-                self._held = self._packed(self.hold_dofs, self.hold_qpos, self.hold_actuators)
+                self._held = self._packed(self.hold_dofs, self.hold_qpos, self.hold_actuators)  # type: ignore[arg-type]
         self.reset()
 
     def _contiguous(self) -> bool:

@@ -60,7 +60,8 @@ class ButtonsEnv(gym.Env[np.ndarray, np.ndarray]):
     :param backend_kwargs: passed to the backend (e.g. rendering options of the robot).
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 20}
+    # gymnasium declares metadata an instance attribute; ruff (RUF012) wants it a ClassVar.
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 20}  # type: ignore[misc]
 
     def __init__(
         self,

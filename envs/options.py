@@ -60,7 +60,8 @@ class ButtonOptionsEnv(gym.Env[np.ndarray, np.int64]):
     :param env_kwargs: passed to :class:`ButtonsEnv` (backend, graph, schedule, task...).
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
+    # gymnasium declares metadata an instance attribute; ruff (RUF012) wants it a ClassVar.
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": []}  # type: ignore[misc]
 
     def __init__(
         self,

@@ -205,7 +205,7 @@ def find_graph(
     atoms = (str, bytes, int, float, complex, bool, type, types.ModuleType, np.generic)
     derived = graph_arrays(graphs) if graphs is not None else []
     sizes = {matrix.size for _, matrix in derived} | {matrix.shape[0] for _, matrix in derived}
-    stack = _agent_roots(agent)[::-1] if derived else [(agent, "agent")]
+    stack: list[tuple[Any, str]] = _agent_roots(agent)[::-1] if derived else [(agent, "agent")]
     seen: set[int] = set()
     while stack and len(seen) < limit:
         obj, path = stack.pop()

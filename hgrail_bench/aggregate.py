@@ -90,7 +90,9 @@ def score_matrices(
         return Scores({}, list(tasks), 0)
     seeds = min(len(per_seed[s][t]) for s in systems for t in tasks)
     matrices = {
-        s: np.array([[float(v) for v in per_seed[s][t][:seeds]] for t in tasks]).T for s in systems
+        # float(None) raises: None scores are not allowed (see per_seed above).
+        s: np.array([[float(v) for v in per_seed[s][t][:seeds]] for t in tasks]).T  # type: ignore[arg-type]
+        for s in systems
     }
     return Scores(matrices, list(tasks), seeds)
 

@@ -41,7 +41,8 @@ class TrialGoalEnv(gym.Env[np.ndarray, np.ndarray]):
     :param trials_per_epoch: K.
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
+    # gymnasium declares metadata an instance attribute; ruff (RUF012) wants it a ClassVar.
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": []}  # type: ignore[misc]
 
     def __init__(self, agent: FlatSAC, world: KinematicWorld, trials_per_epoch: int) -> None:
         self.agent = agent

@@ -102,7 +102,7 @@ OFFICIAL_SUITES = {
     "random-test": "suites/random-test.yaml",  # held-out random graphs, depths 1 to 5
 }
 DEFAULT_OFFICIAL_DIR = shipped_configs()  # a checkout's configs/, or a wheel's package data
-DEFAULT_SUBMISSIONS_DIR = Path(__file__).resolve().parents[1] / "leaderboard" / "submissions"
+DEFAULT_SUBMISSIONS_DIR: Path = Path(__file__).resolve().parents[1] / "leaderboard" / "submissions"
 
 
 class SubmissionError(UserError):

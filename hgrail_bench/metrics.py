@@ -14,7 +14,7 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -231,7 +231,7 @@ def mean_curve_crossing(
     }
 
 
-def iqm(values: Sequence[float]) -> float:
+def iqm(values: Sequence[float] | np.ndarray) -> float:
     """Interquartile mean: the mean of the middle 50% after sorting, cutting
     ``floor(0.25 n)`` values from each end. This is ``scipy.stats.trim_mean(x, 0.25)``, which
     is what rliable reports as IQM (whole values trimmed, no fractional weights), by scipy's
@@ -314,7 +314,7 @@ def aggregate_metrics(
     for key in per_seed[0]:
         flag, at, change = key.partition("@")
         if flag in _FLAGS:
-            known = [m[key] for m in per_seed if m[key] is not None]
+            known = [cast(float, m[key]) for m in per_seed if m[key] is not None]
             if known:
                 out[_FLAGS[flag] + at + change][flag] = float(np.mean(known))
     return out

@@ -37,7 +37,7 @@ from importlib import metadata
 from multiprocessing import get_context
 from multiprocessing.managers import SyncManager
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import yaml
 
@@ -448,7 +448,8 @@ class RunProgress:
         task = self.bar.tasks[0]
         elapsed = time.monotonic() - self._started
         rate = (task.completed - self._epochs_at_start) / elapsed if elapsed > 0 else 0.0
-        eta = _clock((task.total - task.completed) / rate) if rate > 0 else "unknown"
+        total = cast(float, task.total)  # the bar is made with a total
+        eta = _clock((total - task.completed) / rate) if rate > 0 else "unknown"
         return (
             f"{task.description}: {task.completed:.0f}/{task.total:.0f} epochs of all runs, "
             f"{self.units_done}/{task.fields['units']} runs done, "

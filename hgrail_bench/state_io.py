@@ -143,7 +143,7 @@ class _Encoder:
             return {"$": "bytes", "npy": self._array(np.frombuffer(obj, dtype=np.uint8))}
         if kind is OrderedDict:
             self._once(obj, where)
-            node = {"$": "ordered_dict", "items": self._items(obj, where)}
+            node: dict[str, Any] = {"$": "ordered_dict", "items": self._items(obj, where)}
             if vars(obj):  # torch's state dicts carry their modules' versions in _metadata
                 node["attributes"] = self._attributes(vars(obj), where)
             return node
@@ -307,7 +307,10 @@ class _Decoder:
     def generator(self, node: dict[str, Any]) -> np.random.Generator:
         state = self.value(node["state"])
         bit_generator = (
-            BIT_GENERATORS.get(state.get("bit_generator")) if type(state) is dict else None
+            # a missing name (None) finds no generator, as an unknown one does
+            BIT_GENERATORS.get(state.get("bit_generator"))  # type: ignore[arg-type]
+            if type(state) is dict
+            else None
         )
         if bit_generator is None:
             raise ValueError("a generator of an unknown bit generator")

@@ -6,6 +6,7 @@ import importlib.util
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 
 def write_video(frames: list[np.ndarray], path: str, fps: int) -> None:
@@ -29,7 +30,7 @@ def write_video(frames: list[np.ndarray], path: str, fps: int) -> None:
         raise ValueError(f"frames must be (H, W, 3) RGB arrays, got shape {shape}")
     if any(np.asarray(f).shape != shape for f in frames):
         raise ValueError("all frames must have the same shape")
-    data = [np.asarray(f, dtype=np.uint8) for f in frames]
+    data: list[ArrayLike] = [np.asarray(f, dtype=np.uint8) for f in frames]
     suffix = Path(path).suffix.lower()
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     if suffix == ".gif":
