@@ -347,6 +347,7 @@ def cmd_leaderboard(args: argparse.Namespace) -> None:
         rerun=_rerun_count(args.rerun),
         out_html=html,
         min_seeds=args.min_seeds,
+        min_seeds_per_task=args.min_seeds_per_task,
         progress=lambda line: print(line, file=sys.stderr, flush=True),
     )
     ranked = sum(e["verified"] for e in result.entries)
@@ -677,6 +678,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         metavar="K",
         help="seeds the ledger must show re-run for an entry to be ranked (default: 2)",
+    )
+    p.add_argument(
+        "--min-seeds-per-task",
+        type=_positive,
+        default=None,
+        metavar="K",
+        help="seeds of every task re-run that rank a suite entry (default: 1)",
     )
     p.set_defaults(func=cmd_leaderboard)
 

@@ -1073,18 +1073,26 @@ class Build:
 
 
 def apply_ledger(
-    entry: dict[str, Any], lines: Sequence[Mapping[str, Any]], min_seeds: int
+    entry: dict[str, Any],
+    lines: Sequence[Mapping[str, Any]],
+    min_seeds: int,
+    min_seeds_per_task: int | None = None,
 ) -> dict[str, Any]:
     """Mark ``entry`` verified when the ledger holds passing re-runs of that very file (its
-    SHA-256) covering at least ``min_seeds`` seeds (of every task, for a suite; all of them
-    when it has fewer) and no failed one; a verified entry shows what the verifier resolved
-    when it re-ran it (the code, and whether the system is privileged)."""
-    from .ledger import standing
+    SHA-256) covering at least ``min_seeds`` seeds (``min_seeds_per_task`` of every task,
+    for a suite; default :data:`~hgrail_bench.ledger.DEFAULT_MIN_SEEDS_PER_TASK`; all of
+    them when it has fewer) and no failed one; a verified entry shows what the verifier
+    resolved when it re-ran it (the code, and whether the system is privileged)."""
+    from .ledger import DEFAULT_MIN_SEEDS_PER_TASK, standing
 
     found = standing(lines, entry["sha256"])
     parts = entry["tasks"] if entry.get("suite") else [entry["protocol"]]
     seeds = found.fewest_seeds(parts)
-    needed = min(min_seeds, entry["seeds"])
+    if entry.get("suite"):
+        per_task = DEFAULT_MIN_SEEDS_PER_TASK if min_seeds_per_task is None else min_seeds_per_task
+        needed = min(per_task, entry["seeds"])
+    else:
+        needed = min(min_seeds, entry["seeds"])
     if found.failure is not None:
         status = f"failed re-run: {found.failure.get('reason')}"
     elif seeds == 0:
@@ -1132,6 +1140,7 @@ def build(
     out_html: Path | None = None,
     min_seeds: int | None = None,
     progress: Callable[[str], None] | None = None,
+    min_seeds_per_task: int | None = None,
 ) -> Build:
     """Verify every ``*.json`` and ``*.json.gz`` in ``submissions_dir`` (re-running ``rerun``
     seeds of each when asked, into the ledger beside them), read the verification ledger,
@@ -1150,11 +1159,13 @@ def build(
     :param official_dir: where ``exp1.yaml``/``exp2.yaml`` are (default: the repo's configs/).
     :param rerun: seeds of each submission to re-run (:func:`verify`).
     :param out_html: the HTML page to write (``leaderboard/index.html``), or ``None``.
-    :param min_seeds: seeds re-run that rank an entry (default
+    :param min_seeds: seeds re-run that rank an entry of a protocol (default
         :data:`~hgrail_bench.ledger.DEFAULT_MIN_SEEDS`).
+    :param min_seeds_per_task: seeds of every task re-run that rank a suite entry (default
+        :data:`~hgrail_bench.ledger.DEFAULT_MIN_SEEDS_PER_TASK`).
     :param progress: told one line per file as it is checked.
     """
-    from .ledger import DEFAULT_MIN_SEEDS, read_ledger
+    from .ledger import DEFAULT_MIN_SEEDS, DEFAULT_MIN_SEEDS_PER_TASK, read_ledger
 
     if not submissions_dir.is_dir():
         raise UserError(f"{submissions_dir} is not a folder of submissions")
@@ -1173,7 +1184,7 @@ def build(
     lines_ = read_ledger(ledger)
     need = DEFAULT_MIN_SEEDS if min_seeds is None else min_seeds
     for entry in entries:
-        apply_ledger(entry, lines_, need)
+        apply_ledger(entry, lines_, need, min_seeds_per_task)
     verified = [e for e in entries if e["verified"]]
     official = official_configs(official_dir)
     lines = [
@@ -1186,7 +1197,9 @@ def build(
         "Epochs to 90%: the first evaluation at 0.9 or above (first hit), the first from which "
         "it stays there until the end or the change (sustained), and where the mean curve over "
         "seeds crosses it (the paper's statistic); definitions in `docs/metrics.md`. "
-        f"`verified`: the seeds a verifier re-ran (at least {need}, drawn by the verifier) "
+        f"`verified`: the seeds a verifier re-ran (at least {need}; a suite, at least "
+        f"{DEFAULT_MIN_SEEDS_PER_TASK if min_seeds_per_task is None else min_seeds_per_task} "
+        "of every task; drawn by the verifier) "
         "with when and on what CPU, from `submissions/ledger.jsonl` (written by `hgrail-bench "
         "verify FILE --rerun K`; the replication rule is in `docs/trust.md`). "
         f'{RANKING_RULE} "never": no seed reached the level (or the mean curve never '

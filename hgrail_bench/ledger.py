@@ -23,8 +23,11 @@ from typing import Any
 from .errors import UserError
 
 LEDGER_NAME = "ledger.jsonl"
-#: seeds (of each task, for a suite) that must have re-run for an entry to be ranked
+#: seeds that must have re-run for an entry of a protocol to be ranked
 DEFAULT_MIN_SEEDS = 2
+#: seeds of every task that must have re-run for a suite entry to be ranked (a suite of ten
+#: tasks: ten runs, one in each task, so that no task can be fabricated unseen)
+DEFAULT_MIN_SEEDS_PER_TASK = 1
 
 
 def ledger_path(submissions_dir: Path) -> Path:
