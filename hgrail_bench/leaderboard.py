@@ -1106,6 +1106,10 @@ def apply_ledger(
     if entry["verified"] and found.latest is not None:
         declared = found.latest.get("declared") or {}
         entry["privileged"] = bool(declared.get("privileged", entry["privileged"]))
+        # what the class declared when it re-ran (an outside system is not imported to read)
+        for key in ("scripted_motion", "perception"):
+            if key in declared:
+                entry[key] = declared[key]
         entry["source"] = found.latest.get("source", entry["source"])
         entry["code_label"] = code_label(entry["source"])
     return entry
