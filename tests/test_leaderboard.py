@@ -186,9 +186,9 @@ def test_a_relabelled_oracle_is_still_ranked_apart(tmp_path: Path, official: Pat
         submit(run, "random", folder, "Uniform", official),
     ):
         mark_verified(folder, path)
-    exp2 = build(folder, tmp_path / "board.md", official).text.split("## exp2")[1]
+    exp2 = build(folder, tmp_path / "board.md", official).text.split("\n## exp2")[1]
     assert "| 1 | Uniform |" in exp2
-    assert exp2.index("Privileged") < exp2.index("| - | Mine | my_method |")
+    assert exp2.index("### Privileged") < exp2.index("| - | Mine | my\\_method |")
 
 
 def test_corrupt_file_is_named(official: Path, tmp_path: Path) -> None:
@@ -225,7 +225,9 @@ def test_corrupt_gzip_stream_exits_2(tmp_path: Path, capsys: pytest.CaptureFixtu
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert "refused broken.json.gz: not a readable file" in err and "Traceback" not in err
-    assert err.splitlines()[-1] == "1 submissions refused (listed in " + argv[-1] + ")"
+    assert err.splitlines()[-1].endswith(
+        "error: 1 submissions refused (listed in " + argv[-1] + ")"
+    )
 
 
 def test_unofficial_run_cannot_be_submitted(tmp_path: Path, official: Path) -> None:
