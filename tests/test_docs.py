@@ -129,7 +129,9 @@ def _reference_entries(board: str, protocol: str) -> dict[str, list[str]]:
     section = board.split(f"\n## {protocol}\n", 1)[1].split("\n## ", 1)[0]
     rows = [[c.strip() for c in line.strip("|").split("|")] for line in section.split("\n")]
     return {
-        cells[2]: cells for cells in rows if len(cells) > 2 and cells[1] == f"reference-{protocol}"
+        cells[2].replace("\\", ""): cells  # names are Markdown-escaped (bandit\_mdb)
+        for cells in rows
+        if len(cells) > 2 and cells[1] == f"reference-{protocol}"
     }
 
 
