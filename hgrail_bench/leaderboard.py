@@ -1126,9 +1126,10 @@ def _unverified_table(entries: Sequence[Mapping[str, Any]]) -> list[str]:
     ]
     for e in sorted(entries, key=lambda e: (e["name"], e["system"])):
         final = format_agg(_task(e)["final"]) if e.get("summary") else f"IQM {_suite_iqm(e):.2f}"
-        cells = [e["name"], e["system"], e["code_label"], str(e["seeds"]), final]
-        cells.append(e["verification"]["status"])
-        lines.append("| " + " | ".join(markdown_text(c) for c in cells) + " |")
+        cells = [markdown_text(e["name"]), markdown_text(e["system"])]
+        cells += [escape_cell(e["code_label"]), str(e["seeds"]), escape_cell(final)]
+        cells.append(markdown_text(e["verification"]["status"]))  # may quote the file
+        lines.append("| " + " | ".join(cells) + " |")
     return [*lines, ""]
 
 
