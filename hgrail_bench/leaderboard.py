@@ -32,7 +32,7 @@ import re
 import sys
 import time
 import zlib
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Collection, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -735,10 +735,12 @@ def rerun_entry(
         "reason": None,
     }
     within, largest = 0, 0.0
+    before = ledger_io.standing(ledger_io.read_ledger(ledger), entry["sha256"]).seeds
     try:
         for part, results in parts.items():
             where = f"task {part}: " if entry.get("suite") else ""
-            reran, w, big = replicate(path, results, entry["system"], count, seeds, where)
+            done = before.get(part, set())  # drawn last: a new re-run covers new seeds
+            reran, w, big = replicate(path, results, entry["system"], count, seeds, where, done)
             line["seeds"][part] = reran
             within, largest = within + w, max(largest, big)
     except SubmissionError as error:
@@ -757,6 +759,7 @@ def replicate(
     count: int,
     seeds: Sequence[int] | None = None,
     where: str = "",
+    done: Collection[int] = (),
 ) -> tuple[list[int], int, float]:
     """Re-run ``seeds`` (else ``count`` drawn ones) of the results ``data`` (``config``,
     ``config_hash``, ``runs``, ``versions``, ``git_commit``), an outside system in its own
@@ -778,7 +781,7 @@ def replicate(
             raise SubmissionError(path, f"{where}has no seed {unknown[0]} to re-run")
         drawn = sorted(set(seeds))
     else:
-        drawn = draw_seeds(data["runs"], count)
+        drawn = draw_seeds(data["runs"], count, done)
     isolated = system_source(config.system_type(system))["origin"] != "built-in"
     legacy = data.get("format") in LEGACY_FORMATS or "versions" not in data
     within, largest = 0, 0.0

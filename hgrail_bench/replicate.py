@@ -14,7 +14,7 @@ from __future__ import annotations
 import json
 import math
 import secrets
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -31,15 +31,21 @@ def raw_bytes(records: Any) -> bytes:
     return (json.dumps(records, indent=1, sort_keys=True) + "\n").encode()
 
 
-def draw_seeds(runs: Sequence[Any], count: int) -> list[int]:
+def draw_seeds(runs: Sequence[Any], count: int, done: Collection[int] = ()) -> list[int]:
     """``count`` seed indices drawn without replacement from the verifier's own randomness
-    (the operating system's), never from anything a submitter controls.
+    (the operating system's), never from anything a submitter controls; seeds in ``done``
+    (re-run before) only once the others are drawn, so that re-runs add coverage.
 
     :param runs: the submission's per-seed records.
     :param count: how many (all of them when it is at least their number).
+    :param done: seeds already re-run.
     """
     indices = sorted(int(run["seed_index"]) for run in runs)
-    return sorted(secrets.SystemRandom().sample(indices, min(count, len(indices))))
+    fresh = [i for i in indices if i not in done]
+    again = [i for i in indices if i in done]
+    draw = secrets.SystemRandom().sample
+    first = draw(fresh, min(count, len(fresh)))
+    return sorted(first + draw(again, min(count - len(first), len(again))))
 
 
 def like(new: Any, old: Any) -> Any:

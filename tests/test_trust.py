@@ -348,3 +348,11 @@ def test_reporting_on_a_run_directory_imports_nothing_it_names(tmp_path: Path) -
         done = subprocess.run(argv, capture_output=True, text=True, cwd=tmp_path)
         assert "Traceback" not in done.stderr, done.stderr
     assert not marker.exists()
+
+
+def test_a_new_draw_covers_seeds_not_yet_re_run() -> None:
+    """Guards coverage: seeds already in the ledger are drawn only once the others are."""
+    runs = [{"seed_index": k} for k in range(5)]
+    assert draw_seeds(runs, 2, done={0, 1, 2}) == [3, 4]
+    again = draw_seeds(runs, 3, done={0, 1, 2})
+    assert {3, 4} < set(again) and len(again) == 3
