@@ -147,10 +147,10 @@ def _run_suite(args: argparse.Namespace) -> None:
 
     suite = load_suite(args.suite, _config_overrides(args))  # every task checked before any runs
     _check_gl([config.backend for config in suite.tasks.values()])
+    if args.systems:  # before the budget warning, which counts the systems that will run
+        select_systems(suite, [name.strip() for name in args.systems.split(",") if name.strip()])
     if warning := budget_warning(list(suite.tasks.values()), args.workers):
         print(warning, file=sys.stderr)
-    if args.systems:
-        select_systems(suite, [name.strip() for name in args.systems.split(",") if name.strip()])
     out = Path(args.out) if args.out else Path("runs") / suite.name
     run_suite(
         suite,

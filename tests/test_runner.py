@@ -399,3 +399,14 @@ def test_the_docs_name_seed_files_as_the_runner_writes_them() -> None:
     root = Path(__file__).resolve().parents[1]
     for page in [root / "README.md", *sorted((root / "docs").glob("*.md"))]:
         assert "seed_<k>" not in page.read_text(), page  # the files are seed_000.json, ...
+
+
+def test_a_suite_budget_warning_counts_only_the_systems_selected(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    from hgrail_bench.cli import main
+
+    argv = ["run", "--suite", "random-test", "--systems", "random", "--epochs", "100000000"]
+    assert main([*argv, "--workers", "2", "--out", "/proc/nope"]) == 2
+    warning = capsys.readouterr().err.splitlines()[0]
+    assert "(100 runs," in warning  # 10 tasks x 10 seeds of one system, not of the suite's five
