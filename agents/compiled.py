@@ -394,34 +394,3 @@ def train_world_model(model: WorldModel, rng: np.random.Generator) -> None:
         model.loss = _fit_rows(
             model.net, 0, model.inputs, model.targets, idx, model.inputs, _NO_ROWS
         )
-
-
-def warm_up() -> None:
-    """Compile every kernel (or load it from numba's cache) on tiny models, so that the
-    first real call does not pay for it (the benches time after this)."""
-    from .utility import UtilityParams, UtilitySkills
-    from .world_model import WorldModel, WorldModelParams
-
-    rng = np.random.default_rng(0)
-    n = 2
-    model = WorldModel(n, 0.02, WorldModelParams(batch=2, train_steps=1), rng)
-    for _ in range(2):
-        add_transition(model, np.zeros(n), np.zeros(3), np.ones(n))
-    train_world_model(model, rng)
-    lit = np.zeros((1, n), dtype=bool)
-    for context in (False, True):
-        skills = UtilitySkills(n, context, UtilityParams(batch=2, train_steps=1), rng)
-        inputs = skills.features(np.zeros((1, n)), lit)
-        skills._store(0, inputs, np.ones(1), positive=True)
-        skills._store(0, inputs, np.zeros(1), positive=False)
-        train_skill(skills, 0, rng)
-        for explore in (True, False):
-            act(
-                skills,
-                np.array([0, 1]),
-                np.zeros((2, n)),
-                np.repeat(lit, 2, 0),
-                model,
-                explore,
-                rng,
-            )

@@ -1,19 +1,22 @@
 """Learnt skills as options of ``ButtonOptions-v0``: a trained run's agent, or an SB3 model.
 
-``envs/options.py`` runs any :data:`~envs.options.Skill` (``(goal, perception) -> action``);
-this module turns what training produces into one, acting greedily with learning frozen, as
-the protocol's evaluation does.
+``envs/options.py`` runs any :data:`Skill` (``(goal, perception) -> action``); this module
+turns what training produces into one, acting greedily with learning frozen, as the
+protocol's evaluation does.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
-from ..envs.options import Skill
 from ..envs.world import Perception
 from .base import Agent, perceived
+
+#: a skill: (goal index, perception of one world) -> action (3,) in [-1, 1]
+Skill = Callable[[int, Perception], np.ndarray]
 
 
 def agent_skill(agent: Agent, seed: int = 0) -> Skill:

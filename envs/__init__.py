@@ -2,6 +2,7 @@
 
 from gymnasium.envs.registration import register, registry
 
+from .backends import BACKENDS
 from .gym_env import ButtonsEnv, make_world
 from .kinematic import KinematicWorld
 from .robosuite_quiet import quiet_robosuite_startup
@@ -12,10 +13,10 @@ quiet_robosuite_startup()  # before any robosuite import (the robot backend, ben
 
 EPOCH_STEPS = 8 * 70  # K trials of T steps: one epoch of the protocol
 
-for _env_id, _backend in (("Buttons-v0", "kinematic"), ("BaxterButtons-v0", "robosuite")):
-    if f"hgrail_bench/{_env_id}" not in registry:
+for _backend, _spec in BACKENDS.items():
+    if f"hgrail_bench/{_spec.gym_id}" not in registry:
         register(
-            id=f"hgrail_bench/{_env_id}",
+            id=f"hgrail_bench/{_spec.gym_id}",
             entry_point="hgrail_bench.envs.gym_env:ButtonsEnv",
             kwargs={"backend": _backend},
             max_episode_steps=EPOCH_STEPS,

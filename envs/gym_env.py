@@ -10,25 +10,11 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from .backends import make_world
 from .task import PRESET_GRAPHS, ButtonTask, Graph, Schedule
-from .world import ObsMode, Perception, World, observation_size
+from .world import ObsMode, Perception, observation_size
 
 GraphSpec = str | Mapping[str, Sequence[str]]
-
-
-def make_world(task: ButtonTask, backend: str, batch_size: int = 1, **kwargs: Any) -> World:
-    """Build a backend by name (the robot backend is imported only when asked for)."""
-    if backend == "kinematic":
-        from .kinematic import KinematicWorld
-
-        return KinematicWorld(task, batch_size)
-    if backend == "robosuite":
-        if batch_size != 1:
-            raise ValueError("the robosuite backend steps one world at a time (batch_size=1)")
-        from .baxter import BaxterWorld  # type: ignore[import-not-found]
-
-        return BaxterWorld(task, **kwargs)
-    raise ValueError(f"unknown backend {backend!r} (known: kinematic, robosuite)")
 
 
 def _graph(names: Sequence[str], spec: GraphSpec | Graph) -> Graph:
@@ -50,7 +36,7 @@ class ButtonsEnv(gym.Env[np.ndarray, np.ndarray]):
     terminates when all are lit. Time limits come from ``TimeLimit`` (560 steps = one epoch
     of 8 trials of 70 steps when made through ``gymnasium.make``).
 
-    :param backend: ``kinematic`` or ``robosuite``.
+    :param backend: a name of ``backends.BACKENDS``: ``kinematic`` or ``robosuite``.
     :param graph: a preset name (``G1``, ``G2``, ``independent``) or ``{button: [preconditions]}``.
     :param schedule: ``[(from_epoch, graph), ...]``; overrides ``graph`` when given.
     :param obs_mode: ``paper`` (distances and lit states) or ``vector`` (adds 3-D offsets).

@@ -10,18 +10,17 @@ and, for sb3-contrib's ``MaskablePPO``, ``action_masks()`` says which options ma
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from typing import Any, ClassVar, Literal, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+# The options are agents' skills: this module stands above the agents (docs/development.md,
+# "Layers"); envs/__init__.py registers it by name, so importing the world does not import it.
+from ..agents.option_skills import Skill, as_skill
 from .gym_env import ButtonsEnv
 from .world import Perception
-
-#: a skill: (goal index, perception of one world) -> action (3,) in [-1, 1]
-Skill = Callable[[int, Perception], np.ndarray]
 
 
 def scripted_reach(step_size: float) -> Skill:
@@ -88,8 +87,6 @@ class ButtonOptionsEnv(gym.Env[np.ndarray, np.int64]):
         elif _is_plain_skill(skills):
             self.skills = skills
         else:
-            from ..agents.option_skills import as_skill  # late: torch and SB3
-
             self.skills = as_skill(skills, task.n)
         self.trial_steps = trial_steps
         self.reward_mode = reward

@@ -16,8 +16,12 @@ from __future__ import annotations
 import time
 from typing import Any
 
+import numpy as np
+
 from .agents import kernels
 from .agents.base import Agent
+from .agents.utility import UtilityParams, UtilitySkills
+from .agents.world_model import WorldModel, WorldModelParams
 from .bench import reference_rates
 from .config import RunConfig, parse_config
 from .protocol import UnitRun
@@ -91,6 +95,36 @@ def _side_by_side(numpy_us: float, compiled_us: float) -> dict[str, float]:
     }
 
 
+def warm_up_compiled() -> None:
+    """Compile every kernel of ``agents/compiled.py`` (or load it from numba's cache) on tiny
+    models, so that the first real call does not pay for it (the benches time after this)."""
+    from .agents import compiled  # late: imports numba
+
+    rng = np.random.default_rng(0)
+    n = 2
+    model = WorldModel(n, 0.02, WorldModelParams(batch=2, train_steps=1), rng)
+    for _ in range(2):
+        compiled.add_transition(model, np.zeros(n), np.zeros(3), np.ones(n))
+    compiled.train_world_model(model, rng)
+    lit = np.zeros((1, n), dtype=bool)
+    for context in (False, True):
+        skills = UtilitySkills(n, context, UtilityParams(batch=2, train_steps=1), rng)
+        inputs = skills.features(np.zeros((1, n)), lit)
+        skills._store(0, inputs, np.ones(1), positive=True)
+        skills._store(0, inputs, np.zeros(1), positive=False)
+        compiled.train_skill(skills, 0, rng)
+        for explore in (True, False):
+            compiled.act(
+                skills,
+                np.array([0, 1]),
+                np.zeros((2, n)),
+                np.repeat(lit, 2, 0),
+                model,
+                explore,
+                rng,
+            )
+
+
 def bench_system(config: RunConfig, system: str, epochs: int, evaluations: int) -> dict[str, Any]:
     """One system's training and evaluation steps on both paths (see the module docstring).
 
@@ -99,9 +133,7 @@ def bench_system(config: RunConfig, system: str, epochs: int, evaluations: int) 
     :param epochs: training epochs per path.
     :param evaluations: evaluations per path after training.
     """
-    from .agents.compiled import warm_up  # late: imports numba
-
-    warm_up()  # compiling is not a step
+    warm_up_compiled()  # compiling is not a step
     units: dict[str, UnitRun] = {}
     agents: dict[str, TimedAgent] = {}
     whole = dict.fromkeys(PATHS, 0.0)

@@ -14,7 +14,11 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from .envs.backends import BACKENDS, backend
 from .errors import UserError
+
+# Each command imports the modules it needs when it runs (imports inside the cmd_ functions):
+# starting the command line imports no torch, SB3 or matplotlib (tests/test_startup.py).
 
 
 def _positive(text: str) -> int:
@@ -104,7 +108,7 @@ def _where_systems_are(names: Sequence[str], config_path: str) -> str:
 def _check_gl(backends: Sequence[str]) -> None:
     """Before a robot run starts: the GL library that MUJOCO_GL names must load (mujoco
     loads it in every worker)."""
-    if "robosuite" in backends:
+    if any(backend(name).needs_gl for name in backends):
         from .envs.gl_check import check_user_gl
 
         check_user_gl()
@@ -481,9 +485,7 @@ def _config_arguments(
         parser.add_argument("--seeds", type=_positive, help="number of seeds")
         parser.add_argument("--epochs", type=_positive, help="training epochs")
         parser.add_argument("--systems", help="comma-separated subset of the config's systems")
-    parser.add_argument(
-        "--backend", choices=["kinematic", "robosuite"], help="override the config's backend"
-    )
+    parser.add_argument("--backend", choices=list(BACKENDS), help="override the config's backend")
 
 
 def _version() -> str:
@@ -586,9 +588,7 @@ def build_parser() -> argparse.ArgumentParser:
         "evaluate", help="re-evaluate a run's final agents on a backend, without retraining"
     )
     p.add_argument("dir", help="run directory")
-    p.add_argument(
-        "--backend", choices=["kinematic", "robosuite"], help="default: the run's own backend"
-    )
+    p.add_argument("--backend", choices=list(BACKENDS), help="default: the run's own backend")
     p.add_argument("--systems", help="comma-separated subset of the run's systems")
     p.add_argument("--workers", type=_positive, help="worker processes (default 1)")
     p.set_defaults(func=cmd_evaluate)

@@ -24,6 +24,8 @@ from pydantic import (
     model_serializer,
 )
 
+from .agents.base import interface_problem
+from .envs.backends import BackendName
 from .envs.task import (
     DEFAULT_HOME,
     DEFAULT_POSITIONS,
@@ -33,7 +35,8 @@ from .envs.task import (
     GraphError,
     Schedule,
 )
-from .errors import UserError
+from .errors import ConfigError
+from .systems import code_identity, resolve_system
 
 # YAML and JSON give lists; strict validation wants the tuple itself.
 Vec3 = Annotated[
@@ -43,14 +46,6 @@ Vec3 = Annotated[
 MAX_SEEDS = 10_000
 #: the key of a resolved system entry recording its code (``hgrail_bench.systems.code_identity``)
 CODE_KEY = "code"
-
-
-class ConfigError(UserError):
-    """A config that cannot be used; ``str()`` is one line naming the field path."""
-
-    def __init__(self, path: str, message: str) -> None:
-        super().__init__(f"{path}: {message}" if path else message)
-        self.path = path
 
 
 class StrictModel(BaseModel):
@@ -139,7 +134,7 @@ class RunConfig(StrictModel):
     seeds: int = Field(
         default=20, gt=0, le=MAX_SEEDS, description=f"repetitions per system (at most {MAX_SEEDS})"
     )
-    backend: Literal["kinematic", "robosuite"] = Field(default="kinematic")
+    backend: BackendName = Field(default="kinematic")
     world: WorldConfig = Field(default_factory=WorldConfig)
     protocol: ProtocolConfig = Field(default_factory=ProtocolConfig)
     metrics: MetricsConfig = Field(default_factory=MetricsConfig)
@@ -362,9 +357,6 @@ def _check_world(world: WorldConfig) -> None:
 
 
 def _check_systems(config: RunConfig) -> dict[str, dict[str, Any]]:
-    from .agents.base import interface_problem
-    from .systems import code_identity, resolve_system  # late: it imports this module
-
     if not config.systems:
         raise ConfigError("systems", "name at least one system")
     resolved: dict[str, dict[str, Any]] = {}

@@ -44,7 +44,7 @@ from .agents.base import Agent, Params, TaskView
 from .envs.world import Perception
 from .errors import UserError
 from .state_io import state_bytes, state_from_bytes, system_modules
-from .systems import resolve_system
+from .systems import make_agent, resolve_system
 
 if TYPE_CHECKING:
     from .config import RunConfig
@@ -329,7 +329,6 @@ def _serve(
 ) -> None:
     """The child process: build the agent, then answer the protocol's calls until the pipe
     closes. The first failure is sent back (as text) and ends the process."""
-    from .protocol import make_agent
 
     def reply(status: str, value: Any) -> None:
         conn.send_bytes(pickle.dumps((status, value), pickle.HIGHEST_PROTOCOL))

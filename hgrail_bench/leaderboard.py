@@ -54,7 +54,7 @@ from .report import (
     protocol_part,
 )
 from .runner import RunDir
-from .shipped import shipped_configs
+from .shipped import DEFAULT_SUBMISSIONS_DIR, shipped_configs
 from .storage import atomic_write_bytes, atomic_write_text, load_json, safe_filename
 from .tracks import (
     DESCRIPTIONS,
@@ -102,7 +102,6 @@ OFFICIAL_SUITES = {
     "random-test": "suites/random-test.yaml",  # held-out random graphs, depths 1 to 5
 }
 DEFAULT_OFFICIAL_DIR = shipped_configs()  # a checkout's configs/, or a wheel's package data
-DEFAULT_SUBMISSIONS_DIR: Path = Path(__file__).resolve().parents[1] / "leaderboard" / "submissions"
 
 
 class SubmissionError(UserError):

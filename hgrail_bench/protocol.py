@@ -7,7 +7,7 @@ from __future__ import annotations
 import copy
 import operator
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
@@ -15,16 +15,17 @@ from typing import Any
 
 import numpy as np
 
-from .agents.base import Agent, TaskView, interface_problem, perceived
+from .agents.base import Agent, TaskView, perceived
 from .agents.curriculum import edge_scores, implied_ancestors
 from .config import RunConfig
+from .envs.backends import backend as backend_spec
 from .envs.gym_env import make_world
 from .envs.task import ButtonTask, Graph
 from .envs.world import World
 from .errors import UserError
 from .isolation import IsolatedAgent, in_process_state
 from .state_io import load_state, save_state, system_modules
-from .systems import resolve_system
+from .systems import make_agent, resolve_system
 
 EpochCallback = Callable[[int], None]
 
@@ -70,18 +71,6 @@ def build_agent(config: RunConfig, system: str, seed: int) -> Agent:
     return make_agent(
         cls, config.system_params(system), TaskView.of(config.task(), cls.perception), seed
     )
-
-
-def make_agent(cls: type[Agent], params: Mapping[str, Any], view: TaskView, seed: int) -> Agent:
-    """An agent of class ``cls`` from what it may know: its parameters (validated here), its
-    view of the task and its seed (also torch's, when it uses torch). Built this way in this
-    process (:func:`build_agent`) and in an isolated agent's own (``isolation.py``)."""
-    if (problem := interface_problem(cls)) is not None:
-        raise UserError(problem)
-    validated = cls.Params.model_validate(dict(params))
-    if cls.uses_torch:
-        _torch().manual_seed(seed)  # networks initialised from the run's seed
-    return cls(view, validated, seed)
 
 
 def start_agent(config: RunConfig, system: str, seed: int, isolated: bool) -> Agent:
@@ -258,7 +247,7 @@ def evaluate(
 def make_eval_world(task: ButtonTask, backend: str) -> World:
     """The separate evaluation world: every goal at once on the kinematic backend, one world
     on the robot."""
-    return make_world(task, backend, task.n if backend == "kinematic" else 1)
+    return make_world(task, backend, task.n if backend_spec(backend).batched else 1)
 
 
 def _empty_records(config: RunConfig, system: str, seed_index: int) -> dict[str, Any]:

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from .config import RunConfig
+from .envs.backends import backend
 from .protocol import UnitRun
 
 
@@ -24,7 +25,7 @@ def render_epoch(
     """
     from .video import write_video
 
-    world_kwargs = {"render": True} if config.backend == "robosuite" else {}
+    world_kwargs = dict(backend(config.backend).render_kwargs)
     unit = UnitRun(config, system, 0, world_kwargs=world_kwargs)
     for epoch in range(train_epochs):
         unit.train_epoch(epoch)

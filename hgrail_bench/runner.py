@@ -43,6 +43,7 @@ import yaml
 
 from .agents import kernels
 from .config import RunConfig, parse_config
+from .envs.backends import BACKENDS
 from .envs.calibration import backend_calibration, stored_calibration
 from .errors import UserError
 from .machine import cpu_identity
@@ -663,12 +664,10 @@ def _run_ray(
     return []
 
 
-#: world steps per second of one worker, whole protocol (training and evaluation), by backend:
-#: kinematic, H-GRAIL on exp1 (1,337 and M-GRAIL 1,249 on a shared 2-core machine:
-#: ``hgrail-bench run configs/exp1.yaml --systems hgrail,mgrail --seeds 1 --epochs 20``,
-#: ``timing/``); robot, the README's whole H-GRAIL run (158 control steps/s). A rough figure:
-#: systems differ (SB3 skills are slower), and so do machines.
-STATED_STEPS_PER_S = {"kinematic": 1300.0, "robosuite": 158.0}
+#: world steps per second of one worker, whole protocol (training and evaluation), by backend
+#: (``envs/backends.py`` says where each figure comes from). A rough figure: systems differ
+#: (SB3 skills are slower), and so do machines.
+STATED_STEPS_PER_S = {name: spec.steps_per_s for name, spec in BACKENDS.items()}
 #: a budget estimated above this many hours gets a warning before it starts
 WARN_ABOVE_HOURS = 24.0
 

@@ -13,6 +13,8 @@ from pathlib import Path
 from .errors import UserError
 
 _HERE = Path(__file__).resolve().parent
+#: where the leaderboard's submissions live in a checkout (``leaderboard/submissions/``)
+DEFAULT_SUBMISSIONS_DIR: Path = _HERE.parent / "leaderboard" / "submissions"
 
 
 def shipped_configs() -> Path:

@@ -21,13 +21,11 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from .agents import registry
-from .config import ConfigError
-
-if TYPE_CHECKING:
-    from .agents.base import Agent
+from .agents.base import Agent, TaskView, interface_problem
+from .errors import ConfigError, UserError
 
 ENTRY_POINT_GROUP = "hgrail_bench.systems"
 
@@ -121,6 +119,20 @@ def _load_entry_point(ep: metadata.EntryPoint, field: str) -> Any:
         ) from None
 
 
+def make_agent(cls: type[Agent], params: Mapping[str, Any], view: TaskView, seed: int) -> Agent:
+    """An agent of class ``cls`` from what it may know: its parameters (validated here), its
+    view of the task and its seed (also torch's, when it uses torch). Built this way in this
+    process (``protocol.build_agent``) and in an isolated agent's own (``isolation.py``)."""
+    if (problem := interface_problem(cls)) is not None:
+        raise UserError(problem)
+    validated = cls.Params.model_validate(dict(params))
+    if cls.uses_torch:
+        import torch  # late: only a system that uses torch pays for its import (seconds)
+
+        torch.manual_seed(seed)  # networks initialised from the run's seed
+    return cls(view, validated, seed)
+
+
 def resolve_system(spec: str, field: str = "type") -> type[Agent]:
     """The agent class a config's ``type`` names.
 
@@ -128,8 +140,6 @@ def resolve_system(spec: str, field: str = "type") -> type[Agent]:
     :param field: the config field, for the error message (``systems.<name>.type``).
     :raises ConfigError: one line naming ``field``: unknown name, import error, not an agent.
     """
-    from .agents.base import Agent
-
     builtins = _builtins()
     if ":" in spec:
         target = _import_path(spec, field)
