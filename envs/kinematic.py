@@ -35,6 +35,15 @@ class KinematicWorld(World):
         self._update_geometry()
         return self.perceive()
 
+    def reset_where(self, mask: np.ndarray, lit: np.ndarray | None = None) -> Perception:
+        """Reset only the worlds where ``mask`` (``(B,)`` bool) holds, as :meth:`reset`
+        does (arm home, buttons off or lit as given); the other worlds keep their state."""
+        mask = np.asarray(mask, dtype=bool).reshape(self.batch_size)
+        self.wrist[mask] = self.task.home
+        self.lit[mask] = self._initial_lit(lit)[mask]
+        self._update_geometry()  # unmoved wrists press nothing
+        return self.perceive()
+
     def _update_geometry(self) -> np.ndarray:
         np.subtract(self.positions[None], self.wrist[:, None, :], out=self._offsets)
         np.sqrt(np.einsum("bnk,bnk->bn", self._offsets, self._offsets), out=self._distances)
