@@ -264,6 +264,17 @@ def cmd_bench(args: argparse.Namespace) -> None:
             f"reference, same run: CartPole-v1 {reference['cartpole_v1_steps_per_s']:,} steps/s, "
             f"NumPy kernel {reference['numpy_kernel_calls_per_s']:,} calls/s"
         )
+    elif args.torchrl:
+        result = _bench_torchrl(args.batch)
+        lines = [
+            f"{name}: {result[name]['env']}: {result[name]['collected_steps_per_s']:,} "
+            "collected steps/s"
+            for name in ("native", "wrapped", "wrapped_serial")
+        ]
+        lines.append(
+            f"ratio native/ParallelEnv {result['ratio']:,}, native/SerialEnv "
+            f"{result['ratio_serial']:,} (target: native at least 1,000,000 steps/s)"
+        )
     elif args.sb3:
         from .bench_sb3 import bench_sb3
 
@@ -300,6 +311,21 @@ def cmd_bench(args: argparse.Namespace) -> None:
         )
         lines = [f"{key}: {value}" for key, value in result.items()]
     print(json.dumps(result, indent=1) if args.json else "\n".join(lines))
+
+
+def _bench_torchrl(batch: int) -> dict[str, Any]:
+    from importlib.util import find_spec
+
+    from .progress import Progress
+
+    if find_spec("torchrl") is None or find_spec("tensordict") is None:
+        raise UserError(
+            "--torchrl: torchrl is not installed (pip install -c constraints.txt -e '.[torchrl]')"
+        )
+    from .bench_torchrl import TORCHRL_TIMINGS, bench_torchrl
+
+    progress = Progress("bench --torchrl", TORCHRL_TIMINGS, "timings")
+    return bench_torchrl(batch=batch, progress=progress)
 
 
 def cmd_render(args: argparse.Namespace) -> None:
@@ -615,6 +641,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--learners",
         action="store_true",
         help="the built-in kinematic learners, NumPy path beside the compiled one (µs per step)",
+    )
+    p.add_argument(
+        "--torchrl",
+        action="store_true",
+        help="TorchRL's collector over the native batched env (--batch worlds) beside "
+        "GymEnv + ParallelEnv and SerialEnv on the same task (needs the torchrl extra)",
     )
     p.add_argument(
         "--epochs",
