@@ -49,6 +49,16 @@ from .errors import UserError
 from .protocol import GoalOutOfRange, UnitRun, build_agent
 from .state_io import StateFileError
 from .systems import resolve_system
+from .tracks import (
+    LEARNT_SKILL_BOUND,
+    assign,
+    deterministic_message,
+    first_skill_competence,
+    format_perception,
+    format_scripted,
+    identical_seeds,
+    reason,
+)
 
 CONTRACTS = (
     "is an agent",
@@ -451,17 +461,6 @@ def track_report(system: str | type[Agent], params: Mapping[str, Any] | None = N
     :param params: its parameters; defaults if ``None``.
     :return: the report's lines.
     """
-    from .tracks import (
-        LEARNT_SKILL_BOUND,
-        assign,
-        deterministic_message,
-        first_skill_competence,
-        format_perception,
-        format_scripted,
-        identical_seeds,
-        reason,
-    )
-
     spec = _class_spec(system)
     cls = resolve_system(spec, "type")
     scripted = bool(cls.scripted_motion)

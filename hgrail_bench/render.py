@@ -23,7 +23,7 @@ def render_epoch(
 
     The kinematic backend draws a top-down schematic; the robot renders offscreen.
     """
-    from .video import write_video
+    from .video import write_video  # late: imageio, slow to import
 
     world_kwargs = dict(backend(config.backend).render_kwargs)
     unit = UnitRun(config, system, 0, world_kwargs=world_kwargs)

@@ -47,6 +47,7 @@ from .envs.backends import BACKENDS
 from .envs.calibration import backend_calibration, stored_calibration
 from .errors import UserError
 from .machine import cpu_identity
+from .protocol import UnitRun, UnitStopped, single_threaded_torch
 from .state_io import load_state, save_state
 from .storage import (
     atomic_write_json,
@@ -314,8 +315,6 @@ def run_unit(
     :param isolated: the agent runs in its own process (``isolation.py``).
     :raises UnitStopped: when ``stop`` is set; the unit is checkpointed at the end of its epoch.
     """
-    from .protocol import UnitRun, UnitStopped, single_threaded_torch
-
     if stop is not None and stop.is_set():  # queued before the stop: do not start it
         raise UnitStopped(0)
     config = parse_config(config_data)
@@ -536,8 +535,6 @@ def _orphaned() -> bool:
 def _run_unit_in_worker(*args: Any) -> Unit:
     """:func:`run_unit` in a pool's worker, which exits once an orphaned unit has stopped
     (it is checkpointed, and nobody is left to hand the worker more work)."""
-    from .protocol import UnitStopped
-
     try:
         return run_unit(*args)
     except UnitStopped:
@@ -566,8 +563,6 @@ def _run_sequential(
     progress: RunProgress,
     isolated: bool = False,
 ) -> list[Unit]:
-    from .protocol import UnitStopped  # late: the protocol imports the world and the agents
-
     stop = threading.Event()
     with _StopOnInterrupt(stop, progress):
         for i, unit in enumerate(units):
@@ -590,8 +585,6 @@ def _run_local(
     isolated: bool = False,
 ) -> list[Unit]:
     """Run ``units`` in ``workers`` processes; return those left unfinished by a Ctrl-C."""
-    from .protocol import UnitStopped
-
     data = config.resolved()
     if workers <= 1:
         return _run_sequential(data, units, root, progress, isolated)
