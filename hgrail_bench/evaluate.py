@@ -23,9 +23,11 @@ from .errors import UserError
 from .progress import Progress
 from .runner import RunDir, Unit
 from .storage import atomic_write_json, load_json
+from .systems import resolve_system
 
 if TYPE_CHECKING:
     from .agents.base import Agent
+    from .protocol import Evaluation
 
 
 def _units(run_dir: RunDir, config: RunConfig, systems: list[str] | None) -> list[Unit]:
@@ -85,39 +87,79 @@ def load_final_agent(root: Path, system: str, seed_index: int = 0) -> Agent:
     return _load_final(config, run_dir, unit)[0]
 
 
+def evaluate_final(
+    config: RunConfig,
+    system: str,
+    seed_index: int,
+    final_state: dict[str, Any],
+    backend: str,
+    isolated: bool = False,
+) -> tuple[int, Evaluation]:
+    """The protocol's evaluation of a final agent (``final_state``: what
+    :meth:`~hgrail_bench.protocol.UnitRun.final_agent_state` keeps) in a fresh evaluation world
+    of ``backend``: the epoch it was kept at and the result. ``isolated``: the state is an
+    isolated agent's, which is rebuilt in its own process."""
+    from .isolation import in_process_state
+    from .protocol import evaluate, make_eval_world, set_torch_rng_state, start_agent, unit_seeds
+
+    agent = start_agent(config, system, unit_seeds(config.seed, seed_index)[0], isolated)
+    state = final_state if isolated else in_process_state(final_state, type(agent))
+    try:
+        agent.load_state_dict(state["agent"])
+        set_torch_rng_state(state["torch_rng"])
+        task = config.task()
+        epoch = int(state["epoch"])
+        graph = task.schedule.graph_at(epoch)
+        if agent.privileged:
+            agent.observe_graph(graph)
+        world = make_eval_world(task, backend)
+        try:
+            result = evaluate(
+                agent, world, graph, config, state["eval_rng"], task.positions_at(epoch)
+            )
+        finally:
+            world.close()
+    finally:
+        close = getattr(agent, "close", None)  # an isolated agent's process
+        if isolated and callable(close):
+            close()
+    return epoch, result
+
+
+def seed_result(seed_index: int, epoch: int, result: Evaluation) -> dict[str, Any]:
+    """One seed's evaluation of its final agent, as a stored evaluation and a submission's
+    transfer block (:mod:`hgrail_bench.transfer`) hold it."""
+    return {
+        "seed_index": seed_index,
+        "epoch": epoch,
+        "task": result.task.tolist(),
+        "skill": result.skill.tolist(),
+        "task_competence": float(result.task.mean()),
+        "skill_competence": float(result.skill.mean()),
+    }
+
+
 def evaluate_unit(config_data: dict[str, Any], unit: Unit, root: str, backend: str) -> Unit:
     """Evaluate one final agent on ``backend`` and store the result (a worker's whole job)."""
-    from .protocol import evaluate, make_eval_world, set_torch_rng_state, single_threaded_torch
+    from .protocol import single_threaded_torch
+    from .state_io import load_state, system_modules
 
     config = parse_config(config_data)
     single_threaded_torch(config, unit.system)
     run_dir = RunDir(Path(root))
-    agent, state = _load_final(config, run_dir, unit)
-    set_torch_rng_state(state["torch_rng"])
-    task = config.task()
-    epoch = int(state["epoch"])
-    graph = task.schedule.graph_at(epoch)
-    if agent.privileged:
-        agent.observe_graph(graph)
-    world = make_eval_world(task, backend)
-    try:
-        result = evaluate(agent, world, graph, config, state["eval_rng"], task.positions_at(epoch))
-    finally:
-        world.close()
+    _refuse_pickled(run_dir, unit)
+    cls = resolve_system(config.system_type(unit.system))
+    state = load_state(run_dir.final_agent(unit), system_modules(cls))
+    epoch, result = evaluate_final(config, unit.system, unit.seed_index, state, backend)
     original = load_json(run_dir.raw(unit))["evals"][-1]
     atomic_write_json(
         run_dir.evaluation(backend, unit),
         {
             "system": unit.system,
-            "seed_index": unit.seed_index,
-            "epoch": epoch,
+            **seed_result(unit.seed_index, epoch, result),
             "trained_on": config.backend,
             "backend": backend,
             "calibration": backend_calibration(backend),
-            "task": result.task.tolist(),
-            "skill": result.skill.tolist(),
-            "task_competence": float(result.task.mean()),
-            "skill_competence": float(result.skill.mean()),
             "trained_backend_task_competence": original["task_competence"],
             "trained_backend_skill_competence": original["skill_competence"],
         },

@@ -175,7 +175,7 @@ def _diagnostic(a: Any, b: Any, where: str, found: Comparison) -> None:
 
 def rerun_seed(
     config: RunConfig, system: str, seed_index: int, config_hash: str, isolated: bool = False
-) -> dict[str, Any]:
+) -> tuple[dict[str, Any], dict[str, Any] | None]:
     """One seed run from scratch in this process, as a worker runs it, with the config hash
     the runner adds: the submission's, which is the hash of its config as recorded (a
     config recorded before a parameter existed resolves here with that parameter's default,
@@ -183,13 +183,26 @@ def rerun_seed(
 
     :param isolated: run the agent in its own process (:mod:`hgrail_bench.isolation`), for
         systems that are not built in.
+    :return: the records, and the final agent's state (what a transfer evaluation needs).
     """
     from .protocol import UnitRun, single_threaded_torch
 
     single_threaded_torch(config, system)  # as run_unit: one torch thread for torch systems
-    records = UnitRun(config, system, seed_index, isolated=isolated).run()
+    unit_run = UnitRun(config, system, seed_index, isolated=isolated)
+    records = unit_run.run()
     records["config_hash"] = config_hash
-    return records
+    return records, unit_run.final_state
+
+
+def transfer_divergence(
+    rerun: Mapping[str, Any], submitted: Mapping[str, Any]
+) -> Divergence | None:
+    """Where a re-run's robot evaluation (:mod:`hgrail_bench.transfer`) departs from the
+    submitted one: its outcomes must be identical."""
+    for key in ("epoch", "task", "skill"):
+        if rerun[key] != submitted[key]:
+            return Divergence(f"transfer.{key}", "outcome", rerun[key], submitted[key])
+    return None
 
 
 def replication_problem(
@@ -199,6 +212,7 @@ def replication_problem(
     submitted: Mapping[str, Any],
     legacy: bool,
     isolated: bool = False,
+    transfer: Mapping[str, Any] | None = None,
 ) -> tuple[Divergence | None, Comparison]:
     """Re-run one submitted seed and compare it under the replication rule.
 
@@ -208,10 +222,18 @@ def replication_problem(
     :param submitted: that seed's submitted records.
     :param legacy: compare only the fields the submitted records have (see :func:`like`).
     :param isolated: run the agent in its own process.
+    :param transfer: that seed's submitted robot evaluation (a transfer block's entry), to
+        redo with the re-run's final agent; ``None``: none submitted.
     :return: the divergence that fails it (``None`` when it replicates) and the comparison.
     """
-    records = rerun_seed(config, system, int(submitted["seed_index"]), config_hash, isolated)
+    seed_index = int(submitted["seed_index"])
+    records, final_state = rerun_seed(config, system, seed_index, config_hash, isolated)
     if legacy:
         records = like(records, submitted)
     comparison = compare_records(json.loads(raw_bytes(records)), submitted)
-    return comparison.divergence, comparison
+    if comparison.divergence is not None or transfer is None or final_state is None:
+        return comparison.divergence, comparison
+    from .transfer import reevaluate  # the robot: only a re-run of a transfer score needs it
+
+    again = reevaluate(config, system, seed_index, final_state, isolated)
+    return transfer_divergence(again, transfer), comparison

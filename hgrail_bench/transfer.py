@@ -1,0 +1,182 @@
+"""Transfer: a twin-trained entry's final agents evaluated on the robot, inside its submission.
+
+A submission of a protocol trained on the kinematic twin may carry a ``transfer`` block: every
+seed's final agent evaluated by the protocol's evaluation on the robot (robosuite), same
+budgets, no retraining, the graph in force at the end (``hgrail-bench evaluate DIR --backend
+robosuite``, then ``submit``, which copies ``evaluations/robosuite/``). The leaderboard checks
+the block as strictly as the records, scores it (task competence on the robot and the share of
+the twin's kept), and shows it only when it was made under the official robot calibration;
+``verify --rerun`` re-evaluates each re-run seed's final agent on the robot, whose outcomes
+must be identical (:mod:`hgrail_bench.replicate`'s rule). ``docs/robot.md`` ("transfer on the
+leaderboard") says how to read it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from .config import RunConfig
+from .envs.calibration import backend_calibration, stored_calibration
+from .errors import UserError
+from .evaluate import evaluate_final, seed_result
+from .runner import RunDir, Unit
+from .storage import load_json
+
+#: where a transfer score is measured
+TRANSFER_BACKEND = "robosuite"
+#: the keys of a submission's ``transfer`` block and of each of its seeds
+BLOCK_KEYS = frozenset({"backend", "calibration", "seeds"})
+SEED_KEYS = frozenset(
+    {"seed_index", "epoch", "task", "skill", "task_competence", "skill_competence"}
+)
+
+
+def official_calibration() -> str:
+    """The robot calibration a transfer score must have been measured under to be shown."""
+    return backend_calibration(TRANSFER_BACKEND)
+
+
+def block_from_run(root: Path, config: RunConfig, system: str, seeds: Sequence[int]) -> Any:
+    """The transfer block of ``system``'s ``seeds`` from a run directory's robot evaluations,
+    or ``None`` when the run has none (or was trained on the robot).
+
+    :raises UserError: when only some seeds are evaluated there, or under another calibration.
+    """
+    if config.backend == TRANSFER_BACKEND:
+        return None
+    run_dir = RunDir(root)
+    paths = [run_dir.evaluation(TRANSFER_BACKEND, Unit(system, k)) for k in seeds]
+    present = [path for path in paths if path.exists()]
+    redo = f"hgrail-bench evaluate {root} --backend {TRANSFER_BACKEND} --systems {system}"
+    if not present:
+        return None
+    if len(present) < len(paths):
+        raise UserError(
+            f"{root}: {len(present)} of {len(paths)} seeds of {system} are evaluated on the "
+            f"robot; finish them with `{redo}` (it resumes)"
+        )
+    official = official_calibration()
+    block_seeds = []
+    for path in paths:
+        stored = load_json(path)
+        calibration = stored_calibration(stored["backend"], stored.get("calibration"))
+        if calibration != official:
+            raise UserError(
+                f"{path} was evaluated under robot calibration {calibration!r}, not today's "
+                f"{official!r}: `{redo}` redoes it"
+            )
+        block_seeds.append({key: stored[key] for key in sorted(SEED_KEYS)})
+    return {"backend": TRANSFER_BACKEND, "calibration": official, "seeds": block_seeds}
+
+
+def _outcomes(value: Any, size: int) -> bool:
+    return (
+        isinstance(value, list)
+        and len(value) == size
+        and all(type(v) in (int, float) and v in (0, 1) for v in value)
+    )
+
+
+def check_block(block: Any, config: RunConfig, runs: Sequence[Mapping[str, Any]]) -> str | None:
+    """Why a submission's transfer block is malformed, or ``None``: one entry per submitted
+    seed in the same order, at the last epoch, one 0/1 outcome per goal, competences that are
+    the outcomes' means, and no key the protocol does not write."""
+    if config.backend == TRANSFER_BACKEND:
+        return "transfer: the entry was trained on the robot; a transfer score is for twin runs"
+    if not isinstance(block, dict) or set(block) != BLOCK_KEYS:
+        return f"transfer is not a mapping of exactly {', '.join(sorted(BLOCK_KEYS))}"
+    if block["backend"] != TRANSFER_BACKEND:
+        return f"transfer.backend is {block['backend']!r}, not {TRANSFER_BACKEND!r}"
+    if not isinstance(block["calibration"], str):
+        return "transfer.calibration is not a string"
+    seeds = block["seeds"]
+    if not isinstance(seeds, list) or len(seeds) != len(runs):
+        return f"transfer.seeds does not hold one evaluation per submitted seed ({len(runs)})"
+    goals = len(config.world.buttons)
+    for index, (seed, run) in enumerate(zip(seeds, runs, strict=True)):
+        why = _check_seed(seed, run, config.protocol.epochs, goals)
+        if why is not None:
+            return f"transfer.seeds.{index}{why}"
+    return None
+
+
+def _check_seed(seed: Any, run: Mapping[str, Any], epochs: int, goals: int) -> str | None:
+    if not isinstance(seed, dict) or set(seed) != SEED_KEYS:
+        return f" is not a mapping of exactly {', '.join(sorted(SEED_KEYS))}"
+    if seed["seed_index"] != run["seed_index"] or type(seed["seed_index"]) is not int:
+        return f" is of seed {seed['seed_index']!r}, not {run['seed_index']}"
+    if seed["epoch"] != epochs or type(seed["epoch"]) is not int:
+        return f" is at epoch {seed['epoch']!r}, not the last ({epochs})"
+    for key in ("task", "skill"):
+        if not _outcomes(seed[key], goals):
+            return f".{key} is not {goals} outcomes of 0/1"
+        if seed[f"{key}_competence"] != float(sum(seed[key]) / goals):
+            return f".{key}_competence is not the mean of {key}"
+    return None
+
+
+def score(block: Mapping[str, Any], runs: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """A checked block scored: ``calibration``, ``official`` (whether it is the official
+    calibration), task and skill competence on the robot and the twin's last task competence
+    (:func:`~hgrail_bench.metrics.aggregate` over seeds, recomputed from the outcomes), and
+    ``kept``, the ratio of the task means (robot over twin; ``None`` when the twin's is 0)."""
+    from .metrics import aggregate
+
+    def mean(outcomes: Sequence[float]) -> float:
+        return float(sum(outcomes) / len(outcomes))
+
+    twin = aggregate([mean(run["evals"][-1]["task"]) for run in runs])
+    task = aggregate([mean(seed["task"]) for seed in block["seeds"]])
+    return {
+        "calibration": block["calibration"],
+        "official": block["calibration"] == official_calibration(),
+        "task": task,
+        "skill": aggregate([mean(seed["skill"]) for seed in block["seeds"]]),
+        "twin_task": twin,
+        "kept": task["mean"] / twin["mean"] if twin["mean"] else None,
+    }
+
+
+def reevaluate(
+    config: RunConfig,
+    system: str,
+    seed_index: int,
+    final_state: dict[str, Any],
+    isolated: bool = False,
+) -> dict[str, Any]:
+    """A re-run seed's final agent evaluated on the robot: its transfer block entry."""
+    epoch, result = evaluate_final(
+        config, system, seed_index, final_state, TRANSFER_BACKEND, isolated
+    )
+    return seed_result(seed_index, epoch, result)
+
+
+#: the leaderboard's transfer columns: their headers
+ROBOT_HEADER = "task competence on the robot (twin-trained): final"
+KEPT_HEADER = "kept on the robot (robot / twin)"
+
+
+def robot_cell(entry: Mapping[str, Any]) -> str:
+    """An entry's task competence on the robot, ``mean [95% CI]``; ``-`` without a transfer
+    score; a score made under another calibration is named, never shown as a number."""
+    from .report import format_agg
+
+    transfer = entry.get("transfer")
+    if transfer is None:
+        return "-"
+    if not transfer["official"]:
+        return (
+            f"not scored: calibration {transfer['calibration']}, not the official "
+            f"{official_calibration()}"
+        )
+    return format_agg(transfer["task"])
+
+
+def kept_cell(entry: Mapping[str, Any]) -> str:
+    """The share of the twin's final task competence an entry keeps on the robot."""
+    transfer = entry.get("transfer")
+    if transfer is None or not transfer["official"] or transfer["kept"] is None:
+        return "-"
+    return f"{transfer['kept']:.0%}"
