@@ -90,6 +90,10 @@ class ButtonWorldEnv(EnvBase):
     ``goal`` the reward is 1 when that button is achieved, which terminates the episode;
     without one, the reward is the number of buttons newly lit, the episode terminating when
     all are lit. ``truncated`` after ``max_steps`` steps (560 = 8 trials of 70 steps).
+    With ``trials_per_reset=K`` an episode is one trial of the protocol instead: a world is
+    reset (arm home, buttons off) at every K-th episode only, and the episodes in between
+    start where the last one ended, with a new goal (``max_steps=70, trials_per_reset=8``
+    is the protocol's epoch of 8 trials of 70 steps).
 
     Observation keys: ``observation`` (``obs_mode``'s vector: the paper's ``(d, s)`` or,
     with ``vector``, the 3-D offsets added: :func:`perception_tensordict`), ``lit`` (bool),
@@ -105,6 +109,7 @@ class ButtonWorldEnv(EnvBase):
     :param max_steps: steps after which an episode is truncated.
     :param task: a full :class:`ButtonTask` instead of the default (its graphs replaced).
     :param epoch: the epoch whose world (graph, button positions) is in force.
+    :param trials_per_reset: K, the episodes of a world between two resets of it.
     :param device: where the tensordicts live (the world steps on the CPU).
     :param seed: seeds the goal draws (``set_seed`` again later).
     """
@@ -118,9 +123,12 @@ class ButtonWorldEnv(EnvBase):
         max_steps: int = 560,
         task: ButtonTask | None = None,
         epoch: int = 0,
+        trials_per_reset: int = 1,
         device: torch.device | str = "cpu",
         seed: int | None = None,
     ) -> None:
+        if trials_per_reset < 1:
+            raise ValueError(f"trials_per_reset must be positive, not {trials_per_reset!r}")
         if batch_size < 1:
             raise ValueError(f"batch_size must be positive, not {batch_size!r}")
         if max_steps < 1:
@@ -141,6 +149,9 @@ class ButtonWorldEnv(EnvBase):
         fixed = -1 if goal in (None, RANDOM_GOAL) else names.index(goal)
         self.goals = np.full(batch_size, fixed, dtype=np.int64)
         self.steps = np.zeros(batch_size, dtype=np.int64)
+        self.trials_per_reset = trials_per_reset
+        #: episodes started in each world since its last reset
+        self.episodes = np.zeros(batch_size, dtype=np.int64)
         self.rng = np.random.default_rng(seed)
         self._rows = np.arange(batch_size)
         self._ones = np.ones(self.task.n, dtype=np.float32)
@@ -193,11 +204,13 @@ class ButtonWorldEnv(EnvBase):
     def _reset(self, tensordict: TensorDictBase | None, **kwargs: Any) -> TensorDictBase:
         mask = None if tensordict is None else tensordict.get("_reset", None)
         if mask is None:
-            perception = self.world.reset()
             where = np.ones(self.world.batch_size, dtype=bool)
+            self.episodes[:] = 0
         else:
             where = mask.reshape(-1).cpu().numpy()
-            perception = self.world.reset_where(where)
+        self.episodes[where] %= self.trials_per_reset
+        perception = self.world.reset_where(where & (self.episodes == 0))
+        self.episodes[where] += 1
         self.steps[where] = 0
         if self.goal_mode == RANDOM_GOAL:
             self.goals[where] = self.rng.integers(self.task.n, size=int(where.sum()))
