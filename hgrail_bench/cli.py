@@ -232,7 +232,8 @@ def cmd_tuning(args: argparse.Namespace) -> None:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> None:
-    from .evaluate import evaluate_run, print_retention, retention_table
+    from .evaluate import evaluate_run, retention_table
+    from .report import print_retention
 
     systems = [n.strip() for n in args.systems.split(",") if n.strip()] if args.systems else None
     from .runner import RunDir

@@ -103,9 +103,8 @@ KNOWN_CYCLES: list[set[str]] = [
     },
 ]
 KNOWN_UPWARD: dict[tuple[str, str], str] = {
-    # tables in the harness, to move to the analysis layer's report modules
+    # a table in the harness, to move to the analysis layer's report modules
     ("hgrail_bench.suites", "hgrail_bench.report"): "suite_table goes to suite_report.py",
-    ("hgrail_bench.evaluate", "hgrail_bench.report"): "print_retention goes to report.py",
 }
 
 Graph = dict[str, dict[str, list[int]]]  # importer -> imported -> line numbers
