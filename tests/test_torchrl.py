@@ -5,6 +5,7 @@ docs/torchrl.md, run with tiny budgets."""
 
 from __future__ import annotations
 
+import functools
 import re
 import runpy
 import shlex
@@ -173,18 +174,45 @@ def test_torchrl_gym_env_over_the_registered_ids(env_id: str) -> None:
 
 
 @pytest.mark.slow
-def test_the_bench_times_both_collectors_and_their_ratio() -> None:
-    from hgrail_bench.bench_torchrl import bench_torchrl
+def test_the_bench_times_both_collectors_and_their_ratio(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``hgrail-bench bench --torchrl --json``, with the collectors' budgets cut to a test's."""
+    import json
 
-    result = bench_torchrl(
-        batch=64, native_steps=5, native_batches=1, wrapped_frames=40, wrapped_batches=1
+    from hgrail_bench import bench_torchrl
+
+    tiny = functools.partial(
+        bench_torchrl.bench_torchrl,
+        native_steps=5,
+        native_batches=1,
+        wrapped_frames=40,
+        wrapped_batches=1,
     )
+    monkeypatch.setattr(bench_torchrl, "bench_torchrl", tiny)
+    assert main(["bench", "--torchrl", "--json", "--batch", "64"]) == 0
+    result = json.loads(capsys.readouterr().out)
     native = result["native"]["collected_steps_per_s"]
-    assert native > 0 and result["wrapped"]["collected_steps_per_s"] > 0
-    assert result["ratio"] == pytest.approx(
-        native / result["wrapped"]["collected_steps_per_s"], 0.01
-    )
+    wrapped = result["wrapped"]["collected_steps_per_s"]
+    assert result["native"]["batch"] == 64 and native > 0 and wrapped > 0
+    # the ratio is of the unrounded rates: the rounding of a small wrapped rate moves it
+    assert result["ratio"] == pytest.approx(native / wrapped, rel=1 / wrapped + 0.01)
     assert result["wrapped"]["env"].startswith("ParallelEnv(2, GymEnv(")
+    assert result["wrapped_serial"]["collected_steps_per_s"] > 0
+
+
+def test_the_bench_without_torchrl_is_a_one_line_error(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name, *a: None if name == "torchrl" else real(name)
+    )
+    assert main(["bench", "--torchrl"]) == 2
+    error = capsys.readouterr().err.strip()
+    assert error.count("\n") == 0 and "torchrl is not installed" in error
 
 
 # -- docs/torchrl.md, run ----------------------------------------------------------------------
