@@ -190,7 +190,8 @@ def test_the_bench_times_both_collectors_and_their_ratio(
         wrapped_batches=1,
     )
     monkeypatch.setattr(bench_torchrl, "bench_torchrl", tiny)
-    assert main(["bench", "--torchrl", "--json", "--batch", "64"]) == 0
+    (command,) = [c for c in doc_commands() if c.startswith("hgrail-bench bench")]
+    assert main([*shlex.split(command)[1:], "--batch", "64"]) == 0  # the page's command
     result = json.loads(capsys.readouterr().out)
     native = result["native"]["collected_steps_per_s"]
     wrapped = result["wrapped"]["collected_steps_per_s"]
@@ -275,6 +276,8 @@ def test_walk_through(
             continue
         assert words[0] == "hgrail-bench", command
         args = words[1:]
+        if args[0] == "bench":
+            continue  # run by test_the_bench_times_both_collectors_and_their_ratio (slow)
         if args[0] == "run":
             args += ["--workers", "1", "--quiet"]  # one process: the example is on sys.path
         assert main(args) == 0, command
