@@ -34,23 +34,24 @@ def gym_env() -> Any:
     return GymEnv(GYM_ID)
 
 
-def collected_steps_per_s(env: Any, frames_per_batch: int, batches: int) -> float:
-    """Frames/s that ``Collector(env, None)`` (TorchRL's random policy) yields, over
-    ``batches`` batches after an untimed first one."""
+def collected_steps_per_s(env: Any, frames_per_batch: int, batches: int) -> tuple[float, float]:
+    """Frames that ``Collector(env, None)`` (TorchRL's random policy) yields per second of
+    wall time, and per second of this process's CPU time (which a loaded machine slows less;
+    a parallel env's workers are not in it), over ``batches`` batches after an untimed one."""
     from torchrl.collectors import Collector
 
     collector = Collector(
         env, None, frames_per_batch=frames_per_batch, total_frames=frames_per_batch * (batches + 1)
     )
-    frames, start = 0, 0.0
+    frames, start, start_cpu = 0, 0.0, 0.0
     for index, batch in enumerate(collector):
         if index == 0:
-            start = time.perf_counter()
+            start, start_cpu = time.perf_counter(), time.process_time()
             continue
         frames += batch.numel()
-    elapsed = time.perf_counter() - start
+    elapsed, cpu = time.perf_counter() - start, time.process_time() - start_cpu
     collector.shutdown()  # closes the env (and a parallel env's workers)
-    return frames / elapsed
+    return frames / elapsed, frames / cpu
 
 
 def bench_torchrl(
@@ -81,11 +82,15 @@ def bench_torchrl(
     reference = reference_rates()
     progress.advance("reference rates")
     native_env = ButtonWorldEnv(batch, seed=0)
-    native = collected_steps_per_s(native_env, batch * native_steps, native_batches)
+    native, native_cpu = collected_steps_per_s(native_env, batch * native_steps, native_batches)
     progress.advance("native env")
-    wrapped = collected_steps_per_s(ParallelEnv(workers, gym_env), wrapped_frames, wrapped_batches)
+    wrapped, _ = collected_steps_per_s(
+        ParallelEnv(workers, gym_env), wrapped_frames, wrapped_batches
+    )
     progress.advance("GymEnv + ParallelEnv")
-    serial = collected_steps_per_s(SerialEnv(workers, gym_env), wrapped_frames, wrapped_batches)
+    serial, serial_cpu = collected_steps_per_s(
+        SerialEnv(workers, gym_env), wrapped_frames, wrapped_batches
+    )
     progress.advance("GymEnv + SerialEnv")
     return {
         "task": GYM_ID,
@@ -95,6 +100,7 @@ def bench_torchrl(
             "batch": batch,
             "frames_per_batch": batch * native_steps,
             "collected_steps_per_s": round(native),
+            "collected_steps_per_cpu_s": round(native_cpu),
         },
         "wrapped": {
             "env": f"ParallelEnv({workers}, GymEnv({GYM_ID!r}))",
@@ -106,6 +112,7 @@ def bench_torchrl(
             "env": f"SerialEnv({workers}, GymEnv({GYM_ID!r}))",
             "frames_per_batch": wrapped_frames,
             "collected_steps_per_s": round(serial),
+            "collected_steps_per_cpu_s": round(serial_cpu),
         },
         "ratio": round(native / wrapped, 1),
         "ratio_serial": round(native / serial, 1),
