@@ -262,5 +262,10 @@ def apply_presses(lit: np.ndarray, pressed: np.ndarray, preconditions: np.ndarra
     :param preconditions: ``(n, n)`` bool matrix of the graph in force.
     :return: ``(..., n)`` bool activations.
     """
-    unmet = preconditions & ~lit[..., None, :]
-    return pressed & ~unmet.any(axis=-1)
+    # Button b is blocked when any of its preconditions p is unlit: the count of unlit
+    # preconditions, sum_p ~lit[p] * preconditions[b, p], is positive. As a float32 product
+    # (exact: small whole numbers) it is some 20x faster than NumPy's any() over the short last
+    # axis of (..., n, n), which is half of a batched world's step.
+    unlit = (~np.asarray(lit, dtype=bool)).astype(np.float32)
+    blocked = unlit @ np.asarray(preconditions, dtype=np.float32).T > 0
+    return pressed & ~blocked

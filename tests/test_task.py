@@ -43,6 +43,27 @@ def test_apply_presses_is_batched() -> None:
     assert apply_presses(lit, pressed, g1().preconditions)[:, 1].tolist() == [False, True]
 
 
+@pytest.mark.parametrize("graph", ["G1", "G2", "independent", "chain"])
+def test_apply_presses_is_the_precondition_rule_on_every_state(graph: str) -> None:
+    """Every lit state and every set of presses of six buttons (exhaustive), batched: a
+    press achieves its button exactly when each of its preconditions is lit."""
+    mapping = (
+        {name: list(NAMES[:i]) for i, name in enumerate(NAMES)}
+        if graph == "chain"
+        else PRESET_GRAPHS[graph]
+    )
+    pre = Graph.from_mapping(NAMES, mapping).preconditions
+    states = ((np.arange(64)[:, None] >> np.arange(6)) & 1).astype(bool)
+    lit = np.repeat(states, 64, axis=0)
+    pressed = np.tile(states, (64, 1))
+    expected = pressed & np.array([[lit[k, pre[b]].all() for b in range(6)] for k in range(4096)])
+    assert apply_presses(lit, pressed, pre).tolist() == expected.tolist()
+    assert apply_presses(lit.reshape(64, 64, 6), pressed.reshape(64, 64, 6), pre).tolist() == (
+        expected.reshape(64, 64, 6).tolist()
+    )
+    assert apply_presses(lit[5], pressed[5], pre).tolist() == expected[5].tolist()
+
+
 def test_ancestors_and_order() -> None:
     graph = g1()
     assert graph.ancestors()[3].tolist() == [True, True, True, False, False, False]
