@@ -177,7 +177,16 @@ def cmd_report(args: argparse.Namespace) -> None:
     from .suite_report import is_suite_dir, report_suite
 
     path = Path(args.dir)
-    (report_suite if is_suite_dir(path) else report)(path, _console())
+    if is_suite_dir(path):
+        if args.markdown or args.per_seed:
+            raise UserError(f"{path} is a suite directory: --markdown and --per-seed read a run")
+        report_suite(path, _console())
+    elif args.per_seed:
+        from .report import per_seed
+
+        per_seed(path, _console(), args.markdown)
+    else:
+        report(path, _console(), args.markdown)
 
 
 def cmd_compare(args: argparse.Namespace) -> None:
@@ -562,6 +571,16 @@ def build_parser() -> argparse.ArgumentParser:
         "dir",
         help="a run or suite directory (what `run` wrote); plots go to DIR/plots/, a suite's "
         "aggregates (rliable) to DIR/aggregate.json",
+    )
+    p.add_argument(
+        "--markdown",
+        action="store_true",
+        help="print the tables as Markdown (for docs), without writing plots",
+    )
+    p.add_argument(
+        "--per-seed",
+        action="store_true",
+        help="one table per system with each seed's numbers, from the raw records",
     )
     p.set_defaults(func=cmd_report)
 

@@ -42,7 +42,7 @@ from pydantic import ValidationError
 from .config import RunConfig, load_config, parse_config
 from .errors import UserError
 from .ledger import ledger_path
-from .metrics import DROP_WINDOW, eval_curve, summarize
+from .metrics import CURVES, METRIC, METRICS, Metric, eval_curve, summarize
 from .report import (
     depth_keys,
     describe_changes,
@@ -890,16 +890,27 @@ def _task(entry: Mapping[str, Any]) -> Mapping[str, Any]:
     return entry["summary"]["task_competence"]
 
 
+def metric_column(metric: Metric, curve: str = "task_competence") -> Column:
+    """The column of one metric of a curve (:data:`~hgrail_bench.metrics.METRICS`):
+    ``task competence: AUC``, an entry's ``mean [95% CI]`` (and fractions of seeds)."""
+
+    def cell(entry: Mapping[str, Any]) -> str:
+        return format_agg(entry["summary"][curve].get(metric.key), metric.digits)
+
+    return (f"{CURVES[curve]}{metric.leaderboard}", cell)
+
+
 def table_columns(change: bool, depths: Sequence[str]) -> list[Column]:
     """The leaderboard's columns, each header naming its metric: (header, cell of an entry).
-    The Markdown table and the HTML page show the same."""
+    The Markdown table and the HTML page show the same; the metrics' columns come from the
+    metric table (:data:`~hgrail_bench.metrics.METRICS`)."""
     columns: list[Column] = [
         ("name", lambda e: e["name"]),
         ("system", lambda e: e["system"]),
         ("code", lambda e: e["code_label"]),
         ("seeds", lambda e: str(e["seeds"])),
         *TRACK_COLUMNS,
-        ("task competence: final [95% CI]", lambda e: format_agg(_task(e)["final"])),
+        metric_column(METRIC["final"]),
         ("task competence: IQM of final", lambda e: f"{_task(e)['final']['iqm']:.2f}"),
     ]
     if depths:
@@ -911,36 +922,10 @@ def table_columns(change: bool, depths: Sequence[str]) -> list[Column]:
                 ),
             )
         )
-    columns += [
-        ("task competence: AUC", lambda e: format_agg(_task(e)["auc"])),
-        (
-            "task competence, epochs to 90%: first hit (seeds reached)",
-            lambda e: format_agg(_task(e)["epochs_to_90"], 0),
-        ),
-        (
-            "task competence, epochs to 90%: sustained (seeds held)",
-            lambda e: format_agg(_task(e)["epochs_to_90_sustained"], 0),
-        ),
-        (
-            "task competence, epochs to 90%: mean curve",
-            lambda e: format_agg(_task(e)["epochs_to_90_mean_curve"], 0),
-        ),
-        (
-            "skill competence: final [95% CI]",
-            lambda e: format_agg(e["summary"]["skill_competence"]["final"]),
-        ),
-    ]
+    columns += [metric_column(m) for m in METRICS if m.key != "final" and not m.change]
+    columns.append(metric_column(METRIC["final"], "skill_competence"))
     if change:
-        columns += [
-            (
-                f"task competence: drop (within {DROP_WINDOW} epochs of the change)",
-                lambda e: format_agg(_task(e).get("drop")),
-            ),
-            (
-                "task competence: recovery epochs (seeds that fell)",
-                lambda e: format_agg(_task(e).get("recovery_epochs"), 0),
-            ),
-        ]
+        columns += [metric_column(m) for m in METRICS if m.change]
     columns += [
         ("config hash", lambda e: f"`{e['config_hash']}`"),
         ("verified (seeds re-run, when, CPU)", verification_cell),
@@ -948,25 +933,24 @@ def table_columns(change: bool, depths: Sequence[str]) -> list[Column]:
     return columns
 
 
+def rank_key(entry: Mapping[str, Any], *keys: str) -> tuple[Any, ...]:
+    """A sort key of an entry: the means over seeds of its task-competence metrics ``keys``,
+    each the better first (:meth:`~hgrail_bench.metrics.Metric.sort_key`), then its name."""
+    task = _task(entry)
+    return (*(METRIC[key].sort_key(task[key]["mean"]) for key in keys), entry["name"])
+
+
 def ranked(entries: Sequence[Mapping[str, Any]]) -> list[Mapping[str, Any]]:
     """Entries by the mean final task competence (ties: its AUC, then the name)."""
 
-    def key(entry: Mapping[str, Any]) -> tuple:
-        task = _task(entry)
-        return (-task["final"]["mean"], -task["auc"]["mean"], entry["name"])
-
-    return sorted(entries, key=key)
+    return sorted(entries, key=lambda entry: rank_key(entry, "final", "auc"))
 
 
 def ranked_by_auc(entries: Sequence[Mapping[str, Any]]) -> list[Mapping[str, Any]]:
     """Entries by the mean task-competence AUC (ties: fewer epochs to 90%, first hit, then
     the name): sample efficiency, for a track whose final level saturates."""
 
-    def key(entry: Mapping[str, Any]) -> tuple:
-        task = _task(entry)
-        return (-task["auc"]["mean"], task["epochs_to_90"]["mean"], entry["name"])
-
-    return sorted(entries, key=key)
+    return sorted(entries, key=lambda entry: rank_key(entry, "auc", "epochs_to_90"))
 
 
 #: each track's order and rule on a protocol's tables

@@ -14,6 +14,7 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any, cast
 
 import numpy as np
@@ -31,15 +32,105 @@ _TOL = 1e-9
 # every stored config keeps its hash.
 DROP_WINDOW = 50
 
+
+@dataclass(frozen=True)
+class Metric:
+    """One metric of a curve, as every table shows it: the run report (``report``,
+    ``compare``), the suite report, the leaderboard (Markdown and HTML) and the generated
+    results docs all read :data:`METRICS`, so that adding a metric is one entry here (and its
+    computation in :func:`curve_metrics`).
+
+    :param key: its name in :func:`curve_metrics` and in ``summary.json``.
+    :param label: the run report's column header (``to 90%: first hit``).
+    :param digits: decimals shown.
+    :param leaderboard: the leaderboard's column header after the curve's name
+        (``task competence`` + this).
+    :param short: the suite report's column header, where it shows there (``None``: not shown).
+    :param higher_is_better: the direction a ranking by it sorts.
+    :param change: measured at a schedule change (a column only where the schedule changes).
+    :param flags: the 0/1 per-seed flags that join its entry as fractions of seeds.
+    :param report: a column of the run report's curve tables (``final`` has its own, with IQM).
+    :param across_seeds: a statistic of the seeds together (the mean curve's crossing), not a
+        per-seed number (not in ``report --per-seed``).
+    """
+
+    key: str
+    label: str
+    digits: int
+    leaderboard: str
+    short: str | None = None
+    higher_is_better: bool = True
+    change: bool = False
+    flags: tuple[str, ...] = ()
+    report: bool = True
+    across_seeds: bool = False
+
+    def sort_key(self, value: float) -> float:
+        """``value`` as a sort key that puts the better first (ascending)."""
+        return -value if self.higher_is_better else value
+
+
+#: every metric of a curve, in the order the tables show them
+METRICS: tuple[Metric, ...] = (
+    Metric("final", "final", 2, ": final [95% CI]", short="final", report=False),
+    Metric("auc", "AUC", 2, ": AUC", short="AUC"),
+    Metric(
+        "epochs_to_90",
+        "to 90%: first hit",
+        0,
+        ", epochs to 90%: first hit (seeds reached)",
+        short="epochs to 90%",
+        higher_is_better=False,
+        flags=("reached",),
+    ),
+    Metric(
+        "epochs_to_90_sustained",
+        "to 90%: sustained",
+        0,
+        ", epochs to 90%: sustained (seeds held)",
+        higher_is_better=False,
+        flags=("sustained",),
+    ),
+    Metric(
+        "epochs_to_90_mean_curve",
+        "to 90%: mean curve",
+        0,
+        ", epochs to 90%: mean curve",
+        higher_is_better=False,
+        across_seeds=True,
+    ),
+    Metric(
+        "drop",
+        "drop",
+        2,
+        f": drop (within {DROP_WINDOW} epochs of the change)",
+        short="drop",
+        higher_is_better=False,
+        change=True,
+    ),
+    Metric(
+        "recovery_epochs",
+        "recovery epochs",
+        0,
+        ": recovery epochs (seeds that fell)",
+        short="recovery epochs",
+        higher_is_better=False,
+        change=True,
+        flags=("level_before", "fell", "recovered"),
+    ),
+)
+METRIC = {metric.key: metric for metric in METRICS}
+
+#: the curves every seed is scored on: the summary's key -> what the tables call it
+CURVES = {
+    "task_competence": "task competence",
+    "skill_competence": "skill competence",
+    "train_success": "training success",
+}
+
 # 0/1 per-seed flags that join the entry of the metric they qualify as a fraction of seeds
 # (``recovered`` as a fraction of the seeds that fell).
-_FLAGS = {
-    "reached": "epochs_to_90",
-    "sustained": "epochs_to_90_sustained",
-    "level_before": "recovery_epochs",
-    "fell": "recovery_epochs",
-    "recovered": "recovery_epochs",
-}
+_FLAGS = {flag: metric.key for metric in METRICS for flag in metric.flags}
 
 
 def _first_at_or_above(values: np.ndarray, threshold: float) -> int | None:
@@ -410,6 +501,26 @@ def executed_curriculum_curves(
         curves["precision"].append(precision)
         curves["recall"].append(recall)
     return curves
+
+
+def seed_metrics(config: RunConfig, records: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
+    """One seed's :func:`curve_metrics` of each curve (:data:`CURVES`), as
+    :func:`summarize` computes them before aggregating over seeds."""
+    metrics = config.metrics
+    total = config.protocol.epochs
+    changes = config.task().schedule.change_epochs
+    x = [int(e["epoch"]) for e in records["evals"]]
+    curves = {
+        "task_competence": (x, eval_curve(records, "task"), None),
+        "skill_competence": (x, eval_curve(records, "skill"), None),
+        "train_success": train_success_curve(records, x),
+    }
+    return {
+        name: curve_metrics(
+            x, y, total, changes, metrics.threshold, metrics.final_fraction, measured_epochs=m
+        )
+        for name, (x, y, m) in curves.items()
+    }
 
 
 def _system_summary(config: RunConfig, records: Sequence[Mapping[str, Any]]) -> dict[str, Any]:

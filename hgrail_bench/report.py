@@ -19,15 +19,23 @@ from rich.table import Table
 from .config import RunConfig
 from .envs.task import Schedule
 from .errors import UserError
-from .metrics import DROP_WINDOW, eval_curve, summarize, train_success_curve
+from .metrics import CURVES as CURVE_NAMES
+from .metrics import (
+    DROP_WINDOW,
+    METRIC,
+    METRICS,
+    Metric,
+    curve_metrics,
+    eval_curve,
+    seed_metrics,
+    summarize,
+    train_success_curve,
+)
 from .runner import RunDir
 from .storage import atomic_write_bytes, load_json, safe_filename
 
-CURVES = {
-    "task_competence": "Task competence",
-    "skill_competence": "Skill competence",
-    "train_success": "Training success",
-}
+#: each curve's table title (:data:`~hgrail_bench.metrics.CURVES`)
+CURVES = {key: name.capitalize() for key, name in CURVE_NAMES.items()}
 PLOT_BOOTSTRAP = 2000  # resamples per point for the plotted bands (the tables use the config's)
 
 
@@ -205,14 +213,10 @@ def _caption(change: bool) -> str:
     return text
 
 
-#: what the curve tables show, in order: (column, metric key, digits)
-_CURVE_COLUMNS = (
-    ("AUC", "auc", 2),
-    ("to 90%: first hit", "epochs_to_90", 0),
-    ("to 90%: sustained", "epochs_to_90_sustained", 0),
-    ("to 90%: mean curve", "epochs_to_90_mean_curve", 0),
-)
-_CHANGE_COLUMNS = (("drop", "drop", 2), ("recovery epochs", "recovery_epochs", 0))
+#: what the curve tables show after final and its IQM, in order: (column, metric key, digits),
+#: from the metric table (:data:`~hgrail_bench.metrics.METRICS`)
+_CURVE_COLUMNS = tuple((m.label, m.key, m.digits) for m in METRICS if m.report and not m.change)
+_CHANGE_COLUMNS = tuple((m.label, m.key, m.digits) for m in METRICS if m.change)
 
 #: what each curriculum readout measures (agents/curriculum.py)
 CURRICULUM_KINDS = {
@@ -321,6 +325,100 @@ def _scalar_table(systems: Mapping[str, Any]) -> Table | None:
     for name, summary in systems.items():
         table.add_row(name, *[format_agg(summary.get(s, {}).get("final")) for s in names])
     return table
+
+
+def _per_seed_table(
+    name: str, config: RunConfig, records: Sequence[Mapping[str, Any]], changes: Sequence[int]
+) -> Table:
+    """One row per seed of a system: each curve's per-seed metrics (the metric table's, less
+    the across-seed ones), the training trials whose goal lit, and, with a schedule change,
+    the task competence just before it (the last ``final_fraction`` of the evaluations before
+    the first change)."""
+    shown = {
+        curve: [m for m in METRICS if not m.across_seeds and (m.change <= bool(changes))]
+        for curve in ("task_competence", "skill_competence")
+    }
+    shown["train_success"] = [METRIC["final"]]
+    table = Table(title=f"{name}: per seed", title_justify="left")
+    table.add_column("seed", justify="right")
+    for curve, metrics in shown.items():
+        for metric in metrics:
+            table.add_column(f"{CURVE_NAMES[curve]}, {metric.label}", justify="right")
+    table.add_column("training trials that lit their goal", justify="right")
+    if changes:
+        table.add_column(f"task competence, final before {changes[0]}", justify="right")
+    for record in records:
+        found = seed_metrics(config, record)
+        row = [str(record.get("seed_index", "?"))]
+        for curve, metrics in shown.items():
+            row += [_seed_cell(found[curve], metric) for metric in metrics]
+        success = record["train"]["success"]
+        row.append(f"{sum(map(sum, success))} / {sum(map(len, success))}")
+        if changes:
+            x = [int(e["epoch"]) for e in record["evals"]]
+            y = eval_curve(record, "task")
+            before = [(e, v) for e, v in zip(x, y, strict=True) if e < changes[0]]
+            level = curve_metrics(
+                [e for e, _ in before],
+                [v for _, v in before],
+                changes[0],
+                final_fraction=config.metrics.final_fraction,
+            )
+            row.append(f"{level['final']:.2f}")
+        table.add_row(*row)
+    return table
+
+
+def _seed_cell(found: Mapping[str, float | None], metric: Metric) -> str:
+    """One seed's value of ``metric``: ``never`` where it did not reach (hold) the level,
+    ``-`` where it did not fall (a recovery), ``never back`` where it fell and did not
+    recover."""
+    value = found.get(metric.key)
+    if value is None:
+        return "-"
+    if any(found.get(flag) == 0.0 for flag in metric.flags if flag in ("reached", "sustained")):
+        return NEVER
+    text = f"{value:.{metric.digits}f}"
+    return text + " (never back)" if found.get("recovered") == 0.0 and metric.change else text
+
+
+def per_seed(run_dir: Path, console: Console, markdown: bool = False) -> None:
+    """Print each system's per-seed numbers (:func:`_per_seed_table`), recomputed from the raw
+    records; nothing is written."""
+    config = load_run_config(run_dir)
+    records = _readable_records(run_dir, config)
+    if not any(records.values()):
+        raise UserError(f"{run_dir} has no finished seed yet: nothing to report")
+    changes = [c for c in config.task().schedule.change_epochs if c < config.protocol.epochs]
+    for name in _ordered(records, list(config.systems)):
+        if records[name]:
+            _emit(console, _per_seed_table(name, config, records[name], changes), markdown)
+
+
+def table_markdown(table: Table) -> str:
+    """A table as Markdown: its title in bold, the header and rows (``|`` escaped, rich's bold
+    markup as ``**``), its caption in italics below."""
+
+    def cell(text: Any) -> str:
+        text = str(text).replace("[bold]", "**").replace("[/bold]", "**")
+        return text.replace("|", "\\|")
+
+    lines = [f"**{table.title}**", ""] if table.title else []
+    lines.append("| " + " | ".join(cell(c.header) for c in table.columns) + " |")
+    lines.append("|" + "---|" * len(table.columns))
+    rows = zip(*(list(c.cells) for c in table.columns), strict=True)
+    lines += ["| " + " | ".join(cell(c) for c in row) + " |" for row in rows]
+    if table.caption:
+        lines += ["", f"*{table.caption}*"]
+    return "\n".join(lines) + "\n"
+
+
+def _emit(console: Console, table: Table, markdown: bool) -> None:
+    """Print ``table`` on the console, or as Markdown (unwrapped, no markup read)."""
+    if markdown:
+        console.print(table_markdown(table), markup=False, highlight=False, soft_wrap=True)
+    else:
+        console.print(table)
 
 
 # -- plots ------------------------------------------------------------------------------------
@@ -503,12 +601,13 @@ def plot_curves(
 # -- commands ---------------------------------------------------------------------------------
 
 
-def report(run_dir: Path, console: Console) -> None:
+def report(run_dir: Path, console: Console, markdown: bool = False) -> None:
     """Print a run's tables (from ``summary.json``) and write its PNG learning curves (from the
     raw records) under ``run_dir/plots/``.
 
     :param run_dir: a run directory with ``config.yaml`` and ``summary.json``.
     :param console: where the tables go.
+    :param markdown: print the tables as Markdown (:func:`table_markdown`) and write no plots.
     """
     config = load_run_config(run_dir)
     records = _readable_records(run_dir, config)  # before any table: a damaged file stops here
@@ -533,17 +632,22 @@ def report(run_dir: Path, console: Console) -> None:
             f"[bold]unfinished run[/bold] (no summary.json yet): the tables and plots hold the "
             f"seeds finished so far ({done} seeds)"
         )
-    console.print(
-        f"[bold]{run_dir}[/bold]: {config.protocol.epochs} epochs, "
-        f"evaluation every {config.protocol.eval_every}"
+    heading = (
+        f"{config.protocol.epochs} epochs, evaluation every {config.protocol.eval_every}"
         + (f", {change_noun(schedule)} changes at {changes}" if changes else "")
         + f"; mean [95% bootstrap CI] over seeds, threshold {config.metrics.threshold:g}"
     )
+    if markdown:
+        console.print(f"**{run_dir}**: {heading}\n", markup=False, highlight=False, soft_wrap=True)
+    else:
+        console.print(f"[bold]{run_dir}[/bold]: {heading}")
     for key, title in CURVES.items():
-        console.print(_curve_table(title, key, systems))
+        _emit(console, _curve_table(title, key, systems), markdown)
     for table in (_per_goal_table(systems, list(config.world.buttons)), _scalar_table(systems)):
         if table is not None:
-            console.print(table)
+            _emit(console, table, markdown)
+    if markdown:
+        return
     if not any(records.values()):
         console.print(f"no raw records under {run_dir / 'raw'}: no plots")
         return

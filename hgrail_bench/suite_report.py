@@ -22,7 +22,7 @@ from rich.table import Table
 from . import aggregate
 from .config import RunConfig
 from .errors import UserError
-from .metrics import eval_curve
+from .metrics import CURVES, eval_curve
 from .report import (
     current_summary,
     first_difference,
@@ -33,7 +33,8 @@ from .report import (
 from .storage import atomic_write_bytes, atomic_write_json, load_json
 from .suites import Suite, suite_table
 
-METRICS = {"task_competence": "task competence", "skill_competence": "skill competence"}
+#: the curves a suite scores (:data:`~hgrail_bench.metrics.CURVES`)
+METRICS = {key: CURVES[key] for key in ("task_competence", "skill_competence")}
 
 
 def is_suite_dir(path: Path) -> bool:

@@ -30,6 +30,7 @@ from rich.table import Table
 from .config import ConfigError, RunConfig, _deep_merge, apply_override, parse_config
 from .envs.graphs import SPLITS, graph_depth, split_graphs
 from .errors import UserError
+from .metrics import METRICS
 from .shipped import shipped_configs
 from .storage import atomic_write_json, load_json, make_output_dir, safe_filename
 
@@ -237,9 +238,10 @@ def suite_table(suite: Suite, summaries: Mapping[str, Mapping[str, Any]]) -> Tab
     depths = depth_keys(every, "task_competence")
     # every change's drop and recovery (drop @c, ...) where a task changes more than once
     change_cols = change_columns(s.get("task_competence", {}) for s in every) or [
-        ("drop", "drop", 2),
-        ("recovery epochs", "recovery_epochs", 0),
+        (m.label, m.key, m.digits) for m in METRICS if m.change
     ]
+    # the metric table's columns that a suite shows (final first, then its depths)
+    (first, *rest) = [(m.short, m.key, m.digits) for m in METRICS if m.short and not m.change]
     table = Table(
         title=f"Suite {suite.name}: {suite.purpose}",
         title_justify="left",
@@ -249,8 +251,9 @@ def suite_table(suite: Suite, summaries: Mapping[str, Mapping[str, Any]]) -> Tab
     )
     for column in ("task", "depth", "changes", "system", "seeds"):
         table.add_column(column, style="bold" if column == "task" else None, no_wrap=True)
-    columns = ["final", *([depth_header(depths)] if depths else [])]
-    for column in (*columns, "AUC", "epochs to 90%", *(header for header, _, _ in change_cols)):
+    columns = [first[0], *([depth_header(depths)] if depths else [])]
+    headers = (header for header, _, _ in (*rest, *change_cols))
+    for column in (*columns, *headers):
         table.add_column(column, justify="right", no_wrap=column in columns)
     for name, config in suite.tasks.items():
         schedule = config.task().schedule
@@ -265,11 +268,9 @@ def suite_table(suite: Suite, summaries: Mapping[str, Mapping[str, Any]]) -> Tab
                 changes,
                 system,
                 str(summary.get("seeds", "?")),
-                format_agg(m.get("final")),
+                format_agg(m.get(first[1]), first[2]),
                 *([format_depths(by_depth, depths)] if depths else []),
-                format_agg(m.get("auc")),
-                format_agg(m.get("epochs_to_90"), 0),
-                *(format_agg(m.get(metric), digits) for _, metric, digits in change_cols),
+                *(format_agg(m.get(metric), digits) for _, metric, digits in (*rest, *change_cols)),
             )
     return table
 
