@@ -1,0 +1,183 @@
+"""The results tables of README.md and docs/ are generated from the records (``hgrail-bench
+docs``), and ``report --markdown`` / ``--per-seed`` print a run's tables for them."""
+
+from __future__ import annotations
+
+import copy
+import io
+import json
+import re
+import shutil
+from pathlib import Path
+from typing import Any
+
+import pytest
+from rich.console import Console
+from test_report import fake_run, tiny_config
+
+from hgrail_bench.cli import main
+from hgrail_bench.errors import UserError
+from hgrail_bench.leaderboard import markdown_text
+from hgrail_bench.metrics import METRICS, seed_metrics
+from hgrail_bench.report import load_records, per_seed, report
+from hgrail_bench.results_docs import (
+    BLOCK,
+    FIGURES,
+    collect,
+    differences,
+    doc_files,
+    figures_text,
+    load_figures,
+    regenerate,
+    render,
+    stale_files,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+SUBMISSIONS = ROOT / "leaderboard" / "submissions"
+
+
+@pytest.fixture(scope="module")
+def figures() -> dict[str, Any]:
+    return load_figures(ROOT)
+
+
+def test_every_committed_results_table_is_what_the_records_give() -> None:
+    assert regenerate(ROOT, SUBMISSIONS, check=True) == []
+
+
+def test_figures_are_of_the_committed_submissions(figures: dict[str, Any]) -> None:
+    assert stale_files(SUBMISSIONS, figures) == []
+
+
+def test_the_docs_have_results_blocks(figures: dict[str, Any]) -> None:
+    texts = {path.name: path.read_text() for path in doc_files(ROOT)}
+    assert len(list(BLOCK.finditer(texts["README.md"]))) == 1
+    assert len(list(BLOCK.finditer(texts["results.md"]))) >= 8
+    for name, text in texts.items():
+        for match in BLOCK.finditer(text):
+            assert match["body"].count("\n") >= 3, (name, match["args"])  # header, rule, a row
+
+
+def _tables_outside_blocks(text: str) -> list[str]:
+    outside = BLOCK.sub("", text)
+    return [line for line in outside.splitlines() if line.lstrip().startswith("|")]
+
+
+@pytest.mark.parametrize("name", ["README.md", "docs/results.md"])
+def test_no_results_table_is_typed(name: str) -> None:
+    """Outside a generated block, a table of the results pages holds no number."""
+    lines = _tables_outside_blocks((ROOT / name).read_text())
+    assert [line for line in lines if re.search(r"\d\.\d\d", line)] == []
+
+
+def test_editing_a_number_in_a_table_fails(tmp_path: Path, figures: dict[str, Any]) -> None:
+    (tmp_path / "docs").mkdir()
+    shutil.copy(ROOT / "README.md", tmp_path / "README.md")
+    assert differences(tmp_path, figures) == []
+    text = (tmp_path / "README.md").read_text()
+    match = BLOCK.search(text)
+    assert match is not None
+    body = match["body"]
+    edited = body.replace("0.92 [0.88, 0.96]", "0.93 [0.88, 0.96]", 1)
+    assert edited != body
+    (tmp_path / "README.md").write_text(text.replace(body, edited))
+    assert differences(tmp_path, figures) == ["README.md"]
+    (tmp_path / FIGURES).parent.mkdir(parents=True)
+    shutil.copy(ROOT / FIGURES, tmp_path / FIGURES)
+    with pytest.raises(UserError, match=r"differ from the records in README\.md"):
+        regenerate(tmp_path, SUBMISSIONS, check=True)
+    regenerate(tmp_path, SUBMISSIONS, cached=True)  # the command puts the records' number back
+    assert (tmp_path / "README.md").read_text() == (ROOT / "README.md").read_text()
+
+
+def test_a_changed_submission_makes_the_figures_stale(figures: dict[str, Any]) -> None:
+    changed = copy.deepcopy(figures)
+    changed["entries"][0]["sha256"] = "0" * 64
+    assert stale_files(SUBMISSIONS, changed) == [changed["entries"][0]["file"]]
+    del changed["entries"][1]
+    assert len(stale_files(SUBMISSIONS, changed)) == 2
+
+
+def test_a_new_entry_of_a_track_joins_its_table(figures: dict[str, Any]) -> None:
+    """The given-skills table lists every such entry: a new submission needs no edit."""
+    text = (ROOT / "docs" / "metrics.md").read_text()
+    added = copy.deepcopy(figures)
+    given = next(e for e in added["entries"] if e["track"] == "given skills" and "protocol" in e)
+    new = {**copy.deepcopy(given), "name": "someone-else", "file": "new.json"}
+    added["entries"].append(new)
+    assert "someone-else" not in render(Path("metrics.md"), text, figures)
+    row = markdown_text(f"someone-else / {given['system']}")  # names escaped as the leaderboard's
+    assert f"| {row} |" in render(Path("metrics.md"), text, added)
+
+
+def test_a_bad_block_is_one_line_naming_its_place(figures: dict[str, Any]) -> None:
+    text = "x\n<!-- results:protocol rows=exp1/nobody columns=task.final -->\n<!-- /results -->\n"
+    with pytest.raises(UserError, match=r"doc.md:2: no entry 'exp1/nobody'"):
+        render(Path("doc.md"), text, figures)
+    text = "<!-- results:protocol rows=exp1/hgrail columns=task.nothing -->\n<!-- /results -->\n"
+    with pytest.raises(UserError, match=r"doc\.md:1: column 'task\.nothing'"):
+        render(Path("doc.md"), text, figures)
+    with pytest.raises(UserError, match="unknown results block 'table'"):
+        render(Path("doc.md"), "<!-- results:table -->\n<!-- /results -->\n", figures)
+
+
+def test_an_indented_block_stays_indented(figures: dict[str, Any]) -> None:
+    marker = "<!-- results:protocol rows=exp1/hgrail columns=task.final -->"
+    text = f"- item\n\n  {marker}\n  <!-- /results -->\n"
+    out = render(Path("doc.md"), text, figures).splitlines()
+    assert out[3].startswith("  | system | task competence: final [95% CI]")
+    assert out[5].startswith("  | hgrail | ")
+    assert out[6] == "  <!-- /results -->"
+
+
+def test_docs_check_is_a_command(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["docs", "--check", "--root", str(ROOT), "--submissions", str(SUBMISSIONS)]) == 0
+    assert "matches the records" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_the_figures_are_recomputed_from_the_records() -> None:
+    """``figures.json`` is what re-scoring every submission gives (about 2 minutes)."""
+    assert figures_text(collect(SUBMISSIONS)) == (ROOT / FIGURES).read_text()
+
+
+# -- report --markdown, --per-seed ------------------------------------------------------------
+
+
+def test_report_markdown_has_the_console_tables_numbers(tmp_path: Path) -> None:
+    run = fake_run(tmp_path / "run", tiny_config())
+    out = io.StringIO()
+    report(run, Console(file=out, width=400), markdown=True)
+    text = out.getvalue()
+    assert "**Task competence**" in text
+    header = next(line for line in text.splitlines() if line.startswith("| system | seeds"))
+    assert next(m.label for m in METRICS if m.report) in header and "recovery epochs" in header
+    rows = [line for line in text.splitlines() if line.startswith("| oracle |")]
+    assert len(rows) == 5  # task, skill, training success, per goal, curriculum readouts
+    assert "[bold]" not in text and "**20 (100%)**" in rows[3]  # the slowest goal in bold
+    assert not (run / "plots").exists()  # --markdown writes no plots
+
+
+def test_per_seed_gives_each_seeds_numbers(tmp_path: Path) -> None:
+    config = tiny_config()
+    run = fake_run(tmp_path / "run", config)
+    out = io.StringIO()
+    per_seed(run, Console(file=out, width=400), markdown=True)
+    text = out.getvalue()
+    records = load_records(run, config)["random"]
+    part = text.split("**random: per seed**")[1]
+    rows = [line for line in part.splitlines() if line.startswith("| 0 |")]
+    found = seed_metrics(config, records[0])
+    cells = rows[0].strip("| ").split(" | ")
+    assert cells[1] == f"{found['task_competence']['final']:.2f}"
+    lit = sum(map(sum, records[0]["train"]["success"]))
+    assert f"{lit} / {sum(map(len, records[0]['train']['success']))}" in cells
+
+
+def test_report_flags_refuse_a_suite_directory(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    (tmp_path / "suite.json").write_text(json.dumps({}))
+    assert main(["report", str(tmp_path), "--per-seed"]) == 2
+    assert "suite directory" in capsys.readouterr().err
