@@ -43,8 +43,9 @@ class GoalConditioned(nn.Module):
         return self.head(self.net(torch.cat([observation * INPUT_SCALE, goal], dim=-1)))
 
 
-def make_actor(n: int) -> ProbabilisticActor:
-    """The stochastic policy: ``(observation, goal) -> action`` (TanhNormal in [-1, 1])."""
+def make_actor(n: int, return_log_prob: bool = True) -> ProbabilisticActor:
+    """The stochastic policy: ``(observation, goal) -> action`` (TanhNormal in [-1, 1]);
+    ``return_log_prob``: also ``action_log_prob``, which PPO needs and acting does not."""
     body = GoalConditioned(n, 2 * 3, NormalParamExtractor())
     module = TensorDictModule(body, in_keys=["observation", "goal"], out_keys=["loc", "scale"])
     return ProbabilisticActor(
@@ -52,7 +53,7 @@ def make_actor(n: int) -> ProbabilisticActor:
         in_keys=["loc", "scale"],
         distribution_class=TanhNormal,
         distribution_kwargs={"low": -1.0, "high": 1.0},
-        return_log_prob=True,
+        return_log_prob=return_log_prob,
     )
 
 
@@ -67,4 +68,4 @@ class ReachPolicy(TorchRLPolicy):
     perception = "vector"
 
     def build_policy(self) -> ProbabilisticActor:
-        return make_actor(self.n)
+        return make_actor(self.n, return_log_prob=False)  # the same parameters, less work
