@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from .envs.calibration import backend_calibration
 from .progress import Progress
 
 
@@ -186,6 +187,7 @@ def bench_robosuite(
         mujoco.mj_step(m, d)
     results["raw_mujoco_steps_per_s"] = (steps // 4) / (time.perf_counter() - start)
     progress.advance("raw MuJoCo")
+    results["calibration"] = backend_calibration("robosuite")  # what the figures hold for
     if fidelity:
         results["fidelity"] = twin_fidelity(task, world)
         progress.advance("twin fidelity")

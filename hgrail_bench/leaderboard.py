@@ -40,6 +40,7 @@ from typing import TYPE_CHECKING, Any
 from pydantic import ValidationError
 
 from .config import RunConfig, load_config, parse_config
+from .envs.calibration import backend_calibration, stored_calibration
 from .errors import UserError
 from .ledger import ledger_path
 from .metrics import CURVES, METRIC, METRICS, Metric, eval_curve, summarize
@@ -68,6 +69,17 @@ from .tracks import (
     open_problems_line,
     refuse_identical_seeds,
 )
+from .transfer import (
+    KEPT_HEADER,
+    ROBOT_HEADER,
+    block_from_run,
+    check_block,
+    fidelity_line,
+    kept_cell,
+    official_calibration,
+    robot_cell,
+    score,
+)
 
 if TYPE_CHECKING:
     from .suites import Suite
@@ -78,7 +90,7 @@ LEGACY_FORMATS = (1,)  # before submissions carried versions and commit
 #: the keys a protocol submission may have (format 1 has fewer), a suite's, a suite task's
 PROTOCOL_KEYS = frozenset(
     {"format", "name", "system", "config", "config_hash", "protocol", "versions"}
-    | {"git_commit", "cpu", "runs", "code"}
+    | {"git_commit", "cpu", "runs", "code", "transfer", "calibration"}
 )
 SUITE_KEYS = frozenset({"format", "name", "system", "suite", "tasks", "cpu"})
 TASK_KEYS = frozenset({"config", "config_hash", "versions", "git_commit", "runs", "code"})
@@ -94,6 +106,7 @@ EVAL_OPTIONAL_KEYS = frozenset({"task_subgoals", "task_lit_order"})
 OFFICIAL = {
     "exp1": "exp1.yaml",  # the paper's experiment 1: stationary graph
     "exp2": "exp2.yaml",  # experiment 2: the graph changes half-way
+    "exp1_robot": "exp1_robot.yaml",  # experiment 1 trained on the robot (robosuite's Baxter)
 }
 # Suites reported on the leaderboard, each scored across its tasks (hgrail_bench.leaderboard_
 # suites). Not random-dev: the development split is for tuning, and a leaderboard on it would
@@ -214,6 +227,12 @@ def submit(
         "runs": finished,
         "code": run_code(run_dir, config, system),
     }
+    if config.backend != "kinematic":  # a robot run's figures hold for its calibration only
+        submission["calibration"] = stored_calibration(config.backend, manifest.get("calibration"))
+    # the final agents evaluated on the robot (hgrail-bench evaluate --backend robosuite)
+    seeds = [run["seed_index"] for run in finished]
+    if (transfer := block_from_run(run_dir, config, system, seeds)) is not None:
+        submission["transfer"] = transfer
     return write_submission(submission, out, f"{safe_filename(name)}_{safe_filename(system)}")
 
 
@@ -639,6 +658,13 @@ def _verify_protocol(
     reference = official[protocol]
     system, runs = data["system"], data["runs"]
     check_records(path, config, reference, protocol, system, runs, data["config_hash"])
+    if (why := _calibration_problem(config, data)) is not None:
+        raise SubmissionError(path, why)
+    transfer = None
+    if "transfer" in data:
+        if (why := check_block(data["transfer"], config, runs)) is not None:
+            raise SubmissionError(path, why)
+        transfer = {"transfer": score(data["transfer"], runs)}
     kind = config.system_type(system)
     source = system_source(kind)
     # Score under the official metric settings, whatever the submitted config says.
@@ -665,7 +691,23 @@ def _verify_protocol(
                 f"{key}_competence": [eval_curve(r, key) for r in runs] for key in ("task", "skill")
             },
         },
+        **(transfer or {}),  # only an entry with a transfer score has the key
     }
+
+
+def _calibration_problem(config: RunConfig, data: Mapping[str, Any]) -> str | None:
+    """Why a robot entry's calibration (the robot's model and its settings) is not the one the
+    official protocol is scored under, or ``None``; a twin entry names none."""
+    if config.backend == "kinematic":
+        return None if "calibration" not in data else "calibration: a twin entry names none"
+    stated = data.get("calibration")
+    official = backend_calibration(config.backend)
+    if stated != official:
+        return (
+            f"trained under robot calibration {stated!r}, not the official {official!r}: its "
+            "figures are not comparable (re-run it on this version)"
+        )
+    return None
 
 
 def is_privileged(system_type: str) -> bool:
@@ -783,11 +825,19 @@ def replicate(
         drawn = draw_seeds(data["runs"], count, done)
     isolated = system_source(config.system_type(system))["origin"] != "built-in"
     legacy = data.get("format") in LEGACY_FORMATS or "versions" not in data
+    # a transfer score is re-evaluated on the robot when it was made under today's calibration
+    # (another calibration's is not shown, and could not be reproduced here)
+    block = data.get("transfer")
+    transfer = (
+        {seed["seed_index"]: seed for seed in block["seeds"]}
+        if block is not None and block["calibration"] == official_calibration()
+        else {}
+    )
     within, largest = 0, 0.0
     for number, index in enumerate(drawn, start=1):
         started = time.perf_counter()
         problem, comparison = replication_problem(
-            config, data["config_hash"], system, runs[index], legacy, isolated
+            config, data["config_hash"], system, runs[index], legacy, isolated, transfer.get(index)
         )
         within += comparison.within_tolerance
         largest = max(largest, comparison.largest_relative)
@@ -900,10 +950,11 @@ def metric_column(metric: Metric, curve: str = "task_competence") -> Column:
     return (f"{CURVES[curve]}{metric.leaderboard}", cell)
 
 
-def table_columns(change: bool, depths: Sequence[str]) -> list[Column]:
+def table_columns(change: bool, depths: Sequence[str], transfer: bool = False) -> list[Column]:
     """The leaderboard's columns, each header naming its metric: (header, cell of an entry).
     The Markdown table and the HTML page show the same; the metrics' columns come from the
-    metric table (:data:`~hgrail_bench.metrics.METRICS`)."""
+    metric table (:data:`~hgrail_bench.metrics.METRICS`); ``transfer``: with the robot's
+    (:mod:`hgrail_bench.transfer`), in a table where an entry has a transfer score."""
     columns: list[Column] = [
         ("name", lambda e: e["name"]),
         ("system", lambda e: e["system"]),
@@ -924,6 +975,8 @@ def table_columns(change: bool, depths: Sequence[str]) -> list[Column]:
         )
     columns += [metric_column(m) for m in METRICS if m.key != "final" and not m.change]
     columns.append(metric_column(METRIC["final"], "skill_competence"))
+    if transfer:
+        columns += [(ROBOT_HEADER, robot_cell), (KEPT_HEADER, kept_cell)]
     if change:
         columns += [metric_column(m) for m in METRICS if m.change]
     columns += [
@@ -1043,8 +1096,11 @@ def _protocol_table(name: str, reference: RunConfig | None, entries: Sequence[di
     lines += [describe_protocol(reference) + ".", ""]
     if not entries:
         return [*lines, "No submissions yet.", ""]
+    if reference.backend != "kinematic" or any("transfer" in e for e in entries):
+        picture = "![A reference agent's evaluation on the robot](../docs/img/baxter_oracle.png)"
+        lines += [fidelity_line(), "", picture, ""]
     change = bool(reference.task().schedule.change_epochs)
-    columns = table_columns(change, protocol_depths(entries))
+    columns = table_columns(change, protocol_depths(entries), any("transfer" in e for e in entries))
     return lines + markdown_tables(entries, columns, name, level=reference.metrics.threshold)
 
 

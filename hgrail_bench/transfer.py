@@ -180,3 +180,30 @@ def kept_cell(entry: Mapping[str, Any]) -> str:
     if transfer is None or not transfer["official"] or transfer["kept"] is None:
         return "-"
     return f"{transfer['kept']:.0%}"
+
+
+#: the robot bench's committed figures (``hgrail-bench bench --backend robosuite --json``)
+FIDELITY_FILE = Path(__file__).resolve().parents[1] / "docs/results/robot/bench_robosuite.json"
+#: a picture of a reference agent's evaluation on the robot (``docs/robot.md`` says how)
+ROBOT_PICTURE = Path(__file__).resolve().parents[1] / "docs/img/baxter_oracle.png"
+
+
+def fidelity_line(path: Path = FIDELITY_FILE) -> str:
+    """What the official robot calibration is and how closely the twin agrees with it, from
+    the committed robot bench when it was measured under that calibration."""
+    official = official_calibration()
+    data = load_json(path) if path.is_file() else None
+    if not isinstance(data, dict) or data.get("calibration") != official:
+        return (
+            f"Robot calibration {official}: the twin's fidelity to it is not measured in this "
+            "checkout (hgrail-bench bench --backend robosuite --json)."
+        )
+    fidelity = data["fidelity"]
+    return (
+        f"Robot calibration {official}. The twin's fidelity to it (hgrail-bench bench --backend "
+        f"robosuite --json, {path.parent.name}/{path.name}): wrist gap "
+        f"{fidelity['wrist_gap_mean_m'] * 100:.2f} cm on average "
+        f"({fidelity['wrist_gap_max_m'] * 100:.1f} cm at most), "
+        f"{fidelity['press_agreement']:.1%} of presses agree ({fidelity['twin_presses']} on "
+        f"the twin, {fidelity['robot_presses']} on the robot)."
+    )
