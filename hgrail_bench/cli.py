@@ -173,11 +173,20 @@ def _run_suite(args: argparse.Namespace) -> None:
 
 
 def cmd_report(args: argparse.Namespace) -> None:
-    from .report import report
+    from .references import is_submission_file, read_submitted
+    from .report import print_per_seed, report
     from .suite_report import is_suite_dir, report_suite
 
     path = Path(args.dir)
-    if is_suite_dir(path):
+    if is_submission_file(path):
+        if not args.per_seed:
+            raise UserError(
+                f"{path} is a submission: report reads one with --per-seed (its tables are "
+                "the leaderboard's)"
+            )
+        found = read_submitted(path)
+        print_per_seed(found.config, {found.label: found.records}, _console(), args.markdown)
+    elif is_suite_dir(path):
         if args.markdown or args.per_seed:
             raise UserError(f"{path} is a suite directory: --markdown and --per-seed read a run")
         report_suite(path, _console())
@@ -586,7 +595,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "dir",
         help="a run or suite directory (what `run` wrote); plots go to DIR/plots/, a suite's "
-        "aggregates (rliable) to DIR/aggregate.json",
+        "aggregates (rliable) to DIR/aggregate.json; or, with --per-seed, a protocol's "
+        "submission file",
     )
     p.add_argument(
         "--markdown",
@@ -596,7 +606,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--per-seed",
         action="store_true",
-        help="one table per system with each seed's numbers, from the raw records",
+        help="one table per system with each seed's numbers, from the raw records (of a run "
+        "directory or a submission file)",
     )
     p.set_defaults(func=cmd_report)
 

@@ -389,10 +389,21 @@ def per_seed(run_dir: Path, console: Console, markdown: bool = False) -> None:
     records = _readable_records(run_dir, config)
     if not any(records.values()):
         raise UserError(f"{run_dir} has no finished seed yet: nothing to report")
+    ordered = _ordered(records, list(config.systems))
+    finished = {name: seeds for name, seeds in ordered.items() if seeds}
+    print_per_seed(config, finished, console, markdown)
+
+
+def print_per_seed(
+    config: RunConfig,
+    records_by_system: Mapping[str, Sequence[Mapping[str, Any]]],
+    console: Console,
+    markdown: bool = False,
+) -> None:
+    """One :func:`_per_seed_table` per system (a run's, or a submission's seeds)."""
     changes = [c for c in config.task().schedule.change_epochs if c < config.protocol.epochs]
-    for name in _ordered(records, list(config.systems)):
-        if records[name]:
-            _emit(console, _per_seed_table(name, config, records[name], changes), markdown)
+    for name, records in records_by_system.items():
+        _emit(console, _per_seed_table(name, config, records, changes), markdown)
 
 
 def table_markdown(table: Table) -> str:

@@ -28,7 +28,8 @@ Two kinds of block (``key=value`` arguments, lists comma-separated, no spaces):
   ``[PROTOCOL:]CURVE.METRIC``, with ``CURVE`` one of ``task``, ``skill``, ``train`` or a
   readout of the summary (``curriculum_recall``), and ``METRIC`` a key of the metric table
   (:data:`~hgrail_bench.metrics.METRICS`), ``iqm`` (of final), ``depth`` (final by goal depth)
-  or ``goals`` (final, one column per goal); ``seeds``. With ``PROTOCOL:`` a row is a system,
+  or ``goals`` (final, one column per goal; ``goals.epochs_to_90``, that metric); ``seeds``,
+  ``track``, ``first_skill`` (skill competence at epoch 0). With ``PROTOCOL:`` a row is a system,
   and its cell that protocol's reference entry's (``-`` where there is none).
 - ``results:suite``: entries of an official suite (``suite=random-test``), rows as above
   (``NAME/SYSTEM`` or ``track=``). ``columns=``: ``CURVE.IQM`` and ``CURVE.mean`` (of the final
@@ -251,6 +252,9 @@ def _curve(name: str) -> str:
     return SHORT.get(name, name)
 
 
+#: the metrics that the summary keeps per goal (``metrics.summarize``)
+PER_GOAL = ("final", "epochs_to_90")
+
 #: the columns of an entry rather than of its curves, in protocol and suite blocks
 ENTRY_COLUMNS: dict[str, tuple[str, Cell]] = {
     "seeds": ("seeds", lambda e: str(e["seeds"])),
@@ -285,8 +289,11 @@ def _protocol_column(
                 lambda e: format_depths(e["summary"].get("by_depth", {}).get(curve), depths),
             )
         ]
-    if metric == "goals":  # in the order of the protocols' buttons, then any other
-        official = official_configs()
+    if metric.partition(".")[0] == "goals":  # goals.epochs_to_90: that metric per goal
+        key = metric.partition(".")[2] or "final"
+        if key not in PER_GOAL:
+            raise UserError(f"{block.where()}: column {spec!r}: per goal, {' or '.join(PER_GOAL)}")
+        official = official_configs()  # the protocols' buttons in order, then any other
         goals = [b for e in rows for b in official[e["protocol"]].world.buttons]
         for e in rows:
             goals += list(e["summary"].get("per_goal", {}).get(curve, {}))
@@ -294,7 +301,8 @@ def _protocol_column(
 
         def goal_cell(goal: str) -> Cell:
             return lambda e: format_agg(
-                e["summary"].get("per_goal", {}).get(curve, {}).get(goal, {}).get("final")
+                e["summary"].get("per_goal", {}).get(curve, {}).get(goal, {}).get(key),
+                METRIC[key].digits,
             )
 
         return [(goal, goal_cell(goal)) for goal in goals]

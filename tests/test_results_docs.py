@@ -181,3 +181,14 @@ def test_report_flags_refuse_a_suite_directory(
     (tmp_path / "suite.json").write_text(json.dumps({}))
     assert main(["report", str(tmp_path), "--per-seed"]) == 2
     assert "suite directory" in capsys.readouterr().err
+
+
+def test_per_seed_reads_a_submission(capsys: pytest.CaptureFixture[str]) -> None:
+    path = SUBMISSIONS / "reference-exp1_random.json.gz"
+    assert main(["report", str(path), "--per-seed", "--markdown"]) == 0
+    out = capsys.readouterr().out
+    assert "**reference-exp1/random: per seed**" in out
+    seeds = [line.split(" | ")[0] for line in out.splitlines() if re.match(r"\| \d+ \|", line)]
+    assert seeds == [f"| {k}" for k in range(20)]
+    assert main(["report", str(path)]) == 2
+    assert "report reads one with --per-seed" in capsys.readouterr().err
