@@ -21,20 +21,72 @@ from rich.table import Table
 
 from . import aggregate
 from .config import RunConfig
+from .envs.graphs import graph_depth
 from .errors import UserError
 from .metrics import CURVES, eval_curve
+from .metrics import METRICS as METRIC_TABLE
 from .report import (
+    change_columns,
     current_summary,
+    depth_header,
+    depth_keys,
+    describe_changes,
     first_difference,
+    format_agg,
+    format_depths,
     load_records,
     load_run_config,
     protocol_part,
 )
 from .storage import atomic_write_bytes, atomic_write_json, load_json
-from .suites import Suite, suite_table
+from .suites import Suite
 
 #: the curves a suite scores (:data:`~hgrail_bench.metrics.CURVES`)
 METRICS = {key: CURVES[key] for key in ("task_competence", "skill_competence")}
+
+
+def suite_table(suite: Suite, summaries: Mapping[str, Mapping[str, Any]]) -> Table:
+    """One row per task and system: the headline (task competence) numbers, with the final
+    competence by depth of the goals in the graph in force."""
+    every = [s for summary in summaries.values() for s in summary["systems"].values()]
+    depths = depth_keys(every, "task_competence")
+    # every change's drop and recovery (drop @c, ...) where a task changes more than once
+    change_cols = change_columns(s.get("task_competence", {}) for s in every) or [
+        (m.label, m.key, m.digits) for m in METRIC_TABLE if m.change
+    ]
+    # the metric table's columns that a suite shows (final first, then its depths)
+    (first, *rest) = [(m.short, m.key, m.digits) for m in METRIC_TABLE if m.short and not m.change]
+    table = Table(
+        title=f"Suite {suite.name}: {suite.purpose}",
+        title_justify="left",
+        caption="task competence, mean [95% CI] over seeds; (n%): seeds that reached / recovered"
+        + ("; by depth: mean final over the goals of each depth" if depths else ""),
+        caption_justify="left",
+    )
+    for column in ("task", "depth", "changes", "system", "seeds"):
+        table.add_column(column, style="bold" if column == "task" else None, no_wrap=True)
+    columns = [first[0], *([depth_header(depths)] if depths else [])]
+    headers = (header for header, _, _ in (*rest, *change_cols))
+    for column in (*columns, *headers):
+        table.add_column(column, justify="right", no_wrap=column in columns)
+    for name, config in suite.tasks.items():
+        schedule = config.task().schedule
+        depth = "/".join(str(graph_depth(graph)) for _, graph in schedule.entries)
+        changes = describe_changes(schedule) or "-"
+        for system, summary in summaries[name]["systems"].items():
+            m = summary.get("task_competence", {})
+            by_depth = summary.get("by_depth", {}).get("task_competence")
+            table.add_row(
+                name,
+                depth,
+                changes,
+                system,
+                str(summary.get("seeds", "?")),
+                format_agg(m.get(first[1]), first[2]),
+                *([format_depths(by_depth, depths)] if depths else []),
+                *(format_agg(m.get(metric), digits) for _, metric, digits in (*rest, *change_cols)),
+            )
+    return table
 
 
 def is_suite_dir(path: Path) -> bool:

@@ -102,10 +102,7 @@ KNOWN_CYCLES: list[set[str]] = [
         "hgrail_bench.leaderboard_suites",
     },
 ]
-KNOWN_UPWARD: dict[tuple[str, str], str] = {
-    # a table in the harness, to move to the analysis layer's report modules
-    ("hgrail_bench.suites", "hgrail_bench.report"): "suite_table goes to suite_report.py",
-}
+KNOWN_UPWARD: dict[tuple[str, str], str] = {}
 
 Graph = dict[str, dict[str, list[int]]]  # importer -> imported -> line numbers
 

@@ -191,7 +191,8 @@ def test_the_suite_table_has_every_change_s_drop_and_recovery(tiny_data: dict[st
     from rich.console import Console
 
     from hgrail_bench.config import parse_config
-    from hgrail_bench.suites import Suite, suite_table
+    from hgrail_bench.suite_report import suite_table
+    from hgrail_bench.suites import Suite
 
     schedule = [{"from_epoch": 0, "graph": "G1"}, {"from_epoch": 2, "graph": "G2"}]
     schedule.append({"from_epoch": 4, "graph": "G1"})
