@@ -216,6 +216,57 @@ def test_the_bench_without_torchrl_is_a_one_line_error(
     assert error.count("\n") == 0 and "torchrl is not installed" in error
 
 
+class _Concat(torch.nn.Module):
+    def __init__(self, n: int) -> None:
+        super().__init__()
+        self.linear = torch.nn.Linear(3 * n, 3)  # the paper's (d, s) and the goal
+
+    def forward(self, observation: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        return 100.0 * self.linear(torch.cat([observation, goal], dim=-1))
+
+
+def test_a_torchrl_policy_acts_on_the_envs_keys_from_the_protocols_perceptions(
+    tmp_path: Path,
+) -> None:
+    """The adapter on a paper-perception module: the env's ``observation`` and ``goal`` built
+    from a batch of perceptions, actions clipped, the trained weights loaded, and its state
+    the module's tensors."""
+    from tensordict.nn import TensorDictModule
+
+    from hgrail_bench.agents.base import TaskView, perceived
+    from hgrail_bench.agents.torchrl_policy import TorchRLPolicy
+    from hgrail_bench.envs.kinematic import KinematicWorld
+    from hgrail_bench.envs.task import ButtonTask
+
+    class Paper(TorchRLPolicy):
+        perception = "paper"
+
+        def build_policy(self) -> TensorDictModule:
+            return TensorDictModule(_Concat(6), ["observation", "goal"], ["action"])
+
+    torch.manual_seed(0)
+    weights = tmp_path / "policy.pt"
+    torch.save(
+        Paper(TaskView.of(ButtonTask.default(), "paper"), Paper.Params(), 0).policy.state_dict(),
+        weights,
+    )
+    torch.manual_seed(1)  # another initialisation: the weights file must win
+    agent = Paper(TaskView.of(ButtonTask.default(), "paper"), Paper.Params(weights=str(weights)), 0)
+    world = KinematicWorld(ButtonTask.default(), 4)
+    # offsets NaN, as the protocol gives them: a paper policy never reads them
+    perception = perceived(world.perceive(), "paper")
+    goals = np.array([0, 1, 2, 5])
+    action = agent.act(goals, perception, False, np.random.default_rng(0))
+    inputs = torch.cat(
+        [torch.from_numpy(world.perceive().observation("paper")), torch.eye(6)[goals]], dim=-1
+    )
+    state = torch.load(weights, weights_only=True)
+    expected = 100.0 * (inputs @ state["module.linear.weight"].T + state["module.linear.bias"])
+    assert action.shape == (4, 3) and np.isfinite(action).all()
+    np.testing.assert_allclose(action, expected.clamp(-1, 1).numpy(), rtol=1e-5, atol=1e-6)
+    assert set(agent.state_dict()) == {"rng", "policy"}
+
+
 # -- docs/torchrl.md, run ----------------------------------------------------------------------
 
 #: experiment 1 shrunk to seconds: the page's commands run against this as configs/exp1.yaml
