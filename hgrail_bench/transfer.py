@@ -182,8 +182,9 @@ def kept_cell(entry: Mapping[str, Any]) -> str:
     return f"{transfer['kept']:.0%}"
 
 
-#: the robot bench's committed figures (``hgrail-bench bench --backend robosuite --json``)
-FIDELITY_FILE = Path(__file__).resolve().parents[1] / "docs/results/robot/bench_robosuite.json"
+#: the robot bench of the official calibration (``hgrail-bench bench --backend robosuite --json
+#: > docs/results/robot/fidelity.json``): the twin's fidelity figures the page shows
+FIDELITY_FILE = Path(__file__).resolve().parents[1] / "docs/results/robot/fidelity.json"
 #: a picture of a reference agent's evaluation on the robot (``docs/robot.md`` says how)
 ROBOT_PICTURE = Path(__file__).resolve().parents[1] / "docs/img/baxter_oracle.png"
 
@@ -201,7 +202,7 @@ def fidelity_line(path: Path = FIDELITY_FILE) -> str:
     fidelity = data["fidelity"]
     return (
         f"Robot calibration {official}. The twin's fidelity to it (hgrail-bench bench --backend "
-        f"robosuite --json, {path.parent.name}/{path.name}): wrist gap "
+        f"robosuite --json, docs/results/robot/{path.name}): wrist gap "
         f"{fidelity['wrist_gap_mean_m'] * 100:.2f} cm on average "
         f"({fidelity['wrist_gap_max_m'] * 100:.1f} cm at most), "
         f"{fidelity['press_agreement']:.1%} of presses agree ({fidelity['twin_presses']} on "
