@@ -232,7 +232,7 @@ def test_compare_refuses_a_reference_of_another_protocol_in_one_line(
         f"hgrail-bench compare: error: {reference}: its protocol differs from {out}'s at "
         "protocol.checkpoint_every; only runs of one protocol compare",
         "hgrail-bench compare: error: --references: 'exp9' is not an official protocol "
-        "(known: exp1, exp2)",
+        "(known: exp1, exp2, exp1_robot)",
         "hgrail-bench compare: error: compare needs at least one run directory (it sets the "
         "protocol)",
     ]
