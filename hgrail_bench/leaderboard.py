@@ -27,8 +27,6 @@ from __future__ import annotations
 
 import gzip
 import json
-import math
-import re
 import sys
 import time
 import zlib
@@ -37,55 +35,68 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from pydantic import ValidationError
-
-from .config import RunConfig, load_config, parse_config
+from .config import RunConfig, parse_config
 from .envs.calibration import backend_calibration, stored_calibration
 from .errors import UserError
+from .leaderboard_page import write_page
+from .leaderboard_schema import DEFAULT_OFFICIAL_DIR as DEFAULT_OFFICIAL_DIR
+from .leaderboard_schema import (
+    FORMAT,
+    OFFICIAL,
+    PREVIOUS_FORMATS,
+    SubmissionError,
+    _unknown,
+    check_fields,
+    check_records,
+    checked_config,
+    code_label,
+    is_privileged,
+    mismatch,
+    official_configs,
+    official_suites,
+    run_code,
+    system_source,
+    write_submission,
+)
+from .leaderboard_schema import OFFICIAL_SUITES as OFFICIAL_SUITES
+from .leaderboard_suites import submit_suite, suite_section, verify_suite
+from .leaderboard_tables import PROTOCOL_RANKINGS as PROTOCOL_RANKINGS
+from .leaderboard_tables import (
+    RANKING_RULE,
+    _task,
+    describe_protocol,
+    escape_cell,
+    markdown_tables,
+    markdown_text,
+    protocol_depths,
+    table_columns,
+)
 from .ledger import ledger_path
-from .metrics import CURVES, METRIC, METRICS, Metric, eval_curve, summarize
+from .metrics import eval_curve, summarize
 from .report import (
-    depth_keys,
-    describe_changes,
-    first_difference,
     format_agg,
-    format_depths,
     load_records,
     load_run_config,
-    protocol_part,
 )
 from .runner import RunDir
-from .shipped import DEFAULT_SUBMISSIONS_DIR, shipped_configs
-from .storage import atomic_write_bytes, atomic_write_text, load_json, safe_filename
+from .shipped import DEFAULT_SUBMISSIONS_DIR as DEFAULT_SUBMISSIONS_DIR
+from .storage import atomic_write_text, load_json, safe_filename
 from .tracks import (
-    DESCRIPTIONS,
-    GIVEN,
-    LEARNT,
-    PRIVILEGED,
-    TRACK_COLUMNS,
-    Track,
-    by_track,
     entry_fields,
-    open_problems_line,
     refuse_identical_seeds,
 )
 from .transfer import (
-    KEPT_HEADER,
-    ROBOT_HEADER,
     block_from_run,
     check_block,
     fidelity_line,
-    kept_cell,
     official_calibration,
-    robot_cell,
     score,
 )
 
 if TYPE_CHECKING:
-    from .suites import Suite
+    pass
 
-FORMAT = 3
-PREVIOUS_FORMATS = (2,)  # before submissions carried the CPU
+
 LEGACY_FORMATS = (1,)  # before submissions carried versions and commit
 #: the keys a protocol submission may have (format 1 has fewer), a suite's, a suite task's
 PROTOCOL_KEYS = frozenset(
@@ -93,68 +104,6 @@ PROTOCOL_KEYS = frozenset(
     | {"git_commit", "cpu", "runs", "code", "transfer", "calibration"}
 )
 SUITE_KEYS = frozenset({"format", "name", "system", "suite", "tasks", "cpu"})
-TASK_KEYS = frozenset({"config", "config_hash", "versions", "git_commit", "runs", "code"})
-#: the keys of one seed's records, of its training log and of one evaluation (as the
-#: protocol writes them: hgrail_bench/protocol.py); the evaluation's last two are optional
-#: (records made before executed chains were kept)
-RUN_KEYS = frozenset(
-    {"system", "type", "seed_index", "buttons", "epochs_done", "train", "evals", "config_hash"}
-)
-TRAIN_KEYS = frozenset({"goal", "target", "success", "steps"})
-EVAL_KEYS = frozenset({"epoch", "task", "skill", "task_competence", "skill_competence", "scalars"})
-EVAL_OPTIONAL_KEYS = frozenset({"task_subgoals", "task_lit_order"})
-OFFICIAL = {
-    "exp1": "exp1.yaml",  # the paper's experiment 1: stationary graph
-    "exp2": "exp2.yaml",  # experiment 2: the graph changes half-way
-    "exp1_robot": "exp1_robot.yaml",  # experiment 1 trained on the robot (robosuite's Baxter)
-}
-# Suites reported on the leaderboard, each scored across its tasks (hgrail_bench.leaderboard_
-# suites). Not random-dev: the development split is for tuning, and a leaderboard on it would
-# turn it into a test set.
-OFFICIAL_SUITES = {
-    "random-test": "suites/random-test.yaml",  # held-out random graphs, depths 1 to 5
-}
-DEFAULT_OFFICIAL_DIR = shipped_configs()  # a checkout's configs/, or a wheel's package data
-
-
-class SubmissionError(UserError):
-    """A submission that cannot be scored: one line naming the file and the reason."""
-
-    def __init__(self, path: Path | str, reason: str) -> None:
-        super().__init__(f"{path}: {reason}")
-
-
-def official_configs(official_dir: Path | None = None) -> dict[str, RunConfig]:
-    """The official protocols whose config file exists, by name (``exp1``, ``exp2``)."""
-    folder = DEFAULT_OFFICIAL_DIR if official_dir is None else official_dir
-    return {
-        name: load_config(folder / filename)
-        for name, filename in OFFICIAL.items()
-        if (folder / filename).is_file()
-    }
-
-
-def official_suites(official_dir: Path | None = None) -> dict[str, Suite]:
-    """The official suites whose file exists, by name (``random-test``), every task loaded."""
-    from .suites import load_suite
-
-    folder = DEFAULT_OFFICIAL_DIR if official_dir is None else official_dir
-    return {
-        name: load_suite(str(folder / filename))
-        for name, filename in OFFICIAL_SUITES.items()
-        if (folder / filename).is_file()
-    }
-
-
-def mismatch(config: RunConfig, reference: RunConfig, name: str) -> str | None:
-    """Why ``config`` does not run the official ``reference`` (named ``name``): the first field
-    of the backend, world or protocol that differs, or too few seeds; ``None`` if it does."""
-    where = first_difference(protocol_part(reference, False), protocol_part(config, False))
-    if where is not None:
-        return f"differs from {name} at {where}"
-    if config.seeds < reference.seeds:
-        return f"{name} needs at least {reference.seeds} seeds, not {config.seeds}"
-    return None
 
 
 def match_protocol(config: RunConfig, official: Mapping[str, RunConfig]) -> tuple[str | None, str]:
@@ -191,8 +140,6 @@ def submit(
     from .suite_report import is_suite_dir
 
     if is_suite_dir(run_dir):
-        from .leaderboard_suites import submit_suite
-
         return submit_suite(run_dir, system, out, name, official_dir)
     config = load_run_config(run_dir)
     if system not in config.systems:
@@ -236,200 +183,9 @@ def submit(
     return write_submission(submission, out, f"{safe_filename(name)}_{safe_filename(system)}")
 
 
-def write_submission(submission: Mapping[str, Any], out: Path | None, stem: str) -> Path:
-    """Write a submission to ``out`` (a file, or a folder to write ``<stem>.json.gz`` in;
-    ``None``: the repository's ``leaderboard/submissions/``); the path written."""
-    out = DEFAULT_SUBMISSIONS_DIR if out is None else out
-    path = out / f"{stem}.json.gz" if out.is_dir() else out
-    text = json.dumps(submission, separators=(",", ":")) + "\n"
-    # gzip (mtime 0, so the same results give the same bytes) keeps committed entries small
-    data = gzip.compress(text.encode(), mtime=0) if path.suffix == ".gz" else text.encode()
-    atomic_write_bytes(path, data)
-    return path
-
-
-def run_code(run_dir: Path, config: RunConfig, system: str) -> dict[str, Any] | None:
-    """The code identity recorded when the run started (``manifest.json``), else today's."""
-    try:
-        manifest = json.loads((run_dir / "manifest.json").read_text())
-        return manifest["systems"][system]["code"]
-    except (OSError, ValueError, KeyError, TypeError):
-        return config.system_code(system)
-
-
-def system_source(system_type: str) -> dict[str, Any]:
-    """Where ``system_type`` comes from *here*, found without importing anything it names:
-    ``{"origin", "distribution", "version", "rerunnable"}``. Only a built-in or an installed
-    entry point can be re-run by a verifier; an import path names code that a verifier does
-    not run (package it with an entry point, ``docs/byo_agent.md``)."""
-    from .agents import registry
-    from .systems import _entry_points, installed_version
-
-    if ":" not in system_type and system_type in registry.TARGETS:
-        version = installed_version("hgrail-bench")
-        return {
-            "origin": "built-in",
-            "distribution": "hgrail-bench",
-            "version": version,
-            "rerunnable": True,
-        }
-    if ":" not in system_type and (ep := _entry_points().get(system_type)) is not None:
-        dist = ep.dist
-        return {
-            "origin": "entry point",
-            "distribution": dist.name if dist else None,
-            "version": dist.version if dist else None,
-            "rerunnable": True,
-        }
-    origin = "import path" if ":" in system_type else "not installed here"
-    return {"origin": origin, "distribution": None, "version": None, "rerunnable": False}
-
-
-def code_label(source: Mapping[str, Any]) -> str:
-    """How the table shows an entry's code: what the verifier resolved (:func:`system_source`,
-    or the ledger's record of what it re-ran), never what the submission says."""
-    if source["origin"] == "built-in":
-        return "built-in"
-    if source["origin"] == "entry point":
-        return f"{source.get('distribution')} {source.get('version')}"
-    if source["origin"] == "import path":
-        return "import path (not re-runnable here)"
-    return "not installed here"
-
-
 def submission_files(submissions_dir: Path) -> list[Path]:
     """The submissions of a folder: ``*.json`` and gzipped ``*.json.gz``."""
     return sorted([*submissions_dir.glob("*.json"), *submissions_dir.glob("*.json.gz")])
-
-
-# -- verification -----------------------------------------------------------------------------
-
-
-def _expected_eval_epochs(config: RunConfig) -> list[int]:
-    """The evaluation epochs of the protocol: 0, every eval_every epochs, and the end."""
-    epochs, every = config.protocol.epochs, config.protocol.eval_every
-    return [0] + [e for e in range(1, epochs + 1) if e % every == 0 or e == epochs]
-
-
-def _is_int(value: Any, low: int, high: int) -> bool:
-    """An int (never a bool) in ``low..high``."""
-    return isinstance(value, int) and not isinstance(value, bool) and low <= value <= high
-
-
-def _is_outcome_list(value: Any, size: int) -> bool:
-    """``size`` outcomes, each the number 0 or 1 (int or float as the runner writes them;
-    never a bool, which the runner does not write)."""
-    return (
-        isinstance(value, list)
-        and len(value) == size
-        and all(
-            not isinstance(v, bool) and isinstance(v, int | float) and v in (0, 1) for v in value
-        )
-    )
-
-
-def _unknown(keys: Any, allowed: frozenset[str]) -> str | None:
-    """The first key of ``keys`` that is not in ``allowed``, or ``None``."""
-    extra = sorted(str(k) for k in keys if k not in allowed)
-    return extra[0] if extra else None
-
-
-def _check_train(train: Any, epochs: int, trials: int, steps: int, goals: int) -> str | None:
-    if not isinstance(train, dict):
-        return "train is not a mapping"
-    if (key := _unknown(train, TRAIN_KEYS)) is not None:
-        return f"train has an unknown key {key!r}"
-    for key in ("goal", "target", "success", "steps"):
-        rows = train.get(key)
-        if not isinstance(rows, list) or len(rows) != epochs:
-            return f"train.{key} does not have {epochs} epochs"
-        if any(not isinstance(row, list) or len(row) != trials for row in rows):
-            return f"train.{key} does not have {trials} trials in every epoch"
-    for key in ("goal", "target"):
-        if any(not _is_int(g, 0, goals - 1) for row in train[key] for g in row):
-            return f"train.{key} holds values other than goal indices 0..{goals - 1}"
-    if any(not _is_int(v, 0, 1) for row in train["success"] for v in row):
-        return "train.success holds values other than the integers 0/1"
-    if any(not _is_int(t, 1, steps) for row in train["steps"] for t in row):
-        return f"train.steps holds values other than integers 1..{steps}"
-    return None
-
-
-def _check_chains(e: Mapping[str, Any], goals: int, trials: int) -> str | None:
-    """The executed chains of an evaluation (records made before they were kept have none)."""
-    for key, most, distinct in (("task_subgoals", trials, False), ("task_lit_order", goals, True)):
-        if key not in e:
-            continue
-        rows = e[key]
-        if not isinstance(rows, list) or len(rows) != goals:
-            return f"{key} does not have one list per goal"
-        for row in rows:
-            # every goal's trials execute at least one goal; a button lights at most once
-            if not isinstance(row, list) or len(row) > most or (not distinct and not row):
-                return f"{key} holds a list of the wrong length"
-            if any(not _is_int(g, 0, goals - 1) for g in row):
-                return f"{key} holds values other than goal indices 0..{goals - 1}"
-            if distinct and len(set(row)) != len(row):
-                return f"{key} lists a button twice"
-    return None
-
-
-def _check_evals(evals: Any, expected: list[int], goals: int, trials: int) -> str | None:
-    if not isinstance(evals, list) or any(not isinstance(e, dict) for e in evals):
-        return "evals is not a list of mappings"
-    if [e.get("epoch") for e in evals] != expected:
-        return (
-            f"evaluation epochs are not the protocol's ({len(expected)} from 0 to {expected[-1]})"
-        )
-    for e in evals:
-        if (key := _unknown(e, EVAL_KEYS | EVAL_OPTIONAL_KEYS)) is not None:
-            return f"evals at epoch {e['epoch']}: unknown key {key!r}"
-        for key in ("task", "skill"):
-            if not _is_outcome_list(e.get(key), goals):
-                return f"evals at epoch {e['epoch']}: {key} is not {goals} outcomes of 0/1"
-            # the per-goal outcomes decide the metrics; their mean must say the same
-            if e.get(f"{key}_competence") != float(sum(e[key]) / goals):
-                return f"evals at epoch {e['epoch']}: {key}_competence is not the mean of {key}"
-        scalars = e.get("scalars", {})
-        if not isinstance(scalars, dict) or any(
-            isinstance(v, bool) or not isinstance(v, int | float) for v in scalars.values()
-        ):
-            return f"evals at epoch {e['epoch']}: scalars are not numbers"
-        bad = sorted(k for k, v in scalars.items() if not math.isfinite(v))
-        if bad:
-            return f"evals at epoch {e['epoch']}: scalar {bad[0]} is not finite ({scalars[bad[0]]})"
-        why = _check_chains(e, goals, trials)
-        if why is not None:
-            return f"evals at epoch {e['epoch']}: {why}"
-    return None
-
-
-def _check_run(run: Any, system: str, config: RunConfig, config_hash: str) -> str | None:
-    """Why one seed's records do not have the protocol's shape, or ``None``."""
-    if not isinstance(run, dict):
-        return "is not a mapping"
-    if (key := _unknown(run, RUN_KEYS)) is not None:
-        return f"has an unknown key {key!r}"
-    protocol = config.protocol
-    if run.get("system") != system:
-        return f"is of system {run.get('system')!r}, not {system!r}"
-    if run.get("type") != config.system_type(system):
-        return f"is of type {run.get('type')!r}, but the config runs {config.system_type(system)!r}"
-    if run.get("config_hash") != config_hash:
-        return (
-            f"was run under config {run.get('config_hash')!r}, not the submission's {config_hash}"
-        )
-    if run.get("buttons") != list(config.world.buttons):
-        return "buttons differ from the config's"
-    if run.get("epochs_done") != protocol.epochs:
-        return f"is unfinished ({run.get('epochs_done')} of {protocol.epochs} epochs)"
-    goals = len(config.world.buttons)
-    why = _check_train(
-        run.get("train"), protocol.epochs, protocol.trials_per_epoch, protocol.trial_steps, goals
-    )
-    return why or _check_evals(
-        run.get("evals"), _expected_eval_epochs(config), goals, protocol.trials_per_epoch
-    )
 
 
 def _decompressed(path: Path) -> bytes:
@@ -467,123 +223,6 @@ def _read_submission(path: Path) -> dict[str, Any]:
 
 def _keys(allowed: frozenset[str]) -> str:
     return ", ".join(sorted(allowed))
-
-
-def check_fields(path: Path, data: Mapping[str, Any], legacy: bool, where: str = "") -> None:
-    """The fields of one config's results: ``config``, ``config_hash``, ``runs`` and (unless
-    ``legacy``) ``versions`` and ``git_commit``, of the right types."""
-    if where and (key := _unknown(data, TASK_KEYS)) is not None:
-        raise SubmissionError(path, f"{where}unknown key {key!r}")
-    for key, kind in (("config", dict), ("config_hash", str)):
-        if not isinstance(data.get(key), kind):
-            raise SubmissionError(path, f"{where}{key!r} is missing or not a {kind.__name__}")
-    if not legacy:
-        versions = data.get("versions")
-        if not isinstance(versions, dict) or not all(isinstance(v, str) for v in versions.values()):
-            raise SubmissionError(path, f"{where}'versions' is missing or not a mapping of strings")
-        if not isinstance(data.get("git_commit"), str | None):
-            raise SubmissionError(path, f"{where}'git_commit' is not a string or null")
-    if not isinstance(data.get("runs"), list) or not data["runs"]:
-        raise SubmissionError(path, f"{where}'runs' is missing or empty")
-
-
-def outcome_body(run: Mapping[str, Any]) -> str:
-    """A seed's records without its index, config hash and float diagnostics: what two runs
-    share when one is a copy of the other (a nudged loss does not make a copy new)."""
-    from .replicate import is_diagnostic
-
-    evals = [
-        {
-            **e,
-            "scalars": {
-                k: v
-                for k, v in e.get("scalars", {}).items()
-                if not is_diagnostic(("evals", 0, "scalars", k))
-            },
-        }
-        for e in run["evals"]
-    ]
-    body = {k: v for k, v in run.items() if k not in ("seed_index", "config_hash", "evals")}
-    return json.dumps({**body, "evals": evals}, sort_keys=True)
-
-
-def _check_distinct(path: Path, runs: Sequence[dict[str, Any]], where: str = "") -> None:
-    """Refuse seeds whose outcomes are the same (one seed copied, diagnostics nudged)."""
-    seen: dict[str, int] = {}
-    for run in runs:
-        body = outcome_body(run)
-        if body in seen:
-            raise SubmissionError(
-                path,
-                f"{where}seeds {seen[body]} and {run['seed_index']} have identical outcomes: "
-                "a seed copied, or an agent that never draws from self.rng (draw from it, so "
-                "that seeds differ)",
-            )
-        seen[body] = run["seed_index"]
-
-
-def checked_config(path: Path, data: Mapping[str, Any], where: str = "") -> RunConfig:
-    """The submitted ``config`` of ``data``, validated, resolved and hashing to its
-    ``config_hash``; ``where`` prefixes the reasons (``"task t: "`` in a suite)."""
-    try:
-        config = RunConfig.model_validate(data["config"])
-    except ValidationError as error:
-        first = error.errors()[0]
-        field = ".".join(str(p) for p in first["loc"])
-        raise SubmissionError(path, f"{where}config.{field}: {first['msg']}") from None
-    # Only the resolved form (every default written out) pins down what was run.
-    if config.resolved() != data["config"]:
-        raise SubmissionError(path, f"{where}config is not a resolved config (defaults missing)")
-    if config.config_hash() != data["config_hash"]:
-        raise SubmissionError(
-            path,
-            f"{where}config_hash {data['config_hash']} does not match the config "
-            f"(which hashes to {config.config_hash()})",
-        )
-    return config
-
-
-def check_records(
-    path: Path,
-    config: RunConfig,
-    reference: RunConfig,
-    label: str,
-    system: str,
-    runs: Sequence[Any],
-    config_hash: str,
-    where: str = "",
-) -> None:
-    """The checks of :func:`verify` of one config and its seeds against the official
-    ``reference`` (called ``label`` in the reasons; ``where`` prefixes them).
-
-    :raises SubmissionError: at the first check that fails.
-    """
-    differs = first_difference(protocol_part(reference, False), protocol_part(config, False))
-    if differs is not None:
-        raise SubmissionError(path, f"{where}config differs from the official {label} at {differs}")
-    if config.seed != reference.seed:
-        raise SubmissionError(
-            path,
-            f"{where}base seed {config.seed}: the official {label} runs base seed {reference.seed}",
-        )
-    if system not in config.systems:
-        raise SubmissionError(path, f"{where}system {system!r} is not in its config")
-    if len(runs) < reference.seeds:
-        raise SubmissionError(
-            path, f"{where}{len(runs)} seeds; the official {label} needs at least {reference.seeds}"
-        )
-    if len(runs) != config.seeds:
-        raise SubmissionError(
-            path, f"{where}{len(runs)} seeds, but its config runs {config.seeds}: submit them all"
-        )
-    indices = [run.get("seed_index") if isinstance(run, dict) else None for run in runs]
-    if {i for i in indices if _is_int(i, 0, len(runs))} != set(range(len(runs))):
-        raise SubmissionError(path, f"{where}seed indices are not 0..{len(runs) - 1}, each once")
-    for run, index in zip(runs, indices, strict=True):
-        why = _check_run(run, system, config, config_hash)
-        if why is not None:
-            raise SubmissionError(path, f"{where}seed {index} {why}")
-    _check_distinct(path, runs, where)
 
 
 def verify(
@@ -633,8 +272,6 @@ def verify(
     path = Path(submission)
     data = _read_submission(path)
     if "suite" in data:
-        from .leaderboard_suites import verify_suite
-
         entry = verify_suite(path, data, official_dir)
     else:
         entry = _verify_protocol(path, data, official_dir)
@@ -708,17 +345,6 @@ def _calibration_problem(config: RunConfig, data: Mapping[str, Any]) -> str | No
             "figures are not comparable (re-run it on this version)"
         )
     return None
-
-
-def is_privileged(system_type: str) -> bool:
-    """Whether a built-in system declares privileged reads. Anything else is not imported to
-    find out: its re-run records what it declares (``ledger.jsonl``), and until then it
-    counts as an unverified learner."""
-    from .agents import registry
-
-    if ":" in system_type or system_type not in registry.TARGETS:
-        return False
-    return bool(registry.load(system_type).privileged)
 
 
 def _declared(system_type: str) -> dict[str, Any]:
@@ -860,233 +486,6 @@ def replicate(
             reason += f" (it was run at commit {data['git_commit'][:12]})"
         raise SubmissionError(path, where + reason)
     return drawn, within, largest
-
-
-# -- the table --------------------------------------------------------------------------------
-
-
-def escape_cell(text: str) -> str:
-    return text.replace("|", "\\|").replace("\n", " ")
-
-
-#: columns whose text comes from the submitter: escaped so that it renders as plain text
-SUBMITTED_COLUMNS = frozenset({"name", "system"})
-_MARKDOWN_SPECIAL = re.compile(r"([\\`*_{}\[\]<>|~])")  # no link without [ ]
-
-
-def markdown_text(text: str) -> str:
-    """``text`` shown literally in a Markdown table cell: no link, emphasis, HTML or code."""
-    one_line = " ".join(text.split())
-    return _MARKDOWN_SPECIAL.sub(r"\\\1", one_line.replace("&", "&amp;"))
-
-
-def describe_protocol(config: RunConfig) -> str:
-    changes = describe_changes(config.task().schedule)
-    graphs = " → ".join(
-        entry.graph if isinstance(entry.graph, str) else "custom"
-        for entry in config.world.schedule
-        if entry.graph is not None
-    )
-    text = f"{config.protocol.epochs} epochs, graph {graphs}"
-    if changes:
-        text += f" (changes at epoch {changes})"
-    return text + f", at least {config.seeds} seeds, {config.backend} backend"
-
-
-def verification_cell(entry: Mapping[str, Any]) -> str:
-    """What the ledger says: seeds re-run (fewest over a suite's tasks), when, on what CPU."""
-    from .machine import describe_cpu
-
-    verification = entry.get("verification") or {}
-    latest = verification.get("latest")
-    if not latest:
-        return verification.get("status", "not re-run")
-    legacy = "; legacy file (no versions, commit)" if entry["legacy"] else ""
-    return (
-        f"{verification['seeds']} seeds re-run, {str(latest.get('when'))[:10]}, "
-        f"{describe_cpu(latest.get('cpu'))}{legacy}"
-    )
-
-
-#: how the learners are ranked, stated on the Markdown table and the HTML page
-RANKING_RULE = (
-    "Only entries whose seeds a verifier re-ran (the verification ledger) are ranked; the "
-    "others are listed apart as unverified. Every protocol and suite has one table per track, "
-    "each with its ranking rule: learnt skills (the problem of the paper), given skills (skills "
-    "scripted or competent before training: goal discovery and practice allocation only) and "
-    "privileged (told the dependency graph, such as the oracle: bounds, not ranked). The "
-    "track is measured from the records where it can be (skill competence at epoch 0, before "
-    "any training, above that of random plus a margin puts an entry in given skills) and declared "
-    "by the agent where it cannot (scripted motion); definitions in docs/metrics.md, Tracks."
-)
-
-
-@dataclass(frozen=True)
-class TrackRanking:
-    """How one track's table is ordered, and the rule stated above it.
-
-    :param rule: the ranking rule, one sentence.
-    :param order: the entries in that order.
-    """
-
-    rule: str
-    order: Order
-
-
-Column = tuple[str, Callable[[Mapping[str, Any]], str]]
-
-
-def _task(entry: Mapping[str, Any]) -> Mapping[str, Any]:
-    return entry["summary"]["task_competence"]
-
-
-def metric_column(metric: Metric, curve: str = "task_competence") -> Column:
-    """The column of one metric of a curve (:data:`~hgrail_bench.metrics.METRICS`):
-    ``task competence: AUC``, an entry's ``mean [95% CI]`` (and fractions of seeds)."""
-
-    def cell(entry: Mapping[str, Any]) -> str:
-        return format_agg(entry["summary"][curve].get(metric.key), metric.digits)
-
-    return (f"{CURVES[curve]}{metric.leaderboard}", cell)
-
-
-def table_columns(change: bool, depths: Sequence[str], transfer: bool = False) -> list[Column]:
-    """The leaderboard's columns, each header naming its metric: (header, cell of an entry).
-    The Markdown table and the HTML page show the same; the metrics' columns come from the
-    metric table (:data:`~hgrail_bench.metrics.METRICS`); ``transfer``: with the robot's
-    (:mod:`hgrail_bench.transfer`), in a table where an entry has a transfer score."""
-    columns: list[Column] = [
-        ("name", lambda e: e["name"]),
-        ("system", lambda e: e["system"]),
-        ("code", lambda e: e["code_label"]),
-        ("seeds", lambda e: str(e["seeds"])),
-        *TRACK_COLUMNS,
-        metric_column(METRIC["final"]),
-        ("task competence: IQM of final", lambda e: f"{_task(e)['final']['iqm']:.2f}"),
-    ]
-    if depths:
-        columns.append(
-            (
-                f"task competence: final by goal depth {'/'.join(depths)}",
-                lambda e: format_depths(
-                    e["summary"].get("by_depth", {}).get("task_competence"), depths
-                ),
-            )
-        )
-    columns += [metric_column(m) for m in METRICS if m.key != "final" and not m.change]
-    columns.append(metric_column(METRIC["final"], "skill_competence"))
-    if transfer:
-        columns += [(ROBOT_HEADER, robot_cell), (KEPT_HEADER, kept_cell)]
-    if change:
-        columns += [metric_column(m) for m in METRICS if m.change]
-    columns += [
-        ("config hash", lambda e: f"`{e['config_hash']}`"),
-        ("verified (seeds re-run, when, CPU)", verification_cell),
-    ]
-    return columns
-
-
-def rank_key(entry: Mapping[str, Any], *keys: str) -> tuple[Any, ...]:
-    """A sort key of an entry: the means over seeds of its task-competence metrics ``keys``,
-    each the better first (:meth:`~hgrail_bench.metrics.Metric.sort_key`), then its name."""
-    task = _task(entry)
-    return (*(METRIC[key].sort_key(task[key]["mean"]) for key in keys), entry["name"])
-
-
-def ranked(entries: Sequence[Mapping[str, Any]]) -> list[Mapping[str, Any]]:
-    """Entries by the mean final task competence (ties: its AUC, then the name)."""
-
-    return sorted(entries, key=lambda entry: rank_key(entry, "final", "auc"))
-
-
-def ranked_by_auc(entries: Sequence[Mapping[str, Any]]) -> list[Mapping[str, Any]]:
-    """Entries by the mean task-competence AUC (ties: fewer epochs to 90%, first hit, then
-    the name): sample efficiency, for a track whose final level saturates."""
-
-    return sorted(entries, key=lambda entry: rank_key(entry, "auc", "epochs_to_90"))
-
-
-#: each track's order and rule on a protocol's tables
-PROTOCOL_RANKINGS: dict[Track, TrackRanking] = {
-    LEARNT: TrackRanking(
-        "Ranked by the mean over seeds of the final task competence (ties: its AUC, then the "
-        "name); both perceptions are ranked together (the perception column says which one "
-        "each entry reads).",
-        ranked,
-    ),
-    GIVEN: TrackRanking(
-        "Ranked by the mean over seeds of the task-competence AUC, that is sample efficiency, "
-        "since the final level saturates (ties: fewer epochs to 90%, first hit, then the name).",
-        ranked_by_auc,
-    ),
-    PRIVILEGED: TrackRanking(
-        "Bounds, not ranked (listed by final task competence).",
-        ranked,
-    ),
-}
-
-
-def protocol_best_by_depth(entries: Sequence[Mapping[str, Any]]) -> dict[str, tuple[float, str]]:
-    """For each goal depth, the best mean final task competence of ``entries`` there and the
-    entry that has it (``name / system``)."""
-    best: dict[str, tuple[float, str]] = {}
-    for entry in entries:
-        for depth, found in (
-            entry["summary"].get("by_depth", {}).get("task_competence") or {}
-        ).items():
-            value = found.get("final", {}).get("mean")
-            if value is not None and (depth not in best or value > best[depth][0]):
-                best[depth] = (float(value), f"{entry['name']} / {entry['system']}")
-    return best
-
-
-def protocol_depths(entries: Sequence[Mapping[str, Any]]) -> list[str]:
-    return depth_keys([e["summary"] for e in entries], "task_competence")
-
-
-Order = Callable[[Sequence[Mapping[str, Any]]], list[Mapping[str, Any]]]
-
-
-def _rows(
-    entries: Sequence[Mapping[str, Any]], columns: Sequence[Column], ranked_: bool, order: Order
-) -> list[str]:
-    lines = []
-    for rank, entry in enumerate(order(entries), start=1):
-        row = [str(rank) if ranked_ else "-"] + [
-            markdown_text(cell(entry)) if title in SUBMITTED_COLUMNS else escape_cell(cell(entry))
-            for title, cell in columns
-        ]
-        lines.append("| " + " | ".join(row) + " |")
-    return lines
-
-
-def markdown_tables(
-    entries: Sequence[Mapping[str, Any]],
-    columns: Sequence[Column],
-    heading: str,
-    rankings: Mapping[Track, TrackRanking] = PROTOCOL_RANKINGS,
-    best_by_depth: Callable[[Sequence[Mapping[str, Any]]], Mapping[str, tuple[float, str]]] = (
-        protocol_best_by_depth
-    ),
-    level: float = 0.9,
-) -> list[str]:
-    """One table per track that has entries (:func:`~hgrail_bench.tracks.by_track`), each
-    under a heading ``Track (heading)`` with its ranking rule, then which goal depths no entry
-    of the track solves (final below ``level``)."""
-    header = ["rank"] + [title for title, _ in columns]
-    table = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines = []
-    for track, mine in by_track(entries):
-        ranking = rankings[track]
-        lines += [
-            f"### {track.capitalize()} ({heading})",
-            "",
-            f"{DESCRIPTIONS[track].capitalize()}. {ranking.rule}",
-        ]
-        lines += ["", *table, *_rows(mine, columns, track != PRIVILEGED, ranking.order), ""]
-        if problems := open_problems_line(track, best_by_depth(mine), level):
-            lines += [problems, ""]
-    return lines
 
 
 def _protocol_table(name: str, reference: RunConfig | None, entries: Sequence[dict]) -> list[str]:
@@ -1264,8 +663,6 @@ def build(
         )
     suites = official_suites(official_dir) if any(e.get("suite") for e in entries) else {}
     if suites:
-        from .leaderboard_suites import suite_section
-
         for name, suite in suites.items():
             mine = [e for e in verified if e.get("suite") == name]
             lines += suite_section(suite, mine) if mine else [f"## {name}", ""]
@@ -1279,7 +676,5 @@ def build(
     text = "\n".join(lines)
     atomic_write_text(out_md, text)
     if out_html is not None:
-        from .leaderboard_page import write_page
-
         write_page(verified, official, out_html, suites, entries, refused)
     return Build(text, entries, refused)

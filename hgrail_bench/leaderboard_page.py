@@ -24,9 +24,21 @@ import numpy as np
 
 from . import aggregate
 from .config import RunConfig
-from .leaderboard import (
+from .leaderboard_schema import (
     OFFICIAL,
     OFFICIAL_SUITES,
+)
+from .leaderboard_suites import (
+    SUITE_METHOD,
+    SUITE_RANKING_RULE,
+    SUITE_RANKINGS,
+    describe_suite,
+    suite_best_by_depth,
+    suite_columns,
+    suite_depths,
+    suite_level,
+)
+from .leaderboard_tables import (
     PROTOCOL_RANKINGS,
     RANKING_RULE,
     SUBMITTED_COLUMNS,
@@ -235,17 +247,6 @@ def suite_profile_figure(entries: Sequence[Mapping[str, Any]], suite: Suite) -> 
 
 
 def _suite_section(suite: Suite, entries: Sequence[Mapping[str, Any]]) -> list[str]:
-    from .leaderboard_suites import (
-        SUITE_METHOD,
-        SUITE_RANKING_RULE,
-        SUITE_RANKINGS,
-        describe_suite,
-        suite_best_by_depth,
-        suite_columns,
-        suite_depths,
-        suite_level,
-    )
-
     out = [f'<section id="suite-{suite.name}">', f"<h2>Suite {html.escape(suite.name)}</h2>"]
     out.append(f"<p>{html.escape(describe_suite(suite))}.</p>")
     rule = f"{SUITE_RANKING_RULE} Numbers: {SUITE_METHOD}"

@@ -25,24 +25,26 @@ from . import aggregate
 from .config import RunConfig
 from .envs.graphs import graph_depth
 from .errors import UserError
-from .leaderboard import (
+from .leaderboard_schema import (
     FORMAT,
     PREVIOUS_FORMATS,
-    Column,
     SubmissionError,
-    TrackRanking,
     check_fields,
     check_records,
     checked_config,
     code_label,
     is_privileged,
-    markdown_tables,
     mismatch,
     official_suites,
     run_code,
     system_source,
-    verification_cell,
     write_submission,
+)
+from .leaderboard_tables import (
+    Column,
+    TrackRanking,
+    markdown_tables,
+    verification_cell,
 )
 from .machine import cpu_identity
 from .metrics import summarize

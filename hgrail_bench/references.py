@@ -7,7 +7,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
-from . import leaderboard
+from . import leaderboard_schema
 from .errors import UserError
 from .leaderboard import OFFICIAL, _read_submission, checked_config
 from .report import Submitted
@@ -41,7 +41,9 @@ def reference_files(protocol: str, submissions_dir: Path | None = None) -> list[
         raise UserError(
             f"--references: {protocol!r} is not an official protocol (known: {', '.join(OFFICIAL)})"
         )
-    folder = leaderboard.DEFAULT_SUBMISSIONS_DIR if submissions_dir is None else submissions_dir
+    folder = (
+        leaderboard_schema.DEFAULT_SUBMISSIONS_DIR if submissions_dir is None else submissions_dir
+    )
     found = sorted(
         path
         for suffix in SUBMISSION_SUFFIXES

@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from hgrail_bench import leaderboard
+from hgrail_bench import leaderboard, leaderboard_schema
 from hgrail_bench.agent_checker import CONTRACTS
 from hgrail_bench.cli import main
 
@@ -61,9 +61,9 @@ def sandbox(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
     (tmp_path / "configs").mkdir()
     (tmp_path / "configs" / "exp1.yaml").write_text(yaml.safe_dump(TINY_EXP1))
     (tmp_path / "leaderboard" / "submissions").mkdir(parents=True)
-    monkeypatch.setattr(leaderboard, "DEFAULT_OFFICIAL_DIR", tmp_path / "configs")
+    monkeypatch.setattr(leaderboard_schema, "DEFAULT_OFFICIAL_DIR", tmp_path / "configs")
     monkeypatch.setattr(
-        leaderboard, "DEFAULT_SUBMISSIONS_DIR", tmp_path / "leaderboard" / "submissions"
+        leaderboard_schema, "DEFAULT_SUBMISSIONS_DIR", tmp_path / "leaderboard" / "submissions"
     )
     monkeypatch.chdir(tmp_path)
     return tmp_path

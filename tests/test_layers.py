@@ -90,20 +90,6 @@ LAYERS: list[tuple[str, list[str]]] = [
     ("command line", ["cli", "__main__"]),
 ]
 
-#: What is left to untangle, each with where it goes; the tests fail when one is gone (remove
-#: it here) as well as when a new one appears. A list that only shrinks.
-KNOWN_CYCLES: list[set[str]] = [
-    # leaderboard.py's submit, verify and build call the suites' and the page's (imports
-    # inside the functions) while those take 27 names from it: its schema, checks and table
-    # pieces go to a lower module of their own, leaving leaderboard.py the verbs.
-    {
-        "hgrail_bench.leaderboard",
-        "hgrail_bench.leaderboard_page",
-        "hgrail_bench.leaderboard_suites",
-    },
-]
-KNOWN_UPWARD: dict[tuple[str, str], str] = {}
-
 Graph = dict[str, dict[str, list[int]]]  # importer -> imported -> line numbers
 
 
@@ -293,15 +279,9 @@ def test_the_walk_sees_the_package(package: tuple[dict[str, Path], Graph]) -> No
 
 def test_the_package_has_no_import_cycle(package: tuple[dict[str, Path], Graph]) -> None:
     modules, graph = package
-    groups = cyclic_groups(graph)
-    for group in groups:
-        if group not in KNOWN_CYCLES:
-            inside = {a: {b: v for b, v in graph[a].items() if b in group} for a in group}
-            cycle = find_cycle(inside)
-            assert cycle is not None
-            pytest.fail(describe_cycle(cycle, graph, modules))
-    gone = [group for group in KNOWN_CYCLES if group not in groups]
-    assert not gone, f"no longer a cycle: remove it from KNOWN_CYCLES: {gone}"
+    cycle = find_cycle(graph)
+    assert cycle is None, describe_cycle(cycle, graph, modules)
+    assert cyclic_groups(graph) == []
 
 
 def test_every_module_has_a_layer(package: tuple[dict[str, Path], Graph]) -> None:
@@ -313,10 +293,7 @@ def test_every_module_has_a_layer(package: tuple[dict[str, Path], Graph]) -> Non
 def test_no_module_imports_a_higher_layer(package: tuple[dict[str, Path], Graph]) -> None:
     _, graph = package
     violations = layer_violations(graph)
-    new = [line for edge, line in violations.items() if edge not in KNOWN_UPWARD]
-    assert not new, "\n".join(new)
-    gone = [edge for edge in KNOWN_UPWARD if edge not in violations]
-    assert not gone, f"no longer an upward import: remove it from KNOWN_UPWARD: {gone}"
+    assert not violations, "\n".join(violations.values())
 
 
 def _tree(root: Path, files: Mapping[str, str]) -> dict[str, Path]:

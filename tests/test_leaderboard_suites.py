@@ -20,7 +20,7 @@ from rich.console import Console
 from test_leaderboard import mark_verified
 from test_report import EPOCHS, EVERY, K, fake_run, tiny_config
 
-from hgrail_bench import leaderboard
+from hgrail_bench import leaderboard_schema
 from hgrail_bench.cli import main
 from hgrail_bench.config import parse_config
 from hgrail_bench.errors import UserError
@@ -329,7 +329,7 @@ def test_the_command_line_submits_and_verifies_a_suite(
     assert main(["submit", str(world["suite"]), "--system", "random", "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "task rand_test_d1_1 of random-test is missing" in err
-    monkeypatch.setattr(leaderboard, "DEFAULT_OFFICIAL_DIR", world["official"])
+    monkeypatch.setattr(leaderboard_schema, "DEFAULT_OFFICIAL_DIR", world["official"])
     argv = ["submit", str(world["suite"]), "--system", "oracle", "--name", "O", "--out", str(out)]
     assert main(argv) == 0
     assert main(["verify", str(out)]) == 0

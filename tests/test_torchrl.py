@@ -25,7 +25,7 @@ from torchrl.collectors import Collector
 from torchrl.envs import GymEnv
 from torchrl.envs.utils import check_env_specs
 
-from hgrail_bench import leaderboard
+from hgrail_bench import leaderboard, leaderboard_schema
 from hgrail_bench.agent_checker import CONTRACTS
 from hgrail_bench.cli import main
 from hgrail_bench.envs import ButtonsEnv
@@ -299,9 +299,9 @@ def sandbox(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
     (tmp_path / "configs").mkdir()
     (tmp_path / "configs" / "exp1.yaml").write_text(yaml.safe_dump(TINY_EXP1))
     (tmp_path / "leaderboard" / "submissions").mkdir(parents=True)
-    monkeypatch.setattr(leaderboard, "DEFAULT_OFFICIAL_DIR", tmp_path / "configs")
+    monkeypatch.setattr(leaderboard_schema, "DEFAULT_OFFICIAL_DIR", tmp_path / "configs")
     monkeypatch.setattr(
-        leaderboard, "DEFAULT_SUBMISSIONS_DIR", tmp_path / "leaderboard" / "submissions"
+        leaderboard_schema, "DEFAULT_SUBMISSIONS_DIR", tmp_path / "leaderboard" / "submissions"
     )
     (tmp_path / "examples").symlink_to(ROOT / "examples")
     monkeypatch.chdir(tmp_path)

@@ -194,9 +194,9 @@ def test_the_page_goes_beside_the_markdown(
     monkeypatch.chdir(here)
     out = tmp_path / "copy" / "README.md"
     out.parent.mkdir()
-    from hgrail_bench import leaderboard
+    from hgrail_bench import leaderboard_schema
 
-    monkeypatch.setattr(leaderboard, "DEFAULT_OFFICIAL_DIR", official)
+    monkeypatch.setattr(leaderboard_schema, "DEFAULT_OFFICIAL_DIR", official)
     assert main(["leaderboard", "--submissions", str(folder), "--out", str(out)]) == 0
     assert (out.parent / "index.html").is_file()
     assert not (here / "leaderboard" / "index.html").exists()

@@ -1,0 +1,263 @@
+"""The leaderboard's tables: columns, the ranking of each track and the Markdown they make,
+shared by the protocol tables (``leaderboard.py``), the suites' section
+(``leaderboard_suites.py``) and the HTML page (``leaderboard_page.py``).
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+from .config import RunConfig
+from .metrics import CURVES, METRIC, METRICS, Metric
+from .report import (
+    depth_keys,
+    describe_changes,
+    format_agg,
+    format_depths,
+)
+from .tracks import (
+    DESCRIPTIONS,
+    GIVEN,
+    LEARNT,
+    PRIVILEGED,
+    TRACK_COLUMNS,
+    Track,
+    by_track,
+    open_problems_line,
+)
+from .transfer import (
+    KEPT_HEADER,
+    ROBOT_HEADER,
+    kept_cell,
+    robot_cell,
+)
+
+if TYPE_CHECKING:
+    pass
+
+
+def escape_cell(text: str) -> str:
+    return text.replace("|", "\\|").replace("\n", " ")
+
+
+#: columns whose text comes from the submitter: escaped so that it renders as plain text
+SUBMITTED_COLUMNS = frozenset({"name", "system"})
+_MARKDOWN_SPECIAL = re.compile(r"([\\`*_{}\[\]<>|~])")  # no link without [ ]
+
+
+def markdown_text(text: str) -> str:
+    """``text`` shown literally in a Markdown table cell: no link, emphasis, HTML or code."""
+    one_line = " ".join(text.split())
+    return _MARKDOWN_SPECIAL.sub(r"\\\1", one_line.replace("&", "&amp;"))
+
+
+def describe_protocol(config: RunConfig) -> str:
+    changes = describe_changes(config.task().schedule)
+    graphs = " → ".join(
+        entry.graph if isinstance(entry.graph, str) else "custom"
+        for entry in config.world.schedule
+        if entry.graph is not None
+    )
+    text = f"{config.protocol.epochs} epochs, graph {graphs}"
+    if changes:
+        text += f" (changes at epoch {changes})"
+    return text + f", at least {config.seeds} seeds, {config.backend} backend"
+
+
+def verification_cell(entry: Mapping[str, Any]) -> str:
+    """What the ledger says: seeds re-run (fewest over a suite's tasks), when, on what CPU."""
+    from .machine import describe_cpu
+
+    verification = entry.get("verification") or {}
+    latest = verification.get("latest")
+    if not latest:
+        return verification.get("status", "not re-run")
+    legacy = "; legacy file (no versions, commit)" if entry["legacy"] else ""
+    return (
+        f"{verification['seeds']} seeds re-run, {str(latest.get('when'))[:10]}, "
+        f"{describe_cpu(latest.get('cpu'))}{legacy}"
+    )
+
+
+#: how the learners are ranked, stated on the Markdown table and the HTML page
+RANKING_RULE = (
+    "Only entries whose seeds a verifier re-ran (the verification ledger) are ranked; the "
+    "others are listed apart as unverified. Every protocol and suite has one table per track, "
+    "each with its ranking rule: learnt skills (the problem of the paper), given skills (skills "
+    "scripted or competent before training: goal discovery and practice allocation only) and "
+    "privileged (told the dependency graph, such as the oracle: bounds, not ranked). The "
+    "track is measured from the records where it can be (skill competence at epoch 0, before "
+    "any training, above that of random plus a margin puts an entry in given skills) and declared "
+    "by the agent where it cannot (scripted motion); definitions in docs/metrics.md, Tracks."
+)
+
+
+@dataclass(frozen=True)
+class TrackRanking:
+    """How one track's table is ordered, and the rule stated above it.
+
+    :param rule: the ranking rule, one sentence.
+    :param order: the entries in that order.
+    """
+
+    rule: str
+    order: Order
+
+
+Column = tuple[str, Callable[[Mapping[str, Any]], str]]
+
+
+def _task(entry: Mapping[str, Any]) -> Mapping[str, Any]:
+    return entry["summary"]["task_competence"]
+
+
+def metric_column(metric: Metric, curve: str = "task_competence") -> Column:
+    """The column of one metric of a curve (:data:`~hgrail_bench.metrics.METRICS`):
+    ``task competence: AUC``, an entry's ``mean [95% CI]`` (and fractions of seeds)."""
+
+    def cell(entry: Mapping[str, Any]) -> str:
+        return format_agg(entry["summary"][curve].get(metric.key), metric.digits)
+
+    return (f"{CURVES[curve]}{metric.leaderboard}", cell)
+
+
+def table_columns(change: bool, depths: Sequence[str], transfer: bool = False) -> list[Column]:
+    """The leaderboard's columns, each header naming its metric: (header, cell of an entry).
+    The Markdown table and the HTML page show the same; the metrics' columns come from the
+    metric table (:data:`~hgrail_bench.metrics.METRICS`); ``transfer``: with the robot's
+    (:mod:`hgrail_bench.transfer`), in a table where an entry has a transfer score."""
+    columns: list[Column] = [
+        ("name", lambda e: e["name"]),
+        ("system", lambda e: e["system"]),
+        ("code", lambda e: e["code_label"]),
+        ("seeds", lambda e: str(e["seeds"])),
+        *TRACK_COLUMNS,
+        metric_column(METRIC["final"]),
+        ("task competence: IQM of final", lambda e: f"{_task(e)['final']['iqm']:.2f}"),
+    ]
+    if depths:
+        columns.append(
+            (
+                f"task competence: final by goal depth {'/'.join(depths)}",
+                lambda e: format_depths(
+                    e["summary"].get("by_depth", {}).get("task_competence"), depths
+                ),
+            )
+        )
+    columns += [metric_column(m) for m in METRICS if m.key != "final" and not m.change]
+    columns.append(metric_column(METRIC["final"], "skill_competence"))
+    if transfer:
+        columns += [(ROBOT_HEADER, robot_cell), (KEPT_HEADER, kept_cell)]
+    if change:
+        columns += [metric_column(m) for m in METRICS if m.change]
+    columns += [
+        ("config hash", lambda e: f"`{e['config_hash']}`"),
+        ("verified (seeds re-run, when, CPU)", verification_cell),
+    ]
+    return columns
+
+
+def rank_key(entry: Mapping[str, Any], *keys: str) -> tuple[Any, ...]:
+    """A sort key of an entry: the means over seeds of its task-competence metrics ``keys``,
+    each the better first (:meth:`~hgrail_bench.metrics.Metric.sort_key`), then its name."""
+    task = _task(entry)
+    return (*(METRIC[key].sort_key(task[key]["mean"]) for key in keys), entry["name"])
+
+
+def ranked(entries: Sequence[Mapping[str, Any]]) -> list[Mapping[str, Any]]:
+    """Entries by the mean final task competence (ties: its AUC, then the name)."""
+
+    return sorted(entries, key=lambda entry: rank_key(entry, "final", "auc"))
+
+
+def ranked_by_auc(entries: Sequence[Mapping[str, Any]]) -> list[Mapping[str, Any]]:
+    """Entries by the mean task-competence AUC (ties: fewer epochs to 90%, first hit, then
+    the name): sample efficiency, for a track whose final level saturates."""
+
+    return sorted(entries, key=lambda entry: rank_key(entry, "auc", "epochs_to_90"))
+
+
+#: each track's order and rule on a protocol's tables
+PROTOCOL_RANKINGS: dict[Track, TrackRanking] = {
+    LEARNT: TrackRanking(
+        "Ranked by the mean over seeds of the final task competence (ties: its AUC, then the "
+        "name); both perceptions are ranked together (the perception column says which one "
+        "each entry reads).",
+        ranked,
+    ),
+    GIVEN: TrackRanking(
+        "Ranked by the mean over seeds of the task-competence AUC, that is sample efficiency, "
+        "since the final level saturates (ties: fewer epochs to 90%, first hit, then the name).",
+        ranked_by_auc,
+    ),
+    PRIVILEGED: TrackRanking(
+        "Bounds, not ranked (listed by final task competence).",
+        ranked,
+    ),
+}
+
+
+def protocol_best_by_depth(entries: Sequence[Mapping[str, Any]]) -> dict[str, tuple[float, str]]:
+    """For each goal depth, the best mean final task competence of ``entries`` there and the
+    entry that has it (``name / system``)."""
+    best: dict[str, tuple[float, str]] = {}
+    for entry in entries:
+        for depth, found in (
+            entry["summary"].get("by_depth", {}).get("task_competence") or {}
+        ).items():
+            value = found.get("final", {}).get("mean")
+            if value is not None and (depth not in best or value > best[depth][0]):
+                best[depth] = (float(value), f"{entry['name']} / {entry['system']}")
+    return best
+
+
+def protocol_depths(entries: Sequence[Mapping[str, Any]]) -> list[str]:
+    return depth_keys([e["summary"] for e in entries], "task_competence")
+
+
+Order = Callable[[Sequence[Mapping[str, Any]]], list[Mapping[str, Any]]]
+
+
+def _rows(
+    entries: Sequence[Mapping[str, Any]], columns: Sequence[Column], ranked_: bool, order: Order
+) -> list[str]:
+    lines = []
+    for rank, entry in enumerate(order(entries), start=1):
+        row = [str(rank) if ranked_ else "-"] + [
+            markdown_text(cell(entry)) if title in SUBMITTED_COLUMNS else escape_cell(cell(entry))
+            for title, cell in columns
+        ]
+        lines.append("| " + " | ".join(row) + " |")
+    return lines
+
+
+def markdown_tables(
+    entries: Sequence[Mapping[str, Any]],
+    columns: Sequence[Column],
+    heading: str,
+    rankings: Mapping[Track, TrackRanking] = PROTOCOL_RANKINGS,
+    best_by_depth: Callable[[Sequence[Mapping[str, Any]]], Mapping[str, tuple[float, str]]] = (
+        protocol_best_by_depth
+    ),
+    level: float = 0.9,
+) -> list[str]:
+    """One table per track that has entries (:func:`~hgrail_bench.tracks.by_track`), each
+    under a heading ``Track (heading)`` with its ranking rule, then which goal depths no entry
+    of the track solves (final below ``level``)."""
+    header = ["rank"] + [title for title, _ in columns]
+    table = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines = []
+    for track, mine in by_track(entries):
+        ranking = rankings[track]
+        lines += [
+            f"### {track.capitalize()} ({heading})",
+            "",
+            f"{DESCRIPTIONS[track].capitalize()}. {ranking.rule}",
+        ]
+        lines += ["", *table, *_rows(mine, columns, track != PRIVILEGED, ranking.order), ""]
+        if problems := open_problems_line(track, best_by_depth(mine), level):
+            lines += [problems, ""]
+    return lines
