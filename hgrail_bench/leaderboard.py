@@ -35,6 +35,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from . import ledger as ledger_io
 from .config import RunConfig, parse_config
 from .envs.calibration import backend_calibration, stored_calibration
 from .errors import UserError
@@ -71,16 +72,27 @@ from .leaderboard_tables import (
     protocol_depths,
     table_columns,
 )
-from .ledger import ledger_path
+from .ledger import (
+    DEFAULT_MIN_SEEDS,
+    DEFAULT_MIN_SEEDS_PER_TASK,
+    file_digest,
+    ledger_path,
+    read_ledger,
+    standing,
+)
+from .machine import cpu_identity
 from .metrics import eval_curve, summarize
+from .replicate import DIAGNOSTIC_RTOL, draw_seeds, replication_problem
 from .report import (
     format_agg,
     load_records,
     load_run_config,
 )
-from .runner import RunDir
+from .runner import RunDir, git_commit, package_versions
 from .shipped import DEFAULT_SUBMISSIONS_DIR as DEFAULT_SUBMISSIONS_DIR
 from .storage import atomic_write_text, load_json, safe_filename
+from .suite_report import is_suite_dir
+from .systems import resolve_system
 from .tracks import (
     entry_fields,
     refuse_identical_seeds,
@@ -137,8 +149,6 @@ def submit(
     :param official_dir: where ``exp1.yaml``/``exp2.yaml`` are (default: the repo's configs/).
     :return: the path written.
     """
-    from .suite_report import is_suite_dir
-
     if is_suite_dir(run_dir):
         return submit_suite(run_dir, system, out, name, official_dir)
     config = load_run_config(run_dir)
@@ -267,8 +277,6 @@ def verify(
     :raises SubmissionError: (a :class:`UserError`) naming the file and the reason; a re-run
         that does not replicate is written to the ledger first.
     """
-    from .ledger import file_digest
-
     path = Path(submission)
     data = _read_submission(path)
     if "suite" in data:
@@ -349,8 +357,6 @@ def _calibration_problem(config: RunConfig, data: Mapping[str, Any]) -> str | No
 
 def _declared(system_type: str) -> dict[str, Any]:
     """What a system class declares, read when it is resolved for a re-run."""
-    from .systems import resolve_system
-
     cls = resolve_system(system_type)
     return {
         "privileged": list(cls.privileged),
@@ -373,11 +379,6 @@ def rerun_entry(
     :raises SubmissionError: on the first seed that does not replicate (after writing the
         failure to the ledger), or when the system cannot be re-run here.
     """
-    from . import ledger as ledger_io
-    from .machine import cpu_identity
-    from .replicate import DIAGNOSTIC_RTOL
-    from .runner import git_commit, package_versions
-
     source = entry["source"]
     if not source["rerunnable"]:
         raise SubmissionError(
@@ -437,9 +438,6 @@ def replicate(
     :raises SubmissionError: (its reason prefixed by ``where``) at the first seed that does
         not replicate, naming the divergence and the versions or commit that differ here.
     """
-    from .replicate import draw_seeds, replication_problem
-    from .runner import git_commit, package_versions
-
     config = parse_config(data["config"])  # the systems' parameters validated here
     runs = {run["seed_index"]: run for run in data["runs"]}
     if seeds:
@@ -524,8 +522,6 @@ def apply_ledger(
     for a suite; default :data:`~hgrail_bench.ledger.DEFAULT_MIN_SEEDS_PER_TASK`; all of
     them when it has fewer) and no failed one; a verified entry shows what the verifier
     resolved when it re-ran it (the code, and whether the system is privileged)."""
-    from .ledger import DEFAULT_MIN_SEEDS_PER_TASK, standing
-
     found = standing(lines, entry["sha256"])
     parts = entry["tasks"] if entry.get("suite") else [entry["protocol"]]
     seeds = found.fewest_seeds(parts)
@@ -611,8 +607,6 @@ def build(
         :data:`~hgrail_bench.ledger.DEFAULT_MIN_SEEDS_PER_TASK`).
     :param progress: told one line per file as it is checked.
     """
-    from .ledger import DEFAULT_MIN_SEEDS, DEFAULT_MIN_SEEDS_PER_TASK, read_ledger
-
     if not submissions_dir.is_dir():
         raise UserError(f"{submissions_dir} is not a folder of submissions")
     ledger = ledger_path(submissions_dir)

@@ -13,22 +13,22 @@ import json
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from pydantic import ValidationError
 
+from .agents import registry
 from .config import RunConfig, load_config
 from .errors import UserError
+from .replicate import is_diagnostic
 from .report import (
     first_difference,
     protocol_part,
 )
 from .shipped import DEFAULT_SUBMISSIONS_DIR, shipped_configs
 from .storage import atomic_write_bytes
-
-if TYPE_CHECKING:
-    from .suites import Suite
-
+from .suites import Suite, load_suite
+from .systems import _entry_points, installed_version
 
 FORMAT = 3
 PREVIOUS_FORMATS = (2,)  # before submissions carried the CPU
@@ -77,8 +77,6 @@ def official_configs(official_dir: Path | None = None) -> dict[str, RunConfig]:
 
 def official_suites(official_dir: Path | None = None) -> dict[str, Suite]:
     """The official suites whose file exists, by name (``random-test``), every task loaded."""
-    from .suites import load_suite
-
     folder = DEFAULT_OFFICIAL_DIR if official_dir is None else official_dir
     return {
         name: load_suite(str(folder / filename))
@@ -124,9 +122,6 @@ def system_source(system_type: str) -> dict[str, Any]:
     ``{"origin", "distribution", "version", "rerunnable"}``. Only a built-in or an installed
     entry point can be re-run by a verifier; an import path names code that a verifier does
     not run (package it with an entry point, ``docs/byo_agent.md``)."""
-    from .agents import registry
-    from .systems import _entry_points, installed_version
-
     if ":" not in system_type and system_type in registry.TARGETS:
         version = installed_version("hgrail-bench")
         return {
@@ -310,8 +305,6 @@ def check_fields(path: Path, data: Mapping[str, Any], legacy: bool, where: str =
 def outcome_body(run: Mapping[str, Any]) -> str:
     """A seed's records without its index, config hash and float diagnostics: what two runs
     share when one is a copy of the other (a nudged loss does not make a copy new)."""
-    from .replicate import is_diagnostic
-
     evals = [
         {
             **e,
@@ -410,8 +403,6 @@ def is_privileged(system_type: str) -> bool:
     """Whether a built-in system declares privileged reads. Anything else is not imported to
     find out: its re-run records what it declares (``ledger.jsonl``), and until then it
     counts as an unverified learner."""
-    from .agents import registry
-
     if ":" in system_type or system_type not in registry.TARGETS:
         return False
     return bool(registry.load(system_type).privileged)

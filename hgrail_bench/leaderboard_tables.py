@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from .config import RunConfig
+from .machine import describe_cpu
 from .metrics import CURVES, METRIC, METRICS, Metric
 from .report import (
     depth_keys,
@@ -69,8 +70,6 @@ def describe_protocol(config: RunConfig) -> str:
 
 def verification_cell(entry: Mapping[str, Any]) -> str:
     """What the ledger says: seeds re-run (fewest over a suite's tasks), when, on what CPU."""
-    from .machine import describe_cpu
-
     verification = entry.get("verification") or {}
     latest = verification.get("latest")
     if not latest:
