@@ -18,7 +18,8 @@ rewrites every block; ``--cached`` rewrites the blocks from ``figures.json`` alo
 ``--check`` fails when a submission changed since ``figures.json`` or a committed block differs
 from what it regenerates to (``tests/test_results_docs.py`` runs it).
 
-Two kinds of block (``key=value`` arguments, lists comma-separated, no spaces):
+Two kinds of block read the submissions (``key=value`` arguments, lists comma-separated, no
+spaces):
 
 - ``results:protocol``: entries of the official protocols (``exp1``, ``exp2``), one row each.
   ``rows=`` lists them as ``NAME/SYSTEM`` (``NAME`` an entry's name, or a protocol for its
@@ -36,6 +37,25 @@ Two kinds of block (``key=value`` arguments, lists comma-separated, no spaces):
   competence over every (seed, task) run, with the stratified-bootstrap CI), ``task.depths``
   (one column per goal depth) and ``CURVE.METRIC`` (the mean over tasks of a metric's mean
   over seeds).
+
+Six kinds of block read committed files instead (paths from the repository's root), each
+recomputed from its files every time (a second or two), so that ``--cached`` needs nothing
+stored for them:
+
+- ``results:run``: a run directory's systems (``dirs=DIR``), or several runs' side by side
+  (``dirs=DIR:LABEL,DIR:LABEL``: a row per system and run, with a ``backend`` column of the
+  labels), scored from the raw records as ``hgrail-bench report`` scores them; ``systems=``
+  picks and orders the rows (default: the configs' order), ``columns=`` as a protocol block's
+  (``seeds``, ``CURVE.METRIC``, ``CURVE.iqm``, ``CURVE.depth``).
+- ``results:retention``: ``hgrail-bench evaluate``'s records under ``dir=``
+  (``SYSTEM/seed_KKK.json``), the final agents' task and skill competence where they were
+  trained and where they were evaluated, and the share kept (``systems=``;
+  ``labels=kinematic:twin,robosuite:robot`` names the backends).
+- ``results:tuning``: ``hgrail-bench tuning --json``'s file (``file=``).
+- ``results:robot-bench``, ``results:fidelity``: ``hgrail-bench bench --backend robosuite
+  --json``'s runs (``file=``, a list of runs or one): speed and tracking, median (range);
+  the twin's fidelity per family of action sequences (the runs must agree).
+- ``results:learners``: ``hgrail-bench bench --learners --json`` (``file=``).
 """
 
 from __future__ import annotations
@@ -44,10 +64,14 @@ import json
 import re
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from .errors import UserError
+from .evaluate import retention_table
 from .leaderboard import (
     OFFICIAL,
     OFFICIAL_SUITES,
@@ -62,8 +86,15 @@ from .leaderboard import (
 )
 from .leaderboard_suites import SUITE_RANKINGS
 from .ledger import DEFAULT_MIN_SEEDS, ledger_path, read_ledger
-from .metrics import CURVES, METRIC
-from .report import depth_header, depth_keys, format_agg, format_depths
+from .metrics import CURVES, METRIC, summarize
+from .report import (
+    depth_header,
+    depth_keys,
+    format_agg,
+    format_depths,
+    load_records,
+    load_run_config,
+)
 from .storage import atomic_write_text
 from .tracks import GIVEN, LEARNT, PRIVILEGED, TRACKS, Track, track_of
 
@@ -421,6 +452,238 @@ def suite_table(block: Block, entries: Sequence[Mapping[str, Any]]) -> list[str]
     return lines
 
 
+# -- tables of committed files: run directories, evaluations, bench and tuning JSON -----------
+#
+# These blocks read files of the repository (``dir=``, ``dirs=``, ``file=``: paths from its
+# root), not the submissions: each is recomputed from its files every time (a second or two at
+# most), so ``--cached`` and ``--check`` need nothing stored for them.
+
+
+def _repo_path(block: Block, root: Path, name: str) -> Path:
+    """The file or directory ``name`` (from the repository root) of a block."""
+    if not name:
+        raise UserError(f"{block.where()}: give the path of its data (from the repository root)")
+    path = root / name
+    if not path.exists():
+        raise UserError(f"{block.where()}: {name}: no such file or directory")
+    return path
+
+
+def _json_file(block: Block, root: Path) -> Any:
+    path = _repo_path(block, root, block.args.get("file", ""))
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as error:
+        raise UserError(f"{block.where()}: {path}: not readable JSON ({error})") from None
+
+
+def _names(block: Block) -> dict[str, str]:
+    """``labels=kinematic:twin,robosuite:robot``: what the table calls each backend."""
+    pairs = [item.partition(":") for item in block.args.get("labels", "").split(",") if item]
+    return {name: label for name, _, label in pairs}
+
+
+@lru_cache(maxsize=32)
+def _run_summary(run_dir: Path) -> dict[str, Any]:
+    """Every system's summary of a run directory, recomputed from its raw records (those of
+    the seeds finished, for a run stopped part way), in the config's order of systems."""
+    config = load_run_config(run_dir)
+    records = {name: seeds for name, seeds in load_records(run_dir, config).items() if seeds}
+    return dict(summarize(config, records)) if records else {}
+
+
+def run_table(block: Block, root: Path) -> list[str]:
+    """The table of a ``results:run`` block (see the module's docstring)."""
+    runs = []
+    for item in block.args.get("dirs", "").split(","):
+        name, _, label = item.partition(":")
+        runs.append((_run_summary(_repo_path(block, root, name)), label))
+    systems = block.args.get("systems", "").split(",")
+    if systems == [""]:
+        systems = list(dict.fromkeys(system for found, _ in runs for system in found))
+    rows: list[tuple[dict[str, Any], str]] = []
+    for system in systems:
+        mine = [(found[system], label) for found, label in runs if system in found]
+        if not mine:
+            raise UserError(f"{block.where()}: no run of dirs= has finished seeds of {system!r}")
+        rows += [({"system": system, "summary": s, "seeds": s["seeds"]}, lab) for s, lab in mine]
+    specs = block.args.get("columns", "").split(",")
+    if bad := [spec for spec in specs if spec.partition(".")[2].startswith("goals")]:
+        raise UserError(f"{block.where()}: column {bad[0]!r}: a run block has no goals columns")
+    if bad := [spec for spec in specs if spec in ("track", "first_skill")]:
+        raise UserError(f"{block.where()}: column {bad[0]!r}: an entry's, not a run's")
+    entries = [entry for entry, _ in rows]
+    chosen = [c for spec in specs for c in _protocol_column(block, spec, entries)]
+    labelled = any(label for _, label in rows)
+    lines = _markdown(
+        ["system", *(["backend"] if labelled else []), *(title for title, _ in chosen)]
+    )
+    for entry, label in rows:
+        row = [markdown_text(entry["system"]), *([markdown_text(label)] if labelled else [])]
+        row += [escape_cell(cell(entry)) for _, cell in chosen]
+        lines.append("| " + " | ".join(row) + " |")
+    return lines
+
+
+def retention_rows(block: Block, root: Path) -> list[dict[str, Any]]:
+    """:func:`~hgrail_bench.evaluate.retention_table` of the evaluations under ``dir=``
+    (``SYSTEM/seed_KKK.json``, as ``hgrail-bench evaluate`` writes them), ``systems=`` in
+    order (default: every folder, sorted)."""
+    folder = _repo_path(block, root, block.args.get("dir", ""))
+    wanted = block.args.get("systems", "").split(",")
+    systems = sorted(p.name for p in folder.iterdir() if p.is_dir()) if wanted == [""] else wanted
+    results = {}
+    for system in systems:
+        seeds = sorted((folder / system).glob("seed_*.json"))
+        if not seeds:
+            raise UserError(f"{block.where()}: no evaluations of {system!r} in {folder}")
+        results[system] = [json.loads(path.read_text()) for path in seeds]
+    return retention_table(results)
+
+
+def retention_block(block: Block, root: Path) -> list[str]:
+    """The table of a ``results:retention`` block: per system, task and skill competence of
+    the final agents on the backend they were trained on (their run's last evaluation) and on
+    the one they were evaluated on, and the share of task competence kept
+    (:func:`~hgrail_bench.report.print_retention`'s numbers)."""
+    rows = retention_rows(block, root)
+    names = _names(block)
+    there = names.get(rows[0]["trained_on"], rows[0]["trained_on"])
+    here = names.get(rows[0]["backend"], rows[0]["backend"])
+    lines = _markdown(
+        [
+            *("system", "seeds", f"task: {there}", f"task: {here}", "kept"),
+            *(f"skill: {there}", f"skill: {here}"),
+        ]
+    )
+    for row in rows:
+        kept = "-" if row["task_kept"] is None else f"{row['task_kept']:.0%}"
+        cells = [markdown_text(row["system"]), str(row["seeds"])]
+        cells += [format_agg(row["task_trained"]), format_agg(row["task"]), kept]
+        cells += [format_agg(row["skill_trained"]), format_agg(row["skill"])]
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
+def tuning_block(block: Block, root: Path) -> list[str]:
+    """The table of a ``results:tuning`` block: ``hgrail-bench tuning --json``'s file
+    (``file=``), one row per setting, ``*`` on the one the rule keeps
+    (:func:`~hgrail_bench.tuning.tuning_table`'s columns)."""
+    data = _json_file(block, root)
+    lines = _markdown(["setting", "system", "runs", "task AUC", "skill AUC", "objective", "s/run"])
+    chosen = set(data["chosen"].values())
+    for name, s in data["settings"].items():
+        mark = " \\*" if name in chosen else ""
+        cells = [markdown_text(name) + mark, markdown_text(s["system"]), str(s["runs"])]
+        cells += [f"{s[key]:.3f}" for key in ("task_auc", "skill_auc", "objective")]
+        lines.append("| " + " | ".join([*cells, f"{s['wall_s']:.0f}"]) + " |")
+    return lines
+
+
+def _runs(data: Any) -> list[dict[str, Any]]:
+    """A bench JSON's runs: a list of runs, or one run."""
+    return data if isinstance(data, list) else [data]
+
+
+def _median_range(values: Sequence[float], digits: int = 0, unit: str = "") -> str:
+    """``152 (129-168)``: the median of the runs and their range (the value alone for one run,
+    or when every run gave the same, to the digits shown)."""
+    text = [f"{v:,.{digits}f}" for v in (float(np.median(values)), min(values), max(values))]
+    if len(values) == 1 or text[1] == text[2]:
+        return f"{text[0]}{unit}"
+    return f"{text[0]}{unit} ({text[1]}-{text[2]})"
+
+
+def robot_bench_block(block: Block, root: Path) -> list[str]:
+    """The table of a ``results:robot-bench`` block: ``hgrail-bench bench --backend robosuite
+    --json``'s runs (``file=``, a list of runs or one), the median of the runs (range)."""
+    runs = _runs(_json_file(block, root))
+
+    def figure(key: str, digits: int = 0, scale: float = 1.0, unit: str = "") -> str:
+        return _median_range([r[key] * scale for r in runs], digits, unit)
+
+    def tracking(side: str) -> str:
+        mean, worst = f"{side}_tracking_error_m", f"{side}_tracking_error_max_m"
+        values = [figure(mean, 2, 100), figure(worst, 1, 100)]
+        points = [v.partition(" ")[0] for v in values]
+        ranges = [v.partition(" ")[2].strip("()") for v in values]
+        text = f"{points[0]} / {points[1]} cm"
+        return (
+            text
+            if not any(ranges)
+            else f"{text} ({ranges[0] or points[0]} / {ranges[1] or points[1]})"
+        )
+
+    steps = runs[0]["control"]["control_freq"]
+    substeps = round(1 / steps / runs[0]["timestep"])
+    first = f"{len(runs)} runs: median (range)" if len(runs) > 1 else "one run"
+    lines = _markdown([first, "ours", "stock robosuite, same settings"])
+    lines += [
+        f"| control steps/s ({steps:g} Hz: {substeps} substeps each) | {figure('ours_steps_per_s')}"
+        f" | {figure('stock_steps_per_s', 1)} |",
+        f"| ratio | {figure('ratio', 1, unit='x')} | |",
+        f"| tracking error, mean / max | {tracking('ours')} | {tracking('stock')} |",
+        "| raw MuJoCo stepping of our scene, no controller (the ceiling) | "
+        f"{figure('raw_mujoco_steps_per_s', unit=' steps/s')} | |",
+    ]
+    return lines
+
+
+#: the fidelity block's families of action sequences, as the table names them
+FAMILIES = {"random": "random", "reach": "scripted reaches", "sweep": "low sweeps"}
+
+
+def fidelity_block(block: Block, root: Path) -> list[str]:
+    """The table of a ``results:fidelity`` block: the twin's fidelity to the robot in a
+    bench JSON (``file=``; a list of runs must agree, as the fidelity block is deterministic),
+    per family of action sequences and pooled."""
+    runs = _runs(_json_file(block, root))
+    found = runs[0]["fidelity"]
+    if any(r["fidelity"] != found for r in runs):
+        raise UserError(f"{block.where()}: the runs of {block.args['file']} differ in fidelity")
+    lines = _markdown(
+        [
+            *(f"sequences ({found['steps']} steps each)", "wrist gap, mean", "wrist gap, max"),
+            *("presses twin / robot", "press agreement"),
+        ]
+    )
+    for key, family in [*found["families"].items(), ("all", found)]:
+        name = FAMILIES.get(key, key)
+        cells = [
+            name,
+            f"{family['wrist_gap_mean_m'] * 100:.2f} cm",
+            f"{family['wrist_gap_max_m'] * 100:.1f} cm",
+            f"{family['twin_presses']} / {family['robot_presses']}",
+            f"{family['press_agreement']:.3f}",
+        ]
+        if key == "all":
+            cells = [f"**{c}**" if i in (0, 1, 2, 4) else c for i, c in enumerate(cells)]
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
+def learners_block(block: Block, root: Path) -> list[str]:
+    """The table of a ``results:learners`` block: ``hgrail-bench bench --learners --json``
+    (``file=``), the learners' step times in NumPy and compiled, per system."""
+    data = _json_file(block, root)
+    lines = _markdown(
+        [
+            *("system", "training step, learner: NumPy / compiled µs", "ratio"),
+            *("whole training step ratio", "evaluation step, learner ratio"),
+        ]
+    )
+    for system, s in data["systems"].items():
+        cells = [
+            markdown_text(system),
+            f"{s['numpy_us_per_step']:.1f} / {s['compiled_us_per_step']:.1f}",
+            f"{s['ratio']:.2f}",
+            f"{s['whole_train_step']['ratio']:.2f}",
+            f"{s['eval']['ratio']:.2f}",
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
 def _markdown(header: Sequence[str]) -> list[str]:
     return ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
 
@@ -429,17 +692,31 @@ KINDS: dict[str, Callable[[Block, Sequence[Mapping[str, Any]]], list[str]]] = {
     "protocol": protocol_table,
     "suite": suite_table,
 }
+#: the blocks of committed files (read from the repository root), not of the submissions
+FILE_KINDS: dict[str, Callable[[Block, Path], list[str]]] = {
+    "run": run_table,
+    "retention": retention_block,
+    "tuning": tuning_block,
+    "robot-bench": robot_bench_block,
+    "fidelity": fidelity_block,
+    "learners": learners_block,
+}
 
 
-def render(path: Path, text: str, figures: Mapping[str, Any]) -> str:
-    """``text`` with every results block regenerated from ``figures``."""
+def render(path: Path, text: str, figures: Mapping[str, Any], root: Path = Path(".")) -> str:
+    """``text`` with every results block regenerated from ``figures`` (the blocks of committed
+    files from the files under ``root``, the repository's root)."""
     out, at = [], 0
     for block in blocks(path, text):
-        if block.kind not in KINDS:
+        if block.kind in FILE_KINDS:
+            lines = FILE_KINDS[block.kind](block, root)
+        elif block.kind in KINDS:
+            lines = KINDS[block.kind](block, figures["entries"])
+        else:
             raise UserError(
-                f"{block.where()}: unknown results block {block.kind!r} (one of {', '.join(KINDS)})"
+                f"{block.where()}: unknown results block {block.kind!r} (one of "
+                f"{', '.join([*KINDS, *FILE_KINDS])})"
             )
-        lines = KINDS[block.kind](block, figures["entries"])
         out += [text[at : block.start], *(f"{block.indent}{line}\n" for line in lines)]
         at = block.end
     return "".join(out) + text[at:]
@@ -463,7 +740,7 @@ def differences(root: Path, figures: Mapping[str, Any]) -> list[str]:
     return [
         str(path.relative_to(root))
         for path in doc_files(root)
-        if render(path, text := path.read_text(), figures) != text
+        if render(path, text := path.read_text(), figures, root) != text
     ]
 
 
@@ -472,7 +749,7 @@ def write_docs(root: Path, figures: Mapping[str, Any]) -> list[Path]:
     changed = []
     for path in doc_files(root):
         text = path.read_text()
-        new = render(path, text, figures)
+        new = render(path, text, figures, root)
         if new != text:
             atomic_write_text(path, new)
             changed.append(path)

@@ -23,6 +23,8 @@ from hgrail_bench.report import load_records, per_seed, report
 from hgrail_bench.results_docs import (
     BLOCK,
     FIGURES,
+    FILE_KINDS,
+    blocks,
     collect,
     differences,
     doc_files,
@@ -134,6 +136,93 @@ def test_an_indented_block_stays_indented(figures: dict[str, Any]) -> None:
 def test_docs_check_is_a_command(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["docs", "--check", "--root", str(ROOT), "--submissions", str(SUBMISSIONS)]) == 0
     assert "matches the records" in capsys.readouterr().out
+
+
+# -- blocks of committed files (run directories, evaluations, bench and tuning JSON) ---------
+
+#: a block of each kind that reads committed files, and a number of its table to edit
+FILE_BLOCKS = {
+    "run": ("docs/robot.md", "0.87 [0.79, 0.94]"),
+    "retention": ("docs/robot.md", "0.36 [0.33, 0.38]"),
+    "tuning": ("docs/sb3.md", "0.642"),
+    "robot-bench": ("docs/robot.md", "152 (129-168)"),
+    "fidelity": ("docs/robot.md", "106 / 109"),
+    "learners": ("docs/speed.md", "219.7 / 105.6"),
+}
+
+
+def test_the_blocks_of_committed_files_are_what_their_files_give(figures: dict[str, Any]) -> None:
+    """Regenerating every doc from the committed files (and figures.json) changes nothing,
+    and every kind of file block is used."""
+    assert differences(ROOT, figures) == []
+    kinds = {block.kind for path in doc_files(ROOT) for block in blocks(path, path.read_text())}
+    assert set(FILE_KINDS) <= kinds
+
+
+@pytest.mark.parametrize("kind", sorted(FILE_BLOCKS))
+def test_editing_a_number_of_a_file_block_fails(kind: str, figures: dict[str, Any]) -> None:
+    name, number = FILE_BLOCKS[kind]
+    path = ROOT / name
+    text = path.read_text()
+    mine = [b for b in blocks(path, text) if b.kind == kind and number in b.body]
+    assert mine, (kind, number)
+    block = mine[0]
+    edited_body = block.body.replace(number, number.replace("1", "2").replace("0", "9"), 1)
+    assert edited_body != block.body
+    edited = text[: block.start] + edited_body + text[block.end :]
+    assert render(path, edited, figures, ROOT) == text  # the command puts the files' number back
+
+
+def test_a_run_block_scores_the_raw_records_as_the_summary_does() -> None:
+    """The run block's numbers are those of the run's committed summary.json (both from the
+    raw records), and the first columns are the system and the run's label."""
+    run = ROOT / "docs" / "results" / "robot" / "exp1_robot"
+    summary = json.loads((run / "summary.json").read_text())["systems"]
+    text = (
+        "<!-- results:run dirs=docs/results/robot/exp1_robot:robot columns=seeds,task.final -->\n"
+    )
+    lines = render(Path("doc.md"), text + "<!-- /results -->\n", {"entries": []}, ROOT)
+    rows = {line.split(" | ")[0][2:]: line for line in lines.splitlines()[3:-1]}
+    assert set(rows) == {markdown_text(name) for name in summary}
+    final = summary["hgrail"]["task_competence"]["final"]
+    lo, hi = final["ci95"]
+    assert rows["hgrail"] == f"| hgrail | robot | 5 | {final['mean']:.2f} [{lo:.2f}, {hi:.2f}] |"
+
+
+def test_a_retention_block_has_the_evaluations_numbers(figures: dict[str, Any]) -> None:
+    folder = ROOT / "docs" / "results" / "robot" / "evaluations" / "mgrail"
+    seeds = [json.loads(p.read_text()) for p in sorted(folder.glob("seed_*.json"))]
+    here = sum(s["task_competence"] for s in seeds) / len(seeds)
+    there = sum(s["trained_backend_task_competence"] for s in seeds) / len(seeds)
+    marker = "<!-- results:retention dir=docs/results/robot/evaluations systems=mgrail -->\n"
+    out = render(Path("doc.md"), marker + "<!-- /results -->\n", figures, ROOT).splitlines()
+    assert out[1] == (
+        "| system | seeds | task: kinematic | task: robosuite | kept | skill: kinematic | "
+        "skill: robosuite |"
+    )
+    cells = out[3].strip("| ").split(" | ")
+    assert cells[:2] == ["mgrail", str(len(seeds))]
+    assert cells[2].startswith(f"{there:.2f} [") and cells[3].startswith(f"{here:.2f} [")
+    assert cells[4] == f"{here / there:.0%}"
+
+
+def test_a_bad_file_block_is_one_line(tmp_path: Path, figures: dict[str, Any]) -> None:
+    def table(marker: str) -> str:
+        return render(Path("doc.md"), f"<!-- {marker} -->\n<!-- /results -->\n", figures, tmp_path)
+
+    with pytest.raises(UserError, match=r"doc\.md:1: nowhere: no such file or directory"):
+        table("results:run dirs=nowhere columns=task.final")
+    with pytest.raises(UserError, match=r"doc\.md:1: give the path"):
+        table("results:learners")
+    runs = json.loads((ROOT / "docs/results/robot/bench_robosuite_runs.json").read_text())
+    runs[1]["fidelity"]["robot_presses"] += 1
+    (tmp_path / "runs.json").write_text(json.dumps(runs))
+    with pytest.raises(UserError, match="differ in fidelity"):
+        table("results:fidelity file=runs.json")
+    assert "129-168" in table("results:robot-bench file=runs.json")  # speed may differ
+    (tmp_path / "bad.json").write_text("{")
+    with pytest.raises(UserError, match="not readable JSON"):
+        table("results:tuning file=bad.json")
 
 
 @pytest.mark.slow
