@@ -38,7 +38,7 @@ spaces):
   (one column per goal depth) and ``CURVE.METRIC`` (the mean over tasks of a metric's mean
   over seeds).
 
-Six kinds of block read committed files instead (paths from the repository's root), each
+Seven kinds of block read committed files instead (paths from the repository's root), each
 recomputed from its files every time (a second or two), so that ``--cached`` needs nothing
 stored for them:
 
@@ -52,6 +52,8 @@ stored for them:
   trained and where they were evaluated, and the share kept (``systems=``;
   ``labels=kinematic:twin,robosuite:robot`` names the backends).
 - ``results:tuning``: ``hgrail-bench tuning --json``'s file (``file=``).
+- ``results:kinematic-bench``: ``hgrail-bench bench --backend kinematic --json``'s runs
+  (``file=``, a list of runs or one), median (range), against the targets they record.
 - ``results:robot-bench``, ``results:fidelity``: ``hgrail-bench bench --backend robosuite
   --json``'s runs (``file=``, a list of runs or one): speed and tracking, median (range);
   the twin's fidelity per family of action sequences (the runs must agree).
@@ -629,6 +631,31 @@ def robot_bench_block(block: Block, root: Path) -> list[str]:
     return lines
 
 
+def kinematic_bench_block(block: Block, root: Path) -> list[str]:
+    """The table of a ``results:kinematic-bench`` block: ``hgrail-bench bench --backend
+    kinematic --json``'s runs (``file=``, a list of runs or one), the median of the runs
+    (range) against the targets they record."""
+    runs = _runs(_json_file(block, root))
+    batches = {r["batch"] for r in runs}
+    if len(batches) > 1:
+        raise UserError(f"{block.where()}: the runs of {block.args['file']} differ in --batch")
+    first = f"{len(runs)} runs: median (range)" if len(runs) > 1 else "one run"
+    lines = _markdown([first, "steps/s", "target"])
+    what = {
+        "gym_env_steps_per_s": "through `gymnasium.make` (all wrappers, random actions, resets)",
+        "batched_steps_per_s": f"a batch of {batches.pop()} worlds",
+    }
+    for key, text in what.items():
+        target = runs[0]["targets"].get(key)
+        cells = [
+            text,
+            _median_range([r[key] for r in runs]),
+            "" if target is None else f"{target:,}",
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
 #: the fidelity block's families of action sequences, as the table names them
 FAMILIES = {"random": "random", "reach": "scripted reaches", "sweep": "low sweeps"}
 
@@ -697,6 +724,7 @@ FILE_KINDS: dict[str, Callable[[Block, Path], list[str]]] = {
     "run": run_table,
     "retention": retention_block,
     "tuning": tuning_block,
+    "kinematic-bench": kinematic_bench_block,
     "robot-bench": robot_bench_block,
     "fidelity": fidelity_block,
     "learners": learners_block,

@@ -148,6 +148,7 @@ FILE_BLOCKS = {
     "robot-bench": ("docs/robot.md", "152 (129-168)"),
     "fidelity": ("docs/robot.md", "106 / 109"),
     "learners": ("docs/speed.md", "219.7 / 105.6"),
+    "kinematic-bench": ("docs/speed.md", "29,083 (23,863-42,283)"),
 }
 
 
