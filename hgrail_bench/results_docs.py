@@ -38,7 +38,7 @@ spaces):
   (one column per goal depth) and ``CURVE.METRIC`` (the mean over tasks of a metric's mean
   over seeds).
 
-Seven kinds of block read committed files instead (paths from the repository's root), each
+Eight kinds of block read committed files instead (paths from the repository's root), each
 recomputed from its files every time (a second or two), so that ``--cached`` needs nothing
 stored for them:
 
@@ -52,6 +52,10 @@ stored for them:
   trained and where they were evaluated, and the share kept (``systems=``;
   ``labels=kinematic:twin,robosuite:robot`` names the backends).
 - ``results:tuning``: ``hgrail-bench tuning --json``'s file (``file=``).
+- ``results:seeds``: the first seeds of reference submissions side by side, one value per seed
+  (``systems=``, ``rows=PROTOCOL:CURVE.METRIC``, ``seeds=PROTOCOL:K``; ``CURVE.before`` and
+  ``CURVE.after``: the mean of the evaluations just before and after the first change), read
+  from their files in ``leaderboard/submissions/``.
 - ``results:kinematic-bench``: ``hgrail-bench bench --backend kinematic --json``'s runs
   (``file=``, a list of runs or one), median (range), against the targets they record.
 - ``results:robot-bench``, ``results:fidelity``: ``hgrail-bench bench --backend robosuite
@@ -72,6 +76,7 @@ from typing import Any
 
 import numpy as np
 
+from .config import RunConfig
 from .errors import UserError
 from .evaluate import retention_table
 from .leaderboard import (
@@ -88,8 +93,11 @@ from .leaderboard import (
 )
 from .leaderboard_suites import SUITE_RANKINGS
 from .ledger import DEFAULT_MIN_SEEDS, ledger_path, read_ledger
-from .metrics import CURVES, METRIC, summarize
+from .metrics import CURVES, METRIC, eval_curve, seed_metrics, summarize
+from .references import read_submitted
 from .report import (
+    Submitted,
+    _seed_cell,
     depth_header,
     depth_keys,
     format_agg,
@@ -656,6 +664,66 @@ def kinematic_bench_block(block: Block, root: Path) -> list[str]:
     return lines
 
 
+@lru_cache(maxsize=32)
+def _submitted(path: Path) -> Submitted:
+    return read_submitted(path)
+
+
+def _seed_values(config: RunConfig, record: Mapping[str, Any], curve: str, key: str) -> str:
+    """One seed's value of ``CURVE.KEY`` in a seeds block: a metric of the metric table, or
+    ``before`` / ``after``, the mean of the evaluations in the last ``final_fraction`` of the
+    epochs before the first change and in as many epochs from it."""
+    if key not in ("before", "after"):
+        return _seed_cell(seed_metrics(config, record)[curve], METRIC[key])
+    change = config.task().schedule.change_epochs[0]
+    window = config.metrics.final_fraction * change
+    x = [int(e["epoch"]) for e in record["evals"]]
+    y = eval_curve(record, curve.partition("_")[0])
+    if key == "before":
+        found = [v for e, v in zip(x, y, strict=True) if change - window <= e < change]
+    else:
+        found = [v for e, v in zip(x, y, strict=True) if change <= e < change + window]
+    return f"{sum(found) / len(found):.2f}"
+
+
+def seeds_block(block: Block, root: Path) -> list[str]:
+    """The table of a ``results:seeds`` block: the first seeds of reference submissions, one
+    column per system (``systems=``), one row per ``rows=PROTOCOL:CURVE.KEY`` (``KEY`` a metric
+    of the metric table, or ``before`` / ``after`` the first change), ``seeds=PROTOCOL:K,...``
+    how many seeds; each cell the seeds' values, one where they all agree. The records are
+    read from ``leaderboard/submissions/reference-PROTOCOL_SYSTEM.json.gz``."""
+    systems = block.args.get("systems", "").split(",")
+    counts = dict(item.partition(":")[::2] for item in block.args.get("seeds", "").split(","))
+    lines = _markdown(["per seed", *(markdown_text(system) for system in systems)])
+    for spec in block.args.get("rows", "").split(","):
+        protocol, _, rest = spec.partition(":")
+        curve_name, _, key = rest.partition(".")
+        curve = _curve(curve_name)
+        by_change = key in ("before", "after") and curve != "train_success"
+        if curve not in CURVES or (key not in METRIC and not by_change):
+            raise UserError(f"{block.where()}: row {spec!r}: give PROTOCOL:CURVE.METRIC")
+        if not counts.get(protocol, "").isdigit():
+            raise UserError(f"{block.where()}: row {spec!r}: give seeds={protocol}:K")
+        cells, title = [], ""
+        for system in systems:
+            name = f"leaderboard/submissions/reference-{protocol}_{system}.json.gz"
+            found = _submitted(_repo_path(block, root, name))
+            seeds = found.records[: int(counts[protocol])]
+            values = [_seed_values(found.config, record, curve, key) for record in seeds]
+            cells.append(values[0] if len(set(values)) == 1 else ", ".join(values))
+            if key in ("before", "after"):
+                change = found.config.task().schedule.change_epochs[0]
+                step = found.config.protocol.eval_every
+                window = int(found.config.metrics.final_fraction * change)
+                start = change - window if key == "before" else change
+                title = f"mean of epochs {start}-{start + window - step} ({key} the change)"
+            else:
+                title = METRIC[key].label
+        header = f"{protocol}, {CURVES[curve]}: {title} (seeds 0-{int(counts[protocol]) - 1})"
+        lines.append("| " + " | ".join([header, *cells]) + " |")
+    return lines
+
+
 #: the fidelity block's families of action sequences, as the table names them
 FAMILIES = {"random": "random", "reach": "scripted reaches", "sweep": "low sweeps"}
 
@@ -725,6 +793,7 @@ FILE_KINDS: dict[str, Callable[[Block, Path], list[str]]] = {
     "retention": retention_block,
     "tuning": tuning_block,
     "kinematic-bench": kinematic_bench_block,
+    "seeds": seeds_block,
     "robot-bench": robot_bench_block,
     "fidelity": fidelity_block,
     "learners": learners_block,

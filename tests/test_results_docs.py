@@ -149,6 +149,7 @@ FILE_BLOCKS = {
     "fidelity": ("docs/robot.md", "106 / 109"),
     "learners": ("docs/speed.md", "219.7 / 105.6"),
     "kinematic-bench": ("docs/speed.md", "29,083 (23,863-42,283)"),
+    "seeds": ("docs/on_demand.md", "260, 140, 440"),
 }
 
 
@@ -221,6 +222,8 @@ def test_a_bad_file_block_is_one_line(tmp_path: Path, figures: dict[str, Any]) -
     with pytest.raises(UserError, match="differ in fidelity"):
         table("results:fidelity file=runs.json")
     assert "129-168" in table("results:robot-bench file=runs.json")  # speed may differ
+    with pytest.raises(UserError, match=r"row 'exp1:task\.nothing': give PROTOCOL:CURVE"):
+        table("results:seeds systems=hgrail seeds=exp1:2 rows=exp1:task.nothing")
     (tmp_path / "bad.json").write_text("{")
     with pytest.raises(UserError, match="not readable JSON"):
         table("results:tuning file=bad.json")
