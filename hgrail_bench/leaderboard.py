@@ -402,6 +402,8 @@ def rerun_entry(
         "passed": False,
         "reason": None,
     }
+    if entry.get("transfer", {}).get("official"):  # its re-runs redo the robot evaluation too
+        line["rule"]["transfer"] = "robot evaluation of the re-run agents, outcomes identical"
     within, largest = 0, 0.0
     before = ledger_io.standing(ledger_io.read_ledger(ledger), entry["sha256"]).seeds
     try:

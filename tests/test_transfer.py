@@ -188,7 +188,8 @@ def test_a_rerun_reevaluates_the_transfer_score_on_the_robot(tmp_path: Path) -> 
     evaluate_run(tmp_path / "run", "robosuite")
     path = submit(tmp_path / "run", "hgrail", tmp_path / "real.json", "Real", folder)
     assert verify(path, folder, seeds=[1])["rerun"] == {"exp1": [1]}
-    assert ledger.read_ledger(ledger.ledger_path(path.parent))[-1]["passed"]
+    line = ledger.read_ledger(ledger.ledger_path(path.parent))[-1]
+    assert line["passed"] and "robot evaluation" in line["rule"]["transfer"]
 
     def flip(data: dict[str, Any]) -> None:
         seed = data["transfer"]["seeds"][0]
