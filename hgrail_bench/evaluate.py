@@ -58,16 +58,27 @@ def _refuse_pickled(run_dir: RunDir, unit: Unit) -> None:
     )
 
 
-def _load_final(config: RunConfig, run_dir: RunDir, unit: Unit) -> tuple[Agent, dict[str, Any]]:
+def _restored(
+    config: RunConfig, system: str, seed_index: int, state: dict[str, Any], isolated: bool
+) -> Agent:
+    """The final agent of ``system``'s seed ``seed_index`` rebuilt from its kept ``state`` (an
+    isolated agent in its own process when ``isolated``)."""
     from .isolation import in_process_state
-    from .protocol import build_agent, unit_seeds
+    from .protocol import start_agent, unit_seeds
+
+    agent = start_agent(config, system, unit_seeds(config.seed, seed_index)[0], isolated)
+    if not isolated:
+        state = in_process_state(state, type(agent))  # that of an isolated run opens here too
+    agent.load_state_dict(state["agent"])
+    return agent
+
+
+def _final_state(config: RunConfig, run_dir: RunDir, unit: Unit) -> dict[str, Any]:
+    """What the run kept of ``unit``'s final agent (``agents/<system>/seed_<kkk>.npz``)."""
     from .state_io import load_state, system_modules
 
-    agent = build_agent(config, unit.system, unit_seeds(config.seed, unit.seed_index)[0])
-    state = load_state(run_dir.final_agent(unit), system_modules(type(agent)))
-    state = in_process_state(state, type(agent))  # that of an isolated run opens here too
-    agent.load_state_dict(state["agent"])
-    return agent, state
+    cls = resolve_system(config.system_type(unit.system))
+    return load_state(run_dir.final_agent(unit), system_modules(cls))
 
 
 def load_final_agent(root: Path, system: str, seed_index: int = 0) -> Agent:
@@ -84,7 +95,7 @@ def load_final_agent(root: Path, system: str, seed_index: int = 0) -> Agent:
     _refuse_pickled(run_dir, unit)
     if not run_dir.final_agent(unit).exists():
         raise UserError(f"{root} keeps no final agent of {system} seed {seed_index}")
-    return _load_final(config, run_dir, unit)[0]
+    return _restored(config, system, seed_index, _final_state(config, run_dir, unit), False)
 
 
 def evaluate_final(
@@ -99,30 +110,27 @@ def evaluate_final(
     :meth:`~hgrail_bench.protocol.UnitRun.final_agent_state` keeps) in a fresh evaluation world
     of ``backend``: the epoch it was kept at and the result. ``isolated``: the state is an
     isolated agent's, which is rebuilt in its own process."""
-    from .isolation import in_process_state
-    from .protocol import evaluate, make_eval_world, set_torch_rng_state, start_agent, unit_seeds
+    from .isolation import IsolatedAgent
+    from .protocol import evaluate, make_eval_world, set_torch_rng_state
 
-    agent = start_agent(config, system, unit_seeds(config.seed, seed_index)[0], isolated)
-    state = final_state if isolated else in_process_state(final_state, type(agent))
+    agent = _restored(config, system, seed_index, final_state, isolated)
     try:
-        agent.load_state_dict(state["agent"])
-        set_torch_rng_state(state["torch_rng"])
+        set_torch_rng_state(final_state["torch_rng"])
         task = config.task()
-        epoch = int(state["epoch"])
+        epoch = int(final_state["epoch"])
         graph = task.schedule.graph_at(epoch)
         if agent.privileged:
             agent.observe_graph(graph)
         world = make_eval_world(task, backend)
         try:
             result = evaluate(
-                agent, world, graph, config, state["eval_rng"], task.positions_at(epoch)
+                agent, world, graph, config, final_state["eval_rng"], task.positions_at(epoch)
             )
         finally:
             world.close()
     finally:
-        close = getattr(agent, "close", None)  # an isolated agent's process
-        if isolated and callable(close):
-            close()
+        if isinstance(agent, IsolatedAgent):  # its own process
+            agent.close()
     return epoch, result
 
 
@@ -142,14 +150,12 @@ def seed_result(seed_index: int, epoch: int, result: Evaluation) -> dict[str, An
 def evaluate_unit(config_data: dict[str, Any], unit: Unit, root: str, backend: str) -> Unit:
     """Evaluate one final agent on ``backend`` and store the result (a worker's whole job)."""
     from .protocol import single_threaded_torch
-    from .state_io import load_state, system_modules
 
     config = parse_config(config_data)
     single_threaded_torch(config, unit.system)
     run_dir = RunDir(Path(root))
     _refuse_pickled(run_dir, unit)
-    cls = resolve_system(config.system_type(unit.system))
-    state = load_state(run_dir.final_agent(unit), system_modules(cls))
+    state = _final_state(config, run_dir, unit)
     epoch, result = evaluate_final(config, unit.system, unit.seed_index, state, backend)
     original = load_json(run_dir.raw(unit))["evals"][-1]
     atomic_write_json(

@@ -33,7 +33,7 @@ import zlib
 from collections.abc import Callable, Collection, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from . import ledger as ledger_io
 from .config import RunConfig, parse_config
@@ -101,13 +101,11 @@ from .transfer import (
     block_from_run,
     check_block,
     fidelity_line,
+    has_scores,
     official_calibration,
     score,
+    shows_robot,
 )
-
-if TYPE_CHECKING:
-    pass
-
 
 LEGACY_FORMATS = (1,)  # before submissions carried versions and commit
 #: the keys a protocol submission may have (format 1 has fewer), a suite's, a suite task's
@@ -495,11 +493,11 @@ def _protocol_table(name: str, reference: RunConfig | None, entries: Sequence[di
     lines += [describe_protocol(reference) + ".", ""]
     if not entries:
         return [*lines, "No submissions yet.", ""]
-    if reference.backend != "kinematic" or any("transfer" in e for e in entries):
+    if shows_robot(reference, entries):
         picture = "![A reference agent's evaluation on the robot](../docs/img/baxter_oracle.png)"
         lines += [fidelity_line(), "", picture, ""]
     change = bool(reference.task().schedule.change_epochs)
-    columns = table_columns(change, protocol_depths(entries), any("transfer" in e for e in entries))
+    columns = table_columns(change, protocol_depths(entries), has_scores(entries))
     return lines + markdown_tables(entries, columns, name, level=reference.metrics.threshold)
 
 

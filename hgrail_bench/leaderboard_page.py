@@ -54,7 +54,7 @@ from .report import bootstrap_band
 from .storage import atomic_write_text
 from .suites import Suite
 from .tracks import DESCRIPTIONS, Track, by_track, open_problems_line
-from .transfer import ROBOT_PICTURE, fidelity_line
+from .transfer import ROBOT_PICTURE, fidelity_line, has_scores, shows_robot
 
 STYLE = """
 body { font-family: system-ui, sans-serif; margin: 2em auto; max-width: 1400px; color: #222; }
@@ -200,16 +200,14 @@ def _protocol_section(
     out.append(f"<p>{html.escape(describe_protocol(reference))}.</p>")
     if not entries:
         return [*out, "<p>No submissions yet.</p>", "</section>"]
-    if reference.backend != "kinematic" or any("transfer" in e for e in entries):
+    if shows_robot(reference, entries):
         out.append(f"<p>{html.escape(fidelity_line())}</p>")
         if ROBOT_PICTURE.is_file():
             png = base64.b64encode(ROBOT_PICTURE.read_bytes()).decode()
             caption = "A reference agent (the oracle) at the end of an epoch on the robot."
             out.append(_figure_html(png, "the robot", caption))
     changes = reference.task().schedule.change_epochs
-    columns = table_columns(
-        bool(changes), protocol_depths(entries), any("transfer" in e for e in entries)
-    )
+    columns = table_columns(bool(changes), protocol_depths(entries), has_scores(entries))
     tables, every = _track_tables(
         entries, columns, PROTOCOL_RANKINGS, protocol_best_by_depth, reference.metrics.threshold
     )

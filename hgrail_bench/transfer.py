@@ -158,6 +158,17 @@ ROBOT_HEADER = "task competence on the robot (twin-trained): final"
 KEPT_HEADER = "kept on the robot (robot / twin)"
 
 
+def has_scores(entries: Sequence[Mapping[str, Any]]) -> bool:
+    """Whether a table of ``entries`` needs the transfer columns."""
+    return any("transfer" in entry for entry in entries)
+
+
+def shows_robot(reference: RunConfig, entries: Sequence[Mapping[str, Any]]) -> bool:
+    """Whether a protocol's table shows the robot's calibration, fidelity and picture: it is
+    trained on the robot, or one of its entries has a transfer score."""
+    return reference.backend == TRANSFER_BACKEND or has_scores(entries)
+
+
 def robot_cell(entry: Mapping[str, Any]) -> str:
     """An entry's task competence on the robot, ``mean [95% CI]``; ``-`` without a transfer
     score; a score made under another calibration is named, never shown as a number."""
