@@ -71,7 +71,7 @@ _BaseParams = Params
 class Agent(ABC):
     """A system: it picks which goal to practise each trial and drives the wrist.
 
-    The protocol owns the loop (see ``hgrail_bench/protocol.py``). In training it calls, per
+    The protocol owns the loop (see ``hgrail_bench/harness/protocol.py``). In training it calls, per
     epoch, ``begin_epoch``; per trial ``select_goal`` then, per step, ``act`` and ``observe``,
     then ``end_trial``; and ``end_epoch``. In evaluation learning is frozen: it calls only
     ``next_subgoal`` (how the system pursues a target on demand) and ``act`` with

@@ -20,7 +20,7 @@ Skill = Callable[[int, Perception], np.ndarray]
 
 
 def agent_skill(agent: Agent, seed: int = 0) -> Skill:
-    """The skills of ``agent`` (e.g. ``hgrail_bench.evaluate.load_final_agent``): goal g's
+    """The skills of ``agent`` (e.g. ``hgrail_bench.harness.evaluate.load_final_agent``): goal g's
     option is ``agent.act([g], ...)`` with ``explore=False``.
 
     :param agent: a system whose ``act`` drives the wrist for a goal.

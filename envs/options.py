@@ -47,7 +47,7 @@ class ButtonOptionsEnv(gym.Env[np.ndarray, np.int64]):
     truncates after one epoch of 8 trials.
 
     :param skills: the option policies: a :data:`Skill` callable, or a learnt one: an agent
-        of a trained run (``hgrail_bench.evaluate.load_final_agent``) or a goal-conditioned
+        of a trained run (``hgrail_bench.harness.evaluate.load_final_agent``) or a goal-conditioned
         SB3 model with ``flat_sac``'s observation (see
         ``hgrail_bench.agents.option_skills``); default: scripted straight-line reaching.
     :param trial_steps: T, the steps after which an option times out.

@@ -42,13 +42,13 @@ import numpy as np
 from pydantic import ValidationError
 
 from .agents.base import PRIVILEGES, Agent, interface_problem, perceived
-from .config import RunConfig, parse_config
 from .envs.kinematic import KinematicWorld
 from .envs.task import ButtonTask, Graph, Schedule
 from .errors import UserError
-from .protocol import GoalOutOfRange, UnitRun, build_agent
-from .state_io import StateFileError
-from .systems import resolve_system
+from .harness.config import RunConfig, parse_config
+from .harness.protocol import GoalOutOfRange, UnitRun, build_agent
+from .harness.state_io import StateFileError
+from .harness.systems import resolve_system
 from .tracks import (
     LEARNT_SKILL_BOUND,
     assign,

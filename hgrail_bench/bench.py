@@ -9,7 +9,7 @@ import numpy as np
 
 from .envs.kinematic import KinematicWorld
 from .envs.task import ButtonTask
-from .progress import Progress
+from .harness.progress import Progress
 
 #: what bench_kinematic times: the reference rates, the Gymnasium env, the batched world
 KINEMATIC_TIMINGS = 3

@@ -23,8 +23,8 @@ from .agents.base import Agent
 from .agents.utility import UtilityParams, UtilitySkills
 from .agents.world_model import WorldModel, WorldModelParams
 from .bench import reference_rates
-from .config import RunConfig, parse_config
-from .protocol import UnitRun
+from .harness.config import RunConfig, parse_config
+from .harness.protocol import UnitRun
 
 #: the built-in systems whose skills are utility models over a world model
 LEARNERS = ("hgrail", "mgrail", "mgrail_chain", "bandit_mdb")

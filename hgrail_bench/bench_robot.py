@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from .envs.calibration import backend_calibration
-from .progress import Progress
+from .harness.progress import Progress
 
 
 @contextlib.contextmanager

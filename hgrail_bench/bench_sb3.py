@@ -3,7 +3,7 @@
 Both train the same SAC (same hyperparameters, one torch thread) on the same task: goals
 drawn uniformly, episode = trial (terminated on success, truncated after T steps), the world
 reset every K trials. Ours is ``flat_sac`` driven step by step by the protocol
-(:class:`~hgrail_bench.protocol.UnitRun`); SB3's is ``SAC.learn`` on a Gymnasium env with
+(:class:`~hgrail_bench.harness.protocol.UnitRun`); SB3's is ``SAC.learn`` on a Gymnasium env with
 ``flat_sac``'s observation. HER is off in both (SB3's HER needs dict observations). The
 systems with SB3 skills are timed through the protocol too (evaluations included), for the
 wall-time estimate of a 20-seed experiment 1.
@@ -20,11 +20,11 @@ import torch
 
 from .agents.sb3 import FlatSAC
 from .bench import reference_rates, relative_rates
-from .config import parse_config
 from .envs.kinematic import KinematicWorld
 from .envs.world import Perception
-from .progress import Progress
-from .protocol import UnitRun, build_agent
+from .harness.config import parse_config
+from .harness.progress import Progress
+from .harness.protocol import UnitRun, build_agent
 
 #: the speed settings of the SB3 skills (``agents/sb3_skills.py``), HER off
 BENCH_SAC: dict[str, Any] = {"batch_size": 128, "train_freq": 4, "learning_starts": 1000}

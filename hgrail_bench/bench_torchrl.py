@@ -18,7 +18,7 @@ import time
 from typing import Any
 
 from .bench import reference_rates, relative_rates
-from .progress import Progress
+from .harness.progress import Progress
 
 #: the Gymnasium id both collectors run
 GYM_ID = "hgrail_bench/Buttons-v0"

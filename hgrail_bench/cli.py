@@ -61,8 +61,8 @@ def _config_overrides(args: argparse.Namespace) -> list[str]:
 
 
 def _load(args: argparse.Namespace):  # -> RunConfig
-    from .config import load_config
-    from .shipped import resolve_config
+    from .harness.config import load_config
+    from .harness.shipped import resolve_config
 
     args.config = str(resolve_config(args.config))  # a name (quickstart) or a path
     config = load_config(args.config, _config_overrides(args))
@@ -81,7 +81,7 @@ def _load(args: argparse.Namespace):  # -> RunConfig
 def _where_systems_are(names: Sequence[str], config_path: str) -> str:
     """A hint for systems missing from a config: the configs beside it that hold them all (those
     whose numbers would be comparable, by the leaderboard's test, first), or how to add one."""
-    from .config import load_config
+    from .harness.config import load_config
     from .report import protocol_part
 
     given = protocol_part(load_config(config_path), False)
@@ -119,8 +119,8 @@ def cmd_run(args: argparse.Namespace) -> None:
         return _run_suite(args)
     config = _load(args)  # before the heavy imports: a bad config fails at once
     _check_gl([config.backend])
+    from .harness.runner import budget_warning, run
     from .report import report
-    from .runner import budget_warning, run
 
     if warning := budget_warning([config], args.workers):
         print(warning, file=sys.stderr)
@@ -145,9 +145,9 @@ def _run_suite(args: argparse.Namespace) -> None:
             if args.suite
             else "give a config, or --suite NAME_OR_FILE"
         )
-    from .runner import budget_warning, run
+    from .harness.runner import budget_warning, run
+    from .harness.suites import load_suite, run_suite, select_systems
     from .suite_report import report_suite
-    from .suites import load_suite, run_suite, select_systems
 
     suite = load_suite(args.suite, _config_overrides(args))  # every task checked before any runs
     _check_gl([config.backend for config in suite.tasks.values()])
@@ -250,11 +250,11 @@ def cmd_tuning(args: argparse.Namespace) -> None:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> None:
-    from .evaluate import evaluate_run, retention_table
+    from .harness.evaluate import evaluate_run, retention_table
     from .report import print_retention
 
     systems = [n.strip() for n in args.systems.split(",") if n.strip()] if args.systems else None
-    from .runner import RunDir
+    from .harness.runner import RunDir
 
     _check_gl([args.backend or RunDir(Path(args.dir)).load_config().backend])
     results = evaluate_run(
@@ -264,7 +264,7 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
 
 
 def cmd_bench(args: argparse.Namespace) -> None:
-    from .progress import Progress
+    from .harness.progress import Progress
 
     if args.learners:
         from .bench_learners import bench_learners
@@ -335,7 +335,7 @@ def cmd_bench(args: argparse.Namespace) -> None:
 def _bench_torchrl(batch: int) -> dict[str, Any]:
     from importlib.util import find_spec
 
-    from .progress import Progress
+    from .harness.progress import Progress
 
     if find_spec("torchrl") is None or find_spec("tensordict") is None:
         raise UserError(
@@ -348,13 +348,13 @@ def _bench_torchrl(batch: int) -> dict[str, Any]:
 
 
 def cmd_render(args: argparse.Namespace) -> None:
-    from .video import check_video_path
+    from .harness.video import check_video_path
 
     if problem := check_video_path(args.out):
         raise UserError(f"--out: {problem}")
     config = _load(args)
     _check_gl([config.backend])
-    from .render import render_epoch
+    from .harness.render import render_epoch
 
     if args.system not in config.systems:
         raise UserError(
@@ -494,7 +494,7 @@ def _seeds_text(seeds: dict[str, list[int]]) -> str:
 def cmd_systems(args: argparse.Namespace) -> None:
     from rich.table import Table
 
-    from .systems import ENTRY_POINT_GROUP, available_systems
+    from .harness.systems import ENTRY_POINT_GROUP, available_systems
 
     table = Table("system", "class", "from", "distribution")
     for source in available_systems():
@@ -510,7 +510,7 @@ def cmd_systems(args: argparse.Namespace) -> None:
 
 def cmd_check_agent(args: argparse.Namespace) -> None:
     from .agent_checker import check_agent, track_report
-    from .config import apply_override
+    from .harness.config import apply_override
 
     params: dict[str, Any] = {}
     for assignment in args.set or []:

@@ -36,9 +36,15 @@ from pathlib import Path
 from typing import Any
 
 from . import ledger as ledger_io
-from .config import RunConfig, parse_config
 from .envs.calibration import backend_calibration, stored_calibration
 from .errors import UserError
+from .harness.config import RunConfig, parse_config
+from .harness.machine import cpu_identity
+from .harness.metrics import eval_curve, summarize
+from .harness.runner import RunDir, git_commit, package_versions
+from .harness.shipped import DEFAULT_SUBMISSIONS_DIR as DEFAULT_SUBMISSIONS_DIR
+from .harness.storage import atomic_write_text, load_json, safe_filename
+from .harness.systems import resolve_system
 from .leaderboard_page import write_page
 from .leaderboard_schema import DEFAULT_OFFICIAL_DIR as DEFAULT_OFFICIAL_DIR
 from .leaderboard_schema import (
@@ -80,19 +86,13 @@ from .ledger import (
     read_ledger,
     standing,
 )
-from .machine import cpu_identity
-from .metrics import eval_curve, summarize
 from .replicate import DIAGNOSTIC_RTOL, draw_seeds, replication_problem
 from .report import (
     format_agg,
     load_records,
     load_run_config,
 )
-from .runner import RunDir, git_commit, package_versions
-from .shipped import DEFAULT_SUBMISSIONS_DIR as DEFAULT_SUBMISSIONS_DIR
-from .storage import atomic_write_text, load_json, safe_filename
 from .suite_report import is_suite_dir
-from .systems import resolve_system
 from .tracks import (
     entry_fields,
     refuse_identical_seeds,
@@ -251,7 +251,7 @@ def verify(
     that are the means of the outcomes), the submission's system, type and config hash,
     goals, outcomes and step counts in range and of the runner's types, finite scalars; no
     two seeds have the same outcomes. Then every metric is recomputed with
-    :func:`hgrail_bench.metrics.summarize` under the official metric settings; any number in
+    :func:`hgrail_bench.harness.metrics.summarize` under the official metric settings; any number in
     the submission is ignored. Nothing the submission names is imported.
 
     With ``rerun`` (that many seeds, drawn by :func:`~hgrail_bench.replicate.draw_seeds`

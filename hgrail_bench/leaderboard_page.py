@@ -23,7 +23,9 @@ from typing import Any
 import numpy as np
 
 from . import aggregate
-from .config import RunConfig
+from .harness.config import RunConfig
+from .harness.storage import atomic_write_text
+from .harness.suites import Suite
 from .leaderboard_schema import (
     OFFICIAL,
     OFFICIAL_SUITES,
@@ -51,8 +53,6 @@ from .leaderboard_tables import (
     table_columns,
 )
 from .report import bootstrap_band
-from .storage import atomic_write_text
-from .suites import Suite
 from .tracks import DESCRIPTIONS, Track, by_track, open_problems_line
 from .transfer import ROBOT_PICTURE, fidelity_line, has_scores, shows_robot
 

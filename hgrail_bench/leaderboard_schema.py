@@ -18,17 +18,17 @@ from typing import Any
 from pydantic import ValidationError
 
 from .agents import registry
-from .config import RunConfig, load_config
 from .errors import UserError
+from .harness.config import RunConfig, load_config
+from .harness.shipped import DEFAULT_SUBMISSIONS_DIR, shipped_configs
+from .harness.storage import atomic_write_bytes
+from .harness.suites import Suite, load_suite
+from .harness.systems import _entry_points, installed_version
 from .replicate import is_diagnostic
 from .report import (
     first_difference,
     protocol_part,
 )
-from .shipped import DEFAULT_SUBMISSIONS_DIR, shipped_configs
-from .storage import atomic_write_bytes
-from .suites import Suite, load_suite
-from .systems import _entry_points, installed_version
 
 FORMAT = 3
 PREVIOUS_FORMATS = (2,)  # before submissions carried the CPU
@@ -36,7 +36,7 @@ PREVIOUS_FORMATS = (2,)  # before submissions carried the CPU
 
 TASK_KEYS = frozenset({"config", "config_hash", "versions", "git_commit", "runs", "code"})
 #: the keys of one seed's records, of its training log and of one evaluation (as the
-#: protocol writes them: hgrail_bench/protocol.py); the evaluation's last two are optional
+#: protocol writes them: hgrail_bench/harness/protocol.py); the evaluation's last two are optional
 #: (records made before executed chains were kept)
 RUN_KEYS = frozenset(
     {"system", "type", "seed_index", "buttons", "epochs_done", "train", "evals", "config_hash"}

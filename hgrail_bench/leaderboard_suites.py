@@ -22,9 +22,13 @@ from typing import Any
 import numpy as np
 
 from . import aggregate
-from .config import RunConfig
 from .envs.graphs import graph_depth
 from .errors import UserError
+from .harness.config import RunConfig
+from .harness.machine import cpu_identity
+from .harness.metrics import summarize
+from .harness.storage import load_json, safe_filename
+from .harness.suites import Suite
 from .leaderboard_schema import (
     FORMAT,
     PREVIOUS_FORMATS,
@@ -46,10 +50,7 @@ from .leaderboard_tables import (
     markdown_tables,
     verification_cell,
 )
-from .machine import cpu_identity
-from .metrics import summarize
 from .report import load_records, load_run_config
-from .storage import load_json, safe_filename
 from .suite_report import (
     METRICS,
     SuiteRun,
@@ -57,7 +58,6 @@ from .suite_report import (
     final_scores,
     format_interval,
 )
-from .suites import Suite
 from .tracks import (
     GIVEN,
     LEARNT,
@@ -285,7 +285,7 @@ def suite_aggregates(
     same score matrices and rliable estimates, from the tasks' summaries.
 
     :param configs: task -> the submitted config.
-    :param summaries: task -> the system's entry of :func:`~hgrail_bench.metrics.summarize`.
+    :param summaries: task -> the system's entry of :func:`~hgrail_bench.harness.metrics.summarize`.
     :param bootstrap: resamples of the interval estimates (the suite's ``metrics.bootstrap``).
     :return: ``{"scores": metric -> aggregate.Scores, "final": metric -> {"IQM", "mean"}
         intervals, "by_depth": depth -> {"tasks": [...], "IQM", "mean"}}`` (task competence by

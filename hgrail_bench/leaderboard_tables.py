@@ -10,9 +10,9 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-from .config import RunConfig
-from .machine import describe_cpu
-from .metrics import CURVES, METRIC, METRICS, Metric
+from .harness.config import RunConfig
+from .harness.machine import describe_cpu
+from .harness.metrics import CURVES, METRIC, METRICS, Metric
 from .report import (
     depth_keys,
     describe_changes,
@@ -114,7 +114,7 @@ def _task(entry: Mapping[str, Any]) -> Mapping[str, Any]:
 
 
 def metric_column(metric: Metric, curve: str = "task_competence") -> Column:
-    """The column of one metric of a curve (:data:`~hgrail_bench.metrics.METRICS`):
+    """The column of one metric of a curve (:data:`~hgrail_bench.harness.metrics.METRICS`):
     ``task competence: AUC``, an entry's ``mean [95% CI]`` (and fractions of seeds)."""
 
     def cell(entry: Mapping[str, Any]) -> str:
@@ -126,7 +126,7 @@ def metric_column(metric: Metric, curve: str = "task_competence") -> Column:
 def table_columns(change: bool, depths: Sequence[str], transfer: bool = False) -> list[Column]:
     """The leaderboard's columns, each header naming its metric: (header, cell of an entry).
     The Markdown table and the HTML page show the same; the metrics' columns come from the
-    metric table (:data:`~hgrail_bench.metrics.METRICS`); ``transfer``: with the robot's
+    metric table (:data:`~hgrail_bench.harness.metrics.METRICS`); ``transfer``: with the robot's
     (:mod:`hgrail_bench.transfer`), in a table where an entry has a transfer score."""
     columns: list[Column] = [
         ("name", lambda e: e["name"]),
@@ -161,7 +161,7 @@ def table_columns(change: bool, depths: Sequence[str], transfer: bool = False) -
 
 def rank_key(entry: Mapping[str, Any], *keys: str) -> tuple[Any, ...]:
     """A sort key of an entry: the means over seeds of its task-competence metrics ``keys``,
-    each the better first (:meth:`~hgrail_bench.metrics.Metric.sort_key`), then its name."""
+    each the better first (:meth:`~hgrail_bench.harness.metrics.Metric.sort_key`), then its name."""
     task = _task(entry)
     return (*(METRIC[key].sort_key(task[key]["mean"]) for key in keys), entry["name"])
 

@@ -18,7 +18,7 @@ from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from .config import RunConfig
+from .harness.config import RunConfig
 
 #: relative tolerance on a logged float diagnostic between a record and its re-run
 DIAGNOSTIC_RTOL = 1e-6
@@ -181,11 +181,11 @@ def rerun_seed(
     config recorded before a parameter existed resolves here with that parameter's default,
     so it hashes differently although it runs the same).
 
-    :param isolated: run the agent in its own process (:mod:`hgrail_bench.isolation`), for
+    :param isolated: run the agent in its own process (:mod:`hgrail_bench.harness.isolation`), for
         systems that are not built in.
     :return: the records, and the final agent's state (what a transfer evaluation needs).
     """
-    from .protocol import UnitRun, single_threaded_torch
+    from .harness.protocol import UnitRun, single_threaded_torch
 
     single_threaded_torch(config, system)  # as run_unit: one torch thread for torch systems
     unit_run = UnitRun(config, system, seed_index, isolated=isolated)

@@ -16,11 +16,11 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
-from .config import RunConfig
 from .envs.task import Schedule
 from .errors import UserError
-from .metrics import CURVES as CURVE_NAMES
-from .metrics import (
+from .harness.config import RunConfig
+from .harness.metrics import CURVES as CURVE_NAMES
+from .harness.metrics import (
     DROP_WINDOW,
     METRIC,
     METRICS,
@@ -31,10 +31,10 @@ from .metrics import (
     summarize,
     train_success_curve,
 )
-from .runner import RunDir
-from .storage import atomic_write_bytes, load_json, safe_filename
+from .harness.runner import RunDir
+from .harness.storage import atomic_write_bytes, load_json, safe_filename
 
-#: each curve's table title (:data:`~hgrail_bench.metrics.CURVES`)
+#: each curve's table title (:data:`~hgrail_bench.harness.metrics.CURVES`)
 CURVES = {key: name.capitalize() for key, name in CURVE_NAMES.items()}
 PLOT_BOOTSTRAP = 2000  # resamples per point for the plotted bands (the tables use the config's)
 
@@ -78,7 +78,7 @@ def current_summary(
     summary = load_summary(run_dir)
     if all("by_depth" in s for s in summary["systems"].values()):
         return summary
-    from .runner import write_summary
+    from .harness.runner import write_summary
 
     return write_summary(RunDir(run_dir), config)
 
@@ -214,7 +214,7 @@ def _caption(change: bool) -> str:
 
 
 #: what the curve tables show after final and its IQM, in order: (column, metric key, digits),
-#: from the metric table (:data:`~hgrail_bench.metrics.METRICS`)
+#: from the metric table (:data:`~hgrail_bench.harness.metrics.METRICS`)
 _CURVE_COLUMNS = tuple((m.label, m.key, m.digits) for m in METRICS if m.report and not m.change)
 _CHANGE_COLUMNS = tuple((m.label, m.key, m.digits) for m in METRICS if m.change)
 
@@ -776,7 +776,7 @@ def compare(
 
 def print_retention(rows: list[dict[str, Any]], console: Any) -> None:
     """The retention table of ``hgrail-bench evaluate``
-    (:func:`~hgrail_bench.evaluate.retention_table`'s rows), in the report's style."""
+    (:func:`~hgrail_bench.harness.evaluate.retention_table`'s rows), in the report's style."""
     if not rows:
         return
     trained_on, backend = rows[0]["trained_on"], rows[0]["backend"]

@@ -28,8 +28,8 @@ spaces):
   leaderboard's order, so that new submissions join the table by themselves. ``columns=``:
   ``[PROTOCOL:]CURVE.METRIC``, with ``CURVE`` one of ``task``, ``skill``, ``train`` or a
   readout of the summary (``curriculum_recall``), and ``METRIC`` a key of the metric table
-  (:data:`~hgrail_bench.metrics.METRICS`), ``iqm`` (of final), ``depth`` (final by goal depth)
-  or ``goals`` (final, one column per goal; ``goals.epochs_to_90``, that metric); ``seeds``,
+  (:data:`~hgrail_bench.harness.metrics.METRICS`), ``iqm`` (of final), ``depth`` (final by goal
+  depth) or ``goals`` (final, one column per goal; ``goals.epochs_to_90``, that metric); ``seeds``,
   ``track``, ``first_skill`` (skill competence at epoch 0). With ``PROTOCOL:`` a row is a system,
   and its cell that protocol's reference entry's (``-`` where there is none).
 - ``results:suite``: entries of an official suite (``suite=random-test``), rows as above
@@ -76,9 +76,11 @@ from typing import Any
 
 import numpy as np
 
-from .config import RunConfig
 from .errors import UserError
-from .evaluate import retention_table
+from .harness.config import RunConfig
+from .harness.evaluate import retention_table
+from .harness.metrics import CURVES, METRIC, eval_curve, seed_metrics, summarize
+from .harness.storage import atomic_write_text
 from .leaderboard import (
     OFFICIAL,
     OFFICIAL_SUITES,
@@ -93,7 +95,6 @@ from .leaderboard import (
 )
 from .leaderboard_suites import SUITE_RANKINGS
 from .ledger import DEFAULT_MIN_SEEDS, ledger_path, read_ledger
-from .metrics import CURVES, METRIC, eval_curve, seed_metrics, summarize
 from .references import read_submitted
 from .report import (
     Submitted,
@@ -105,7 +106,6 @@ from .report import (
     load_records,
     load_run_config,
 )
-from .storage import atomic_write_text
 from .tracks import GIVEN, LEARNT, PRIVILEGED, TRACKS, Track, track_of
 
 #: where the figures live, from the repository root
@@ -536,7 +536,7 @@ def run_table(block: Block, root: Path) -> list[str]:
 
 
 def retention_rows(block: Block, root: Path) -> list[dict[str, Any]]:
-    """:func:`~hgrail_bench.evaluate.retention_table` of the evaluations under ``dir=``
+    """:func:`~hgrail_bench.harness.evaluate.retention_table` of the evaluations under ``dir=``
     (``SYSTEM/seed_KKK.json``, as ``hgrail-bench evaluate`` writes them), ``systems=`` in
     order (default: every folder, sorted)."""
     folder = _repo_path(block, root, block.args.get("dir", ""))

@@ -2,7 +2,7 @@
 (:mod:`hgrail_bench.aggregate`, rliable), by depth, and rliable-style plots.
 
 A suite directory holds ``suite.json`` and ``tasks/<task>/``, each a normal run directory
-(``hgrail_bench.suites``). ``report`` of a suite directory prints the tables, writes
+(``hgrail_bench.harness.suites``). ``report`` of a suite directory prints the tables, writes
 ``aggregate.json`` and the plots under ``DIR/plots/``; ``compare`` of suite directories puts
 their systems side by side across the same tasks.
 """
@@ -20,11 +20,13 @@ from rich.console import Console
 from rich.table import Table
 
 from . import aggregate
-from .config import RunConfig
 from .envs.graphs import graph_depth
 from .errors import UserError
-from .metrics import CURVES, eval_curve
-from .metrics import METRICS as METRIC_TABLE
+from .harness.config import RunConfig
+from .harness.metrics import CURVES, eval_curve
+from .harness.metrics import METRICS as METRIC_TABLE
+from .harness.storage import atomic_write_bytes, atomic_write_json, load_json
+from .harness.suites import Suite
 from .report import (
     change_columns,
     current_summary,
@@ -38,10 +40,8 @@ from .report import (
     load_run_config,
     protocol_part,
 )
-from .storage import atomic_write_bytes, atomic_write_json, load_json
-from .suites import Suite
 
-#: the curves a suite scores (:data:`~hgrail_bench.metrics.CURVES`)
+#: the curves a suite scores (:data:`~hgrail_bench.harness.metrics.CURVES`)
 METRICS = {key: CURVES[key] for key in ("task_competence", "skill_competence")}
 
 

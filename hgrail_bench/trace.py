@@ -19,9 +19,9 @@ import numpy as np
 
 from .envs.world import BUTTON_RGB
 from .errors import UserError
+from .harness.runner import RunDir
+from .harness.storage import safe_filename
 from .report import _save, change_noun
-from .runner import RunDir
-from .storage import safe_filename
 
 #: the two panels: what the protocol recorded per trial, and what it is called on the plot
 KEYS = {"goal": "executed goal", "target": "target"}

@@ -265,7 +265,7 @@ def reference_figures(folder: Path) -> list[tuple[str, str, float, Track]]:
 if __name__ == "__main__":  # python -m hgrail_bench.tracks [FOLDER]: the figure of every entry
     import sys
 
-    from .shipped import DEFAULT_SUBMISSIONS_DIR
+    from .harness.shipped import DEFAULT_SUBMISSIONS_DIR
 
     where = Path(sys.argv[1]) if len(sys.argv) > 1 else DEFAULT_SUBMISSIONS_DIR
     print(f"learnt skills admit an epoch-0 skill competence of at most {LEARNT_SKILL_BOUND:.3f}")

@@ -17,12 +17,12 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from .config import RunConfig
 from .envs.calibration import backend_calibration, stored_calibration
 from .errors import UserError
-from .evaluate import evaluate_final, seed_result
-from .runner import RunDir, Unit
-from .storage import load_json
+from .harness.config import RunConfig
+from .harness.evaluate import evaluate_final, seed_result
+from .harness.runner import RunDir, Unit
+from .harness.storage import load_json
 
 #: where a transfer score is measured
 TRANSFER_BACKEND = "robosuite"
@@ -120,9 +120,9 @@ def _check_seed(seed: Any, run: Mapping[str, Any], epochs: int, goals: int) -> s
 def score(block: Mapping[str, Any], runs: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     """A checked block scored: ``calibration``, ``official`` (whether it is the official
     calibration), task and skill competence on the robot and the twin's last task competence
-    (:func:`~hgrail_bench.metrics.aggregate` over seeds, recomputed from the outcomes), and
+    (:func:`~hgrail_bench.harness.metrics.aggregate` over seeds, recomputed from the outcomes), and
     ``kept``, the ratio of the task means (robot over twin; ``None`` when the twin's is 0)."""
-    from .metrics import aggregate
+    from .harness.metrics import aggregate
 
     def mean(outcomes: Sequence[float]) -> float:
         return float(sum(outcomes) / len(outcomes))

@@ -7,7 +7,7 @@ from typing import Any
 
 import pytest
 
-from hgrail_bench.config import RunConfig, parse_config
+from hgrail_bench.harness.config import RunConfig, parse_config
 
 TINY: dict[str, Any] = {
     "name": "tiny",

@@ -11,12 +11,12 @@ import gymnasium as gym
 import pytest
 
 from hgrail_bench.cli import build_parser
-from hgrail_bench.config import ConfigError, RunConfig, parse_config
 from hgrail_bench.envs.backends import BACKENDS, backend, make_world
 from hgrail_bench.envs.calibration import backend_calibration, stored_calibration
 from hgrail_bench.envs.task import ButtonTask
-from hgrail_bench.protocol import make_eval_world
-from hgrail_bench.runner import STATED_STEPS_PER_S
+from hgrail_bench.harness.config import ConfigError, RunConfig, parse_config
+from hgrail_bench.harness.protocol import make_eval_world
+from hgrail_bench.harness.runner import STATED_STEPS_PER_S
 
 
 def test_the_config_accepts_exactly_the_registry_s_names() -> None:
@@ -60,7 +60,7 @@ def test_worlds_are_built_by_name() -> None:
 
 def test_reading_the_registry_imports_no_robot() -> None:
     code = (
-        "import sys, hgrail_bench.cli, hgrail_bench.config, hgrail_bench.protocol; "
+        "import sys, hgrail_bench.cli, hgrail_bench.harness.config, hgrail_bench.harness.protocol; "
         "from hgrail_bench.envs.backends import BACKENDS; "
         "print(sorted(m for m in ('robosuite', 'mujoco', 'torch') if m in sys.modules))"
     )

@@ -252,8 +252,8 @@ def test_robot_runs_without_any_opengl(tmp_path) -> None:
 
     script = (
         "import sys\n"
-        "from hgrail_bench.config import parse_config\n"
-        "from hgrail_bench.protocol import UnitRun\n"
+        "from hgrail_bench.harness.config import parse_config\n"
+        "from hgrail_bench.harness.protocol import UnitRun\n"
         "config = parse_config({'seeds': 1, 'backend': 'robosuite', 'systems': {'oracle': {}},"
         " 'protocol': {'epochs': 1, 'eval_every': 1}})\n"
         "records = UnitRun(config, 'oracle', 0).run()\n"

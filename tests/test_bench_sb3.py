@@ -14,9 +14,9 @@ from hgrail_bench.agents.base import reach
 from hgrail_bench.agents.sb3 import FlatSAC
 from hgrail_bench.bench_sb3 import TrialGoalEnv
 from hgrail_bench.cli import main
-from hgrail_bench.config import parse_config
 from hgrail_bench.envs.kinematic import KinematicWorld
-from hgrail_bench.protocol import build_agent
+from hgrail_bench.harness.config import parse_config
+from hgrail_bench.harness.protocol import build_agent
 
 
 def _env(trials_per_epoch: int = 2) -> TrialGoalEnv:

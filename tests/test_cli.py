@@ -75,7 +75,7 @@ def test_bench_prints_json(capsys: pytest.CaptureFixture[str]) -> None:
 
 
 def test_render_writes_a_gif(tmp_path: Path, tiny_data: dict[str, Any]) -> None:
-    pytest.importorskip("hgrail_bench.video")
+    pytest.importorskip("hgrail_bench.harness.video")
     config = tmp_path / "tiny.yaml"
     config.write_text(yaml.safe_dump(tiny_data))
     out = tmp_path / "epoch.gif"

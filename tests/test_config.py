@@ -10,7 +10,7 @@ import pytest
 import yaml
 
 from hgrail_bench.cli import main
-from hgrail_bench.config import ConfigError, apply_override, load_config, parse_config
+from hgrail_bench.harness.config import ConfigError, apply_override, load_config, parse_config
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -54,7 +54,7 @@ def test_shipped_config_hashes_are_pinned(name: str) -> None:
 
 
 def test_suite_task_hashes_are_pinned() -> None:
-    from hgrail_bench.suites import load_suite
+    from hgrail_bench.harness.suites import load_suite
 
     for (suite, task), pinned in PINNED_SUITE_HASHES.items():
         assert load_suite(suite).tasks[task].config_hash() == pinned, (suite, task)

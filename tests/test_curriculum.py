@@ -9,9 +9,9 @@ import pytest
 from hgrail_bench.agents.base import TaskView
 from hgrail_bench.agents.baselines import OracleAgent
 from hgrail_bench.agents.curriculum import edge_scores, executed_ancestors, implied_ancestors
-from hgrail_bench.config import parse_config
 from hgrail_bench.envs.gym_env import make_world
-from hgrail_bench.protocol import evaluate
+from hgrail_bench.harness.config import parse_config
+from hgrail_bench.harness.protocol import evaluate
 
 RED, GREEN, BLUE, CYAN, YELLOW, MAGENTA = range(6)
 

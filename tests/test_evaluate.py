@@ -8,10 +8,10 @@ from pathlib import Path
 import pytest
 
 from hgrail_bench.cli import main
-from hgrail_bench.config import parse_config
 from hgrail_bench.errors import UserError
-from hgrail_bench.evaluate import evaluate_run, retention_table
-from hgrail_bench.runner import run
+from hgrail_bench.harness.config import parse_config
+from hgrail_bench.harness.evaluate import evaluate_run, retention_table
+from hgrail_bench.harness.runner import run
 
 TINY = {
     "name": "tiny",

@@ -13,9 +13,9 @@ from hgrail_bench.agents.grail_sb3 import BanditMDBSB3, HGrailSB3, SB3SkillSyste
 from hgrail_bench.agents.hier_sb3 import HierSB3, SMDPReplayBuffer
 from hgrail_bench.agents.sb3 import FlatPPO, FlatSAC
 from hgrail_bench.agents.sb3_skills import SkillSAC
-from hgrail_bench.config import ConfigError, RunConfig, parse_config
 from hgrail_bench.envs.gym_env import make_world
-from hgrail_bench.protocol import UnitRun, build_agent
+from hgrail_bench.harness.config import ConfigError, RunConfig, parse_config
+from hgrail_bench.harness.protocol import UnitRun, build_agent
 
 TINY_SKILLS: dict[str, Any] = {
     "learning_starts": 30,
@@ -219,7 +219,7 @@ def test_learns_a_two_button_chain(
 def test_the_number_of_workers_does_not_change_the_records(tmp_path: Path) -> None:
     """Units of different SB3 systems share a worker process one after another with one
     worker, not with two: no global generator or torch state may leak between them."""
-    from hgrail_bench.runner import RunDir, run
+    from hgrail_bench.harness.runner import RunDir, run
 
     systems = ["hgrail_sac", "hier_sb3", "flat_sac"]
     data = tiny("hgrail_sac").resolved()

@@ -11,12 +11,12 @@ import numpy as np
 import pytest
 
 from hgrail_bench.agents.base import Agent, TaskView, reach
-from hgrail_bench.config import RunConfig, parse_config
 from hgrail_bench.envs.task import Graph
 from hgrail_bench.envs.world import Perception
 from hgrail_bench.errors import UserError
-from hgrail_bench.isolation import IsolatedAgentError
-from hgrail_bench.protocol import UnitRun, UnitStopped
+from hgrail_bench.harness.config import RunConfig, parse_config
+from hgrail_bench.harness.isolation import IsolatedAgentError
+from hgrail_bench.harness.protocol import UnitRun, UnitStopped
 from hgrail_bench.replicate import raw_bytes
 
 
@@ -160,7 +160,7 @@ def test_an_error_in_the_agent_names_the_call() -> None:
 
 
 def test_run_isolated_writes_the_same_raw_records(tmp_path: Path) -> None:
-    from hgrail_bench.runner import run
+    from hgrail_bench.harness.runner import run
 
     config = config_of({"random": {}, "oracle": {}}, epochs=2, trials_per_epoch=3)
     run(config, tmp_path / "plain", workers=1, show_progress=False)

@@ -14,11 +14,11 @@ import pytest
 from hgrail_bench.agents import kernels
 from hgrail_bench.agents.utility import UtilityParams, UtilitySkills
 from hgrail_bench.agents.world_model import WorldModel, WorldModelParams
-from hgrail_bench.config import RunConfig, parse_config
 from hgrail_bench.errors import UserError
-from hgrail_bench.protocol import UnitRun
-from hgrail_bench.runner import run
-from hgrail_bench.storage import read_json
+from hgrail_bench.harness.config import RunConfig, parse_config
+from hgrail_bench.harness.protocol import UnitRun
+from hgrail_bench.harness.runner import run
+from hgrail_bench.harness.storage import read_json
 
 #: the built-in systems whose skills run on the kernels
 LEARNERS = ("hgrail", "mgrail", "mgrail_chain", "bandit_mdb")

@@ -40,26 +40,7 @@ LAYERS: list[tuple[str, list[str]]] = [
     # the options environment's options are agents' skills (agents/option_skills.py)
     ("agents", ["agents", "agents.*", "envs.options"]),
     # metrics (scoring) is here: every run stores its summary.json (runner.write_summary)
-    (
-        "harness",
-        [
-            "config",
-            "systems",
-            "protocol",
-            "isolation",
-            "state_io",
-            "storage",
-            "machine",
-            "progress",
-            "shipped",
-            "runner",
-            "evaluate",
-            "suites",
-            "metrics",
-            "render",
-            "video",
-        ],
-    ),
+    ("harness", ["harness", "harness.*"]),
     (
         "analysis",
         [
@@ -271,8 +252,8 @@ def test_the_walk_sees_the_package(package: tuple[dict[str, Path], Graph]) -> No
     )
     assert not any(".envs.envs" in m or ".agents.agents" in m for m in modules)
     # module-level, function-level and relative imports are all edges
-    assert "hgrail_bench.config" in graph["hgrail_bench.protocol"]
-    assert "hgrail_bench.runner" in graph["hgrail_bench.cli"]  # inside cmd_run
+    assert "hgrail_bench.harness.config" in graph["hgrail_bench.harness.protocol"]
+    assert "hgrail_bench.harness.runner" in graph["hgrail_bench.cli"]  # inside cmd_run
     assert "hgrail_bench.agents.compiled" in graph["hgrail_bench.agents.kernels"]  # numba
     assert "hgrail_bench.envs.task" in graph["hgrail_bench.agents.base"]
 

@@ -19,10 +19,10 @@ from test_report import fake_run, tiny_config
 
 from hgrail_bench import ledger
 from hgrail_bench.cli import main
-from hgrail_bench.config import RunConfig, parse_config
 from hgrail_bench.errors import UserError
+from hgrail_bench.harness.config import RunConfig, parse_config
+from hgrail_bench.harness.runner import run as run_benchmark
 from hgrail_bench.leaderboard import build, submit, verify
-from hgrail_bench.runner import run as run_benchmark
 
 
 @pytest.fixture

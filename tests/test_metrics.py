@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hgrail_bench.config import parse_config
-from hgrail_bench.metrics import (
+from hgrail_bench.harness.config import parse_config
+from hgrail_bench.harness.metrics import (
     aggregate,
     aggregate_metrics,
     curve_metrics,

@@ -14,13 +14,13 @@ import numpy as np
 import pytest
 from rich.console import Console
 
-from hgrail_bench import runner
-from hgrail_bench.config import ConfigError, parse_config
 from hgrail_bench.envs import ButtonsEnv, KinematicWorld
-from hgrail_bench.metrics import summarize
+from hgrail_bench.harness import runner
+from hgrail_bench.harness.config import ConfigError, parse_config
+from hgrail_bench.harness.metrics import summarize
+from hgrail_bench.harness.runner import RunDir, Unit, run
+from hgrail_bench.harness.storage import read_json
 from hgrail_bench.report import describe_changes, report
-from hgrail_bench.runner import RunDir, Unit, run
-from hgrail_bench.storage import read_json
 from hgrail_bench.trace import trace_run
 
 RED, GREEN = [0.00, -0.05, 0.83], [0.00, -0.20, 0.83]  # the default caps
@@ -292,7 +292,7 @@ def test_summary_drop_after_a_move() -> None:
 
 
 def test_the_shipped_tasks_move_two_buttons_and_light_eight() -> None:
-    from hgrail_bench.suites import load_suite
+    from hgrail_bench.harness.suites import load_suite
 
     swap = load_suite("nonstationary").tasks["swap_buttons"].task()
     assert swap.schedule.change_epochs == [1000] and len(swap.schedule.entries) == 1

@@ -12,10 +12,10 @@ from gymnasium.utils.env_checker import check_env
 from stable_baselines3 import DQN, SAC
 
 import hgrail_bench  # noqa: F401  (registers the environments)
-from hgrail_bench.config import parse_config
-from hgrail_bench.evaluate import load_final_agent
-from hgrail_bench.protocol import build_agent
-from hgrail_bench.runner import run
+from hgrail_bench.harness.config import parse_config
+from hgrail_bench.harness.evaluate import load_final_agent
+from hgrail_bench.harness.protocol import build_agent
+from hgrail_bench.harness.runner import run
 
 
 def test_check_env_passes() -> None:

@@ -9,8 +9,14 @@ import numpy as np
 import pytest
 import yaml
 
-from hgrail_bench.config import RunConfig, parse_config
-from hgrail_bench.protocol import GoalOutOfRange, UnitRun, checked_goal, evaluate, unit_seeds
+from hgrail_bench.harness.config import RunConfig, parse_config
+from hgrail_bench.harness.protocol import (
+    GoalOutOfRange,
+    UnitRun,
+    checked_goal,
+    evaluate,
+    unit_seeds,
+)
 
 
 def test_oracle_is_perfect_and_random_is_far_below(tiny_config: RunConfig) -> None:

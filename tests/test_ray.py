@@ -17,8 +17,8 @@ from typing import Any
 import pytest
 import yaml
 
-from hgrail_bench.config import parse_config
-from hgrail_bench.runner import run
+from hgrail_bench.harness.config import parse_config
+from hgrail_bench.harness.runner import run
 
 ray = pytest.importorskip(
     "ray", reason="Ray is not installed: pip install -c constraints.txt -e '.[test,ray]'"

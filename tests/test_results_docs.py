@@ -17,8 +17,8 @@ from test_report import fake_run, tiny_config
 
 from hgrail_bench.cli import main
 from hgrail_bench.errors import UserError
+from hgrail_bench.harness.metrics import METRICS, seed_metrics
 from hgrail_bench.leaderboard import markdown_text
-from hgrail_bench.metrics import METRICS, seed_metrics
 from hgrail_bench.report import load_records, per_seed, report
 from hgrail_bench.results_docs import (
     BLOCK,

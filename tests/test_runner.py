@@ -14,12 +14,12 @@ from typing import Any
 import pytest
 import yaml
 
-from hgrail_bench import runner
-from hgrail_bench.config import RunConfig, parse_config
 from hgrail_bench.errors import UserError
-from hgrail_bench.protocol import UnitStopped
-from hgrail_bench.runner import RunDir, Unit, run
-from hgrail_bench.storage import read_json
+from hgrail_bench.harness import runner
+from hgrail_bench.harness.config import RunConfig, parse_config
+from hgrail_bench.harness.protocol import UnitStopped
+from hgrail_bench.harness.runner import RunDir, Unit, run
+from hgrail_bench.harness.storage import read_json
 
 
 def _strip_volatile(summary: dict[str, Any]) -> dict[str, Any]:

@@ -13,9 +13,9 @@ import torch
 
 from hgrail_bench.agents.base import reach
 from hgrail_bench.agents.sb3 import FlatPPO, FlatSAC, PPOParams, SACParams
-from hgrail_bench.config import ConfigError, RunConfig, parse_config
 from hgrail_bench.envs.gym_env import make_world
-from hgrail_bench.protocol import UnitRun, build_agent
+from hgrail_bench.harness.config import ConfigError, RunConfig, parse_config
+from hgrail_bench.harness.protocol import UnitRun, build_agent
 
 #: tiny models, so that every update happens within a few epochs
 TINY_PARAMS: dict[str, dict[str, Any]] = {

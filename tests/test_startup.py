@@ -14,9 +14,9 @@ from typing import Any
 import pytest
 
 from hgrail_bench.agents.registry import SYSTEMS, TARGETS
-from hgrail_bench.config import parse_config
-from hgrail_bench.protocol import UnitRun, build_agent
-from hgrail_bench.systems import available_systems, resolve_system
+from hgrail_bench.harness.config import parse_config
+from hgrail_bench.harness.protocol import UnitRun, build_agent
+from hgrail_bench.harness.systems import available_systems, resolve_system
 
 QUICKSTART = Path(__file__).resolve().parents[1] / "configs" / "quickstart.yaml"
 HEAVY = ("torch", "stable_baselines3", "matplotlib")
@@ -33,9 +33,9 @@ def _python(code: str, *args: str) -> str:
 PROBE = f"""
 import json, sys
 import hgrail_bench.cli
-from hgrail_bench.config import load_config
-from hgrail_bench.protocol import UnitRun
-from hgrail_bench.systems import available_systems, resolve_system
+from hgrail_bench.harness.config import load_config
+from hgrail_bench.harness.protocol import UnitRun
+from hgrail_bench.harness.systems import available_systems, resolve_system
 
 for name in sys.argv[2:]:
     assert not resolve_system(name).uses_torch, name
@@ -94,8 +94,8 @@ import json, sys
 if sys.argv[1] == "torch":
     import torch  # loaded, and seeded differently: a NumPy system must not notice
     torch.manual_seed(99)
-from hgrail_bench.config import parse_config
-from hgrail_bench.protocol import UnitRun
+from hgrail_bench.harness.config import parse_config
+from hgrail_bench.harness.protocol import UnitRun
 config = parse_config({"seeds": 1, "protocol": {"epochs": 3, "eval_every": 1},
                        "systems": {"hgrail": {}}})
 print(json.dumps(UnitRun(config, "hgrail", 0).run(), sort_keys=True))

@@ -22,12 +22,12 @@ from test_sb3 import TINY_PARAMS as FLAT_SB3_PARAMS
 
 from hgrail_bench.agents.registry import SYSTEMS
 from hgrail_bench.cli import main
-from hgrail_bench.config import RunConfig, parse_config
 from hgrail_bench.errors import UserError
-from hgrail_bench.evaluate import evaluate_run
-from hgrail_bench.protocol import UnitRun
-from hgrail_bench.runner import RunDir, Unit, _resumed_epochs
-from hgrail_bench.state_io import (
+from hgrail_bench.harness.config import RunConfig, parse_config
+from hgrail_bench.harness.evaluate import evaluate_run
+from hgrail_bench.harness.protocol import UnitRun
+from hgrail_bench.harness.runner import RunDir, Unit, _resumed_epochs
+from hgrail_bench.harness.state_io import (
     SKELETON,
     StateFileError,
     load_state,
@@ -319,7 +319,8 @@ def test_what_a_state_file_cannot_keep_is_refused_when_written() -> None:
 
 def test_a_numpy_state_needs_no_torch() -> None:
     code = (
-        "import sys, numpy as np; from hgrail_bench.state_io import state_bytes, state_from_bytes;"
+        "import sys, numpy as np; "
+        "from hgrail_bench.harness.state_io import state_bytes, state_from_bytes;"
         "s = state_from_bytes(state_bytes({'rng': np.random.default_rng(1), 'a': np.ones(2)}));"
         "assert 'torch' not in sys.modules, 'torch imported'"
     )

@@ -11,7 +11,6 @@ import pytest
 import yaml
 
 from hgrail_bench.cli import main
-from hgrail_bench.config import load_config
 from hgrail_bench.envs.graphs import (
     canonical,
     depths,
@@ -22,7 +21,8 @@ from hgrail_bench.envs.graphs import (
 )
 from hgrail_bench.envs.task import DEFAULT_BUTTONS, PRESET_GRAPHS, Graph
 from hgrail_bench.errors import UserError
-from hgrail_bench.suites import SHIPPED_SUITES, load_suite
+from hgrail_bench.harness.config import load_config
+from hgrail_bench.harness.suites import SHIPPED_SUITES, load_suite
 
 
 def test_depth_is_the_longest_precondition_chain() -> None:
@@ -190,9 +190,9 @@ def test_the_suite_table_has_every_change_s_drop_and_recovery(tiny_data: dict[st
 
     from rich.console import Console
 
-    from hgrail_bench.config import parse_config
+    from hgrail_bench.harness.config import parse_config
+    from hgrail_bench.harness.suites import Suite
     from hgrail_bench.suite_report import suite_table
-    from hgrail_bench.suites import Suite
 
     schedule = [{"from_epoch": 0, "graph": "G1"}, {"from_epoch": 2, "graph": "G2"}]
     schedule.append({"from_epoch": 4, "graph": "G1"})

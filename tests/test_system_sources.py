@@ -17,11 +17,11 @@ from hgrail_bench.agents.base import TaskView
 from hgrail_bench.agents.hgrail import HGrail
 from hgrail_bench.agents.registry import SYSTEMS
 from hgrail_bench.cli import main
-from hgrail_bench.config import ConfigError, parse_config
 from hgrail_bench.envs.world import Perception
-from hgrail_bench.protocol import UnitRun, build_agent
-from hgrail_bench.runner import RunDir
-from hgrail_bench.systems import available_systems, resolve_system
+from hgrail_bench.harness.config import ConfigError, parse_config
+from hgrail_bench.harness.protocol import UnitRun, build_agent
+from hgrail_bench.harness.runner import RunDir
+from hgrail_bench.harness.systems import available_systems, resolve_system
 
 PLUGIN = '''
 import numpy as np

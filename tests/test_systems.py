@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from hgrail_bench.agents.curriculum import edge_scores, implied_ancestors
-from hgrail_bench.config import parse_config
 from hgrail_bench.envs.task import ButtonTask
-from hgrail_bench.protocol import UnitRun
+from hgrail_bench.harness.config import parse_config
+from hgrail_bench.harness.protocol import UnitRun
 
 GRAIL = ["hgrail", "mgrail", "bandit_mdb"]
 

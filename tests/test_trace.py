@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from hgrail_bench.cli import main
-from hgrail_bench.config import parse_config
 from hgrail_bench.errors import UserError
-from hgrail_bench.runner import run
-from hgrail_bench.storage import read_json
+from hgrail_bench.harness.config import parse_config
+from hgrail_bench.harness.runner import run
+from hgrail_bench.harness.storage import read_json
 from hgrail_bench.trace import selection_trace, trace_run, window_shares
 
 

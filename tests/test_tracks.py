@@ -19,9 +19,10 @@ from hgrail_bench import ledger, tracks
 from hgrail_bench.agent_checker import track_report
 from hgrail_bench.agents.base import Agent, reach
 from hgrail_bench.cli import main
-from hgrail_bench.config import RunConfig, parse_config
 from hgrail_bench.envs.world import Perception
 from hgrail_bench.errors import UserError
+from hgrail_bench.harness.config import RunConfig, parse_config
+from hgrail_bench.harness.runner import run as run_benchmark
 from hgrail_bench.leaderboard import (
     DEFAULT_SUBMISSIONS_DIR,
     build,
@@ -31,7 +32,6 @@ from hgrail_bench.leaderboard import (
     table_columns,
     verify,
 )
-from hgrail_bench.runner import run as run_benchmark
 
 
 class UndeclaredPressing(Agent):

@@ -13,8 +13,8 @@ from test_leaderboard import _rewrite, mark_verified, official  # noqa: F401
 from test_report import fake_run, tiny_config
 
 from hgrail_bench import ledger
-from hgrail_bench.config import RunConfig
 from hgrail_bench.errors import UserError
+from hgrail_bench.harness.config import RunConfig
 from hgrail_bench.leaderboard import build, submit, verify
 from hgrail_bench.transfer import KEPT_HEADER, ROBOT_HEADER, official_calibration
 
@@ -167,9 +167,9 @@ def test_a_rerun_reevaluates_the_transfer_score_on_the_robot(tmp_path: Path) -> 
     pytest.importorskip("robosuite")
     import yaml
 
-    from hgrail_bench.config import parse_config
-    from hgrail_bench.evaluate import evaluate_run
-    from hgrail_bench.runner import run as run_benchmark
+    from hgrail_bench.harness.config import parse_config
+    from hgrail_bench.harness.evaluate import evaluate_run
+    from hgrail_bench.harness.runner import run as run_benchmark
 
     config = parse_config(
         {

@@ -226,7 +226,7 @@ def _retyped(path: Path, system: str, new_type: str) -> Path:
     """The submission with its system's type changed, hashes made consistent: what a file
     of a system that is not installed here looks like (its config is not parsed to write
     it, so nothing is imported)."""
-    from hgrail_bench.config import RunConfig
+    from hgrail_bench.harness.config import RunConfig
 
     data = json.loads(path.read_text())
     data["config"]["systems"][system]["type"] = new_type

@@ -13,7 +13,7 @@ import pytest
 
 from hgrail_bench.cli import main
 from hgrail_bench.errors import UserError
-from hgrail_bench.shipped import resolve_config, shipped_configs
+from hgrail_bench.harness.shipped import resolve_config, shipped_configs
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -78,7 +78,7 @@ def test_the_built_wheel_runs_the_quickstart_from_an_empty_folder(tmp_path: Path
     assert "runs/quickstart: 40 epochs, evaluation every 10" in done.stdout
     assert "│ oracle │     2 │ 1.00 [1.00, 1.00]" in done.stdout
     where = subprocess.run(
-        [python, "-c", "import hgrail_bench.shipped as s; print(s.shipped_configs())"],
+        [python, "-c", "import hgrail_bench.harness.shipped as s; print(s.shipped_configs())"],
         cwd=empty,
         check=True,
         capture_output=True,

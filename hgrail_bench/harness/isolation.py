@@ -40,15 +40,15 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .agents.base import Agent, Params, TaskView
-from .envs.world import Perception
-from .errors import UserError
+from ..agents.base import Agent, Params, TaskView
+from ..envs.world import Perception
+from ..errors import UserError
 from .state_io import state_bytes, state_from_bytes, system_modules
 from .systems import make_agent, resolve_system
 
 if TYPE_CHECKING:
+    from ..envs.task import Graph
     from .config import RunConfig
-    from .envs.task import Graph
 
 #: the key of an isolated agent's ``state_dict``: the child's state file bytes, opaque here
 ISOLATED_STATE = "isolated_agent_state"
@@ -91,7 +91,7 @@ class IsolatedAgent(Agent):
     """System ``system`` of ``config`` in its own process, behind the :class:`Agent` calls.
 
     The class, its declarations (``privileged``, ``perception``, ``stores_curriculum``) and
-    its parameters are read here from the config, as :func:`~hgrail_bench.protocol.
+    its parameters are read here from the config, as :func:`~hgrail_bench.harness.protocol.
     build_agent` reads them; the child gets only the type string, the parameters, the
     :class:`TaskView` and the seed. ``rng`` here is a token for the agent's own generator,
     which lives in the child: ``act`` given it draws from that one.

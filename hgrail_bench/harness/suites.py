@@ -26,9 +26,9 @@ from typing import Any
 
 import yaml
 
+from ..envs.graphs import SPLITS, split_graphs
+from ..errors import UserError
 from .config import ConfigError, RunConfig, _deep_merge, apply_override, parse_config
-from .envs.graphs import SPLITS, split_graphs
-from .errors import UserError
 from .shipped import shipped_configs
 from .storage import atomic_write_json, load_json, make_output_dir, safe_filename
 

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..envs.backends import backend
 from .config import RunConfig
-from .envs.backends import backend
 from .protocol import UnitRun
 
 

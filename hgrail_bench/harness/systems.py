@@ -23,9 +23,9 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-from .agents import registry
-from .agents.base import Agent, TaskView, interface_problem
-from .errors import ConfigError, UserError
+from ..agents import registry
+from ..agents.base import Agent, TaskView, interface_problem
+from ..errors import ConfigError, UserError
 
 ENTRY_POINT_GROUP = "hgrail_bench.systems"
 

@@ -10,17 +10,18 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .errors import UserError
+from ..errors import UserError
 
-_HERE = Path(__file__).resolve().parent
+#: the package's folder (``hgrail_bench/``; this module is in ``hgrail_bench/harness/``)
+_PACKAGE = Path(__file__).resolve().parents[1]
 #: where the leaderboard's submissions live in a checkout (``leaderboard/submissions/``)
-DEFAULT_SUBMISSIONS_DIR: Path = _HERE.parent / "leaderboard" / "submissions"
+DEFAULT_SUBMISSIONS_DIR: Path = _PACKAGE.parent / "leaderboard" / "submissions"
 
 
 def shipped_configs() -> Path:
     """The folder of the shipped configs (``exp1.yaml``, ``suites/``, ``tuning/``...)."""
-    packaged = _HERE / "configs"
-    return packaged if packaged.is_dir() else _HERE.parent / "configs"
+    packaged = _PACKAGE / "configs"
+    return packaged if packaged.is_dir() else _PACKAGE.parent / "configs"
 
 
 def resolve_config(name_or_path: str) -> Path:

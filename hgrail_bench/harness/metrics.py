@@ -19,9 +19,9 @@ from typing import Any, cast
 
 import numpy as np
 
-from .agents.curriculum import edge_scores, executed_ancestors
+from ..agents.curriculum import edge_scores, executed_ancestors
+from ..envs.graphs import depths
 from .config import RunConfig
-from .envs.graphs import depths
 
 # Means of 0/1 outcomes such as 0.9 are not exact in binary; compare with a small tolerance
 # so that 9 successes out of 10 count as reaching a 0.9 threshold.

@@ -24,9 +24,9 @@ from pydantic import (
     model_serializer,
 )
 
-from .agents.base import interface_problem
-from .envs.backends import BackendName
-from .envs.task import (
+from ..agents.base import interface_problem
+from ..envs.backends import BackendName
+from ..envs.task import (
     DEFAULT_HOME,
     DEFAULT_POSITIONS,
     PRESET_GRAPHS,
@@ -35,7 +35,7 @@ from .envs.task import (
     GraphError,
     Schedule,
 )
-from .errors import ConfigError
+from ..errors import ConfigError
 from .systems import code_identity, resolve_system
 
 # YAML and JSON give lists; strict validation wants the tuple itself.
@@ -44,7 +44,8 @@ Vec3 = Annotated[
 ]
 # A run's units are listed up front: far more seeds than any study uses would not fit.
 MAX_SEEDS = 10_000
-#: the key of a resolved system entry recording its code (``hgrail_bench.systems.code_identity``)
+#: the key of a resolved system entry recording its code
+#: (``hgrail_bench.harness.systems.code_identity``)
 CODE_KEY = "code"
 
 

@@ -15,14 +15,14 @@ from typing import Any
 
 import numpy as np
 
-from .agents.base import Agent, TaskView, perceived
-from .agents.curriculum import edge_scores, implied_ancestors
+from ..agents.base import Agent, TaskView, perceived
+from ..agents.curriculum import edge_scores, implied_ancestors
+from ..envs.backends import backend as backend_spec
+from ..envs.gym_env import make_world
+from ..envs.task import ButtonTask, Graph
+from ..envs.world import World
+from ..errors import UserError
 from .config import RunConfig
-from .envs.backends import backend as backend_spec
-from .envs.gym_env import make_world
-from .envs.task import ButtonTask, Graph
-from .envs.world import World
-from .errors import UserError
 from .isolation import IsolatedAgent, in_process_state
 from .state_io import load_state, save_state, system_modules
 from .systems import make_agent, resolve_system
@@ -75,7 +75,7 @@ def build_agent(config: RunConfig, system: str, seed: int) -> Agent:
 
 def start_agent(config: RunConfig, system: str, seed: int, isolated: bool) -> Agent:
     """:func:`build_agent`, or, when ``isolated``, the same agent in its own process
-    (:class:`~hgrail_bench.isolation.IsolatedAgent`)."""
+    (:class:`~hgrail_bench.harness.isolation.IsolatedAgent`)."""
     return IsolatedAgent(config, system, seed) if isolated else build_agent(config, system, seed)
 
 

@@ -40,7 +40,7 @@ from typing import Any, BinaryIO
 import numpy as np
 from pydantic import BaseModel
 
-from .errors import UserError
+from ..errors import UserError
 from .storage import atomic_write_bytes
 
 FORMAT = "hgrail-bench state"

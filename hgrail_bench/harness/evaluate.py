@@ -3,8 +3,8 @@
 Every finished unit of a run keeps its final agent (``agents/<system>/seed_<kkk>.npz``: the
 agent's state and the evaluation stream just before the run's last evaluation). This module
 loads it, puts it in a fresh evaluation world of the named backend, runs the protocol's
-evaluation (:func:`~hgrail_bench.protocol.evaluate`: task and skill competence, same budgets,
-the graph in force at the end of the run) and stores the result beside the originals in
+evaluation (:func:`~hgrail_bench.harness.protocol.evaluate`: task and skill competence, same
+budgets, the graph in force at the end of the run) and stores the result beside the originals in
 ``evaluations/<backend>/<system>/seed_<kkk>.json``. On the run's own backend it reproduces the
 run's last evaluation exactly; on the robot it measures whether what was learnt on the twin
 holds there.
@@ -17,16 +17,16 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from ..envs.calibration import backend_calibration, stored_calibration
+from ..errors import UserError
 from .config import RunConfig, parse_config
-from .envs.calibration import backend_calibration, stored_calibration
-from .errors import UserError
 from .progress import Progress
 from .runner import RunDir, Unit
 from .storage import atomic_write_json, load_json
 from .systems import resolve_system
 
 if TYPE_CHECKING:
-    from .agents.base import Agent
+    from ..agents.base import Agent
     from .protocol import Evaluation
 
 
@@ -107,9 +107,9 @@ def evaluate_final(
     isolated: bool = False,
 ) -> tuple[int, Evaluation]:
     """The protocol's evaluation of a final agent (``final_state``: what
-    :meth:`~hgrail_bench.protocol.UnitRun.final_agent_state` keeps) in a fresh evaluation world
-    of ``backend``: the epoch it was kept at and the result. ``isolated``: the state is an
-    isolated agent's, which is rebuilt in its own process."""
+    :meth:`~hgrail_bench.harness.protocol.UnitRun.final_agent_state` keeps) in a fresh
+    evaluation world of ``backend``: the epoch it was kept at and the result. ``isolated``: the
+    state is an isolated agent's, which is rebuilt in its own process."""
     from .isolation import IsolatedAgent
     from .protocol import evaluate, make_eval_world, set_torch_rng_state
 

@@ -41,11 +41,11 @@ from typing import Any, cast
 
 import yaml
 
-from .agents import kernels
+from ..agents import kernels
+from ..envs.backends import BACKENDS
+from ..envs.calibration import backend_calibration, stored_calibration
+from ..errors import UserError
 from .config import RunConfig, parse_config
-from .envs.backends import BACKENDS
-from .envs.calibration import backend_calibration, stored_calibration
-from .errors import UserError
 from .machine import cpu_identity
 from .protocol import UnitRun, UnitStopped, single_threaded_torch
 from .state_io import load_state, save_state
@@ -164,7 +164,7 @@ class RunDir:
         """The resolved config (``config.yaml``); missing or unreadable is a UserError.
 
         :param resolve_systems: import the systems it names (to run them); ``False`` to read
-            results only (:func:`~hgrail_bench.config.parse_config`).
+            results only (:func:`~hgrail_bench.harness.config.parse_config`).
         """
         path = self.config_file
         if self.root.exists() and not self.root.is_dir():
