@@ -81,8 +81,8 @@ def _load(args: argparse.Namespace):  # -> RunConfig
 def _where_systems_are(names: Sequence[str], config_path: str) -> str:
     """A hint for systems missing from a config: the configs beside it that hold them all (those
     whose numbers would be comparable, by the leaderboard's test, first), or how to add one."""
+    from .analysis.report import protocol_part
     from .harness.config import load_config
-    from .report import protocol_part
 
     given = protocol_part(load_config(config_path), False)
     holders, twins = [], []
@@ -119,8 +119,8 @@ def cmd_run(args: argparse.Namespace) -> None:
         return _run_suite(args)
     config = _load(args)  # before the heavy imports: a bad config fails at once
     _check_gl([config.backend])
+    from .analysis.report import report
     from .harness.runner import budget_warning, run
-    from .report import report
 
     if warning := budget_warning([config], args.workers):
         print(warning, file=sys.stderr)
@@ -145,9 +145,9 @@ def _run_suite(args: argparse.Namespace) -> None:
             if args.suite
             else "give a config, or --suite NAME_OR_FILE"
         )
+    from .analysis.suite_report import report_suite
     from .harness.runner import budget_warning, run
     from .harness.suites import load_suite, run_suite, select_systems
-    from .suite_report import report_suite
 
     suite = load_suite(args.suite, _config_overrides(args))  # every task checked before any runs
     _check_gl([config.backend for config in suite.tasks.values()])
@@ -173,9 +173,9 @@ def _run_suite(args: argparse.Namespace) -> None:
 
 
 def cmd_report(args: argparse.Namespace) -> None:
+    from .analysis.report import print_per_seed, report
+    from .analysis.suite_report import is_suite_dir, report_suite
     from .references import is_submission_file, read_submitted
-    from .report import print_per_seed, report
-    from .suite_report import is_suite_dir, report_suite
 
     path = Path(args.dir)
     if is_submission_file(path):
@@ -191,7 +191,7 @@ def cmd_report(args: argparse.Namespace) -> None:
             raise UserError(f"{path} is a suite directory: --markdown and --per-seed read a run")
         report_suite(path, _console())
     elif args.per_seed:
-        from .report import per_seed
+        from .analysis.report import per_seed
 
         per_seed(path, _console(), args.markdown)
     else:
@@ -199,8 +199,8 @@ def cmd_report(args: argparse.Namespace) -> None:
 
 
 def cmd_compare(args: argparse.Namespace) -> None:
-    from .report import compare
-    from .suite_report import compare_suites, is_suite_dir
+    from .analysis.report import compare
+    from .analysis.suite_report import compare_suites, is_suite_dir
 
     paths = [Path(d) for d in args.dirs]
     if args.references or any(p.name.endswith((".json", ".json.gz")) for p in paths):
@@ -213,8 +213,8 @@ def cmd_compare(args: argparse.Namespace) -> None:
 
 def _compare_with_submissions(paths: list[Path], args: argparse.Namespace) -> None:
     """Run directories beside submission files and/or an official protocol's references."""
+    from .analysis.report import compare
     from .references import is_submission_file, reference_files, submitted
-    from .report import compare
 
     files = [p for p in paths if is_submission_file(p)]
     dirs = [p for p in paths if p not in files]
@@ -227,7 +227,7 @@ def _compare_with_submissions(paths: list[Path], args: argparse.Namespace) -> No
 
 
 def cmd_trace(args: argparse.Namespace) -> None:
-    from .trace import trace_run
+    from .analysis.trace import trace_run
 
     trace, path = trace_run(Path(args.dir), args.system, args.seed, args.window, args.out)
     seeds = f"seed {trace.seeds[0]}" if len(trace.seeds) == 1 else f"n={len(trace.seeds)} seeds"
@@ -239,7 +239,7 @@ def cmd_trace(args: argparse.Namespace) -> None:
 
 
 def cmd_tuning(args: argparse.Namespace) -> None:
-    from .tuning import choose, read_settings, tuning_json, tuning_table
+    from .analysis.tuning import choose, read_settings, tuning_json, tuning_table
 
     settings = read_settings(Path(args.dir), show_progress=True)
     chosen = choose(settings, args.margin)
@@ -250,8 +250,8 @@ def cmd_tuning(args: argparse.Namespace) -> None:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> None:
+    from .analysis.report import print_retention
     from .harness.evaluate import evaluate_run, retention_table
-    from .report import print_retention
 
     systems = [n.strip() for n in args.systems.split(",") if n.strip()] if args.systems else None
     from .harness.runner import RunDir
@@ -267,7 +267,7 @@ def cmd_bench(args: argparse.Namespace) -> None:
     from .harness.progress import Progress
 
     if args.learners:
-        from .bench_learners import bench_learners
+        from .analysis.bench_learners import bench_learners
 
         result = bench_learners(epochs=args.epochs)
         lines = [
@@ -295,7 +295,7 @@ def cmd_bench(args: argparse.Namespace) -> None:
             f"{result['ratio_serial']:,} (target: native at least 1,000,000 steps/s)"
         )
     elif args.sb3:
-        from .bench_sb3 import bench_sb3
+        from .analysis.bench_sb3 import bench_sb3
 
         result = bench_sb3(epochs=args.epochs, progress=Progress("bench --sb3", 4, "timings"))
         lines = [
@@ -309,7 +309,7 @@ def cmd_bench(args: argparse.Namespace) -> None:
             ),
         ]
     elif args.backend == "kinematic":
-        from .bench import KINEMATIC_TIMINGS, bench_kinematic
+        from .analysis.bench import KINEMATIC_TIMINGS, bench_kinematic
 
         result = bench_kinematic(
             batch=args.batch,
@@ -323,7 +323,7 @@ def cmd_bench(args: argparse.Namespace) -> None:
         ]
     else:
         _check_gl(["robosuite"])
-        from .bench_robot import bench_robosuite
+        from .analysis.bench_robot import bench_robosuite
 
         result = bench_robosuite(
             steps=args.steps, progress=Progress("bench --backend robosuite", 4, "timings")
@@ -341,7 +341,7 @@ def _bench_torchrl(batch: int) -> dict[str, Any]:
         raise UserError(
             "--torchrl: torchrl is not installed (pip install -c constraints.txt -e '.[torchrl]')"
         )
-    from .bench_torchrl import TORCHRL_TIMINGS, bench_torchrl
+    from .analysis.bench_torchrl import TORCHRL_TIMINGS, bench_torchrl
 
     progress = Progress("bench --torchrl", TORCHRL_TIMINGS, "timings")
     return bench_torchrl(batch=batch, progress=progress)

@@ -36,6 +36,12 @@ from pathlib import Path
 from typing import Any
 
 from . import ledger as ledger_io
+from .analysis.report import (
+    format_agg,
+    load_records,
+    load_run_config,
+)
+from .analysis.suite_report import is_suite_dir
 from .envs.calibration import backend_calibration, stored_calibration
 from .errors import UserError
 from .harness.config import RunConfig, parse_config
@@ -87,12 +93,6 @@ from .ledger import (
     standing,
 )
 from .replicate import DIAGNOSTIC_RTOL, draw_seeds, replication_problem
-from .report import (
-    format_agg,
-    load_records,
-    load_run_config,
-)
-from .suite_report import is_suite_dir
 from .tracks import (
     entry_fields,
     refuse_identical_seeds,

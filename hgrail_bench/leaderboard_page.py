@@ -22,7 +22,8 @@ from typing import Any
 
 import numpy as np
 
-from . import aggregate
+from .analysis import aggregate
+from .analysis.report import bootstrap_band
 from .harness.config import RunConfig
 from .harness.storage import atomic_write_text
 from .harness.suites import Suite
@@ -52,7 +53,6 @@ from .leaderboard_tables import (
     protocol_depths,
     table_columns,
 )
-from .report import bootstrap_band
 from .tracks import DESCRIPTIONS, Track, by_track, open_problems_line
 from .transfer import ROBOT_PICTURE, fidelity_line, has_scores, shows_robot
 
@@ -126,7 +126,7 @@ def curves_figure(
 
 def profile_figure(entries: Sequence[Mapping[str, Any]], protocol: str) -> Any:
     """rliable's performance profile of the final task competence over each entry's seeds."""
-    from .suite_report import profile_figure as draw
+    from .analysis.suite_report import profile_figure as draw
 
     scores = {
         _label(e): np.asarray(e["summary"]["task_competence"]["final"]["per_seed"])[:, None]
@@ -234,7 +234,7 @@ def _protocol_section(
 def suite_profile_figure(entries: Sequence[Mapping[str, Any]], suite: Suite) -> Any:
     """rliable's performance profile of the final task competence over every (seed, task) run
     of each entry, drawn as ``hgrail-bench report`` draws a suite's."""
-    from .suite_report import profile_figure as draw
+    from .analysis.suite_report import profile_figure as draw
 
     scores = {_label(e): e["scores"]["task_competence"].matrices[e["system"]] for e in entries}
     reps = min(aggregate.CURVE_REPS, *(c.metrics.bootstrap for c in suite.tasks.values()))

@@ -18,6 +18,10 @@ from typing import Any
 from pydantic import ValidationError
 
 from .agents import registry
+from .analysis.report import (
+    first_difference,
+    protocol_part,
+)
 from .errors import UserError
 from .harness.config import RunConfig, load_config
 from .harness.shipped import DEFAULT_SUBMISSIONS_DIR, shipped_configs
@@ -25,10 +29,6 @@ from .harness.storage import atomic_write_bytes
 from .harness.suites import Suite, load_suite
 from .harness.systems import _entry_points, installed_version
 from .replicate import is_diagnostic
-from .report import (
-    first_difference,
-    protocol_part,
-)
 
 FORMAT = 3
 PREVIOUS_FORMATS = (2,)  # before submissions carried the CPU

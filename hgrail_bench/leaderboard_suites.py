@@ -21,7 +21,15 @@ from typing import Any
 
 import numpy as np
 
-from . import aggregate
+from .analysis import aggregate
+from .analysis.report import load_records, load_run_config
+from .analysis.suite_report import (
+    METRICS,
+    SuiteRun,
+    depth_final_scores,
+    final_scores,
+    format_interval,
+)
 from .envs.graphs import graph_depth
 from .errors import UserError
 from .harness.config import RunConfig
@@ -49,14 +57,6 @@ from .leaderboard_tables import (
     TrackRanking,
     markdown_tables,
     verification_cell,
-)
-from .report import load_records, load_run_config
-from .suite_report import (
-    METRICS,
-    SuiteRun,
-    depth_final_scores,
-    final_scores,
-    format_interval,
 )
 from .tracks import (
     GIVEN,
@@ -281,7 +281,7 @@ def suite_aggregates(
     summaries: Mapping[str, Mapping[str, Any]],
     bootstrap: int,
 ) -> dict[str, Any]:
-    """The suite report's aggregates of one system (:mod:`hgrail_bench.suite_report`): the
+    """The suite report's aggregates of one system (:mod:`hgrail_bench.analysis.suite_report`): the
     same score matrices and rliable estimates, from the tasks' summaries.
 
     :param configs: task -> the submitted config.

@@ -10,15 +10,15 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-from .harness.config import RunConfig
-from .harness.machine import describe_cpu
-from .harness.metrics import CURVES, METRIC, METRICS, Metric
-from .report import (
+from .analysis.report import (
     depth_keys,
     describe_changes,
     format_agg,
     format_depths,
 )
+from .harness.config import RunConfig
+from .harness.machine import describe_cpu
+from .harness.metrics import CURVES, METRIC, METRICS, Metric
 from .tracks import (
     DESCRIPTIONS,
     GIVEN,

@@ -8,9 +8,9 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from . import leaderboard_schema
+from .analysis.report import Submitted
 from .errors import UserError
 from .leaderboard import OFFICIAL, _read_submission, checked_config
-from .report import Submitted
 
 #: what a submission file is called (anything else given to ``compare`` is a run directory)
 SUBMISSION_SUFFIXES = (".json", ".json.gz")

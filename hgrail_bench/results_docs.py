@@ -76,6 +76,16 @@ from typing import Any
 
 import numpy as np
 
+from .analysis.report import (
+    Submitted,
+    _seed_cell,
+    depth_header,
+    depth_keys,
+    format_agg,
+    format_depths,
+    load_records,
+    load_run_config,
+)
 from .errors import UserError
 from .harness.config import RunConfig
 from .harness.evaluate import retention_table
@@ -96,16 +106,6 @@ from .leaderboard import (
 from .leaderboard_suites import SUITE_RANKINGS
 from .ledger import DEFAULT_MIN_SEEDS, ledger_path, read_ledger
 from .references import read_submitted
-from .report import (
-    Submitted,
-    _seed_cell,
-    depth_header,
-    depth_keys,
-    format_agg,
-    format_depths,
-    load_records,
-    load_run_config,
-)
 from .tracks import GIVEN, LEARNT, PRIVILEGED, TRACKS, Track, track_of
 
 #: where the figures live, from the repository root
@@ -555,7 +555,7 @@ def retention_block(block: Block, root: Path) -> list[str]:
     """The table of a ``results:retention`` block: per system, task and skill competence of
     the final agents on the backend they were trained on (their run's last evaluation) and on
     the one they were evaluated on, and the share of task competence kept
-    (:func:`~hgrail_bench.report.print_retention`'s numbers)."""
+    (:func:`~hgrail_bench.analysis.report.print_retention`'s numbers)."""
     rows = retention_rows(block, root)
     names = _names(block)
     there = names.get(rows[0]["trained_on"], rows[0]["trained_on"])
@@ -578,7 +578,7 @@ def retention_block(block: Block, root: Path) -> list[str]:
 def tuning_block(block: Block, root: Path) -> list[str]:
     """The table of a ``results:tuning`` block: ``hgrail-bench tuning --json``'s file
     (``file=``), one row per setting, ``*`` on the one the rule keeps
-    (:func:`~hgrail_bench.tuning.tuning_table`'s columns)."""
+    (:func:`~hgrail_bench.analysis.tuning.tuning_table`'s columns)."""
     data = _json_file(block, root)
     lines = _markdown(["setting", "system", "runs", "task AUC", "skill AUC", "objective", "s/run"])
     chosen = set(data["chosen"].values())

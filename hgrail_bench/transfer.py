@@ -172,7 +172,7 @@ def shows_robot(reference: RunConfig, entries: Sequence[Mapping[str, Any]]) -> b
 def robot_cell(entry: Mapping[str, Any]) -> str:
     """An entry's task competence on the robot, ``mean [95% CI]``; ``-`` without a transfer
     score; a score made under another calibration is named, never shown as a number."""
-    from .report import format_agg
+    from .analysis.report import format_agg
 
     transfer = entry.get("transfer")
     if transfer is None:

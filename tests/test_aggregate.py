@@ -13,7 +13,7 @@ import pytest
 import yaml
 from scipy.stats import trim_mean
 
-from hgrail_bench import aggregate
+from hgrail_bench.analysis import aggregate
 from hgrail_bench.cli import main
 
 

@@ -127,7 +127,7 @@ def test_lean_osc_matches_robosuite_controller(world: BaxterWorld) -> None:
     (gains, absolute world-frame goal, nullspace gain) on the same state."""
     import mujoco
 
-    from hgrail_bench.bench_robot import stock_nullspace_gain
+    from hgrail_bench.analysis.bench_robot import stock_nullspace_gain
 
     env = world.env
     control = env.control
@@ -203,8 +203,8 @@ def test_render_frames(world: BaxterWorld) -> None:
 def test_wrist_covers_its_commands_within_the_step(world: BaxterWorld) -> None:
     """The action means the same on both backends: a commanded displacement is achieved
     within its control step (mean error under the 1 cm goal, a fifth of a full command)."""
-    from hgrail_bench.bench_robot import commanded_targets
-    from hgrail_bench.fidelity import reach_like_actions
+    from hgrail_bench.analysis.bench_robot import commanded_targets
+    from hgrail_bench.analysis.fidelity import reach_like_actions
 
     task = world.task
     world.reset()
@@ -228,7 +228,7 @@ def test_twin_follows_the_robot(world: BaxterWorld) -> None:
     average over 70-step trials, and the two press the same buttons at the same steps: every
     press on reaches, at least 95% of them pooled (the issue's goal), and at least 90% in
     the low sweeps, where the robot's probe is held up by the caps it meets."""
-    from hgrail_bench.fidelity import twin_fidelity
+    from hgrail_bench.analysis.fidelity import twin_fidelity
 
     result = twin_fidelity(world.task, world)  # 6 random, 6 reaches, 6 low sweeps
     families = result["families"]

@@ -41,19 +41,7 @@ LAYERS: list[tuple[str, list[str]]] = [
     ("agents", ["agents", "agents.*", "envs.options"]),
     # metrics (scoring) is here: every run stores its summary.json (runner.write_summary)
     ("harness", ["harness", "harness.*"]),
-    (
-        "analysis",
-        [
-            "aggregate",
-            "report",
-            "suite_report",
-            "trace",
-            "tuning",
-            "fidelity",
-            "bench",
-            "bench_*",
-        ],
-    ),
+    ("analysis", ["analysis", "analysis.*"]),
     (
         "leaderboard",
         [

@@ -21,6 +21,7 @@ from test_leaderboard import mark_verified
 from test_report import EPOCHS, EVERY, K, fake_run, tiny_config
 
 from hgrail_bench import leaderboard_schema
+from hgrail_bench.analysis.suite_report import METRICS, format_interval, report_suite
 from hgrail_bench.cli import main
 from hgrail_bench.errors import UserError
 from hgrail_bench.harness.config import parse_config
@@ -29,7 +30,6 @@ from hgrail_bench.harness.runner import run as run_benchmark
 from hgrail_bench.harness.suites import load_suite, run_suite
 from hgrail_bench.leaderboard import build, submit, verify
 from hgrail_bench.leaderboard_suites import SUITE_RANKING_RULE
-from hgrail_bench.suite_report import METRICS, format_interval, report_suite
 
 TASKS = ["rand_test_d1_0", "rand_test_d2_0"]
 

@@ -14,14 +14,14 @@ import numpy as np
 import pytest
 from rich.console import Console
 
+from hgrail_bench.analysis.report import describe_changes, report
+from hgrail_bench.analysis.trace import trace_run
 from hgrail_bench.envs import ButtonsEnv, KinematicWorld
 from hgrail_bench.harness import runner
 from hgrail_bench.harness.config import ConfigError, parse_config
 from hgrail_bench.harness.metrics import summarize
 from hgrail_bench.harness.runner import RunDir, Unit, run
 from hgrail_bench.harness.storage import read_json
-from hgrail_bench.report import describe_changes, report
-from hgrail_bench.trace import trace_run
 
 RED, GREEN = [0.00, -0.05, 0.83], [0.00, -0.20, 0.83]  # the default caps
 #: G1 for 3 epochs, then red and green swap places, the graph unchanged

@@ -12,11 +12,11 @@ import pytest
 import yaml
 from rich.console import Console
 
-from hgrail_bench import report as report_module
+from hgrail_bench.analysis import report as report_module
+from hgrail_bench.analysis.report import compare, format_agg, report
 from hgrail_bench.errors import UserError
 from hgrail_bench.harness.config import RunConfig, parse_config
 from hgrail_bench.harness.metrics import summarize
-from hgrail_bench.report import compare, format_agg, report
 
 EPOCHS, EVERY, K = 40, 10, 8
 

@@ -15,11 +15,11 @@ import pytest
 from rich.console import Console
 from test_report import fake_run, tiny_config
 
+from hgrail_bench.analysis.report import load_records, per_seed, report
 from hgrail_bench.cli import main
 from hgrail_bench.errors import UserError
 from hgrail_bench.harness.metrics import METRICS, seed_metrics
 from hgrail_bench.leaderboard import markdown_text
-from hgrail_bench.report import load_records, per_seed, report
 from hgrail_bench.results_docs import (
     BLOCK,
     FIGURES,

@@ -19,7 +19,7 @@ def test_importing_the_robot_backend_prints_no_startup_warnings(tmp_path: Path) 
     # A fresh process as a user starts it: other tests' imports set MUJOCO_GL in this one.
     env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
     script = (
-        "import logging, hgrail_bench.envs.baxter, hgrail_bench.bench_robot\n"
+        "import logging, hgrail_bench.envs.baxter, hgrail_bench.analysis.bench_robot\n"
         "logging.getLogger('robosuite_logs').warning('a warning that matters')\n"
     )
     # cwd: the installed package, not the checkout's hgrail_bench/ (which lacks envs/)

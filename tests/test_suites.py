@@ -190,9 +190,9 @@ def test_the_suite_table_has_every_change_s_drop_and_recovery(tiny_data: dict[st
 
     from rich.console import Console
 
+    from hgrail_bench.analysis.suite_report import suite_table
     from hgrail_bench.harness.config import parse_config
     from hgrail_bench.harness.suites import Suite
-    from hgrail_bench.suite_report import suite_table
 
     schedule = [{"from_epoch": 0, "graph": "G1"}, {"from_epoch": 2, "graph": "G2"}]
     schedule.append({"from_epoch": 4, "graph": "G1"})

@@ -180,7 +180,7 @@ def test_the_bench_times_both_collectors_and_their_ratio(
     """``hgrail-bench bench --torchrl --json``, with the collectors' budgets cut to a test's."""
     import json
 
-    from hgrail_bench import bench_torchrl
+    from hgrail_bench.analysis import bench_torchrl
 
     tiny = functools.partial(
         bench_torchrl.bench_torchrl,

@@ -8,12 +8,12 @@ from typing import Any
 import numpy as np
 import pytest
 
+from hgrail_bench.analysis.trace import selection_trace, trace_run, window_shares
 from hgrail_bench.cli import main
 from hgrail_bench.errors import UserError
 from hgrail_bench.harness.config import parse_config
 from hgrail_bench.harness.runner import run
 from hgrail_bench.harness.storage import read_json
-from hgrail_bench.trace import selection_trace, trace_run, window_shares
 
 
 @pytest.fixture(scope="module")

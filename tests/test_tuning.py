@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 import yaml
 
+from hgrail_bench.analysis.tuning import Setting, choose
 from hgrail_bench.cli import main
 from hgrail_bench.envs.graphs import split_of
 from hgrail_bench.harness.config import load_config
 from hgrail_bench.harness.suites import load_suite
-from hgrail_bench.tuning import Setting, choose
 
 TUNING = Path(__file__).resolve().parents[1] / "configs" / "tuning"
 

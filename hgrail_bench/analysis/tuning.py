@@ -19,9 +19,9 @@ import numpy as np
 import yaml
 from rich.table import Table
 
-from .errors import UserError
-from .harness.progress import Progress
-from .harness.storage import load_json
+from ..errors import UserError
+from ..harness.progress import Progress
+from ..harness.storage import load_json
 
 #: how much better than the defaults a setting must be to replace them (docs/tuning.md)
 DEFAULT_MARGIN = 0.02

@@ -18,13 +18,13 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from .agents.sb3 import FlatSAC
+from ..agents.sb3 import FlatSAC
+from ..envs.kinematic import KinematicWorld
+from ..envs.world import Perception
+from ..harness.config import parse_config
+from ..harness.progress import Progress
+from ..harness.protocol import UnitRun, build_agent
 from .bench import reference_rates, relative_rates
-from .envs.kinematic import KinematicWorld
-from .envs.world import Perception
-from .harness.config import parse_config
-from .harness.progress import Progress
-from .harness.protocol import UnitRun, build_agent
 
 #: the speed settings of the SB3 skills (``agents/sb3_skills.py``), HER off
 BENCH_SAC: dict[str, Any] = {"batch_size": 128, "train_freq": 4, "learning_starts": 1000}

@@ -1,5 +1,5 @@
 """Reading a suite directory back: the per-task table, the aggregates across tasks and seeds
-(:mod:`hgrail_bench.aggregate`, rliable), by depth, and rliable-style plots.
+(:mod:`hgrail_bench.analysis.aggregate`, rliable), by depth, and rliable-style plots.
 
 A suite directory holds ``suite.json`` and ``tasks/<task>/``, each a normal run directory
 (``hgrail_bench.harness.suites``). ``report`` of a suite directory prints the tables, writes
@@ -19,14 +19,14 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
+from ..envs.graphs import graph_depth
+from ..errors import UserError
+from ..harness.config import RunConfig
+from ..harness.metrics import CURVES, eval_curve
+from ..harness.metrics import METRICS as METRIC_TABLE
+from ..harness.storage import atomic_write_bytes, atomic_write_json, load_json
+from ..harness.suites import Suite
 from . import aggregate
-from .envs.graphs import graph_depth
-from .errors import UserError
-from .harness.config import RunConfig
-from .harness.metrics import CURVES, eval_curve
-from .harness.metrics import METRICS as METRIC_TABLE
-from .harness.storage import atomic_write_bytes, atomic_write_json, load_json
-from .harness.suites import Suite
 from .report import (
     change_columns,
     current_summary,

@@ -18,13 +18,13 @@ from typing import Any
 
 import numpy as np
 
-from .agents import kernels
-from .agents.base import Agent
-from .agents.utility import UtilityParams, UtilitySkills
-from .agents.world_model import WorldModel, WorldModelParams
+from ..agents import kernels
+from ..agents.base import Agent
+from ..agents.utility import UtilityParams, UtilitySkills
+from ..agents.world_model import WorldModel, WorldModelParams
+from ..harness.config import RunConfig, parse_config
+from ..harness.protocol import UnitRun
 from .bench import reference_rates
-from .harness.config import RunConfig, parse_config
-from .harness.protocol import UnitRun
 
 #: the built-in systems whose skills are utility models over a world model
 LEARNERS = ("hgrail", "mgrail", "mgrail_chain", "bandit_mdb")
@@ -98,7 +98,7 @@ def _side_by_side(numpy_us: float, compiled_us: float) -> dict[str, float]:
 def warm_up_compiled() -> None:
     """Compile every kernel of ``agents/compiled.py`` (or load it from numba's cache) on tiny
     models, so that the first real call does not pay for it (the benches time after this)."""
-    from .agents import compiled  # late: imports numba
+    from ..agents import compiled  # late: imports numba
 
     rng = np.random.default_rng(0)
     n = 2

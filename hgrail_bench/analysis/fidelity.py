@@ -24,9 +24,9 @@ from typing import Any
 
 import numpy as np
 
-from .envs.kinematic import KinematicWorld
-from .envs.task import ButtonTask, Graph, Schedule
-from .envs.world import World
+from ..envs.kinematic import KinematicWorld
+from ..envs.task import ButtonTask, Graph, Schedule
+from ..envs.world import World
 
 HOLD = 4  # control steps each random action is held for
 SWEEP_HEIGHT = 0.0  # metres above the caps' centres that low sweeps hold the wrist at

@@ -17,8 +17,8 @@ from __future__ import annotations
 import time
 from typing import Any
 
+from ..harness.progress import Progress
 from .bench import reference_rates, relative_rates
-from .harness.progress import Progress
 
 #: the Gymnasium id both collectors run
 GYM_ID = "hgrail_bench/Buttons-v0"
@@ -75,7 +75,7 @@ def bench_torchrl(
     import torch
     from torchrl.envs import ParallelEnv, SerialEnv
 
-    from .envs.torchrl_env import ButtonWorldEnv
+    from ..envs.torchrl_env import ButtonWorldEnv
 
     torch.set_num_threads(1)
     progress = progress or Progress("bench --torchrl", TORCHRL_TIMINGS, "timings", show=False)

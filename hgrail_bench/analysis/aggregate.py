@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from .harness.metrics import iqm
+from ..harness.metrics import iqm
 
 #: bootstrap resamples of the aggregate curves and performance profiles (rliable's default
 #: for profiles) and of the probability of improvement (a Mann-Whitney U per task per

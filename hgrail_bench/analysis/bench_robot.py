@@ -15,8 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from .envs.calibration import backend_calibration
-from .harness.progress import Progress
+from ..envs.calibration import backend_calibration
+from ..harness.progress import Progress
 
 
 @contextlib.contextmanager
@@ -76,14 +76,14 @@ def bench_robosuite(
     way (gains, ``absolute`` goals in the world frame, linear interpolation, control
     frequency, and the nullspace gain through :func:`stock_nullspace_gain`), no rendering,
     the left arm's goal at its start. Both get the same commanded wrist displacements (reach-
-    like segments, :func:`~hgrail_bench.fidelity.reach_like_actions`, integrated and clipped to
-    the workspace from our home); the tracking error of a step is ``|achieved - commanded|``
-    of the right wrist's displacement.
+    like segments, :func:`~hgrail_bench.analysis.fidelity.reach_like_actions`, integrated and
+    clipped to the workspace from our home); the tracking error of a step is
+    ``|achieved - commanded|`` of the right wrist's displacement.
 
     :param steps: control steps timed in each env (after 10 warm-up steps).
     :param seed: seed of the action sequence.
     :param fidelity: also measure the twin against our robot
-        (:func:`~hgrail_bench.fidelity.twin_fidelity`).
+        (:func:`~hgrail_bench.analysis.fidelity.twin_fidelity`).
     :return: ``ours_steps_per_s``, ``stock_steps_per_s``, ``ratio``, ``ours_tracking_error_m``,
         ``stock_tracking_error_m`` (means; ``*_max_m`` maxima), ``raw_mujoco_steps_per_s``
         (bare ``mj_step`` of our scene, the ceiling), ``control``, ``timestep``, ``steps``,
@@ -97,8 +97,8 @@ def bench_robosuite(
     import mujoco
     import robosuite as suite
 
+    from hgrail_bench.analysis.fidelity import reach_like_actions, twin_fidelity
     from hgrail_bench.envs import ButtonTask
-    from hgrail_bench.fidelity import reach_like_actions, twin_fidelity
 
     task = ButtonTask.default()
     world = BaxterWorld(task)

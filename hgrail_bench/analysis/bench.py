@@ -7,9 +7,9 @@ from typing import Any
 
 import numpy as np
 
-from .envs.kinematic import KinematicWorld
-from .envs.task import ButtonTask
-from .harness.progress import Progress
+from ..envs.kinematic import KinematicWorld
+from ..envs.task import ButtonTask
+from ..harness.progress import Progress
 
 #: what bench_kinematic times: the reference rates, the Gymnasium env, the batched world
 KINEMATIC_TIMINGS = 3

@@ -17,10 +17,10 @@ from typing import Any
 
 import numpy as np
 
-from .envs.world import BUTTON_RGB
-from .errors import UserError
-from .harness.runner import RunDir
-from .harness.storage import safe_filename
+from ..envs.world import BUTTON_RGB
+from ..errors import UserError
+from ..harness.runner import RunDir
+from ..harness.storage import safe_filename
 from .report import _save, change_noun
 
 #: the two panels: what the protocol recorded per trial, and what it is called on the plot

@@ -16,11 +16,11 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
-from .envs.task import Schedule
-from .errors import UserError
-from .harness.config import RunConfig
-from .harness.metrics import CURVES as CURVE_NAMES
-from .harness.metrics import (
+from ..envs.task import Schedule
+from ..errors import UserError
+from ..harness.config import RunConfig
+from ..harness.metrics import CURVES as CURVE_NAMES
+from ..harness.metrics import (
     DROP_WINDOW,
     METRIC,
     METRICS,
@@ -31,8 +31,8 @@ from .harness.metrics import (
     summarize,
     train_success_curve,
 )
-from .harness.runner import RunDir
-from .harness.storage import atomic_write_bytes, load_json, safe_filename
+from ..harness.runner import RunDir
+from ..harness.storage import atomic_write_bytes, load_json, safe_filename
 
 #: each curve's table title (:data:`~hgrail_bench.harness.metrics.CURVES`)
 CURVES = {key: name.capitalize() for key, name in CURVE_NAMES.items()}
@@ -78,7 +78,7 @@ def current_summary(
     summary = load_summary(run_dir)
     if all("by_depth" in s for s in summary["systems"].values()):
         return summary
-    from .harness.runner import write_summary
+    from ..harness.runner import write_summary
 
     return write_summary(RunDir(run_dir), config)
 
@@ -536,7 +536,7 @@ GOAL_DASHES = ("-", "--", "-.", ":")
 def goal_style(index: int, button: str) -> dict[str, Any]:
     """Matplotlib line style of goal ``index``: the button's own colour (``BUTTON_RGB``; the
     default colour cycle for other names), a marker and a dash pattern."""
-    from .envs.world import BUTTON_RGB
+    from ..envs.world import BUTTON_RGB
 
     style: dict[str, Any] = {
         "marker": GOAL_MARKERS[index % len(GOAL_MARKERS)],
