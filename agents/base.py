@@ -80,7 +80,7 @@ class Agent(ABC):
 
     The agent is built from a :class:`TaskView` (names, step size, what its perception
     holds), never from the task itself: a learner cannot reach the dependency graph.
-    ``hgrail_bench.agent_checker.check_agent`` verifies this contract on a tiny budget.
+    ``hgrail_bench.leaderboard.agent_checker.check_agent`` verifies this contract on a tiny budget.
 
     :param task: what the agent is told of the task (never the dependency graph).
     :param params: the system's validated :attr:`Params`.
@@ -95,7 +95,7 @@ class Agent(ABC):
     perception: ClassVar[ObsMode] = "vector"
     #: whether its motion is scripted (e.g. :func:`reach`) rather than learnt: such a system
     #: solves goal discovery and practice allocation only, and the leaderboard puts it in the
-    #: *given skills* track (``hgrail_bench/tracks.py``; measured as well as declared).
+    #: *given skills* track (``hgrail_bench/leaderboard/tracks.py``; measured as well as declared).
     scripted_motion: ClassVar[bool] = False
     #: whether it draws from torch's generator (networks): the protocol seeds torch, and
     #: checkpoints its state, only for such systems, so that a NumPy system never imports

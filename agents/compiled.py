@@ -112,40 +112,55 @@ def _shared_layer(x, divisor, w1, offset, bias):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, error_model="numpy")
-def _predict_candidate(distances, action, shared, w1, w2, b2, step_size, h, out):  # type: ignore[no-untyped-def]
-    """``WorldModel.predict`` of one candidate, into ``out`` (n,); ``h``: scratch."""
-    n = len(distances)
-    h[:] = 0.0
-    for k in range(3):
-        for j in range(len(h)):
-            h[j] += action[k] * w1[n + k, j]
-    for j in range(len(h)):
-        h[j] = _tanh(shared[j] + h[j])
-    out[:] = 0.0
-    for j in range(len(h)):
-        for i in range(n):
-            out[i] += h[j] * w2[j, i]
+def _predict_candidates(distances, moves, shared, w1, w2, b2, step_size, h, out):  # type: ignore[no-untyped-def]
+    """``WorldModel.predict`` of a world's candidates ``moves`` (3, C), into ``out`` (n, C);
+    ``h``: (H, C) scratch. Candidates are the innermost axis, so that every loop over them
+    runs in SIMD lanes while each sum keeps its terms in order."""
+    n, count = len(distances), moves.shape[1]
+    for j in range(h.shape[0]):
+        row = h[j]
+        row[:] = 0.0
+        for k in range(3):
+            weight, move = w1[n + k, j], moves[k]
+            for c in range(count):
+                row[c] += move[c] * weight
+        for c in range(count):
+            row[c] = _tanh(shared[j] + row[c])
     for i in range(n):
-        out[i] = distances[i] + step_size * (out[i] + b2[i])
+        predicted = out[i]
+        predicted[:] = 0.0
+        for j in range(h.shape[0]):
+            weight, hidden = w2[j, i], h[j]
+            for c in range(count):
+                predicted[c] += hidden[c] * weight
+        for c in range(count):
+            predicted[c] = distances[i] + step_size * (predicted[c] + b2[i])
 
 
 @njit(cache=True, error_model="numpy")
-def _logit(x, w1, bias, w2, b2, inverse_scale, scale_first, pre):  # type: ignore[no-untyped-def]
-    """The pre-sigmoid utility of one predicted perception ``x`` (``UtilitySkills._logits``:
-    a single world scales the inputs before the product, a batch scales the product);
-    ``pre``: scratch."""
-    pre[:] = 0.0
-    for k in range(len(x)):
-        xk = x[k] * inverse_scale if scale_first else x[k]
-        for j in range(len(pre)):
-            pre[j] += xk * w1[k, j]
-    for j in range(len(pre)):
-        z = pre[j] if scale_first else pre[j] * inverse_scale
-        pre[j] = _tanh(z + bias[j])
-    logit = 0.0
-    for j in range(len(pre)):
-        logit += pre[j] * w2[j, 0]
-    return logit + b2[0]
+def _logits(x, w1, bias, w2, b2, inverse_scale, scale_first, pre, out):  # type: ignore[no-untyped-def]
+    """The pre-sigmoid utilities ``out`` (C,) of the predicted perceptions ``x`` (n, C)
+    (``UtilitySkills._logits``: a single world scales the inputs before the product, a batch
+    scales the product); ``pre``: (H, C) scratch."""
+    count = x.shape[1]
+    for j in range(pre.shape[0]):
+        row = pre[j]
+        row[:] = 0.0
+        for k in range(x.shape[0]):
+            weight, inputs = w1[k, j], x[k]
+            for c in range(count):
+                xk = inputs[c] * inverse_scale if scale_first else inputs[c]
+                row[c] += xk * weight
+        for c in range(count):
+            z = row[c] if scale_first else row[c] * inverse_scale
+            row[c] = _tanh(z + bias[j])
+    out[:] = 0.0
+    for j in range(pre.shape[0]):
+        weight, hidden = w2[j, 0], pre[j]
+        for c in range(count):
+            out[c] += hidden[c] * weight
+    for c in range(count):
+        out[c] += b2[0]
 
 
 @njit(cache=True, error_model="numpy")
@@ -156,7 +171,7 @@ def _act(distances, cands, lit, goals, traces, wm, skill, uniforms):  # type: ig
     argmax without them) and how many worlds fall back: those whose skill has no trace
     yet (``traces[goal] == 0``) get -1 and their action is left to fill. Every sum runs over
     its terms in the order the NumPy path writes them (the innermost loops run across
-    outputs, not terms)."""
+    candidates, not terms)."""
     w1, b1, w2, b2, distance_scale, step_size = wm
     u1, c1, u2, c2, inverse_scale, context, temperature = skill
     batch, count, _ = cands.shape
@@ -164,20 +179,19 @@ def _act(distances, cands, lit, goals, traces, wm, skill, uniforms):  # type: ig
     predicted = np.empty((batch, count, n))
     actions = np.zeros((batch, 3))
     chosen = np.empty(batch, dtype=np.int64)
+    moves, x = np.empty((3, count)), np.empty((n, count))
+    h, pre = np.empty((w1.shape[2], count)), np.empty((u1.shape[2], count))
     logits = np.empty(count)
     fallbacks = 0
-    h, pre = np.empty(w1.shape[2]), np.empty(u1.shape[2])
     for b in range(batch):
         shared = _shared_layer(distances[b], distance_scale, w1[0], 0, b1[0])
         g = goals[b]
         on = np.where(lit[b], 1.0, 0.0)
         bias = _shared_layer(on, 1.0, u1[g], n, c1[g]) if context else c1[g]
-        for c in range(count):
-            x = predicted[b, c]
-            _predict_candidate(
-                distances[b], cands[b, c], shared, w1[0], w2[0], b2[0], step_size, h, x
-            )
-            logits[c] = _logit(x, u1[g], bias, u2[g], c2[g], inverse_scale, batch == 1, pre)
+        moves[:] = cands[b].T
+        _predict_candidates(distances[b], moves, shared, w1[0], w2[0], b2[0], step_size, h, x)
+        predicted[b] = x.T
+        _logits(x, u1[g], bias, u2[g], c2[g], inverse_scale, batch == 1, pre, logits)
         if traces[g] == 0:
             chosen[b] = -1
             fallbacks += 1

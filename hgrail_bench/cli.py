@@ -175,7 +175,7 @@ def _run_suite(args: argparse.Namespace) -> None:
 def cmd_report(args: argparse.Namespace) -> None:
     from .analysis.report import print_per_seed, report
     from .analysis.suite_report import is_suite_dir, report_suite
-    from .references import is_submission_file, read_submitted
+    from .leaderboard.references import is_submission_file, read_submitted
 
     path = Path(args.dir)
     if is_submission_file(path):
@@ -214,7 +214,7 @@ def cmd_compare(args: argparse.Namespace) -> None:
 def _compare_with_submissions(paths: list[Path], args: argparse.Namespace) -> None:
     """Run directories beside submission files and/or an official protocol's references."""
     from .analysis.report import compare
-    from .references import is_submission_file, reference_files, submitted
+    from .leaderboard.references import is_submission_file, reference_files, submitted
 
     files = [p for p in paths if is_submission_file(p)]
     dirs = [p for p in paths if p not in files]
@@ -378,7 +378,7 @@ def cmd_render(args: argparse.Namespace) -> None:
 
 
 def cmd_submit(args: argparse.Namespace) -> None:
-    from .leaderboard import submit
+    from .leaderboard.submissions import submit
 
     out = Path(args.out) if args.out else None
     path = submit(Path(args.dir), args.system, out, args.name or args.system)
@@ -386,7 +386,7 @@ def cmd_submit(args: argparse.Namespace) -> None:
 
 
 def cmd_docs(args: argparse.Namespace) -> None:
-    from .results_docs import regenerate
+    from .leaderboard.results_docs import regenerate
 
     written = regenerate(
         Path(args.root),
@@ -402,7 +402,7 @@ def cmd_docs(args: argparse.Namespace) -> None:
 
 
 def cmd_leaderboard(args: argparse.Namespace) -> None:
-    from .leaderboard import build
+    from .leaderboard.submissions import build
 
     out = Path(args.out)
     html = None if args.no_html else (Path(args.html) if args.html else out.parent / "index.html")
@@ -455,7 +455,7 @@ def _seed_list(text: str) -> list[int]:
 
 
 def cmd_verify(args: argparse.Namespace) -> None:
-    from .leaderboard import verify
+    from .leaderboard.submissions import verify
 
     ledger = Path(args.ledger) if args.ledger else None
     result = verify(
@@ -509,8 +509,8 @@ def cmd_systems(args: argparse.Namespace) -> None:
 
 
 def cmd_check_agent(args: argparse.Namespace) -> None:
-    from .agent_checker import check_agent, track_report
     from .harness.config import apply_override
+    from .leaderboard.agent_checker import check_agent, track_report
 
     params: dict[str, Any] = {}
     for assignment in args.set or []:
@@ -772,7 +772,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="regenerate the results tables of README.md and docs/ from the submissions",
         description="Re-score every submission from its raw records into "
         "docs/results/figures.json and rewrite every <!-- results:... --> block of README.md "
-        "and docs/*.md (hgrail_bench/results_docs.py describes the blocks).",
+        "and docs/*.md (hgrail_bench/leaderboard/results_docs.py describes the blocks).",
     )
     p.add_argument(
         "--submissions",

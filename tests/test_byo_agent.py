@@ -16,9 +16,10 @@ from pathlib import Path
 import pytest
 import yaml
 
-from hgrail_bench import leaderboard, leaderboard_schema
-from hgrail_bench.agent_checker import CONTRACTS
 from hgrail_bench.cli import main
+from hgrail_bench.leaderboard import schema as leaderboard_schema
+from hgrail_bench.leaderboard import submissions as leaderboard
+from hgrail_bench.leaderboard.agent_checker import CONTRACTS
 
 ROOT = Path(__file__).resolve().parents[1]
 DOC = ROOT / "docs" / "byo_agent.md"

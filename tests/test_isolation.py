@@ -17,7 +17,7 @@ from hgrail_bench.errors import UserError
 from hgrail_bench.harness.config import RunConfig, parse_config
 from hgrail_bench.harness.isolation import IsolatedAgentError
 from hgrail_bench.harness.protocol import UnitRun, UnitStopped
-from hgrail_bench.replicate import raw_bytes
+from hgrail_bench.leaderboard.replicate import raw_bytes
 
 
 def protocol_graph() -> Graph | None:

@@ -42,20 +42,7 @@ LAYERS: list[tuple[str, list[str]]] = [
     # metrics (scoring) is here: every run stores its summary.json (runner.write_summary)
     ("harness", ["harness", "harness.*"]),
     ("analysis", ["analysis", "analysis.*"]),
-    (
-        "leaderboard",
-        [
-            "leaderboard",
-            "leaderboard_*",
-            "ledger",
-            "replicate",
-            "tracks",
-            "transfer",
-            "references",
-            "results_docs",
-            "agent_checker",
-        ],
-    ),
+    ("leaderboard", ["leaderboard", "leaderboard.*"]),
     ("command line", ["cli", "__main__"]),
 ]
 

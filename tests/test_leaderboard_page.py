@@ -14,7 +14,7 @@ import yaml
 from test_leaderboard import mark_verified
 from test_report import fake_run, tiny_config
 
-from hgrail_bench.leaderboard import RANKING_RULE, build, submit
+from hgrail_bench.leaderboard.submissions import RANKING_RULE, build, submit
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 needs_chromium = pytest.mark.skipif(
@@ -102,7 +102,7 @@ def test_the_committed_page_is_regenerated_from_the_submissions(tmp_path: Path) 
 
 
 def test_tables_scroll_in_their_own_box_with_rank_and_name_in_view() -> None:
-    from hgrail_bench.leaderboard_page import STYLE
+    from hgrail_bench.leaderboard.page import STYLE
 
     rules = dict(re.findall(r"([^{}]+)\{([^}]*)\}", STYLE))
     table = next(body for selector, body in rules.items() if selector.strip().endswith("table"))
@@ -114,7 +114,7 @@ def test_tables_scroll_in_their_own_box_with_rank_and_name_in_view() -> None:
 
 
 def test_the_curves_legend_is_outside_the_plot_area() -> None:
-    from hgrail_bench.leaderboard_page import curves_figure
+    from hgrail_bench.leaderboard.page import curves_figure
 
     rng = np.random.default_rng(0)
     entry = {

@@ -20,7 +20,6 @@ from rich.console import Console
 from test_leaderboard import mark_verified
 from test_report import EPOCHS, EVERY, K, fake_run, tiny_config
 
-from hgrail_bench import leaderboard_schema
 from hgrail_bench.analysis.suite_report import METRICS, format_interval, report_suite
 from hgrail_bench.cli import main
 from hgrail_bench.errors import UserError
@@ -28,8 +27,9 @@ from hgrail_bench.harness.config import parse_config
 from hgrail_bench.harness.runner import RunDir, write_summary
 from hgrail_bench.harness.runner import run as run_benchmark
 from hgrail_bench.harness.suites import load_suite, run_suite
-from hgrail_bench.leaderboard import build, submit, verify
-from hgrail_bench.leaderboard_suites import SUITE_RANKING_RULE
+from hgrail_bench.leaderboard import schema as leaderboard_schema
+from hgrail_bench.leaderboard.submissions import build, submit, verify
+from hgrail_bench.leaderboard.suites import SUITE_RANKING_RULE
 
 TASKS = ["rand_test_d1_0", "rand_test_d2_0"]
 

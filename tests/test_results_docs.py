@@ -19,8 +19,7 @@ from hgrail_bench.analysis.report import load_records, per_seed, report
 from hgrail_bench.cli import main
 from hgrail_bench.errors import UserError
 from hgrail_bench.harness.metrics import METRICS, seed_metrics
-from hgrail_bench.leaderboard import markdown_text
-from hgrail_bench.results_docs import (
+from hgrail_bench.leaderboard.results_docs import (
     BLOCK,
     FIGURES,
     FILE_KINDS,
@@ -34,6 +33,7 @@ from hgrail_bench.results_docs import (
     render,
     stale_files,
 )
+from hgrail_bench.leaderboard.submissions import markdown_text
 
 ROOT = Path(__file__).resolve().parents[1]
 SUBMISSIONS = ROOT / "leaderboard" / "submissions"

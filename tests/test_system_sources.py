@@ -12,7 +12,6 @@ from typing import Any
 import numpy as np
 import pytest
 
-from hgrail_bench.agent_checker import find_graph
 from hgrail_bench.agents.base import TaskView
 from hgrail_bench.agents.hgrail import HGrail
 from hgrail_bench.agents.registry import SYSTEMS
@@ -22,6 +21,7 @@ from hgrail_bench.harness.config import ConfigError, parse_config
 from hgrail_bench.harness.protocol import UnitRun, build_agent
 from hgrail_bench.harness.runner import RunDir
 from hgrail_bench.harness.systems import available_systems, resolve_system
+from hgrail_bench.leaderboard.agent_checker import find_graph
 
 PLUGIN = '''
 import numpy as np

@@ -25,12 +25,13 @@ from torchrl.collectors import Collector
 from torchrl.envs import GymEnv
 from torchrl.envs.utils import check_env_specs
 
-from hgrail_bench import leaderboard, leaderboard_schema
-from hgrail_bench.agent_checker import CONTRACTS
 from hgrail_bench.cli import main
 from hgrail_bench.envs import ButtonsEnv
 from hgrail_bench.envs.options import ButtonOptionsEnv
 from hgrail_bench.envs.torchrl_env import ButtonOptionsTorchEnv, ButtonWorldEnv
+from hgrail_bench.leaderboard import schema as leaderboard_schema
+from hgrail_bench.leaderboard import submissions as leaderboard
+from hgrail_bench.leaderboard.agent_checker import CONTRACTS
 
 ROOT = Path(__file__).resolve().parents[1]
 DOC = ROOT / "docs" / "torchrl.md"

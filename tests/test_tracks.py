@@ -1,5 +1,5 @@
-"""Leaderboard tracks (``hgrail_bench/tracks.py``): an agent handed competent motion is put in
-the given-skills track from its records even when it declares nothing, every reference
+"""Leaderboard tracks (``hgrail_bench/leaderboard/tracks.py``): an agent handed competent motion is
+put in the given-skills track from its records even when it declares nothing, every reference
 learner is in the learnt-skills track, ``check-agent`` names the track, and a deterministic
 agent is told what to do. The agents here are module level, so that they resolve as
 ``test_tracks:Name``."""
@@ -15,15 +15,15 @@ import numpy as np
 import pytest
 import yaml
 
-from hgrail_bench import ledger, tracks
-from hgrail_bench.agent_checker import track_report
 from hgrail_bench.agents.base import Agent, reach
 from hgrail_bench.cli import main
 from hgrail_bench.envs.world import Perception
 from hgrail_bench.errors import UserError
 from hgrail_bench.harness.config import RunConfig, parse_config
 from hgrail_bench.harness.runner import run as run_benchmark
-from hgrail_bench.leaderboard import (
+from hgrail_bench.leaderboard import ledger, tracks
+from hgrail_bench.leaderboard.agent_checker import track_report
+from hgrail_bench.leaderboard.submissions import (
     DEFAULT_SUBMISSIONS_DIR,
     build,
     markdown_tables,

@@ -12,11 +12,11 @@ import pytest
 from test_leaderboard import _rewrite, mark_verified, official  # noqa: F401
 from test_report import fake_run, tiny_config
 
-from hgrail_bench import ledger
 from hgrail_bench.errors import UserError
 from hgrail_bench.harness.config import RunConfig
-from hgrail_bench.leaderboard import build, submit, verify
-from hgrail_bench.transfer import KEPT_HEADER, ROBOT_HEADER, official_calibration
+from hgrail_bench.leaderboard import ledger
+from hgrail_bench.leaderboard.submissions import build, submit, verify
+from hgrail_bench.leaderboard.transfer import KEPT_HEADER, ROBOT_HEADER, official_calibration
 
 
 def _robot_evaluations(root: Path, config: RunConfig, system: str, lit: int) -> None:
@@ -232,7 +232,7 @@ def test_the_fidelity_line_reads_the_bench_of_the_official_calibration_only(
 ) -> None:
     """Guards that the page never shows fidelity figures of another calibration beside the
     transfer scores: the bench's file must name the official one."""
-    from hgrail_bench.transfer import fidelity_line
+    from hgrail_bench.leaderboard.transfer import fidelity_line
 
     fidelity = {
         "wrist_gap_mean_m": 0.0072,

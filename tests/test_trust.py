@@ -20,11 +20,11 @@ from test_leaderboard import (  # noqa: F401
 )
 from test_report import fake_run, tiny_config
 
-from hgrail_bench import ledger
 from hgrail_bench.cli import main
 from hgrail_bench.errors import UserError
-from hgrail_bench.leaderboard import build, markdown_text, submit, verify
-from hgrail_bench.replicate import DIAGNOSTIC_RTOL, compare_records, draw_seeds
+from hgrail_bench.leaderboard import ledger
+from hgrail_bench.leaderboard.replicate import DIAGNOSTIC_RTOL, compare_records, draw_seeds
+from hgrail_bench.leaderboard.submissions import build, markdown_text, submit, verify
 
 
 def _records() -> dict[str, Any]:
@@ -194,7 +194,7 @@ def test_the_page_goes_beside_the_markdown(
     monkeypatch.chdir(here)
     out = tmp_path / "copy" / "README.md"
     out.parent.mkdir()
-    from hgrail_bench import leaderboard_schema
+    from hgrail_bench.leaderboard import schema as leaderboard_schema
 
     monkeypatch.setattr(leaderboard_schema, "DEFAULT_OFFICIAL_DIR", official)
     assert main(["leaderboard", "--submissions", str(folder), "--out", str(out)]) == 0
@@ -258,7 +258,7 @@ def test_verifying_imports_nothing_a_submission_names(
     )
     script = (
         "import sys; sys.path.insert(0, sys.argv[1]); from pathlib import Path; "
-        "from hgrail_bench.leaderboard import build, verify; "
+        "from hgrail_bench.leaderboard.submissions import build, verify; "
         "e = verify(Path(sys.argv[2]), Path(sys.argv[4])); print(e['code_label']); "
         "verify(Path(sys.argv[3]), Path(sys.argv[4])); "
         "build(Path(sys.argv[1]), Path(sys.argv[1]) / 'board.md', Path(sys.argv[4])); "

@@ -136,7 +136,7 @@ def evaluate_final(
 
 def seed_result(seed_index: int, epoch: int, result: Evaluation) -> dict[str, Any]:
     """One seed's evaluation of its final agent, as a stored evaluation and a submission's
-    transfer block (:mod:`hgrail_bench.transfer`) hold it."""
+    transfer block (:mod:`hgrail_bench.leaderboard.transfer`) hold it."""
     return {
         "seed_index": seed_index,
         "epoch": epoch,

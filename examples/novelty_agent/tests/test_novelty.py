@@ -8,11 +8,11 @@ from pathlib import Path
 import numpy as np
 from hgrail_novelty import CountNovelty, CountNoveltyParams
 
-from hgrail_bench.agent_checker import CONTRACTS, check_agent
 from hgrail_bench.agents.base import TaskView
 from hgrail_bench.envs.task import ButtonTask
 from hgrail_bench.harness.config import load_config
-from hgrail_bench.leaderboard import match_protocol, official_configs
+from hgrail_bench.leaderboard.agent_checker import CONTRACTS, check_agent
+from hgrail_bench.leaderboard.submissions import match_protocol, official_configs
 
 HERE = Path(__file__).resolve().parents[1]
 

@@ -41,14 +41,14 @@ from typing import Any
 import numpy as np
 from pydantic import ValidationError
 
-from .agents.base import PRIVILEGES, Agent, interface_problem, perceived
-from .envs.kinematic import KinematicWorld
-from .envs.task import ButtonTask, Graph, Schedule
-from .errors import UserError
-from .harness.config import RunConfig, parse_config
-from .harness.protocol import GoalOutOfRange, UnitRun, build_agent
-from .harness.state_io import StateFileError
-from .harness.systems import resolve_system
+from ..agents.base import PRIVILEGES, Agent, interface_problem, perceived
+from ..envs.kinematic import KinematicWorld
+from ..envs.task import ButtonTask, Graph, Schedule
+from ..errors import UserError
+from ..harness.config import RunConfig, parse_config
+from ..harness.protocol import GoalOutOfRange, UnitRun, build_agent
+from ..harness.state_io import StateFileError
+from ..harness.systems import resolve_system
 from .tracks import (
     LEARNT_SKILL_BOUND,
     assign,
@@ -436,7 +436,7 @@ def check_agent(system: str | type[Agent], params: Mapping[str, Any] | None = No
     return list(CONTRACTS)
 
 
-# -- the track the leaderboard will give it (hgrail_bench/tracks.py) ------------------------------
+# -- the track the leaderboard will give it (hgrail_bench/leaderboard/tracks.py) -------------------
 
 #: seeds of the short run that measures the skill competence at the first evaluation
 TRACK_SEEDS = 5

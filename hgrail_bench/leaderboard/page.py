@@ -1,11 +1,11 @@
 """The leaderboard as one self-contained HTML page (``leaderboard/index.html``).
 
-The same tables as ``leaderboard/README.md`` (:func:`hgrail_bench.leaderboard.table_columns`,
-one per track, each ranked by its rule (:data:`~hgrail_bench.leaderboard.PROTOCOL_RANKINGS`)
+The same tables as ``leaderboard/README.md`` (:func:`hgrail_bench.leaderboard.tables.table_columns`,
+one per track, each ranked by its rule (:data:`~hgrail_bench.leaderboard.tables.PROTOCOL_RANKINGS`)
 with the goal depths no entry of the track solves, privileged entries marked),
 and per official protocol the learning curves (mean over seeds with 95% bootstrap bands) and the
 performance profile of the final task competence over seeds (rliable); then, per official suite
-with entries, its table across tasks (:func:`hgrail_bench.leaderboard_suites.suite_columns`) and
+with entries, its table across tasks (:func:`hgrail_bench.leaderboard.suites.suite_columns`) and
 its performance profile over every (seed, task) run. The figures are PNGs embedded in base64:
 the file opens anywhere, offline, with nothing beside it.
 """
@@ -22,16 +22,16 @@ from typing import Any
 
 import numpy as np
 
-from .analysis import aggregate
-from .analysis.report import bootstrap_band
-from .harness.config import RunConfig
-from .harness.storage import atomic_write_text
-from .harness.suites import Suite
-from .leaderboard_schema import (
+from ..analysis import aggregate
+from ..analysis.report import bootstrap_band
+from ..harness.config import RunConfig
+from ..harness.storage import atomic_write_text
+from ..harness.suites import Suite
+from .schema import (
     OFFICIAL,
     OFFICIAL_SUITES,
 )
-from .leaderboard_suites import (
+from .suites import (
     SUITE_METHOD,
     SUITE_RANKING_RULE,
     SUITE_RANKINGS,
@@ -41,7 +41,7 @@ from .leaderboard_suites import (
     suite_depths,
     suite_level,
 )
-from .leaderboard_tables import (
+from .tables import (
     PROTOCOL_RANKINGS,
     RANKING_RULE,
     SUBMITTED_COLUMNS,
@@ -126,7 +126,7 @@ def curves_figure(
 
 def profile_figure(entries: Sequence[Mapping[str, Any]], protocol: str) -> Any:
     """rliable's performance profile of the final task competence over each entry's seeds."""
-    from .analysis.suite_report import profile_figure as draw
+    from ..analysis.suite_report import profile_figure as draw
 
     scores = {
         _label(e): np.asarray(e["summary"]["task_competence"]["final"]["per_seed"])[:, None]
@@ -151,7 +151,8 @@ def _track_tables(
     level: float,
 ) -> tuple[list[str], list[Mapping[str, Any]]]:
     """One table per track with entries, each with its rule and its open problems (as
-    :func:`hgrail_bench.leaderboard.markdown_tables`); and every entry in the tables' order."""
+    :func:`hgrail_bench.leaderboard.tables.markdown_tables`); and every entry in the tables'
+    order."""
     out: list[str] = []
     every: list[Mapping[str, Any]] = []
     for track, mine in by_track(entries):
@@ -234,7 +235,7 @@ def _protocol_section(
 def suite_profile_figure(entries: Sequence[Mapping[str, Any]], suite: Suite) -> Any:
     """rliable's performance profile of the final task competence over every (seed, task) run
     of each entry, drawn as ``hgrail-bench report`` draws a suite's."""
-    from .analysis.suite_report import profile_figure as draw
+    from ..analysis.suite_report import profile_figure as draw
 
     scores = {_label(e): e["scores"]["task_competence"].matrices[e["system"]] for e in entries}
     reps = min(aggregate.CURVE_REPS, *(c.metrics.bootstrap for c in suite.tasks.values()))

@@ -17,17 +17,17 @@ from typing import Any
 
 from pydantic import ValidationError
 
-from .agents import registry
-from .analysis.report import (
+from ..agents import registry
+from ..analysis.report import (
     first_difference,
     protocol_part,
 )
-from .errors import UserError
-from .harness.config import RunConfig, load_config
-from .harness.shipped import DEFAULT_SUBMISSIONS_DIR, shipped_configs
-from .harness.storage import atomic_write_bytes
-from .harness.suites import Suite, load_suite
-from .harness.systems import _entry_points, installed_version
+from ..errors import UserError
+from ..harness.config import RunConfig, load_config
+from ..harness.shipped import DEFAULT_SUBMISSIONS_DIR, shipped_configs
+from ..harness.storage import atomic_write_bytes
+from ..harness.suites import Suite, load_suite
+from ..harness.systems import _entry_points, installed_version
 from .replicate import is_diagnostic
 
 FORMAT = 3

@@ -18,7 +18,7 @@ from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from .harness.config import RunConfig
+from ..harness.config import RunConfig
 
 #: relative tolerance on a logged float diagnostic between a record and its re-run
 DIAGNOSTIC_RTOL = 1e-6
@@ -185,7 +185,7 @@ def rerun_seed(
         systems that are not built in.
     :return: the records, and the final agent's state (what a transfer evaluation needs).
     """
-    from .harness.protocol import UnitRun, single_threaded_torch
+    from ..harness.protocol import UnitRun, single_threaded_torch
 
     single_threaded_torch(config, system)  # as run_unit: one torch thread for torch systems
     unit_run = UnitRun(config, system, seed_index, isolated=isolated)
@@ -197,7 +197,7 @@ def rerun_seed(
 def transfer_divergence(
     rerun: Mapping[str, Any], submitted: Mapping[str, Any]
 ) -> Divergence | None:
-    """Where a re-run's robot evaluation (:mod:`hgrail_bench.transfer`) departs from the
+    """Where a re-run's robot evaluation (:mod:`hgrail_bench.leaderboard.transfer`) departs from the
     submitted one: its outcomes must be identical."""
     for key in ("epoch", "task", "skill"):
         if rerun[key] != submitted[key]:

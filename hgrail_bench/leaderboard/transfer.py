@@ -7,8 +7,8 @@ robosuite``, then ``submit``, which copies ``evaluations/robosuite/``). The lead
 the block as strictly as the records, scores it (task competence on the robot and the share of
 the twin's kept), and shows it only when it was made under the official robot calibration;
 ``verify --rerun`` re-evaluates each re-run seed's final agent on the robot, whose outcomes
-must be identical (:mod:`hgrail_bench.replicate`'s rule). ``docs/robot.md`` ("transfer on the
-leaderboard") says how to read it.
+must be identical (:mod:`hgrail_bench.leaderboard.replicate`'s rule). ``docs/robot.md`` ("transfer
+on the leaderboard") says how to read it.
 """
 
 from __future__ import annotations
@@ -17,12 +17,12 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from .envs.calibration import backend_calibration, stored_calibration
-from .errors import UserError
-from .harness.config import RunConfig
-from .harness.evaluate import evaluate_final, seed_result
-from .harness.runner import RunDir, Unit
-from .harness.storage import load_json
+from ..envs.calibration import backend_calibration, stored_calibration
+from ..errors import UserError
+from ..harness.config import RunConfig
+from ..harness.evaluate import evaluate_final, seed_result
+from ..harness.runner import RunDir, Unit
+from ..harness.storage import load_json
 
 #: where a transfer score is measured
 TRANSFER_BACKEND = "robosuite"
@@ -122,7 +122,7 @@ def score(block: Mapping[str, Any], runs: Sequence[Mapping[str, Any]]) -> dict[s
     calibration), task and skill competence on the robot and the twin's last task competence
     (:func:`~hgrail_bench.harness.metrics.aggregate` over seeds, recomputed from the outcomes), and
     ``kept``, the ratio of the task means (robot over twin; ``None`` when the twin's is 0)."""
-    from .harness.metrics import aggregate
+    from ..harness.metrics import aggregate
 
     def mean(outcomes: Sequence[float]) -> float:
         return float(sum(outcomes) / len(outcomes))
@@ -172,7 +172,7 @@ def shows_robot(reference: RunConfig, entries: Sequence[Mapping[str, Any]]) -> b
 def robot_cell(entry: Mapping[str, Any]) -> str:
     """An entry's task competence on the robot, ``mean [95% CI]``; ``-`` without a transfer
     score; a score made under another calibration is named, never shown as a number."""
-    from .analysis.report import format_agg
+    from ..analysis.report import format_agg
 
     transfer = entry.get("transfer")
     if transfer is None:
@@ -195,9 +195,9 @@ def kept_cell(entry: Mapping[str, Any]) -> str:
 
 #: the robot bench of the official calibration (``hgrail-bench bench --backend robosuite --json
 #: > docs/results/robot/fidelity.json``): the twin's fidelity figures the page shows
-FIDELITY_FILE = Path(__file__).resolve().parents[1] / "docs/results/robot/fidelity.json"
+FIDELITY_FILE = Path(__file__).resolve().parents[2] / "docs/results/robot/fidelity.json"
 #: a picture of a reference agent's evaluation on the robot (``docs/robot.md`` says how)
-ROBOT_PICTURE = Path(__file__).resolve().parents[1] / "docs/img/baxter_oracle.png"
+ROBOT_PICTURE = Path(__file__).resolve().parents[2] / "docs/img/baxter_oracle.png"
 
 
 def fidelity_line(path: Path = FIDELITY_FILE) -> str:

@@ -10,15 +10,15 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-from .analysis.report import (
+from ..analysis.report import (
     depth_keys,
     describe_changes,
     format_agg,
     format_depths,
 )
-from .harness.config import RunConfig
-from .harness.machine import describe_cpu
-from .harness.metrics import CURVES, METRIC, METRICS, Metric
+from ..harness.config import RunConfig
+from ..harness.machine import describe_cpu
+from ..harness.metrics import CURVES, METRIC, METRICS, Metric
 from .tracks import (
     DESCRIPTIONS,
     GIVEN,
@@ -127,7 +127,7 @@ def table_columns(change: bool, depths: Sequence[str], transfer: bool = False) -
     """The leaderboard's columns, each header naming its metric: (header, cell of an entry).
     The Markdown table and the HTML page show the same; the metrics' columns come from the
     metric table (:data:`~hgrail_bench.harness.metrics.METRICS`); ``transfer``: with the robot's
-    (:mod:`hgrail_bench.transfer`), in a table where an entry has a transfer score."""
+    (:mod:`hgrail_bench.leaderboard.transfer`), in a table where an entry has a transfer score."""
     columns: list[Column] = [
         ("name", lambda e: e["name"]),
         ("system", lambda e: e["system"]),
@@ -243,8 +243,8 @@ def markdown_tables(
     ),
     level: float = 0.9,
 ) -> list[str]:
-    """One table per track that has entries (:func:`~hgrail_bench.tracks.by_track`), each
-    under a heading ``Track (heading)`` with its ranking rule, then which goal depths no entry
+    """One table per track that has entries (:func:`~hgrail_bench.leaderboard.tracks.by_track`),
+    each under a heading ``Track (heading)`` with its ranking rule, then which goal depths no entry
     of the track solves (final below ``level``)."""
     header = ["rank"] + [title for title, _ in columns]
     table = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]

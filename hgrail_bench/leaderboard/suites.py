@@ -1,6 +1,6 @@
 """Suite submissions: one system's raw records on every task of an official suite, checked task
-by task as a protocol submission is (:mod:`hgrail_bench.leaderboard`) and scored across the
-tasks with rliable, as ``hgrail-bench report`` scores a suite directory.
+by task as a protocol submission is (:mod:`hgrail_bench.leaderboard.submissions`) and scored across
+the tasks with rliable, as ``hgrail-bench report`` scores a suite directory.
 
 A suite submission is one JSON file::
 
@@ -21,23 +21,23 @@ from typing import Any
 
 import numpy as np
 
-from .analysis import aggregate
-from .analysis.report import load_records, load_run_config
-from .analysis.suite_report import (
+from ..analysis import aggregate
+from ..analysis.report import load_records, load_run_config
+from ..analysis.suite_report import (
     METRICS,
     SuiteRun,
     depth_final_scores,
     final_scores,
     format_interval,
 )
-from .envs.graphs import graph_depth
-from .errors import UserError
-from .harness.config import RunConfig
-from .harness.machine import cpu_identity
-from .harness.metrics import summarize
-from .harness.storage import load_json, safe_filename
-from .harness.suites import Suite
-from .leaderboard_schema import (
+from ..envs.graphs import graph_depth
+from ..errors import UserError
+from ..harness.config import RunConfig
+from ..harness.machine import cpu_identity
+from ..harness.metrics import summarize
+from ..harness.storage import load_json, safe_filename
+from ..harness.suites import Suite
+from .schema import (
     FORMAT,
     PREVIOUS_FORMATS,
     SubmissionError,
@@ -52,7 +52,7 @@ from .leaderboard_schema import (
     system_source,
     write_submission,
 )
-from .leaderboard_tables import (
+from .tables import (
     Column,
     TrackRanking,
     markdown_tables,
@@ -188,15 +188,16 @@ def _task_results(
 def verify_suite(
     path: Path, data: Mapping[str, Any], official_dir: Path | None = None
 ) -> dict[str, Any]:
-    """Check a suite submission (read by :func:`hgrail_bench.leaderboard.verify`) and score it.
+    """Check a suite submission (read by :func:`hgrail_bench.leaderboard.submissions.verify`) and
+    score it.
 
     Checks: format 2; the suite is official; the submission holds exactly its tasks; every
     task passes the checks of a protocol submission against the official task's config
-    (:func:`~hgrail_bench.leaderboard.check_records`: hash, backend, world, protocol, base
-    seed, at least its seeds, every seed's records); the system runs with the same type and
+    (:func:`~hgrail_bench.leaderboard.schema.check_records`: hash, backend, world, protocol,
+    base seed, at least its seeds, every seed's records); the system runs with the same type and
     parameters in every task. Each task is summarised under the official metric settings
     from its raw records alone, and the tasks are aggregated by :func:`suite_aggregates`.
-    Re-runs are :func:`hgrail_bench.leaderboard.verify`'s (seeds of every task: a task's
+    Re-runs are :func:`hgrail_bench.leaderboard.submissions.verify`'s (seeds of every task: a task's
     runs copied into another do not re-run there).
 
     :return: ``{"file", "name", "system", "type", "privileged", "legacy", "git_commit",

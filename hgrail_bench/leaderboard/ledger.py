@@ -20,7 +20,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
-from .errors import UserError
+from ..errors import UserError
 
 LEDGER_NAME = "ledger.jsonl"
 #: seeds that must have re-run for an entry of a protocol to be ranked

@@ -7,10 +7,10 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
-from . import leaderboard_schema
-from .analysis.report import Submitted
-from .errors import UserError
-from .leaderboard import OFFICIAL, _read_submission, checked_config
+from ..analysis.report import Submitted
+from ..errors import UserError
+from . import schema
+from .submissions import OFFICIAL, _read_submission, checked_config
 
 #: what a submission file is called (anything else given to ``compare`` is a run directory)
 SUBMISSION_SUFFIXES = (".json", ".json.gz")
@@ -41,9 +41,7 @@ def reference_files(protocol: str, submissions_dir: Path | None = None) -> list[
         raise UserError(
             f"--references: {protocol!r} is not an official protocol (known: {', '.join(OFFICIAL)})"
         )
-    folder = (
-        leaderboard_schema.DEFAULT_SUBMISSIONS_DIR if submissions_dir is None else submissions_dir
-    )
+    folder = schema.DEFAULT_SUBMISSIONS_DIR if submissions_dir is None else submissions_dir
     found = sorted(
         path
         for suffix in SUBMISSION_SUFFIXES

@@ -18,9 +18,9 @@ refused.
 Reading, checking and tabulating a submission imports nothing that it names: only built-in
 systems and installed entry points are resolved, and only when a re-run is asked for.
 ``submit`` builds one from a run directory, ``verify`` checks and scores one (and re-runs
-some of its seeds when asked, writing the verification ledger, :mod:`hgrail_bench.ledger`),
-``build`` turns a folder of them into the Markdown tables of ``leaderboard/README.md``,
-ranking only entries that the ledger shows re-run.
+some of its seeds when asked, writing the verification ledger,
+:mod:`hgrail_bench.leaderboard.ledger`), ``build`` turns a folder of them into the Markdown tables
+of ``leaderboard/README.md``, ranking only entries that the ledger shows re-run.
 """
 
 from __future__ import annotations
@@ -35,25 +35,34 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from . import ledger as ledger_io
-from .analysis.report import (
+from ..analysis.report import (
     format_agg,
     load_records,
     load_run_config,
 )
-from .analysis.suite_report import is_suite_dir
-from .envs.calibration import backend_calibration, stored_calibration
-from .errors import UserError
-from .harness.config import RunConfig, parse_config
-from .harness.machine import cpu_identity
-from .harness.metrics import eval_curve, summarize
-from .harness.runner import RunDir, git_commit, package_versions
-from .harness.shipped import DEFAULT_SUBMISSIONS_DIR as DEFAULT_SUBMISSIONS_DIR
-from .harness.storage import atomic_write_text, load_json, safe_filename
-from .harness.systems import resolve_system
-from .leaderboard_page import write_page
-from .leaderboard_schema import DEFAULT_OFFICIAL_DIR as DEFAULT_OFFICIAL_DIR
-from .leaderboard_schema import (
+from ..analysis.suite_report import is_suite_dir
+from ..envs.calibration import backend_calibration, stored_calibration
+from ..errors import UserError
+from ..harness.config import RunConfig, parse_config
+from ..harness.machine import cpu_identity
+from ..harness.metrics import eval_curve, summarize
+from ..harness.runner import RunDir, git_commit, package_versions
+from ..harness.shipped import DEFAULT_SUBMISSIONS_DIR as DEFAULT_SUBMISSIONS_DIR
+from ..harness.storage import atomic_write_text, load_json, safe_filename
+from ..harness.systems import resolve_system
+from . import ledger as ledger_io
+from .ledger import (
+    DEFAULT_MIN_SEEDS,
+    DEFAULT_MIN_SEEDS_PER_TASK,
+    file_digest,
+    ledger_path,
+    read_ledger,
+    standing,
+)
+from .page import write_page
+from .replicate import DIAGNOSTIC_RTOL, draw_seeds, replication_problem
+from .schema import DEFAULT_OFFICIAL_DIR as DEFAULT_OFFICIAL_DIR
+from .schema import (
     FORMAT,
     OFFICIAL,
     PREVIOUS_FORMATS,
@@ -71,10 +80,10 @@ from .leaderboard_schema import (
     system_source,
     write_submission,
 )
-from .leaderboard_schema import OFFICIAL_SUITES as OFFICIAL_SUITES
-from .leaderboard_suites import submit_suite, suite_section, verify_suite
-from .leaderboard_tables import PROTOCOL_RANKINGS as PROTOCOL_RANKINGS
-from .leaderboard_tables import (
+from .schema import OFFICIAL_SUITES as OFFICIAL_SUITES
+from .suites import submit_suite, suite_section, verify_suite
+from .tables import PROTOCOL_RANKINGS as PROTOCOL_RANKINGS
+from .tables import (
     RANKING_RULE,
     _task,
     describe_protocol,
@@ -84,15 +93,6 @@ from .leaderboard_tables import (
     protocol_depths,
     table_columns,
 )
-from .ledger import (
-    DEFAULT_MIN_SEEDS,
-    DEFAULT_MIN_SEEDS_PER_TASK,
-    file_digest,
-    ledger_path,
-    read_ledger,
-    standing,
-)
-from .replicate import DIAGNOSTIC_RTOL, draw_seeds, replication_problem
 from .tracks import (
     entry_fields,
     refuse_identical_seeds,
@@ -254,12 +254,12 @@ def verify(
     :func:`hgrail_bench.harness.metrics.summarize` under the official metric settings; any number in
     the submission is ignored. Nothing the submission names is imported.
 
-    With ``rerun`` (that many seeds, drawn by :func:`~hgrail_bench.replicate.draw_seeds`
+    With ``rerun`` (that many seeds, drawn by :func:`~hgrail_bench.leaderboard.replicate.draw_seeds`
     from the verifier's own randomness) or ``seeds`` (the verifier's choice), a built-in or
     installed system is run again at the recorded config (an outside one in its own
     process) and must reproduce the records under the replication rule of
-    :mod:`hgrail_bench.replicate`; the result, passed or failed, is appended to ``ledger``
-    (default: ``ledger.jsonl`` beside the submission).
+    :mod:`hgrail_bench.leaderboard.replicate`; the result, passed or failed, is appended to
+    ``ledger`` (default: ``ledger.jsonl`` beside the submission).
 
     :param submission: the JSON file.
     :param official_dir: where ``exp1.yaml``/``exp2.yaml`` are (default: the repo's configs/).
@@ -519,7 +519,7 @@ def apply_ledger(
 ) -> dict[str, Any]:
     """Mark ``entry`` verified when the ledger holds passing re-runs of that very file (its
     SHA-256) covering at least ``min_seeds`` seeds (``min_seeds_per_task`` of every task,
-    for a suite; default :data:`~hgrail_bench.ledger.DEFAULT_MIN_SEEDS_PER_TASK`; all of
+    for a suite; default :data:`~hgrail_bench.leaderboard.ledger.DEFAULT_MIN_SEEDS_PER_TASK`; all of
     them when it has fewer) and no failed one; a verified entry shows what the verifier
     resolved when it re-ran it (the code, and whether the system is privileged)."""
     found = standing(lines, entry["sha256"])
@@ -587,12 +587,12 @@ def build(
     """Verify every ``*.json`` and ``*.json.gz`` in ``submissions_dir`` (re-running ``rerun``
     seeds of each when asked, into the ledger beside them), read the verification ledger,
     and write the Markdown (and, with ``out_html``, the HTML page of
-    :mod:`hgrail_bench.leaderboard_page`).
+    :mod:`hgrail_bench.leaderboard.page`).
 
     One table per official protocol of the verified entries (:func:`apply_ledger`), learners
     ranked by the mean final task competence over seeds (ties: AUC, then name) and privileged
     systems listed apart, the unverified entries listed apart, unranked; then one per official
-    suite that has entries (:mod:`hgrail_bench.leaderboard_suites`, ranked by the IQM over
+    suite that has entries (:mod:`hgrail_bench.leaderboard.suites`, ranked by the IQM over
     tasks and seeds), every number recomputed by :func:`verify`. A file that fails its checks
     is listed with its reason and does not stop the others.
 
@@ -602,9 +602,9 @@ def build(
     :param rerun: seeds of each submission to re-run (:func:`verify`).
     :param out_html: the HTML page to write (``leaderboard/index.html``), or ``None``.
     :param min_seeds: seeds re-run that rank an entry of a protocol (default
-        :data:`~hgrail_bench.ledger.DEFAULT_MIN_SEEDS`).
+        :data:`~hgrail_bench.leaderboard.ledger.DEFAULT_MIN_SEEDS`).
     :param min_seeds_per_task: seeds of every task re-run that rank a suite entry (default
-        :data:`~hgrail_bench.ledger.DEFAULT_MIN_SEEDS_PER_TASK`).
+        :data:`~hgrail_bench.leaderboard.ledger.DEFAULT_MIN_SEEDS_PER_TASK`).
     :param progress: told one line per file as it is checked.
     """
     if not submissions_dir.is_dir():

@@ -12,9 +12,9 @@ and a closing marker::
     <!-- /results -->
 
 ``hgrail-bench docs`` re-scores every submission in ``leaderboard/submissions/`` from its raw
-records (:func:`~hgrail_bench.leaderboard.verify`, the leaderboard's own numbers), writes the
-figures the tables read to ``docs/results/figures.json`` (each file's SHA-256 beside them), and
-rewrites every block; ``--cached`` rewrites the blocks from ``figures.json`` alone, and
+records (:func:`~hgrail_bench.leaderboard.submissions.verify`, the leaderboard's own numbers),
+writes the figures the tables read to ``docs/results/figures.json`` (each file's SHA-256 beside
+them), and rewrites every block; ``--cached`` rewrites the blocks from ``figures.json`` alone, and
 ``--check`` fails when a submission changed since ``figures.json`` or a committed block differs
 from what it regenerates to (``tests/test_results_docs.py`` runs it).
 
@@ -76,7 +76,7 @@ from typing import Any
 
 import numpy as np
 
-from .analysis.report import (
+from ..analysis.report import (
     Submitted,
     _seed_cell,
     depth_header,
@@ -86,12 +86,14 @@ from .analysis.report import (
     load_records,
     load_run_config,
 )
-from .errors import UserError
-from .harness.config import RunConfig
-from .harness.evaluate import retention_table
-from .harness.metrics import CURVES, METRIC, eval_curve, seed_metrics, summarize
-from .harness.storage import atomic_write_text
-from .leaderboard import (
+from ..errors import UserError
+from ..harness.config import RunConfig
+from ..harness.evaluate import retention_table
+from ..harness.metrics import CURVES, METRIC, eval_curve, seed_metrics, summarize
+from ..harness.storage import atomic_write_text
+from .ledger import DEFAULT_MIN_SEEDS, ledger_path, read_ledger
+from .references import read_submitted
+from .submissions import (
     OFFICIAL,
     OFFICIAL_SUITES,
     PROTOCOL_RANKINGS,
@@ -103,9 +105,7 @@ from .leaderboard import (
     submission_files,
     verify,
 )
-from .leaderboard_suites import SUITE_RANKINGS
-from .ledger import DEFAULT_MIN_SEEDS, ledger_path, read_ledger
-from .references import read_submitted
+from .suites import SUITE_RANKINGS
 from .tracks import GIVEN, LEARNT, PRIVILEGED, TRACKS, Track, track_of
 
 #: where the figures live, from the repository root
@@ -171,8 +171,9 @@ def _figures_of(entry: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def collect(submissions_dir: Path, progress: Callable[[str], None] | None = None) -> dict[str, Any]:
-    """Score every submission from its raw records (:func:`~hgrail_bench.leaderboard.verify`,
-    the ledger applied as the leaderboard applies it) and keep what the tables read.
+    """Score every submission from its raw records
+    (:func:`~hgrail_bench.leaderboard.submissions.verify`, the ledger applied as the leaderboard
+    applies it) and keep what the tables read.
 
     :return: ``{"entries": [...]}``, one per file that passes its checks, by file name.
     """

@@ -22,7 +22,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from .errors import UserError
+from ..errors import UserError
 
 Track = Literal["learnt skills", "given skills", "privileged"]
 LEARNT: Track = "learnt skills"
@@ -86,8 +86,8 @@ class Declared:
 
 def declared(system_type: str) -> Declared:
     """The declarations of a built-in system; unknown for anything else, which is not
-    imported to find out (as :func:`hgrail_bench.leaderboard.is_privileged`)."""
-    from .agents import registry
+    imported to find out (as :func:`hgrail_bench.leaderboard.schema.is_privileged`)."""
+    from ..agents import registry
 
     if ":" in system_type or system_type not in registry.TARGETS:
         return Declared(None, None, False)
@@ -262,10 +262,12 @@ def reference_figures(folder: Path) -> list[tuple[str, str, float, Track]]:
     return out
 
 
-if __name__ == "__main__":  # python -m hgrail_bench.tracks [FOLDER]: the figure of every entry
+if (
+    __name__ == "__main__"
+):  # python -m hgrail_bench.leaderboard.tracks [FOLDER]: the figure of every entry
     import sys
 
-    from .harness.shipped import DEFAULT_SUBMISSIONS_DIR
+    from ..harness.shipped import DEFAULT_SUBMISSIONS_DIR
 
     where = Path(sys.argv[1]) if len(sys.argv) > 1 else DEFAULT_SUBMISSIONS_DIR
     print(f"learnt skills admit an epoch-0 skill competence of at most {LEARNT_SKILL_BOUND:.3f}")
