@@ -14,7 +14,7 @@ from pydantic import ConfigDict
 from hgrail_bench.agents.base import Agent, Params
 from hgrail_bench.agents.baselines import RandomAgent
 from hgrail_bench.agents.registry import SYSTEMS
-from hgrail_bench.cli import main
+from hgrail_bench.cli.main import main
 from hgrail_bench.envs.task import ButtonTask, Graph
 from hgrail_bench.envs.world import Perception
 from hgrail_bench.leaderboard.agent_checker import (

@@ -14,7 +14,7 @@ import yaml
 from scipy.stats import trim_mean
 
 from hgrail_bench.analysis import aggregate
-from hgrail_bench.cli import main
+from hgrail_bench.cli.main import main
 
 
 def test_iqm_and_mean_are_over_every_seed_and_task() -> None:

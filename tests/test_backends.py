@@ -10,7 +10,7 @@ from typing import get_args
 import gymnasium as gym
 import pytest
 
-from hgrail_bench.cli import build_parser
+from hgrail_bench.cli.main import build_parser
 from hgrail_bench.envs.backends import BACKENDS, backend, make_world
 from hgrail_bench.envs.calibration import backend_calibration, stored_calibration
 from hgrail_bench.envs.task import ButtonTask
@@ -60,7 +60,8 @@ def test_worlds_are_built_by_name() -> None:
 
 def test_reading_the_registry_imports_no_robot() -> None:
     code = (
-        "import sys, hgrail_bench.cli, hgrail_bench.harness.config, hgrail_bench.harness.protocol; "
+        "import sys, hgrail_bench.cli.main, hgrail_bench.harness.config; "
+        "import hgrail_bench.harness.protocol; "
         "from hgrail_bench.envs.backends import BACKENDS; "
         "print(sorted(m for m in ('robosuite', 'mujoco', 'torch') if m in sys.modules))"
     )

@@ -13,7 +13,7 @@ from gymnasium.utils.env_checker import check_env
 from hgrail_bench.agents.base import reach
 from hgrail_bench.agents.sb3 import FlatSAC
 from hgrail_bench.analysis.bench_sb3 import TrialGoalEnv
-from hgrail_bench.cli import main
+from hgrail_bench.cli.main import main
 from hgrail_bench.envs.kinematic import KinematicWorld
 from hgrail_bench.harness.config import parse_config
 from hgrail_bench.harness.protocol import build_agent

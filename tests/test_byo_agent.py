@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from hgrail_bench.cli import main
+from hgrail_bench.cli.main import main
 from hgrail_bench.leaderboard import schema as leaderboard_schema
 from hgrail_bench.leaderboard import submissions as leaderboard
 from hgrail_bench.leaderboard.agent_checker import CONTRACTS

@@ -10,7 +10,7 @@ from typing import Any
 import pytest
 import yaml
 
-from hgrail_bench.cli import build_parser, main
+from hgrail_bench.cli.main import build_parser, main
 
 
 def test_run_then_report(

@@ -9,7 +9,7 @@ from typing import Any
 import pytest
 import yaml
 
-from hgrail_bench.cli import main
+from hgrail_bench.cli.main import main
 from hgrail_bench.harness.config import ConfigError, apply_override, load_config, parse_config
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from hgrail_bench.cli import main
+from hgrail_bench.cli.main import main
 from hgrail_bench.errors import UserError
 from hgrail_bench.harness.config import parse_config
 from hgrail_bench.harness.evaluate import evaluate_run, retention_table

@@ -173,7 +173,7 @@ def test_compiled_records_do_not_depend_on_the_worker_count(tmp_path: Path) -> N
 def test_bench_learners_prints_both_paths_their_ratio_and_the_references(
     capsys: pytest.CaptureFixture[str],
 ) -> None:
-    from hgrail_bench.cli import main
+    from hgrail_bench.cli.main import main
 
     assert main(["bench", "--learners", "--epochs", "1", "--json"]) == 0
     result = json.loads(capsys.readouterr().out)

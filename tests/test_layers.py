@@ -43,7 +43,7 @@ LAYERS: list[tuple[str, list[str]]] = [
     ("harness", ["harness", "harness.*"]),
     ("analysis", ["analysis", "analysis.*"]),
     ("leaderboard", ["leaderboard", "leaderboard.*"]),
-    ("command line", ["cli", "__main__"]),
+    ("command line", ["cli", "cli.*", "__main__"]),
 ]
 
 Graph = dict[str, dict[str, list[int]]]  # importer -> imported -> line numbers
@@ -222,13 +222,13 @@ def package() -> tuple[dict[str, Path], Graph]:
 
 def test_the_walk_sees_the_package(package: tuple[dict[str, Path], Graph]) -> None:
     modules, graph = package
-    assert {"hgrail_bench.cli", "hgrail_bench.envs.task", "hgrail_bench.agents.base"} <= set(
+    assert {"hgrail_bench.cli.main", "hgrail_bench.envs.task", "hgrail_bench.agents.base"} <= set(
         modules
     )
     assert not any(".envs.envs" in m or ".agents.agents" in m for m in modules)
     # module-level, function-level and relative imports are all edges
     assert "hgrail_bench.harness.config" in graph["hgrail_bench.harness.protocol"]
-    assert "hgrail_bench.harness.runner" in graph["hgrail_bench.cli"]  # inside cmd_run
+    assert "hgrail_bench.harness.runner" in graph["hgrail_bench.cli.run"]  # inside cmd_run
     assert "hgrail_bench.agents.compiled" in graph["hgrail_bench.agents.kernels"]  # numba
     assert "hgrail_bench.envs.task" in graph["hgrail_bench.agents.base"]
 

@@ -17,7 +17,7 @@ import yaml
 # import mode, as it has no __init__.py).
 from test_report import fake_run, tiny_config
 
-from hgrail_bench.cli import main
+from hgrail_bench.cli.main import main
 from hgrail_bench.errors import UserError
 from hgrail_bench.harness.config import RunConfig, parse_config
 from hgrail_bench.harness.runner import run as run_benchmark

@@ -21,7 +21,7 @@ from test_leaderboard import mark_verified
 from test_report import EPOCHS, EVERY, K, fake_run, tiny_config
 
 from hgrail_bench.analysis.suite_report import METRICS, format_interval, report_suite
-from hgrail_bench.cli import main
+from hgrail_bench.cli.main import main
 from hgrail_bench.errors import UserError
 from hgrail_bench.harness.config import parse_config
 from hgrail_bench.harness.runner import RunDir, write_summary

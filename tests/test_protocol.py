@@ -108,7 +108,7 @@ def test_evaluations_record_the_executed_chains(tiny_config: RunConfig) -> None:
 def test_a_goal_out_of_range_is_a_one_line_error_naming_the_system(
     tmp_path: Path, tiny_data: dict[str, Any], capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from hgrail_bench.cli import main
+    from hgrail_bench.cli.main import main
 
     tiny_data["systems"] = {"mine": {"type": "test_agent_checker:ChoosesNinetyNine"}}
     with pytest.raises(GoalOutOfRange, match=r"^system 'mine': select_goal returned 99, not"):

@@ -277,7 +277,7 @@ def test_a_missing_raw_folder_is_warned_about_first_and_its_system_left_out(
 def test_a_truncated_raw_file_is_one_error_before_any_table(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from hgrail_bench.cli import main
+    from hgrail_bench.cli.main import main
 
     run = fake_run(tmp_path / "run", tiny_config())
     path = run / "raw" / "oracle" / "seed_001.json"

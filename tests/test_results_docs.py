@@ -16,7 +16,7 @@ from rich.console import Console
 from test_report import fake_run, tiny_config
 
 from hgrail_bench.analysis.report import load_records, per_seed, report
-from hgrail_bench.cli import main
+from hgrail_bench.cli.main import main
 from hgrail_bench.errors import UserError
 from hgrail_bench.harness.metrics import METRICS, seed_metrics
 from hgrail_bench.leaderboard.results_docs import (

@@ -62,7 +62,7 @@ def test_robosuite_info_lines_show_only_with_verbose(tmp_path: Path, verbose: bo
 
 
 def test_verbose_flag_sets_the_variable_the_filter_reads(monkeypatch: pytest.MonkeyPatch) -> None:
-    from hgrail_bench.cli import main
+    from hgrail_bench.cli.main import main
     from hgrail_bench.envs.robosuite_quiet import VERBOSE_ENV
 
     monkeypatch.setenv(VERBOSE_ENV, "0")  # restored after the test

@@ -121,7 +121,7 @@ def test_a_directory_with_another_config_is_refused(
 def test_a_run_directory_resumes_with_a_subset_of_its_systems_to_the_same_bytes(
     tiny_data: dict[str, Any], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from hgrail_bench.cli import main
+    from hgrail_bench.cli.main import main
 
     tiny_data["systems"] = {"random": {}, "oracle": {}, "hgrail": {}}
     full = parse_config(tiny_data)
@@ -376,7 +376,7 @@ def test_progress_writes_plain_lines_to_a_log(capsys: pytest.CaptureFixture) -> 
 def test_a_huge_budget_is_warned_about_with_its_estimated_cost(
     tiny_config: RunConfig, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from hgrail_bench.cli import main
+    from hgrail_bench.cli.main import main
 
     assert runner.budget_warning([tiny_config], workers=2) is None
     huge = tiny_config.model_copy(deep=True)
@@ -404,7 +404,7 @@ def test_the_docs_name_seed_files_as_the_runner_writes_them() -> None:
 def test_a_suite_budget_warning_counts_only_the_systems_selected(
     capsys: pytest.CaptureFixture[str],
 ) -> None:
-    from hgrail_bench.cli import main
+    from hgrail_bench.cli.main import main
 
     argv = ["run", "--suite", "random-test", "--systems", "random", "--epochs", "100000000"]
     assert main([*argv, "--workers", "2", "--out", "/proc/nope"]) == 2

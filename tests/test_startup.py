@@ -32,7 +32,7 @@ def _python(code: str, *args: str) -> str:
 
 PROBE = f"""
 import json, sys
-import hgrail_bench.cli
+import hgrail_bench.cli.main
 from hgrail_bench.harness.config import load_config
 from hgrail_bench.harness.protocol import UnitRun
 from hgrail_bench.harness.systems import available_systems, resolve_system

@@ -21,7 +21,7 @@ from test_grail_sb3 import TINY_PARAMS as SKILL_SYSTEMS_PARAMS
 from test_sb3 import TINY_PARAMS as FLAT_SB3_PARAMS
 
 from hgrail_bench.agents.registry import SYSTEMS
-from hgrail_bench.cli import main
+from hgrail_bench.cli.main import main
 from hgrail_bench.errors import UserError
 from hgrail_bench.harness.config import RunConfig, parse_config
 from hgrail_bench.harness.evaluate import evaluate_run

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import yaml
 
-from hgrail_bench.cli import main
+from hgrail_bench.cli.main import main
 from hgrail_bench.envs.graphs import (
     canonical,
     depths,

@@ -15,7 +15,7 @@ import pytest
 from hgrail_bench.agents.base import TaskView
 from hgrail_bench.agents.hgrail import HGrail
 from hgrail_bench.agents.registry import SYSTEMS
-from hgrail_bench.cli import main
+from hgrail_bench.cli.main import main
 from hgrail_bench.envs.world import Perception
 from hgrail_bench.harness.config import ConfigError, parse_config
 from hgrail_bench.harness.protocol import UnitRun, build_agent

@@ -25,7 +25,7 @@ from torchrl.collectors import Collector
 from torchrl.envs import GymEnv
 from torchrl.envs.utils import check_env_specs
 
-from hgrail_bench.cli import main
+from hgrail_bench.cli.main import main
 from hgrail_bench.envs import ButtonsEnv
 from hgrail_bench.envs.options import ButtonOptionsEnv
 from hgrail_bench.envs.torchrl_env import ButtonOptionsTorchEnv, ButtonWorldEnv

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from hgrail_bench.analysis.trace import selection_trace, trace_run, window_shares
-from hgrail_bench.cli import main
+from hgrail_bench.cli.main import main
 from hgrail_bench.errors import UserError
 from hgrail_bench.harness.config import parse_config
 from hgrail_bench.harness.runner import run

@@ -16,7 +16,7 @@ import pytest
 import yaml
 
 from hgrail_bench.agents.base import Agent, reach
-from hgrail_bench.cli import main
+from hgrail_bench.cli.main import main
 from hgrail_bench.envs.world import Perception
 from hgrail_bench.errors import UserError
 from hgrail_bench.harness.config import RunConfig, parse_config

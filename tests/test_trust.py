@@ -20,7 +20,7 @@ from test_leaderboard import (  # noqa: F401
 )
 from test_report import fake_run, tiny_config
 
-from hgrail_bench.cli import main
+from hgrail_bench.cli.main import main
 from hgrail_bench.errors import UserError
 from hgrail_bench.leaderboard import ledger
 from hgrail_bench.leaderboard.replicate import DIAGNOSTIC_RTOL, compare_records, draw_seeds

@@ -12,7 +12,7 @@ import pytest
 import yaml
 
 from hgrail_bench.analysis.tuning import Setting, choose
-from hgrail_bench.cli import main
+from hgrail_bench.cli.main import main
 from hgrail_bench.envs.graphs import split_of
 from hgrail_bench.harness.config import load_config
 from hgrail_bench.harness.suites import load_suite

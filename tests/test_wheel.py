@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from hgrail_bench.cli import main
+from hgrail_bench.cli.main import main
 from hgrail_bench.errors import UserError
 from hgrail_bench.harness.shipped import resolve_config, shipped_configs
 

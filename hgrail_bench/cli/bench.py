@@ -1,0 +1,134 @@
+"""``bench``: the speed of a backend, of the learners, of SB3 in the protocol, of TorchRL."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from typing import Any
+
+from ..errors import UserError
+from .common import Subcommands, check_gl, positive
+
+
+def cmd_bench(args: argparse.Namespace) -> None:
+    from ..harness.progress import Progress
+
+    if args.learners:
+        from ..analysis.bench_learners import bench_learners
+
+        result = bench_learners(epochs=args.epochs)
+        lines = [
+            f"{name}: training {timed['numpy_us_per_step']} us/step NumPy, "
+            f"{timed['compiled_us_per_step']} compiled (x{timed['ratio']}); evaluation "
+            f"{timed['eval']['numpy_us_per_step']} and {timed['eval']['compiled_us_per_step']} "
+            f"(x{timed['eval']['ratio']}); "
+            f"whole training step x{timed['whole_train_step']['ratio']}"
+            for name, timed in result["systems"].items()
+        ]
+        reference = result["reference"]
+        lines.append(
+            f"reference, same run: CartPole-v1 {reference['cartpole_v1_steps_per_s']:,} steps/s, "
+            f"NumPy kernel {reference['numpy_kernel_calls_per_s']:,} calls/s"
+        )
+    elif args.torchrl:
+        result = _bench_torchrl(args.batch)
+        lines = [
+            f"{name}: {result[name]['env']}: {result[name]['collected_steps_per_s']:,} "
+            "collected steps/s"
+            for name in ("native", "wrapped", "wrapped_serial")
+        ]
+        lines.append(
+            f"ratio native/ParallelEnv {result['ratio']:,}, native/SerialEnv "
+            f"{result['ratio_serial']:,} (target: native at least 1,000,000 steps/s)"
+        )
+    elif args.sb3:
+        from ..analysis.bench_sb3 import bench_sb3
+
+        result = bench_sb3(epochs=args.epochs, progress=Progress("bench --sb3", 4, "timings"))
+        lines = [
+            f"flat_sac in the protocol: {result['protocol_flat_sac']['steps_per_s']:,} world "
+            f"steps/s; SB3 SAC.learn(): {result['sb3_learn']['steps_per_s']:,} steps/s; "
+            f"ratio {result['ratio']}",
+            *(
+                f"{name} (whole protocol): {timed['steps_per_s']:,} steps/s, 20-seed exp1 on 2 "
+                f"workers at most {timed['exp1_20_seeds_2_workers_hours_at_most']} h"
+                for name, timed in result["systems"].items()
+            ),
+        ]
+    elif args.backend == "kinematic":
+        from ..analysis.bench import KINEMATIC_TIMINGS, bench_kinematic
+
+        result = bench_kinematic(
+            batch=args.batch,
+            gym_steps=args.gym_steps,
+            progress=Progress("bench", KINEMATIC_TIMINGS, "timings"),
+        )
+        lines = [
+            f"gymnasium env (batch 1): {result['gym_env_steps_per_s']:,} steps/s (target 30,000)",
+            f"batched world (batch {result['batch']}): {result['batched_steps_per_s']:,} "
+            "steps/s (target 2,000,000)",
+        ]
+    else:
+        check_gl(["robosuite"])
+        from ..analysis.bench_robot import bench_robosuite
+
+        result = bench_robosuite(
+            steps=args.steps, progress=Progress("bench --backend robosuite", 4, "timings")
+        )
+        lines = [f"{key}: {value}" for key, value in result.items()]
+    print(json.dumps(result, indent=1) if args.json else "\n".join(lines))
+
+
+def _bench_torchrl(batch: int) -> dict[str, Any]:
+    from importlib.util import find_spec
+
+    from ..harness.progress import Progress
+
+    if find_spec("torchrl") is None or find_spec("tensordict") is None:
+        raise UserError(
+            "--torchrl: torchrl is not installed (pip install -c constraints.txt -e '.[torchrl]')"
+        )
+    from ..analysis.bench_torchrl import TORCHRL_TIMINGS, bench_torchrl
+
+    progress = Progress("bench --torchrl", TORCHRL_TIMINGS, "timings")
+    return bench_torchrl(batch=batch, progress=progress)
+
+
+def add_bench(sub: Subcommands) -> None:
+    p = sub.add_parser("bench", help="speed of a backend")
+    p.add_argument(
+        "--backend",
+        choices=["kinematic", "robosuite"],
+        default="kinematic",
+        help="which backend to time (default: %(default)s)",
+    )
+    p.add_argument("--batch", type=positive, default=4096, help="batch of the batched world")
+    p.add_argument("--steps", type=positive, default=300, help="control steps (robosuite)")
+    p.add_argument(
+        "--gym-steps", type=positive, default=100_000, help="steps through the Gymnasium env"
+    )
+    p.add_argument(
+        "--sb3",
+        action="store_true",
+        help="SB3 inside the protocol beside SB3's own learn() loop (same SAC), and the "
+        "SB3-skill systems' speed",
+    )
+    p.add_argument(
+        "--learners",
+        action="store_true",
+        help="the built-in kinematic learners, NumPy path beside the compiled one (µs per step)",
+    )
+    p.add_argument(
+        "--torchrl",
+        action="store_true",
+        help="TorchRL's collector over the native batched env (--batch worlds) beside "
+        "GymEnv + ParallelEnv and SerialEnv on the same task (needs the torchrl extra)",
+    )
+    p.add_argument(
+        "--epochs",
+        type=positive,
+        default=20,
+        help="protocol epochs timed by --sb3, and by --learners per system and path",
+    )
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=cmd_bench)

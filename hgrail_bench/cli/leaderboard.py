@@ -1,0 +1,182 @@
+"""The leaderboard's verbs: ``submit`` (package a run's raw records), ``leaderboard``
+(verify every submission and regenerate the tables and the page) and ``verify`` (one
+submission, re-running seeds into the ledger when asked)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from ..errors import UserError
+from .common import Subcommands, positive
+
+
+def cmd_submit(args: argparse.Namespace) -> None:
+    from ..leaderboard.submissions import submit
+
+    out = Path(args.out) if args.out else None
+    path = submit(Path(args.dir), args.system, out, args.name or args.system)
+    print(f"wrote {path}")
+
+
+def cmd_leaderboard(args: argparse.Namespace) -> None:
+    from ..leaderboard.submissions import build
+
+    out = Path(args.out)
+    html = None if args.no_html else (Path(args.html) if args.html else out.parent / "index.html")
+    result = build(
+        Path(args.submissions),
+        out,
+        rerun=_rerun_count(args.rerun),
+        out_html=html,
+        min_seeds=args.min_seeds,
+        min_seeds_per_task=args.min_seeds_per_task,
+        progress=lambda line: print(line, file=sys.stderr, flush=True),
+    )
+    ranked = sum(e["verified"] for e in result.entries)
+    print(
+        f"wrote {out}"
+        + (f" and {html}" if html is not None else "")
+        + f": {ranked} of {len(result.entries)} entries verified and ranked"
+    )
+    if result.refused:
+        for name, why in result.refused:
+            print(f"refused {name}: {why}", file=sys.stderr)
+        raise UserError(f"{len(result.refused)} submissions refused (listed in {out})")
+
+
+def _rerun_count(value: str | None) -> int:
+    """``--rerun K`` or ``--rerun all`` (every seed)."""
+    if value is None:
+        return 0
+    if value == "all":
+        return 10**9
+    return int(value)
+
+
+def _rerun_arg(text: str) -> str:
+    if text == "all" or (text.isdigit() and int(text) > 0):
+        return text
+    raise argparse.ArgumentTypeError(f"{text!r} is not a positive number or 'all'")
+
+
+def _seed_list(text: str) -> list[int]:
+    try:
+        seeds = [int(part) for part in text.split(",") if part.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not a comma-separated list of seeds"
+        ) from None
+    if not seeds or min(seeds) < 0:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a comma-separated list of seeds")
+    return seeds
+
+
+def cmd_verify(args: argparse.Namespace) -> None:
+    from ..leaderboard.submissions import verify
+
+    ledger = Path(args.ledger) if args.ledger else None
+    result = verify(
+        Path(args.submission), rerun=_rerun_count(args.rerun), seeds=args.seeds, ledger=ledger
+    )
+    reran = sum(len(seeds) for seeds in result["rerun"].values())
+    replicated = (
+        f"; {reran} seeds re-run ({_seeds_text(result['rerun'])}): outcomes identical, "
+        "diagnostics within tolerance; written to the ledger"
+        if reran
+        else "; not re-run (unverified: --rerun K re-runs K seeds)"
+    )
+    if result.get("suite"):
+        iqm = result["final"]["task_competence"]["IQM"]
+        print(
+            f"{args.submission}: ok: {result['name']} / {result['system']} on suite "
+            f"{result['suite']}, {len(result['tasks'])} tasks x {result['seeds']} seeds, IQM "
+            f"final task competence {iqm.point:.2f} [{iqm.lo:.2f}, {iqm.hi:.2f}]" + replicated
+        )
+        return
+    task = result["summary"]["task_competence"]["final"]
+    print(
+        f"{args.submission}: ok: {result['name']} / {result['system']} on {result['protocol']}, "
+        f"{result['seeds']} seeds, final task competence {task['mean']:.2f}"
+        + replicated
+        + (" (legacy: no versions or commit)" if result["legacy"] else "")
+    )
+
+
+def _seeds_text(seeds: dict[str, list[int]]) -> str:
+    if len(seeds) == 1:
+        return "seeds " + ", ".join(str(s) for s in next(iter(seeds.values())))
+    return "; ".join(f"{part}: {', '.join(str(s) for s in found)}" for part, found in seeds.items())
+
+
+def add_submit(sub: Subcommands) -> None:
+    p = sub.add_parser("submit", help="package a system's raw results for the leaderboard")
+    p.add_argument("dir", help="run directory, or suite directory of an official suite")
+    p.add_argument("--system", required=True, help="which of the run's systems to submit")
+    p.add_argument("--name", help="entry name (default: the system)")
+    p.add_argument("--out", help="submission file (default leaderboard/submissions/...)")
+    p.set_defaults(func=cmd_submit)
+
+
+def add_leaderboard(sub: Subcommands) -> None:
+    p = sub.add_parser("leaderboard", help="verify submissions and regenerate the table")
+    p.add_argument(
+        "--submissions",
+        default="leaderboard/submissions",
+        help="folder of *.json and *.json.gz submissions (default: %(default)s)",
+    )
+    p.add_argument(
+        "--out", default="leaderboard/README.md", help="Markdown to write (default: %(default)s)"
+    )
+    p.add_argument(
+        "--html",
+        default=None,
+        help="self-contained HTML page to write (default: index.html beside --out)",
+    )
+    p.add_argument("--no-html", action="store_true", help="write the Markdown only")
+    p.add_argument(
+        "--rerun",
+        type=_rerun_arg,
+        default=None,
+        metavar="K",
+        help="re-run K seeds of each submission (of each task, for a suite), or 'all', into "
+        "the ledger beside the submissions",
+    )
+    p.add_argument(
+        "--min-seeds",
+        type=positive,
+        default=None,
+        metavar="K",
+        help="seeds the ledger must show re-run for an entry to be ranked (default: 2)",
+    )
+    p.add_argument(
+        "--min-seeds-per-task",
+        type=positive,
+        default=None,
+        metavar="K",
+        help="seeds of every task re-run that rank a suite entry (default: 1)",
+    )
+    p.set_defaults(func=cmd_leaderboard)
+
+
+def add_verify(sub: Subcommands) -> None:
+    p = sub.add_parser(
+        "verify",
+        help="check one submission; with --rerun, re-run seeds of it into the ledger",
+    )
+    p.add_argument("submission", help="the submission file (.json or .json.gz)")
+    p.add_argument(
+        "--rerun",
+        type=_rerun_arg,
+        default=None,
+        metavar="K",
+        help="re-run K of its seeds (of each task, for a suite), drawn by the verifier, or 'all'",
+    )
+    p.add_argument(
+        "--seeds", type=_seed_list, default=None, metavar="I,J", help="re-run these seeds"
+    )
+    p.add_argument(
+        "--ledger", default=None, help="the ledger to write (default: ledger.jsonl beside the file)"
+    )
+    p.set_defaults(func=cmd_verify)

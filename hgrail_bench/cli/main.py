@@ -1,0 +1,79 @@
+"""The ``hgrail-bench`` command line: run, report, compare, trace, tuning, evaluate, bench, render,
+submit, leaderboard, verify, systems, check-agent, docs; one module per verb group (``run``,
+``results``, ``bench``, ``leaderboard``, ``docs``, ``systems``), each adding its verbs' parsers.
+
+Bad input prints one line naming what is wrong and exits 2; nothing computed is lost.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from collections.abc import Sequence
+
+from ..errors import UserError
+from . import bench, docs, leaderboard, results, run, systems
+
+
+def _version() -> str:
+    """The installed distribution's version (what ``pip`` sees), else the package's own."""
+    from importlib import metadata
+
+    from .. import __version__
+
+    try:
+        return metadata.version("hgrail-bench")
+    except metadata.PackageNotFoundError:
+        return __version__
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="hgrail-bench",
+        description="Benchmark of autonomous open-ended learning of interdependent tasks.",
+    )
+    parser.add_argument(
+        "--version", action="version", version=f"%(prog)s {_version()}", help="print the version"
+    )
+    parser.add_argument(
+        "--verbose", action="store_true", help="also robosuite's INFO log lines (hidden by default)"
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+    run.add_run(sub)
+    results.add_report(sub)
+    results.add_compare(sub)
+    results.add_trace(sub)
+    results.add_tuning(sub)
+    run.add_evaluate(sub)
+    bench.add_bench(sub)
+    run.add_render(sub)
+    leaderboard.add_submit(sub)
+    systems.add_systems(sub)
+    systems.add_check_agent(sub)
+    leaderboard.add_leaderboard(sub)
+    docs.add_docs(sub)
+    leaderboard.add_verify(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.verbose:  # read by the robosuite log filter, here and in worker processes
+        from ..envs.robosuite_quiet import VERBOSE_ENV
+
+        os.environ[VERBOSE_ENV] = "1"
+    try:
+        args.func(args)
+    except UserError as error:
+        print(f"hgrail-bench {args.command}: error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt as interrupt:  # a run's RunInterrupted says what is unfinished
+        default = "interrupted: finished seeds are kept; rerun the same command to resume"
+        print(str(interrupt) or default, file=sys.stderr)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
