@@ -262,9 +262,8 @@ def reference_figures(folder: Path) -> list[tuple[str, str, float, Track]]:
     return out
 
 
-if (
-    __name__ == "__main__"
-):  # python -m hgrail_bench.leaderboard.tracks [FOLDER]: the figure of every entry
+# python -m hgrail_bench.leaderboard.tracks [FOLDER]: the figure of every entry
+if __name__ == "__main__":
     import sys
 
     from ..harness.shipped import DEFAULT_SUBMISSIONS_DIR
