@@ -49,7 +49,7 @@ OFFICIAL = {
     "exp2": "exp2.yaml",  # experiment 2: the graph changes half-way
     "exp1_robot": "exp1_robot.yaml",  # experiment 1 trained on the robot (robosuite's Baxter)
 }
-# Suites reported on the leaderboard, each scored across its tasks (hgrail_bench.leaderboard_
+# Suites reported on the leaderboard, each scored across its tasks (hgrail_bench.leaderboard.
 # suites). Not random-dev: the development split is for tuning, and a leaderboard on it would
 # turn it into a test set.
 OFFICIAL_SUITES = {
