@@ -45,16 +45,27 @@ class TaskView:
         return cls(task.names, task.step_size, task.press_radius, perception)
 
 
+#: NaN arrays by shape, read-only and shared: the fields a ``paper`` agent must not read
+#: (one array per shape, not two new ones a step)
+_HIDDEN: dict[tuple[int, ...], np.ndarray] = {}
+
+
+def _hidden(like: np.ndarray) -> np.ndarray:
+    if (nan := _HIDDEN.get(like.shape)) is None:
+        nan = np.full(like.shape, np.nan)
+        nan.flags.writeable = False
+        _HIDDEN[like.shape] = nan
+    return nan
+
+
 def perceived(perception: Perception, mode: ObsMode) -> Perception:
     """``perception`` as an agent of perception ``mode`` gets it: in ``paper`` mode only the
-    distances and the lit state, the rest NaN (so that reading it cannot go unnoticed)."""
+    distances and the lit state, the rest NaN (so that reading it cannot go unnoticed; the
+    NaN arrays are read-only, so that writing to them cannot either)."""
     if mode == "vector":
         return perception
     return Perception(
-        np.full_like(perception.wrist, np.nan),
-        np.full_like(perception.offsets, np.nan),
-        perception.distances,
-        perception.lit,
+        _hidden(perception.wrist), _hidden(perception.offsets), perception.distances, perception.lit
     )
 
 

@@ -382,6 +382,73 @@ def add_transition(
     model.size = min(model.size + 1, buffer)
 
 
+@njit(cache=True, error_model="numpy")
+def _observe(
+    inputs,
+    targets,
+    row,
+    distances,
+    action,
+    next_distances,
+    scale,
+    step,
+    memory,
+    goal,
+    inverse_scale,
+    lit,
+    context,
+):  # type: ignore[no-untyped-def]
+    """:func:`_store_transition`, then ``UtilitySkills.remember`` of ``next_distances`` in
+    skill ``goal``'s novelty memory ``memory = (seen, writes, sizes)``, and its
+    ``UtilitySkills.features`` (returned); elementwise, so the same bits."""
+    _store_transition(inputs, targets, row, distances, action, next_distances, scale, step)
+    seen, writes, sizes = memory
+    n, capacity = len(next_distances), seen.shape[1]
+    slot = writes[goal] % capacity
+    features = np.empty(2 * n if context else n)
+    for i in range(n):
+        seen[goal, slot, i] = next_distances[i]
+        features[i] = next_distances[i] * inverse_scale
+        if context:
+            features[n + i] = 1.0 if lit[i] else 0.0
+    writes[goal] += 1
+    sizes[goal] = min(sizes[goal] + 1, capacity)
+    return features
+
+
+def observe(
+    model: WorldModel,
+    skills: UtilitySkills,
+    goal: int,
+    distances: np.ndarray,
+    action: np.ndarray,
+    next_distances: np.ndarray,
+    lit: np.ndarray,
+) -> np.ndarray:
+    """``WorldModel.add``, ``UtilitySkills.remember`` and ``UtilitySkills.features`` of one
+    training transition of skill ``goal`` (``UtilitySystem._observe_skill``) in one call:
+    returns the skill's inputs for the next distances in the context ``lit``."""
+    buffer = model.params.buffer
+    features = _observe(
+        model.inputs,
+        model.targets,
+        model.writes % buffer,
+        distances,
+        action,
+        next_distances,
+        model.params.distance_scale,
+        model.step_size,
+        (skills.seen, skills.seen_writes, skills.seen_size),
+        goal,
+        1.0 / skills.params.distance_scale,
+        lit,
+        skills.context,
+    )
+    model.writes += 1
+    model.size = min(model.size + 1, buffer)
+    return features  # type: ignore[no-any-return]
+
+
 def train_skill(skills: UtilitySkills, goal: int, rng: np.random.Generator) -> None:
     """``UtilitySkills.train``, compiled."""
     pos, neg = int(skills.pos_size[goal]), int(skills.neg_size[goal])

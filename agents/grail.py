@@ -11,6 +11,7 @@ import numpy as np
 from pydantic import Field
 
 from ..envs.world import ObsMode, Perception
+from . import kernels
 from .base import Agent, Params, TaskView
 from .competence import Competence, CompetenceParams
 from .motivation import motivation
@@ -166,10 +167,16 @@ class UtilitySystem(GrailSystem):
         activated: np.ndarray,
     ) -> None:
         d, d_next = perception.distances[0], next_perception.distances[0]
-        self.world_model.add(d, action, d_next)
-        # What the skill evaluates when it plans: the next distances, in the current context.
-        self._inputs.append(self.skills.features(d_next, perception.lit[0]))
-        self.skills.remember(goal, d_next)
+        if (fast := kernels.compiled()) is not None:  # the same three steps, one call
+            lit = perception.lit[0]
+            self._inputs.append(
+                fast.observe(self.world_model, self.skills, goal, d, action, d_next, lit)
+            )
+        else:
+            self.world_model.add(d, action, d_next)
+            # What the skill evaluates when it plans: the next distances, in the current context.
+            self._inputs.append(self.skills.features(d_next, perception.lit[0]))
+            self.skills.remember(goal, d_next)
         if self.params.skills.hindsight and activated.any():
             others = activated.copy()
             others[goal] = False  # the running skill learns at the end of its trial

@@ -3,8 +3,11 @@ vectorised over a batch of worlds, deterministic."""
 
 from __future__ import annotations
 
+from types import ModuleType
+
 import numpy as np
 
+from .. import kernels
 from .task import ButtonTask
 from .world import Perception, World
 
@@ -58,6 +61,19 @@ class KinematicWorld(World):
         self._update_geometry()
 
     def _move(self, actions: np.ndarray) -> np.ndarray:
+        if (fast := _compiled()) is not None:  # the same bits in one call
+            return fast.move(  # type: ignore[no-any-return]
+                actions,
+                self.wrist,
+                self._low,
+                self._high,
+                self.task.step_size,
+                self.positions,
+                self._offsets,
+                self._distances,
+                self._inside,
+                self.task.press_radius,
+            )
         step = np.clip(actions, -1.0, 1.0) * self.task.step_size
         np.clip(self.wrist + step, self._low, self._high, out=self.wrist)
         return self._update_geometry()
@@ -66,3 +82,18 @@ class KinematicWorld(World):
         return Perception(
             self.wrist.copy(), self._offsets.copy(), self._distances.copy(), self.lit.copy()
         )
+
+
+_module: ModuleType | None = None
+
+
+def _compiled() -> ModuleType | None:
+    """``envs/compiled.py`` when the compiled path is selected (``hgrail_bench/kernels.py``)."""
+    global _module
+    if not kernels.is_compiled():
+        return None
+    if _module is None:
+        from . import compiled as module  # late: imports numba
+
+        _module = module
+    return _module

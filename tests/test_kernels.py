@@ -1,5 +1,7 @@
-"""The compiled kernels (``agents/compiled.py``) against the NumPy reference path: the same
-draws and outcomes, floats within a rounding tolerance; the switch (``agents/kernels.py``)."""
+"""The compiled kernels (``agents/compiled.py``, ``envs/compiled.py``) against the NumPy
+reference path: the same draws and outcomes, floats within a rounding tolerance for the
+learners and bit for bit for the world's step and the learners' bookkeeping; the switch
+(``hgrail_bench/kernels.py``)."""
 
 from __future__ import annotations
 
@@ -11,9 +13,15 @@ from typing import Any
 import numpy as np
 import pytest
 
+from hgrail_bench import kernels as switch
 from hgrail_bench.agents import kernels
+from hgrail_bench.agents.base import perceived
+from hgrail_bench.agents.hgrail import HGrail, HGrailParams
 from hgrail_bench.agents.utility import UtilityParams, UtilitySkills
 from hgrail_bench.agents.world_model import WorldModel, WorldModelParams
+from hgrail_bench.envs.kinematic import KinematicWorld
+from hgrail_bench.envs.task import ButtonTask
+from hgrail_bench.envs.world import Perception
 from hgrail_bench.errors import UserError
 from hgrail_bench.harness.config import RunConfig, parse_config
 from hgrail_bench.harness.protocol import UnitRun
@@ -140,7 +148,7 @@ def test_the_switch_reads_the_environment_and_refuses_unknown_paths(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     assert kernels.DEFAULT == "numpy"
-    monkeypatch.setattr(kernels, "_active", None)
+    monkeypatch.setattr(switch, "_active", None)
     monkeypatch.setenv(kernels.ENV_VAR, "compiled")
     assert kernels.active() == "compiled"
     assert kernels.compiled() is not None
@@ -151,10 +159,81 @@ def test_the_switch_reads_the_environment_and_refuses_unknown_paths(
     assert os.environ[kernels.ENV_VAR] == "numpy"  # worker processes follow
     with pytest.raises(UserError, match="HGRAIL_KERNELS"):
         kernels.use("fortran")
-    monkeypatch.setattr(kernels, "_active", None)
+    monkeypatch.setattr(switch, "_active", None)
     monkeypatch.setenv(kernels.ENV_VAR, "fast")
     with pytest.raises(UserError, match="numpy, compiled"):
         kernels.active()
+
+
+def _world_steps(path: str, batch: int, seed: int) -> list[np.ndarray]:
+    """Every array a kinematic world produces over 600 steps of actions that clip, stall,
+    head for the caps (presses, and rests on them) and leave the workspace."""
+    switch.use(path)
+    task = ButtonTask.default()
+    world = KinematicWorld(task, batch)
+    rng = np.random.default_rng(seed)
+    out: list[np.ndarray] = []
+    for step in range(600):
+        kind = step % 4
+        if kind == 0:
+            actions = rng.uniform(-1.5, 1.5, (batch, 3))
+        elif kind == 1:
+            actions = np.round(rng.normal(0, 0.6, (batch, 3)), 1)
+        elif kind == 2:  # towards a cap, sometimes past it
+            goals = rng.integers(0, task.n, batch)
+            towards = world._offsets[np.arange(batch), goals] / task.step_size
+            actions = towards * rng.uniform(0.5, 1.2, (batch, 1))
+        else:
+            actions = rng.choice([-1.0, 1.0, 0.0, -0.0, 1e-300, 3.0], (batch, 3))
+        if step % 150 == 149:
+            world.reset()
+        perception, activated = world.step(actions)
+        out += [perception.wrist, perception.offsets, perception.distances, activated]
+    return out
+
+
+@pytest.mark.parametrize("batch", [1, 5])
+def test_compiled_world_step_is_bit_for_bit_numpys(batch: int) -> None:
+    reference, compiled = _world_steps("numpy", batch, 11), _world_steps("compiled", batch, 11)
+    assert sum(int(a.sum()) for a in reference[3::4]) > 0  # caps were pressed
+    for ours, theirs in zip(reference, compiled, strict=True):
+        assert ours.dtype == theirs.dtype
+        assert ours.tobytes() == theirs.tobytes()
+
+
+def test_compiled_observe_is_bit_for_bit_numpys() -> None:
+    inputs: dict[str, list[np.ndarray]] = {}
+    for path in kernels.KERNELS:
+        kernels.use(path)
+        for context in (False, True):
+            skills, model = _trained(context)
+            system = HGrail.__new__(HGrail)  # only the fields _observe_skill reads
+            system.world_model, system.skills, system._inputs = model, skills, []
+            system.params = HGrailParams()
+            rng = np.random.default_rng(5)
+            for step in range(30):
+                d = rng.uniform(0, 0.4, (1, skills.n))
+                lit = rng.random((1, skills.n)) < 0.5
+                seen = Perception(np.zeros((1, 3)), np.zeros((1, skills.n, 3)), d, lit)
+                after = Perception(seen.wrist, seen.offsets, d + rng.normal(0, 0.01, d.shape), lit)
+                system._observe_skill(step % skills.n, seen, rng.uniform(-1, 1, 3), after, lit[0])
+            inputs.setdefault(path, []).extend(
+                [*system._inputs, model.inputs, model.targets, skills.seen]
+            )
+            inputs[path].append(np.array([model.writes, model.size]))
+            inputs[path] += [skills.seen_writes, skills.seen_size]
+    for ours, theirs in zip(inputs["numpy"], inputs["compiled"], strict=True):
+        assert ours.tobytes() == theirs.tobytes()
+
+
+def test_hidden_fields_are_nan_and_read_only() -> None:
+    world = KinematicWorld(ButtonTask.default(), 2)
+    seen = perceived(world.perceive(), "paper")
+    assert np.isnan(seen.wrist).all() and np.isnan(seen.offsets).all()
+    assert seen.wrist.shape == (2, 3) and seen.offsets.shape == (2, 6, 3)
+    with pytest.raises(ValueError, match="read-only"):
+        seen.wrist[0, 0] = 1.0
+    np.testing.assert_array_equal(seen.distances, world.perceive().distances)
 
 
 @pytest.mark.slow  # two worker processes start (tests/test_runner.py, run with

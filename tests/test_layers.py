@@ -34,7 +34,7 @@ PACKAGE = "hgrail_bench"
 #: never a higher layer's. Names are relative to ``hgrail_bench`` ("" is the package itself,
 #: which registers the Gymnasium environments); patterns (fnmatch) apply after exact names.
 LAYERS: list[tuple[str, list[str]]] = [
-    ("errors and records", ["errors", "records", "records.*"]),
+    ("errors, records and the kernel switch", ["errors", "kernels", "records", "records.*"]),
     # the package's __init__ imports envs (registration) and nothing else
     ("world", ["", "envs", "envs.*"]),
     # the options environment's options are agents' skills (agents/option_skills.py)

@@ -18,10 +18,12 @@ from typing import Any
 
 import numpy as np
 
-from ..agents import kernels
+from .. import kernels
 from ..agents.base import Agent
 from ..agents.utility import UtilityParams, UtilitySkills
 from ..agents.world_model import WorldModel, WorldModelParams
+from ..envs.kinematic import KinematicWorld
+from ..envs.task import ButtonTask
 from ..harness.config import RunConfig, parse_config
 from ..harness.protocol import UnitRun
 from .bench import reference_rates
@@ -96,10 +98,25 @@ def _side_by_side(numpy_us: float, compiled_us: float) -> dict[str, float]:
 
 
 def warm_up_compiled() -> None:
-    """Compile every kernel of ``agents/compiled.py`` (or load it from numba's cache) on tiny
-    models, so that the first real call does not pay for it (the benches time after this)."""
+    """Compile every kernel of ``agents/compiled.py`` and ``envs/compiled.py`` (or load it
+    from numba's cache) on tiny models, so that the first real call does not pay for it (the
+    benches time after this)."""
     from ..agents import compiled  # late: imports numba
+    from ..envs import compiled as world_kernels
 
+    world = KinematicWorld(ButtonTask.default())
+    world_kernels.move(
+        np.zeros((1, 3)),
+        world.wrist,
+        world._low,
+        world._high,
+        world.task.step_size,
+        world.positions,
+        world._offsets,
+        world._distances,
+        world._inside,
+        world.task.press_radius,
+    )
     rng = np.random.default_rng(0)
     n = 2
     model = WorldModel(n, 0.02, WorldModelParams(batch=2, train_steps=1), rng)
@@ -109,6 +126,7 @@ def warm_up_compiled() -> None:
     lit = np.zeros((1, n), dtype=bool)
     for context in (False, True):
         skills = UtilitySkills(n, context, UtilityParams(batch=2, train_steps=1), rng)
+        compiled.observe(model, skills, 0, np.zeros(n), np.zeros(3), np.ones(n), lit[0])
         inputs = skills.features(np.zeros((1, n)), lit)
         skills._store(0, inputs, np.ones(1), positive=True)
         skills._store(0, inputs, np.zeros(1), positive=False)

@@ -41,7 +41,7 @@ from typing import Any, cast
 
 import yaml
 
-from ..agents import kernels
+from .. import kernels
 from ..envs.backends import BACKENDS
 from ..envs.calibration import backend_calibration, stored_calibration
 from ..errors import UserError

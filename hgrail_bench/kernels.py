@@ -1,0 +1,56 @@
+"""Which implementation of the hot paths runs: the readable NumPy path (the tested reference)
+or the same maths compiled by numba, for the learners (``agents/compiled.py``: utility-model
+skills, world model, MLP) and the kinematic world's step (``envs/compiled.py``).
+
+The choice is not a system parameter, so that it changes no config hash: it is read from the
+environment variable ``HGRAIL_KERNELS`` (``numpy``, the default, or ``compiled``) the first
+time a hot path asks, or set with :func:`use`. Worker processes inherit it through the
+environment. Each layer imports numba, and loads its kernels from numba's cache or compiles
+them, only when the compiled path is selected and first used (``agents/kernels.py``,
+``envs/kinematic.py``).
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Literal, get_args
+
+from .errors import UserError
+
+Kernels = Literal["numpy", "compiled"]
+KERNELS: tuple[str, ...] = get_args(Kernels)
+#: the environment variable that selects the path (inherited by worker processes)
+ENV_VAR = "HGRAIL_KERNELS"
+#: the reference; the compiled learners agree with it within rounding, not bit for bit
+DEFAULT: Kernels = "numpy"
+
+_active: Kernels | None = None
+
+
+def _checked(name: str) -> Kernels:
+    if name not in KERNELS:
+        raise UserError(f"{ENV_VAR} must be one of {', '.join(KERNELS)}, not {name!r}")
+    return name  # type: ignore[return-value]
+
+
+def active() -> Kernels:
+    """The path in use: set by :func:`use`, else ``$HGRAIL_KERNELS``, else ``numpy``."""
+    global _active
+    if _active is None:
+        _active = _checked(os.environ.get(ENV_VAR, DEFAULT) or DEFAULT)
+    return _active
+
+
+def use(name: str) -> None:
+    """Select the path for this process and the worker processes it starts.
+
+    :param name: ``numpy`` or ``compiled``.
+    """
+    global _active
+    _active = _checked(name)
+    os.environ[ENV_VAR] = name
+
+
+def is_compiled() -> bool:
+    """Whether the compiled path is selected (hot paths then load their numba kernels)."""
+    return (_active or active()) == "compiled"
