@@ -164,21 +164,19 @@ def _logits(x, w1, bias, w2, b2, inverse_scale, scale_first, pre, out):  # type:
 
 
 @njit(cache=True, error_model="numpy")
-def _act(distances, cands, lit, goals, traces, wm, skill, uniforms):  # type: ignore[no-untyped-def]
+def _act(distances, cands, lit, goals, traces, wm, skill, uniforms, predicted, actions, chosen):  # type: ignore[no-untyped-def]
     """``WorldModel.predict``, ``UtilitySkills._logits`` and the choice of
     ``UtilitySkills.act``: the predicted distances ``(B, C, n)``, the chosen actions
     ``(B, 3)``, the candidate each world takes (softmax on ``uniforms``, one per world, or
-    argmax without them) and how many worlds fall back: those whose skill has no trace
-    yet (``traces[goal] == 0``) get -1 and their action is left to fill. Every sum runs over
-    its terms in the order the NumPy path writes them (the innermost loops run across
-    candidates, not terms)."""
+    argmax without them), written into the last three arguments, and returns how many
+    worlds fall back: those whose skill has no trace yet (``traces[goal] == 0``) get -1 and
+    their action is left to fill. Every sum runs over its terms in the order the NumPy path
+    writes them (the innermost loops run across candidates, not terms). The outputs are the
+    caller's arrays because returning arrays from a kernel costs more than allocating them."""
     w1, b1, w2, b2, distance_scale, step_size = wm
     u1, c1, u2, c2, inverse_scale, context, temperature = skill
     batch, count, _ = cands.shape
     n = distances.shape[1]
-    predicted = np.empty((batch, count, n))
-    actions = np.zeros((batch, 3))
-    chosen = np.empty(batch, dtype=np.int64)
     moves, x = np.empty((3, count)), np.empty((n, count))
     h, pre = np.empty((w1.shape[2], count)), np.empty((u1.shape[2], count))
     logits = np.empty(count)
@@ -201,7 +199,7 @@ def _act(distances, cands, lit, goals, traces, wm, skill, uniforms):  # type: ig
         else:
             chosen[b] = _softmax_choice(logits, uniforms[b], temperature)
         actions[b] = cands[b, chosen[b]]
-    return predicted, actions, chosen, fallbacks
+    return fallbacks
 
 
 @njit(cache=True, error_model="numpy")
@@ -238,9 +236,11 @@ def act(
     uniforms = rng.random(batch) if explore and p.selection == "softmax" else _NO_DRAWS
     wm = (*world_model.net.params, world_model.params.distance_scale, world_model.step_size)
     skill = (*skills.nets.params, 1.0 / p.distance_scale, skills.context, p.temperature)
-    predicted, actions, chosen, fallbacks = _act(
-        distances, cands, lit, goals, skills.pos_size, wm, skill, uniforms
-    )
+    predicted = np.empty((batch, p.candidates, skills.n))
+    actions, chosen = np.zeros((batch, 3)), np.empty(batch, dtype=np.int64)
+    traces = skills.pos_size
+    outputs = (predicted, actions, chosen)
+    fallbacks = _act(distances, cands, lit, goals, traces, wm, skill, uniforms, *outputs)
     if fallbacks:
         for b in np.flatnonzero(chosen < 0):
             actions[b] = cands[b, skills._fallback(int(goals[b]), predicted[b], explore, rng)]
@@ -397,15 +397,15 @@ def _observe(
     inverse_scale,
     lit,
     context,
+    features,
 ):  # type: ignore[no-untyped-def]
     """:func:`_store_transition`, then ``UtilitySkills.remember`` of ``next_distances`` in
     skill ``goal``'s novelty memory ``memory = (seen, writes, sizes)``, and its
-    ``UtilitySkills.features`` (returned); elementwise, so the same bits."""
+    ``UtilitySkills.features`` (into ``features``); elementwise, so the same bits."""
     _store_transition(inputs, targets, row, distances, action, next_distances, scale, step)
     seen, writes, sizes = memory
     n, capacity = len(next_distances), seen.shape[1]
     slot = writes[goal] % capacity
-    features = np.empty(2 * n if context else n)
     for i in range(n):
         seen[goal, slot, i] = next_distances[i]
         features[i] = next_distances[i] * inverse_scale
@@ -413,7 +413,6 @@ def _observe(
             features[n + i] = 1.0 if lit[i] else 0.0
     writes[goal] += 1
     sizes[goal] = min(sizes[goal] + 1, capacity)
-    return features
 
 
 def observe(
@@ -429,7 +428,8 @@ def observe(
     training transition of skill ``goal`` (``UtilitySystem._observe_skill``) in one call:
     returns the skill's inputs for the next distances in the context ``lit``."""
     buffer = model.params.buffer
-    features = _observe(
+    features = np.empty(2 * skills.n if skills.context else skills.n)
+    _observe(
         model.inputs,
         model.targets,
         model.writes % buffer,
@@ -443,10 +443,11 @@ def observe(
         1.0 / skills.params.distance_scale,
         lit,
         skills.context,
+        features,
     )
     model.writes += 1
     model.size = min(model.size + 1, buffer)
-    return features  # type: ignore[no-any-return]
+    return features
 
 
 def train_skill(skills: UtilitySkills, goal: int, rng: np.random.Generator) -> None:

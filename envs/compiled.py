@@ -17,13 +17,15 @@ from numba import njit
 
 
 @njit(cache=True, error_model="numpy")
-def move(actions, wrist, low, high, step_size, positions, offsets, distances, inside, radius):  # type: ignore[no-untyped-def]
+def move(
+    actions, wrist, low, high, step_size, positions, offsets, distances, inside, radius, pressed
+):  # type: ignore[no-untyped-def]
     """Move every world's wrist by its clipped action (``(B, 3)``), clip it to
     ``[low, high]``, refresh ``offsets`` ``(B, n, 3)`` and ``distances`` ``(B, n)`` in place,
-    and return the ``(B, n)`` presses: a distance newly below ``radius`` (``inside``, the
-    previous step's, is updated in place)."""
+    and write the presses into ``pressed`` ``(B, n)``: a distance newly below ``radius``
+    (``inside``, the previous step's, is updated in place). Every output is the caller's
+    array: returning one from a kernel costs more than allocating it."""
     batch, n = distances.shape
-    pressed = np.empty((batch, n), dtype=np.bool_)
     for b in range(batch):
         for k in range(3):
             a = actions[b, k]
@@ -39,4 +41,3 @@ def move(actions, wrist, low, high, step_size, positions, offsets, distances, in
             now = distance < radius
             pressed[b, i] = now and not inside[b, i]
             inside[b, i] = now
-    return pressed

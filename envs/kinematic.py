@@ -62,7 +62,8 @@ class KinematicWorld(World):
 
     def _move(self, actions: np.ndarray) -> np.ndarray:
         if (fast := _compiled()) is not None:  # the same bits in one call
-            return fast.move(  # type: ignore[no-any-return]
+            pressed = np.empty(self._distances.shape, dtype=bool)
+            fast.move(
                 actions,
                 self.wrist,
                 self._low,
@@ -73,7 +74,9 @@ class KinematicWorld(World):
                 self._distances,
                 self._inside,
                 self.task.press_radius,
+                pressed,
             )
+            return pressed
         step = np.clip(actions, -1.0, 1.0) * self.task.step_size
         np.clip(self.wrist + step, self._low, self._high, out=self.wrist)
         return self._update_geometry()

@@ -116,6 +116,7 @@ def warm_up_compiled() -> None:
         world._distances,
         world._inside,
         world.task.press_radius,
+        np.empty(world._distances.shape, dtype=bool),
     )
     rng = np.random.default_rng(0)
     n = 2
