@@ -35,6 +35,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from .. import kernels
 from ..analysis.report import (
     format_agg,
     load_records,
@@ -391,6 +392,7 @@ def rerun_entry(
         "system": entry["system"],
         "when": ledger_io.now(),
         "cpu": cpu_identity(),
+        "kernels": kernels.active(),  # the learners' NumPy or compiled path re-ran it
         "versions": package_versions(),
         "commit": git_commit(),
         "source": source,
