@@ -1,10 +1,14 @@
-"""Which implementation of the hot paths runs: the readable NumPy path (the tested reference)
-or the same maths compiled by numba, for the learners (``agents/compiled.py``: utility-model
-skills, world model, MLP) and the kinematic world's step (``envs/compiled.py``).
+"""Which implementation of the hot paths runs: the same maths compiled by numba (the default)
+or the readable NumPy path (the tested reference), for the learners (``agents/compiled.py``:
+utility-model skills, world model, MLP) and the kinematic world's step (``envs/compiled.py``).
 
-The choice is not a system parameter, so that it changes no config hash: it is read from the
-environment variable ``HGRAIL_KERNELS`` (``numpy``, the default, or ``compiled``) the first
-time a hot path asks, or set with :func:`use`. Worker processes inherit it through the
+The compiled learners agree with the NumPy path to rounding (their sums run in another order
+than BLAS's), which is what a re-run on another CPU already gives: the outcomes of the
+committed reference entries are identical on both paths (``docs/speed.md``). The world's
+step is bit for bit the same. The choice is not a system parameter, so that it changes no
+config hash: it is read from the environment variable ``HGRAIL_KERNELS`` (``compiled``, the
+default, or ``numpy``) the first time a hot path asks, or set with :func:`use`, and recorded
+in every run's manifest and every ledger line. Worker processes inherit it through the
 environment. Each layer imports numba, and loads its kernels from numba's cache or compiles
 them, only when the compiled path is selected and first used (``agents/kernels.py``,
 ``envs/kinematic.py``).
@@ -21,8 +25,8 @@ Kernels = Literal["numpy", "compiled"]
 KERNELS: tuple[str, ...] = get_args(Kernels)
 #: the environment variable that selects the path (inherited by worker processes)
 ENV_VAR = "HGRAIL_KERNELS"
-#: the reference; the compiled learners agree with it within rounding, not bit for bit
-DEFAULT: Kernels = "numpy"
+#: the compiled path; ``numpy`` is the reference it is tested against (tests/test_kernels.py)
+DEFAULT: Kernels = "compiled"
 
 _active: Kernels | None = None
 
@@ -34,7 +38,7 @@ def _checked(name: str) -> Kernels:
 
 
 def active() -> Kernels:
-    """The path in use: set by :func:`use`, else ``$HGRAIL_KERNELS``, else ``numpy``."""
+    """The path in use: set by :func:`use`, else ``$HGRAIL_KERNELS``, else ``compiled``."""
     global _active
     if _active is None:
         _active = _checked(os.environ.get(ENV_VAR, DEFAULT) or DEFAULT)

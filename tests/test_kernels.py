@@ -147,7 +147,7 @@ def test_compiled_tanh_is_within_3_ulp_of_numpys() -> None:
 def test_the_switch_reads_the_environment_and_refuses_unknown_paths(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    assert kernels.DEFAULT == "numpy"
+    assert kernels.DEFAULT == "compiled"
     monkeypatch.setattr(switch, "_active", None)
     monkeypatch.setenv(kernels.ENV_VAR, "compiled")
     assert kernels.active() == "compiled"
@@ -254,6 +254,7 @@ def test_bench_learners_prints_both_paths_their_ratio_and_the_references(
 ) -> None:
     from hgrail_bench.cli.main import main
 
+    kernels.use("numpy")
     assert main(["bench", "--learners", "--epochs", "1", "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
     assert set(result["systems"]) == set(LEARNERS)

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from hgrail_bench import kernels as switch
 from hgrail_bench.agents.mlp import MLP
 from hgrail_bench.agents.utility import UtilityParams, UtilitySkills
 from hgrail_bench.agents.world_model import WorldModel, WorldModelParams
@@ -90,8 +91,11 @@ def test_learn_stores_traces_and_anti_traces() -> None:
     assert not np.isnan(skills.loss[0])
 
 
-def test_skill_moves_towards_high_utility() -> None:
+def test_skill_moves_towards_high_utility(monkeypatch: pytest.MonkeyPatch) -> None:
     """A skill whose traces rise towards a point chooses candidates that approach it."""
+    # The NumPy path: it asks model.predict, which the test replaces by the exact model (the
+    # compiled one predicts with the model's weights in its kernel).
+    monkeypatch.setattr(switch, "_active", "numpy")
     task = ButtonTask.default("independent")
     rng = np.random.default_rng(4)
     skills = UtilitySkills(task.n, False, UtilityParams(train_steps=400), rng)

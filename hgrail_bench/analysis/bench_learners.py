@@ -227,7 +227,8 @@ def bench_learners(
 ) -> dict[str, Any]:
     """µs per training and evaluation step of each learner on both paths, with the ratios,
     and each figure in units of the references measured in the same run
-    (:func:`~hgrail_bench.bench.reference_rates`, before and after the systems; their mean).
+    (:func:`~hgrail_bench.analysis.bench.reference_rates`, before and after the systems;
+    their mean).
 
     :param epochs: training epochs per system and path (from a fresh agent).
     :param evaluations: evaluations per system and path after training.
