@@ -1,6 +1,7 @@
 """The kinematic world's step, compiled by numba: ``KinematicWorld._move`` (the clipped
-displacement, the wrist clipped to the workspace, offsets, distances and presses) as one
-call instead of some ten NumPy calls on a few dozen numbers.
+displacement, the wrist clipped to the workspace, offsets, distances and presses) and the
+press rule (``envs/task.py`` ``apply_presses``, then the lit state) as one call instead of
+some fifteen NumPy calls on a few dozen numbers.
 
 Bit for bit the NumPy path's results: every operation is elementwise but the distance's sum
 of three squares, which is added in ``einsum``'s order: NumPy 1.26 sums the three terms in
@@ -41,3 +42,19 @@ def move(
             now = distance < radius
             pressed[b, i] = now and not inside[b, i]
             inside[b, i] = now
+
+
+@njit(cache=True, error_model="numpy")
+def light(pressed, lit, preconditions, activated):  # type: ignore[no-untyped-def]
+    """``apply_presses``: a press achieves its button when every precondition is lit (written
+    into ``activated``), and the achieved buttons light (``lit`` in place)."""
+    batch, n = lit.shape
+    for b in range(batch):
+        for i in range(n):
+            achieved = pressed[b, i]
+            for p in range(n):
+                if preconditions[i, p] and not lit[b, p]:
+                    achieved = False
+            activated[b, i] = achieved
+        for i in range(n):
+            lit[b, i] = lit[b, i] or activated[b, i]

@@ -81,6 +81,16 @@ class KinematicWorld(World):
         np.clip(self.wrist + step, self._low, self._high, out=self.wrist)
         return self._update_geometry()
 
+    def step(self, actions: np.ndarray) -> tuple[Perception, np.ndarray]:
+        if (fast := _compiled()) is None:
+            return super().step(actions)
+        pressed = self._move(np.asarray(actions, dtype=np.float64).reshape(self.batch_size, 3))
+        self.steps_taken += self.batch_size
+        activated = np.empty(pressed.shape, dtype=bool)
+        fast.light(pressed, self.lit, self.graph.preconditions, activated)  # the press rule
+        self._on_lit_changed(activated)
+        return self.perceive(), activated
+
     def perceive(self) -> Perception:
         return Perception(
             self.wrist.copy(), self._offsets.copy(), self._distances.copy(), self.lit.copy()

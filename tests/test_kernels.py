@@ -20,7 +20,7 @@ from hgrail_bench.agents.hgrail import HGrail, HGrailParams
 from hgrail_bench.agents.utility import UtilityParams, UtilitySkills
 from hgrail_bench.agents.world_model import WorldModel, WorldModelParams
 from hgrail_bench.envs.kinematic import KinematicWorld
-from hgrail_bench.envs.task import ButtonTask
+from hgrail_bench.envs.task import ButtonTask, apply_presses
 from hgrail_bench.envs.world import Perception
 from hgrail_bench.errors import UserError
 from hgrail_bench.harness.config import RunConfig, parse_config
@@ -165,11 +165,11 @@ def test_the_switch_reads_the_environment_and_refuses_unknown_paths(
         kernels.active()
 
 
-def _world_steps(path: str, batch: int, seed: int) -> list[np.ndarray]:
+def _world_steps(path: str, batch: int, seed: int, graph: str) -> list[np.ndarray]:
     """Every array a kinematic world produces over 600 steps of actions that clip, stall,
-    head for the caps (presses, and rests on them) and leave the workspace."""
+    head for the caps (presses, valid or not, and rests on them) and leave the workspace."""
     switch.use(path)
-    task = ButtonTask.default()
+    task = ButtonTask.default(graph)
     world = KinematicWorld(task, batch)
     rng = np.random.default_rng(seed)
     out: list[np.ndarray] = []
@@ -189,16 +189,37 @@ def _world_steps(path: str, batch: int, seed: int) -> list[np.ndarray]:
             world.reset()
         perception, activated = world.step(actions)
         out += [perception.wrist, perception.offsets, perception.distances, activated]
+        out.append(perception.lit)
     return out
 
 
-@pytest.mark.parametrize("batch", [1, 5])
-def test_compiled_world_step_is_bit_for_bit_numpys(batch: int) -> None:
-    reference, compiled = _world_steps("numpy", batch, 11), _world_steps("compiled", batch, 11)
-    assert sum(int(a.sum()) for a in reference[3::4]) > 0  # caps were pressed
+@pytest.mark.parametrize(("batch", "graph"), [(1, "G1"), (5, "G1"), (5, "G2"), (3, "independent")])
+def test_compiled_world_step_is_bit_for_bit_numpys(batch: int, graph: str) -> None:
+    reference = _world_steps("numpy", batch, 11, graph)
+    compiled = _world_steps("compiled", batch, 11, graph)
+    assert sum(int(a.sum()) for a in reference[3::5]) > 0  # buttons were achieved
     for ours, theirs in zip(reference, compiled, strict=True):
         assert ours.dtype == theirs.dtype
         assert ours.tobytes() == theirs.tobytes()
+
+
+@pytest.mark.parametrize("graph", ["G1", "G2", "independent"])
+def test_compiled_press_rule_is_apply_presses_on_every_state(graph: str) -> None:
+    from hgrail_bench.envs.compiled import light
+
+    preconditions = ButtonTask.default(graph).schedule.graph_at(0).preconditions
+    n = len(preconditions)
+    states = (np.arange(2**n)[:, None] >> np.arange(n)) & 1 == 1  # every lit state
+    lit = np.repeat(states, 2**n, axis=0)  # x every press set
+    pressed = np.tile(states, (2**n, 1))
+    expected = apply_presses(lit, pressed, preconditions)
+    activated = np.empty_like(lit)
+    lit_after = lit.copy()
+    light(pressed, lit_after, preconditions, activated)
+    np.testing.assert_array_equal(activated, expected)
+    np.testing.assert_array_equal(lit_after, lit | expected)
+    assert expected.any()
+    assert (pressed & ~expected).any() == preconditions.any()  # blocked presses where it can
 
 
 def test_compiled_observe_is_bit_for_bit_numpys() -> None:
