@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Any
 
 from ..envs.calibration import backend_calibration, stored_calibration
 from ..errors import UserError
+from ..records import SeedEvaluation, StoredEvaluation
 from .config import RunConfig, parse_config
 from .progress import Progress
 from .runner import RunDir, Unit
@@ -137,14 +138,14 @@ def evaluate_final(
 def seed_result(seed_index: int, epoch: int, result: Evaluation) -> dict[str, Any]:
     """One seed's evaluation of its final agent, as a stored evaluation and a submission's
     transfer block (:mod:`hgrail_bench.leaderboard.transfer`) hold it."""
-    return {
-        "seed_index": seed_index,
-        "epoch": epoch,
-        "task": result.task.tolist(),
-        "skill": result.skill.tolist(),
-        "task_competence": float(result.task.mean()),
-        "skill_competence": float(result.skill.mean()),
-    }
+    return SeedEvaluation(
+        seed_index=seed_index,
+        epoch=epoch,
+        task=result.task.tolist(),
+        skill=result.skill.tolist(),
+        task_competence=float(result.task.mean()),
+        skill_competence=float(result.skill.mean()),
+    ).as_json()
 
 
 def evaluate_unit(config_data: dict[str, Any], unit: Unit, root: str, backend: str) -> Unit:
@@ -158,18 +159,16 @@ def evaluate_unit(config_data: dict[str, Any], unit: Unit, root: str, backend: s
     state = _final_state(config, run_dir, unit)
     epoch, result = evaluate_final(config, unit.system, unit.seed_index, state, backend)
     original = load_json(run_dir.raw(unit))["evals"][-1]
-    atomic_write_json(
-        run_dir.evaluation(backend, unit),
-        {
-            "system": unit.system,
-            **seed_result(unit.seed_index, epoch, result),
-            "trained_on": config.backend,
-            "backend": backend,
-            "calibration": backend_calibration(backend),
-            "trained_backend_task_competence": original["task_competence"],
-            "trained_backend_skill_competence": original["skill_competence"],
-        },
+    stored = StoredEvaluation(
+        system=unit.system,
+        **seed_result(unit.seed_index, epoch, result),
+        trained_on=config.backend,
+        backend=backend,
+        calibration=backend_calibration(backend),
+        trained_backend_task_competence=original["task_competence"],
+        trained_backend_skill_competence=original["skill_competence"],
     )
+    atomic_write_json(run_dir.evaluation(backend, unit), stored.as_json())
     return unit
 
 

@@ -22,6 +22,7 @@ from ..envs.gym_env import make_world
 from ..envs.task import ButtonTask, Graph
 from ..envs.world import World
 from ..errors import UserError
+from ..records import EvalRecord, empty_record
 from .config import RunConfig
 from .isolation import IsolatedAgent, in_process_state
 from .state_io import load_state, save_state, system_modules
@@ -251,28 +252,23 @@ def make_eval_world(task: ButtonTask, backend: str) -> World:
 
 
 def _empty_records(config: RunConfig, system: str, seed_index: int) -> dict[str, Any]:
-    return {
-        "system": system,
-        "type": config.system_type(system),
-        "seed_index": seed_index,
-        "buttons": list(config.world.buttons),
-        "epochs_done": 0,
-        "train": {"goal": [], "target": [], "success": [], "steps": []},
-        "evals": [],
-    }
+    # a dict (the models' JSON form): the unit appends to it epoch by epoch, and a
+    # checkpoint pickles it as plain data
+    buttons = list(config.world.buttons)
+    return empty_record(system, config.system_type(system), seed_index, buttons).as_json()
 
 
 def _eval_record(epoch: int, result: Evaluation, scalars: dict[str, float]) -> dict[str, Any]:
-    return {
-        "epoch": epoch,
-        "task": result.task.tolist(),
-        "skill": result.skill.tolist(),
-        "task_competence": float(result.task.mean()),
-        "skill_competence": float(result.skill.mean()),
-        "scalars": {k: float(v) for k, v in sorted(scalars.items())},
-        "task_subgoals": result.subgoals,
-        "task_lit_order": result.lit_order,
-    }
+    return EvalRecord(
+        epoch=epoch,
+        task=result.task.tolist(),
+        skill=result.skill.tolist(),
+        task_competence=float(result.task.mean()),
+        skill_competence=float(result.skill.mean()),
+        scalars={k: float(v) for k, v in sorted(scalars.items())},
+        task_subgoals=result.subgoals,
+        task_lit_order=result.lit_order,
+    ).as_json()
 
 
 _NOTHING_ELAPSED = {"wall_s": 0.0, "train_steps": 0, "eval_steps": 0, "sessions": 0}

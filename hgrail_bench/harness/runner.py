@@ -45,6 +45,7 @@ from .. import kernels
 from ..envs.backends import BACKENDS
 from ..envs.calibration import backend_calibration, stored_calibration
 from ..errors import UserError
+from ..records import RunRecord
 from .config import RunConfig, parse_config
 from .machine import cpu_identity
 from .protocol import UnitRun, UnitStopped, single_threaded_torch
@@ -344,11 +345,13 @@ def run_unit(
             "resumed_from_epoch": unit_run.resumed_from,
         },
     )
-    records["config_hash"] = config.config_hash()
+    # stored through the contract (hgrail_bench.records): a record of another shape fails here,
+    # not in a reader
+    stored = RunRecord.model_validate({**records, "config_hash": config.config_hash()}).as_json()
     if unit_run.final_state is not None:
         save_state(run_dir.final_agent(unit), unit_run.final_state, unit_run.state_modules)
-    write_tensorboard(run_dir.tensorboard(unit), records)
-    atomic_write_json(run_dir.raw(unit), records)
+    write_tensorboard(run_dir.tensorboard(unit), stored)
+    atomic_write_json(run_dir.raw(unit), stored)
     checkpoint.unlink(missing_ok=True)
     return unit
 

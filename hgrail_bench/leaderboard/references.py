@@ -9,6 +9,7 @@ from pathlib import Path
 
 from ..analysis.report import Submitted
 from ..errors import UserError
+from ..records import SuiteSubmission
 from . import schema
 from .submissions import OFFICIAL, _read_submission, checked_config
 
@@ -24,13 +25,13 @@ def read_submitted(path: Path) -> Submitted:
     """One submission's seeds, its config checked as the leaderboard checks it (resolved,
     hashing to its ``config_hash``); a suite's submission is refused (compare suites by their
     directories)."""
-    data = _read_submission(path)
-    if "suite" in data:
+    data, parsed = _read_submission(path)
+    if isinstance(parsed, SuiteSubmission):
         raise UserError(
             f"{path}: a suite's submission ({data['suite']}); compare takes one protocol's "
             "submissions (suite directories compare with each other)"
         )
-    config = checked_config(path, data)
+    config = checked_config(path, parsed)
     runs = sorted(data["runs"], key=lambda run: run["seed_index"])
     return Submitted(path, f"{data['name']}/{data['system']}", config, data["system"], runs)
 

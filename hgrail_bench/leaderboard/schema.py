@@ -2,6 +2,11 @@
 and the checks a submission passes before it is scored (every number is recomputed from the
 raw records), and the code an entry records.
 
+A submission's shape (keys, JSON types, the ranges a record alone fixes) is its model in
+:mod:`hgrail_bench.records` (:func:`checked_submission`); what only the official protocol
+decides (epochs, trials, goals, the step budget, competences that are the outcomes' means,
+distinct seeds) is checked here, on the models' attributes.
+
 ``leaderboard.py`` submits, verifies and builds with these; the suites' section
 (``leaderboard_suites.py``) and the page (``leaderboard_page.py``) read them too.
 """
@@ -28,22 +33,24 @@ from ..harness.shipped import DEFAULT_SUBMISSIONS_DIR, shipped_configs
 from ..harness.storage import atomic_write_bytes
 from ..harness.suites import Suite, load_suite
 from ..harness.systems import _entry_points, installed_version
+from ..records import LEGACY_FORMATS as LEGACY_FORMATS
+from ..records import PREVIOUS_FORMATS as PREVIOUS_FORMATS
+from ..records import (
+    SUBMISSION_FORMAT,
+    EvalRecord,
+    Problem,
+    ProtocolSubmission,
+    RunRecord,
+    SuiteSubmission,
+    TaskResults,
+    first_problem,
+    submission_model,
+)
 from .replicate import is_diagnostic
 
-FORMAT = 3
-PREVIOUS_FORMATS = (2,)  # before submissions carried the CPU
-
-
-TASK_KEYS = frozenset({"config", "config_hash", "versions", "git_commit", "runs", "code"})
-#: the keys of one seed's records, of its training log and of one evaluation (as the
-#: protocol writes them: hgrail_bench/harness/protocol.py); the evaluation's last two are optional
-#: (records made before executed chains were kept)
-RUN_KEYS = frozenset(
-    {"system", "type", "seed_index", "buttons", "epochs_done", "train", "evals", "config_hash"}
-)
-TRAIN_KEYS = frozenset({"goal", "target", "success", "steps"})
-EVAL_KEYS = frozenset({"epoch", "task", "skill", "task_competence", "skill_competence", "scalars"})
-EVAL_OPTIONAL_KEYS = frozenset({"task_subgoals", "task_lit_order"})
+#: the format written today; the shapes of every format are the models of
+#: :mod:`hgrail_bench.records.submission`
+FORMAT = SUBMISSION_FORMAT
 OFFICIAL = {
     "exp1": "exp1.yaml",  # the paper's experiment 1: stationary graph
     "exp2": "exp2.yaml",  # experiment 2: the graph changes half-way
@@ -163,143 +170,169 @@ def _expected_eval_epochs(config: RunConfig) -> list[int]:
     return [0] + [e for e in range(1, epochs + 1) if e % every == 0 or e == epochs]
 
 
-def _is_int(value: Any, low: int, high: int) -> bool:
-    """An int (never a bool) in ``low..high``."""
-    return isinstance(value, int) and not isinstance(value, bool) and low <= value <= high
+def _limits(config: Any) -> dict[str, object]:
+    """What a refusal's text names of a submitted (not yet validated) config: the number of
+    goals and the steps of a trial, where the config has them."""
+    limits: dict[str, object] = {}
+    try:
+        goals = len(config["world"]["buttons"])
+        limits.update(goals=goals, last_goal=goals - 1)
+    except (KeyError, TypeError):
+        pass
+    try:
+        limits["trial_steps"] = config["protocol"]["trial_steps"]
+    except (KeyError, TypeError):
+        pass
+    return limits
 
 
-def _is_outcome_list(value: Any, size: int) -> bool:
-    """``size`` outcomes, each the number 0 or 1 (int or float as the runner writes them;
-    never a bool, which the runner does not write)."""
+def _entry(node: Any, key: int | str) -> Any:
+    """``node[key]`` of raw JSON, or ``None`` where there is none."""
+    try:
+        return node[key]
+    except (KeyError, IndexError, TypeError):
+        return None
+
+
+def problem_reason(problem: Problem, data: Mapping[str, Any]) -> str:
+    """One line for what is wrong with the submission ``data``: where (the task, the seed by
+    its index, the evaluation by its epoch), the field and what it holds, and the full path
+    (``runs.3.train.success.2.1``)."""
+    loc, field = list(problem.loc), list(problem.field)
+    where, node = "", _entry(data, "tasks") if loc[:1] == ["tasks"] else None
+    if node is not None and len(loc) >= 2:
+        where, node = f"task {loc[1]}: ", _entry(node, loc[1])
+        loc, field = loc[2:], field[1:]
+    else:
+        node = data
+    if loc[:1] == ["runs"] and len(loc) >= 2 and isinstance(loc[1], int):
+        run = _entry(_entry(node, "runs"), loc[1])
+        index = _entry(run, "seed_index")
+        where += f"seed {index if type(index) is int else '#' + str(loc[1])} "
+        loc, field = loc[2:], field[1:]
+        if loc[:1] == ["evals"] and len(loc) >= 2 and isinstance(loc[1], int):
+            epoch = _entry(_entry(_entry(run, "evals"), loc[1]), "epoch")
+            where += f"evals at epoch {epoch}: "
+            loc, field = loc[2:], field[1:]
+    dotted = ".".join(str(part) for part in loc)
+    if problem.kind == "unknown":
+        parent, key = ".".join(str(part) for part in loc[:-1]), loc[-1]
+        if not where and not parent:
+            return f"unknown key {key!r} (a submission holds only {', '.join(problem.known)})"
+        if not parent and where.endswith(": "):
+            return f"{where}unknown key {key!r}"
+        return f"{where}{parent + ' ' if parent else ''}has an unknown key {key!r}"
+    if problem.kind == "missing":
+        return f"{where}{dotted!r} is missing"
+    if problem.rule:  # a model's own rule says what is wrong, naming the fields
+        return f"{where}{problem.reason}".rstrip(": ")
+    named = ".".join(field) if loc else ""  # nothing below the seed: the seed itself
     return (
-        isinstance(value, list)
-        and len(value) == size
-        and all(
-            not isinstance(v, bool) and isinstance(v, int | float) and v in (0, 1) for v in value
-        )
+        f"{where}{named + ' ' if named else ''}{problem.reason} "
+        f"({problem.path} is {short_value(problem.value)})"
     )
 
 
-def _unknown(keys: Any, allowed: frozenset[str]) -> str | None:
-    """The first key of ``keys`` that is not in ``allowed``, or ``None``."""
-    extra = sorted(str(k) for k in keys if k not in allowed)
-    return extra[0] if extra else None
+def short_value(value: Any, width: int = 40) -> str:
+    text = repr(value)
+    return text if len(text) <= width else text[: width - 3] + "..."
 
 
-def _check_train(train: Any, epochs: int, trials: int, steps: int, goals: int) -> str | None:
-    if not isinstance(train, dict):
-        return "train is not a mapping"
-    if (key := _unknown(train, TRAIN_KEYS)) is not None:
-        return f"train has an unknown key {key!r}"
+def checked_submission(path: Path, data: Mapping[str, Any]) -> ProtocolSubmission | SuiteSubmission:
+    """``data`` validated by its model (:mod:`hgrail_bench.records`): the keys of the file, of
+    every task, seed, training log and evaluation, and the JSON type and range of every value.
+
+    :raises SubmissionError: one line naming the field path (:func:`problem_reason`).
+    """
+    model = submission_model(dict(data))
+    try:
+        return model.model_validate(data)
+    except ValidationError as error:
+        loc = error.errors()[0]["loc"]
+        results = _entry(_entry(data, "tasks"), loc[1]) if loc[:1] == ("tasks",) else data
+        problem = first_problem(error, model, _limits(_entry(results, "config")))
+        raise SubmissionError(path, problem_reason(problem, data)) from None
+
+
+def _out_of_range(rows: Sequence[Sequence[int]], low: int, high: int) -> bool:
+    return any(not low <= value <= high for row in rows for value in row)
+
+
+def _check_train(run: RunRecord, epochs: int, trials: int, steps: int, goals: int) -> str | None:
+    """The training log against the protocol (its shape and types are the model's)."""
+    train = run.train
+    if len(train.goal) != epochs:
+        return f"train.goal does not have {epochs} epochs"
     for key in ("goal", "target", "success", "steps"):
-        rows = train.get(key)
-        if not isinstance(rows, list) or len(rows) != epochs:
-            return f"train.{key} does not have {epochs} epochs"
-        if any(not isinstance(row, list) or len(row) != trials for row in rows):
+        if any(len(row) != trials for row in getattr(train, key)):
             return f"train.{key} does not have {trials} trials in every epoch"
     for key in ("goal", "target"):
-        if any(not _is_int(g, 0, goals - 1) for row in train[key] for g in row):
+        if _out_of_range(getattr(train, key), 0, goals - 1):
             return f"train.{key} holds values other than goal indices 0..{goals - 1}"
-    if any(not _is_int(v, 0, 1) for row in train["success"] for v in row):
-        return "train.success holds values other than the integers 0/1"
-    if any(not _is_int(t, 1, steps) for row in train["steps"] for t in row):
+    if _out_of_range(train.steps, 1, steps):
         return f"train.steps holds values other than integers 1..{steps}"
     return None
 
 
-def _check_chains(e: Mapping[str, Any], goals: int, trials: int) -> str | None:
+def _check_chains(e: EvalRecord, goals: int, trials: int) -> str | None:
     """The executed chains of an evaluation (records made before they were kept have none)."""
-    for key, most, distinct in (("task_subgoals", trials, False), ("task_lit_order", goals, True)):
-        if key not in e:
+    for key, rows, most in (
+        ("task_subgoals", e.task_subgoals, trials),
+        ("task_lit_order", e.task_lit_order, goals),
+    ):
+        if rows is None:
             continue
-        rows = e[key]
-        if not isinstance(rows, list) or len(rows) != goals:
+        if len(rows) != goals:
             return f"{key} does not have one list per goal"
-        for row in rows:
-            # every goal's trials execute at least one goal; a button lights at most once
-            if not isinstance(row, list) or len(row) > most or (not distinct and not row):
-                return f"{key} holds a list of the wrong length"
-            if any(not _is_int(g, 0, goals - 1) for g in row):
-                return f"{key} holds values other than goal indices 0..{goals - 1}"
-            if distinct and len(set(row)) != len(row):
-                return f"{key} lists a button twice"
+        if any(len(row) > most for row in rows):
+            return f"{key} holds a list of the wrong length"
+        if _out_of_range(rows, 0, goals - 1):
+            return f"{key} holds values other than goal indices 0..{goals - 1}"
     return None
 
 
-def _check_evals(evals: Any, expected: list[int], goals: int, trials: int) -> str | None:
-    if not isinstance(evals, list) or any(not isinstance(e, dict) for e in evals):
-        return "evals is not a list of mappings"
-    if [e.get("epoch") for e in evals] != expected:
+def _check_evals(
+    evals: Sequence[EvalRecord], expected: list[int], goals: int, trials: int
+) -> str | None:
+    if [e.epoch for e in evals] != expected:
         return (
             f"evaluation epochs are not the protocol's ({len(expected)} from 0 to {expected[-1]})"
         )
     for e in evals:
-        if (key := _unknown(e, EVAL_KEYS | EVAL_OPTIONAL_KEYS)) is not None:
-            return f"evals at epoch {e['epoch']}: unknown key {key!r}"
         for key in ("task", "skill"):
-            if not _is_outcome_list(e.get(key), goals):
-                return f"evals at epoch {e['epoch']}: {key} is not {goals} outcomes of 0/1"
+            outcomes: list[float] = getattr(e, key)
+            if len(outcomes) != goals:
+                return f"evals at epoch {e.epoch}: {key} is not {goals} outcomes of 0/1"
             # the per-goal outcomes decide the metrics; their mean must say the same
-            if e.get(f"{key}_competence") != float(sum(e[key]) / goals):
-                return f"evals at epoch {e['epoch']}: {key}_competence is not the mean of {key}"
-        scalars = e.get("scalars", {})
-        if not isinstance(scalars, dict) or any(
-            isinstance(v, bool) or not isinstance(v, int | float) for v in scalars.values()
-        ):
-            return f"evals at epoch {e['epoch']}: scalars are not numbers"
-        bad = sorted(k for k, v in scalars.items() if not math.isfinite(v))
+            if getattr(e, f"{key}_competence") != float(sum(outcomes) / goals):
+                return f"evals at epoch {e.epoch}: {key}_competence is not the mean of {key}"
+        bad = sorted(k for k, v in e.scalars.items() if not math.isfinite(v))
         if bad:
-            return f"evals at epoch {e['epoch']}: scalar {bad[0]} is not finite ({scalars[bad[0]]})"
+            return f"evals at epoch {e.epoch}: scalar {bad[0]} is not finite ({e.scalars[bad[0]]})"
         why = _check_chains(e, goals, trials)
         if why is not None:
-            return f"evals at epoch {e['epoch']}: {why}"
+            return f"evals at epoch {e.epoch}: {why}"
     return None
 
 
-def _check_run(run: Any, system: str, config: RunConfig, config_hash: str) -> str | None:
-    """Why one seed's records do not have the protocol's shape, or ``None``."""
-    if not isinstance(run, dict):
-        return "is not a mapping"
-    if (key := _unknown(run, RUN_KEYS)) is not None:
-        return f"has an unknown key {key!r}"
+def _check_run(run: RunRecord, system: str, config: RunConfig, config_hash: str) -> str | None:
+    """Why one seed's records (of the model's shape) are not the protocol's, or ``None``."""
     protocol = config.protocol
-    if run.get("system") != system:
-        return f"is of system {run.get('system')!r}, not {system!r}"
-    if run.get("type") != config.system_type(system):
-        return f"is of type {run.get('type')!r}, but the config runs {config.system_type(system)!r}"
-    if run.get("config_hash") != config_hash:
-        return (
-            f"was run under config {run.get('config_hash')!r}, not the submission's {config_hash}"
-        )
-    if run.get("buttons") != list(config.world.buttons):
+    if run.system != system:
+        return f"is of system {run.system!r}, not {system!r}"
+    if run.type != config.system_type(system):
+        return f"is of type {run.type!r}, but the config runs {config.system_type(system)!r}"
+    if run.config_hash != config_hash:
+        return f"was run under config {run.config_hash!r}, not the submission's {config_hash}"
+    if run.buttons != list(config.world.buttons):
         return "buttons differ from the config's"
-    if run.get("epochs_done") != protocol.epochs:
-        return f"is unfinished ({run.get('epochs_done')} of {protocol.epochs} epochs)"
+    if run.epochs_done != protocol.epochs:
+        return f"is unfinished ({run.epochs_done} of {protocol.epochs} epochs)"
     goals = len(config.world.buttons)
-    why = _check_train(
-        run.get("train"), protocol.epochs, protocol.trials_per_epoch, protocol.trial_steps, goals
-    )
+    why = _check_train(run, protocol.epochs, protocol.trials_per_epoch, protocol.trial_steps, goals)
     return why or _check_evals(
-        run.get("evals"), _expected_eval_epochs(config), goals, protocol.trials_per_epoch
+        run.evals, _expected_eval_epochs(config), goals, protocol.trials_per_epoch
     )
-
-
-def check_fields(path: Path, data: Mapping[str, Any], legacy: bool, where: str = "") -> None:
-    """The fields of one config's results: ``config``, ``config_hash``, ``runs`` and (unless
-    ``legacy``) ``versions`` and ``git_commit``, of the right types."""
-    if where and (key := _unknown(data, TASK_KEYS)) is not None:
-        raise SubmissionError(path, f"{where}unknown key {key!r}")
-    for key, kind in (("config", dict), ("config_hash", str)):
-        if not isinstance(data.get(key), kind):
-            raise SubmissionError(path, f"{where}{key!r} is missing or not a {kind.__name__}")
-    if not legacy:
-        versions = data.get("versions")
-        if not isinstance(versions, dict) or not all(isinstance(v, str) for v in versions.values()):
-            raise SubmissionError(path, f"{where}'versions' is missing or not a mapping of strings")
-        if not isinstance(data.get("git_commit"), str | None):
-            raise SubmissionError(path, f"{where}'git_commit' is not a string or null")
-    if not isinstance(data.get("runs"), list) or not data["runs"]:
-        raise SubmissionError(path, f"{where}'runs' is missing or empty")
 
 
 def outcome_body(run: Mapping[str, Any]) -> str:
@@ -320,7 +353,7 @@ def outcome_body(run: Mapping[str, Any]) -> str:
     return json.dumps({**body, "evals": evals}, sort_keys=True)
 
 
-def _check_distinct(path: Path, runs: Sequence[dict[str, Any]], where: str = "") -> None:
+def _check_distinct(path: Path, runs: Sequence[Mapping[str, Any]], where: str = "") -> None:
     """Refuse seeds whose outcomes are the same (one seed copied, diagnostics nudged)."""
     seen: dict[str, int] = {}
     for run in runs:
@@ -335,22 +368,22 @@ def _check_distinct(path: Path, runs: Sequence[dict[str, Any]], where: str = "")
         seen[body] = run["seed_index"]
 
 
-def checked_config(path: Path, data: Mapping[str, Any], where: str = "") -> RunConfig:
-    """The submitted ``config`` of ``data``, validated, resolved and hashing to its
+def checked_config(path: Path, results: TaskResults, where: str = "") -> RunConfig:
+    """The submitted ``config`` of ``results``, validated, resolved and hashing to its
     ``config_hash``; ``where`` prefixes the reasons (``"task t: "`` in a suite)."""
     try:
-        config = RunConfig.model_validate(data["config"])
+        config = RunConfig.model_validate(results.config)
     except ValidationError as error:
         first = error.errors()[0]
         field = ".".join(str(p) for p in first["loc"])
         raise SubmissionError(path, f"{where}config.{field}: {first['msg']}") from None
     # Only the resolved form (every default written out) pins down what was run.
-    if config.resolved() != data["config"]:
+    if config.resolved() != results.config:
         raise SubmissionError(path, f"{where}config is not a resolved config (defaults missing)")
-    if config.config_hash() != data["config_hash"]:
+    if config.config_hash() != results.config_hash:
         raise SubmissionError(
             path,
-            f"{where}config_hash {data['config_hash']} does not match the config "
+            f"{where}config_hash {results.config_hash} does not match the config "
             f"(which hashes to {config.config_hash()})",
         )
     return config
@@ -362,15 +395,17 @@ def check_records(
     reference: RunConfig,
     label: str,
     system: str,
-    runs: Sequence[Any],
-    config_hash: str,
+    results: TaskResults,
+    raw_runs: Sequence[Mapping[str, Any]],
     where: str = "",
 ) -> None:
-    """The checks of :func:`verify` of one config and its seeds against the official
+    """The checks of :func:`verify` of one config and its seeds (``results``, validated by
+    the model, and the same seeds as raw JSON, ``raw_runs``) against the official
     ``reference`` (called ``label`` in the reasons; ``where`` prefixes them).
 
     :raises SubmissionError: at the first check that fails.
     """
+    runs = results.runs
     differs = first_difference(protocol_part(reference, False), protocol_part(config, False))
     if differs is not None:
         raise SubmissionError(path, f"{where}config differs from the official {label} at {differs}")
@@ -389,14 +424,13 @@ def check_records(
         raise SubmissionError(
             path, f"{where}{len(runs)} seeds, but its config runs {config.seeds}: submit them all"
         )
-    indices = [run.get("seed_index") if isinstance(run, dict) else None for run in runs]
-    if {i for i in indices if _is_int(i, 0, len(runs))} != set(range(len(runs))):
+    if sorted(run.seed_index for run in runs) != list(range(len(runs))):
         raise SubmissionError(path, f"{where}seed indices are not 0..{len(runs) - 1}, each once")
-    for run, index in zip(runs, indices, strict=True):
-        why = _check_run(run, system, config, config_hash)
+    for run in runs:
+        why = _check_run(run, system, config, results.config_hash)
         if why is not None:
-            raise SubmissionError(path, f"{where}seed {index} {why}")
-    _check_distinct(path, runs, where)
+            raise SubmissionError(path, f"{where}seed {run.seed_index} {why}")
+    _check_distinct(path, raw_runs, where)
 
 
 def is_privileged(system_type: str) -> bool:

@@ -51,6 +51,7 @@ from ..harness.runner import RunDir, git_commit, package_versions
 from ..harness.shipped import DEFAULT_SUBMISSIONS_DIR as DEFAULT_SUBMISSIONS_DIR
 from ..harness.storage import atomic_write_text, load_json, safe_filename
 from ..harness.systems import resolve_system
+from ..records import ProtocolSubmission, SuiteSubmission
 from . import ledger as ledger_io
 from .ledger import (
     DEFAULT_MIN_SEEDS,
@@ -65,13 +66,13 @@ from .replicate import DIAGNOSTIC_RTOL, draw_seeds, replication_problem
 from .schema import DEFAULT_OFFICIAL_DIR as DEFAULT_OFFICIAL_DIR
 from .schema import (
     FORMAT,
+    LEGACY_FORMATS,
     OFFICIAL,
     PREVIOUS_FORMATS,
     SubmissionError,
-    _unknown,
-    check_fields,
     check_records,
     checked_config,
+    checked_submission,
     code_label,
     is_privileged,
     mismatch,
@@ -107,14 +108,6 @@ from .transfer import (
     score,
     shows_robot,
 )
-
-LEGACY_FORMATS = (1,)  # before submissions carried versions and commit
-#: the keys a protocol submission may have (format 1 has fewer), a suite's, a suite task's
-PROTOCOL_KEYS = frozenset(
-    {"format", "name", "system", "config", "config_hash", "protocol", "versions"}
-    | {"git_commit", "cpu", "runs", "code", "transfer", "calibration"}
-)
-SUITE_KEYS = frozenset({"format", "name", "system", "suite", "tasks", "cpu"})
 
 
 def match_protocol(config: RunConfig, official: Mapping[str, RunConfig]) -> tuple[str | None, str]:
@@ -208,7 +201,11 @@ def _decompressed(path: Path) -> bytes:
         raise SubmissionError(path, f"not a readable file ({type(error).__name__})") from None
 
 
-def _read_submission(path: Path) -> dict[str, Any]:
+def _read_submission(
+    path: Path,
+) -> tuple[dict[str, Any], ProtocolSubmission | SuiteSubmission]:
+    """The submission's JSON and the same validated by its model (:mod:`hgrail_bench.records`:
+    no unknown key anywhere, every value of its declared type)."""
     try:
         data = json.loads(_decompressed(path))
     except (UnicodeDecodeError, json.JSONDecodeError) as error:
@@ -217,21 +214,7 @@ def _read_submission(path: Path) -> dict[str, Any]:
         raise SubmissionError(path, "not a JSON object")
     if data.get("format") not in (FORMAT, *PREVIOUS_FORMATS, *LEGACY_FORMATS):
         raise SubmissionError(path, f"format is {data.get('format')!r}, expected {FORMAT}")
-    allowed = SUITE_KEYS if "suite" in data else PROTOCOL_KEYS
-    if (key := _unknown(data, allowed)) is not None:
-        raise SubmissionError(
-            path, f"unknown key {key!r} (a submission holds only {_keys(allowed)})"
-        )
-    for key in ("name", "system"):
-        if not isinstance(data.get(key), str):
-            raise SubmissionError(path, f"{key!r} is missing or not a str")
-    if "suite" not in data:  # a suite's tasks are read by verify_suite
-        check_fields(path, data, legacy=data["format"] in LEGACY_FORMATS)
-    return data
-
-
-def _keys(allowed: frozenset[str]) -> str:
-    return ", ".join(sorted(allowed))
+    return data, checked_submission(path, data)
 
 
 def verify(
@@ -277,11 +260,11 @@ def verify(
         that does not replicate is written to the ledger first.
     """
     path = Path(submission)
-    data = _read_submission(path)
-    if "suite" in data:
-        entry = verify_suite(path, data, official_dir)
+    data, parsed = _read_submission(path)
+    if isinstance(parsed, SuiteSubmission):
+        entry = verify_suite(path, data, parsed, official_dir)
     else:
-        entry = _verify_protocol(path, data, official_dir)
+        entry = _verify_protocol(path, data, parsed, official_dir)
     entry["sha256"] = file_digest(path)
     if rerun or seeds:
         parts = data["tasks"] if "suite" in data else {data["protocol"]: data}
@@ -291,17 +274,17 @@ def verify(
 
 
 def _verify_protocol(
-    path: Path, data: Mapping[str, Any], official_dir: Path | None
+    path: Path, data: Mapping[str, Any], parsed: ProtocolSubmission, official_dir: Path | None
 ) -> dict[str, Any]:
-    config = checked_config(path, data)
+    config = checked_config(path, parsed)
     official = official_configs(official_dir)
-    protocol = data.get("protocol")
+    protocol = parsed.protocol
     if protocol not in official:
         known = ", ".join(official) or "none found"
         raise SubmissionError(path, f"unknown protocol {protocol!r} (official: {known})")
     reference = official[protocol]
-    system, runs = data["system"], data["runs"]
-    check_records(path, config, reference, protocol, system, runs, data["config_hash"])
+    system, runs = parsed.system, data["runs"]
+    check_records(path, config, reference, protocol, system, parsed, runs)
     if (why := _calibration_problem(config, data)) is not None:
         raise SubmissionError(path, why)
     transfer = None
@@ -330,7 +313,7 @@ def _verify_protocol(
         "summary": summarize(scoring, {system: runs})[system],
         **entry_fields(kind, runs),  # tracks: what decides the entry's track (tracks.py)
         "curves": {
-            "epochs": [int(e["epoch"]) for e in runs[0]["evals"]],
+            "epochs": [e.epoch for e in parsed.runs[0].evals],
             **{
                 f"{key}_competence": [eval_curve(r, key) for r in runs] for key in ("task", "skill")
             },

@@ -37,11 +37,11 @@ from ..harness.machine import cpu_identity
 from ..harness.metrics import summarize
 from ..harness.storage import load_json, safe_filename
 from ..harness.suites import Suite
+from ..records import SuiteSubmission
 from .schema import (
     FORMAT,
     PREVIOUS_FORMATS,
     SubmissionError,
-    check_fields,
     check_records,
     checked_config,
     code_label,
@@ -186,10 +186,10 @@ def _task_results(
 
 
 def verify_suite(
-    path: Path, data: Mapping[str, Any], official_dir: Path | None = None
+    path: Path, data: Mapping[str, Any], parsed: SuiteSubmission, official_dir: Path | None = None
 ) -> dict[str, Any]:
-    """Check a suite submission (read by :func:`hgrail_bench.leaderboard.submissions.verify`) and
-    score it.
+    """Check a suite submission (read by :func:`hgrail_bench.leaderboard.submissions.verify`:
+    ``data`` as JSON, ``parsed`` validated by its model) and score it.
 
     Checks: format 2; the suite is official; the submission holds exactly its tasks; every
     task passes the checks of a protocol submission against the official task's config
@@ -207,23 +207,20 @@ def verify_suite(
         ``seeds`` is the fewest any task has, the rest as :func:`suite_aggregates` returns them.
     :raises SubmissionError: naming the file, the task and the reason.
     """
-    if data["format"] not in (FORMAT, *PREVIOUS_FORMATS):
-        raise SubmissionError(path, f"a suite submission is format {FORMAT}, not {data['format']}")
-    suite = _official_suite(path, data["suite"], official_dir)
-    tasks = data.get("tasks")
-    if not isinstance(tasks, dict) or any(not isinstance(t, dict) for t in tasks.values()):
-        raise SubmissionError(path, "'tasks' is missing or not a mapping of task -> results")
-    _same_tasks(path, list(tasks), suite)
-    system = data["system"]
+    if parsed.format not in (FORMAT, *PREVIOUS_FORMATS):
+        raise SubmissionError(path, f"a suite submission is format {FORMAT}, not {parsed.format}")
+    suite = _official_suite(path, parsed.suite, official_dir)
+    tasks = data["tasks"]
+    _same_tasks(path, list(parsed.tasks), suite)
+    system = parsed.system
     configs: dict[str, RunConfig] = {}
     summaries: dict[str, dict[str, Any]] = {}
     for task, reference in suite.tasks.items():
-        where, results = f"task {task}: ", tasks[task]
-        check_fields(path, results, legacy=False, where=where)
+        where, results = f"task {task}: ", parsed.tasks[task]
         config = checked_config(path, results, where)
-        runs = results["runs"]
+        runs = tasks[task]["runs"]
         label = f"{suite.name} task"
-        check_records(path, config, reference, label, system, runs, results["config_hash"], where)
+        check_records(path, config, reference, label, system, results, runs, where)
         _check_same_system(path, system, task, config, configs)
         configs[task] = config
         # Score under the official metric settings, seeds in their order (as a run stores them).
@@ -233,7 +230,7 @@ def verify_suite(
     bootstrap = min(reference.metrics.bootstrap for reference in suite.tasks.values())
     found = suite_aggregates(suite, configs, system, summaries, bootstrap)
     kind = next(iter(configs.values())).system_type(system)
-    commits = [tasks[t].get("git_commit") for t in suite.tasks]
+    commits = [parsed.tasks[t].git_commit for t in suite.tasks]
     known = sorted({c for c in commits if c})
     source = system_source(kind)
     return {

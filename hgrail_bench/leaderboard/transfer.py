@@ -17,20 +17,21 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from pydantic import ValidationError
+
 from ..envs.calibration import backend_calibration, stored_calibration
 from ..errors import UserError
 from ..harness.config import RunConfig
 from ..harness.evaluate import evaluate_final, seed_result
 from ..harness.runner import RunDir, Unit
 from ..harness.storage import load_json
+from ..records import Problem, SeedEvaluation, TransferBlock, first_problem
 
 #: where a transfer score is measured
 TRANSFER_BACKEND = "robosuite"
-#: the keys of a submission's ``transfer`` block and of each of its seeds
-BLOCK_KEYS = frozenset({"backend", "calibration", "seeds"})
-SEED_KEYS = frozenset(
-    {"seed_index", "epoch", "task", "skill", "task_competence", "skill_competence"}
-)
+#: the keys of a submission's ``transfer`` block and of each of its seeds (the models')
+BLOCK_KEYS = frozenset(TransferBlock.model_fields)
+SEED_KEYS = frozenset(SeedEvaluation.model_fields)
 
 
 def official_calibration() -> str:
@@ -71,48 +72,60 @@ def block_from_run(root: Path, config: RunConfig, system: str, seeds: Sequence[i
     return {"backend": TRANSFER_BACKEND, "calibration": official, "seeds": block_seeds}
 
 
-def _outcomes(value: Any, size: int) -> bool:
-    return (
-        isinstance(value, list)
-        and len(value) == size
-        and all(type(v) in (int, float) and v in (0, 1) for v in value)
-    )
-
-
 def check_block(block: Any, config: RunConfig, runs: Sequence[Mapping[str, Any]]) -> str | None:
-    """Why a submission's transfer block is malformed, or ``None``: one entry per submitted
-    seed in the same order, at the last epoch, one 0/1 outcome per goal, competences that are
-    the outcomes' means, and no key the protocol does not write."""
+    """Why a submission's transfer block is malformed, or ``None``: the model's shape
+    (:class:`~hgrail_bench.records.TransferBlock`: no key the evaluation does not write, 0/1
+    outcomes, ints and strings where it writes them), then one entry per submitted seed in
+    the same order, at the last epoch, one outcome per goal, competences that are the
+    outcomes' means."""
     if config.backend == TRANSFER_BACKEND:
         return "transfer: the entry was trained on the robot; a transfer score is for twin runs"
-    if not isinstance(block, dict) or set(block) != BLOCK_KEYS:
-        return f"transfer is not a mapping of exactly {', '.join(sorted(BLOCK_KEYS))}"
-    if block["backend"] != TRANSFER_BACKEND:
-        return f"transfer.backend is {block['backend']!r}, not {TRANSFER_BACKEND!r}"
-    if not isinstance(block["calibration"], str):
-        return "transfer.calibration is not a string"
-    seeds = block["seeds"]
-    if not isinstance(seeds, list) or len(seeds) != len(runs):
-        return f"transfer.seeds does not hold one evaluation per submitted seed ({len(runs)})"
     goals = len(config.world.buttons)
-    for index, (seed, run) in enumerate(zip(seeds, runs, strict=True)):
+    try:
+        checked = TransferBlock.model_validate(block)
+    except ValidationError as error:
+        return _shape_problem(first_problem(error, TransferBlock, {"goals": goals}))
+    if checked.backend != TRANSFER_BACKEND:
+        return f"transfer.backend is {checked.backend!r}, not {TRANSFER_BACKEND!r}"
+    if len(checked.seeds) != len(runs):
+        return f"transfer.seeds does not hold one evaluation per submitted seed ({len(runs)})"
+    for index, (seed, run) in enumerate(zip(checked.seeds, runs, strict=True)):
         why = _check_seed(seed, run, config.protocol.epochs, goals)
         if why is not None:
             return f"transfer.seeds.{index}{why}"
     return None
 
 
-def _check_seed(seed: Any, run: Mapping[str, Any], epochs: int, goals: int) -> str | None:
-    if not isinstance(seed, dict) or set(seed) != SEED_KEYS:
-        return f" is not a mapping of exactly {', '.join(sorted(SEED_KEYS))}"
-    if seed["seed_index"] != run["seed_index"] or type(seed["seed_index"]) is not int:
-        return f" is of seed {seed['seed_index']!r}, not {run['seed_index']}"
-    if seed["epoch"] != epochs or type(seed["epoch"]) is not int:
-        return f" is at epoch {seed['epoch']!r}, not the last ({epochs})"
+def _shape_problem(problem: Problem) -> str:
+    """A block or one of its seeds without exactly the keys the evaluation writes, or a value
+    of the wrong type, told as one line naming the path."""
+    loc = problem.loc
+    keyed = problem.kind in ("unknown", "missing") or problem.reason == "is not a mapping"
+    if keyed and len(loc) >= 2 and loc[0] == "seeds" and isinstance(loc[1], int):
+        return f"transfer.seeds.{loc[1]} is not a mapping of exactly {', '.join(sorted(SEED_KEYS))}"
+    if keyed:
+        return f"transfer is not a mapping of exactly {', '.join(sorted(BLOCK_KEYS))}"
+    named = ".".join(str(part) for part in loc[: _last_field(loc, problem.field) + 1])
+    return f"transfer.{named} {problem.reason} (transfer.{problem.path} is {problem.value!r})"
+
+
+def _last_field(loc: tuple[int | str, ...], field: tuple[str, ...]) -> int:
+    """Where in ``loc`` the last model field of ``field`` is (-1: none)."""
+    return max((i for i, part in enumerate(loc) if field and part == field[-1]), default=-1)
+
+
+def _check_seed(
+    seed: SeedEvaluation, run: Mapping[str, Any], epochs: int, goals: int
+) -> str | None:
+    if seed.seed_index != run["seed_index"]:
+        return f" is of seed {seed.seed_index!r}, not {run['seed_index']}"
+    if seed.epoch != epochs:
+        return f" is at epoch {seed.epoch!r}, not the last ({epochs})"
     for key in ("task", "skill"):
-        if not _outcomes(seed[key], goals):
+        outcomes: list[float] = getattr(seed, key)
+        if len(outcomes) != goals:
             return f".{key} is not {goals} outcomes of 0/1"
-        if seed[f"{key}_competence"] != float(sum(seed[key]) / goals):
+        if getattr(seed, f"{key}_competence") != float(sum(outcomes) / goals):
             return f".{key}_competence is not the mean of {key}"
     return None
 
