@@ -44,6 +44,7 @@ from ..records import (
     SuiteSubmission,
     TaskResults,
     first_problem,
+    short_repr,
     submission_model,
 )
 from .replicate import is_diagnostic
@@ -229,13 +230,8 @@ def problem_reason(problem: Problem, data: Mapping[str, Any]) -> str:
     named = ".".join(field) if loc else ""  # nothing below the seed: the seed itself
     return (
         f"{where}{named + ' ' if named else ''}{problem.reason} "
-        f"({problem.path} is {short_value(problem.value)})"
+        f"({problem.path} is {short_repr(problem.value)})"
     )
-
-
-def short_value(value: Any, width: int = 40) -> str:
-    text = repr(value)
-    return text if len(text) <= width else text[: width - 3] + "..."
 
 
 def checked_submission(path: Path, data: Mapping[str, Any]) -> ProtocolSubmission | SuiteSubmission:
@@ -249,7 +245,8 @@ def checked_submission(path: Path, data: Mapping[str, Any]) -> ProtocolSubmissio
         return model.model_validate(data)
     except ValidationError as error:
         loc = error.errors()[0]["loc"]
-        results = _entry(_entry(data, "tasks"), loc[1]) if loc[:1] == ("tasks",) else data
+        in_task = loc[:1] == ("tasks",) and len(loc) >= 2
+        results = _entry(_entry(data, "tasks"), loc[1]) if in_task else data
         problem = first_problem(error, model, _limits(_entry(results, "config")))
         raise SubmissionError(path, problem_reason(problem, data)) from None
 

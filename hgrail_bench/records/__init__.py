@@ -13,7 +13,7 @@ with them; :func:`first_problem` turns a refusal into one line naming the field 
 This package is the bottom layer: it imports nothing else of ``hgrail_bench`` but errors.
 """
 
-from .base import Number, Outcome, Problem, RecordModel, first_problem
+from .base import Number, Outcome, Problem, RecordModel, first_problem, short_repr
 from .evaluation import SeedEvaluation, StoredEvaluation, TransferBlock
 from .seed import RECORDS_VERSION, EvalRecord, RunRecord, TrainLog, empty_record
 from .submission import (
@@ -50,5 +50,6 @@ __all__ = [
     "TransferBlock",
     "empty_record",
     "first_problem",
+    "short_repr",
     "submission_model",
 ]
