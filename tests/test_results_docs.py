@@ -147,7 +147,7 @@ FILE_BLOCKS = {
     "tuning": ("docs/sb3.md", "0.642"),
     "robot-bench": ("docs/robot.md", "122 (109-135)"),
     "fidelity": ("docs/robot.md", "106 / 109"),
-    "learners": ("docs/speed.md", "219.7 / 105.6"),
+    "learners": ("docs/speed.md", "248.6 / 98.2"),
     "kinematic-bench": ("docs/speed.md", "21,373 (17,206-21,657)"),
     "seeds": ("docs/on_demand.md", "260, 140, 440"),
 }
@@ -169,7 +169,9 @@ def test_editing_a_number_of_a_file_block_fails(kind: str, figures: dict[str, An
     mine = [b for b in blocks(path, text) if b.kind == kind and number in b.body]
     assert mine, (kind, number)
     block = mine[0]
-    edited_body = block.body.replace(number, number.replace("1", "2").replace("0", "9"), 1)
+    first = next(i for i, char in enumerate(number) if char.isdigit())
+    edited_number = number[:first] + str((int(number[first]) + 1) % 10) + number[first + 1 :]
+    edited_body = block.body.replace(number, edited_number, 1)
     assert edited_body != block.body
     edited = text[: block.start] + edited_body + text[block.end :]
     assert render(path, edited, figures, ROOT) == text  # the command puts the files' number back
