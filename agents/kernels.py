@@ -5,21 +5,16 @@ from __future__ import annotations
 
 from types import ModuleType
 
-from ..kernels import DEFAULT, ENV_VAR, KERNELS, Kernels, active, is_compiled, use
+from ..kernels import DEFAULT, ENV_VAR, KERNELS, Kernels, active, loader, use
 
 __all__ = ["DEFAULT", "ENV_VAR", "KERNELS", "Kernels", "active", "compiled", "use"]
 
-_module: ModuleType | None = None
+
+def _load() -> ModuleType:
+    from . import compiled as module  # late: imports numba
+
+    return module
 
 
-def compiled() -> ModuleType | None:
-    """The compiled kernels' module when that path is selected, else ``None``: hot paths
-    call ``if (fast := kernels.compiled()) is not None: return fast.<same method>(...)``."""
-    global _module
-    if not is_compiled():
-        return None
-    if _module is None:
-        from . import compiled as module  # late: imports numba
-
-        _module = module
-    return _module
+#: ``agents/compiled.py`` when the compiled path is selected, else ``None``
+compiled = loader(_load)

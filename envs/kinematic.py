@@ -81,15 +81,12 @@ class KinematicWorld(World):
         np.clip(self.wrist + step, self._low, self._high, out=self.wrist)
         return self._update_geometry()
 
-    def step(self, actions: np.ndarray) -> tuple[Perception, np.ndarray]:
+    def _light(self, pressed: np.ndarray) -> np.ndarray:
         if (fast := _compiled()) is None:
-            return super().step(actions)
-        pressed = self._move(np.asarray(actions, dtype=np.float64).reshape(self.batch_size, 3))
-        self.steps_taken += self.batch_size
+            return super()._light(pressed)
         activated = np.empty(pressed.shape, dtype=bool)
-        fast.light(pressed, self.lit, self.graph.preconditions, activated)  # the press rule
-        self._on_lit_changed(activated)
-        return self.perceive(), activated
+        fast.light(pressed, self.lit, self.graph.preconditions, activated)  # the same rule
+        return activated
 
     def perceive(self) -> Perception:
         return Perception(
@@ -97,16 +94,11 @@ class KinematicWorld(World):
         )
 
 
-_module: ModuleType | None = None
+def _load() -> ModuleType:
+    from . import compiled as module  # late: imports numba
+
+    return module
 
 
-def _compiled() -> ModuleType | None:
-    """``envs/compiled.py`` when the compiled path is selected (``hgrail_bench/kernels.py``)."""
-    global _module
-    if not kernels.is_compiled():
-        return None
-    if _module is None:
-        from . import compiled as module  # late: imports numba
-
-        _module = module
-    return _module
+#: ``envs/compiled.py`` when the compiled path is selected (``hgrail_bench/kernels.py``)
+_compiled = kernels.loader(_load)

@@ -106,10 +106,16 @@ class World(ABC):
         is ``(B, n)`` bool, the buttons achieved this step (lit now by a valid press)."""
         pressed = self._move(np.asarray(actions, dtype=np.float64).reshape(self.batch_size, 3))
         self.steps_taken += self.batch_size
-        activated = apply_presses(self.lit, pressed, self.graph.preconditions)
-        self.lit |= activated
+        activated = self._light(pressed)
         self._on_lit_changed(activated)
         return self.perceive(), activated
+
+    def _light(self, pressed: np.ndarray) -> np.ndarray:
+        """The press rule: the ``(B, n)`` presses that achieve their button (every
+        precondition lit), which light."""
+        activated = apply_presses(self.lit, pressed, self.graph.preconditions)
+        self.lit |= activated
+        return activated
 
     def _on_lit_changed(self, activated: np.ndarray) -> None:
         """Hook for backends that show the lit state (colours on the robot)."""

@@ -17,6 +17,8 @@ them, only when the compiled path is selected and first used (``agents/kernels.p
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
+from types import ModuleType
 from typing import Literal, get_args
 
 from .errors import UserError
@@ -58,3 +60,23 @@ def use(name: str) -> None:
 def is_compiled() -> bool:
     """Whether the compiled path is selected (hot paths then load their numba kernels)."""
     return (_active or active()) == "compiled"
+
+
+def loader(load: Callable[[], ModuleType]) -> Callable[[], ModuleType | None]:
+    """A layer's access to its kernels: a function that returns the module ``load`` imports
+    (once, on first use: importing numba is not free) when the compiled path is selected,
+    else ``None``. Hot paths call ``if (fast := compiled()) is not None: return fast.x(...)``.
+
+    :param load: imports and returns the layer's kernels module.
+    """
+    module: ModuleType | None = None
+
+    def compiled() -> ModuleType | None:
+        nonlocal module
+        if not is_compiled():
+            return None
+        if module is None:
+            module = load()
+        return module
+
+    return compiled
