@@ -145,10 +145,10 @@ FILE_BLOCKS = {
     "run": ("docs/robot.md", "0.87 [0.79, 0.94]"),
     "retention": ("docs/robot.md", "0.36 [0.33, 0.38]"),
     "tuning": ("docs/sb3.md", "0.642"),
-    "robot-bench": ("docs/robot.md", "122 (109-135)"),
+    "robot-bench": ("docs/robot.md", "117 (89-119)"),
     "fidelity": ("docs/robot.md", "106 / 109"),
     "learners": ("docs/speed.md", "248.6 / 98.2"),
-    "kinematic-bench": ("docs/speed.md", "21,373 (17,206-21,657)"),
+    "kinematic-bench": ("docs/speed.md", "53,017 (49,378-57,350)"),
     "seeds": ("docs/on_demand.md", "260, 140, 440"),
 }
 
@@ -223,7 +223,7 @@ def test_a_bad_file_block_is_one_line(tmp_path: Path, figures: dict[str, Any]) -
     (tmp_path / "runs.json").write_text(json.dumps(runs))
     with pytest.raises(UserError, match="differ in fidelity"):
         table("results:fidelity file=runs.json")
-    assert "109-135" in table("results:robot-bench file=runs.json")  # speed may differ
+    assert "89-119" in table("results:robot-bench file=runs.json")  # speed may differ
     with pytest.raises(UserError, match=r"row 'exp1:task\.nothing': give PROTOCOL:CURVE"):
         table("results:seeds systems=hgrail seeds=exp1:2 rows=exp1:task.nothing")
     (tmp_path / "bad.json").write_text("{")
