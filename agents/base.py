@@ -144,6 +144,20 @@ class Agent(ABC):
     ) -> np.ndarray:
         """Actions ``(B, 3)`` in ``[-1, 1]`` of the skills ``goals`` (``(B,)`` int)."""
 
+    def act_skipping_idle(
+        self,
+        goals: np.ndarray,
+        perception: Perception,
+        explore: bool,
+        rng: np.random.Generator,
+        idle: np.ndarray,
+    ) -> np.ndarray:
+        """:meth:`act` where the protocol discards the actions of the ``idle`` worlds
+        (``(B,)`` bool: evaluation worlds whose trials are over). A system may skip computing
+        them, provided it draws the same random numbers as :meth:`act` would, so that its
+        records do not depend on which worlds were idle. By default, :meth:`act`."""
+        return self.act(goals, perception, explore, rng)
+
     def observe(
         self,
         goal: int,

@@ -27,7 +27,8 @@ if TYPE_CHECKING:
     from .world_model import WorldModel
 
 _NO_DRAWS = np.zeros(0)
-_NO_ROWS = np.zeros(0, dtype=np.int64)
+#: all-False ``skip`` masks by batch size (nothing idle), never written
+_NO_SKIP: dict[int, np.ndarray] = {}
 
 #: Taylor coefficients of tanh(x) / x in x^2 (from the Bernoulli numbers), enough below 0.35
 TANH_TAYLOR = (
@@ -164,15 +165,19 @@ def _logits(x, w1, bias, w2, b2, inverse_scale, scale_first, pre, out):  # type:
 
 
 @njit(cache=True, error_model="numpy")
-def _act(distances, cands, lit, goals, traces, wm, skill, uniforms, predicted, actions, chosen):  # type: ignore[no-untyped-def]
+def _act(  # type: ignore[no-untyped-def]
+    distances, cands, lit, goals, traces, wm, skill, uniforms, skip, predicted, actions, chosen
+):
     """``WorldModel.predict``, ``UtilitySkills._logits`` and the choice of
     ``UtilitySkills.act``: the predicted distances ``(B, C, n)``, the chosen actions
     ``(B, 3)``, the candidate each world takes (softmax on ``uniforms``, one per world, or
     argmax without them), written into the last three arguments, and returns how many
     worlds fall back: those whose skill has no trace yet (``traces[goal] == 0``) get -1 and
-    their action is left to fill. Every sum runs over its terms in the order the NumPy path
-    writes them (the innermost loops run across candidates, not terms). The outputs are the
-    caller's arrays because returning arrays from a kernel costs more than allocating them."""
+    their action is left to fill. Worlds where ``skip`` holds are not computed (action 0,
+    candidate 0, or -1 when they would fall back). Every sum runs over its terms in the
+    order the NumPy path writes them (the innermost loops run across candidates, not
+    terms). The outputs are the caller's arrays because returning arrays from a kernel
+    costs more than allocating them."""
     w1, b1, w2, b2, distance_scale, step_size = wm
     u1, c1, u2, c2, inverse_scale, context, temperature = skill
     batch, count, _ = cands.shape
@@ -182,6 +187,10 @@ def _act(distances, cands, lit, goals, traces, wm, skill, uniforms, predicted, a
     logits = np.empty(count)
     fallbacks = 0
     for b in range(batch):
+        if skip[b]:
+            chosen[b] = -1 if traces[goals[b]] == 0 else 0
+            fallbacks += traces[goals[b]] == 0
+            continue
         shared = _shared_layer(distances[b], distance_scale, w1[0], 0, b1[0])
         g = goals[b]
         on = np.where(lit[b], 1.0, 0.0)
@@ -227,9 +236,12 @@ def act(
     world_model: WorldModel,
     explore: bool,
     rng: np.random.Generator,
+    idle: np.ndarray | None = None,
 ) -> np.ndarray:
     """``UtilitySkills.act``, compiled (the same draws: candidates, then the softmax's
-    uniforms, then the fallbacks')."""
+    uniforms, then the fallbacks'). ``idle`` worlds (their actions discarded by the caller)
+    are skipped where their draws do not depend on what they compute: always, but for a
+    fallback when exploring (novelty reads the predictions); their actions are 0."""
     p = skills.params
     batch = len(goals)
     cands = rng.uniform(-1.0, 1.0, size=(batch, p.candidates, 3))
@@ -239,10 +251,18 @@ def act(
     predicted = np.empty((batch, p.candidates, skills.n))
     actions, chosen = np.zeros((batch, 3)), np.empty(batch, dtype=np.int64)
     traces = skills.pos_size
+    if idle is None:
+        if (skip := _NO_SKIP.get(batch)) is None:
+            skip = _NO_SKIP[batch] = np.zeros(batch, dtype=bool)
+    else:
+        skip = idle & (traces[goals] > 0) if explore else idle
     outputs = (predicted, actions, chosen)
-    fallbacks = _act(distances, cands, lit, goals, traces, wm, skill, uniforms, *outputs)
+    fallbacks = _act(distances, cands, lit, goals, traces, wm, skill, uniforms, skip, *outputs)
     if fallbacks:
         for b in np.flatnonzero(chosen < 0):
+            if skip[b]:  # not exploring: a fallback is one uniform draw, whatever it computed
+                rng.integers(p.candidates)
+                continue
             actions[b] = cands[b, skills._fallback(int(goals[b]), predicted[b], explore, rng)]
     return actions
 
@@ -341,21 +361,41 @@ def _fit(x_a, y_a, rows_a, x_b, rows_b, params, m, v, member, step, sigmoid):  #
     return loss
 
 
-def _fit_rows(
+@njit(cache=True, error_model="numpy")
+def _train(  # type: ignore[no-untyped-def]
+    rng, x_a, y_a, size_a, count_a, x_b, size_b, count_b, params, m, v, member, steps, sigmoid
+):
+    """``len(steps)`` Adam steps of network ``member`` (:func:`_fit`, ``steps``: each one's
+    step size), each on ``count_a`` rows drawn from the first ``size_a`` of ``(x_a, y_a)``,
+    then ``count_b`` from the first ``size_b`` of ``x_b`` (target 0). The rows are drawn
+    by ``rng`` here, in the order the NumPy path draws them: numba's ``Generator.integers``
+    is NumPy's algorithm on the same bit generator, so the stream is the same. Returns the
+    last step's loss."""
+    loss = np.nan
+    no_rows = np.zeros(0, dtype=np.int64)
+    for s in range(len(steps)):
+        rows_a = rng.integers(0, size_a, count_a)
+        rows_b = rng.integers(0, size_b, count_b) if count_b else no_rows
+        loss = _fit(x_a, y_a, rows_a, x_b, rows_b, params, m, v, member, steps[s], sigmoid)
+    return loss
+
+
+def _train_rows(
     net: MLP,
     member: int,
-    x_a: np.ndarray,
-    y_a: np.ndarray,
-    rows_a: np.ndarray,
-    x_b: np.ndarray,
-    rows_b: np.ndarray,
+    steps: int,
+    rng: np.random.Generator,
+    a: tuple[np.ndarray, np.ndarray, int, int],
+    b: tuple[np.ndarray, int, int],
 ) -> float:
-    step = net.adam_step(member)
+    """``steps`` gradient steps of ``net``'s ``member`` in one call (:func:`_train`):
+    ``a = (x, y, size, count)``, ``b = (x, size, count)``. Adam's step sizes are counted
+    here first, as ``MLP.fit_batch`` would count them step by step."""
+    step_sizes = np.array([net.adam_step(member) for _ in range(steps)])
     sigmoid = net.output == "sigmoid"
     moments = (tuple(net._m), tuple(net._v))
-    return float(
-        _fit(x_a, y_a, rows_a, x_b, rows_b, tuple(net.params), *moments, member, step, sigmoid)
-    )
+    state = (tuple(net.params), *moments, member, step_sizes, sigmoid)
+    return float(_train(rng, *a, *b, *state))
 
 
 @njit(cache=True, error_model="numpy")
@@ -453,26 +493,20 @@ def observe(
 def train_skill(skills: UtilitySkills, goal: int, rng: np.random.Generator) -> None:
     """``UtilitySkills.train``, compiled."""
     pos, neg = int(skills.pos_size[goal]), int(skills.neg_size[goal])
-    if pos == 0:
-        return
     p = skills.params
+    if pos == 0 or p.train_steps == 0:
+        return
     half = p.batch // 2 if neg else p.batch
     targets = skills.pos_y[goal].reshape(-1, 1)  # a contiguous view, as every array here
-    for _ in range(p.train_steps):
-        ip = rng.integers(0, pos, half)
-        ineg = rng.integers(0, neg, p.batch - half) if neg else _NO_ROWS
-        skills.loss[goal] = _fit_rows(
-            skills.nets, goal, skills.pos_x[goal], targets, ip, skills.neg_x[goal], ineg
-        )
+    traces = (skills.pos_x[goal], targets, pos, half)
+    anti_traces = (skills.neg_x[goal], neg, p.batch - half if neg else 0)
+    skills.loss[goal] = _train_rows(skills.nets, goal, p.train_steps, rng, traces, anti_traces)
 
 
 def train_world_model(model: WorldModel, rng: np.random.Generator) -> None:
     """``WorldModel.train``, compiled."""
     p = model.params
-    if model.size < p.batch:
+    if model.size < p.batch or p.train_steps == 0:
         return
-    for _ in range(p.train_steps):
-        idx = rng.integers(0, model.size, p.batch)
-        model.loss = _fit_rows(
-            model.net, 0, model.inputs, model.targets, idx, model.inputs, _NO_ROWS
-        )
+    replay = (model.inputs, model.targets, model.size, p.batch)
+    model.loss = _train_rows(model.net, 0, p.train_steps, rng, replay, (model.inputs, 0, 0))

@@ -158,6 +158,20 @@ class UtilitySystem(GrailSystem):
             goals, perception.distances, perception.lit, self.world_model, explore, rng
         )
 
+    def act_skipping_idle(
+        self,
+        goals: np.ndarray,
+        perception: Perception,
+        explore: bool,
+        rng: np.random.Generator,
+        idle: np.ndarray,
+    ) -> np.ndarray:
+        if type(self).act is not UtilitySystem.act:  # a subclass acts otherwise (SB3 skills)
+            return self.act(goals, perception, explore, rng)
+        return self.skills.act(
+            goals, perception.distances, perception.lit, self.world_model, explore, rng, idle
+        )
+
     def _observe_skill(
         self,
         goal: int,

@@ -129,6 +129,7 @@ class UtilitySkills:
         world_model: WorldModel,
         explore: bool,
         rng: np.random.Generator,
+        idle: np.ndarray | None = None,
     ) -> np.ndarray:
         """Actions ``(B, 3)``: for each world, the best-valued of the candidate displacements.
 
@@ -138,9 +139,11 @@ class UtilitySkills:
         :param world_model: predicts the distances each candidate leads to.
         :param explore: softmax (or novelty before traces) when learning; argmax otherwise.
         :param rng: the generator for candidates and choices.
+        :param idle: ``(B,)`` bool, worlds whose actions the caller discards: the compiled
+            path skips them (with the same draws); this reference path computes them anyway.
         """
         if (fast := kernels.compiled()) is not None:
-            return fast.act(self, goals, distances, lit, world_model, explore, rng)
+            return fast.act(self, goals, distances, lit, world_model, explore, rng, idle)
         batch = len(goals)
         cands = rng.uniform(-1.0, 1.0, size=(batch, self.params.candidates, 3))
         predicted = world_model.predict(distances, cands)  # (B, C, n)

@@ -280,10 +280,10 @@ def test_bench_learners_prints_both_paths_their_ratio_and_the_references(
     result = json.loads(capsys.readouterr().out)
     assert set(result["systems"]) == set(LEARNERS)
     for timed in result["systems"].values():
-        for block in (timed, timed["eval"], timed["whole_train_step"]):
+        for block in (timed, timed["eval"], timed["train_step_wall"]):
             assert block["numpy_us_per_step"] > 0 and block["compiled_us_per_step"] > 0
             ratio = block["numpy_us_per_step"] / block["compiled_us_per_step"]
-            assert block["ratio"] == pytest.approx(ratio, abs=0.01)
+            assert block["ratio"] == pytest.approx(ratio, rel=0.01)  # of rounded figures
         assert timed["relative"]["compiled"]["train"]["in_cartpole_steps"] > 0
     assert result["reference"]["cartpole_v1_steps_per_s"] > 0
     assert kernels.active() == "numpy"  # the bench put the path back

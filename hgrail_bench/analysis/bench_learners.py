@@ -1,14 +1,16 @@
 """Speed of the built-in kinematic learners: the NumPy reference path beside the compiled
-path (``agents/kernels.py``), in the same run.
+path (``hgrail_bench/kernels.py``), in the same run.
 
 Each system trains one seed under experiment 1's protocol (graph G1, K=8 trials of T=70
 steps) twice, once per path, the two runs alternating epoch by epoch so that a change of
-the machine's load falls on both; then each is evaluated. A step's time is the time spent
-in the agent's calls (``select_goal``, ``act``, ``observe``, ``end_trial``, ... in training;
-``act`` and ``next_subgoal`` in evaluation) per world step, the learner's own cost; the
-whole step (world and protocol included) is given beside it. Times are the thread's CPU
-time (``time.thread_time``): on a shared machine wall time also counts the waits for a
-core, which swing with the load (the whole step's wall time is given too).
+the machine's load falls on both; then each is evaluated. A step's time is everything a
+control step costs a run: the agent's calls, the world's step and the protocol's own work,
+per world step (training epochs, then evaluations, per world of the evaluation batch). On
+the compiled path a training trial runs as one compiled loop (``harness/compiled_trial.py``)
+where the agent's and the world's work interleave, so the learner's share is not timed
+apart. Times are the thread's CPU time (``time.thread_time``): on a shared machine wall
+time also counts the waits for a core, which swing with the load (the training step's wall
+time is given too).
 """
 
 from __future__ import annotations
@@ -19,7 +21,6 @@ from typing import Any
 import numpy as np
 
 from .. import kernels
-from ..agents.base import Agent
 from ..agents.utility import UtilityParams, UtilitySkills
 from ..agents.world_model import WorldModel, WorldModelParams
 from ..envs.kinematic import KinematicWorld
@@ -30,46 +31,7 @@ from .bench import reference_rates
 
 #: the built-in systems whose skills are utility models over a world model
 LEARNERS = ("hgrail", "mgrail", "mgrail_chain", "bandit_mdb")
-#: the agent calls that count as the learner's time (``scalars`` is logging, not a step)
-TIMED_CALLS = frozenset(
-    {
-        "begin_epoch",
-        "select_goal",
-        "act",
-        "observe",
-        "end_trial",
-        "end_epoch",
-        "next_subgoal",
-        "current_target",
-        "observe_graph",
-    }
-)
 PATHS = ("numpy", "compiled")
-
-
-class TimedAgent:
-    """An agent whose calls in :data:`TIMED_CALLS` add their CPU time to :attr:`seconds`.
-
-    :param agent: the agent to time.
-    """
-
-    def __init__(self, agent: Agent) -> None:
-        self.agent = agent
-        self.seconds = 0.0
-
-    def __getattr__(self, name: str) -> Any:
-        value = getattr(self.agent, name)
-        if name not in TIMED_CALLS:
-            return value
-
-        def timed(*args: Any, **kwargs: Any) -> Any:
-            start = time.thread_time()
-            try:
-                return value(*args, **kwargs)
-            finally:
-                self.seconds += time.thread_time() - start
-
-        return timed
 
 
 def bench_config(systems: tuple[str, ...] = LEARNERS) -> RunConfig:
@@ -154,61 +116,48 @@ def bench_system(config: RunConfig, system: str, epochs: int, evaluations: int) 
     """
     warm_up_compiled()  # compiling is not a step
     units: dict[str, UnitRun] = {}
-    agents: dict[str, TimedAgent] = {}
-    whole = dict.fromkeys(PATHS, 0.0)
-    whole_wall = dict.fromkeys(PATHS, 0.0)
+    train = dict.fromkeys(PATHS, 0.0)
+    train_wall = dict.fromkeys(PATHS, 0.0)
     for path in PATHS:
         kernels.use(path)
         units[path] = UnitRun(config, system, 0)
-        agents[path] = TimedAgent(units[path].agent)
-        units[path].agent = agents[path]  # type: ignore[assignment]
         units[path]._evaluate(0)  # warm-up: the compiled path loads its kernels here
+    kernels.use("compiled")
+    UnitRun(config, system, 1).train_epoch(0)  # and its training trial's loop here
     for epoch in range(epochs):
         for path in PATHS:
             kernels.use(path)
             start, wall = time.thread_time(), time.perf_counter()
             units[path].train_epoch(epoch)
-            whole[path] += time.thread_time() - start
-            whole_wall[path] += time.perf_counter() - wall
+            train[path] += time.thread_time() - start
+            train_wall[path] += time.perf_counter() - wall
     train_steps = {path: units[path].world.steps_taken for path in PATHS}
-    learner = {path: agents[path].seconds for path in PATHS}
-    eval_learner = dict.fromkeys(PATHS, 0.0)
-    eval_whole = dict.fromkeys(PATHS, 0.0)
+    evaluation = dict.fromkeys(PATHS, 0.0)
     eval_start = {path: units[path].eval_world.steps_taken for path in PATHS}
     for _ in range(evaluations):
         for path in PATHS:
             kernels.use(path)
-            agents[path].seconds = 0.0
             start = time.thread_time()
             units[path]._evaluate(epochs)
-            eval_whole[path] += time.thread_time() - start
-            eval_learner[path] += agents[path].seconds
+            evaluation[path] += time.thread_time() - start
     eval_steps = {path: units[path].eval_world.steps_taken - eval_start[path] for path in PATHS}
     for unit in units.values():
         unit.close()
     return {
         **_side_by_side(
-            _per_step(learner["numpy"], train_steps["numpy"]),
-            _per_step(learner["compiled"], train_steps["compiled"]),
+            _per_step(train["numpy"], train_steps["numpy"]),
+            _per_step(train["compiled"], train_steps["compiled"]),
         ),
         "train_steps": train_steps["numpy"],
-        "whole_train_step": _side_by_side(
-            _per_step(whole["numpy"], train_steps["numpy"]),
-            _per_step(whole["compiled"], train_steps["compiled"]),
-        ),
-        "whole_train_step_wall": _side_by_side(
-            _per_step(whole_wall["numpy"], train_steps["numpy"]),
-            _per_step(whole_wall["compiled"], train_steps["compiled"]),
+        "train_step_wall": _side_by_side(
+            _per_step(train_wall["numpy"], train_steps["numpy"]),
+            _per_step(train_wall["compiled"], train_steps["compiled"]),
         ),
         "eval": _side_by_side(
-            _per_step(eval_learner["numpy"], eval_steps["numpy"]),
-            _per_step(eval_learner["compiled"], eval_steps["compiled"]),
+            _per_step(evaluation["numpy"], eval_steps["numpy"]),
+            _per_step(evaluation["compiled"], eval_steps["compiled"]),
         ),
         "eval_steps": eval_steps["numpy"],
-        "whole_eval_step": _side_by_side(
-            _per_step(eval_whole["numpy"], eval_steps["numpy"]),
-            _per_step(eval_whole["compiled"], eval_steps["compiled"]),
-        ),
     }
 
 
@@ -265,7 +214,8 @@ def bench_learners(
         "epochs": epochs,
         "evaluations": evaluations,
         "protocol": "exp1 (G1, K=8, T=70), one seed per system and path",
-        "clock": "thread CPU time (time.thread_time), but whole_train_step_wall",
+        "step": "a whole control step: the agent, the world and the protocol",
+        "clock": "thread CPU time (time.thread_time), but train_step_wall",
         "systems": results,
         "reference": reference,
         "goal": {"ratio_at_least": 5},

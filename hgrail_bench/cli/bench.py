@@ -21,8 +21,7 @@ def cmd_bench(args: argparse.Namespace) -> None:
             f"{name}: training {timed['numpy_us_per_step']} us/step NumPy, "
             f"{timed['compiled_us_per_step']} compiled (x{timed['ratio']}); evaluation "
             f"{timed['eval']['numpy_us_per_step']} and {timed['eval']['compiled_us_per_step']} "
-            f"(x{timed['eval']['ratio']}); "
-            f"whole training step x{timed['whole_train_step']['ratio']}"
+            f"(x{timed['eval']['ratio']})"
             for name, timed in result["systems"].items()
         ]
         reference = result["reference"]

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from .. import kernels
 from ..agents.base import Agent, TaskView, perceived
 from ..agents.curriculum import edge_scores, implied_ancestors
 from ..envs.backends import backend as backend_spec
@@ -29,6 +30,16 @@ from .state_io import load_state, save_state, system_modules
 from .systems import make_agent, resolve_system
 
 EpochCallback = Callable[[int], None]
+
+
+def _load_compiled_trial() -> ModuleType:
+    from . import compiled_trial as module  # late: imports numba
+
+    return module
+
+
+#: ``compiled_trial.py`` (a training trial as one compiled loop) on the compiled path
+_compiled_trial = kernels.loader(_load_compiled_trial)
 
 
 class UnitStopped(Exception):
@@ -178,7 +189,8 @@ def _run_trials(
     choose(rows)
     while not done.all():
         seen = perceived(perception, agent.perception)
-        actions = np.array(agent.act(goals, seen, False, rng), dtype=np.float64)
+        # finished worlds' actions are discarded: a system may skip them (same draws)
+        actions = np.array(agent.act_skipping_idle(goals, seen, False, rng, done), dtype=np.float64)
         actions[done] = 0.0  # finished worlds wait: no motion, so no press
         lit_before = perception.lit.copy()
         perception, activated = world.step(actions)
@@ -393,6 +405,10 @@ class UnitRun:
             )
             goal_batch = np.array([goal])
             success, t = False, 0
+            fused = _compiled_trial() if self.on_step is None else None
+            if fused is not None and fused.runs(agent, world, goal):  # the same steps, one call
+                t, success = fused.trial(agent, world, goal, protocol.trial_steps)
+                perception = world.perceive()
             while t < protocol.trial_steps and not success:
                 seen = perceived(perception, agent.perception)
                 action = agent.act(goal_batch, seen, True, agent.rng)[0]

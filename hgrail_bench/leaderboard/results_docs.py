@@ -760,21 +760,22 @@ def fidelity_block(block: Block, root: Path) -> list[str]:
 
 def learners_block(block: Block, root: Path) -> list[str]:
     """The table of a ``results:learners`` block: ``hgrail-bench bench --learners --json``
-    (``file=``), the learners' step times in NumPy and compiled, per system."""
+    (``file=``), the systems' step times in NumPy and compiled, per system."""
     data = _json_file(block, root)
     lines = _markdown(
         [
-            *("system", "training step, learner: NumPy / compiled µs", "ratio"),
-            *("whole training step ratio", "evaluation step, learner ratio"),
+            *("system", "training step: NumPy / compiled µs", "ratio"),
+            *("evaluation step: NumPy / compiled µs", "ratio"),
         ]
     )
     for system, s in data["systems"].items():
+        e = s["eval"]
         cells = [
             markdown_text(system),
             f"{s['numpy_us_per_step']:.1f} / {s['compiled_us_per_step']:.1f}",
             f"{s['ratio']:.2f}",
-            f"{s['whole_train_step']['ratio']:.2f}",
-            f"{s['eval']['ratio']:.2f}",
+            f"{e['numpy_us_per_step']:.1f} / {e['compiled_us_per_step']:.1f}",
+            f"{e['ratio']:.2f}",
         ]
         lines.append("| " + " | ".join(cells) + " |")
     return lines
