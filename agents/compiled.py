@@ -14,12 +14,15 @@ which is what lets the loops run in SIMD lanes (it changes no value).
 
 from __future__ import annotations
 
-import math
 from typing import TYPE_CHECKING
 
 import numpy as np
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.extending import intrinsic
 
+from .. import kernels
+from . import mlp
 from .mlp import BETA1, BETA2, EPS, MLP
 
 if TYPE_CHECKING:
@@ -30,62 +33,66 @@ _NO_DRAWS = np.zeros(0)
 #: all-False ``skip`` masks by batch size (nothing idle), never written
 _NO_SKIP: dict[int, np.ndarray] = {}
 
-#: Taylor coefficients of tanh(x) / x in x^2 (from the Bernoulli numbers), enough below 0.35
-TANH_TAYLOR = (
-    1.0,
-    -0.3333333333333333,
-    0.13333333333333333,
-    -0.05396825396825397,
-    0.021869488536155203,
-    -0.008863235529902197,
-    0.003592128036572481,
-    -0.0014558343870513183,
-    0.000590027440945586,
-    -0.00023912911424355248,
-    9.691537956929451e-05,
-    -3.927832388331683e-05,
-    1.5918905069328964e-05,
-    -6.451689215655431e-06,
-    2.6147711512907546e-06,
-)
-#: Taylor coefficients of exp(r) to r^13 (|r| <= ln 2 / 2 after range reduction)
-EXP_TAYLOR = tuple(1.0 / math.factorial(k) for k in range(14))
+#: ``1.5 * 2**52``: adding it rounds a float (of magnitude below 2**51) to a whole number,
+#: which its low bits then hold (:func:`_pow2_of_rounded`)
+ROUNDING_SHIFTER = 6755399441055744.0
+LOG2E = 1.4426950408889634
 #: ln 2 in two parts (Cody and Waite): ``k * LN2_HI`` is exact for the k used here
-LN2_HI, LN2_LO = 6.93147180369123816490e-01, 1.90821492927058770002e-10
+LN2_HI, LN2_LO = 6.93145751953125e-1, 1.42860682030941723212e-6
+#: Cephes' exp on [-ln 2 / 2, ln 2 / 2]: ``exp(r) = (Q + r P) / (Q - r P)`` in ``r²``
+EXP_P = (1.26177193074810590878e-4, 3.02994407707441961300e-2, 9.99999999999999999910e-1)
+EXP_Q = (
+    3.00198505138664455042e-6,
+    2.52448340349684104192e-3,
+    2.27265548208155028766e-1,
+    2.00000000000000000009e0,
+)
+#: Cephes' tanh below 0.625: ``x + x s P(s) / Q(s)``, ``s = x²``, Q monic
+TANH_P = (-9.64399179425052238628e-1, -9.92877231001918586564e1, -1.61468768441708447952e3)
+TANH_Q = (1.12811678491632931402e2, 2.23548839060100448583e3, 4.84406305325125486048e3)
 
 
-@njit(inline="always", error_model="numpy")
-def _horner(coefficients, x):  # type: ignore[no-untyped-def]
-    out = 0.0
-    for i in range(len(coefficients) - 1, -1, -1):
-        out = out * x + coefficients[i]
-    return out
+@intrinsic
+def _pow2_of_rounded(typingctx, shifted):  # type: ignore[no-untyped-def]
+    """``2**k`` for the whole ``k`` that ``shifted = k + ROUNDING_SHIFTER`` holds in its low
+    bits, by building the float's bits (integer adds and a shift, which run in SIMD lanes;
+    a float-to-integer conversion of four doubles does not exist in AVX2)."""
+    signature = types.float64(types.float64)
 
+    def codegen(context, builder, sig, args):  # type: ignore[no-untyped-def]
+        i64 = ir.IntType(64)
+        k = builder.sub(builder.bitcast(args[0], i64), ir.Constant(i64, 0x4338000000000000))
+        exponent = builder.shl(builder.add(k, ir.Constant(i64, 1023)), ir.Constant(i64, 52))
+        return builder.bitcast(exponent, ir.DoubleType())
 
-@njit(inline="always", error_model="numpy")
-def _pow2_neg(k):  # type: ignore[no-untyped-def]
-    """``2 ** -k`` for a whole ``k`` in [0, 63], by exact products (no table, no bits)."""
-    p = 1.0
-    for bit in (32.0, 16.0, 8.0, 4.0, 2.0, 1.0):
-        take = k >= bit
-        p = p * 2.0**-bit if take else p
-        k = k - bit if take else k
-    return p
+    return signature, codegen
 
 
 @njit(inline="always", error_model="numpy")
 def _tanh(x):  # type: ignore[no-untyped-def]
     """tanh in plain arithmetic, so that a loop of it runs in SIMD lanes (libm's tanh is a
     call per element): within 3 ulp of NumPy's tanh, as libm's is (tests/test_kernels.py).
-    Below 0.35 its Taylor series; above, ``(1 - t) / (1 + t)`` with ``t = exp(-2|x|)``."""
+    Cephes' tanh: below 0.625 a rational function of ``x²``; above, ``(1 - e) / (1 + e)``
+    with ``e = exp(-2|x|)`` from Cephes' exp, the two fractions merged into one, and both
+    branches' fractions selected before a single division."""
     a = abs(x)
-    small = x * _horner(TANH_TAYLOR, a * a)
+    s = x * x
+    small_top = x * s * ((TANH_P[0] * s + TANH_P[1]) * s + TANH_P[2])
+    small_bottom = ((s + TANH_Q[0]) * s + TANH_Q[1]) * s + TANH_Q[2]
     y = -2.0 * (a if a < 20.0 else 20.0)  # tanh(20) is 1 in float64
-    k = np.floor(y / LN2_HI + 0.5)
-    t = _horner(EXP_TAYLOR, (y - k * LN2_HI) - k * LN2_LO) * _pow2_neg(-k)
-    big = (1.0 - t) / (1.0 + t)
-    out = small if a < 0.35 else (big if x > 0.0 else -big)
-    return out if x == x else x  # NaN stays NaN
+    shifted = y * LOG2E + ROUNDING_SHIFTER
+    k = shifted - ROUNDING_SHIFTER  # y / ln 2, rounded to a whole number
+    r = (y - k * LN2_HI) - k * LN2_LO
+    rr = r * r
+    rp = r * ((EXP_P[0] * rr + EXP_P[1]) * rr + EXP_P[2])
+    q = ((EXP_Q[0] * rr + EXP_Q[1]) * rr + EXP_Q[2]) * rr + EXP_Q[3]
+    below, above = q - rp, _pow2_of_rounded(shifted) * (q + rp)  # e = above / below
+    big_top = below - above
+    small = a < 0.625
+    top = small_top if small else (big_top if x > 0.0 else -big_top)
+    bottom = small_bottom if small else below + above
+    out = (x if small else 0.0) + top / bottom
+    return out if x == x and x != 0.0 else x  # NaN stays NaN, -0 stays -0
 
 
 @njit(cache=True, error_model="numpy")
@@ -510,3 +517,9 @@ def train_world_model(model: WorldModel, rng: np.random.Generator) -> None:
         return
     replay = (model.inputs, model.targets, model.size, p.batch)
     model.loss = _train_rows(model.net, 0, p.train_steps, rng, replay, (model.inputs, 0, 0))
+
+
+kernels.refresh_cache(  # the MLP's constants are compiled in
+    [kernel for kernel in list(globals().values()) if hasattr(kernel, "_cache")],
+    (__file__, mlp.__file__),
+)

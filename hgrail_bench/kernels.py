@@ -16,10 +16,12 @@ them, only when the compiled path is selected and first used (``agents/kernels.p
 
 from __future__ import annotations
 
+import hashlib
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from pathlib import Path
 from types import ModuleType
-from typing import Literal, get_args
+from typing import Any, Literal, get_args
 
 from .errors import UserError
 
@@ -80,3 +82,31 @@ def loader(load: Callable[[], ModuleType]) -> Callable[[], ModuleType | None]:
         return module
 
     return compiled
+
+
+def refresh_cache(kernels: Sequence[Any], sources: Sequence[str | Path]) -> None:
+    """Keep numba's cache of ``kernels`` true to ``sources``, the files whose code they
+    compile in: numba keys a cached kernel by its own file's stamp only, yet builds the
+    kernels it calls from other modules (and the constants it reads from them) into its
+    own code, so that an edit there would leave it stale. A digest of the sources is kept
+    beside each kernel's cache index; when it differs, the index is dropped and the kernel
+    compiles anew on first use. Call it where the kernels are defined, before any runs.
+
+    :param kernels: ``@njit(cache=True)`` dispatchers.
+    :param sources: every file they compile in, their own included.
+    """
+    digest = hashlib.sha256(b"".join(Path(f).read_bytes() for f in sources)).hexdigest()
+    for kernel in kernels:
+        cache = getattr(kernel, "_cache", None)
+        index = getattr(getattr(cache, "_cache_file", None), "_index_path", None)
+        if cache is None or index is None:
+            continue  # not cached
+        stamp = Path(f"{index}.sources")
+        try:
+            if stamp.exists() and stamp.read_text() == digest:
+                continue
+            Path(index).unlink(missing_ok=True)
+            stamp.parent.mkdir(parents=True, exist_ok=True)
+            stamp.write_text(digest)
+        except OSError:  # a cache we cannot keep true is not used
+            cache.disable()

@@ -1,7 +1,7 @@
-"""A training trial as one compiled loop (``hgrail_bench/harness/compiled_trial.py``) and
-evaluation worlds skipped once idle (``Agent.act_skipping_idle``): the records are the same
-bit for bit as the step-by-step loop's, for every utility-model option that changes what a
-step does."""
+"""A training trial and an evaluation's trials as compiled loops
+(``hgrail_bench/harness/compiled_trial.py``), and evaluation worlds skipped once idle
+(``Agent.act_skipping_idle``): the records are the same bit for bit as the step-by-step
+loops', for every utility-model option that changes what a step does."""
 
 from __future__ import annotations
 
@@ -53,19 +53,20 @@ def _records(system: str) -> str:
 
 
 @pytest.mark.parametrize("system", sorted(VARIANTS))
-def test_a_compiled_trial_keeps_the_records_bit_for_bit(
+def test_compiled_loops_keep_the_records_bit_for_bit(
     system: str, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    calls: list[int] = []
-    real_trial = compiled_trial.trial
+    calls: list[str] = []
+    for name in ("trial", "evaluation_trials"):
+        real = getattr(compiled_trial, name)
 
-    def counted(*args: Any) -> tuple[int, bool]:
-        calls.append(1)
-        return real_trial(*args)
+        def counted(*args: Any, _real: Any = real, _name: str = name) -> Any:
+            calls.append(_name)
+            return _real(*args)
 
-    monkeypatch.setattr(compiled_trial, "trial", counted)
+        monkeypatch.setattr(compiled_trial, name, counted)
     fused = _records(system)
-    assert calls, "the compiled trial never ran"
+    assert {"trial", "evaluation_trials"} <= set(calls), "a compiled loop never ran"
     monkeypatch.setattr(protocol, "_compiled_trial", lambda: None)  # step by step
     assert fused == _records(system)
 
@@ -79,6 +80,9 @@ def test_only_exact_cases_take_the_compiled_trial() -> None:
     assert compiled_trial.runs(agent, world, 0)
     agent.act = agent.act  # type: ignore[method-assign]  # replaced on the instance
     assert not compiled_trial.runs(agent, world, 0)
+    assert compiled_trial.evaluates(run.agent, run.eval_world)
+    agent.act_skipping_idle = agent.act_skipping_idle  # type: ignore[method-assign]
+    assert not compiled_trial.evaluates(agent, run.eval_world)
 
 
 def test_skipping_idle_worlds_draws_the_same_and_acts_the_same_where_busy() -> None:

@@ -137,9 +137,11 @@ def test_compiled_tanh_is_within_3_ulp_of_numpys() -> None:
 
     rng = np.random.default_rng(0)
     x = np.concatenate([rng.normal(0, scale, 20_000) for scale in (1e-3, 0.3, 1, 3, 30)])
+    near_the_branches = np.linspace(-0.7, 0.7, 20_001)  # 0.625: one fraction to the other
+    x = np.concatenate([x, near_the_branches, np.geomspace(1e-300, 25, 20_000)])
     ulps = np.abs(tanh_array(x) - np.tanh(x)) / np.spacing(np.abs(np.tanh(x)))
     assert ulps.max() <= 3
-    special = np.array([0.0, -0.0, np.nan, np.inf, -np.inf, 1e-300, 0.35, -0.35, 20.0, 710.0])
+    special = np.array([0.0, -0.0, np.nan, np.inf, -np.inf, 1e-300, -1e-300, 20.0, 710.0])
     np.testing.assert_array_equal(tanh_array(special), np.tanh(special))
     assert list(np.signbit(tanh_array(special))) == list(np.signbit(np.tanh(special)))
 
@@ -287,3 +289,33 @@ def test_bench_learners_prints_both_paths_their_ratio_and_the_references(
         assert timed["relative"]["compiled"]["train"]["in_cartpole_steps"] > 0
     assert result["reference"]["cartpole_v1_steps_per_s"] > 0
     assert kernels.active() == "numpy"  # the bench put the path back
+
+
+def test_a_cached_kernel_is_recompiled_when_a_file_it_compiles_in_changes(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import importlib
+
+    dependency = tmp_path / "dependency.py"
+    dependency.write_text("SCALE = 2.0\n")
+    (tmp_path / "cached_kernel.py").write_text(
+        "from numba import njit\n"
+        "from dependency import SCALE\n\n\n"
+        "@njit(cache=True)\n"
+        "def scaled(x):\n"
+        "    return x * SCALE\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    module = importlib.import_module("cached_kernel")
+    assert module.scaled(1.0) == 2.0  # compiled, and its index written
+    index = Path(module.scaled._cache._cache_file._index_path)
+    sources = (module.__file__, dependency)
+    switch.refresh_cache([module.scaled], sources)  # no digest yet: dropped once
+    assert not index.exists()
+    assert module.scaled(1) == 2.0  # another signature: the index is written again
+    assert index.exists()
+    switch.refresh_cache([module.scaled], sources)
+    assert index.exists()  # the sources are as they were: the cache stays
+    dependency.write_text("SCALE = 3.0\n")
+    switch.refresh_cache([module.scaled], sources)
+    assert not index.exists()  # stale: a new process compiles it anew

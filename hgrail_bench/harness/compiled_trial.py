@@ -1,30 +1,39 @@
-"""A training trial of a utility-model system in the kinematic world as one compiled loop.
+"""A training trial, and an evaluation's trials, of a utility-model system in the kinematic
+world as compiled loops.
 
 ``UnitRun.train_epoch`` steps the agent and the world in Python: per control step an
 ``act`` call, a world step, two perceptions and an ``observe`` call, about 40 µs of calls
-around 26 µs of arithmetic. When the compiled path is selected and the trial is one this
-loop can run exactly, the protocol hands it here instead: the same kernels
-(``agents/compiled.py``'s action choice and transition bookkeeping, ``envs/compiled.py``'s
-move and press rule) called step by step inside one numba function, with the candidates and
-the softmax's uniforms drawn there from the agent's own generator (numba's ``Generator`` is
-NumPy's algorithms on the same bit generator: the same stream). The records are the same
-bit for bit (``tests/test_compiled_trial.py``).
+around 26 µs of arithmetic; ``_run_trials`` (an evaluation) as much per batched step. When
+the compiled path is selected and the agent is one these loops run exactly, the protocol
+hands them here instead: the same kernels (``agents/compiled.py``'s action choice and
+transition bookkeeping, ``envs/compiled.py``'s move and press rule) called step by step
+inside one numba function, with the candidates, the softmax's uniforms and the fallbacks'
+picks drawn there from the run's own generator (numba's ``Generator`` is NumPy's
+algorithms on the same bit generator: the same stream). The records are the same bit for
+bit (``tests/test_compiled_trial.py``).
 
-The loop hands control back to Python for what it does not do itself: a hindsight update
-(another button lit during the trial: the skills learn, then the loop goes on), and the
-novelty fallback of a skill without a trace yet (such a trial runs in Python).
+The loops hand control back to Python for what the agent decides in Python: a hindsight
+update (another button lit during a training trial: the skills learn, then the loop goes
+on), the next goal of an evaluation world whose trial ended (``next_subgoal``), and the
+novelty fallback of a skill without a trace yet (such a training trial runs in Python).
 The agent reads nothing here it would not read through ``act`` and ``observe``: its
 perception's distances and lit state.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 from numba import njit
 
+from .. import kernels
+from ..agents import compiled as agent_kernels
+from ..agents import mlp
 from ..agents.base import Agent
 from ..agents.compiled import _act, _observe
 from ..agents.grail import GrailSystem, UtilitySystem
+from ..envs import compiled as world_kernels
 from ..envs.compiled import light, move
 from ..envs.kinematic import KinematicWorld
 from ..envs.world import World
@@ -147,28 +156,14 @@ def trial(agent: UtilitySystem, world: KinematicWorld, goal: int, steps: int) ->
     the goal lit. Only when :func:`runs` says so."""
     skills, model = agent.skills, agent.world_model
     p = skills.params
-    wm = (*model.net.params, model.params.distance_scale, model.step_size)
-    skill = (*skills.nets.params, 1.0 / p.distance_scale, skills.context, p.temperature)
-    compiled_agent = (wm, skill, skills.pos_size, p.hindsight)
+    compiled_agent = (*_agent_arrays(agent), p.hindsight)
     memory = (skills.seen, skills.seen_writes, skills.seen_size)
     softmax = p.selection == "softmax"
     width = 2 * skills.n if skills.context else skills.n
     last = np.zeros(skills.n, dtype=bool)
     t, success = 0, False
     while t < steps and not success:
-        world_arrays = (
-            world.wrist,
-            world._low,
-            world._high,
-            world.task.step_size,
-            world.positions,
-            world._offsets,
-            world._distances,
-            world._inside,
-            world.task.press_radius,
-            world.lit,
-            world.graph.preconditions,
-        )
+        world_arrays = _world_arrays(world)
         features = np.empty((steps - t, width))
         transitions = (
             model.inputs,
@@ -205,3 +200,192 @@ def trial(agent: UtilitySystem, world: KinematicWorld, goal: int, steps: int) ->
             for b in np.flatnonzero(others):
                 skills.learn(int(b), np.array(agent._inputs), True, agent.rng)
     return t, bool(success)
+
+
+def _world_arrays(world: KinematicWorld) -> tuple[object, ...]:
+    """The kinematic world's state and geometry, as :func:`_steps` and
+    :func:`_evaluation_steps` take them (the arrays are the world's: updated in place)."""
+    return (
+        world.wrist,
+        world._low,
+        world._high,
+        world.task.step_size,
+        world.positions,
+        world._offsets,
+        world._distances,
+        world._inside,
+        world.task.press_radius,
+        world.lit,
+        world.graph.preconditions,
+    )
+
+
+def _agent_arrays(agent: UtilitySystem) -> tuple[object, ...]:
+    """What ``agents/compiled.py``'s ``_act`` reads of the agent: the world model's and the
+    skills' networks and scales, and the skills' trace counts."""
+    skills, model = agent.skills, agent.world_model
+    p = skills.params
+    wm = (*model.net.params, model.params.distance_scale, model.step_size)
+    skill = (*skills.nets.params, 1.0 / p.distance_scale, skills.context, p.temperature)
+    return wm, skill, skills.pos_size
+
+
+@njit(cache=True, error_model="numpy")
+def _count_trials(  # type: ignore[no-untyped-def]
+    now, lit_before, lit, goals, targets, steps, trials, counters, lit_order, lit_count
+):
+    """``_run_trials``'s bookkeeping after a step that achieved ``now``: the buttons lit,
+    the targets achieved, the trials ended and the worlds done (see
+    :func:`_evaluation_steps`); returns whether a world's trial ended with trials left."""
+    achieved, done, trial, clock, ended = counters
+    choose = False
+    for b in range(len(done)):
+        for i in range(lit.shape[1]):
+            if lit[b, i] and not lit_before[b, i] and not done[b]:
+                lit_order[b, lit_count[b]] = i
+                lit_count[b] += 1
+        achieved[b] = achieved[b] or (now[b, targets[b]] and not done[b])
+        clock[b] += 1
+        ended[b] = not done[b] and (now[b, goals[b]] or clock[b] >= steps)
+        if ended[b]:
+            trial[b] += 1
+            clock[b] = 0
+        done[b] = done[b] or achieved[b] or trial[b] >= trials
+        choose = choose or (ended[b] and not done[b])
+    return choose
+
+
+@njit(cache=True, error_model="numpy")
+def _evaluation_steps(  # type: ignore[no-untyped-def]
+    rng, goals, targets, limits, candidates, agent, world, counters, lit_order, lit_count
+):
+    """Batched steps of ``harness/protocol.py``'s ``_run_trials`` loop, learning frozen: the
+    actions (``UtilitySkills.act``, argmax, idle worlds skipped with the same draws), the
+    world's step, and the trial bookkeeping, until every world is done or (when
+    ``choices``) a world's trial ended with trials left, whose next goal the agent picks in
+    Python. ``limits = (steps, trials, choices)``; ``counters = (achieved, done, trial,
+    clock, ended)``, updated in place; ``lit_order[b, :lit_count[b]]`` receives the buttons
+    world ``b`` lights, in order. Returns the batched steps taken."""
+    steps, trials, choices = limits
+    wm, skill, traces = agent
+    wrist, low, high, move_size, positions, offsets, distances, inside, radius, lit, rule = world
+    done = counters[1]
+    batch, n = distances.shape
+    no_draws = np.zeros(0)
+    predicted = np.empty((batch, candidates, n))
+    actions, chosen = np.zeros((batch, 3)), np.empty(batch, dtype=np.int64)
+    pressed, now = np.empty((batch, n), dtype=np.bool_), np.empty((batch, n), dtype=np.bool_)
+    lit_before = np.empty((batch, n), dtype=np.bool_)
+    taken = 0
+    while not done.all():
+        cands = rng.uniform(-1.0, 1.0, (batch, candidates, 3))
+        skip = done.copy()
+        fallbacks = _act(
+            distances,
+            cands,
+            lit,
+            goals,
+            traces,
+            wm,
+            skill,
+            no_draws,
+            skip,
+            predicted,
+            actions,
+            chosen,
+        )
+        if fallbacks:  # not exploring, a fallback is one uniform draw (UtilitySkills._fallback)
+            for b in range(batch):
+                if chosen[b] < 0:
+                    pick = rng.integers(0, candidates)
+                    if not skip[b]:
+                        actions[b] = cands[b, pick]
+        for b in range(batch):
+            if done[b]:
+                actions[b] = 0.0  # finished worlds wait: no motion, so no press
+        lit_before[:] = lit
+        move(
+            actions,
+            wrist,
+            low,
+            high,
+            move_size,
+            positions,
+            offsets,
+            distances,
+            inside,
+            radius,
+            pressed,
+        )
+        light(pressed, lit, rule, now)
+        taken += 1
+        choose = _count_trials(
+            now, lit_before, lit, goals, targets, steps, trials, counters, lit_order, lit_count
+        )
+        if choices and choose:
+            return taken
+    return taken
+
+
+def evaluates(agent: Agent, world: World) -> bool:
+    """Whether :func:`evaluation_trials` runs ``_run_trials`` exactly for this agent and
+    world: a built-in utility-model system (``act`` and ``act_skipping_idle`` neither
+    overridden nor replaced) in a batch of kinematic worlds."""
+    if not isinstance(agent, UtilitySystem) or type(world) is not KinematicWorld:
+        return False
+    kind = type(agent)
+    return (
+        kind.act is UtilitySystem.act
+        and kind.act_skipping_idle is UtilitySystem.act_skipping_idle
+        and not {"act", "act_skipping_idle"} & vars(agent).keys()
+    )
+
+
+def evaluation_trials(
+    agent: UtilitySystem,
+    world: KinematicWorld,
+    goals: np.ndarray,
+    targets: np.ndarray,
+    limits: tuple[int, int],
+    rng: np.random.Generator,
+    choose: Callable[[np.ndarray, np.ndarray], None],
+    lit_order: list[list[int]] | None,
+) -> np.ndarray:
+    """``_run_trials``'s loop from a reset world: ``goals`` (``(B,)``, chosen already) in
+    place as the agent's choices change them, ``limits = (steps, trials)``; ``choose`` is
+    called with the worlds whose trial ended with trials left (it sets their ``goals``);
+    ``lit_order``, when given, receives each world's buttons in the order they lit.
+    Returns the ``(B,)`` bool success. Only when :func:`evaluates` says so."""
+    batch, n = world.batch_size, world.task.n
+    steps, trials = limits
+    achieved, done = np.zeros(batch, dtype=bool), np.zeros(batch, dtype=bool)
+    trial, clock = np.zeros(batch, dtype=np.int64), np.zeros(batch, dtype=np.int64)
+    ended = np.zeros(batch, dtype=bool)
+    order, count = np.zeros((batch, n), dtype=np.int64), np.zeros(batch, dtype=np.int64)
+    compiled_agent = _agent_arrays(agent)
+    candidates = agent.skills.params.candidates
+    while not done.all():
+        taken = _evaluation_steps(
+            rng,
+            goals,
+            targets,
+            (steps, trials, True),
+            candidates,
+            compiled_agent,
+            _world_arrays(world),
+            (achieved, done, trial, clock, ended),
+            order,
+            count,
+        )
+        world.steps_taken += batch * taken
+        choose(np.flatnonzero(ended & ~done), world.lit.copy())
+    if lit_order is not None:
+        for b in range(batch):
+            lit_order[b].extend(int(i) for i in order[b, : count[b]])
+    return achieved
+
+
+kernels.refresh_cache(
+    (_steps, _count_trials, _evaluation_steps),
+    (__file__, agent_kernels.__file__, world_kernels.__file__, mlp.__file__),
+)

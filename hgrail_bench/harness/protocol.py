@@ -177,16 +177,21 @@ def _run_trials(
     clock = np.zeros(batch, dtype=int)
     goals = targets.copy()
 
-    def choose(which: np.ndarray) -> None:
+    def choose(which: np.ndarray, lit: np.ndarray) -> None:
         for b in which:
             if chain:
-                subgoal = agent.next_subgoal(int(targets[b]), perception.lit[b])
-                n_goals = perception.lit.shape[1]
+                subgoal = agent.next_subgoal(int(targets[b]), lit[b])
+                n_goals = lit.shape[1]
                 goals[b] = checked_goal(subgoal, n_goals, type(agent).__name__, "next_subgoal")
             if trace is not None:
                 trace.subgoals[b].append(int(goals[b]))
 
-    choose(rows)
+    choose(rows, perception.lit)
+    if (fused := _compiled_trial()) is not None and fused.evaluates(agent, world):
+        lit_order = None if trace is None else trace.lit_order  # the same steps, compiled
+        return fused.evaluation_trials(
+            agent, world, goals, targets, (steps, trials), rng, choose, lit_order
+        )
     while not done.all():
         seen = perceived(perception, agent.perception)
         # finished worlds' actions are discarded: a system may skip them (same draws)
@@ -204,7 +209,7 @@ def _run_trials(
         trial[ended] += 1
         clock[ended] = 0
         done |= achieved | (trial >= trials)
-        choose(np.flatnonzero(ended & ~done))
+        choose(np.flatnonzero(ended & ~done), perception.lit)
     return achieved
 
 
