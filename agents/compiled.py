@@ -277,7 +277,7 @@ def act(
 @njit(cache=True, error_model="numpy")
 def _gather(x_a, y_a, rows_a, x_b, rows_b):  # type: ignore[no-untyped-def]
     """The batch: rows ``rows_a`` of ``(x_a, y_a)``, then rows ``rows_b`` of ``x_b`` with
-    target 0 (anti-traces)."""
+    target 0 (anti-traces); the inputs ``(B, in)`` and transposed ``(in, B)``."""
     size_a = len(rows_a)
     x = np.empty((size_a + len(rows_b), x_a.shape[1]))
     y = np.zeros((len(x), y_a.shape[1]))
@@ -286,60 +286,91 @@ def _gather(x_a, y_a, rows_a, x_b, rows_b):  # type: ignore[no-untyped-def]
         y[r] = y_a[rows_a[r]]
     for r in range(len(rows_b)):
         x[size_a + r] = x_b[rows_b[r]]
-    return x, y
+    return x, x.T.copy(), y
 
 
 @njit(cache=True, error_model="numpy")
-def _forward(x, w1, b1, w2, b2, sigmoid):  # type: ignore[no-untyped-def]
-    """Hidden activations ``(B, H)`` and outputs ``(B, out)`` of one network."""
-    h = np.zeros((len(x), w1.shape[1]))
-    out = np.zeros((len(x), w2.shape[1]))
-    for r in range(len(x)):
+def _forward(x_t, w1, b1, w2, b2, sigmoid):  # type: ignore[no-untyped-def]
+    """Hidden activations ``(H, B)`` and outputs ``(out, B)`` of one network for the inputs
+    ``(in, B)``: the batch is the innermost axis, so that every loop runs in SIMD lanes
+    while each sum adds its terms in the order of the formula (input by input, unit by
+    unit)."""
+    batch = x_t.shape[1]
+    h_t = np.zeros((w1.shape[1], batch))
+    out_t = np.zeros((w2.shape[1], batch))
+    for j in range(len(h_t)):
+        row = h_t[j]
+        for k in range(len(x_t)):
+            weight, inputs = w1[k, j], x_t[k]
+            for r in range(batch):
+                row[r] += inputs[r] * weight
+        for r in range(batch):
+            row[r] = _tanh(row[r] + b1[j])
+    for o in range(len(out_t)):
+        row = out_t[o]
+        for j in range(len(h_t)):
+            weight, hidden = w2[j, o], h_t[j]
+            for r in range(batch):
+                row[r] += hidden[r] * weight
+        for r in range(batch):
+            z = row[r] + b2[o]
+            row[r] = 1.0 / (1.0 + np.exp(-z)) if sigmoid else z
+    return h_t, out_t
+
+
+@njit(cache=True, error_model="numpy")
+def _gradients(x, y, h_t, out_t, w2, sigmoid):  # type: ignore[no-untyped-def]
+    """The mean squared error and its gradients with respect to ``(w1, b1, w2, b2)``, from
+    :func:`_forward`'s transposed activations. Each sum over the batch adds its rows in
+    order (the batch is the outer loop there, the units innermost)."""
+    n_out, batch = out_t.shape
+    loss, grad, grad_t = _output_gradients(y, out_t, sigmoid)
+    grad_h_t = np.zeros(h_t.shape)
+    for j in range(len(h_t)):
+        row, hidden = grad_h_t[j], h_t[j]
+        for o in range(n_out):
+            weight, g_out = w2[j, o], grad_t[o]
+            for r in range(batch):
+                row[r] += g_out[r] * weight
+        for r in range(batch):
+            row[r] *= 1.0 - hidden[r] * hidden[r]
+    grad_h, h = grad_h_t.T.copy(), h_t.T.copy()
+    g_w1, g_b1 = np.zeros((x.shape[1], len(h_t))), np.zeros(len(h_t))
+    g_w2_t, g_b2 = np.zeros((n_out, len(h_t))), np.zeros(n_out)
+    for r in range(batch):
         for k in range(x.shape[1]):
-            for j in range(h.shape[1]):
-                h[r, j] += x[r, k] * w1[k, j]
-        for j in range(h.shape[1]):
-            h[r, j] = _tanh(h[r, j] + b1[j])
-        for j in range(h.shape[1]):
-            for o in range(out.shape[1]):
-                out[r, o] += h[r, j] * w2[j, o]
-        for o in range(out.shape[1]):
-            z = out[r, o] + b2[o]
-            out[r, o] = 1.0 / (1.0 + np.exp(-z)) if sigmoid else z
-    return h, out
+            xk = x[r, k]
+            for j in range(len(h_t)):
+                g_w1[k, j] += xk * grad_h[r, j]
+        for j in range(len(h_t)):
+            g_b1[j] += grad_h[r, j]
+        for o in range(n_out):
+            g = grad[r, o]
+            for j in range(len(h_t)):
+                g_w2_t[o, j] += h[r, j] * g
+            g_b2[o] += g
+    return loss, (g_w1, g_b1, g_w2_t.T.copy(), g_b2)
 
 
 @njit(cache=True, error_model="numpy")
-def _gradients(x, y, h, out, w2, sigmoid):  # type: ignore[no-untyped-def]
-    """The mean squared error and its gradients with respect to ``(w1, b1, w2, b2)``."""
-    count = out.size
-    grad = np.empty(out.shape)
+def _output_gradients(y, out_t, sigmoid):  # type: ignore[no-untyped-def]
+    """The mean squared error of the outputs ``(out, B)`` against ``y`` ``(B, out)`` (its
+    terms added row by row) and its gradient with respect to the pre-activations, both
+    ways round."""
+    n_out, batch = out_t.shape
+    count = n_out * batch
+    grad, grad_t = np.empty((batch, n_out)), np.empty((n_out, batch))
     total = 0.0
-    for r in range(len(out)):
-        for o in range(out.shape[1]):
-            err = out[r, o] - y[r, o]
+    for r in range(batch):
+        for o in range(n_out):
+            out = out_t[o, r]
+            err = out - y[r, o]
             total += err * err
             g = 2.0 * err / count
-            grad[r, o] = g * out[r, o] * (1.0 - out[r, o]) if sigmoid else g
-    g_w1, g_b1 = np.zeros((x.shape[1], h.shape[1])), np.zeros(h.shape[1])
-    g_w2, g_b2 = np.zeros(w2.shape), np.zeros(out.shape[1])
-    grad_h = np.zeros(h.shape[1])
-    for r in range(len(x)):
-        grad_h[:] = 0.0
-        for j in range(h.shape[1]):
-            for o in range(out.shape[1]):
-                grad_h[j] += grad[r, o] * w2[j, o]
-            grad_h[j] *= 1.0 - h[r, j] * h[r, j]
-        for k in range(x.shape[1]):
-            for j in range(h.shape[1]):
-                g_w1[k, j] += x[r, k] * grad_h[j]
-        for j in range(h.shape[1]):
-            g_b1[j] += grad_h[j]
-            for o in range(out.shape[1]):
-                g_w2[j, o] += h[r, j] * grad[r, o]
-        for o in range(out.shape[1]):
-            g_b2[o] += grad[r, o]
-    return total / count, (g_w1, g_b1, g_w2, g_b2)
+            g = g * out * (1.0 - out) if sigmoid else g
+            grad[r, o] = g
+            grad_t[o, r] = g
+    return total / count, grad, grad_t
 
 
 @njit(cache=True, error_model="numpy")
@@ -358,9 +389,9 @@ def _fit(x_a, y_a, rows_a, x_b, rows_b, params, m, v, member, step, sigmoid):  #
     batch; ``params``, ``m``, ``v``: the MLP's ``(w1, b1, w2, b2)`` and Adam moments;
     ``step``: Adam's bias-corrected step size. Returns the loss."""
     w1, b1, w2, b2 = params[0][member], params[1][member], params[2][member], params[3][member]
-    x, y = _gather(x_a, y_a, rows_a, x_b, rows_b)
-    h, out = _forward(x, w1, b1, w2, b2, sigmoid)
-    loss, grads = _gradients(x, y, h, out, w2, sigmoid)
+    x, x_t, y = _gather(x_a, y_a, rows_a, x_b, rows_b)
+    h_t, out_t = _forward(x_t, w1, b1, w2, b2, sigmoid)
+    loss, grads = _gradients(x, y, h_t, out_t, w2, sigmoid)
     _adam(w1, m[0][member], v[0][member], grads[0], step)
     _adam(b1, m[1][member], v[1][member], grads[1], step)
     _adam(w2, m[2][member], v[2][member], grads[2], step)
