@@ -78,10 +78,10 @@ def test_only_exact_cases_take_the_compiled_trial() -> None:
     assert not compiled_trial.runs(agent, world, 0)  # its fallback runs in Python
     agent.skills.pos_size[0] = 1
     assert compiled_trial.runs(agent, world, 0)
+    assert compiled_trial.evaluates(agent, run.eval_world)
+    assert not compiled_trial.runs(agent, run.eval_world, 0)  # a batch of worlds
     agent.act = agent.act  # type: ignore[method-assign]  # replaced on the instance
     assert not compiled_trial.runs(agent, world, 0)
-    assert compiled_trial.evaluates(run.agent, run.eval_world)
-    agent.act_skipping_idle = agent.act_skipping_idle  # type: ignore[method-assign]
     assert not compiled_trial.evaluates(agent, run.eval_world)
 
 

@@ -147,7 +147,7 @@ FILE_BLOCKS = {
     "tuning": ("docs/sb3.md", "0.642"),
     "robot-bench": ("docs/robot.md", "117 (89-119)"),
     "fidelity": ("docs/robot.md", "106 / 109"),
-    "learners": ("docs/speed.md", "248.6 / 98.2"),
+    "learners": ("docs/speed.md", "322.5 / 25.5"),
     "kinematic-bench": ("docs/speed.md", "53,017 (49,378-57,350)"),
     "seeds": ("docs/on_demand.md", "260, 140, 440"),
 }
