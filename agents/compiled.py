@@ -296,26 +296,30 @@ def _forward(x_t, w1, b1, w2, b2, sigmoid):  # type: ignore[no-untyped-def]
     while each sum adds its terms in the order of the formula (input by input, unit by
     unit)."""
     batch = x_t.shape[1]
-    h_t = np.zeros((w1.shape[1], batch))
-    out_t = np.zeros((w2.shape[1], batch))
+    h_t = _products_t(x_t, w1)
     for j in range(len(h_t)):
-        row = h_t[j]
-        for k in range(len(x_t)):
-            weight, inputs = w1[k, j], x_t[k]
-            for r in range(batch):
-                row[r] += inputs[r] * weight
         for r in range(batch):
-            row[r] = _tanh(row[r] + b1[j])
+            h_t[j, r] = _tanh(h_t[j, r] + b1[j])
+    out_t = _products_t(h_t, w2)
+    for o in range(len(out_t)):
+        for r in range(batch):
+            z = out_t[o, r] + b2[o]
+            out_t[o, r] = 1.0 / (1.0 + np.exp(-z)) if sigmoid else z
+    return h_t, out_t
+
+
+@njit(cache=True, error_model="numpy")
+def _products_t(inputs_t, weights):  # type: ignore[no-untyped-def]
+    """``(inputs @ weights).T`` for transposed inputs ``(in, B)``: ``(out, B)``, each sum
+    over the inputs in order, the batch innermost (in SIMD lanes)."""
+    out_t = np.zeros((weights.shape[1], inputs_t.shape[1]))
     for o in range(len(out_t)):
         row = out_t[o]
-        for j in range(len(h_t)):
-            weight, hidden = w2[j, o], h_t[j]
-            for r in range(batch):
-                row[r] += hidden[r] * weight
-        for r in range(batch):
-            z = row[r] + b2[o]
-            row[r] = 1.0 / (1.0 + np.exp(-z)) if sigmoid else z
-    return h_t, out_t
+        for j in range(len(inputs_t)):
+            weight, inputs = weights[j, o], inputs_t[j]
+            for r in range(len(row)):
+                row[r] += inputs[r] * weight
+    return out_t
 
 
 @njit(cache=True, error_model="numpy")
@@ -325,15 +329,10 @@ def _gradients(x, y, h_t, out_t, w2, sigmoid):  # type: ignore[no-untyped-def]
     order (the batch is the outer loop there, the units innermost)."""
     n_out, batch = out_t.shape
     loss, grad, grad_t = _output_gradients(y, out_t, sigmoid)
-    grad_h_t = np.zeros(h_t.shape)
+    grad_h_t = _products_t(grad_t, w2.T)
     for j in range(len(h_t)):
-        row, hidden = grad_h_t[j], h_t[j]
-        for o in range(n_out):
-            weight, g_out = w2[j, o], grad_t[o]
-            for r in range(batch):
-                row[r] += g_out[r] * weight
         for r in range(batch):
-            row[r] *= 1.0 - hidden[r] * hidden[r]
+            grad_h_t[j, r] *= 1.0 - h_t[j, r] * h_t[j, r]
     grad_h, h = grad_h_t.T.copy(), h_t.T.copy()
     g_w1, g_b1 = np.zeros((x.shape[1], len(h_t))), np.zeros(len(h_t))
     g_w2_t, g_b2 = np.zeros((n_out, len(h_t))), np.zeros(n_out)

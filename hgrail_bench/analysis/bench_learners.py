@@ -18,13 +18,7 @@ from __future__ import annotations
 import time
 from typing import Any
 
-import numpy as np
-
 from .. import kernels
-from ..agents.utility import UtilityParams, UtilitySkills
-from ..agents.world_model import WorldModel, WorldModelParams
-from ..envs.kinematic import KinematicWorld
-from ..envs.task import ButtonTask
 from ..harness.config import RunConfig, parse_config
 from ..harness.protocol import UnitRun
 from .bench import reference_rates
@@ -59,51 +53,16 @@ def _side_by_side(numpy_us: float, compiled_us: float) -> dict[str, float]:
     }
 
 
-def warm_up_compiled() -> None:
-    """Compile every kernel of ``agents/compiled.py`` and ``envs/compiled.py`` (or load it
-    from numba's cache) on tiny models, so that the first real call does not pay for it (the
-    benches time after this)."""
-    from ..agents import compiled  # late: imports numba
-    from ..envs import compiled as world_kernels
-
-    world = KinematicWorld(ButtonTask.default())
-    world_kernels.move(
-        np.zeros((1, 3)),
-        world.wrist,
-        world._low,
-        world._high,
-        world.task.step_size,
-        world.positions,
-        world._offsets,
-        world._distances,
-        world._inside,
-        world.task.press_radius,
-        np.empty(world._distances.shape, dtype=bool),
-    )
-    rng = np.random.default_rng(0)
-    n = 2
-    model = WorldModel(n, 0.02, WorldModelParams(batch=2, train_steps=1), rng)
-    for _ in range(2):
-        compiled.add_transition(model, np.zeros(n), np.zeros(3), np.ones(n))
-    compiled.train_world_model(model, rng)
-    lit = np.zeros((1, n), dtype=bool)
-    for context in (False, True):
-        skills = UtilitySkills(n, context, UtilityParams(batch=2, train_steps=1), rng)
-        compiled.observe(model, skills, 0, np.zeros(n), np.zeros(3), np.ones(n), lit[0])
-        inputs = skills.features(np.zeros((1, n)), lit)
-        skills._store(0, inputs, np.ones(1), positive=True)
-        skills._store(0, inputs, np.zeros(1), positive=False)
-        compiled.train_skill(skills, 0, rng)
-        for explore in (True, False):
-            compiled.act(
-                skills,
-                np.array([0, 1]),
-                np.zeros((2, n)),
-                np.repeat(lit, 2, 0),
-                model,
-                explore,
-                rng,
-            )
+def warm_up_compiled(config: RunConfig, system: str) -> None:
+    """Compile every kernel the compiled path runs for ``system`` (or load it from numba's
+    cache), on a throwaway seed: two training epochs and an evaluation, so that the
+    benches time no compilation."""
+    kernels.use("compiled")
+    unit = UnitRun(config, system, 1)
+    for epoch in range(2):
+        unit.train_epoch(epoch)
+    unit._evaluate(2)
+    unit.close()
 
 
 def bench_system(config: RunConfig, system: str, epochs: int, evaluations: int) -> dict[str, Any]:
@@ -114,16 +73,14 @@ def bench_system(config: RunConfig, system: str, epochs: int, evaluations: int) 
     :param epochs: training epochs per path.
     :param evaluations: evaluations per path after training.
     """
-    warm_up_compiled()  # compiling is not a step
+    warm_up_compiled(config, system)  # compiling is not a step
     units: dict[str, UnitRun] = {}
     train = dict.fromkeys(PATHS, 0.0)
     train_wall = dict.fromkeys(PATHS, 0.0)
     for path in PATHS:
         kernels.use(path)
         units[path] = UnitRun(config, system, 0)
-        units[path]._evaluate(0)  # warm-up: the compiled path loads its kernels here
-    kernels.use("compiled")
-    UnitRun(config, system, 1).train_epoch(0)  # and its training trial's loop here
+        units[path]._evaluate(0)
     for epoch in range(epochs):
         for path in PATHS:
             kernels.use(path)

@@ -40,6 +40,35 @@ from ..envs.world import World
 
 
 @njit(cache=True, error_model="numpy")
+def _choose(rng, cands, uniforms, skip, goals, agent, world, predicted, actions, chosen):  # type: ignore[no-untyped-def]
+    """``UtilitySkills.act`` on drawn ``cands``: ``agents/compiled.py``'s ``_act`` (into
+    ``actions``), then the random fallback's pick, one uniform draw per world whose skill
+    has no trace (``UtilitySkills._fallback``), in world order; skipped worlds draw too."""
+    wm, skill, traces = agent[0], agent[1], agent[2]
+    distances, lit = world[6], world[9]
+    fallbacks = _act(
+        distances, cands, lit, goals, traces, wm, skill, uniforms, skip, predicted, actions, chosen
+    )
+    if fallbacks:
+        for b in range(len(goals)):
+            if chosen[b] < 0:
+                pick = rng.integers(0, cands.shape[1])
+                if not skip[b]:
+                    actions[b] = cands[b, pick]
+
+
+@njit(cache=True, error_model="numpy")
+def _world_step(world, actions, pressed, now):  # type: ignore[no-untyped-def]
+    """``KinematicWorld.step`` on the world's arrays (:func:`_world_arrays`), in place:
+    ``envs/compiled.py``'s move, then its press rule; ``now`` receives what was achieved."""
+    wrist, low, high, move_size, positions, offsets, distances, inside, radius, lit, rule = world
+    move(
+        actions, wrist, low, high, move_size, positions, offsets, distances, inside, radius, pressed
+    )
+    light(pressed, lit, rule, now)
+
+
+@njit(cache=True, error_model="numpy")
 def _steps(  # type: ignore[no-untyped-def]
     rng, goal, start, steps, softmax, candidates, agent, transitions, memory, world, activated, last
 ):
@@ -56,9 +85,9 @@ def _steps(  # type: ignore[no-untyped-def]
     ``activated``: the buttons achieved in this trial, updated in place; ``last``: those
     the last step achieved. Returns the steps taken here and whether the last one lit the
     goal."""
-    wm, skill, traces, hindsight = agent
+    hindsight = agent[3]
     inputs, targets, first_row, scale, step_size, inverse_scale, context, features = transitions
-    wrist, low, high, move_size, positions, offsets, distances, inside, radius, lit, rule = world
+    distances, lit = world[6], world[9]
     n = distances.shape[1]
     goals = np.full(1, goal)
     no_draws, no_skip = np.zeros(0), np.zeros(1, dtype=np.bool_)
@@ -71,39 +100,11 @@ def _steps(  # type: ignore[no-untyped-def]
     for _ in range(start, steps):
         cands = rng.uniform(-1.0, 1.0, (1, candidates, 3))
         uniforms = rng.random(1) if softmax else no_draws
-        _act(
-            distances,
-            cands,
-            lit,
-            goals,
-            traces,
-            wm,
-            skill,
-            uniforms,
-            no_skip,
-            predicted,
-            actions,
-            chosen,
-        )
-        if chosen[0] < 0:  # no trace yet: the random fallback (UtilitySkills._fallback)
-            actions[0] = cands[0, rng.integers(0, candidates)]
+        _choose(rng, cands, uniforms, no_skip, goals, agent, world, predicted, actions, chosen)
         action = actions[0].copy()
         before[:] = distances[0]
         lit_before[:] = lit[0]
-        move(
-            actions,
-            wrist,
-            low,
-            high,
-            move_size,
-            positions,
-            offsets,
-            distances,
-            inside,
-            radius,
-            pressed,
-        )
-        light(pressed, lit, rule, now)
+        _world_step(world, actions, pressed, now)
         others = False
         for i in range(n):
             activated[i] = activated[i] or now[0, i]
@@ -267,8 +268,7 @@ def _evaluation_steps(  # type: ignore[no-untyped-def]
     clock, ended)``, updated in place; ``lit_order[b, :lit_count[b]]`` receives the buttons
     world ``b`` lights, in order. Returns the batched steps taken."""
     steps, trials, choices = limits
-    wm, skill, traces = agent
-    wrist, low, high, move_size, positions, offsets, distances, inside, radius, lit, rule = world
+    distances, lit = world[6], world[9]
     done = counters[1]
     batch, n = distances.shape
     no_draws = np.zeros(0)
@@ -280,44 +280,12 @@ def _evaluation_steps(  # type: ignore[no-untyped-def]
     while not done.all():
         cands = rng.uniform(-1.0, 1.0, (batch, candidates, 3))
         skip = done.copy()
-        fallbacks = _act(
-            distances,
-            cands,
-            lit,
-            goals,
-            traces,
-            wm,
-            skill,
-            no_draws,
-            skip,
-            predicted,
-            actions,
-            chosen,
-        )
-        if fallbacks:  # not exploring, a fallback is one uniform draw (UtilitySkills._fallback)
-            for b in range(batch):
-                if chosen[b] < 0:
-                    pick = rng.integers(0, candidates)
-                    if not skip[b]:
-                        actions[b] = cands[b, pick]
+        _choose(rng, cands, no_draws, skip, goals, agent, world, predicted, actions, chosen)
         for b in range(batch):
             if done[b]:
                 actions[b] = 0.0  # finished worlds wait: no motion, so no press
         lit_before[:] = lit
-        move(
-            actions,
-            wrist,
-            low,
-            high,
-            move_size,
-            positions,
-            offsets,
-            distances,
-            inside,
-            radius,
-            pressed,
-        )
-        light(pressed, lit, rule, now)
+        _world_step(world, actions, pressed, now)
         taken += 1
         choose = _count_trials(
             now, lit_before, lit, goals, targets, steps, trials, counters, lit_order, lit_count
@@ -386,6 +354,6 @@ def evaluation_trials(
 
 
 kernels.refresh_cache(
-    (_steps, _count_trials, _evaluation_steps),
+    (_choose, _world_step, _steps, _count_trials, _evaluation_steps),
     (__file__, agent_kernels.__file__, world_kernels.__file__, mlp.__file__),
 )
