@@ -145,10 +145,10 @@ FILE_BLOCKS = {
     "run": ("docs/robot.md", "0.87 [0.79, 0.94]"),
     "retention": ("docs/robot.md", "0.36 [0.33, 0.38]"),
     "tuning": ("docs/sb3.md", "0.642"),
-    "robot-bench": ("docs/robot.md", "117 (89-119)"),
+    "robot-bench": ("docs/robot.md", "99 (91-103)"),
     "fidelity": ("docs/robot.md", "106 / 109"),
     "learners": ("docs/speed.md", "322.5 / 25.5"),
-    "kinematic-bench": ("docs/speed.md", "53,017 (49,378-57,350)"),
+    "kinematic-bench": ("docs/speed.md", "39,588 (38,585-43,452)"),
     "seeds": ("docs/on_demand.md", "260, 140, 440"),
 }
 
@@ -223,7 +223,7 @@ def test_a_bad_file_block_is_one_line(tmp_path: Path, figures: dict[str, Any]) -
     (tmp_path / "runs.json").write_text(json.dumps(runs))
     with pytest.raises(UserError, match="differ in fidelity"):
         table("results:fidelity file=runs.json")
-    assert "89-119" in table("results:robot-bench file=runs.json")  # speed may differ
+    assert "91-103" in table("results:robot-bench file=runs.json")  # speed may differ
     with pytest.raises(UserError, match=r"row 'exp1:task\.nothing': give PROTOCOL:CURVE"):
         table("results:seeds systems=hgrail seeds=exp1:2 rows=exp1:task.nothing")
     (tmp_path / "bad.json").write_text("{")
