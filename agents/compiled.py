@@ -428,7 +428,7 @@ def _train_rows(
     """``steps`` gradient steps of ``net``'s ``member`` in one call (:func:`_train`):
     ``a = (x, y, size, count)``, ``b = (x, size, count)``. Adam's step sizes are counted
     here first, as ``MLP.fit_batch`` would count them step by step."""
-    step_sizes = np.array([net.adam_step(member) for _ in range(steps)])
+    step_sizes = net.adam_steps(member, steps)
     sigmoid = net.output == "sigmoid"
     moments = (tuple(net._m), tuple(net._v))
     state = (tuple(net.params), *moments, member, step_sizes, sigmoid)

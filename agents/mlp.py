@@ -125,5 +125,37 @@ class MLP:
         :param member: which network.
         """
         self.updates[member] += 1
-        t = int(self.updates[member])
-        return self.lr * np.sqrt(1.0 - BETA2**t) / (1.0 - BETA1**t)
+        return float(adam_step_sizes(self.lr, int(self.updates[member]) + 1)[-1])
+
+    def adam_steps(self, member: int, count: int) -> np.ndarray:
+        """:meth:`adam_step` ``count`` times, the step sizes as an array (one slice of a
+        shared table instead of ``count`` Python calls).
+
+        :param member: which network.
+        :param count: how many updates.
+        """
+        first = int(self.updates[member]) + 1
+        self.updates[member] += count
+        return adam_step_sizes(self.lr, first + count)[first:]
+
+
+#: step sizes by learning rate, index ``t`` for the ``t``-th update (grown on demand)
+_STEP_SIZES: dict[float, np.ndarray] = {}
+
+
+def adam_step_sizes(lr: float, stop: int) -> np.ndarray:
+    """Adam's bias-corrected step sizes ``lr sqrt(1 - beta2^t) / (1 - beta1^t)`` for
+    ``t < stop`` (index 0 unused), each computed by that scalar formula, once per ``lr``.
+
+    :param lr: the learning rate.
+    :param stop: one past the last ``t`` needed.
+    """
+    table = _STEP_SIZES.get(lr)
+    if table is None or len(table) < stop:
+        size = max(stop, 2 * (0 if table is None else len(table)), 1024)
+        table = np.array(
+            [np.nan] + [lr * np.sqrt(1.0 - BETA2**t) / (1.0 - BETA1**t) for t in range(1, size)]
+        )
+        table.flags.writeable = False
+        _STEP_SIZES[lr] = table
+    return table[:stop]

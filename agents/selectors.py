@@ -59,6 +59,21 @@ def greedy(values: np.ndarray, rng: np.random.Generator | None = None) -> int:
     return int(best[0] if rng is None or len(best) == 1 else rng.choice(best))
 
 
+def sample_index(p: np.ndarray, rng: np.random.Generator) -> int:
+    """An index drawn with probabilities ``p``: ``rng.choice(len(p), p=p)``'s algorithm and
+    its one draw (the normalised cumulative sum searched for a uniform), without its
+    argument checks, which cost twice the draw.
+
+    :param p: ``(A,)`` probabilities, finite and summing to one.
+    :param rng: the generator.
+    """
+    cdf = np.cumsum(p)
+    if not np.isfinite(cdf[-1]):
+        raise ValueError("probabilities contain NaN or infinity")
+    cdf /= cdf[-1]
+    return int(np.searchsorted(cdf, rng.random(), side="right"))
+
+
 def choose(values: np.ndarray, rule: RuleParams, rng: np.random.Generator) -> int:
     """An exploratory choice by ``rule`` (softmax or epsilon-greedy).
 
@@ -67,7 +82,7 @@ def choose(values: np.ndarray, rule: RuleParams, rng: np.random.Generator) -> in
     :param rng: the generator.
     """
     if rule.rule == "softmax":
-        return int(rng.choice(len(values), p=softmax_probabilities(values, rule.temperature)))
+        return sample_index(softmax_probabilities(values, rule.temperature), rng)
     if rng.random() < rule.epsilon:
         return int(rng.integers(len(values)))
     return greedy(values, rng)
@@ -155,4 +170,5 @@ def lit_index(lit: np.ndarray) -> int:
 
     :param lit: ``(n,)`` bool.
     """
-    return int(np.dot(np.asarray(lit, dtype=np.int64), 1 << np.arange(len(lit))))
+    bits = np.asarray(lit, dtype=bool).tolist()  # Python's ints: a dot product costs 8x
+    return sum(1 << i for i, on in enumerate(bits) if on)

@@ -11,6 +11,7 @@ from hgrail_bench.agents.selectors import (
     choose,
     greedy,
     lit_index,
+    sample_index,
     softmax_probabilities,
 )
 
@@ -27,6 +28,22 @@ def test_softmax_choice_frequencies() -> None:
     rule = BanditParams(rule="softmax", temperature=1.0)
     picks = [choose(np.array([0.0, np.log(3.0)]), rule, rng) for _ in range(4000)]
     assert np.mean(picks) == pytest.approx(0.75, abs=0.03)
+
+
+def test_sample_index_is_rng_choice_draw_for_draw() -> None:
+    shapes = np.random.default_rng(2)
+    ours, numpys = np.random.default_rng(3), np.random.default_rng(3)
+    for i in range(3000):
+        p = shapes.random(int(shapes.integers(2, 40))) ** 3
+        if i % 3 == 0:
+            p[shapes.integers(len(p))] = 0.0  # an impossible arm
+        if i % 7 == 0:
+            p = softmax_probabilities(p, temperature=0.01)  # nearly one-hot
+        p /= p.sum()
+        assert sample_index(p, ours) == int(numpys.choice(len(p), p=p))
+    assert ours.random() == numpys.random()  # the streams continue alike
+    with pytest.raises(ValueError, match="NaN"):
+        sample_index(np.array([0.5, np.nan]), ours)
 
 
 def test_epsilon_greedy_frequencies() -> None:

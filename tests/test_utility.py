@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from hgrail_bench import kernels as switch
-from hgrail_bench.agents.mlp import MLP
+from hgrail_bench.agents.mlp import BETA1, BETA2, MLP
 from hgrail_bench.agents.utility import UtilityParams, UtilitySkills
 from hgrail_bench.agents.world_model import WorldModel, WorldModelParams
 from hgrail_bench.envs.kinematic import KinematicWorld
@@ -32,6 +32,16 @@ def test_mlp_gradient_matches_finite_differences() -> None:
     # Adam's first step moves every weight by lr against the sign of its gradient.
     assert np.sign(before[1, 2] - w[1, 2]) == np.sign(numeric)
     assert abs(before[1, 2] - w[1, 2]) == pytest.approx(1e-3, rel=1e-3)
+
+
+def test_adam_steps_are_the_scalar_formula_and_count_like_adam_step() -> None:
+    one, many = (MLP(2, 4, 1, "linear", lr=3e-3, rng=np.random.default_rng(0)) for _ in "ab")
+    for t in range(1, 2500):  # past the table's first size, so it grows once
+        assert one.adam_step(0) == 3e-3 * np.sqrt(1.0 - BETA2**t) / (1.0 - BETA1**t)
+    sizes = np.concatenate([many.adam_steps(0, 8) for _ in range(312)] + [many.adam_steps(0, 3)])
+    reference = MLP(2, 4, 1, "linear", lr=3e-3, rng=np.random.default_rng(0))
+    assert [float(s) for s in sizes] == [reference.adam_step(0) for _ in range(2499)]
+    assert many.updates[0] == one.updates[0] == 2499
 
 
 def test_mlp_members_are_independent_and_forward_agrees() -> None:

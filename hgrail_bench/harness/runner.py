@@ -257,37 +257,49 @@ class RunDir:
 def write_tensorboard(path: Path, records: dict[str, Any]) -> None:
     """TensorBoard events of one seed, derived from its records (so a resumed run writes
     exactly what an uninterrupted one does)."""
-    # TensorBoard's own writer, the one torch's SummaryWriter wraps: not torch (seconds).
-    from tensorboard.compat.proto.event_pb2 import Event
+    # TensorBoard's own protos and record framing, written in this thread: its
+    # EventFileWriter hands every event to a writer thread through a queue of 10, and
+    # that handoff cost more than the rest of the seed's bookkeeping together.
+    from tensorboard.compat.proto.event_pb2 import Event, SourceMetadata
     from tensorboard.compat.proto.summary_pb2 import Summary
-    from tensorboard.summary.writer.event_file_writer import EventFileWriter
+    from tensorboard.summary.writer.record_writer import RecordWriter
 
     # Written aside, then moved in: a worker of a killed run that is still finishing the same
     # seed (Ray's are reaped late) must not delete the files this one is writing.
     staging = path.with_name(f"{path.name}.writing-{os.getpid()}")
     shutil.rmtree(staging, ignore_errors=True)
+    staging.mkdir(parents=True)
     buttons = records["buttons"]
-    events = EventFileWriter(str(staging))
+    now = time.time()
+    name = f"events.out.tfevents.{int(now):010d}.{platform.node()}.{os.getpid()}.0"
+    with open(staging / name, "wb") as file:
+        events = RecordWriter(file)
+        source = SourceMetadata(writer="tensorboard.summary.writer.event_file_writer")
+        header = Event(wall_time=now, file_version="brain.Event:2", source_metadata=source)
+        events.write(header.SerializeToString())
 
-    def add_scalar(tag: str, value: float, step: int) -> None:
-        summary = Summary(value=[Summary.Value(tag=tag, simple_value=float(value))])
-        events.add_event(Event(wall_time=time.time(), step=step, summary=summary))
+        def add_scalar(tag: str, value: float, step: int) -> None:
+            summary = Summary(value=[Summary.Value(tag=tag, simple_value=float(value))])
+            events.write(Event(wall_time=now, step=step, summary=summary).SerializeToString())
 
-    for evaluation in records["evals"]:
-        epoch = evaluation["epoch"]
-        add_scalar("competence/task", evaluation["task_competence"], epoch)
-        add_scalar("competence/skill", evaluation["skill_competence"], epoch)
-        for name, task, skill in zip(buttons, evaluation["task"], evaluation["skill"], strict=True):
-            add_scalar(f"competence_task/{name}", task, epoch)
-            add_scalar(f"competence_skill/{name}", skill, epoch)
-        for name, value in evaluation["scalars"].items():
-            add_scalar(name, value, epoch)
-    train = records["train"]
-    for epoch, (goals, successes) in enumerate(zip(train["goal"], train["success"], strict=True)):
-        add_scalar("charts/train_success", sum(successes) / len(successes), epoch + 1)
-        for b, name in enumerate(buttons):
-            add_scalar(f"selection/{name}", goals.count(b), epoch + 1)
-    events.close()
+        for evaluation in records["evals"]:
+            epoch = evaluation["epoch"]
+            add_scalar("competence/task", evaluation["task_competence"], epoch)
+            add_scalar("competence/skill", evaluation["skill_competence"], epoch)
+            for button, task, skill in zip(
+                buttons, evaluation["task"], evaluation["skill"], strict=True
+            ):
+                add_scalar(f"competence_task/{button}", task, epoch)
+                add_scalar(f"competence_skill/{button}", skill, epoch)
+            for tag, value in evaluation["scalars"].items():
+                add_scalar(tag, value, epoch)
+        train = records["train"]
+        for epoch, (goals, successes) in enumerate(
+            zip(train["goal"], train["success"], strict=True)
+        ):
+            add_scalar("charts/train_success", sum(successes) / len(successes), epoch + 1)
+            for b, button in enumerate(buttons):
+                add_scalar(f"selection/{button}", goals.count(b), epoch + 1)
     shutil.rmtree(path, ignore_errors=True)
     try:
         staging.rename(path)
