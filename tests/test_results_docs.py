@@ -150,6 +150,7 @@ FILE_BLOCKS = {
     "learners": ("docs/speed.md", "322.5 / 25.5"),
     "kinematic-bench": ("docs/speed.md", "39,588 (38,585-43,452)"),
     "seeds": ("docs/on_demand.md", "260, 140, 440"),
+    "runs": ("docs/speed.md", "454 s"),
 }
 
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
+from pathlib import Path
 from typing import Any
 
 from ..errors import UserError
@@ -13,7 +15,15 @@ from .common import Subcommands, check_gl, positive
 def cmd_bench(args: argparse.Namespace) -> None:
     from ..harness.progress import Progress
 
-    if args.learners:
+    if args.runs:
+        result = _bench_runs(args)
+        lines = [
+            f"{name}: {timed['wall_s']:,.1f} s wall, {timed['cpu_s']:,.1f} s CPU "
+            f"(goal {timed['goal_s']:,.0f} s): {timed['command']}; "
+            + _matches_line(timed.get("matches", {}))
+            for name, timed in result["runs"].items()
+        ]
+    elif args.learners:
         from ..analysis.bench_learners import bench_learners
 
         result = bench_learners(epochs=args.epochs)
@@ -78,6 +88,33 @@ def cmd_bench(args: argparse.Namespace) -> None:
     print(json.dumps(result, indent=1) if args.json else "\n".join(lines))
 
 
+def _bench_runs(args: argparse.Namespace) -> dict[str, Any]:
+    import tempfile
+
+    from ..analysis.bench_runs import bench_runs, timed_runs
+    from ..leaderboard.submissions import compare_with_references
+
+    names = timed_runs(args.runs)
+
+    def say(command: str) -> None:
+        print(f"bench --runs: timing `{command}`", file=sys.stderr, flush=True)
+
+    if args.runs_dir is not None:
+        return bench_runs(names, args.workers, args.runs_dir, compare_with_references, say)
+    with tempfile.TemporaryDirectory(prefix="hgrail-bench-runs-") as root:
+        return bench_runs(names, args.workers, Path(root), compare_with_references, say)
+
+
+def _matches_line(matches: dict[str, Any]) -> str:
+    if not matches:
+        return "no reference entry to compare with"
+    parts = [
+        f"{system} {m['seeds_compared']} seeds, {m['diverging_seeds']} diverging"
+        for system, m in matches.items()
+    ]
+    return "against the reference entries: " + ", ".join(parts)
+
+
 def _bench_torchrl(batch: int) -> dict[str, Any]:
     from importlib.util import find_spec
 
@@ -128,6 +165,20 @@ def add_bench(sub: Subcommands) -> None:
         type=positive,
         default=20,
         help="protocol epochs timed by --sb3, and by --learners per system and path",
+    )
+    p.add_argument(
+        "--runs",
+        metavar="NAMES",
+        help="time whole benchmark runs as a user runs them (comma-separated: exp1, exp2, "
+        "random-test), each checked against the reference entries",
+    )
+    p.add_argument(
+        "--workers", type=positive, default=2, help="--runs: worker processes (default: 2)"
+    )
+    p.add_argument(
+        "--runs-dir",
+        type=Path,
+        help="--runs: keep the run directories here (default: a temporary folder, removed)",
     )
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_bench)

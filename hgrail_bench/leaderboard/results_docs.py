@@ -38,7 +38,7 @@ spaces):
   (one column per goal depth) and ``CURVE.METRIC`` (the mean over tasks of a metric's mean
   over seeds).
 
-Eight kinds of block read committed files instead (paths from the repository's root), each
+Nine kinds of block read committed files instead (paths from the repository's root), each
 recomputed from its files every time (a second or two), so that ``--cached`` needs nothing
 stored for them:
 
@@ -62,6 +62,9 @@ stored for them:
   --json``'s runs (``file=``, a list of runs or one): speed and tracking, median (range);
   the twin's fidelity per family of action sequences (the runs must agree).
 - ``results:learners``: ``hgrail-bench bench --learners --json`` (``file=``).
+- ``results:runs``: ``hgrail-bench bench --runs NAMES --json``'s timed runs (``file=``, a list of
+  benches or one): per benchmark, the wall and CPU time, median (range), with the
+  references and the records' agreement with the reference entries.
 """
 
 from __future__ import annotations
@@ -781,6 +784,67 @@ def learners_block(block: Block, root: Path) -> list[str]:
     return lines
 
 
+def runs_block(block: Block, root: Path) -> list[str]:
+    """The table of a ``results:runs`` block: ``hgrail-bench bench --runs ... --json``'s
+    timed runs (``file=``, a list of benches or one), one row per benchmark: its command, the
+    wall and CPU time (median and range over the benches that timed it), the CartPole-v1
+    reference of those benches, what its records gave against the reference entries, and
+    its goal."""
+    benches = _runs(_json_file(block, root))
+    names = list(dict.fromkeys(name for bench in benches for name in bench["runs"]))
+    lines = _markdown(
+        [
+            *("benchmark", "command", "wall time", "CPU time (user + sys)"),
+            *("CartPole-v1 steps/s, same bench", "records against the reference entries"),
+            "goal",
+        ]
+    )
+    for name in names:
+        timed = [(b, b["runs"][name]) for b in benches if name in b["runs"]]
+        if len({run["command"] for _, run in timed}) > 1:
+            raise UserError(f"{block.where()}: the benches time {name} with different commands")
+        cartpole = [
+            rate
+            for bench, _ in timed
+            for rate in (
+                bench["reference"]["before"]["cartpole_v1_steps_per_s"],
+                bench["reference"]["after"]["cartpole_v1_steps_per_s"],
+            )
+        ]
+        dates = sorted({bench["date"][:10] for bench, _ in timed})
+        wall = _median_range([run["wall_s"] for _, run in timed], unit=" s")
+        cells = [
+            f"{markdown_text(timed[0][1]['what'])} ({len(timed)} timed, {', '.join(dates)})",
+            f"`{timed[0][1]['command']}`",
+            f"**{wall}**",
+            _median_range([run["cpu_s"] for _, run in timed], unit=" s"),
+            _median_range(cartpole),
+            _matches([run.get("matches", {}) for _, run in timed]),
+            f"{timed[0][1]['goal_s']:,.0f} s",
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
+def _matches(found: Sequence[Mapping[str, Any]]) -> str:
+    """What timed runs' records gave against the reference entries (``found``: each
+    timing's comparison, by system)."""
+    counts = [sum(m["seeds_compared"] for m in run.values()) for run in found]
+    diverging = [sum(m["diverging_seeds"] for m in run.values()) for run in found]
+    if not any(counts):
+        return "not compared"
+    gaps = [m["largest_relative_diagnostic_gap"] for run in found for m in run.values()]
+    each = f", in each of the {len(found)} timings" if len(found) > 1 else ""
+    if any(diverging):
+        return ", ".join(
+            f"{d} of {c} seeds differ in an outcome" for d, c in zip(diverging, counts, strict=True)
+        )
+    seeds = counts[0] if len(set(counts)) == 1 else sum(counts)
+    return (
+        f"all {seeds} seeds identical in every outcome{each} (diagnostics within {max(gaps):.2g})"
+    )
+
+
 def _markdown(header: Sequence[str]) -> list[str]:
     return ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
 
@@ -799,6 +863,7 @@ FILE_KINDS: dict[str, Callable[[Block, Path], list[str]]] = {
     "robot-bench": robot_bench_block,
     "fidelity": fidelity_block,
     "learners": learners_block,
+    "runs": runs_block,
 }
 
 

@@ -44,7 +44,7 @@ from ..analysis.report import (
 from ..analysis.suite_report import is_suite_dir
 from ..envs.calibration import backend_calibration, stored_calibration
 from ..errors import UserError
-from ..harness.config import RunConfig, parse_config
+from ..harness.config import CODE_KEY, RunConfig, parse_config
 from ..harness.machine import cpu_identity
 from ..harness.metrics import eval_curve, summarize
 from ..harness.runner import RunDir, git_commit, package_versions
@@ -62,7 +62,14 @@ from .ledger import (
     standing,
 )
 from .page import write_page
-from .replicate import DIAGNOSTIC_RTOL, draw_seeds, replication_problem
+from .replicate import (
+    DIAGNOSTIC_RTOL,
+    compare_records,
+    draw_seeds,
+    like,
+    raw_bytes,
+    replication_problem,
+)
 from .schema import DEFAULT_OFFICIAL_DIR as DEFAULT_OFFICIAL_DIR
 from .schema import (
     FORMAT,
@@ -469,6 +476,78 @@ def replicate(
             reason += f" (it was run at commit {data['git_commit'][:12]})"
         raise SubmissionError(path, where + reason)
     return drawn, within, largest
+
+
+def _experiment(config: RunConfig, system: str) -> str:
+    """What a seed of ``system`` ran under, as canonical JSON: the resolved config with that
+    system alone, without its code identity, and without the number of seeds."""
+    data = config.resolved()
+    params = data["systems"][system]
+    data["systems"] = {system: {k: v for k, v in params.items() if k != CODE_KEY}}
+    data.pop("seeds")
+    return json.dumps(data, sort_keys=True)
+
+
+def compare_with_references(
+    references: str, run_dir: Path, submissions_dir: Path | None = None
+) -> dict[str, Any]:
+    """How a run directory's seeds compare with the reference entries, under the replication
+    rule (``verify --rerun``'s): per system, the seeds compared, the first seeds whose
+    outcomes differ (where), and the largest relative gap of a diagnostic.
+
+    :param references: ``PROTOCOL`` (entries ``reference-PROTOCOL_SYSTEM``) or ``suite:NAME``
+        (``reference-NAME_SYSTEM``, the run directory a suite's, one folder per task).
+    """
+    folder = DEFAULT_SUBMISSIONS_DIR if submissions_dir is None else submissions_dir
+    suite = references.startswith("suite:")
+    name = references.removeprefix("suite:")
+    found: dict[str, Any] = {}
+    systems = sorted(
+        path.name
+        for path in (run_dir.glob("tasks/*/raw/*") if suite else run_dir.glob("raw/*"))
+        if path.is_dir()
+    )
+    for system in dict.fromkeys(systems):
+        path = folder / f"reference-{name}_{system}.json.gz"
+        if not path.is_file():
+            continue
+        data = json.loads(_decompressed(path))
+        parts = (
+            [(task, entry, run_dir / "tasks" / task) for task, entry in data["tasks"].items()]
+            if suite
+            else [("", data, run_dir)]
+        )
+        compared, diverging, largest = 0, [], 0.0
+        for task, entry, where in parts:
+            # the same experiment as the entry's (its config as recorded hashes, with today's
+            # defaults filled in, to the run's): compared as verify compares a re-run, with
+            # the entry's own hash
+            same = _experiment(parse_config(entry["config"]), system) == _experiment(
+                load_run_config(where), system
+            )
+            for submitted in entry["runs"]:
+                seed = int(submitted["seed_index"])
+                raw = where / "raw" / system / f"seed_{seed:03d}.json"
+                if not raw.is_file():
+                    continue
+                records = json.loads(raw.read_text())
+                if same:
+                    records["config_hash"] = entry["config_hash"]
+                records = like(records, submitted)
+                comparison = compare_records(json.loads(raw_bytes(records)), submitted)
+                compared += 1
+                largest = max(largest, comparison.largest_relative)
+                if comparison.divergence is not None:
+                    label = f"{task} seed {seed}" if task else f"seed {seed}"
+                    diverging.append(f"{label}: {comparison.divergence.describe()}")
+        found[system] = {
+            "entry": path.name,
+            "seeds_compared": compared,
+            "diverging": diverging[:5],
+            "diverging_seeds": len(diverging),
+            "largest_relative_diagnostic_gap": float(f"{largest:.2g}"),
+        }
+    return found
 
 
 def _protocol_table(name: str, reference: RunConfig | None, entries: Sequence[dict]) -> list[str]:
