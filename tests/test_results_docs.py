@@ -54,7 +54,7 @@ def test_figures_are_of_the_committed_submissions(figures: dict[str, Any]) -> No
 
 def test_the_docs_have_results_blocks(figures: dict[str, Any]) -> None:
     texts = {path.name: path.read_text() for path in doc_files(ROOT)}
-    assert len(list(BLOCK.finditer(texts["README.md"]))) == 1
+    assert len(list(BLOCK.finditer(texts["README.md"]))) == 2  # the headline results, speed
     assert len(list(BLOCK.finditer(texts["results.md"]))) >= 8
     for name, text in texts.items():
         for match in BLOCK.finditer(text):
@@ -74,8 +74,9 @@ def test_no_results_table_is_typed(name: str) -> None:
 
 
 def test_editing_a_number_in_a_table_fails(tmp_path: Path, figures: dict[str, Any]) -> None:
-    (tmp_path / "docs").mkdir()
+    (tmp_path / "docs" / "results").mkdir(parents=True)
     shutil.copy(ROOT / "README.md", tmp_path / "README.md")
+    shutil.copy(ROOT / "docs/results/bench_runs.json", tmp_path / "docs/results")  # its speed
     assert differences(tmp_path, figures) == []
     text = (tmp_path / "README.md").read_text()
     match = BLOCK.search(text)
@@ -85,7 +86,6 @@ def test_editing_a_number_in_a_table_fails(tmp_path: Path, figures: dict[str, An
     assert edited != body
     (tmp_path / "README.md").write_text(text.replace(body, edited))
     assert differences(tmp_path, figures) == ["README.md"]
-    (tmp_path / FIGURES).parent.mkdir(parents=True)
     shutil.copy(ROOT / FIGURES, tmp_path / FIGURES)
     with pytest.raises(UserError, match=r"differ from the records in README\.md"):
         regenerate(tmp_path, SUBMISSIONS, check=True)
@@ -147,7 +147,7 @@ FILE_BLOCKS = {
     "tuning": ("docs/sb3.md", "0.642"),
     "robot-bench": ("docs/robot.md", "99 (91-103)"),
     "fidelity": ("docs/robot.md", "106 / 109"),
-    "learners": ("docs/speed.md", "322.5 / 25.5"),
+    "learners": ("docs/speed.md", "238.0 / 19.2"),
     "kinematic-bench": ("docs/speed.md", "39,588 (38,585-43,452)"),
     "seeds": ("docs/on_demand.md", "260, 140, 440"),
     "runs": ("docs/speed.md", "454 s"),

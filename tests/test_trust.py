@@ -356,3 +356,27 @@ def test_a_new_draw_covers_seeds_not_yet_re_run() -> None:
     assert draw_seeds(runs, 2, done={0, 1, 2}) == [3, 4]
     again = draw_seeds(runs, 3, done={0, 1, 2})
     assert {3, 4} < set(again) and len(again) == 3
+
+
+def test_the_cpu_identity_names_the_generation_that_a_model_name_hides(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Two CPU generations behind one virtual machine's model name ("AMD EPYC") pick
+    different MKL kernels, so a ledger line must tell them apart (docs/trust.md)."""
+    from hgrail_bench.harness import machine
+    from hgrail_bench.records.submission import Cpu
+
+    info = {"vendor_id": "AuthenticAMD", "cpu family": "25", "model": "1", "stepping": "1"}
+    info |= {"model name": "AMD EPYC", "flags": "sse4_2 avx avx2 fma"}
+    monkeypatch.setattr(machine, "_cpuinfo", lambda: info)
+    found = machine.cpu_identity.__wrapped__()
+    assert found["family"] == "AuthenticAMD family 25 model 1 stepping 1"
+    described = machine.describe_cpu(found)  # "AMD EPYC (x86_64, avx2; AuthenticAMD ...)"
+    assert described.endswith(", avx2; AuthenticAMD family 25 model 1 stepping 1)")
+    assert Cpu.model_validate(found).as_json() == found  # a submission keeps it
+    older = {k: v for k, v in found.items() if k != "family"}  # recorded before 2026-12-24
+    assert Cpu.model_validate(older).as_json() == older
+    monkeypatch.setattr(
+        machine, "_cpuinfo", lambda: {"model name": "Neoverse", "Features": "asimd"}
+    )
+    assert "family" not in machine.cpu_identity.__wrapped__()

@@ -47,15 +47,23 @@ def _cpuinfo() -> dict[str, str]:
 @functools.cache
 def cpu_identity() -> dict[str, object]:
     """``{"machine", "model", "simd"}``: the architecture (``x86_64``, ``aarch64``), the CPU
-    model name, and which of :data:`SIMD_FLAGS` it has, in that order."""
+    model name, and which of :data:`SIMD_FLAGS` it has, in that order; and ``family`` on x86
+    (vendor, family, model and stepping numbers), because a virtual machine's model name can
+    be the same for two CPU generations whose math libraries pick different kernels (torch's
+    MKL does: ``docs/trust.md``)."""
     info = _cpuinfo()
     flags = set((info.get("flags") or info.get("Features") or "").split())
     model = info.get("model name") or info.get("Hardware") or platform.processor() or "unknown"
-    return {
+    found: dict[str, object] = {
         "machine": platform.machine(),
         "model": model,
         "simd": [flag for flag in SIMD_FLAGS if flag in flags],
     }
+    numbers = [info.get(key) for key in ("vendor_id", "cpu family", "model", "stepping")]
+    if all(numbers):
+        vendor, family, number, stepping = numbers
+        found["family"] = f"{vendor} family {family} model {number} stepping {stepping}"
+    return found
 
 
 def describe_cpu(cpu: object) -> str:
@@ -65,4 +73,5 @@ def describe_cpu(cpu: object) -> str:
     simd = cpu.get("simd") or []
     widest = next((f for f in ("avx512f", "avx2", "avx", "sve2", "sve", "asimd") if f in simd), "")
     isa = f"{cpu.get('machine', '?')}, {widest}" if widest else str(cpu.get("machine", "?"))
-    return f"{cpu.get('model', 'unknown')} ({isa})"
+    family = cpu.get("family")
+    return f"{cpu.get('model', 'unknown')} ({isa}{f'; {family}' if family else ''})"

@@ -211,6 +211,7 @@ class RunDir:
                 "git_commit": git_commit(),
                 "cpu": cpu_identity(),  # which SIMD kernels computed the floats
                 "kernels": kernels.active(),  # the learners' NumPy or compiled path
+                "mkl_cbwr": os.environ.get("MKL_CBWR"),  # torch's MKL branch (docs/trust.md)
                 "calibration": backend_calibration(config.backend),
                 # what code each system is (an outside system's distribution and commit)
                 "systems": {

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import gzip
 import json
+import os
 import sys
 import time
 import zlib
@@ -383,6 +384,7 @@ def rerun_entry(
         "when": ledger_io.now(),
         "cpu": cpu_identity(),
         "kernels": kernels.active(),  # the learners' NumPy or compiled path re-ran it
+        "mkl_cbwr": os.environ.get("MKL_CBWR"),  # torch's MKL branch (docs/trust.md)
         "versions": package_versions(),
         "commit": git_commit(),
         "source": source,

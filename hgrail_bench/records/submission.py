@@ -34,6 +34,7 @@ class Cpu(RecordModel):
     machine: StrictStr
     model: StrictStr
     simd: list[StrictStr]
+    family: StrictStr | None = None  # recorded since 2026-12-24 (x86 only)
 
 
 class TaskResults(RecordModel):
