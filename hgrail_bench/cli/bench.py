@@ -16,11 +16,13 @@ def cmd_bench(args: argparse.Namespace) -> None:
     from ..harness.progress import Progress
 
     if args.runs:
+        from ..leaderboard.results_docs import matches_text
+
         result = _bench_runs(args)
         lines = [
             f"{name}: {timed['wall_s']:,.1f} s wall, {timed['cpu_s']:,.1f} s CPU "
-            f"(goal {timed['goal_s']:,.0f} s): {timed['command']}; "
-            + _matches_line(timed.get("matches", {}))
+            f"(goal {timed['goal_s']:,.0f} s): {timed['command']}; against the reference entries: "
+            + matches_text([timed.get("matches", {})])
             for name, timed in result["runs"].items()
         ]
     elif args.learners:
@@ -103,16 +105,6 @@ def _bench_runs(args: argparse.Namespace) -> dict[str, Any]:
         return bench_runs(names, args.workers, args.runs_dir, compare_with_references, say)
     with tempfile.TemporaryDirectory(prefix="hgrail-bench-runs-") as root:
         return bench_runs(names, args.workers, Path(root), compare_with_references, say)
-
-
-def _matches_line(matches: dict[str, Any]) -> str:
-    if not matches:
-        return "no reference entry to compare with"
-    parts = [
-        f"{system} {m['seeds_compared']} seeds, {m['diverging_seeds']} diverging"
-        for system, m in matches.items()
-    ]
-    return "against the reference entries: " + ", ".join(parts)
 
 
 def _bench_torchrl(batch: int) -> dict[str, Any]:

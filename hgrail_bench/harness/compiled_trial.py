@@ -23,6 +23,7 @@ perception's distances and lit state.
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import TypeGuard
 
 import numpy as np
 from numba import njit
@@ -32,7 +33,7 @@ from ..agents import compiled as agent_kernels
 from ..agents import mlp
 from ..agents.base import Agent
 from ..agents.compiled import _act, _observe
-from ..agents.grail import GrailSystem, UtilitySystem
+from ..agents.grail import UtilitySystem
 from ..envs import compiled as world_kernels
 from ..envs.compiled import light, move
 from ..envs.kinematic import KinematicWorld
@@ -133,19 +134,25 @@ def _steps(  # type: ignore[no-untyped-def]
     return taken, False
 
 
+def _built_in(agent: Agent, world: World, methods: tuple[str, ...]) -> TypeGuard[UtilitySystem]:
+    """Whether ``agent`` is a built-in utility-model system whose ``methods`` are
+    ``UtilitySystem``'s (neither overridden by its class nor replaced on the instance), in
+    the kinematic world: what the compiled loops compute in its place."""
+    if not isinstance(agent, UtilitySystem) or type(world) is not KinematicWorld:
+        return False
+    kind = type(agent)
+    return all(getattr(kind, name) is getattr(UtilitySystem, name) for name in methods) and not (
+        set(methods) & vars(agent).keys()
+    )
+
+
 def runs(agent: Agent, world: World, goal: int) -> bool:
     """Whether :func:`trial` runs this training trial exactly: a built-in utility-model
     system (its ``act`` and ``observe`` neither overridden nor replaced, not behind a process
     boundary), one kinematic world, and a skill with a trace or the random fallback (the
     novelty fallback's sums are NumPy's, in Python)."""
-    if not isinstance(agent, UtilitySystem) or type(world) is not KinematicWorld:
-        return False
-    kind = type(agent)
     return (
-        kind.act is UtilitySystem.act
-        and kind.observe is GrailSystem.observe
-        and kind._observe_skill is UtilitySystem._observe_skill
-        and not {"act", "observe"} & vars(agent).keys()  # nor replaced on the instance
+        _built_in(agent, world, ("act", "observe", "_observe_skill"))
         and world.batch_size == 1
         and (agent.skills.pos_size[goal] > 0 or agent.skills.params.fallback == "random")
     )
@@ -299,14 +306,7 @@ def evaluates(agent: Agent, world: World) -> bool:
     """Whether :func:`evaluation_trials` runs ``_run_trials`` exactly for this agent and
     world: a built-in utility-model system (``act`` and ``act_skipping_idle`` neither
     overridden nor replaced) in a batch of kinematic worlds."""
-    if not isinstance(agent, UtilitySystem) or type(world) is not KinematicWorld:
-        return False
-    kind = type(agent)
-    return (
-        kind.act is UtilitySystem.act
-        and kind.act_skipping_idle is UtilitySystem.act_skipping_idle
-        and not {"act", "act_skipping_idle"} & vars(agent).keys()
-    )
+    return _built_in(agent, world, ("act", "act_skipping_idle"))
 
 
 def evaluation_trials(

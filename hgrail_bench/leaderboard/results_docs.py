@@ -819,14 +819,14 @@ def runs_block(block: Block, root: Path) -> list[str]:
             f"**{wall}**",
             _median_range([run["cpu_s"] for _, run in timed], unit=" s"),
             _median_range(cartpole),
-            _matches([run.get("matches", {}) for _, run in timed]),
+            matches_text([run.get("matches", {}) for _, run in timed]),
             f"{timed[0][1]['goal_s']:,.0f} s",
         ]
         lines.append("| " + " | ".join(cells) + " |")
     return lines
 
 
-def _matches(found: Sequence[Mapping[str, Any]]) -> str:
+def matches_text(found: Sequence[Mapping[str, Any]]) -> str:
     """What timed runs' records gave against the reference entries (``found``: each
     timing's comparison, by system)."""
     counts = [sum(m["seeds_compared"] for m in run.values()) for run in found]

@@ -45,10 +45,10 @@ from ..analysis.report import (
 from ..analysis.suite_report import is_suite_dir
 from ..envs.calibration import backend_calibration, stored_calibration
 from ..errors import UserError
-from ..harness.config import CODE_KEY, RunConfig, parse_config
+from ..harness.config import RunConfig, parse_config
 from ..harness.machine import cpu_identity
 from ..harness.metrics import eval_curve, summarize
-from ..harness.runner import RunDir, git_commit, package_versions
+from ..harness.runner import RunDir, git_commit, only_systems, package_versions
 from ..harness.shipped import DEFAULT_SUBMISSIONS_DIR as DEFAULT_SUBMISSIONS_DIR
 from ..harness.storage import atomic_write_text, load_json, safe_filename
 from ..harness.systems import resolve_system
@@ -481,13 +481,9 @@ def replicate(
 
 
 def _experiment(config: RunConfig, system: str) -> str:
-    """What a seed of ``system`` ran under, as canonical JSON: the resolved config with that
-    system alone, without its code identity, and without the number of seeds."""
-    data = config.resolved()
-    params = data["systems"][system]
-    data["systems"] = {system: {k: v for k, v in params.items() if k != CODE_KEY}}
-    data.pop("seeds")
-    return json.dumps(data, sort_keys=True)
+    """What a seed of ``system`` ran under: the hash of the config with that system alone,
+    whatever its number of seeds."""
+    return only_systems(config, [system]).model_copy(update={"seeds": 1}).config_hash()
 
 
 def compare_with_references(
