@@ -116,6 +116,10 @@ class Agent(ABC):
     #: the protocol then scores the curriculum it implies against the graph in force and
     #: logs ``curriculum_precision`` and ``curriculum_recall`` (the agent never sees the graph).
     stores_curriculum: ClassVar[bool] = False
+    #: whether its seeds may train as a batch: the runner then runs the seeds of one worker
+    #: as threads of one process whose gradient steps are batched (``agents/seed_batch.py``);
+    #: a seed's numbers are the same alone and in a batch.
+    trains_seeds_together: ClassVar[bool] = False
 
     def __init__(self, task: TaskView, params: _BaseParams, seed: int) -> None:
         self.task = task

@@ -8,37 +8,27 @@ were.
 
 from __future__ import annotations
 
-from typing import Any, ClassVar, cast
+from typing import ClassVar, cast
 
-import numpy as np
-from pydantic import Field, create_model
-
-from ..envs.world import ObsMode, Perception
 from .bandit_mdb import BanditMDB, BanditMDBParams
 from .base import Params, TaskView
-from .grail import GrailSystem
 from .hgrail import HGrail, HGrailParams
 from .mgrail import MGrail, MGrailGreedyChain, MGrailParams
 from .sb3_skills import PPOSkillParams, SACSkillParams, SB3SkillParams, SB3Skills
+from .skill_systems import LearntSkillSystem, with_skills
 
 
 def with_sb3_skills(base: type[Params]) -> type[Params]:
     """``base`` (a GRAIL system's parameters) with SB3 skills in place of the utility skills
     and without the world model they plan with; every other field as in ``base``."""
-    fields: dict[str, Any] = {
-        name: (info.annotation, info)
-        for name, info in base.model_fields.items()
-        if name not in ("skills", "world_model")
-    }
-    fields["skills"] = (
+    model = with_skills(
+        base,
         SB3SkillParams,
-        Field(
-            default_factory=SACSkillParams,
-            description="the SB3 skill learner: {kind: sac, ...} (SAC+HER) or {kind: ppo, ...}",
-        ),
+        SACSkillParams,
+        "the SB3 skill learner: {kind: sac, ...} (SAC+HER) or {kind: ppo, ...}",
+        "SB3",
+        __name__,
     )
-    name = base.__name__.removesuffix("Params") + "SB3Params"
-    model = create_model(name, __base__=Params, __module__=__name__, **fields)
     model.__doc__ = f"{base.__doc__} Skills: one goal-conditioned SB3 model."
     return model
 
@@ -49,7 +39,7 @@ MGrailSB3Params = with_sb3_skills(MGrailParams)
 BanditMDBSB3Params = with_sb3_skills(BanditMDBParams)
 
 
-class SB3SkillSystem(GrailSystem):
+class SB3SkillSystem(LearntSkillSystem):
     """The skill hooks of :class:`~agents.grail.GrailSystem` filled by :class:`SB3Skills`.
 
     Put before a GRAIL system in the bases (``class HGrailSB3(SB3SkillSystem, HGrail)``): the
@@ -65,7 +55,6 @@ class SB3SkillSystem(GrailSystem):
     :param seed: seeds every random number drawn in training (and the SB3 model).
     """
 
-    perception: ClassVar[ObsMode] = "vector"
     uses_torch: ClassVar[bool] = True
     skills: SB3Skills
 
@@ -73,44 +62,6 @@ class SB3SkillSystem(GrailSystem):
         # self.params is a with_sb3_skills model (built at run time), whose skills are SB3's.
         skill_params = cast("SACSkillParams | PPOSkillParams", self.params.skills)
         self.skills = SB3Skills(task, skill_params, self.context, seed)
-
-    def act(
-        self, goals: np.ndarray, perception: Perception, explore: bool, rng: np.random.Generator
-    ) -> np.ndarray:
-        return self.skills.act(goals, perception, explore, rng)
-
-    def _observe_skill(
-        self,
-        goal: int,
-        perception: Perception,
-        action: np.ndarray,
-        next_perception: Perception,
-        activated: np.ndarray,
-    ) -> None:
-        self.skills.observe(goal, perception, action, next_perception, activated)
-
-    def _train_skill(
-        self, goal: int, success: bool, lit_before: np.ndarray, lit: np.ndarray
-    ) -> None:
-        self.skills.end_trial(goal, success, lit_before, lit)
-
-    def _skill_scalars(self) -> dict[str, float]:
-        return self.skills.scalars()
-
-    def state_dict(self) -> dict[str, Any]:
-        skills = self.skills
-        del self.skills  # not deep-copied: the SB3 model saves its own state
-        try:
-            state = super().state_dict()
-        finally:
-            self.skills = skills
-        state["skills"] = skills.state_dict()
-        return state
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        state = dict(state)
-        self.skills.load_state_dict(state.pop("skills"))
-        super().load_state_dict(state)
 
 
 # SB3 skills replace the utility skills the system inherits.

@@ -30,6 +30,8 @@ TARGETS: dict[str, str] = {
     "mgrail_chain_sac": "grail_sb3:MGrailChainSB3",
     "bandit_mdb_sac": "grail_sb3:BanditMDBSB3",
     "hier_sb3": "hier_sb3:HierSB3",
+    # TorchRL skills, seeds trained as a batch (the torchrl extra)
+    "hgrail_torchrl": "grail_torchrl:HGrailTorchRL",
     # the given-skills track: scripted skills (scripted_skills.py)
     "infer_scripted": "scripted_skills:InferredPreconditions",
     "infer_explore_scripted": "scripted_skills:ExploringInferredPreconditions",

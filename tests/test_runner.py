@@ -342,7 +342,7 @@ def test_a_worker_whose_driver_died_checkpoints_and_stops(
 
     monkeypatch.setattr(os, "_exit", exit_raises)  # the pool's worker exits, once stopped
     with pytest.raises(SystemExit):
-        runner._run_unit_in_worker(config.resolved(), Unit("random", 1), str(out))
+        runner._run_job_in_worker(config.resolved(), (Unit("random", 1),), str(out))
     assert runner._resumed_epochs(run_dir, Unit("random", 1)) == 1
 
 

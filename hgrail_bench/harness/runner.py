@@ -42,6 +42,7 @@ from typing import Any, cast
 import yaml
 
 from .. import kernels
+from ..agents.seed_batch import BATCHER
 from ..envs.backends import BACKENDS
 from ..envs.calibration import backend_calibration, stored_calibration
 from ..errors import UserError
@@ -57,6 +58,7 @@ from .storage import (
     make_output_dir,
     read_json,
 )
+from .systems import resolve_system
 
 PACKAGES = (
     "hgrail-bench",
@@ -369,6 +371,79 @@ def run_unit(
     return unit
 
 
+class _EitherStop:
+    """Set when either flag is: the run's stop, or a failure of a seed of the same job."""
+
+    def __init__(self, *flags: StopFlag | None) -> None:
+        self.flags = [f for f in flags if f is not None]
+
+    def is_set(self) -> bool:
+        return any(f.is_set() for f in self.flags)
+
+
+def run_job(
+    config_data: dict[str, Any],
+    units: Sequence[Unit],
+    root: str,
+    progress: ProgressQueue | None = None,
+    stop: StopFlag | None = None,
+    isolated: bool = False,
+) -> list[Unit]:
+    """Run a job's units to the end in this process; return those stopped (checkpointed).
+
+    One unit runs as :func:`run_unit`. Several (the seeds of a system that trains its seeds
+    together) run as threads whose gradient steps are batched (``agents/seed_batch.py``);
+    the first failure stops the others at the end of their epoch, and is raised.
+    """
+    if len(units) == 1:
+        try:
+            run_unit(config_data, units[0], root, progress, stop, isolated)
+        except UnitStopped:
+            return list(units)
+        return []
+    failed = threading.Event()
+    either = _EitherStop(stop, failed)
+    stopped: list[Unit] = []
+    errors: list[BaseException] = []
+
+    def one(unit: Unit) -> None:
+        with BATCHER.member():
+            try:
+                run_unit(config_data, unit, root, progress, either, isolated)
+            except UnitStopped:
+                stopped.append(unit)
+            except BaseException as error:
+                errors.append(error)
+                failed.set()
+
+    threads = [threading.Thread(target=one, args=(u,), name=u.stem) for u in units]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    if errors:
+        raise errors[0]
+    return [u for u in units if u in stopped]
+
+
+def plan_jobs(
+    config: RunConfig, units: Sequence[Unit], workers: int, isolated: bool
+) -> list[tuple[Unit, ...]]:
+    """The units as jobs: each unit alone, except the seeds of a system that trains its
+    seeds together (:attr:`~agents.base.Agent.trains_seeds_together`), dealt round-robin
+    into one job per worker (an isolated agent runs alone: its process is its own)."""
+    jobs: list[tuple[Unit, ...]] = []
+    for system in dict.fromkeys(u.system for u in units):
+        mine = [u for u in units if u.system == system]
+        cls = resolve_system(config.system_type(system), f"systems.{system}.type")
+        if cls.trains_seeds_together and not isolated and len(mine) > 1:
+            groups = min(workers, len(mine))
+            jobs += [tuple(mine[i::groups]) for i in range(groups)]
+        else:
+            jobs += [(u,) for u in mine]
+    return jobs
+
+
 def _resumed_epochs(run_dir: RunDir, unit: Unit) -> int:
     """Epochs already done by an unfinished unit, for the progress bar."""
     path = run_dir.checkpoint(unit)
@@ -548,15 +623,13 @@ def _orphaned() -> bool:
     return _DRIVER_PID is not None and os.getppid() != _DRIVER_PID
 
 
-def _run_unit_in_worker(*args: Any) -> Unit:
-    """:func:`run_unit` in a pool's worker, which exits once an orphaned unit has stopped
+def _run_job_in_worker(*args: Any) -> list[Unit]:
+    """:func:`run_job` in a pool's worker, which exits once an orphaned job has stopped
     (it is checkpointed, and nobody is left to hand the worker more work)."""
-    try:
-        return run_unit(*args)
-    except UnitStopped:
-        if _orphaned():
-            os._exit(0)
-        raise
+    stopped = run_job(*args)
+    if stopped and _orphaned():
+        os._exit(0)
+    return stopped
 
 
 def _start_manager() -> None:
@@ -574,21 +647,19 @@ def _start_manager() -> None:
 
 def _run_sequential(
     data: dict[str, Any],
-    units: Sequence[Unit],
+    jobs: Sequence[tuple[Unit, ...]],
     root: Path,
     progress: RunProgress,
     isolated: bool = False,
 ) -> list[Unit]:
     stop = threading.Event()
     with _StopOnInterrupt(stop, progress):
-        for i, unit in enumerate(units):
-            try:
-                run_unit(data, unit, str(root), _LocalProgress(progress), stop, isolated)
-            except UnitStopped:
-                return list(units[i:])
-            progress.unit_finished()
-            if stop.is_set():
-                return list(units[i + 1 :])
+        for i, job in enumerate(jobs):
+            stopped = run_job(data, job, str(root), _LocalProgress(progress), stop, isolated)
+            for _ in range(len(job) - len(stopped)):
+                progress.unit_finished()
+            if stopped or stop.is_set():
+                return [*stopped, *(u for later in jobs[i + 1 :] for u in later)]
     return []
 
 
@@ -602,8 +673,9 @@ def _run_local(
 ) -> list[Unit]:
     """Run ``units`` in ``workers`` processes; return those left unfinished by a Ctrl-C."""
     data = config.resolved()
-    if workers <= 1:
-        return _run_sequential(data, units, root, progress, isolated)
+    jobs = plan_jobs(config, units, workers, isolated)
+    if workers <= 1 or len(jobs) == 1:
+        return _run_sequential(data, jobs, root, progress, isolated)
     context = get_context("spawn")  # no torch or MuJoCo state inherited by a fork
     manager = SyncManager(ctx=context)
     manager.start(_start_manager)
@@ -614,31 +686,30 @@ def _run_local(
         pool = ProcessPoolExecutor(workers, mp_context=context, initializer=_ignore_interrupts)
         try:
             futures = {
-                pool.submit(_run_unit_in_worker, data, u, str(root), queue, stop, isolated): u
-                for u in units
+                pool.submit(_run_job_in_worker, data, job, str(root), queue, stop, isolated): job
+                for job in jobs
             }
-            pending: set[Future[Unit]] = set(futures)
+            pending: set[Future[list[Unit]]] = set(futures)
             last: dict[Unit, int] = {}
             while pending:
                 if asked.is_set() and not stop.is_set():
                     stop.set()
                     for future in pending:
-                        future.cancel()  # units not started yet stay unstarted
+                        future.cancel()  # jobs not started yet stay unstarted
                 done, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
                 while not queue.empty():
                     unit, epochs = queue.get()
                     progress.advance(epochs - last.get(unit, epochs - 1))
                     last[unit] = epochs
                 for future in done:
+                    job = futures[future]
                     if future.cancelled():
-                        unfinished.append(futures[future])
+                        unfinished += job
                         continue
-                    try:
-                        future.result()  # a worker's exception surfaces here
-                    except UnitStopped:
-                        unfinished.append(futures[future])
-                        continue
-                    progress.unit_finished()
+                    stopped = future.result()  # a worker's exception surfaces here
+                    unfinished += stopped
+                    for _ in range(len(job) - len(stopped)):
+                        progress.unit_finished()
         except BaseException:
             # A second Ctrl-C (or a worker's error): stop the other workers now, not after
             # their runs; their checkpoints are written atomically, so none is half-written.
@@ -663,13 +734,16 @@ def _run_ray(
         raise UserError("--ray needs Ray: pip install 'hgrail-bench[ray]'") from None
     if not ray.is_initialized():
         ray.init(address=os.environ.get("RAY_ADDRESS"), ignore_reinit_error=True)
-    remote = ray.remote(num_cpus=1)(run_unit)
+    remote = ray.remote(num_cpus=1)(run_job)
     data = config.resolved()
-    pending = [remote.remote(data, unit, str(root), None, None, isolated) for unit in units]
-    while pending:
-        done, pending = ray.wait(pending, num_returns=1)
+    jobs = plan_jobs(config, units, len(units), isolated)  # a job per seed or per batch
+    pending = {remote.remote(data, job, str(root), None, None, isolated): job for job in jobs}
+    waiting = list(pending)
+    while waiting:
+        done, waiting = ray.wait(waiting, num_returns=1)
         ray.get(done)
-        progress.unit_finished()
+        for _ in pending[done[0]]:
+            progress.unit_finished()
     return []
 
 
