@@ -279,6 +279,17 @@ TINY_EXP1 = {
     "metrics": {"bootstrap": 50},
     "systems": {"hgrail": {}},
 }
+#: the TorchRL skills' experiment 1 shrunk the same way, two seeds (trained as one batch)
+TINY_EXP1_TORCHRL = {
+    **TINY_EXP1,
+    "name": "exp1_torchrl",
+    "seeds": 2,
+    "systems": {
+        "hgrail_torchrl": {
+            "skills": {"learning_starts": 5, "batch_size": 8, "wait_for_reward": False}
+        }
+    },
+}
 #: the page's training budget, cut to a test's
 TINY_TRAINING = {"--iterations": "2", "--worlds": "16"}
 
@@ -299,6 +310,7 @@ def sandbox(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
     leaderboard/submissions/, and the example beside it."""
     (tmp_path / "configs").mkdir()
     (tmp_path / "configs" / "exp1.yaml").write_text(yaml.safe_dump(TINY_EXP1))
+    (tmp_path / "configs" / "exp1_torchrl.yaml").write_text(yaml.safe_dump(TINY_EXP1_TORCHRL))
     (tmp_path / "leaderboard" / "submissions").mkdir(parents=True)
     monkeypatch.setattr(leaderboard_schema, "DEFAULT_OFFICIAL_DIR", tmp_path / "configs")
     monkeypatch.setattr(
@@ -335,6 +347,8 @@ def test_walk_through(
         assert main(args) == 0, command
         outputs[args[0]] = capsys.readouterr().out
     assert list(outputs) == ["train", "check-agent", "run", "report", "submit", "leaderboard"]
+    batched = sandbox / "runs" / "exp1_torchrl" / "raw" / "hgrail_torchrl"
+    assert sorted(p.name for p in batched.iterdir()) == ["seed_000.json", "seed_001.json"]
     assert "iteration 2/2: success" in outputs["train"]
     assert (sandbox / "runs" / "torchrl-reach" / "policy.pt").is_file()
     assert all(f"ok  {contract}" in outputs["check-agent"] for contract in CONTRACTS)

@@ -204,3 +204,16 @@ def test_a_failing_batched_step_fails_every_seed_in_it() -> None:
     for thread in threads:
         thread.join(timeout=10)
     assert errors == ["boom", "boom"]
+
+
+def test_without_the_extra_the_system_is_a_one_line_error(monkeypatch: pytest.MonkeyPatch) -> None:
+    import sys
+
+    from hgrail_bench.harness.config import ConfigError
+
+    for name in [m for m in sys.modules if m.split(".")[0] in ("torchrl", "tensordict")]:
+        monkeypatch.setitem(sys.modules, name, None)  # importing it now fails
+    for name in [m for m in sys.modules if m.endswith(("grail_torchrl", "torchrl_sac"))]:
+        monkeypatch.delitem(sys.modules, name)
+    with pytest.raises(ConfigError, match=r"needs '(torchrl|tensordict)'.*hgrail-bench\[torchrl\]"):
+        parse_config({"systems": {"hgrail_torchrl": {}}})

@@ -133,6 +133,10 @@ def make_agent(cls: type[Agent], params: Mapping[str, Any], view: TaskView, seed
     return cls(view, validated, seed)
 
 
+#: the optional extra that installs a module a built-in system needs
+EXTRA_OF_MODULE = {"torchrl": "torchrl", "tensordict": "torchrl"}
+
+
 def resolve_system(spec: str, field: str = "type") -> type[Agent]:
     """The agent class a config's ``type`` names.
 
@@ -144,7 +148,14 @@ def resolve_system(spec: str, field: str = "type") -> type[Agent]:
     if ":" in spec:
         target = _import_path(spec, field)
     elif spec in builtins:
-        return builtins[spec]
+        try:
+            return builtins[spec]
+        except ModuleNotFoundError as error:  # an optional extra's system, not installed
+            extra = EXTRA_OF_MODULE.get((error.name or "").partition(".")[0])
+            how = f" (pip install 'hgrail-bench[{extra}]')" if extra else ""
+            raise ConfigError(
+                field, f"system {spec!r} needs {error.name!r}, which is not installed{how}"
+            ) from None
     elif (ep := _entry_points().get(spec)) is not None:
         target = _load_entry_point(ep, field)
     else:
