@@ -217,3 +217,28 @@ def test_without_the_extra_the_system_is_a_one_line_error(monkeypatch: pytest.Mo
         monkeypatch.delitem(sys.modules, name)
     with pytest.raises(ConfigError, match=r"needs '(torchrl|tensordict)'.*hgrail-bench\[torchrl\]"):
         parse_config({"systems": {"hgrail_torchrl": {}}})
+
+
+def test_a_stopped_batch_checkpoints_every_seed_and_resumes_to_the_same_records(
+    tmp_path: Path,
+) -> None:
+    config = tiny(seeds=2, epochs=4)
+    units = (Unit("hgrail_torchrl", 0), Unit("hgrail_torchrl", 1))
+    straight, stopped = tmp_path / "straight", tmp_path / "stopped"
+    for root in (straight, stopped):
+        RunDir(root).prepare(config)
+    assert runner.run_job(config.resolved(), units, str(straight)) == []
+    stop = threading.Event()
+
+    class StopAfterTwoEpochs:
+        def put(self, item: tuple[Unit, int]) -> None:
+            if item[1] >= 2:
+                stop.set()
+
+    left = runner.run_job(config.resolved(), units, str(stopped), StopAfterTwoEpochs(), stop)
+    assert sorted(left, key=lambda u: u.seed_index) == list(units)  # both checkpointed
+    assert all(RunDir(stopped).checkpoint(u).exists() for u in units)
+    assert runner.run_job(config.resolved(), units, str(stopped)) == []  # resumed
+    for unit in units:
+        name = Path("raw") / unit.system / f"{unit.stem}.json"
+        assert (stopped / name).read_bytes() == (straight / name).read_bytes()
