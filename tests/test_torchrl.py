@@ -189,6 +189,7 @@ def test_the_bench_times_both_collectors_and_their_ratio(
         native_batches=1,
         wrapped_frames=40,
         wrapped_batches=1,
+        batched_seeds=3,
     )
     monkeypatch.setattr(bench_torchrl, "bench_torchrl", tiny)
     (command,) = [c for c in doc_commands() if c.startswith("hgrail-bench bench")]
@@ -201,6 +202,10 @@ def test_the_bench_times_both_collectors_and_their_ratio(
     assert result["ratio"] == pytest.approx(native / wrapped, rel=1 / wrapped + 0.01)
     assert result["wrapped"]["env"].startswith("ParallelEnv(2, GymEnv(")
     assert result["wrapped_serial"]["collected_steps_per_s"] > 0
+    step = result["gradient_step"]
+    assert step["alone"]["seeds"] == 1 and step["batched"]["seeds"] == 3
+    assert step["batched"]["ms_per_call"] == pytest.approx(3 * step["batched"]["ms_per_seed"], 0.01)
+    assert step["ratio_per_seed"] > 0 and step["mkl_cbwr"] == "COMPATIBLE"
 
 
 def test_the_bench_without_torchrl_is_a_one_line_error(

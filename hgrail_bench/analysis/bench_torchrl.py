@@ -10,10 +10,15 @@ and ``SerialEnv`` of as many ``GymEnv`` in this process (on a loaded 2-core mach
 workers' round trips dominate ``ParallelEnv``, and the serial one is faster). The first
 batch of each is not timed (it builds the collector's buffers and, for the parallel env,
 waits for the workers).
+
+It also times ``hgrail_torchrl``'s gradient step (``agents/torchrl_sac.py:sac_step``, its
+default networks and minibatch) for one seed alone and for a batch of seeds at once: the
+time per seed of each, and their ratio, which is what training seeds as a batch buys.
 """
 
 from __future__ import annotations
 
+import os
 import time
 from typing import Any
 
@@ -22,8 +27,9 @@ from .bench import reference_rates, relative_rates
 
 #: the Gymnasium id both collectors run
 GYM_ID = "hgrail_bench/Buttons-v0"
-#: what bench_torchrl times: the reference rates, the native env, the wrapped env
-TORCHRL_TIMINGS = 4
+#: what bench_torchrl times: the reference rates, the native env, the wrapped envs, the
+#: batched gradient step
+TORCHRL_TIMINGS = 5
 
 
 def gym_env() -> Any:
@@ -54,6 +60,43 @@ def collected_steps_per_s(env: Any, frames_per_batch: int, batches: int) -> tupl
     return frames / elapsed, frames / cpu
 
 
+def gradient_step_ms(seeds: int, steps: int = 40) -> dict[str, float]:
+    """``hgrail_torchrl``'s SAC gradient step for ``seeds`` seeds as one batch: ms per call
+    and per seed, over ``steps`` calls after 5 untimed ones (random minibatches of its
+    default shapes: 6 buttons, ``batch_size`` 128, ``net_arch`` [64, 64])."""
+    import torch
+
+    from ..agents.torchrl_sac import SACNetworks, TorchRLSACParams, UpdateRequest, sac_step
+
+    params = TorchRLSACParams()
+    g = torch.Generator().manual_seed(seeds)
+    rows, obs = params.batch_size, 5 * 6
+    requests = []
+    for _ in range(seeds):
+        reward = (torch.rand(rows, generator=g) < 0.1).float()
+        batch = {
+            "observation": torch.randn(rows, obs, generator=g),
+            "action": torch.rand(rows, 3, generator=g) * 2 - 1,
+            "reward": reward,
+            "next_observation": torch.randn(rows, obs, generator=g),
+            "done": reward.clone(),
+        }
+        networks = SACNetworks(obs, params.net_arch, g)
+        noise = torch.randn(2, rows, 3, generator=g)
+        requests.append(UpdateRequest(networks, batch, noise, params))
+    for _ in range(5):
+        sac_step(requests)
+    start = time.perf_counter()
+    for _ in range(steps):
+        sac_step(requests)
+    per_call = (time.perf_counter() - start) / steps * 1e3
+    return {
+        "seeds": seeds,
+        "ms_per_call": round(per_call, 3),
+        "ms_per_seed": round(per_call / seeds, 3),
+    }
+
+
 def bench_torchrl(
     batch: int = 4096,
     native_steps: int = 50,
@@ -61,6 +104,7 @@ def bench_torchrl(
     workers: int = 2,
     wrapped_frames: int = 1_000,
     wrapped_batches: int = 2,
+    batched_seeds: int = 10,
     progress: Progress | None = None,
 ) -> dict[str, Any]:
     """The native and wrapped collectors' rates and their ratio.
@@ -71,6 +115,7 @@ def bench_torchrl(
     :param workers: worker processes of the wrapped ``ParallelEnv``.
     :param wrapped_frames: frames per batch of the wrapped collectors.
     :param wrapped_batches: their timed batches.
+    :param batched_seeds: the batch of seeds whose gradient step is timed beside one seed's.
     """
     import torch
     from torchrl.envs import ParallelEnv, SerialEnv
@@ -92,6 +137,8 @@ def bench_torchrl(
         SerialEnv(workers, gym_env), wrapped_frames, wrapped_batches
     )
     progress.advance("GymEnv + SerialEnv")
+    alone, together = gradient_step_ms(1), gradient_step_ms(batched_seeds)
+    progress.advance("gradient steps, alone and batched")
     return {
         "task": GYM_ID,
         "collector": "torchrl.collectors.Collector (SyncDataCollector), random policy",
@@ -116,6 +163,13 @@ def bench_torchrl(
         },
         "ratio": round(native / wrapped, 1),
         "ratio_serial": round(native / serial, 1),
+        "gradient_step": {
+            "system": "hgrail_torchrl",
+            "alone": alone,
+            "batched": together,
+            "ratio_per_seed": round(alone["ms_per_seed"] / together["ms_per_seed"], 2),
+            "mkl_cbwr": os.environ.get("MKL_CBWR"),
+        },
         "target": {"native_collected_steps_per_s": 1_000_000},
         "versions": {"torch": torch.__version__, "torchrl": _version("torchrl")},
         "reference": reference,

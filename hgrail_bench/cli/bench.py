@@ -52,6 +52,12 @@ def cmd_bench(args: argparse.Namespace) -> None:
             f"ratio native/ParallelEnv {result['ratio']:,}, native/SerialEnv "
             f"{result['ratio_serial']:,} (target: native at least 1,000,000 steps/s)"
         )
+        step = result["gradient_step"]
+        lines.append(
+            f"hgrail_torchrl gradient step: {step['alone']['ms_per_seed']} ms alone, "
+            f"{step['batched']['ms_per_seed']} ms a seed in a batch of "
+            f"{step['batched']['seeds']} (x{step['ratio_per_seed']})"
+        )
     elif args.sb3:
         from ..analysis.bench_sb3 import bench_sb3
 
