@@ -316,6 +316,8 @@ def sandbox(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
     (tmp_path / "configs").mkdir()
     (tmp_path / "configs" / "exp1.yaml").write_text(yaml.safe_dump(TINY_EXP1))
     (tmp_path / "configs" / "exp1_torchrl.yaml").write_text(yaml.safe_dump(TINY_EXP1_TORCHRL))
+    exp2 = {**TINY_EXP1_TORCHRL, "name": "exp2_torchrl"}
+    (tmp_path / "configs" / "exp2_torchrl.yaml").write_text(yaml.safe_dump(exp2))
     (tmp_path / "leaderboard" / "submissions").mkdir(parents=True)
     monkeypatch.setattr(leaderboard_schema, "DEFAULT_OFFICIAL_DIR", tmp_path / "configs")
     monkeypatch.setattr(
@@ -354,6 +356,7 @@ def test_walk_through(
     assert list(outputs) == ["train", "check-agent", "run", "report", "submit", "leaderboard"]
     batched = sandbox / "runs" / "exp1_torchrl" / "raw" / "hgrail_torchrl"
     assert sorted(p.name for p in batched.iterdir()) == ["seed_000.json", "seed_001.json"]
+    assert (sandbox / "runs" / "exp2_torchrl" / "raw" / "hgrail_torchrl").is_dir()
     assert "iteration 2/2: success" in outputs["train"]
     assert (sandbox / "runs" / "torchrl-reach" / "policy.pt").is_file()
     assert all(f"ok  {contract}" in outputs["check-agent"] for contract in CONTRACTS)
