@@ -76,14 +76,16 @@ BACKENDS: dict[str, Backend] = {
         gym_id="Buttons-v0",
         steps_per_s=1300.0,
     ),
-    # the robosuite Baxter (baxter.py): what presses (the stylus), the caps, the press window
-    # and the controller's defaults; runs made before names were stored used the fingers.
+    # the robosuite Baxter (baxter.py): what presses (the stylus), the caps, the press window,
+    # the press rule's release, the arm's posture and the controller's defaults; runs made
+    # before names were stored used the fingers. stylus-2026-12-14: any contact onset pressed
+    # and the elbow was turned in (baxter.py, RELEASE_STEPS and HAND_DOWN_SEED).
     # Speed: the README's whole H-GRAIL run (158 control steps/s). It renders offscreen only
     # when asked to.
     "robosuite": Backend(
         make=_robosuite,
         batched=False,
-        calibration="stylus-2026-12-14",
+        calibration="stylus-2026-12-24",
         calibration_before_names="fingers-2026-12-13",
         gym_id="BaxterButtons-v0",
         steps_per_s=158.0,

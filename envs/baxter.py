@@ -63,12 +63,20 @@ PROBE_DENSITY = 300.0  # kg/m^3, a light plastic stylus (about 1 g)
 # so a cap grazed in passing mid-step is not a press on either. Chosen on development
 # sequences (fidelity seeds 500 and 700), not the bench's.
 PRESS_WINDOW = 0.3
+# A press is the onset of contact with a cap out of contact for this many control steps
+# before (1: any onset). A probe pushed at a cap's centre, where the twin's wrist rests, slides
+# over the slippery cap and can leave it for a single step: a real button's debounce. Chosen
+# with HAND_DOWN_SEED and ArmControl.kp on development sequences of the fidelity bench's
+# wider families (seeds 500 and 700; docs/robot.md); calibration stylus-2026-12-14 had 1.
+RELEASE_STEPS = 2
 DIM = 0.25
-# A right-arm posture with the hand pointing down at the default home, found by a search over
-# IK restarts scored by the scripted reach of all six buttons: postures with the shoulder
-# turned further in (s0 > 0.3) let the upper arm hit the torso on the way to magenta. It
-# seeds the home IK and is the nullspace posture the OSC keeps.
-HAND_DOWN_SEED = (0.144, -0.483, 1.144, 1.589, -1.054, 1.187, -0.463)
+# A right-arm posture with the hand pointing down at the default home. It seeds the home IK
+# and is the nullspace posture the OSC keeps. The elbow is rolled out (e0 1.42): with the
+# posture of calibration stylus-2026-12-14, (0.144, -0.483, 1.144, 1.589, -1.054, 1.187,
+# -0.463), found by IK restarts scored by the scripted reaches, the elbow met the torso on
+# reaches towards the midline from the side and held the wrist 5 cm short of magenta and red.
+# This one is the home IK's solution from e0 2.4, chosen with RELEASE_STEPS and the gain.
+HAND_DOWN_SEED = (0.062, -0.19, 1.424, 1.58, -1.38, 1.425, -0.463)
 
 
 @dataclass(frozen=True)
@@ -82,7 +90,10 @@ class ArmControl:
     :param control_freq: control steps per second (robosuite: 20 Hz). At 5 Hz a full
         command is 0.25 m/s of wrist speed, which the arm's torques can follow; at 20 Hz
         (1 m/s) they cannot, whatever the gains.
-    :param kp: task-space stiffness (robosuite: 150, limited to 300 by ``kp_limits``).
+    :param kp: task-space stiffness (robosuite: 150, limited to 300 by ``kp_limits``). 3000
+        (calibration stylus-2026-12-14: 5000) was chosen with ``RELEASE_STEPS`` and
+        ``HAND_DOWN_SEED`` on the fidelity bench's development sequences: stiffer, the probe
+        is thrown off the caps it meets; softer, the wrist lags reaches that switch target.
     :param damping_ratio: task-space damping ratio (1: critical, as robosuite).
     :param nullspace_kp: stiffness of the posture term in the nullspace (robosuite: 10,
         fixed in its code). Stiffer keeps the elbow out of the torso on reaches inwards.
@@ -95,7 +106,7 @@ class ArmControl:
     """
 
     control_freq: float = 5.0
-    kp: float = 5000.0
+    kp: float = 3000.0
     damping_ratio: float = 1.0
     nullspace_kp: float = 300.0
     goal: Literal["delta", "target"] = "target"
@@ -583,6 +594,8 @@ class BaxterWorld(World):
     :param render: create the offscreen renderer now (fail early when GL is missing).
     :param camera: a camera of the model (``frontview``, ``birdview``, ``agentview``,
         ``sideview``) or ``None`` for a free camera looking at the buttons.
+    :param release_steps: a cap is pressed by the onset of contact after this many control
+        steps out of contact (``RELEASE_STEPS``, the official calibration's; 1: any onset).
     :param env_kwargs: passed to :class:`BaxterButtonsEnv`.
     """
 
@@ -591,14 +604,19 @@ class BaxterWorld(World):
         task: ButtonTask,
         render: bool = False,
         camera: str | None = None,
+        release_steps: int = RELEASE_STEPS,
         **env_kwargs: Any,
     ) -> None:
         super().__init__(task, batch_size=1)
+        if release_steps < 1:
+            raise ValueError(f"release_steps must be at least 1, got {release_steps}")
+        self.release_steps = release_steps
         self.env = BaxterButtonsEnv(task, **env_kwargs)
         self.camera = camera
         self._low = np.asarray(task.workspace_low, dtype=np.float64)
         self._high = np.asarray(task.workspace_high, dtype=np.float64)
         self._touching = np.zeros(task.n, dtype=bool)
+        self._released = np.zeros(task.n, dtype=np.int64)  # control steps out of contact
         self._renderer: mujoco.Renderer | None = None
         self._render_size: tuple[int, int] = (0, 0)
         if render:
@@ -609,8 +627,14 @@ class BaxterWorld(World):
         self.env.reset()
         self.lit = self._initial_lit(lit)
         self.env.set_lit(self.lit[0])
-        self._touching = self.env.touching()
+        self._rearm(self.env.touching())
         return self.perceive()
+
+    def _rearm(self, touching: np.ndarray) -> None:
+        """Contact now that is not a press (a reset, a cap moved onto the hand): the caps
+        touched wait for their release; the others may be pressed at once."""
+        self._touching = touching
+        self._released = np.where(touching, 0, self.release_steps)
 
     def _move(self, actions: np.ndarray) -> np.ndarray:
         if self.env.goal == "target":  # the env integrates and clips the commanded position
@@ -622,7 +646,10 @@ class BaxterWorld(World):
             target = np.clip(wrist + step, self._low, self._high)
             obs, _, _, _ = self.env.step((target - wrist) / self.task.step_size)
         touching = obs["touching"]
-        pressed = touching & ~self._touching  # contact onset, like the kinematic edge trigger
+        # Contact onset after a release of release_steps control steps (1: any onset), like
+        # the kinematic edge trigger.
+        pressed = touching & (self._released >= self.release_steps)
+        self._released = np.where(touching, 0, self._released + 1)
         self._touching = touching
         return pressed[None]
 
@@ -632,7 +659,7 @@ class BaxterWorld(World):
 
     def _on_positions_changed(self) -> None:
         self.env.set_button_positions(self.positions)
-        self._touching = self.env.touching()  # a cap moved onto the hand is not a press
+        self._rearm(self.env.touching())  # a cap moved onto the hand is not a press
 
     def perceive(self) -> Perception:
         wrist = self.env.eef_pos()[None]

@@ -38,7 +38,7 @@ def test_every_backend_is_a_gymnasium_environment_and_a_command_line_choice() ->
 
 def test_calibrations_come_from_the_entries() -> None:
     assert backend_calibration("kinematic") == "point-wrist-1"
-    assert backend_calibration("robosuite") == "stylus-2026-12-14"
+    assert backend_calibration("robosuite") == "stylus-2026-12-24"
     assert stored_calibration("robosuite", None) == "fingers-2026-12-13"
     assert stored_calibration("kinematic", None) == "point-wrist-1"
     assert stored_calibration("robosuite", "older") == "older"

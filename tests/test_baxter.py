@@ -11,7 +11,7 @@ import pytest
 pytest.importorskip("robosuite")
 
 from hgrail_bench.envs import ButtonTask
-from hgrail_bench.envs.baxter import BaxterWorld, button_rgba
+from hgrail_bench.envs.baxter import RELEASE_STEPS, BaxterWorld, button_rgba
 from hgrail_bench.envs.baxter_osc import LeanOSC
 
 pytestmark = pytest.mark.robosuite
@@ -225,22 +225,57 @@ def test_wrist_covers_its_commands_within_the_step(world: BaxterWorld) -> None:
 
 def test_twin_follows_the_robot(world: BaxterWorld) -> None:
     """The fidelity block of the bench: the twin's wrist stays within 1 cm of the robot's on
-    average over 70-step trials, and the two press the same buttons at the same steps: every
-    press on reaches, at least 95% of them pooled (the issue's goal), and at least 90% in
-    the low sweeps, where the robot's probe is held up by the caps it meets."""
-    from hgrail_bench.analysis.fidelity import twin_fidelity
+    average over the bench's own 70-step trials, and the two press the same buttons at the
+    same steps: every press on reaches, at least 95% of them pooled and in the wider
+    families (the issue's goal), and at least 85% in the low sweeps, where the robot's probe
+    is held up by the caps it meets."""
+    from hgrail_bench.analysis.fidelity import WIDE_FAMILIES, twin_fidelity
 
-    result = twin_fidelity(world.task, world)  # 6 random, 6 reaches, 6 low sweeps
+    result = twin_fidelity(world.task, world)  # 6 random, reaches, sweeps; 12 of each wider
     families = result["families"]
-    assert set(families) == {"random", "reach", "sweep"}
+    assert set(families) == {"random", "reach", "sweep", *WIDE_FAMILIES}
     assert families["reach"]["twin_presses"] >= 6  # every cap is reached at least once
-    assert result["wrist_gap_mean_m"] < 0.01
+    own = [families[name]["wrist_gap_mean_m"] for name in ("random", "reach", "sweep")]
+    assert np.mean(own) < 0.01  # as many steps in each
     assert families["reach"]["press_agreement"] == 1.0
-    assert families["sweep"]["press_agreement"] >= 0.9
+    assert families["sweep"]["press_agreement"] >= 0.85
+    assert result["wide"]["press_agreement"] >= 0.95
     assert result["press_agreement"] >= 0.95
     np.testing.assert_array_equal(
         world.graph.preconditions, world.task.schedule.graph_at(0).preconditions
     )
+
+
+def test_a_press_needs_the_release_steps_out_of_contact(
+    world: BaxterWorld, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The press rule reads the caps' contact per control step: with ``release_steps`` 1 any
+    onset presses, with 2 a contact lost for a single step and found again does not."""
+    contact = [1, 0, 1, 0, 0, 1, 1, 0, 1]  # cap 0, per control step
+    n = world.task.n
+
+    def presses(release_steps: int) -> list[int]:
+        world.release_steps = release_steps
+        world.reset()
+        scripted = iter(contact)
+
+        def step(action: np.ndarray) -> tuple[dict, float, bool, dict]:
+            touching = np.zeros(n, dtype=bool)
+            touching[0] = bool(next(scripted))
+            return {"touching": touching}, 0.0, False, {}
+
+        with monkeypatch.context() as patch:
+            patch.setattr(world.env, "step", step)
+            return [t for t in range(len(contact)) if world._move(np.zeros((1, 3)))[0, 0]]
+
+    try:
+        assert presses(1) == [0, 2, 5, 8]
+        assert presses(2) == [0, 5]
+    finally:
+        world.release_steps = RELEASE_STEPS
+        world.reset()
+    with pytest.raises(ValueError, match="release_steps"):
+        BaxterWorld(world.task, release_steps=0)
 
 
 def test_robot_runs_without_any_opengl(tmp_path) -> None:

@@ -54,7 +54,8 @@ def test_figures_are_of_the_committed_submissions(figures: dict[str, Any]) -> No
 
 def test_the_docs_have_results_blocks(figures: dict[str, Any]) -> None:
     texts = {path.name: path.read_text() for path in doc_files(ROOT)}
-    assert len(list(BLOCK.finditer(texts["README.md"]))) == 2  # the headline results, speed
+    # the headline results, the SB3/TorchRL comparison, speed
+    assert len(list(BLOCK.finditer(texts["README.md"]))) == 3
     assert len(list(BLOCK.finditer(texts["results.md"]))) >= 8
     for name, text in texts.items():
         for match in BLOCK.finditer(text):

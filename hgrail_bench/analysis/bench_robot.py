@@ -63,8 +63,21 @@ def _run(step: Any, eef: Any, actions: np.ndarray, commands: np.ndarray) -> tupl
     return len(actions) / elapsed, float(errors.mean()), float(errors.max())
 
 
+def _calibration(release_steps: int, official: int) -> str:
+    """The name of the robot's calibration under the press rule ``release_steps``: the
+    official one's, or a candidate's named as such."""
+    name = backend_calibration("robosuite")
+    if release_steps == official:
+        return name
+    return f"{name} with release_steps={release_steps} (a candidate)"
+
+
 def bench_robosuite(
-    steps: int = 300, seed: int = 0, fidelity: bool = True, progress: Progress | None = None
+    steps: int = 300,
+    seed: int = 0,
+    fidelity: bool = True,
+    progress: Progress | None = None,
+    release_steps: int | None = None,
 ) -> dict[str, Any]:
     """Control steps/s and tracking error of our env and of stock robosuite, same run, same
     controller settings; and the twin's fidelity to our robot.
@@ -84,6 +97,10 @@ def bench_robosuite(
     :param seed: seed of the action sequence.
     :param fidelity: also measure the twin against our robot
         (:func:`~hgrail_bench.analysis.fidelity.twin_fidelity`).
+    :param release_steps: the robot's press rule
+        (:class:`~hgrail_bench.envs.baxter.BaxterWorld`); ``None``: the official
+        calibration's. Another value is a candidate calibration, named as such in
+        ``calibration``.
     :return: ``ours_steps_per_s``, ``stock_steps_per_s``, ``ratio``, ``ours_tracking_error_m``,
         ``stock_tracking_error_m`` (means; ``*_max_m`` maxima), ``raw_mujoco_steps_per_s``
         (bare ``mj_step`` of our scene, the ceiling), ``control``, ``timestep``, ``steps``,
@@ -93,7 +110,7 @@ def bench_robosuite(
 
     progress = progress or Progress("bench", 3 + fidelity, "timings", show=False)
     # The robot backend first: it decides which GL library (none) mujoco loads.
-    from hgrail_bench.envs.baxter import BaxterWorld, osc_position_config  # isort: skip
+    from hgrail_bench.envs.baxter import RELEASE_STEPS, BaxterWorld, osc_position_config  # isort: skip
     import mujoco
     import robosuite as suite
 
@@ -101,7 +118,7 @@ def bench_robosuite(
     from hgrail_bench.envs import ButtonTask
 
     task = ButtonTask.default()
-    world = BaxterWorld(task)
+    world = BaxterWorld(task, release_steps=release_steps or RELEASE_STEPS)
     env = world.env
     control = env.control
     with stock_nullspace_gain(control.nullspace_kp):
@@ -187,7 +204,7 @@ def bench_robosuite(
         mujoco.mj_step(m, d)
     results["raw_mujoco_steps_per_s"] = (steps // 4) / (time.perf_counter() - start)
     progress.advance("raw MuJoCo")
-    results["calibration"] = backend_calibration("robosuite")  # what the figures hold for
+    results["calibration"] = _calibration(world.release_steps, RELEASE_STEPS)
     if fidelity:
         results["fidelity"] = twin_fidelity(task, world)
         progress.advance("twin fidelity")

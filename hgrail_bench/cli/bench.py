@@ -15,6 +15,9 @@ from .common import Subcommands, check_gl, positive
 def cmd_bench(args: argparse.Namespace) -> None:
     from ..harness.progress import Progress
 
+    other_bench = args.runs or args.learners or args.torchrl or args.sb3
+    if args.release_steps is not None and (other_bench or args.backend != "robosuite"):
+        raise UserError("--release-steps is an option of the robot bench (--backend robosuite)")
     if args.runs:
         from ..leaderboard.results_docs import matches_text
 
@@ -90,7 +93,9 @@ def cmd_bench(args: argparse.Namespace) -> None:
         from ..analysis.bench_robot import bench_robosuite
 
         result = bench_robosuite(
-            steps=args.steps, progress=Progress("bench --backend robosuite", 4, "timings")
+            steps=args.steps,
+            progress=Progress("bench --backend robosuite", 4, "timings"),
+            release_steps=args.release_steps,
         )
         lines = [f"{key}: {value}" for key, value in result.items()]
     print(json.dumps(result, indent=1) if args.json else "\n".join(lines))
@@ -138,6 +143,12 @@ def add_bench(sub: Subcommands) -> None:
     )
     p.add_argument("--batch", type=positive, default=4096, help="batch of the batched world")
     p.add_argument("--steps", type=positive, default=300, help="control steps (robosuite)")
+    p.add_argument(
+        "--release-steps",
+        type=positive,
+        help="robosuite: a candidate press rule, a cap pressed again only after this many "
+        "control steps out of contact (default: the official calibration's)",
+    )
     p.add_argument(
         "--gym-steps", type=positive, default=100_000, help="steps through the Gymnasium env"
     )

@@ -729,7 +729,16 @@ def seeds_block(block: Block, root: Path) -> list[str]:
 
 
 #: the fidelity block's families of action sequences, as the table names them
-FAMILIES = {"random": "random", "reach": "scripted reaches", "sweep": "low sweeps"}
+FAMILIES = {
+    "random": "random",
+    "reach": "scripted reaches",
+    "sweep": "low sweeps",
+    "switch": "switching reaches",
+    "directions": "presses from every direction",
+    "idle": "presses, then idle",
+    "corners": "workspace corners",
+    "wide": "the four wider families",
+}
 
 
 def fidelity_block(block: Block, root: Path) -> list[str]:
@@ -746,7 +755,8 @@ def fidelity_block(block: Block, root: Path) -> list[str]:
             *("presses twin / robot", "press agreement"),
         ]
     )
-    for key, family in [*found["families"].items(), ("all", found)]:
+    wide = [("wide", found["wide"])] if "wide" in found else []
+    for key, family in [*found["families"].items(), *wide, ("all", found)]:
         name = FAMILIES.get(key, key)
         cells = [
             name,
@@ -755,7 +765,7 @@ def fidelity_block(block: Block, root: Path) -> list[str]:
             f"{family['twin_presses']} / {family['robot_presses']}",
             f"{family['press_agreement']:.3f}",
         ]
-        if key == "all":
+        if key in ("wide", "all"):
             cells = [f"**{c}**" if i in (0, 1, 2, 4) else c for i, c in enumerate(cells)]
         lines.append("| " + " | ".join(cells) + " |")
     return lines
