@@ -1,14 +1,14 @@
 """TorchRL SAC skills whose seeds train as a batch: every goal's skill is one goal-conditioned
 squashed-Gaussian SAC policy with hindsight relabelling, its transitions in TorchRL's
 ``ReplayBuffer`` (``LazyTensorStorage``, the seed's own generator), its networks TorchRL
-``MLP`` modules, and its gradient steps computed with ``torch.func`` under ``vmap`` over the
-seeds of the process (``agents/seed_batch.py``).
+``MLP`` modules whose parameters are stacked over the seeds of the process, and its gradient
+steps one batched computation for all of them (``torch.baddbmm``; ``agents/seed_batch.py``).
 
 The loss is SAC's (Haarnoja et al. 2018, fixed entropy coefficient, twin critics with
 Polyak-averaged targets, as ``hgrail_sac``'s SB3 SAC computes it), written as a function of
 the parameters and of the Gaussian noise: TorchRL's ``SACLoss`` draws its noise from torch's
-global generator inside the loss, which under ``vmap`` would make a seed's draws depend on
-which other seeds share its batch. Here each seed draws its noise from its own generator,
+global generator inside the loss, which batched over seeds would make a seed's draws depend
+on which other seeds share its batch. Here each seed draws its noise from its own generator,
 so a seed's numbers are the same alone and in any batch.
 
 Schedules as ``hgrail_sac``'s skills (``SACSkillParams``): uniform actions for the first

@@ -144,7 +144,10 @@ def test_the_headline_table_copies_the_leaderboard_cells() -> None:
         for name, cells in headline.items()
         if name not in ("system", "---")
     }
-    assert set(systems) == {"hgrail", "mgrail", "bandit_mdb", "random", "oracle"}
+    # the headline table, then H-GRAIL beside its SB3 and TorchRL skills
+    assert set(systems) == {
+        *("hgrail", "mgrail", "bandit_mdb", "random", "oracle", "hgrail_sac", "hgrail_torchrl")
+    }
     for system, (_, exp1_task, exp1_skill, exp2_task, exp2_recovery) in systems.items():
         assert exp1_task in exp1[system] and exp1_skill in exp1[system], system
         for cell in (exp2_task, exp2_recovery):

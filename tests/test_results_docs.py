@@ -225,7 +225,9 @@ def test_a_bad_file_block_is_one_line(tmp_path: Path, figures: dict[str, Any]) -
     (tmp_path / "runs.json").write_text(json.dumps(runs))
     with pytest.raises(UserError, match="differ in fidelity"):
         table("results:fidelity file=runs.json")
-    assert "91-103" in table("results:robot-bench file=runs.json")  # speed may differ
+    rates = [run["ours_steps_per_s"] for run in runs]
+    speeds = f"{min(rates):,.0f}-{max(rates):,.0f}"
+    assert speeds in table("results:robot-bench file=runs.json")  # speed may differ
     with pytest.raises(UserError, match=r"row 'exp1:task\.nothing': give PROTOCOL:CURVE"):
         table("results:seeds systems=hgrail seeds=exp1:2 rows=exp1:task.nothing")
     (tmp_path / "bad.json").write_text("{")

@@ -245,5 +245,11 @@ def test_the_fidelity_line_reads_the_bench_of_the_official_calibration_only(
     bench.write_text(json.dumps({"calibration": official_calibration(), "fidelity": fidelity}))
     line = fidelity_line(bench)
     assert "wrist gap 0.72 cm on average (5.8 cm at most)" in line and "98.6%" in line
+    assert "wider" not in line  # a bench of the three families only
+    wide = {**fidelity, "press_agreement": 0.977}
+    bench.write_text(
+        json.dumps({"calibration": official_calibration(), "fidelity": {**fidelity, "wide": wide}})
+    )
+    assert "four wider families of sequences alone, 97.7%" in fidelity_line(bench)
     bench.write_text(json.dumps({"calibration": "stylus-1999-01-01", "fidelity": fidelity}))
     assert "not measured" in fidelity_line(bench) and "0.72" not in fidelity_line(bench)

@@ -224,11 +224,17 @@ def fidelity_line(path: Path = FIDELITY_FILE) -> str:
             "checkout (hgrail-bench bench --backend robosuite --json)."
         )
     fidelity = data["fidelity"]
+    wide = fidelity.get("wide")
+    beyond = (
+        f"; on the four wider families of sequences alone, {wide['press_agreement']:.1%}"
+        if wide is not None
+        else ""
+    )
     return (
         f"Robot calibration {official}. The twin's fidelity to it (hgrail-bench bench --backend "
         f"robosuite --json, docs/results/robot/{path.name}): wrist gap "
         f"{fidelity['wrist_gap_mean_m'] * 100:.2f} cm on average "
         f"({fidelity['wrist_gap_max_m'] * 100:.1f} cm at most), "
         f"{fidelity['press_agreement']:.1%} of presses agree ({fidelity['twin_presses']} on "
-        f"the twin, {fidelity['robot_presses']} on the robot)."
+        f"the twin, {fidelity['robot_presses']} on the robot){beyond}."
     )
