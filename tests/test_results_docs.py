@@ -144,10 +144,10 @@ def test_docs_check_is_a_command(capsys: pytest.CaptureFixture[str]) -> None:
 #: a block of each kind that reads committed files, and a number of its table to edit
 FILE_BLOCKS = {
     "run": ("docs/robot.md", "0.87 [0.79, 0.94]"),
-    "retention": ("docs/robot.md", "0.36 [0.33, 0.38]"),
+    "retention": ("docs/robot.md", "0.89 [0.82, 0.95]"),
     "tuning": ("docs/sb3.md", "0.642"),
-    "robot-bench": ("docs/robot.md", "99 (91-103)"),
-    "fidelity": ("docs/robot.md", "106 / 109"),
+    "robot-bench": ("docs/robot.md", "297 (288-297)"),
+    "fidelity": ("docs/robot.md", "147 / 141"),
     "learners": ("docs/speed.md", "238.0 / 19.2"),
     "kinematic-bench": ("docs/speed.md", "39,588 (38,585-43,452)"),
     "seeds": ("docs/on_demand.md", "260, 140, 440"),
