@@ -69,6 +69,23 @@ def perceived(perception: Perception, mode: ObsMode) -> Perception:
     )
 
 
+def vector_observation(perception: Perception, length_scale: float, sees_lit: bool) -> np.ndarray:
+    """The learnt skills' policy input without the goal (SB3's and TorchRL's alike),
+    ``(B, 5n)`` float32: distances, the lit vector (``sees_lit``; else ``(B, 4n)``) and the
+    3-D offsets, lengths in ``length_scale`` units."""
+    parts = [perception.distances / length_scale]
+    if sees_lit:
+        parts.append(perception.lit)
+    parts.append(perception.offsets.reshape(len(perception.distances), -1) / length_scale)
+    return np.concatenate(parts, axis=1, dtype=np.float32)
+
+
+def with_goal_onehot(observation: np.ndarray, goals: np.ndarray, n: int) -> np.ndarray:
+    """``observation`` ``(B, k)`` followed by the one-hot of ``goals`` among ``n``."""
+    onehot = np.eye(n, dtype=np.float32)[np.asarray(goals, dtype=int)]
+    return np.concatenate([observation, onehot], axis=1)
+
+
 class Params(BaseModel):
     """Base of every system's parameters (strict: unknown keys are config errors)."""
 

@@ -27,7 +27,7 @@ from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.logger import Logger
 
 from ..envs.world import Perception
-from .base import Agent, Params, TaskView
+from .base import Agent, Params, TaskView, vector_observation, with_goal_onehot
 from .sb3_actor import NumpySACActor
 
 #: SB3 array attributes of the buffers, saved and restored verbatim.
@@ -204,18 +204,11 @@ class FlatSB3(Agent):
     def base_observation(self, perception: Perception) -> np.ndarray:
         """``(B, 5n)``: distances and offsets in ``length_scale`` units, and the lit vector
         (``(B, 4n)`` without it)."""
-        scale = self.params.length_scale
-        batch = len(perception.distances)
-        parts = [perception.distances / scale]
-        if self.sees_lit:
-            parts.append(perception.lit)
-        parts.append(perception.offsets.reshape(batch, -1) / scale)
-        return np.concatenate(parts, axis=1, dtype=np.float32)
+        return vector_observation(perception, self.params.length_scale, self.sees_lit)
 
     def with_goals(self, base: np.ndarray, goals: np.ndarray) -> np.ndarray:
         """``(B, 6n)``: a base observation followed by the one-hot of ``goals``."""
-        onehot = np.eye(self.n, dtype=np.float32)[np.asarray(goals, dtype=int)]
-        return np.concatenate([base, onehot], axis=1)
+        return with_goal_onehot(base, goals, self.n)
 
     def observation(self, perception: Perception, goals: np.ndarray) -> np.ndarray:
         return self.with_goals(self.base_observation(perception), goals)

@@ -34,7 +34,7 @@ from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.modules import MLP
 
 from ..envs.world import Perception
-from .base import Params, TaskView
+from .base import Params, TaskView, vector_observation, with_goal_onehot
 from .seed_batch import BATCHER
 
 logging.getLogger("torchrl").setLevel(logging.WARNING)  # not a line per buffer built
@@ -360,18 +360,12 @@ class TorchRLSACSkills:
             generator=generator,
         )
 
-    # -- observations (as hgrail_sac's: agents/sb3.py) ------------------------------------
+    # -- observations (hgrail_sac's: agents/base.py) ----------------------------------------
     def base_observation(self, perception: Perception) -> np.ndarray:
-        scale = self.params.length_scale
-        parts = [perception.distances / scale]
-        if self.sees_lit:
-            parts.append(perception.lit)
-        parts.append(perception.offsets.reshape(len(perception.distances), -1) / scale)
-        return np.concatenate(parts, axis=1, dtype=np.float32)
+        return vector_observation(perception, self.params.length_scale, self.sees_lit)
 
     def _with_goals(self, base: np.ndarray, goals: np.ndarray) -> np.ndarray:
-        onehot = np.eye(self.n, dtype=np.float32)[np.asarray(goals, dtype=int)]
-        return np.concatenate([base, onehot], axis=1)
+        return with_goal_onehot(base, goals, self.n)
 
     # -- the protocol's calls --------------------------------------------------------------
     def act(
