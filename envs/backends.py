@@ -80,7 +80,8 @@ BACKENDS: dict[str, Backend] = {
     # the press rule's release, the arm's posture and the controller's defaults; runs made
     # before names were stored used the fingers. stylus-2026-12-14: any contact onset pressed
     # and the elbow was turned in (baxter.py, RELEASE_STEPS and HAND_DOWN_SEED).
-    # Speed: the README's whole H-GRAIL run (158 control steps/s). It renders offscreen only
+    # Speed: docs/speed.md's whole H-GRAIL run on the reference machine (158 control steps/s;
+    # 279 on a faster CPU under today's calibration). It renders offscreen only
     # when asked to.
     "robosuite": Backend(
         make=_robosuite,
