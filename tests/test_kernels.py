@@ -284,8 +284,13 @@ def test_bench_learners_prints_both_paths_their_ratio_and_the_references(
     for timed in result["systems"].values():
         for block in (timed, timed["eval"], timed["train_step_wall"]):
             assert block["numpy_us_per_step"] > 0 and block["compiled_us_per_step"] > 0
-            ratio = block["numpy_us_per_step"] / block["compiled_us_per_step"]
-            assert block["ratio"] == pytest.approx(ratio, rel=0.01)  # of rounded figures
+            # the ratio of the unrounded times, which the printed figures (to 0.1 us) bound
+            numpy_us, compiled_us = block["numpy_us_per_step"], block["compiled_us_per_step"]
+            low, high = (
+                (numpy_us - 0.05) / (compiled_us + 0.05),
+                (numpy_us + 0.05) / (compiled_us - 0.05),
+            )
+            assert low - 0.005 <= block["ratio"] <= high + 0.005
         assert timed["relative"]["compiled"]["train"]["in_cartpole_steps"] > 0
     assert result["reference"]["cartpole_v1_steps_per_s"] > 0
     assert kernels.active() == "numpy"  # the bench put the path back
