@@ -40,6 +40,11 @@ SMALL: dict[str, Any] = {
 }
 
 
+#: The killed run's length: its first checkpoint comes after epoch 1, so the kill lands with
+#: ~99% of the work left (at 40 epochs a fast CPU finished both seeds before the kill)
+LONG_EPOCHS = 300
+
+
 def _raw(root: Path) -> dict[str, bytes]:
     return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.glob("raw/*/*.json"))}
 
@@ -48,7 +53,7 @@ def _raw(root: Path) -> dict[str, bytes]:
 def local_records(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, bytes]]:
     """The raw records of local workers (one process), per config size."""
     out: dict[str, dict[str, bytes]] = {}
-    for label, epochs in (("small", 8), ("long", 40)):
+    for label, epochs in (("small", 8), ("long", LONG_EPOCHS)):
         data = {**SMALL, "protocol": {**SMALL["protocol"], "epochs": epochs}}
         root = tmp_path_factory.mktemp(f"local_{label}")
         run(parse_config(data), root / "run", workers=1, show_progress=False)
@@ -109,7 +114,9 @@ def test_a_killed_ray_run_resumes_to_the_same_records(
     tmp_path: Path, ray_cluster: Any, local_records: dict[str, dict[str, bytes]]
 ) -> None:
     config = tmp_path / "long.yaml"
-    config.write_text(yaml.safe_dump({**SMALL, "protocol": {**SMALL["protocol"], "epochs": 40}}))
+    config.write_text(
+        yaml.safe_dump({**SMALL, "protocol": {**SMALL["protocol"], "epochs": LONG_EPOCHS}})
+    )
     out = tmp_path / "ray_long"
     command = [sys.executable, "-m", "hgrail_bench", "run", str(config), "--out", str(out)]
     command += ["--ray", "--quiet"]
@@ -124,7 +131,6 @@ def test_a_killed_ray_run_resumes_to_the_same_records(
             assert driver.poll() is None, driver.stderr.read().decode() if driver.stderr else ""
             assert time.monotonic() < deadline, "no checkpoint within 300 s"
             time.sleep(0.2)
-        time.sleep(0.5)
     finally:
         if driver.poll() is None:
             _kill_tree(driver.pid)
