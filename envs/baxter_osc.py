@@ -6,8 +6,12 @@ fresh arrays, three pseudo-inverses and a full mass matrix per arm at every phys
 posture term, gravity and Coriolis compensation, torque clipping) for the right arm only, with
 preallocated buffers and one compiled kernel (numba, a robosuite dependency) per substep, with
 a plain NumPy path as the reference and fallback; the other joints are held by a cheap
-gravity-compensated joint PD. ``tests/test_baxter.py`` checks the torques against robosuite's
-own controller on the same state.
+gravity-compensated joint PD. The kernel's products are loops in a fixed order, not BLAS:
+OpenBLAS picks its kernels, and so a product's last digits, by CPU, and a trajectory of the
+robot amplifies them (its SkylakeX kernels, forced on an AMD CPU, gave another trajectory than
+the Haswell ones the CPU picks; with the loops, all four kernels tried give the same bits).
+``tests/test_baxter.py`` checks the torques against robosuite's own controller on the same
+state, and that the kernel calls no BLAS.
 """
 
 from __future__ import annotations
@@ -61,6 +65,32 @@ def _cho_solve(low: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 @numba.njit(cache=True)
+def _matmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a @ b`` of 2-D arrays in a fixed order (BLAS picks its kernel, and so its last
+    digits, by CPU)."""
+    out = np.zeros((a.shape[0], b.shape[1]))
+    for i in range(a.shape[0]):
+        for j in range(b.shape[1]):
+            s = 0.0
+            for m in range(a.shape[1]):
+                s += a[i, m] * b[m, j]
+            out[i, j] = s
+    return out
+
+
+@numba.njit(cache=True)
+def _matvec(a: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``a @ x`` for a 2-D ``a`` and 1-D ``x``, in a fixed order."""
+    out = np.zeros(a.shape[0])
+    for i in range(a.shape[0]):
+        s = 0.0
+        for m in range(a.shape[1]):
+            s += a[i, m] * x[m]
+        out[i] = s
+    return out
+
+
+@numba.njit(cache=True)
 def _osc_kernel(
     jac: np.ndarray,
     full_m: np.ndarray,
@@ -90,16 +120,16 @@ def _osc_kernel(
     if not ok:
         return False
     mi_jt = _cho_solve(chol_m, np.ascontiguousarray(jarm.T))  # M^-1 J^T, (n, 6)
-    lam_inv = jarm @ mi_jt
+    lam_inv = _matmul(jarm, mi_jt)
     err = np.empty(6)
     rc = site_mat.reshape(3, 3)
-    s = goal_ori @ rc.T
+    s = _matmul(goal_ori, np.ascontiguousarray(rc.T))
     for i in range(3):
         err[i] = goal_pos[i] - site_pos[i]
     err[3] = 0.5 * (s[2, 1] - s[1, 2])
     err[4] = 0.5 * (s[0, 2] - s[2, 0])
     err[5] = 0.5 * (s[1, 0] - s[0, 1])
-    force = kp * err - kd * (jarm @ qd)
+    force = kp * err - kd * _matvec(jarm, qd)
     chol_p, ok_p = _cholesky(np.ascontiguousarray(lam_inv[:3, :3]))
     chol_r, ok_r = _cholesky(np.ascontiguousarray(lam_inv[3:, 3:]))
     chol_l, ok_l = _cholesky(lam_inv)
@@ -108,9 +138,9 @@ def _osc_kernel(
     wrench = np.empty(6)
     wrench[:3] = _cho_solve(chol_p, force[:3])
     wrench[3:] = _cho_solve(chol_r, force[3:])
-    posture = mass @ (nkp * (q0 - qpos[p0 : p0 + n]) - nkd * qd)
-    wrench -= _cho_solve(chol_l, mi_jt.T @ posture)
-    tau = jarm.T @ wrench + posture + bias[d0 : d0 + n]
+    posture = _matvec(mass, nkp * (q0 - qpos[p0 : p0 + n]) - nkd * qd)
+    wrench -= _cho_solve(chol_l, _matvec(np.ascontiguousarray(mi_jt.T), posture))
+    tau = _matvec(np.ascontiguousarray(jarm.T), wrench) + posture + bias[d0 : d0 + n]
     for i in range(n):
         ctrl[a0 + i] = min(max(tau[i], low[i]), high[i])
     return True

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import re
 from collections.abc import Iterator
+from typing import Any
 
 import gymnasium
 import numpy as np
@@ -165,6 +167,36 @@ def test_lean_osc_matches_robosuite_controller(world: BaxterWorld) -> None:
     lean.apply()  # the compiled kernel
     np.testing.assert_allclose(d.ctrl[act], expected, atol=1e-8)
     d.ctrl[:] = saved
+
+
+def _blas_calls(module: Any) -> set[str]:
+    """numba's BLAS helpers (``numba_xxgemm``, ``xxgemv``, ``xxdot``) that any compiled
+    function of ``module`` calls, for the signatures compiled so far; each is compiled
+    afresh from its source, since code loaded from numba's cache cannot be inspected."""
+    import numba
+    from numba.core.registry import CPUDispatcher
+
+    found: set[str] = set()
+    for value in vars(module).values():
+        if isinstance(value, CPUDispatcher):
+            fresh = numba.njit(value.py_func)
+            for signature in value.signatures:
+                fresh.compile(signature)
+                found |= set(re.findall(r"@(numba_xx\w+)", fresh.inspect_llvm(signature)))
+    return found
+
+
+def test_the_compiled_controller_calls_no_blas(world: BaxterWorld) -> None:
+    """BLAS picks its kernels, and so the last digits of a product, by CPU (OpenBLAS's
+    SkylakeX kernels gave another robot trajectory than its Haswell ones on the same
+    actions): the controller's products are loops in a fixed order instead, so that a robot
+    evaluation re-run on another CPU computes the same bits."""
+    from hgrail_bench.envs import baxter_osc
+
+    world.reset()
+    world.step(np.array([[0.5, -0.5, 0.2]]))
+    assert baxter_osc._osc_kernel.signatures, "the compiled controller was not used"
+    assert _blas_calls(baxter_osc) == set()
 
 
 def test_check_env_passes() -> None:
