@@ -62,7 +62,7 @@ systems:
     code:
       distribution: hgrail-bench
       version: 0.1.0
-      commit: 84485c78e1cb5e767c43f7190198d0001b9b2278
+      commit: 2a61b04920fa0e9f0ee6378dbbe7713a15d5ae5c
     competence:
       beta: 0.1
       window: 10
@@ -103,7 +103,7 @@ systems:
     code:
       distribution: hgrail-bench
       version: 0.1.0
-      commit: 84485c78e1cb5e767c43f7190198d0001b9b2278
+      commit: 2a61b04920fa0e9f0ee6378dbbe7713a15d5ae5c
     high_level:
       learning_rate: 0.001
       gamma: 0.99
@@ -141,7 +141,7 @@ systems:
     code:
       distribution: hgrail-bench
       version: 0.1.0
-      commit: 84485c78e1cb5e767c43f7190198d0001b9b2278
+      commit: 2a61b04920fa0e9f0ee6378dbbe7713a15d5ae5c
     learning_rate: 0.0003
     gamma: 0.99
     net_arch:
@@ -162,7 +162,7 @@ systems:
     code:
       distribution: hgrail-bench
       version: 0.1.0
-      commit: 84485c78e1cb5e767c43f7190198d0001b9b2278
+      commit: 2a61b04920fa0e9f0ee6378dbbe7713a15d5ae5c
     learning_rate: 0.0003
     gamma: 0.99
     net_arch:
