@@ -66,8 +66,8 @@ def _cho_solve(low: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 @numba.njit(cache=True)
 def _matmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``a @ b`` of 2-D arrays in a fixed order (BLAS picks its kernel, and so its last
-    digits, by CPU)."""
+    """``a @ b`` of 2-D arrays (any layout: a transpose is read in place) in a fixed order
+    (BLAS picks its kernel, and so its last digits, by CPU)."""
     out = np.zeros((a.shape[0], b.shape[1]))
     for i in range(a.shape[0]):
         for j in range(b.shape[1]):
@@ -119,11 +119,11 @@ def _osc_kernel(
     chol_m, ok = _cholesky(mass)
     if not ok:
         return False
-    mi_jt = _cho_solve(chol_m, np.ascontiguousarray(jarm.T))  # M^-1 J^T, (n, 6)
+    mi_jt = _cho_solve(chol_m, jarm.T)  # M^-1 J^T, (n, 6)
     lam_inv = _matmul(jarm, mi_jt)
     err = np.empty(6)
     rc = site_mat.reshape(3, 3)
-    s = _matmul(goal_ori, np.ascontiguousarray(rc.T))
+    s = _matmul(goal_ori, rc.T)
     for i in range(3):
         err[i] = goal_pos[i] - site_pos[i]
     err[3] = 0.5 * (s[2, 1] - s[1, 2])
@@ -139,8 +139,8 @@ def _osc_kernel(
     wrench[:3] = _cho_solve(chol_p, force[:3])
     wrench[3:] = _cho_solve(chol_r, force[3:])
     posture = _matvec(mass, nkp * (q0 - qpos[p0 : p0 + n]) - nkd * qd)
-    wrench -= _cho_solve(chol_l, _matvec(np.ascontiguousarray(mi_jt.T), posture))
-    tau = _matvec(np.ascontiguousarray(jarm.T), wrench) + posture + bias[d0 : d0 + n]
+    wrench -= _cho_solve(chol_l, _matvec(mi_jt.T, posture))
+    tau = _matvec(jarm.T, wrench) + posture + bias[d0 : d0 + n]
     for i in range(n):
         ctrl[a0 + i] = min(max(tau[i], low[i]), high[i])
     return True
