@@ -2,11 +2,7 @@
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
-from collections.abc import Iterator
-from pathlib import Path
+from collections.abc import Callable, Iterator, Sequence
 
 import gymnasium
 import numpy as np
@@ -171,11 +167,13 @@ def test_lean_osc_matches_robosuite_controller(world: BaxterWorld) -> None:
     d.ctrl[:] = saved
 
 
-#: Compiles the robot's controller from source (an empty numba cache) and prints numba's BLAS
-#: helpers (``numba_xxgemm``, ``xxgemv``, ``xxdot``) its kernels' IR calls, callees included
-#: (code loaded from numba's cache cannot be inspected, and links no IR of its callees)
-_BLAS_PROBE = """
-import re
+def test_the_compiled_controller_calls_no_blas(
+    blas_calls: Callable[[str, Sequence[str]], tuple[int, list[str]]],
+) -> None:
+    """The controller's products are loops in a fixed order, not BLAS (OpenBLAS's SkylakeX
+    kernels gave another robot trajectory than its Haswell ones on the same actions), so
+    that a robot evaluation re-run on another CPU computes the same bits."""
+    setup = """
 import numpy as np
 from hgrail_bench.envs import ButtonTask
 from hgrail_bench.envs.baxter import BaxterWorld  # first: it decides mujoco's GL library
@@ -184,25 +182,9 @@ from hgrail_bench.envs import baxter_osc
 world = BaxterWorld(ButtonTask.default("G1"))
 world.step(np.array([[0.5, -0.5, 0.2]]))
 assert baxter_osc._osc_kernel.signatures, "the compiled controller was not used"
-found = set()
-for value in vars(baxter_osc).values():
-    if hasattr(value, "inspect_llvm") and value.signatures:
-        found |= set(re.findall(r"@(numba_xx\\w+)", "".join(value.inspect_llvm().values())))
-print(sorted(found))
 """
-
-
-def test_the_compiled_controller_calls_no_blas(tmp_path: Path) -> None:
-    """BLAS picks its kernels, and so the last digits of a product, by CPU (OpenBLAS's
-    SkylakeX kernels gave another robot trajectory than its Haswell ones on the same
-    actions): the controller's products are loops in a fixed order instead, so that a robot
-    evaluation re-run on another CPU computes the same bits."""
-    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}
-    probe = subprocess.run(
-        [sys.executable, "-c", _BLAS_PROBE], env=env, capture_output=True, text=True, timeout=600
-    )
-    assert probe.returncode == 0, probe.stderr
-    assert probe.stdout.strip().splitlines()[-1] == "[]"
+    _, found = blas_calls(setup, ["hgrail_bench.envs.baxter_osc"])
+    assert found == []
 
 
 def test_check_env_passes() -> None:

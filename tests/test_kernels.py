@@ -6,7 +6,7 @@ learners and bit for bit for the world's step and the learners' bookkeeping; the
 from __future__ import annotations
 
 import json
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -326,48 +326,23 @@ def test_a_cached_kernel_is_recompiled_when_a_file_it_compiles_in_changes(
     assert not index.exists()  # stale: a new process compiles it anew
 
 
-#: Runs the built-in learners two epochs with their kernels compiled from source (an empty
-#: numba cache: code loaded from the cache links none of its callees' IR) and prints numba's
-#: BLAS helpers (``numba_xxgemm``, ``xxgemv``, ``xxdot``) that any kernel's IR calls
-_BLAS_PROBE = """
-import re, sys, tempfile
+def test_the_learners_kernels_call_no_blas(
+    blas_calls: Callable[[str, Sequence[str]], tuple[int, list[str]]],
+) -> None:
+    """The compiled path's products are loops in a fixed order, not BLAS, whose kernels (and
+    so the last digits) OpenBLAS picks by CPU: what the metrics read is the same on any CPU."""
+    setup = f"""
+import tempfile
 from pathlib import Path
 from hgrail_bench.harness.config import parse_config
 from hgrail_bench.harness.runner import run
-import hgrail_bench.agents.compiled as agents, hgrail_bench.envs.compiled as world
-import hgrail_bench.harness.compiled_trial as trial
 
-protocol = {"epochs": 2, "eval_every": 1, "trials_per_epoch": 2, "trial_steps": 10}
-systems = {name: {} for name in sys.argv[1:]}
-config = parse_config({"name": "probe", "seeds": 1, "protocol": protocol, "systems": systems})
+protocol = {{"epochs": 2, "eval_every": 1, "trials_per_epoch": 2, "trial_steps": 10}}
+systems = {{name: {{}} for name in {list(LEARNERS)!r}}}
+config = parse_config({{"name": "probe", "seeds": 1, "protocol": protocol, "systems": systems}})
 run(config, Path(tempfile.mkdtemp()) / "run", workers=1, show_progress=False)
-found, compiled = set(), 0
-for module in (agents, world, trial):
-    for value in vars(module).values():
-        if hasattr(value, "inspect_llvm") and value.signatures:
-            compiled += 1
-            found |= set(re.findall(r"@(numba_xx\\w+)", "".join(value.inspect_llvm().values())))
-print(compiled, sorted(found))
 """
-
-
-def test_the_learners_kernels_call_no_blas(tmp_path: Path) -> None:
-    """The compiled path's products are loops in a fixed order, not BLAS, whose kernels (and
-    so the last digits) OpenBLAS picks by CPU: what the metrics read is the same on any CPU."""
-    import os
-    import subprocess
-    import sys
-
-    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba")}
-    env.pop(kernels.ENV_VAR, None)  # the compiled path
-    probe = subprocess.run(
-        [sys.executable, "-c", _BLAS_PROBE, *LEARNERS],
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert probe.returncode == 0, probe.stderr
-    compiled, found = probe.stdout.strip().splitlines()[-1].split(" ", 1)
-    assert int(compiled) >= 10, "the kernels were not used"
-    assert found == "[]"
+    modules = ["hgrail_bench.agents.compiled", "hgrail_bench.envs.compiled"]
+    compiled, found = blas_calls(setup, [*modules, "hgrail_bench.harness.compiled_trial"])
+    assert compiled >= 10, "the kernels were not used"
+    assert found == []
