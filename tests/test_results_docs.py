@@ -182,10 +182,11 @@ def test_editing_a_number_of_a_file_block_fails(kind: str, figures: dict[str, An
 def test_a_run_block_scores_the_raw_records_as_the_summary_does() -> None:
     """The run block's numbers are those of the run's committed summary.json (both from the
     raw records), and the first columns are the system and the run's label."""
-    run = ROOT / "docs" / "results" / "robot" / "exp1_robot"
+    run = ROOT / "docs" / "results" / "robot" / "stylus-2026-12-14" / "exp1_robot"
     summary = json.loads((run / "summary.json").read_text())["systems"]
     text = (
-        "<!-- results:run dirs=docs/results/robot/exp1_robot:robot columns=seeds,task.final -->\n"
+        "<!-- results:run dirs=docs/results/robot/stylus-2026-12-14/exp1_robot:robot "
+        "columns=seeds,task.final -->\n"
     )
     lines = render(Path("doc.md"), text + "<!-- /results -->\n", {"entries": []}, ROOT)
     rows = {line.split(" | ")[0][2:]: line for line in lines.splitlines()[3:-1]}

@@ -83,7 +83,8 @@ def cmd_verify(args: argparse.Namespace) -> None:
     reran = sum(len(seeds) for seeds in result["rerun"].values())
     replicated = (
         f"; {reran} seeds re-run ({_seeds_text(result['rerun'])}): outcomes identical, "
-        "diagnostics within tolerance; written to the ledger"
+        "diagnostics within tolerance; written to the ledger (the page counts it once "
+        "`hgrail-bench leaderboard` regenerates it)"
         if reran
         else "; not re-run (unverified: --rerun K re-runs K seeds)"
     )
