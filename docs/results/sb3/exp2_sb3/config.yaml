@@ -64,7 +64,7 @@ systems:
     code:
       distribution: hgrail-bench
       version: 0.1.0
-      commit: 80a02a7f6db1c98184ff0ef80dcde8a6317e5238
+      commit: 05d5348e5e4cb43489e46871ebd070a5e401745e-dirty
     competence:
       beta: 0.1
       window: 10
@@ -105,7 +105,7 @@ systems:
     code:
       distribution: hgrail-bench
       version: 0.1.0
-      commit: 80a02a7f6db1c98184ff0ef80dcde8a6317e5238
+      commit: 05d5348e5e4cb43489e46871ebd070a5e401745e-dirty
     high_level:
       learning_rate: 0.001
       gamma: 0.99
