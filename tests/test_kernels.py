@@ -342,7 +342,11 @@ systems = {{name: {{}} for name in {list(LEARNERS)!r}}}
 config = parse_config({{"name": "probe", "seeds": 1, "protocol": protocol, "systems": systems}})
 run(config, Path(tempfile.mkdtemp()) / "run", workers=1, show_progress=False)
 """
-    modules = ["hgrail_bench.agents.compiled", "hgrail_bench.envs.compiled"]
-    compiled, found = blas_calls(setup, [*modules, "hgrail_bench.harness.compiled_trial"])
+    modules = [
+        "hgrail_bench.agents.compiled",
+        "hgrail_bench.envs.compiled",
+        "hgrail_bench.harness.compiled_trial",
+    ]
+    compiled, found = blas_calls(setup, modules)
     assert compiled >= 10, "the kernels were not used"
     assert found == []
