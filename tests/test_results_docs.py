@@ -146,10 +146,10 @@ FILE_BLOCKS = {
     "run": ("docs/robot.md", "0.87 [0.79, 0.94]"),
     "retention": ("docs/robot.md", "0.89 [0.82, 0.95]"),
     "tuning": ("docs/sb3.md", "0.642"),
-    "robot-bench": ("docs/robot.md", "253 (240-265)"),
+    "robot-bench": ("docs/robot.md", "286 (279-289)"),
     "fidelity": ("docs/robot.md", "147 / 141"),
     "learners": ("docs/speed.md", "238.0 / 19.2"),
-    "kinematic-bench": ("docs/speed.md", "125,751 (124,609-128,238)"),
+    "kinematic-bench": ("docs/speed.md", "139,264 (137,409-141,094)"),
     "seeds": ("docs/on_demand.md", "260, 140, 440"),
     "runs": ("docs/speed.md", "454 s"),
 }
