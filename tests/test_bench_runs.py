@@ -103,12 +103,14 @@ def test_a_failing_run_is_a_one_line_error(tmp_path: Path, monkeypatch: pytest.M
 
 
 def test_the_runs_block_shows_median_range_references_and_the_check(tmp_path: Path) -> None:
-    def bench(wall: float, cpu: float, cartpole: int, diverging: int) -> dict[str, Any]:
+    def bench(
+        wall: float, cpu: float, cartpole: int, diverging: int, gap: float = 9.1e-15
+    ) -> dict[str, Any]:
         rates = {"cartpole_v1_steps_per_s": cartpole}
         match = {
             "seeds_compared": 20,
             "diverging_seeds": diverging,
-            "largest_relative_diagnostic_gap": 9.1e-15,
+            "largest_relative_diagnostic_gap": gap,
         }
         run = {
             "what": "experiment 1",
@@ -138,3 +140,6 @@ def test_the_runs_block_shows_median_range_references_and_the_check(tmp_path: Pa
     (tmp_path / "runs.json").write_text(json.dumps(bench(173.4, 330.0, 60000, 3)))
     row = render(Path("doc.md"), text, {"entries": []}, tmp_path).splitlines()[3]
     assert "6 of 40 seeds differ in an outcome |" in row and "**173 s**" in row
+    (tmp_path / "runs.json").write_text(json.dumps(bench(85.4, 163.5, 142865, 0, gap=0.0)))
+    row = render(Path("doc.md"), text, {"entries": []}, tmp_path).splitlines()[3]
+    assert "all 40 seeds identical in every outcome (diagnostics bit for bit) |" in row

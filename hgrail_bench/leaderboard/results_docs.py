@@ -850,9 +850,9 @@ def matches_text(found: Sequence[Mapping[str, Any]]) -> str:
             f"{d} of {c} seeds differ in an outcome" for d, c in zip(diverging, counts, strict=True)
         )
     seeds = counts[0] if len(set(counts)) == 1 else sum(counts)
-    return (
-        f"all {seeds} seeds identical in every outcome{each} (diagnostics within {max(gaps):.2g})"
-    )
+    # A gap of 0 is bit for bit: "within 0" would read as a tolerance.
+    diagnostics = f"within {max(gaps):.2g}" if max(gaps) > 0 else "bit for bit"
+    return f"all {seeds} seeds identical in every outcome{each} (diagnostics {diagnostics})"
 
 
 def _markdown(header: Sequence[str]) -> list[str]:
