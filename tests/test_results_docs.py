@@ -75,9 +75,12 @@ def test_no_results_table_is_typed(name: str) -> None:
 
 
 def test_editing_a_number_in_a_table_fails(tmp_path: Path, figures: dict[str, Any]) -> None:
-    (tmp_path / "docs" / "results").mkdir(parents=True)
     shutil.copy(ROOT / "README.md", tmp_path / "README.md")
-    shutil.copy(ROOT / "docs/results/bench_runs_avx512.json", tmp_path / "docs/results")  # speed
+    readme = ROOT / "README.md"
+    for name in {b.args["file"] for b in blocks(readme, readme.read_text()) if "file" in b.args}:
+        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)  # the data its blocks read
+        shutil.copy(ROOT / name, tmp_path / name)
+    (tmp_path / "docs" / "results").mkdir(parents=True, exist_ok=True)
     assert differences(tmp_path, figures) == []
     text = (tmp_path / "README.md").read_text()
     match = BLOCK.search(text)
