@@ -75,8 +75,8 @@ def test_no_results_table_is_typed(name: str) -> None:
 
 
 def test_editing_a_number_in_a_table_fails(tmp_path: Path, figures: dict[str, Any]) -> None:
-    shutil.copy(ROOT / "README.md", tmp_path / "README.md")
     readme = ROOT / "README.md"
+    shutil.copy(readme, tmp_path / "README.md")
     for name in {b.args["file"] for b in blocks(readme, readme.read_text()) if "file" in b.args}:
         (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)  # the data its blocks read
         shutil.copy(ROOT / name, tmp_path / name)
