@@ -75,3 +75,33 @@ def blas_calls(tmp_path: Path) -> Callable[[str, Sequence[str]], tuple[int, list
         return int(compiled), json.loads(found)
 
     return probe
+
+
+@pytest.fixture(scope="session")
+def verifier_key_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A throw-away verifier key for the session (never this machine's own)."""
+    from hgrail_bench.leaderboard.signing import generate_key
+
+    path = tmp_path_factory.mktemp("verifier") / "key.pem"
+    generate_key(path, "test-verifier")
+    return path
+
+
+@pytest.fixture(autouse=True)
+def test_verifier_key(verifier_key_file: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """Every test signs with the session's throw-away key: a ledger line written by a test
+    is never signed by the key of the machine that runs it."""
+    from hgrail_bench.leaderboard.signing import KEY_ENV
+
+    monkeypatch.setenv(KEY_ENV, str(verifier_key_file))
+    return verifier_key_file
+
+
+def trust_test_verifier(submissions_dir: Path) -> None:
+    """List the test key in the ``verifiers.json`` of the leaderboard of ``submissions_dir``
+    (beside it), so that lines signed in a test count there."""
+    from hgrail_bench.leaderboard.signing import add_verifier, entry_of, load_private_key
+
+    key = load_private_key()
+    assert key is not None
+    add_verifier(submissions_dir.parent / "verifiers.json", entry_of(key.public_key(), "test"))

@@ -15,13 +15,14 @@ import yaml
 
 # The fake run directory of the report tests (tests/ is on sys.path under pytest's default
 # import mode, as it has no __init__.py).
+from conftest import trust_test_verifier
 from test_report import fake_run, tiny_config
 
 from hgrail_bench.cli.main import main
 from hgrail_bench.errors import UserError
 from hgrail_bench.harness.config import RunConfig, parse_config
 from hgrail_bench.harness.runner import run as run_benchmark
-from hgrail_bench.leaderboard import ledger
+from hgrail_bench.leaderboard import ledger, signing
 from hgrail_bench.leaderboard.submissions import build, submit, verify
 
 
@@ -53,9 +54,13 @@ def mark_verified(folder: Path, path: Path, seeds: int = 2) -> None:
         "sha256": ledger.file_digest(path),
         "passed": True,
         "when": "2026-01-01T00:00:00",
+        "seed_choice": "drawn",
         "seeds": {part: list(range(seeds)) for part in parts},
     }
-    ledger.append(ledger.ledger_path(folder), line)
+    key = signing.load_private_key()
+    assert key is not None
+    trust_test_verifier(folder)
+    ledger.append(ledger.ledger_path(folder), signing.sign(line, key))
 
 
 def _rewrite(path: Path, change: Any) -> Path:

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from test_leaderboard import mark_verified
 
 from hgrail_bench.agents.base import Agent, reach
 from hgrail_bench.cli.main import main
@@ -21,7 +22,7 @@ from hgrail_bench.envs.world import Perception
 from hgrail_bench.errors import UserError
 from hgrail_bench.harness.config import RunConfig, parse_config
 from hgrail_bench.harness.runner import run as run_benchmark
-from hgrail_bench.leaderboard import ledger, tracks
+from hgrail_bench.leaderboard import tracks
 from hgrail_bench.leaderboard.agent_checker import track_report
 from hgrail_bench.leaderboard.submissions import (
     DEFAULT_SUBMISSIONS_DIR,
@@ -186,13 +187,7 @@ def test_tables_per_track_on_a_folder_of_submissions(tmp_path: Path) -> None:
         path = folder / f"{name}.json.gz"
         shutil.copy(DEFAULT_SUBMISSIONS_DIR / path.name, path)
         data = json.loads(gzip.decompress(path.read_bytes()))
-        line = {
-            "sha256": ledger.file_digest(path),
-            "passed": True,
-            "when": "2026-01-01T00:00:00",
-            "seeds": {data["protocol"]: list(range(data["config"]["seeds"]))},
-        }
-        ledger.append(ledger.ledger_path(folder), line)
+        mark_verified(folder, path, seeds=data["config"]["seeds"])
     out = build(folder, tmp_path / "README.md", out_html=tmp_path / "index.html")
     text = out.text
     assert "### Learnt skills (exp1)" in text and "### Privileged (exp1)" in text

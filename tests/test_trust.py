@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from conftest import trust_test_verifier
 from test_leaderboard import (  # noqa: F401
     _rewrite,
     mark_verified,
@@ -22,7 +23,7 @@ from test_report import fake_run, tiny_config
 
 from hgrail_bench.cli.main import main
 from hgrail_bench.errors import UserError
-from hgrail_bench.leaderboard import ledger
+from hgrail_bench.leaderboard import ledger, signing
 from hgrail_bench.leaderboard.replicate import DIAGNOSTIC_RTOL, compare_records, draw_seeds
 from hgrail_bench.leaderboard.submissions import build, markdown_text, submit, verify
 
@@ -139,7 +140,8 @@ def test_only_re_run_entries_are_ranked_and_an_edit_breaks_the_ledger(
     uniform = submit(run, "random", folder / "uniform.json", "Uniform", official)
     board = tmp_path / "board.md"
     result = build(folder, board, official)
-    assert [e["verification"]["status"] for e in result.entries] == ["not re-run"]
+    status = "not verified: no line signed by a listed verifier"
+    assert [e["verification"]["status"] for e in result.entries] == [status]
     assert "| 1 |" not in result.text
 
     mark_verified(folder, uniform, seeds=1)
@@ -151,11 +153,16 @@ def test_only_re_run_entries_are_ranked_and_an_edit_breaks_the_ledger(
 
     _rewrite(uniform, lambda d: d.update(name="Uniform, edited"))
     edited = build(folder, board, official)
-    assert "| 1 |" not in edited.text and "not re-run" in edited.text
+    assert "| 1 |" not in edited.text and "not verified" in edited.text
 
     failure = {"sha256": ledger.file_digest(uniform), "passed": False, "reason": "seed 1 x"}
     mark_verified(folder, uniform, seeds=3)
+    # a failure nobody listed signed (a rival's forgery) condemns nothing; a signed one does
     ledger.append(ledger.ledger_path(folder), failure)
+    assert "| 1 | Uniform, edited |" in build(folder, board, official).text
+    key = signing.load_private_key()
+    assert key is not None
+    ledger.append(ledger.ledger_path(folder), signing.sign(failure, key))
     assert "failed re-run: seed 1 x" in build(folder, board, official).text
 
 
@@ -321,9 +328,10 @@ def test_the_ledger_records_the_verifiers_facts_not_the_files(
     resolved to here."""
     path, official_dir = real_submission
     _rewrite(path, lambda d: d.update(versions={"numpy": "9.9.9"}, git_commit="f" * 40))
-    verify(path, official_dir, seeds=[1])
+    trust_test_verifier(path.parent)
+    verify(path, official_dir, rerun=1)
     (line,) = ledger.read_ledger(ledger.ledger_path(path.parent))
-    assert line["passed"] and line["seeds"] == {"exp1": [1]}
+    assert line["passed"] and len(line["seeds"]["exp1"]) == 1 and line["seed_choice"] == "drawn"
     assert line["versions"]["numpy"] != "9.9.9" and line["commit"] != "f" * 40
     assert line["source"]["origin"] == "built-in" and line["cpu"]["machine"]
     assert line["declared"] == {"privileged": [], "perception": "paper", "scripted_motion": False}

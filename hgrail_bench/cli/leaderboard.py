@@ -83,8 +83,7 @@ def cmd_verify(args: argparse.Namespace) -> None:
     reran = sum(len(seeds) for seeds in result["rerun"].values())
     replicated = (
         f"; {reran} seeds re-run ({_seeds_text(result['rerun'])}): outcomes identical, "
-        "diagnostics within tolerance; written to the ledger (the page counts it once "
-        "`hgrail-bench leaderboard` regenerates it)"
+        f"diagnostics within tolerance; written to the ledger, {_line_standing(args.seeds)}"
         if reran
         else "; not re-run (unverified: --rerun K re-runs K seeds)"
     )
@@ -103,6 +102,72 @@ def cmd_verify(args: argparse.Namespace) -> None:
         + replicated
         + (" (legacy: no versions or commit)" if result["legacy"] else "")
     )
+
+
+def _line_standing(chosen: list[int] | None) -> str:
+    """What the line just written counts for on the leaderboard."""
+    from ..leaderboard.signing import load_private_key
+
+    if load_private_key() is None:
+        return "unsigned (no verifier key here): it ranks nothing, a check for yourself"
+    if chosen:
+        return "signed; the seeds were chosen (--seeds), so it ranks nothing"
+    return "signed (the page counts it once `hgrail-bench leaderboard` regenerates it)"
+
+
+def cmd_verify_pr(args: argparse.Namespace) -> None:
+    from ..leaderboard.pull_request import verify_pr
+
+    review = verify_pr(
+        Path(args.repo),
+        args.base,
+        args.head,
+        ledger=Path(args.ledger) if args.ledger else None,
+        progress=lambda line: print(line, file=sys.stderr, flush=True),
+    )
+    for line in review.refused:
+        print(f"refused: {line}")
+    for name in review.verified:
+        print(f"verified: {name} (every seed re-run; signed line written)")
+    for line in review.failed:
+        print(f"failed: {line}")
+    if not review.passed:
+        problems = len(review.refused) + len(review.failed)
+        raise UserError(f"pull request not accepted: {problems} problems (listed above)")
+
+
+def cmd_keygen(args: argparse.Namespace) -> None:
+    import json
+
+    from ..leaderboard.signing import add_verifier, generate_key, key_file
+
+    path = Path(args.key) if args.key else key_file()
+    entry = generate_key(path, args.name)
+    print(f"wrote the private key to {path} (never commit it)")
+    if args.add:
+        add_verifier(Path(args.add), entry)
+        print(f"listed its public key in {args.add}")
+    else:
+        print("list this entry in leaderboard/verifiers.json:", json.dumps(entry))
+
+
+def cmd_resign(args: argparse.Namespace) -> None:
+    from ..leaderboard.ledger import resign_unsigned
+    from ..leaderboard.signing import load_private_key
+
+    key = load_private_key()
+    if key is None:
+        raise UserError("no verifier key here (hgrail-bench verifier keygen makes one)")
+    count = resign_unsigned(Path(args.ledger), key)
+    print(f"{args.ledger}: {count} unsigned lines signed (seed choice 'unrecorded')")
+
+
+def cmd_ledger_add(args: argparse.Namespace) -> None:
+    from ..leaderboard.ledger import add_signed_lines
+
+    submissions = Path(args.submissions)
+    count = add_signed_lines(submissions, Path(args.lines))
+    print(f"appended {count} signed lines to the ledger of {submissions}")
 
 
 def _seeds_text(seeds: dict[str, list[int]]) -> str:
@@ -181,3 +246,37 @@ def add_verify(sub: Subcommands) -> None:
         "--ledger", default=None, help="the ledger to write (default: ledger.jsonl beside the file)"
     )
     p.set_defaults(func=cmd_verify)
+
+
+def add_verify_pr(sub: Subcommands) -> None:
+    p = sub.add_parser(
+        "verify-pr",
+        help="the maintainers' CI: refuse a pull request that edits what only they write, "
+        "re-run every seed of each submission it adds, and sign the ledger lines",
+    )
+    p.add_argument("base", help="the commit the pull request is based on (its code runs)")
+    p.add_argument("head", help="the pull request's commit (read as data, never run)")
+    p.add_argument("--repo", default=".", help="the git repository (default: %(default)s)")
+    p.add_argument(
+        "--ledger", default=None, help="the ledger to append to (default: the repository's)"
+    )
+    p.set_defaults(func=cmd_verify_pr)
+
+
+def add_verifier_commands(sub: Subcommands) -> None:
+    p = sub.add_parser("verifier", help="a verifier's key: make one, or sign old ledger lines")
+    verbs = p.add_subparsers(dest="verb", required=True)
+    keygen = verbs.add_parser("keygen", help="make this machine's key (outside any checkout)")
+    keygen.add_argument("--name", required=True, help="who signs (e.g. project-ci)")
+    keygen.add_argument("--key", default=None, help="where to write it (default: ~/.config/...)")
+    keygen.add_argument("--add", default=None, metavar="VERIFIERS_JSON", help="list it there")
+    keygen.set_defaults(func=cmd_keygen)
+    resign = verbs.add_parser(
+        "resign", help="sign a ledger's unsigned lines once (seed choice 'unrecorded')"
+    )
+    resign.add_argument("ledger", help="the ledger.jsonl")
+    resign.set_defaults(func=cmd_resign)
+    add = verbs.add_parser("add", help="append a CI run's signed lines to the ledger")
+    add.add_argument("lines", help="the JSON lines the CI wrote (its artifact)")
+    add.add_argument("--submissions", default="leaderboard/submissions", help="%(default)s")
+    add.set_defaults(func=cmd_ledger_add)

@@ -54,6 +54,8 @@ def build_parser() -> argparse.ArgumentParser:
     leaderboard.add_leaderboard(sub)
     docs.add_docs(sub)
     leaderboard.add_verify(sub)
+    leaderboard.add_verify_pr(sub)
+    leaderboard.add_verifier_commands(sub)
     return parser
 
 

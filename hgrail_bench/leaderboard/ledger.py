@@ -1,11 +1,16 @@
 """The verification ledger: which submissions a verifier re-ran, which seeds, when, on what
 CPU and code, and with what result (``ledger.jsonl`` beside the submissions, one JSON object
 a line). ``hgrail-bench verify --rerun`` appends to it; ``hgrail-bench leaderboard`` ranks an
-entry only when the ledger holds a passing re-run of that very file (its SHA-256), so a
-build need not re-run every entry, and an edited file no longer matches its line.
+entry only when the ledger holds a passing re-run of that very file (its SHA-256) in lines
+signed by a listed verifier (:mod:`hgrail_bench.leaderboard.signing`): a hand-written,
+edited or unsigned line counts for nothing.
 
-The ledger is the verifier's own record: it is trusted as much as whoever wrote it, and
-anyone can rebuild theirs with ``verify --rerun``.
+Each line says how its seeds were picked (``seed_choice``): ``drawn`` by the verifier's own
+randomness, ``all`` of them, or ``chosen`` by whoever ran ``verify --seeds`` (a submitter's
+own check, which never counts towards a rank); ``unrecorded`` marks the lines written before
+the field existed and re-signed once by the project (``docs/trust.md``). A line also holds
+the SHA-256 of every seed's records (``records``), so that a failed re-run condemns those
+records in any file that carries them, not only the file it re-ran.
 """
 
 from __future__ import annotations
@@ -14,13 +19,17 @@ import fcntl
 import hashlib
 import json
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
+from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
+
 from ..errors import UserError
+from ..harness.storage import atomic_write_text
+from .signing import SIGNATURE, read_verifiers, sign, signed_lines, signer, verifiers_path
 
 LEDGER_NAME = "ledger.jsonl"
 #: seeds that must have re-run for an entry of a protocol to be ranked
@@ -28,6 +37,11 @@ DEFAULT_MIN_SEEDS = 2
 #: seeds of every task that must have re-run for a suite entry to be ranked (a suite of ten
 #: tasks: ten runs, one in each task, so that no task can be fabricated unseen)
 DEFAULT_MIN_SEEDS_PER_TASK = 1
+#: the ledger format this version writes (format 1: no ``seed_choice`` nor ``records``)
+LINE_FORMAT = 2
+#: how a line's seeds were picked, and which of those count towards a rank
+SEED_CHOICES = ("drawn", "all", "chosen", "unrecorded")
+COUNTED_CHOICES = frozenset({"drawn", "all", "unrecorded"})
 
 
 def ledger_path(submissions_dir: Path) -> Path:
@@ -79,10 +93,27 @@ def append(path: Path, line: Mapping[str, Any]) -> None:
         os.fsync(handle.fileno())
 
 
+def record_digest(record_bytes: bytes) -> str:
+    """The SHA-256 of one seed's records as the runner stores them
+    (:func:`hgrail_bench.leaderboard.replicate.raw_bytes`)."""
+    return hashlib.sha256(record_bytes).hexdigest()
+
+
+def trusted_lines(submissions_dir: Path, ledger: Path | None = None) -> list[dict[str, Any]]:
+    """The ledger's lines that count: those signed by a verifier listed in the
+    ``verifiers.json`` beside ``submissions_dir`` (each with the signer's name added).
+
+    :param ledger: the ledger to read (default: ``ledger.jsonl`` in ``submissions_dir``).
+    """
+    lines = read_ledger(ledger if ledger is not None else ledger_path(submissions_dir))
+    return signed_lines(lines, read_verifiers(verifiers_path(submissions_dir)))
+
+
 @dataclass
 class Standing:
-    """What the ledger says of one file: the seeds that re-ran (by protocol or task), the
-    lines that passed, and the first failure, if any (a failed re-run is conclusive)."""
+    """What the ledger says of one file: the seeds that re-ran (by protocol or task) in lines
+    that count, the lines that passed, and the first failure, if any (a failed re-run is
+    conclusive: of the file, or of a seed's records that the file carries)."""
 
     seeds: dict[str, set[int]] = field(default_factory=dict)
     passed: list[dict[str, Any]] = field(default_factory=list)
@@ -97,16 +128,65 @@ class Standing:
         return self.passed[-1] if self.passed else None
 
 
-def standing(lines: Sequence[Mapping[str, Any]], digest: str) -> Standing:
-    """The ledger's verdict on the file whose SHA-256 is ``digest``."""
+def _failed_record(line: Mapping[str, Any]) -> str | None:
+    failed = line.get("failed_seed")
+    return str(failed.get("digest")) if isinstance(failed, Mapping) else None
+
+
+def standing(
+    lines: Sequence[Mapping[str, Any]], digest: str, records: Collection[str] = ()
+) -> Standing:
+    """The ledger's verdict on the file whose SHA-256 is ``digest`` and whose seeds' records
+    have the SHA-256s ``records`` (:func:`record_digest`), from lines that count
+    (:func:`trusted_lines`). Seeds of a ``chosen`` line do not count towards a rank; its
+    failure, like any, does."""
     found = Standing()
+    carried = set(records)
     for line in lines:
+        condemned = _failed_record(line)
+        if not line.get("passed") and condemned is not None and condemned in carried:
+            found.failure = found.failure or dict(line)
+            continue
         if line.get("sha256") != digest:
             continue
         if not line.get("passed"):
             found.failure = found.failure or dict(line)
             continue
         found.passed.append(dict(line))
+        if line.get("seed_choice", "unrecorded") not in COUNTED_CHOICES:
+            continue
         for part, seeds in (line.get("seeds") or {}).items():
             found.seeds.setdefault(str(part), set()).update(int(s) for s in seeds)
     return found
+
+
+def resign_unsigned(path: Path, key: Ed25519PrivateKey) -> int:
+    """Sign every unsigned line of the ledger at ``path`` once (the migration to signed
+    lines), marking its seed choice ``unrecorded`` where it has none; signed lines are kept
+    as they are. The file is rewritten atomically.
+
+    :return: how many lines were signed.
+    """
+    lines = read_ledger(path)
+    count = 0
+    out = []
+    for line in lines:
+        if SIGNATURE not in line:
+            line = sign({**line, "seed_choice": line.get("seed_choice", "unrecorded")}, key)
+            count += 1
+        out.append(json.dumps(line, sort_keys=True) + "\n")
+    atomic_write_text(path, "".join(out))
+    return count
+
+
+def add_signed_lines(submissions_dir: Path, lines_file: Path) -> int:
+    """Append the lines of ``lines_file`` (what the maintainers' CI signed) to the ledger of
+    ``submissions_dir``; a line not signed by a listed verifier refuses the whole file."""
+    lines = read_ledger(lines_file)
+    listed = read_verifiers(verifiers_path(submissions_dir))
+    for number, line in enumerate(lines, start=1):
+        if signer(line, listed) is None:
+            raise UserError(f"{lines_file}:{number}: not signed by a listed verifier")
+    for line in lines:
+        append(ledger_path(submissions_dir), line)
+    return len(lines)

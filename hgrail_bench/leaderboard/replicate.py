@@ -187,7 +187,8 @@ def rerun_seed(
     """
     from ..harness.protocol import UnitRun, single_threaded_torch
 
-    single_threaded_torch(config, system)  # as run_unit: one torch thread for torch systems
+    if not isolated:  # an outside class is the sandbox's: never resolved in this process
+        single_threaded_torch(config, system)  # as run_unit: one torch thread for torch
     unit_run = UnitRun(config, system, seed_index, isolated=isolated)
     records = unit_run.run()
     records["config_hash"] = config_hash

@@ -94,7 +94,7 @@ from ..harness.config import RunConfig
 from ..harness.evaluate import retention_table
 from ..harness.metrics import CURVES, METRIC, eval_curve, seed_metrics, summarize
 from ..harness.storage import atomic_write_text
-from .ledger import DEFAULT_MIN_SEEDS, ledger_path, read_ledger
+from .ledger import DEFAULT_MIN_SEEDS, trusted_lines
 from .references import read_submitted
 from .submissions import (
     OFFICIAL,
@@ -180,7 +180,7 @@ def collect(submissions_dir: Path, progress: Callable[[str], None] | None = None
 
     :return: ``{"entries": [...]}``, one per file that passes its checks, by file name.
     """
-    ledger = read_ledger(ledger_path(submissions_dir))
+    ledger = trusted_lines(submissions_dir)
     verified = []
     files = submission_files(submissions_dir)
     for number, path in enumerate(files, start=1):

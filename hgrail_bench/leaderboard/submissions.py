@@ -54,13 +54,14 @@ from ..harness.storage import atomic_write_text, load_json, safe_filename
 from ..harness.systems import resolve_system
 from ..records import ProtocolSubmission, SuiteSubmission
 from . import ledger as ledger_io
+from . import signing
 from .ledger import (
     DEFAULT_MIN_SEEDS,
     DEFAULT_MIN_SEEDS_PER_TASK,
     file_digest,
     ledger_path,
-    read_ledger,
     standing,
+    trusted_lines,
 )
 from .page import write_page
 from .replicate import (
@@ -104,6 +105,7 @@ from .tables import (
     table_columns,
 )
 from .tracks import (
+    declared,
     entry_fields,
     refuse_identical_seeds,
 )
@@ -274,11 +276,28 @@ def verify(
     else:
         entry = _verify_protocol(path, data, parsed, official_dir)
     entry["sha256"] = file_digest(path)
+    parts = data["tasks"] if "suite" in data else {data["protocol"]: data}
+    entry["records"] = seed_digests(parts)
     if rerun or seeds:
-        parts = data["tasks"] if "suite" in data else {data["protocol"]: data}
         out = ledger if ledger is not None else ledger_path(path.parent)
         entry["rerun"] = rerun_entry(path, entry, parts, rerun, seeds, out)
     return entry
+
+
+def seed_digests(parts: Mapping[str, Mapping[str, Any]]) -> dict[str, dict[str, str]]:
+    """The SHA-256 of every seed's records, by part (the protocol, or each task of a suite)
+    and seed index: what binds a ledger line, and a failure, to the records themselves."""
+    return {
+        str(part): {
+            str(run["seed_index"]): ledger_io.record_digest(raw_bytes(run))
+            for run in results["runs"]
+        }
+        for part, results in parts.items()
+    }
+
+
+def _all_digests(entry: Mapping[str, Any]) -> set[str]:
+    return {digest for seeds in entry.get("records", {}).values() for digest in seeds.values()}
 
 
 def _verify_protocol(
@@ -345,14 +364,40 @@ def _calibration_problem(config: RunConfig, data: Mapping[str, Any]) -> str | No
     return None
 
 
-def _declared(system_type: str) -> dict[str, Any]:
-    """What a system class declares, read when it is resolved for a re-run."""
-    cls = resolve_system(system_type)
+def _declared(system_type: str, params: Mapping[str, Any]) -> dict[str, Any]:
+    """What a system class declares: the registry's, for a built-in; for anything else what
+    its class claims when asked in the sandbox (this process never imports it)."""
+    if system_source(system_type)["origin"] == "built-in":
+        found = declared(system_type)
+        cls = resolve_system(system_type)
+        return {
+            "privileged": list(cls.privileged),
+            "perception": found.perception,
+            "scripted_motion": bool(found.scripted_motion),
+        }
+    from ..harness.sandbox import sandbox_declarations  # late: only outside systems start one
+
+    claims = sandbox_declarations(system_type, params)
     return {
-        "privileged": list(cls.privileged),
-        "perception": cls.perception,
-        "scripted_motion": bool(getattr(cls, "scripted_motion", False)),
+        "privileged": list(claims["privileged"]),
+        "perception": claims["perception"],
+        "scripted_motion": bool(claims["scripted_motion"]),
     }
+
+
+def _seed_choice(count: int, seeds: Sequence[int] | None, parts: Mapping[str, Any]) -> str:
+    """How a re-run's seeds are picked: ``chosen`` (``--seeds``), ``all``, or ``drawn``."""
+    if seeds:
+        return "chosen"
+    fewest = min(len(results["runs"]) for results in parts.values())
+    return "all" if count >= fewest else "drawn"
+
+
+def _finish_line(line: dict[str, Any], ledger: Path) -> None:
+    """Sign ``line`` with this verifier's key (unsigned when it has none: such a line is a
+    record of the check, and ranks nothing) and append it."""
+    key = signing.load_private_key()
+    ledger_io.append(ledger, signing.sign(line, key) if key is not None else line)
 
 
 def rerun_entry(
@@ -376,7 +421,9 @@ def rerun_entry(
             f"system type {entry['type']!r} cannot be re-run here ({source['origin']}): only "
             "built-in systems and installed entry points are run by a verifier",
         )
+    params = rerun_config(path, next(iter(parts.values()))["config"], entry["system"])
     line: dict[str, Any] = {
+        "format": ledger_io.LINE_FORMAT,
         "file": path.name,
         "sha256": entry["sha256"],
         "name": entry["name"],
@@ -388,8 +435,10 @@ def rerun_entry(
         "versions": package_versions(),
         "commit": git_commit(),
         "source": source,
-        "declared": _declared(entry["type"]),
+        "declared": _declared(entry["type"], params.system_params(entry["system"])),
         "rule": {"outcomes": "identical", "diagnostics_rtol": DIAGNOSTIC_RTOL},
+        "seed_choice": _seed_choice(count, seeds, parts),
+        "records": entry["records"],
         "seeds": {},
         "passed": False,
         "reason": None,
@@ -397,21 +446,40 @@ def rerun_entry(
     if entry.get("transfer", {}).get("official"):  # its re-runs redo the robot evaluation too
         line["rule"]["transfer"] = "robot evaluation of the re-run agents, outcomes identical"
     within, largest = 0, 0.0
-    before = ledger_io.standing(ledger_io.read_ledger(ledger), entry["sha256"]).seeds
+    # seeds listed re-run by a signed line only: a forged line marking fabricated seeds
+    # "done" would steer the draw to the honest ones
+    counted = ledger_io.trusted_lines(path.parent, ledger)
+    before = ledger_io.standing(counted, entry["sha256"]).seeds
     try:
         for part, results in parts.items():
             where = f"task {part}: " if entry.get("suite") else ""
             done = before.get(part, set())  # drawn last: a new re-run covers new seeds
-            reran, w, big = replicate(path, results, entry["system"], count, seeds, where, done)
+            reran, w, big = replicate(
+                path, results, entry["system"], count, seeds, where, done, str(part)
+            )
             line["seeds"][part] = reran
             within, largest = within + w, max(largest, big)
-    except SubmissionError as error:
-        line["reason"] = str(error)
-        ledger_io.append(ledger, line)
-        raise
+    except SeedFailure as failure:
+        line["reason"] = str(failure.error)
+        line["failed_seed"] = {
+            "part": failure.part if entry.get("suite") else next(iter(parts)),
+            "seed": failure.seed,
+            "digest": entry["records"][str(failure.part)][str(failure.seed)],
+        }
+        _finish_line(line, ledger)
+        raise failure.error from None
     line.update(passed=True, diagnostics_within_tolerance=within, largest_relative=largest)
-    ledger_io.append(ledger, line)
+    _finish_line(line, ledger)
     return line["seeds"]
+
+
+class SeedFailure(Exception):
+    """A seed that did not replicate (or whose agent crashed) in a re-run: its part, its
+    index and the one-line error to raise once the failed line is written."""
+
+    def __init__(self, part: str, seed: int, error: SubmissionError) -> None:
+        super().__init__(str(error))
+        self.part, self.seed, self.error = part, seed, error
 
 
 def replicate(
@@ -422,17 +490,23 @@ def replicate(
     seeds: Sequence[int] | None = None,
     where: str = "",
     done: Collection[int] = (),
+    part: str = "",
 ) -> tuple[list[int], int, float]:
     """Re-run ``seeds`` (else ``count`` drawn ones) of the results ``data`` (``config``,
-    ``config_hash``, ``runs``, ``versions``, ``git_commit``), an outside system in its own
-    process.
+    ``config_hash``, ``runs``, ``versions``, ``git_commit``), an outside system in the sandbox.
 
+    Only the verified system of the config is resolved: another system it lists (a
+    passenger) is never imported nor run. A built-in is resolved here; an outside system is
+    resolved, validated and run only in the sandbox's child.
+
+    :param part: the protocol, or the suite's task, these results are (for a failure).
     :return: the indices re-run, how many diagnostics differed within the tolerance, and the
         largest relative difference among them.
-    :raises SubmissionError: (its reason prefixed by ``where``) at the first seed that does
-        not replicate, naming the divergence and the versions or commit that differ here.
+    :raises SubmissionError: when the system cannot be run here (no line is written).
+    :raises SeedFailure: at the first seed that does not replicate or whose agent crashes,
+        naming the divergence and the versions or commit that differ here.
     """
-    config = parse_config(data["config"])  # the systems' parameters validated here
+    config = rerun_config(path, data["config"], system)
     runs = {run["seed_index"]: run for run in data["runs"]}
     if seeds:
         unknown = sorted(set(seeds) - set(runs))
@@ -442,6 +516,8 @@ def replicate(
     else:
         drawn = draw_seeds(data["runs"], count, done)
     isolated = system_source(config.system_type(system))["origin"] != "built-in"
+    if isolated and (why := _sandbox_problem()) is not None:
+        raise SubmissionError(path, f"{where}not re-run: {why}")
     legacy = data.get("format") in LEGACY_FORMATS or "versions" not in data
     # a transfer score is re-evaluated on the robot when it was made under today's calibration
     # (another calibration's is not shown, and could not be reproduced here)
@@ -454,9 +530,22 @@ def replicate(
     within, largest = 0, 0.0
     for number, index in enumerate(drawn, start=1):
         started = time.perf_counter()
-        problem, comparison = replication_problem(
-            config, data["config_hash"], system, runs[index], legacy, isolated, transfer.get(index)
-        )
+        try:
+            problem, comparison = replication_problem(
+                config,
+                data["config_hash"],
+                system,
+                runs[index],
+                legacy,
+                isolated,
+                transfer.get(index),
+            )
+        except UserError:
+            raise  # the verifier's side (a missing extra, a refused config): no verdict
+        except Exception as error:  # the agent's failure is the entry's: a failed line
+            first = (str(error).splitlines() or [""])[0][:200]
+            crash = f"seed {index}: the re-run crashed ({type(error).__name__}: {first})"
+            raise SeedFailure(part, index, SubmissionError(path, where + crash)) from None
         within += comparison.within_tolerance
         largest = max(largest, comparison.largest_relative)
         took = time.perf_counter() - started
@@ -476,8 +565,31 @@ def replicate(
             reason += f" (versions differ here: {', '.join(differ)})"
         elif data.get("git_commit") and data["git_commit"] != git_commit():
             reason += f" (it was run at commit {data['git_commit'][:12]})"
-        raise SubmissionError(path, where + reason)
+        raise SeedFailure(part, index, SubmissionError(path, where + reason))
     return drawn, within, largest
+
+
+def _sandbox_problem() -> str | None:
+    from ..harness.sandbox import sandbox_problem  # late: only outside systems need one
+
+    return sandbox_problem()
+
+
+def rerun_config(path: Path, raw: Mapping[str, Any], system: str) -> RunConfig:
+    """The config a re-run of ``system`` runs under: the submission's, holding that system
+    alone (a passenger listed beside it is never resolved), validated with the registry for a
+    built-in and read as recorded for an outside system (its class is the sandbox's to
+    resolve: importing it here would run its code in the verifier's process)."""
+    systems = raw.get("systems") if isinstance(raw, Mapping) else None
+    if not isinstance(systems, Mapping) or system not in systems:
+        raise SubmissionError(path, f"its config has no system {system!r}")
+    alone = {**raw, "systems": {system: systems[system]}}
+    kind = systems[system].get("type") if isinstance(systems[system], Mapping) else None
+    built_in = isinstance(kind, str) and system_source(kind)["origin"] == "built-in"
+    try:
+        return parse_config(alone, resolve_systems=built_in)
+    except UserError as error:
+        raise SubmissionError(path, f"its config cannot be re-run: {error}") from None
 
 
 def _experiment(config: RunConfig, system: str) -> str:
@@ -584,7 +696,7 @@ def apply_ledger(
     for a suite; default :data:`~hgrail_bench.leaderboard.ledger.DEFAULT_MIN_SEEDS_PER_TASK`; all of
     them when it has fewer) and no failed one; a verified entry shows what the verifier
     resolved when it re-ran it (the code, and whether the system is privileged)."""
-    found = standing(lines, entry["sha256"])
+    found = standing(lines, entry["sha256"], _all_digests(entry))
     parts = entry["tasks"] if entry.get("suite") else [entry["protocol"]]
     seeds = found.fewest_seeds(parts)
     if entry.get("suite"):
@@ -592,23 +704,32 @@ def apply_ledger(
         needed = min(per_task, entry["seeds"])
     else:
         needed = min(min_seeds, entry["seeds"])
-    if found.failure is not None:
+    if found.failure is not None and found.failure.get("sha256") != entry["sha256"]:
+        failed = found.failure.get("failed_seed") or {}
+        status = (
+            f"failed re-run: it carries the records of seed {failed.get('seed')} that failed "
+            f"a re-run in {found.failure.get('file')} ({found.failure.get('reason')})"
+        )
+    elif found.failure is not None:
         status = f"failed re-run: {found.failure.get('reason')}"
     elif seeds == 0:
-        status = "not re-run"
+        status = "not verified: no line signed by a listed verifier"
     elif seeds < needed:
         status = f"{seeds} of the {needed} seeds needed re-run"
     else:
         status = "verified"
     entry["verification"] = {"status": status, "seeds": seeds, "latest": found.latest}
     entry["verified"] = status == "verified"
-    if entry["verified"] and found.latest is not None:
-        declared = found.latest.get("declared") or {}
-        entry["privileged"] = bool(declared.get("privileged", entry["privileged"]))
-        # what the class declared when it re-ran (an outside system is not imported to read)
+    builtin = entry["source"]["origin"] == "built-in"
+    if entry["verified"] and found.latest is not None and not builtin:
+        # An outside class is never imported here: what it claimed in the sandbox when a
+        # listed verifier re-ran it (a built-in's declarations and source are the registry's,
+        # which no line overrides).
+        claims = found.latest.get("declared") or {}
+        entry["privileged"] = bool(claims.get("privileged", entry["privileged"]))
         for key in ("scripted_motion", "perception"):
-            if key in declared:
-                entry[key] = declared[key]
+            if key in claims:
+                entry[key] = claims[key]
         entry["source"] = found.latest.get("source", entry["source"])
         entry["code_label"] = code_label(entry["source"])
     return entry
@@ -672,7 +793,7 @@ def build(
     if not submissions_dir.is_dir():
         raise UserError(f"{submissions_dir} is not a folder of submissions")
     ledger = ledger_path(submissions_dir)
-    read_ledger(ledger)  # a corrupt ledger is refused before any re-run
+    trusted_lines(submissions_dir)  # a corrupt ledger or key list is refused before any re-run
     files = submission_files(submissions_dir)
     entries: list[dict[str, Any]] = []
     refused: list[tuple[str, str]] = []
@@ -683,7 +804,7 @@ def build(
             entries.append(verify(path, official_dir, rerun, ledger=ledger))
         except SubmissionError as error:
             refused.append((path.name, str(error).removeprefix(f"{path}: ")))
-    lines_ = read_ledger(ledger)
+    lines_ = trusted_lines(submissions_dir)
     need = DEFAULT_MIN_SEEDS if min_seeds is None else min_seeds
     for entry in entries:
         apply_ledger(entry, lines_, need, min_seeds_per_task)
