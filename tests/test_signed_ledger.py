@@ -297,3 +297,16 @@ def test_verify_pr_refuses_what_only_the_maintainers_write(
     out = capsys.readouterr().out
     assert "refused: " in out and what in out
     assert ledger.read_ledger(folder / "ledger.jsonl") == []  # nothing re-run, nothing written
+
+
+def test_the_ci_job_runs_the_base_code_and_reads_the_pull_request_as_data() -> None:
+    """The workflow that holds the key checks out the base, never the pull request's commit
+    (which it fetches as data for verify-pr), and calls verify-pr."""
+    root = Path(__file__).resolve().parents[1]
+    workflow = (root / ".github" / "workflows" / "verify-pr.yml").read_text()
+    assert "pull_request_target:" in workflow
+    assert "ref: ${{ github.event.pull_request.base.sha }}" in workflow
+    assert "ref: ${{ github.event.pull_request.head" not in workflow
+    assert "persist-credentials: false" in workflow
+    script = (root / ".github" / "verify-pr.sh").read_text()
+    assert 'hgrail-bench verify-pr "$base" "$head"' in script

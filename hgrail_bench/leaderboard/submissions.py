@@ -823,8 +823,10 @@ def build(
         f"`verified`: the seeds a verifier re-ran (at least {need}; a suite, at least "
         f"{DEFAULT_MIN_SEEDS_PER_TASK if min_seeds_per_task is None else min_seeds_per_task} "
         "of every task; drawn by the verifier) "
-        "with when and on what CPU, from `submissions/ledger.jsonl` (written by `hgrail-bench "
-        "verify FILE --rerun K`; the replication rule is in `docs/trust.md`). "
+        "with when and on what CPU, from the lines of `submissions/ledger.jsonl` signed by a "
+        "verifier listed in `verifiers.json` (written by `hgrail-bench verify FILE --rerun K` "
+        "and the maintainers' `hgrail-bench verify-pr`; seeds a submitter chose count for "
+        "nothing; the replication rule is in `docs/trust.md`). "
         f'{RANKING_RULE} "never": no seed reached the level (or the mean curve never '
         "crossed it); by goal depth: the mean final competence over the goals of each depth "
         "(the length of the longest precondition chain) in the graph in force. The same "

@@ -75,10 +75,19 @@ def verification_cell(entry: Mapping[str, Any]) -> str:
     if not latest:
         return verification.get("status", "not re-run")
     legacy = "; legacy file (no versions, commit)" if entry["legacy"] else ""
+    choice = SEED_CHOICE_TEXT.get(str(latest.get("seed_choice", "unrecorded")), "")
     return (
-        f"{verification['seeds']} seeds re-run, {str(latest.get('when'))[:10]}, "
-        f"{describe_cpu(latest.get('cpu'))}{legacy}"
+        f"{verification['seeds']} seeds re-run ({choice}), {str(latest.get('when'))[:10]}, "
+        f"{describe_cpu(latest.get('cpu'))}, signed by {latest.get('verifier')}{legacy}"
     )
+
+
+#: how a verified cell names the latest line's seed choice (``ledger.SEED_CHOICES``)
+SEED_CHOICE_TEXT = {
+    "drawn": "drawn",
+    "all": "every seed",
+    "unrecorded": "choice unrecorded: a line of before signing",
+}
 
 
 #: how the learners are ranked, stated on the Markdown table and the HTML page
