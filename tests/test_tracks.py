@@ -142,6 +142,26 @@ def test_the_bound_is_randoms_reference_figure_plus_the_margin(
 
 
 @pytest.mark.parametrize(
+    ("protocol", "outcomes", "tail"),
+    [("exp1", 120, 1.8e-13), ("exp2", 120, 1.8e-13), ("exp1_robot", 30, 8.5e-05)],
+)
+def test_chance_does_not_pass_the_bound_on_any_protocol(
+    protocol: str, outcomes: int, tail: float
+) -> None:
+    """The figures of docs/metrics.md's table: each official protocol's outcomes at epoch 0
+    (seeds x goals of its config), and the chance that an untrained rate of 0.05 passes the
+    bound over that many (the binomial tail)."""
+    from scipy.stats import binom
+
+    from hgrail_bench.leaderboard.schema import official_configs
+
+    config = official_configs()[protocol]
+    assert config.seeds * len(config.world.buttons) == outcomes
+    passing = int(tracks.LEARNT_SKILL_BOUND * outcomes) + 1
+    assert float(binom.sf(passing - 1, outcomes, 0.05)) == pytest.approx(tail, rel=0.05)
+
+
+@pytest.mark.parametrize(
     ("system", "track"),
     [
         ("random", "learnt skills"),
