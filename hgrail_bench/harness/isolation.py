@@ -1,16 +1,19 @@
-"""Isolated mode: the agent runs in its own process, and only what its ``TaskView`` allows
+"""Isolated mode: the agent runs in a sandbox, and only what its ``TaskView`` allows
 crosses.
 
 In this process an agent shares memory with the protocol: a learner that walks the call
 stack, or the garbage collector's objects, reaches the dependency graph that
 ``UnitRun._evaluate`` and ``train_epoch`` hold. An :class:`IsolatedAgent` stands in for it
-here; the real agent lives in a child process started with ``spawn`` (a fresh interpreter,
-nothing of this one's memory), built from its type string, its parameters, its
-:class:`TaskView` and its seed, never from the run config (which holds the graph). Every call
-the protocol makes (``begin_epoch``, ``select_goal``, ``act``, ``observe``, ``end_trial``,
-``end_epoch``, ``next_subgoal``, ``current_target``, ``scalars``, ``state_dict``,
-``load_state_dict``; ``observe_graph`` for a privileged system only) goes over a pipe with
-what the call carries: goals, perceptions as the agent may see them, actions, outcomes.
+here; the real agent lives in a child interpreter under bubblewrap (``sandbox.py``: its own
+namespaces, no network, a clean environment, a file system of only what Python needs),
+built from its type string, its parameters, its :class:`TaskView` and its seed, never from
+the run config (which holds the graph). This process never imports the agent's module: the
+child resolves the class and replies its declarations as data (``sandbox_child.py``). Every
+call the protocol makes (``begin_epoch``, ``select_goal``, ``act``, ``observe``,
+``end_trial``, ``end_epoch``, ``next_subgoal``, ``current_target``, ``scalars``,
+``state_dict``, ``load_state_dict``; ``observe_graph`` for a privileged system only) goes
+over a pipe with what the call carries: goals, perceptions as the agent may see them,
+actions, outcomes. The calls without a reply wait and cross with the next that has one.
 
 The evaluation's random generator stays in step: each ``act`` sends its state, the child
 draws from a copy, and the parent takes the state back, so the draws are the ones the agent
@@ -19,39 +22,42 @@ would have made in this process and the records are byte-identical.
 Replies are read with an unpickler that accepts only numbers, strings, containers and
 NumPy arrays, so the child cannot make this process run code. The agent's own state (for
 checkpoints) crosses as the bytes of a state file (``state_io.py``: JSON and arrays, no
-pickle), opaque here, that only the child reads.
-
-What isolation does not stop: reading files (configs on disk), the operating system's
-view of other processes. ``docs/byo_agent.md`` says what each check proves.
+pickle), opaque here, that only the child reads. ``docs/trust.md`` says what the sandbox
+hides and what it cannot.
 """
 
 from __future__ import annotations
 
 import io
-import multiprocessing
 import pickle
 import sys
-import traceback
-import types
 import weakref
 from collections.abc import Mapping
-from multiprocessing.connection import Connection
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, get_args
 
 import numpy as np
 
-from ..agents.base import Agent, Params, TaskView
-from ..envs.world import Perception
+from ..agents.base import PRIVILEGES, Agent, Params, TaskView
+from ..envs.world import ObsMode, Perception
 from ..errors import UserError
-from .state_io import state_bytes, state_from_bytes, system_modules
-from .systems import make_agent, resolve_system
+from .sandbox import Sandbox, SandboxLimitError, SandboxLimits, stop
+from .sandbox_child import ISOLATED_STATE
+from .state_io import state_from_bytes, system_modules
 
 if TYPE_CHECKING:
     from ..envs.task import Graph
     from .config import RunConfig
 
-#: the key of an isolated agent's ``state_dict``: the child's state file bytes, opaque here
-ISOLATED_STATE = "isolated_agent_state"
+__all__ = [
+    "ISOLATED_STATE",
+    "IsolatedAgent",
+    "IsolatedAgentError",
+    "SandboxLimitError",
+    "SandboxLimits",
+    "checked_declarations",
+    "in_process_state",
+    "sandbox_declarations",
+]
 
 #: the only globals a reply may name: NumPy arrays, scalars and dtypes (an object array
 #: holds only what the same rules let through)
@@ -80,6 +86,21 @@ class _ReplyUnpickler(pickle.Unpickler):
         return super().find_class(module, name)
 
 
+def _failure(value: Any, system: str) -> Exception:
+    """The exception a child's ``("error", (kind, message, traceback))`` reply stands for."""
+    kind, message, where = value
+    error: Exception
+    if kind == "user":
+        error = UserError(message)
+    elif kind == "limit":
+        error = SandboxLimitError(f"{system}: {message}")
+    else:
+        error = IsolatedAgentError(message)
+    if where:
+        error.add_note(f"in the agent's process:\n{where}")
+    return error
+
+
 def _read_reply(data: bytes) -> Any:
     try:
         return _ReplyUnpickler(io.BytesIO(data)).load()
@@ -87,60 +108,128 @@ def _read_reply(data: bytes) -> Any:
         raise IsolatedAgentError(str(error)) from None
 
 
-class IsolatedAgent(Agent):
-    """System ``system`` of ``config`` in its own process, behind the :class:`Agent` calls.
+#: a declaration's plain-data type, checked here before any of it is used
+_DECLARED_TYPES: dict[str, type | tuple[type, ...]] = {
+    "class": str,
+    "module": str,
+    "privileged": tuple,
+    "perception": str,
+    "stores_curriculum": bool,
+    "uses_torch": bool,
+    "scripted_motion": bool,
+    "trains_seeds_together": bool,
+    "params": dict,
+    "code": dict,
+}
 
-    The class, its declarations (``privileged``, ``perception``, ``stores_curriculum``) and
-    its parameters are read here from the config, as :func:`~hgrail_bench.harness.protocol.
-    build_agent` reads them; the child gets only the type string, the parameters, the
-    :class:`TaskView` and the seed. ``rng`` here is a token for the agent's own generator,
-    which lives in the child: ``act`` given it draws from that one.
+
+def checked_declarations(declared: Any, spec: str) -> dict[str, Any]:
+    """The child's reply to ``declare`` when it has the shape of declarations: each key of
+    :data:`_DECLARED_TYPES` with its type, a known perception and known privileges.
+
+    :raises IsolatedAgentError: anything else (one line).
+    """
+    problem = None
+    if not isinstance(declared, dict) or set(declared) != set(_DECLARED_TYPES):
+        problem = "declarations of the wrong shape"
+    elif bad := [k for k, kind in _DECLARED_TYPES.items() if not isinstance(declared[k], kind)]:
+        problem = f"declarations of the wrong types ({', '.join(bad)})"
+    elif declared["perception"] not in get_args(ObsMode):
+        problem = f"an unknown perception {declared['perception']!r}"
+    elif not set(declared["privileged"]) <= set(PRIVILEGES):
+        problem = f"unknown privileges {declared['privileged']!r}"
+    if problem is not None:
+        raise IsolatedAgentError(f"system {spec!r} sent {problem}")
+    return declared
+
+
+def sandbox_declarations(
+    spec: str, params: Mapping[str, Any], limits: SandboxLimits | None = None
+) -> dict[str, Any]:
+    """What the system ``spec`` declares, read in a sandbox so that this process imports
+    none of its code: ``class`` (qualified name), ``module``, ``privileged``, ``perception``,
+    ``stores_curriculum``, ``uses_torch``, ``scripted_motion``, ``trains_seeds_together``,
+    ``params`` (``params`` validated by its ``Params``, as JSON data) and ``code``
+    (``{"distribution", "version"}``, as the child found them). Every value is the
+    submitter's claim, checked here only for its type.
+
+    :param spec: a config's ``type`` (built-in or entry-point name, ``package.module:Class``).
+    :param params: the system's parameters (``{}``: its defaults).
+    :raises UserError: no sandbox can start, or the class or its parameters are bad.
+    :raises IsolatedAgentError: the child failed otherwise.
+    """
+    sandbox = Sandbox(spec, limits or SandboxLimits())
+    try:
+        sandbox.conn.send_bytes(
+            pickle.dumps(("declare", spec, dict(params), "type"), pickle.HIGHEST_PROTOCOL)
+        )
+        try:
+            data = sandbox.conn.recv_bytes()
+        except (EOFError, OSError):
+            why = sandbox.why_ended()
+            raise IsolatedAgentError(f"the sandboxed process of {spec} {why}") from None
+        status, value = _read_reply(data)
+        if status != "ok":
+            raise _failure(value, spec)
+        return checked_declarations(value, spec)
+    finally:
+        sandbox.stop()
+
+
+class IsolatedAgent(Agent):
+    """System ``system`` of ``config`` in a sandbox (``sandbox.py``), behind the
+    :class:`Agent` calls.
+
+    This process never imports the system's module: the child resolves the class from its
+    type string, validates its parameters and replies its declarations (``privileged``,
+    ``perception``, ``stores_curriculum``...) as plain data, the class's claims; the
+    :class:`TaskView` is built here from the declared perception and sent with the seed.
+    ``rng`` here is a token for the agent's own generator, which lives in the child: ``act``
+    given it draws from that one. Calls that want no reply (``observe``, ``end_trial``,
+    ``begin_epoch``, ``end_epoch``, ``observe_graph``) wait here and cross with the next call
+    that does: one message a step.
 
     :param config: the validated run config.
     :param system: a name under ``config.systems``.
     :param seed: the agent's training seed (and torch's).
+    :param limits: what the child may use (:class:`SandboxLimits`' defaults when ``None``).
+    :raises UserError: no sandbox can start here, or the system's declarations or parameters
+        are bad (one line).
     """
 
-    def __init__(self, config: RunConfig, system: str, seed: int) -> None:
+    def __init__(
+        self, config: RunConfig, system: str, seed: int, limits: SandboxLimits | None = None
+    ) -> None:
         spec = config.system_type(system)
-        cls = resolve_system(spec, f"systems.{system}.type")
+        self.system_class = spec
+        # the calls without a reply, pickled when made (their arrays may change after)
+        self._told = bytearray()
+        self._sandbox = Sandbox(spec, limits or SandboxLimits())
+        self._conn = self._sandbox.conn
+        self._finalizer = weakref.finalize(self, stop, self._conn, self._sandbox.process)
         params = config.system_params(system)
-        cls.Params.model_validate(params)  # a bad parameter is this process's one line
-        view = TaskView.of(config.task(), cls.perception)
+        declared = checked_declarations(
+            self._ask("declare", spec, params, f"systems.{system}.type"), spec
+        )
+        view = TaskView.of(config.task(), declared["perception"])
         super().__init__(view, Params(), seed)
-        self.system_class = cls.__qualname__
+        self.declarations = declared
+        self.system_class = declared["class"]
         # The class's declarations, per instance: one proxy class stands for every system.
-        self.privileged = cls.privileged  # type: ignore[misc]
-        self.perception = cls.perception  # type: ignore[misc]
-        self.stores_curriculum = cls.stores_curriculum  # type: ignore[misc]
+        self.privileged = declared["privileged"]  # type: ignore[misc]
+        self.perception = declared["perception"]  # type: ignore[misc]
+        self.stores_curriculum = declared["stores_curriculum"]  # type: ignore[misc]
+        self.scripted_motion = declared["scripted_motion"]  # type: ignore[misc]
         # torch, if any, is the child's; its generator's state is in state_dict
         self.uses_torch = False  # type: ignore[misc]
         # torch's threads as here, or one as the runner's workers have (reproducible numbers)
         threads = sys.modules["torch"].get_num_threads() if "torch" in sys.modules else 1
-        context = multiprocessing.get_context("spawn")
-        self._conn, child_end = context.Pipe()
-        self._process = context.Process(
-            target=_serve,
-            args=(child_end, spec, params, view, seed, threads),
-            name=f"isolated-{system}",
-            daemon=True,
-        )
-        # The child need not run the caller's script (spawn re-imports __main__ otherwise,
-        # which re-runs a script without a main guard): it imports only the agent's module.
-        caller_main = sys.modules["__main__"]
-        sys.modules["__main__"] = types.ModuleType("__main__")
-        try:
-            self._process.start()
-        finally:
-            sys.modules["__main__"] = caller_main
-        child_end.close()
-        self._finalizer = weakref.finalize(self, _stop, self._conn, self._process)
-        self._call("ready")
+        self._ask("build", view, seed, threads)
 
     # -- the pipe --------------------------------------------------------------------------
-    def _send(self, method: str, args: tuple[Any, ...], reply: bool) -> None:
+    def _send(self, message: tuple[Any, ...]) -> None:
         try:
-            self._conn.send_bytes(pickle.dumps((method, args, reply), pickle.HIGHEST_PROTOCOL))
+            self._conn.send_bytes(pickle.dumps(message, pickle.HIGHEST_PROTOCOL))
         except OSError:  # the child has ended: its last words say why
             self._receive()
             raise
@@ -149,28 +238,36 @@ class IsolatedAgent(Agent):
         try:
             data = self._conn.recv_bytes()
         except (EOFError, OSError):
-            self._process.join(5)
-            raise IsolatedAgentError(
-                f"the process of {self.system_class} ended (exit code {self._process.exitcode})"
-            ) from None
+            why = self._sandbox.why_ended()
+            kind = SandboxLimitError if "limit" in why else IsolatedAgentError
+            raise kind(f"the sandboxed process of {self.system_class} {why}") from None
         reply = _read_reply(data)
         if not (isinstance(reply, tuple) and len(reply) == 2):
             raise IsolatedAgentError(f"the process of {self.system_class} sent no reply")
         status, value = reply
         if status == "ok":
             return value
-        kind, message, where = value
-        error: Exception = UserError(message) if kind == "user" else IsolatedAgentError(message)
-        if where:
-            error.add_note(f"in the agent's process:\n{where}")
-        raise error
+        raise _failure(value, self.system_class)
+
+    def _ask(self, *message: Any) -> Any:
+        self._send(message)
+        return self._receive()
 
     def _call(self, method: str, *args: Any) -> Any:
-        self._send(method, args, True)
+        # one message: the waiting tells, then this call, each its own pickle
+        self._told += pickle.dumps((method, args, True), pickle.HIGHEST_PROTOCOL)
+        try:
+            self._conn.send_bytes(self._told)
+        except OSError:  # the child has ended: its last words say why
+            self._receive()
+            raise
+        finally:
+            del self._told[:]
         return self._receive()
 
     def _tell(self, method: str, *args: Any) -> None:
-        self._send(method, args, False)  # no reply: an error comes back with the next call
+        # no reply: it crosses with the next call, and an error comes back with that one
+        self._told += pickle.dumps((method, args, False), pickle.HIGHEST_PROTOCOL)
 
     def close(self) -> None:
         """End the child process (it also ends when this object is collected)."""
@@ -252,113 +349,3 @@ def in_process_state(state: dict[str, Any], system_class: type[Agent]) -> dict[s
         saved[ISOLATED_STATE], system_modules(system_class), "the isolated agent's state"
     )
     return {**state, "agent": inner["agent"], "torch_rng": inner["torch_rng"]}
-
-
-def _stop(conn: Connection, process: multiprocessing.process.BaseProcess) -> None:
-    conn.close()  # the child reads the end of the pipe and returns
-    process.join(5)
-    if process.is_alive():
-        process.kill()
-        process.join()
-
-
-# -- the child ------------------------------------------------------------------------------
-
-
-class _Child:
-    """The agent's side: the agent, and the copy of the evaluation generator it draws from."""
-
-    def __init__(self, agent: Agent) -> None:
-        self.agent = agent
-        self.mirror: np.random.Generator | None = None
-
-    def rng(self, state: Mapping[str, Any] | None) -> np.random.Generator:
-        if state is None:
-            return self.agent.rng
-        bit_generator = getattr(np.random, state["bit_generator"])
-        if self.mirror is None or type(self.mirror.bit_generator) is not bit_generator:
-            self.mirror = np.random.Generator(bit_generator())
-        self.mirror.bit_generator.state = state
-        return self.mirror
-
-    def ready(self) -> None:
-        return None
-
-    def act(
-        self, goals: np.ndarray, perception: Perception, explore: bool, state: Any
-    ) -> tuple[np.ndarray, Any]:
-        rng = self.rng(state)
-        actions = self.agent.act(goals, perception, explore, rng)
-        if not isinstance(actions, np.ndarray):
-            actions = np.asarray(actions)
-        return actions, None if state is None else rng.bit_generator.state
-
-    def state_dict(self) -> bytes:
-        torch = sys.modules.get("torch")
-        state = {
-            "agent": self.agent.state_dict(),
-            "torch_rng": None if torch is None else torch.get_rng_state(),
-        }
-        # a state file's bytes, never a pickle: a checkpoint may come from anywhere
-        return state_bytes(state, system_modules(type(self.agent)))
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        if set(state) != {ISOLATED_STATE}:  # a state saved in-process
-            self.agent.load_state_dict(state)
-            return
-        saved = state_from_bytes(
-            state[ISOLATED_STATE], system_modules(type(self.agent)), "the isolated agent's state"
-        )
-        self.agent.load_state_dict(saved["agent"])
-        if saved["torch_rng"] is not None:
-            import torch
-
-            torch.set_rng_state(saved["torch_rng"])
-
-    def __getattr__(self, method: str) -> Any:  # every other call goes to the agent as it is
-        return getattr(self.agent, method)
-
-
-def _serve(
-    conn: Connection,
-    spec: str,
-    params: Mapping[str, Any],
-    view: TaskView,
-    seed: int,
-    torch_threads: int,
-) -> None:
-    """The child process: build the agent, then answer the protocol's calls until the pipe
-    closes. The first failure is sent back (as text) and ends the process."""
-
-    def reply(status: str, value: Any) -> None:
-        conn.send_bytes(pickle.dumps((status, value), pickle.HIGHEST_PROTOCOL))
-
-    try:
-        cls = resolve_system(spec, "type")
-        if cls.uses_torch:
-            import torch
-
-            torch.set_num_threads(torch_threads)
-        child = _Child(make_agent(cls, params, view, seed))
-    except UserError as error:
-        reply("error", ("user", str(error), ""))
-        return
-    except Exception as error:
-        reply("error", ("agent", f"{type(error).__name__}: {error}", traceback.format_exc()))
-        return
-    while True:
-        try:
-            method, args, wants_reply = pickle.loads(conn.recv_bytes())
-        except (EOFError, OSError):
-            return  # the protocol closed the pipe
-        try:
-            value = getattr(child, method)(*args)
-        except UserError as error:
-            reply("error", ("user", str(error), ""))
-            return
-        except Exception as error:
-            message = f"{type(error).__name__} in {method}: {error}"
-            reply("error", ("agent", message, traceback.format_exc()))
-            return
-        if wants_reply:
-            reply("ok", value)
