@@ -20,7 +20,17 @@ from .common import (
 )
 
 
+def _check_sandbox(args: argparse.Namespace) -> None:
+    """``--isolated`` without a sandbox is one line naming what to install (exit 2)."""
+    if args.isolated:
+        from ..harness.sandbox import sandbox_problem
+
+        if (problem := sandbox_problem()) is not None:
+            raise UserError(problem)
+
+
 def cmd_run(args: argparse.Namespace) -> None:
+    _check_sandbox(args)
     if args.suite or not args.config:
         return _run_suite(args)
     config = config_from(args)  # before the heavy imports: a bad config fails at once

@@ -244,7 +244,9 @@ def _mounts(outside: Sequence[Path]) -> list[str]:
         args += ["--tmpfs", str(package / "configs")]
     for path in outside:
         args += ["--ro-bind", str(path), str(path)]
-    args += ["--chdir", _WORKDIR]
+    # the root's own folders (those bwrap made for the binds) read-only too: only /tmp and
+    # the packages' overlays take writes, and those stay in memory
+    args += ["--remount-ro", "/", "--chdir", _WORKDIR]
     return args
 
 

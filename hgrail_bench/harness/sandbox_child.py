@@ -26,10 +26,12 @@ from multiprocessing.connection import Connection
 from typing import Any
 
 import numpy as np
+from pydantic import ValidationError
 
 from ..agents.base import Agent, Params, TaskView, interface_problem
 from ..envs.world import Perception
 from ..errors import UserError
+from .config import _first_problem
 from .state_io import state_bytes, state_from_bytes, system_modules
 from .systems import _distribution_of, make_agent, resolve_system
 
@@ -37,7 +39,9 @@ from .systems import _distribution_of, make_agent, resolve_system
 ISOLATED_STATE = "isolated_agent_state"
 
 
-def declarations(cls: type[Agent], params: Mapping[str, Any]) -> dict[str, Any]:
+def declarations(
+    cls: type[Agent], params: Mapping[str, Any], field: str = "type"
+) -> dict[str, Any]:
     """What ``cls`` declares, as plain data (the class's claims: the protocol's process
     checks them), with ``params`` validated by its ``Params``.
 
@@ -53,7 +57,11 @@ def declarations(cls: type[Agent], params: Mapping[str, Any]) -> dict[str, Any]:
             f"{cls.__qualname__}.Params accepts unknown keys: keep extra='forbid' (the "
             "config's typos must be errors)"
         )
-    validated = model.model_validate(dict(params))
+    try:
+        validated = model.model_validate(dict(params))
+    except ValidationError as error:  # one line naming the parameter, as a config's check
+        where = field.split(".")[:2] if field.startswith("systems.") else []
+        raise _first_problem(error, where, model) from None
     dist = _distribution_of(cls.__module__)
     return {
         "class": str(cls.__qualname__),
@@ -148,7 +156,7 @@ def serve(conn: Connection) -> None:
     try:
         _, spec, params, field = receive()
         cls = resolve_system(spec, field)
-        declared = declarations(cls, params)
+        declared = declarations(cls, params, field)
     except (EOFError, OSError):
         return
     except BaseException as error:  # every failure, SystemExit too, is the agent's reply
