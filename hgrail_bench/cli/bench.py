@@ -15,7 +15,7 @@ from .common import Subcommands, check_gl, positive
 def cmd_bench(args: argparse.Namespace) -> None:
     from ..harness.progress import Progress
 
-    other_bench = args.runs or args.learners or args.torchrl or args.sb3
+    other_bench = args.runs or args.learners or args.torchrl or args.sb3 or args.isolation
     if args.release_steps is not None and (other_bench or args.backend != "robosuite"):
         raise UserError("--release-steps is an option of the robot bench (--backend robosuite)")
     if args.runs:
@@ -27,6 +27,18 @@ def cmd_bench(args: argparse.Namespace) -> None:
             f"(goal {timed['goal_s']:,.0f} s): {timed['command']}; against the reference entries: "
             + matches_text([timed.get("matches", {})])
             for name, timed in result["runs"].items()
+        ]
+    elif args.isolation:
+        from ..analysis.bench_isolation import bench_isolation
+
+        result = bench_isolation(epochs=args.epochs)
+        lines = [
+            f"{name}: {timed['skipped']}"
+            if "skipped" in timed
+            else f"{name} ({timed['type']}): {timed['in_process_s']} s in this process, "
+            f"{timed['sandboxed_s']} s sandboxed (x{timed['ratio']}; goal at most "
+            f"x{result['goal']['ratio_at_most']}), records identical: {timed['records_identical']}"
+            for name, timed in result["systems"].items()
         ]
     elif args.learners:
         from ..analysis.bench_learners import bench_learners
@@ -170,10 +182,17 @@ def add_bench(sub: Subcommands) -> None:
         "GymEnv + ParallelEnv and SerialEnv on the same task (needs the torchrl extra)",
     )
     p.add_argument(
+        "--isolation",
+        action="store_true",
+        help="one seed of an outside agent in this process beside the same seed sandboxed "
+        "(run --isolated): a scripted agent and examples/novelty_agent",
+    )
+    p.add_argument(
         "--epochs",
         type=positive,
         default=20,
-        help="protocol epochs timed by --sb3, and by --learners per system and path",
+        help="protocol epochs timed by --sb3 and --isolation, and by --learners per system "
+        "and path",
     )
     p.add_argument(
         "--runs",
