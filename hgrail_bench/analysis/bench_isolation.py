@@ -7,7 +7,9 @@ the worked example ``examples/novelty_agent`` (a learner on the GRAIL parts) whe
 importable. Each trains one seed under a short protocol (graph G1, K=8 trials of T=70 steps)
 in this process, then sandboxed; the records of the two are compared byte for byte. Times
 are wall-clock seconds of the whole seed, the sandbox's start included (its CPU runs in
-another process, which ``time.thread_time`` here would not count).
+another process, which ``time.thread_time`` here would not count); the start alone and the
+cost of a round trip (the sandboxed seed less its start and the in-process seed, per reply
+awaited) are given beside.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from ..harness.config import RunConfig, parse_config
+from ..harness.isolation import IsolatedAgent
 from ..harness.protocol import UnitRun
 from ..leaderboard.replicate import raw_bytes
 
@@ -83,10 +86,20 @@ def _novelty_available() -> str | None:
     return "examples/novelty_agent is neither installed nor in a checkout beside the package"
 
 
-def _timed_seed(config: RunConfig, system: str, isolated: bool) -> tuple[float, bytes]:
+def _timed_seed(config: RunConfig, system: str, isolated: bool) -> tuple[float, bytes, int]:
+    """Seconds of the seed, its records' bytes, and its round trips (isolated)."""
     start = time.perf_counter()
-    records = UnitRun(config, system, 0, isolated=isolated).run()
-    return time.perf_counter() - start, raw_bytes(records)
+    unit = UnitRun(config, system, 0, isolated=isolated)
+    records = unit.run()
+    seconds = time.perf_counter() - start
+    return seconds, raw_bytes(records), getattr(unit.agent, "round_trips", 0)
+
+
+def _start_seconds(config: RunConfig, system: str) -> float:
+    """Seconds to start the sandbox and build the agent in it (declarations included)."""
+    start = time.perf_counter()
+    IsolatedAgent(config, system, 0).close()
+    return time.perf_counter() - start
 
 
 def bench_system(config: RunConfig, system: str) -> dict[str, Any]:
@@ -95,14 +108,18 @@ def bench_system(config: RunConfig, system: str) -> dict[str, Any]:
     warm = bench_config({system: config.system_type(system)}, 1)
     _timed_seed(warm, system, False)
     _timed_seed(warm, system, True)
-    in_process, plain = _timed_seed(config, system, False)
-    sandboxed, isolated = _timed_seed(config, system, True)
+    in_process, plain, _ = _timed_seed(config, system, False)
+    sandboxed, isolated, trips = _timed_seed(config, system, True)
+    start = _start_seconds(config, system)
     return {
         "type": config.system_type(system),
         "in_process_s": round(in_process, 2),
         "sandboxed_s": round(sandboxed, 2),
         "ratio": round(sandboxed / in_process, 2),
         "records_identical": plain == isolated,
+        "sandbox_start_s": round(start, 2),
+        "round_trips": trips,
+        "us_per_round_trip": round((sandboxed - start - in_process) / max(trips, 1) * 1e6, 1),
     }
 
 

@@ -37,7 +37,9 @@ def cmd_bench(args: argparse.Namespace) -> None:
             if "skipped" in timed
             else f"{name} ({timed['type']}): {timed['in_process_s']} s in this process, "
             f"{timed['sandboxed_s']} s sandboxed (x{timed['ratio']}; goal at most "
-            f"x{result['goal']['ratio_at_most']}), records identical: {timed['records_identical']}"
+            f"x{result['goal']['ratio_at_most']}; start {timed['sandbox_start_s']} s, "
+            f"{timed['round_trips']:,} round trips of {timed['us_per_round_trip']} us), "
+            f"records identical: {timed['records_identical']}"
             for name, timed in result["systems"].items()
         ]
     elif args.learners:

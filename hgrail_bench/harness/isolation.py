@@ -41,7 +41,7 @@ from ..agents.base import PRIVILEGES, Agent, Params, TaskView
 from ..envs.world import ObsMode, Perception
 from ..errors import UserError
 from .sandbox import Sandbox, SandboxLimitError, SandboxLimits, stop
-from .sandbox_child import ISOLATED_STATE
+from .sandbox_child import ISOLATED_STATE, pack, pack_perception, unpack
 from .state_io import state_from_bytes, system_modules
 
 if TYPE_CHECKING:
@@ -204,6 +204,8 @@ class IsolatedAgent(Agent):
         self.system_class = spec
         # the calls without a reply, pickled when made (their arrays may change after)
         self._told = bytearray()
+        #: messages sent that waited for a reply (round trips), for the isolation bench
+        self.round_trips = 0
         self._sandbox = Sandbox(spec, limits or SandboxLimits())
         self._conn = self._sandbox.conn
         self._finalizer = weakref.finalize(self, stop, self._conn, self._sandbox.process)
@@ -254,6 +256,7 @@ class IsolatedAgent(Agent):
         return self._receive()
 
     def _call(self, method: str, *args: Any) -> Any:
+        self.round_trips += 1
         # one message: the waiting tells, then this call, each its own pickle
         self._told += pickle.dumps((method, args, True), pickle.HIGHEST_PROTOCOL)
         try:
@@ -282,7 +285,7 @@ class IsolatedAgent(Agent):
         self._tell("begin_epoch", epoch)
 
     def select_goal(self, lit: np.ndarray) -> int:
-        goal: int = self._call("select_goal", lit)
+        goal: int = self._call("select_goal", pack(lit))
         return goal
 
     def act(
@@ -294,10 +297,13 @@ class IsolatedAgent(Agent):
     ) -> np.ndarray:
         own = rng is self.rng
         state = None if own else rng.bit_generator.state
-        actions, state = self._call("act", goals, perception, explore, state)
+        packed, state = self._call("act", pack(goals), pack_perception(perception), explore, state)
         if not own:
             rng.bit_generator.state = state
-        return np.asarray(actions)
+        try:
+            return unpack(packed)
+        except ValueError as error:
+            raise IsolatedAgentError(f"{self.system_class}.act sent {error}") from None
 
     def observe(
         self,
@@ -307,16 +313,23 @@ class IsolatedAgent(Agent):
         next_perception: Perception,
         activated: np.ndarray,
     ) -> None:
-        self._tell("observe", goal, perception, action, next_perception, activated)
+        self._tell(
+            "observe",
+            goal,
+            pack_perception(perception),
+            pack(action),
+            pack_perception(next_perception),
+            pack(activated),
+        )
 
     def end_trial(self, goal: int, success: bool, lit_before: np.ndarray, lit: np.ndarray) -> None:
-        self._tell("end_trial", goal, success, lit_before, lit)
+        self._tell("end_trial", goal, success, pack(lit_before), pack(lit))
 
     def end_epoch(self, epoch: int) -> None:
         self._tell("end_epoch", epoch)
 
     def next_subgoal(self, target: int, lit: np.ndarray) -> int:
-        goal: int = self._call("next_subgoal", target, lit)
+        goal: int = self._call("next_subgoal", target, pack(lit))
         return goal
 
     def current_target(self) -> int | None:

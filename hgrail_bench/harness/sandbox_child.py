@@ -38,6 +38,48 @@ from .systems import _distribution_of, make_agent, resolve_system
 #: the key of an isolated agent's ``state_dict``: the child's state file bytes
 ISOLATED_STATE = "isolated_agent_state"
 
+#: an array as the pipe carries it each step: ``(dtype, shape, bytes)``, pickled several
+#: times faster than the array itself (which pickles through NumPy's reducer)
+Packed = tuple[str, tuple[int, ...], bytes]
+#: the kinds of array that cross: bool, integers, floats (never objects)
+_KINDS = "biuf"
+
+
+def pack(array: np.ndarray) -> Packed:
+    """``array`` as ``(dtype, shape, bytes)``."""
+    array = np.asarray(array)
+    return array.dtype.str, array.shape, array.tobytes()
+
+
+def unpack(packed: Any) -> np.ndarray:
+    """The array :func:`pack` gave, a writable copy; anything else (another shape of data,
+    an object dtype, a size that does not match) is a :class:`ValueError`."""
+    if not (isinstance(packed, tuple) and len(packed) == 3):
+        raise ValueError("not a packed array")
+    kind, shape, data = packed
+    if not (isinstance(kind, str) and isinstance(shape, tuple) and isinstance(data, bytes)):
+        raise ValueError("not a packed array")
+    dtype = np.dtype(kind)
+    if dtype.kind not in _KINDS or not all(isinstance(d, int) and d >= 0 for d in shape):
+        raise ValueError(f"an array of dtype {kind} or shape {shape} does not cross")
+    return np.frombuffer(data, dtype).reshape(shape).copy()
+
+
+def pack_perception(perception: Perception) -> tuple[Packed, Packed, Packed, Packed]:
+    """A perception's four arrays, packed."""
+    return (
+        pack(perception.wrist),
+        pack(perception.offsets),
+        pack(perception.distances),
+        pack(perception.lit),
+    )
+
+
+def unpack_perception(packed: tuple[Packed, ...]) -> Perception:
+    """The perception :func:`pack_perception` gave."""
+    wrist, offsets, distances, lit = (unpack(p) for p in packed)
+    return Perception(wrist, offsets, distances, lit)
+
 
 def declarations(
     cls: type[Agent], params: Mapping[str, Any], field: str = "type"
@@ -96,14 +138,38 @@ class _Child:
         self.mirror.bit_generator.state = state
         return self.mirror
 
+    # the calls that carry arrays get them packed (see pack)
     def act(
-        self, goals: np.ndarray, perception: Perception, explore: bool, state: Any
-    ) -> tuple[np.ndarray, Any]:
+        self, goals: Packed, perception: tuple[Packed, ...], explore: bool, state: Any
+    ) -> tuple[Packed, Any]:
         rng = self.rng(state)
-        actions = self.agent.act(goals, perception, explore, rng)
-        if not isinstance(actions, np.ndarray):
-            actions = np.asarray(actions)
-        return actions, None if state is None else rng.bit_generator.state
+        actions = self.agent.act(unpack(goals), unpack_perception(perception), explore, rng)
+        return pack(np.asarray(actions)), None if state is None else rng.bit_generator.state
+
+    def observe(
+        self,
+        goal: int,
+        perception: tuple[Packed, ...],
+        action: Packed,
+        next_perception: tuple[Packed, ...],
+        activated: Packed,
+    ) -> None:
+        self.agent.observe(
+            goal,
+            unpack_perception(perception),
+            unpack(action),
+            unpack_perception(next_perception),
+            unpack(activated),
+        )
+
+    def end_trial(self, goal: int, success: bool, lit_before: Packed, lit: Packed) -> None:
+        self.agent.end_trial(goal, success, unpack(lit_before), unpack(lit))
+
+    def select_goal(self, lit: Packed) -> int:
+        return self.agent.select_goal(unpack(lit))
+
+    def next_subgoal(self, target: int, lit: Packed) -> int:
+        return self.agent.next_subgoal(target, unpack(lit))
 
     def state_dict(self) -> bytes:
         torch = sys.modules.get("torch")
