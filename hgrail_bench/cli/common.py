@@ -59,7 +59,9 @@ def config_from(args: argparse.Namespace):  # -> RunConfig
     from ..harness.shipped import resolve_config
 
     args.config = str(resolve_config(args.config))  # a name (quickstart) or a path
-    config = load_config(args.config, config_overrides(args))
+    # isolated: an outside system's module is imported only in its sandbox, even to check it
+    sandboxed = bool(getattr(args, "isolated", False))
+    config = load_config(args.config, config_overrides(args), sandboxed=sandboxed)
     if getattr(args, "systems", None):
         wanted = [name.strip() for name in args.systems.split(",") if name.strip()]
         unknown = [name for name in wanted if name not in config.systems]

@@ -36,6 +36,7 @@ from ..envs.task import (
     Schedule,
 )
 from ..errors import ConfigError
+from .sandbox import outside_top_level
 from .systems import code_identity, resolve_system
 
 # YAML and JSON give lists; strict validation wants the tuple itself.
@@ -357,7 +358,23 @@ def _check_world(world: WorldConfig) -> None:
     _check_schedule(world)
 
 
-def _check_systems(config: RunConfig) -> dict[str, dict[str, Any]]:
+def _sandboxed_system(kind: str, raw: dict[str, Any], name: str, field: str) -> dict[str, Any]:
+    """An outside system's resolved entry, read in a sandbox (``harness/sandbox.py``): its
+    module is imported only there; its commit is read here from its package's files."""
+    from .isolation import sandbox_declarations
+    from .sandbox import outside_paths
+    from .systems import commit_of
+
+    declared = sandbox_declarations(kind, raw, field=field, where=("systems", name), merge=True)
+    paths = outside_paths(kind)
+    commit = None
+    if paths:  # a package's __init__.py, or a single module's file
+        commit = commit_of(paths[0] / "__init__.py" if paths[0].is_dir() else paths[0])
+    code = {**declared["code"], "commit": commit}
+    return {"type": kind, CODE_KEY: code, **declared["params"]}
+
+
+def _check_systems(config: RunConfig, sandboxed: bool = False) -> dict[str, dict[str, Any]]:
     if not config.systems:
         raise ConfigError("systems", "name at least one system")
     resolved: dict[str, dict[str, Any]] = {}
@@ -366,6 +383,9 @@ def _check_systems(config: RunConfig) -> dict[str, dict[str, Any]]:
         kind = str(raw.pop("type", name))
         raw.pop(CODE_KEY, None)  # recorded from the code in use, never read
         field = f"systems.{name}.type" if name != kind else f"systems.{name}"
+        if sandboxed and outside_top_level(kind) not in (None, "hgrail_bench"):
+            resolved[name] = _sandboxed_system(kind, raw, name, field)
+            continue
         cls = resolve_system(kind, field)
         if (problem := interface_problem(cls)) is not None:
             raise ConfigError(field, problem)
@@ -401,12 +421,17 @@ def _deep_merge(base: dict[str, Any], override: Mapping[str, Any]) -> dict[str, 
     return merged
 
 
-def parse_config(data: Mapping[str, Any], resolve_systems: bool = True) -> RunConfig:
+def parse_config(
+    data: Mapping[str, Any], resolve_systems: bool = True, sandboxed: bool = False
+) -> RunConfig:
     """Validate raw data into a :class:`RunConfig` with every system's defaults filled in.
 
     :param resolve_systems: resolve each system's type (importing its module) and validate
         its parameters; ``False`` reads an already resolved config (a run directory's) to
         report on it, importing nothing it names.
+    :param sandboxed: resolve every system that is not built in inside a sandbox
+        (``harness/sandbox.py``, as isolated runs run it), so that this process imports none
+        of its code.
     """
     try:
         config = RunConfig.model_validate(data)
@@ -414,7 +439,7 @@ def parse_config(data: Mapping[str, Any], resolve_systems: bool = True) -> RunCo
         raise _first_problem(error, model=RunConfig) from None
     _check_world(config.world)
     if resolve_systems:
-        config.systems = _check_systems(config)
+        config.systems = _check_systems(config, sandboxed)
     return config
 
 
@@ -512,8 +537,11 @@ def apply_override(data: dict[str, Any], assignment: str) -> None:
         raise ConfigError(".".join(parts[:-1]), "is not a mapping")
 
 
-def load_config(path: str | Path, overrides: Sequence[str] = ()) -> RunConfig:
-    """Read a YAML config, apply ``--set`` overrides, validate."""
+def load_config(
+    path: str | Path, overrides: Sequence[str] = (), sandboxed: bool = False
+) -> RunConfig:
+    """Read a YAML config, apply ``--set`` overrides, validate (``sandboxed``: see
+    :func:`parse_config`)."""
     path = Path(path)
     try:
         text = path.read_text()
@@ -534,4 +562,4 @@ def load_config(path: str | Path, overrides: Sequence[str] = ()) -> RunConfig:
     data.setdefault("name", path.stem)
     for assignment in overrides:
         apply_override(data, assignment)
-    return parse_config(data)
+    return parse_config(data, sandboxed=sandboxed)

@@ -144,7 +144,13 @@ def checked_declarations(declared: Any, spec: str) -> dict[str, Any]:
 
 
 def sandbox_declarations(
-    spec: str, params: Mapping[str, Any], limits: SandboxLimits | None = None
+    spec: str,
+    params: Mapping[str, Any],
+    limits: SandboxLimits | None = None,
+    *,
+    field: str = "type",
+    where: tuple[str, ...] = (),
+    merge: bool = False,
 ) -> dict[str, Any]:
     """What the system ``spec`` declares, read in a sandbox so that this process imports
     none of its code: ``class`` (qualified name), ``module``, ``privileged``, ``perception``,
@@ -155,13 +161,19 @@ def sandbox_declarations(
 
     :param spec: a config's ``type`` (built-in or entry-point name, ``package.module:Class``).
     :param params: the system's parameters (``{}``: its defaults).
+    :param limits: what the child may use (:class:`SandboxLimits`' defaults when ``None``).
+    :param field: the config field of ``spec``, for an error's one line.
+    :param where: the config path of ``params``, for an error's one line.
+    :param merge: validate ``params`` as a config's check does: strictly, over the defaults.
     :raises UserError: no sandbox can start, or the class or its parameters are bad.
     :raises IsolatedAgentError: the child failed otherwise.
     """
     sandbox = Sandbox(spec, limits or SandboxLimits())
     try:
         sandbox.conn.send_bytes(
-            pickle.dumps(("declare", spec, dict(params), "type"), pickle.HIGHEST_PROTOCOL)
+            pickle.dumps(
+                ("declare", spec, dict(params), field, where, merge), pickle.HIGHEST_PROTOCOL
+            )
         )
         try:
             data = sandbox.conn.recv_bytes()
@@ -211,7 +223,10 @@ class IsolatedAgent(Agent):
         self._finalizer = weakref.finalize(self, stop, self._conn, self._sandbox.process)
         params = config.system_params(system)
         declared = checked_declarations(
-            self._ask("declare", spec, params, f"systems.{system}.type"), spec
+            self._ask(
+                "declare", spec, params, f"systems.{system}.type", ("systems", system), False
+            ),
+            spec,
         )
         view = TaskView.of(config.task(), declared["perception"])
         super().__init__(view, Params(), seed)

@@ -182,17 +182,19 @@ class RunDir:
             raise UserError(f"{path} does not hold a config mapping")
         return parse_config(data, resolve_systems)
 
-    def prepare(self, config: RunConfig) -> RunConfig:
+    def prepare(self, config: RunConfig, isolated: bool = False) -> RunConfig:
         """Create the directory, or check that it holds this very config, or a config of which
         ``config`` is a subset of the systems (``--systems``), to resume.
 
+        :param isolated: the run is isolated: the directory's config, already resolved, is
+            read without importing its systems.
         :return: the config the directory holds, under which its units run (a unit of a subset
             then gives the very records of a full run: same config, same hash).
         """
         if self.root.exists() and not self.root.is_dir():
             raise UserError(f"{self.root} is a file, not a directory: choose another --out")
         if self.config_file.exists():
-            held = self.load_config()
+            held = self.load_config(resolve_systems=not isolated)
             same = held.config_hash() == config.config_hash()
             if not same and not is_subset(config, held):
                 raise UserError(
@@ -333,8 +335,11 @@ def run_unit(
     """
     if stop is not None and stop.is_set():  # queued before the stop: do not start it
         raise UnitStopped(0)
-    config = parse_config(config_data)
-    single_threaded_torch(config, unit.system)
+    # isolated: the driver's resolved config, read without importing its systems (the agent
+    # imports in its sandbox, torch included)
+    config = parse_config(config_data, resolve_systems=not isolated)
+    if not isolated:
+        single_threaded_torch(config, unit.system)
     run_dir = RunDir(Path(root))
     checkpoint = run_dir.checkpoint(unit)
 
@@ -435,6 +440,9 @@ def plan_jobs(
     jobs: list[tuple[Unit, ...]] = []
     for system in dict.fromkeys(u.system for u in units):
         mine = [u for u in units if u.system == system]
+        if isolated:  # nothing of the system imported here
+            jobs += [(u,) for u in mine]
+            continue
         cls = resolve_system(config.system_type(system), f"systems.{system}.type")
         if cls.trains_seeds_together and not isolated and len(mine) > 1:
             groups = min(workers, len(mine))
@@ -813,7 +821,8 @@ def run(
     """
     run_dir = RunDir(out)
     wanted = list(config.systems)
-    config = run_dir.prepare(config)  # a subset of systems runs under the directory's config
+    # a subset of systems runs under the directory's config
+    config = run_dir.prepare(config, isolated)
     units = [Unit(s, k) for s in wanted for k in range(config.seeds)]
     pending = [unit for unit in units if not run_dir.finished(unit, config)]
     for unit in pending:

@@ -2,9 +2,9 @@
 
 :func:`serve` answers three kinds of message, each a pickle from the protocol's process:
 
-1. ``("declare", spec, params, field)``: resolve the class (only here is the agent's module
-   imported), validate its parameters, and reply what it declares (:func:`declarations`) as
-   plain data;
+1. ``("declare", spec, params, field, where, merge)``: resolve the class (only here is the
+   agent's module imported), validate its parameters, and reply what it declares
+   (:func:`declarations`) as plain data;
 2. ``("build", view, seed, torch_threads)``: build the agent from its :class:`TaskView`;
 3. then, until the pipe closes, messages of ``(method, args, wants_reply)`` pickles one
    after the other: the buffered calls that want no reply (``observe``, ``end_trial``...)
@@ -21,7 +21,7 @@ import io
 import pickle
 import sys
 import traceback
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from multiprocessing.connection import Connection
 from typing import Any
 
@@ -31,7 +31,7 @@ from pydantic import ValidationError
 from ..agents.base import Agent, Params, TaskView, interface_problem
 from ..envs.world import Perception
 from ..errors import UserError
-from .config import _first_problem
+from .config import _deep_merge, _first_problem
 from .state_io import state_bytes, state_from_bytes, system_modules
 from .systems import _distribution_of, make_agent, resolve_system
 
@@ -82,10 +82,17 @@ def unpack_perception(packed: tuple[Packed, ...]) -> Perception:
 
 
 def declarations(
-    cls: type[Agent], params: Mapping[str, Any], field: str = "type"
+    cls: type[Agent],
+    params: Mapping[str, Any],
+    where: Sequence[str] = (),
+    merge: bool = False,
 ) -> dict[str, Any]:
     """What ``cls`` declares, as plain data (the class's claims: the protocol's process
     checks them), with ``params`` validated by its ``Params``.
+
+    :param where: the config path of the parameters, for an error's one line.
+    :param merge: validate as a config's check does (``config._check_systems``): strictly,
+        over the defaults, partial nested settings kept.
 
     :raises UserError: its ``Params`` does not refuse unknown keys, or ``params`` is bad.
     """
@@ -100,9 +107,12 @@ def declarations(
             "config's typos must be errors)"
         )
     try:
-        validated = model.model_validate(dict(params))
+        if merge:
+            merged = _deep_merge(model().model_dump(), params)
+            validated = model.model_validate(merged, strict=True)
+        else:
+            validated = model.model_validate(dict(params))
     except ValidationError as error:  # one line naming the parameter, as a config's check
-        where = field.split(".")[:2] if field.startswith("systems.") else []
         raise _first_problem(error, where, model) from None
     dist = _distribution_of(cls.__module__)
     return {
@@ -220,9 +230,9 @@ def serve(conn: Connection) -> None:
         return pickle.loads(conn.recv_bytes())  # from the protocol's process: trusted
 
     try:
-        _, spec, params, field = receive()
+        _, spec, params, field, where, merge = receive()
         cls = resolve_system(spec, field)
-        declared = declarations(cls, params, field)
+        declared = declarations(cls, params, where, merge)
     except (EOFError, OSError):
         return
     except BaseException as error:  # every failure, SystemExit too, is the agent's reply

@@ -218,6 +218,12 @@ def _commit_of(source: Path) -> str | None:
     return f"{commit}-dirty" if changes else commit
 
 
+def commit_of(source: Path) -> str | None:
+    """The commit of the git checkout that tracks file ``source`` (``-dirty`` when it has
+    uncommitted changes), or ``None``; :func:`code_identity`'s ``commit``."""
+    return _commit_of(Path(source).resolve())
+
+
 def code_identity(cls: type) -> dict[str, str | None]:
     """What code a system is: ``{"distribution", "version", "commit"}``, each ``None`` when
     unknown (a module imported from a folder that no distribution installed, a checkout
