@@ -205,13 +205,30 @@ def outside_top_level(spec: str) -> str | None:
     return top or None
 
 
+def _entry_point_metadata(spec: str) -> list[Path]:
+    """The metadata folder (``*.dist-info``) of the distribution whose entry point ``spec``
+    names: the child finds the entry point there (it may lie outside site-packages, e.g. a
+    ``pip install --target`` folder)."""
+    if ":" in spec or spec in registry.TARGETS:
+        return []
+    for ep in metadata.entry_points(group="hgrail_bench.systems", name=spec):
+        folder = getattr(ep.dist, "_path", None)  # a PathDistribution's own folder
+        if folder is not None and Path(folder).is_dir():
+            return [_real(folder)]
+    return []
+
+
 def outside_paths(spec: str) -> list[Path]:
     """The files or folders the sandbox binds for the outside agent ``spec``: its top-level
     package's folders (or its single module's file), found by ``find_spec`` of the top-level
-    name only, which runs none of its code."""
+    name only, which runs none of its code, and an entry point's metadata folder."""
     top = outside_top_level(spec)
     if top is None or top == "hgrail_bench":
         return []
+    return _top_level_paths(top) + _entry_point_metadata(spec)
+
+
+def _top_level_paths(top: str) -> list[Path]:
     try:
         found = importlib.util.find_spec(top)
     except (ImportError, ValueError):
