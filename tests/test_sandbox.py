@@ -180,9 +180,10 @@ def test_the_spy_sees_nothing_privileged(tmp_path: Path, outside: Path) -> None:
     assert seen["readable"] == []
     assert seen["network"] == "ConnectionRefusedError"  # its own loopback: nobody listens
     assert seen["cwd"] == []
-    # the package's overlay takes a write, and the sandbox's /tmp (where tmp_path lies), in
-    # memory only; the root is read-only
-    assert seen["written"] == writes[:2]
+    # the package's overlay takes a write (where bwrap mounts overlays), and the sandbox's
+    # /tmp (where tmp_path lies), in memory only; the root is read-only
+    overlays = sandbox._overlays(str(sandbox.bwrap_path()))
+    assert seen["written"] == (writes[:2] if overlays else writes[1:2])
     for path in writes:
         assert not Path(path).exists()
 
@@ -196,6 +197,17 @@ def test_an_import_that_patches_the_verifier_patches_only_the_sandbox(outside: P
         agent.close()
     assert submissions.replication_problem is original
     assert "patcher" not in __import__("sys").modules
+
+
+def test_without_overlays_the_packages_are_bound_read_only(
+    outside: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(sandbox, "_overlays", lambda bwrap: False)  # an older bubblewrap
+    agent = IsolatedAgent(config_of("patcher:Patched"), "x", 0)
+    try:
+        assert agent.select_goal(agent.rng.integers(2, size=6).astype(bool)) in range(6)
+    finally:
+        agent.close()
 
 
 def test_the_declarations_cross_as_data(outside: Path) -> None:

@@ -118,6 +118,24 @@ def sandbox_problem() -> str | None:
     return _problem(bwrap_path())
 
 
+def _trial(bwrap: str, overlay: bool) -> str | None:
+    """bwrap's last word when a trial sandbox fails to run ``python -c pass``, else ``None``."""
+    try:
+        trial = subprocess.run(
+            [bwrap, *_mounts([], overlay), "--", sys.executable, "-I", "-c", "pass"],
+            env=_environment(),
+            stdin=subprocess.DEVNULL,
+            capture_output=True,
+            text=True,
+            timeout=30,
+        )
+    except (OSError, subprocess.SubprocessError) as error:
+        return str(error)
+    if trial.returncode != 0:
+        return (trial.stderr.strip().splitlines() or ["no message"])[-1]
+    return None
+
+
 @functools.cache  # one trial start per bwrap
 def _problem(bwrap: str | None) -> str | None:
     if not sys.platform.startswith("linux"):
@@ -128,25 +146,19 @@ def _problem(bwrap: str | None) -> str | None:
         return (
             f"isolated runs need bubblewrap: {bwrap} is missing or not executable ({INSTALL_HINT})"
         )
-    try:
-        trial = subprocess.run(
-            [bwrap, *_mounts([]), "--", sys.executable, "-I", "-c", "pass"],
-            env=_environment(),
-            stdin=subprocess.DEVNULL,
-            capture_output=True,
-            text=True,
-            timeout=30,
-        )
-    except (OSError, subprocess.SubprocessError) as error:
-        return f"bubblewrap ({bwrap}) does not start: {error} ({INSTALL_HINT})"
-    if trial.returncode != 0:
-        said = (trial.stderr.strip().splitlines() or ["no message"])[-1]
-        return (
-            f"bubblewrap cannot start a sandbox here ({said}): unprivileged user namespaces "
-            "may be disabled (sysctl kernel.unprivileged_userns_clone=1), or install the "
-            f"system's bubblewrap (apt-get install bubblewrap)"
-        )
-    return None
+    if _overlays(bwrap) or (said := _trial(bwrap, False)) is None:
+        return None
+    return (
+        f"bubblewrap ({bwrap}) cannot start a sandbox here ({said}): unprivileged user "
+        "namespaces may be disabled (sysctl kernel.unprivileged_userns_clone=1)"
+    )
+
+
+@functools.cache
+def _overlays(bwrap: str) -> bool:
+    """Whether this bwrap mounts in-memory overlays (``--tmp-overlay``: bubblewrap 0.10 and
+    later, and a kernel that allows them); without, the packages are bound read-only."""
+    return _trial(bwrap, True) is None
 
 
 def _environment() -> dict[str, str]:
@@ -240,7 +252,7 @@ def _top_level_paths(top: str) -> list[Path]:
     return [_real(found.origin)] if found.origin and Path(found.origin).is_file() else []
 
 
-def _mounts(outside: Sequence[Path]) -> list[str]:
+def _mounts(outside: Sequence[Path], overlay: bool) -> list[str]:
     """bwrap's arguments: namespaces, environment, and the read-only file system."""
     args = ["--unshare-all", "--die-with-parent", "--new-session", "--clearenv"]
     for name, value in _environment().items():
@@ -255,8 +267,11 @@ def _mounts(outside: Sequence[Path]) -> list[str]:
     package, linked = _own_packages()
     for own in (package, *linked):
         # an overlay, its writes kept in memory: numba's cache beside the sources loads (a
-        # read-only folder would make it compile anew) and nothing is written back here
-        args += ["--overlay-src", str(own), "--tmp-overlay", str(own)]
+        # read-only folder makes it compile anew) and nothing is written back here
+        if overlay:
+            args += ["--overlay-src", str(own), "--tmp-overlay", str(own)]
+        else:
+            args += ["--ro-bind", str(own), str(own)]
     if (package / "configs").is_dir():  # a wheel's shipped configs and suites: not the agent's
         args += ["--tmpfs", str(package / "configs")]
     for path in outside:
@@ -314,7 +329,8 @@ class Sandbox:
         mine, theirs = socket.socketpair()
         # bwrap's arguments through a descriptor: the sandbox's /proc/1/cmdline shows none
         args_fd = os.memfd_create("bwrap-args", 0)
-        os.write(args_fd, b"".join(a.encode() + b"\0" for a in _mounts(outside)))
+        mounts = _mounts(outside, _overlays(bwrap))
+        os.write(args_fd, b"".join(a.encode() + b"\0" for a in mounts))
         os.lseek(args_fd, 0, os.SEEK_SET)
         try:
             self.process = subprocess.Popen(
