@@ -375,7 +375,7 @@ def _declared(system_type: str, params: Mapping[str, Any]) -> dict[str, Any]:
             "perception": found.perception,
             "scripted_motion": bool(found.scripted_motion),
         }
-    from ..harness.sandbox import sandbox_declarations  # late: only outside systems start one
+    from ..harness.isolation import sandbox_declarations  # late: only outside systems start one
 
     claims = sandbox_declarations(system_type, params)
     return {
