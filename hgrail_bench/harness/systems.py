@@ -15,6 +15,7 @@ from __future__ import annotations
 import functools
 import importlib
 import inspect
+import os
 import subprocess
 import sys
 from collections.abc import Mapping
@@ -28,6 +29,17 @@ from ..agents.base import Agent, TaskView, interface_problem
 from ..errors import ConfigError, UserError
 
 ENTRY_POINT_GROUP = "hgrail_bench.systems"
+#: folders of outside agents' packages installed apart (``pip install --target``) for a
+#: verifier: their entry points are read as metadata and their code is searched by the
+#: sandbox alone, never put on this process's ``sys.path`` (where a package there could
+#: shadow a module this process imports later)
+AGENTS_PATH_ENV = "HGRAIL_BENCH_AGENTS_PATH"
+
+
+def agents_path() -> list[str]:
+    """The folders of :data:`AGENTS_PATH_ENV` (``os.pathsep``-separated) that exist."""
+    listed = os.environ.get(AGENTS_PATH_ENV, "")
+    return [folder for folder in listed.split(os.pathsep) if folder and Path(folder).is_dir()]
 
 
 @dataclass(frozen=True)
@@ -53,7 +65,13 @@ def _builtins() -> Mapping[str, type[Agent]]:
 
 
 def _entry_points() -> dict[str, metadata.EntryPoint]:
-    return {ep.name: ep for ep in metadata.entry_points(group=ENTRY_POINT_GROUP)}
+    """The systems installed distributions register, those of :func:`agents_path` included
+    (an installed one wins a name both have)."""
+    found = {ep.name: ep for ep in metadata.entry_points(group=ENTRY_POINT_GROUP)}
+    for dist in metadata.distributions(path=agents_path()):
+        for ep in dist.entry_points.select(group=ENTRY_POINT_GROUP):
+            found.setdefault(ep.name, ep)
+    return found
 
 
 def available_systems() -> list[SystemSource]:
