@@ -41,6 +41,7 @@ import numpy as np
 from pydantic import BaseModel
 
 from ..errors import UserError
+from . import untrusted
 from .storage import atomic_write_bytes
 
 FORMAT = "hgrail-bench state"
@@ -236,6 +237,8 @@ class _Decoder:
     def __init__(self, archive: zipfile.ZipFile, modules: frozenset[str]) -> None:
         self.archive = archive
         self.modules = modules
+        #: the members read: each once, so that the archive's size bounds what is allocated
+        self.read: set[str] = set()
         self.kinds: dict[str, Callable[[dict[str, Any]], Any]] = {
             "dict": lambda node: dict(self.pairs(node["items"])),
             "tuple": lambda node: tuple(self.values(node["items"])),
@@ -284,7 +287,13 @@ class _Decoder:
     def array(self, name: Any) -> np.ndarray:
         if type(name) is not str or not name.endswith(".npy") or name == SKELETON:
             raise ValueError(f"bad array member {name!r}")
-        with self.archive.open(name) as handle:  # KeyError when missing
+        if name in self.read:
+            raise ValueError(f"array member {name!r} is named twice (written once each)")
+        self.read.add(name)
+        info = self.archive.getinfo(name)  # KeyError when missing
+        with self.archive.open(info) as handle:
+            untrusted.check_npy(handle, info.file_size)  # before anything is allocated
+            handle.seek(0)
             return np.lib.format.read_array(handle, allow_pickle=False)
 
     def raw_bytes(self, node: dict[str, Any]) -> bytes:
@@ -392,10 +401,14 @@ def load_state(path: Path, modules: frozenset[str] = frozenset(), part: str | No
         :func:`save_state` or naming a class it may not rebuild; nothing in it runs.
     """
     try:
-        with path.open("rb") as handle:
+        handle = untrusted.open_regular(path, follow=True)  # not a FIFO or a device
+    except untrusted.UntrustedFileError as error:
+        if error.reason == "no such file":
+            raise StateFileError(f"{path} is missing") from None
+        raise StateFileError(f"{path} is not readable ({error.reason})") from None
+    try:
+        with handle:
             return _read(handle, str(path), modules, part)
-    except FileNotFoundError:
-        raise StateFileError(f"{path} is missing") from None
     except OSError as error:
         raise StateFileError(f"{path} is not readable ({_reason(error)})") from None
 
@@ -405,6 +418,14 @@ def state_from_bytes(
 ) -> Any:
     """:func:`load_state` of bytes that :func:`state_bytes` made (``name`` is for messages)."""
     return _read(io.BytesIO(data), name, modules, None)
+
+
+def _skeleton(data: bytes, name: str) -> Any:
+    """``state.json``, its nesting bounded before it is parsed."""
+    try:
+        return untrusted.loads(data, SKELETON, untrusted.MAX_STATE_DEPTH)
+    except untrusted.UntrustedFileError as error:
+        raise ValueError(f"{SKELETON}: {error.reason}") from None
 
 
 def _read(handle: BinaryIO, name: str, modules: frozenset[str], part: str | None) -> Any:
@@ -418,7 +439,10 @@ def _read(handle: BinaryIO, name: str, modules: frozenset[str], part: str | None
             raise StateFileError(f"{name} is not a state file (a zip archive of JSON and arrays)")
         handle.seek(0)
         with zipfile.ZipFile(handle) as archive:
-            skeleton = json.loads(archive.read(SKELETON))
+            untrusted.check_zip_members(archive)  # sizes and ratios, before any member is read
+            if archive.getinfo(SKELETON).file_size > untrusted.MAX_STATE_JSON_BYTES:
+                raise ValueError(f"{SKELETON} is over the cap of {untrusted.MAX_STATE_JSON_BYTES}")
+            skeleton = _skeleton(archive.read(SKELETON), name)
             if type(skeleton) is not dict or skeleton.get("format") != FORMAT:
                 raise ValueError(f"no {FORMAT!r} in {SKELETON}")
             if skeleton.get("version") != VERSION:
@@ -431,6 +455,8 @@ def _read(handle: BinaryIO, name: str, modules: frozenset[str], part: str | None
             return _Decoder(archive, modules).value(node)
     except RecursionError:
         raise StateFileError(f"{name} is not a readable state file (nested too deeply)") from None
+    except MemoryError:
+        raise StateFileError(f"{name} is not a readable state file (too large)") from None
     except (
         ImportError,
         zipfile.BadZipFile,

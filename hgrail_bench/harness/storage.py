@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import UserError
+from . import untrusted
 
 
 def _umask() -> int:
@@ -50,13 +51,16 @@ def read_json(path: Path) -> Any:
 
 
 def load_json(path: Path) -> Any:
-    """Read JSON a user handed us: a missing or unreadable file is a one-line UserError."""
+    """Read JSON a user handed us: a missing or unreadable file is a one-line UserError, and
+    so is one too large or nested too deeply to read safely (:mod:`.untrusted`)."""
     try:
-        return json.loads(path.read_text())
-    except FileNotFoundError:
-        raise UserError(f"{path} is missing") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
-        raise UserError(f"{path} is not readable JSON ({type(error).__name__})") from None
+        return untrusted.load_json_file(path)
+    except untrusted.UntrustedFileError as error:
+        if error.reason == "no such file":
+            raise UserError(f"{path} is missing") from None
+        if error.reason.startswith("not readable JSON"):
+            raise UserError(f"{path} is {error.reason}") from None
+        raise UserError(f"{path} is not read: {error.reason}") from None
 
 
 def make_output_dir(path: Path, option: str = "--out") -> None:

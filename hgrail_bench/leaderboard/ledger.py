@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import UserError
+from ..harness import untrusted
 
 LEDGER_NAME = "ledger.jsonl"
 #: seeds that must have re-run for an entry of a protocol to be ranked
@@ -46,16 +47,20 @@ def now() -> str:
 def read_ledger(path: Path) -> list[dict[str, Any]]:
     """Every line of the ledger at ``path`` (none when it does not exist); a line that is not
     a JSON object with a ``sha256`` is a one-line UserError naming the line."""
-    if not path.exists():
+    if not os.path.lexists(path):  # a dangling link is refused below, not taken for none
         return []
+    try:  # bounded: never a link, a FIFO or a device, never past its cap
+        data = untrusted.read_bounded(path, untrusted.MAX_LEDGER_BYTES)
+    except untrusted.UntrustedFileError as error:
+        raise UserError(str(error)) from None
     lines = []
-    for number, text in enumerate(path.read_text().splitlines(), start=1):
+    for number, text in enumerate(data.splitlines(), start=1):
         if not text.strip():
             continue
         try:
-            line = json.loads(text)
-        except json.JSONDecodeError:
-            raise UserError(f"{path}:{number}: not a JSON line") from None
+            line = untrusted.loads(text, f"{path}:{number}")
+        except untrusted.UntrustedFileError as error:
+            raise UserError(f"{path}:{number}: not a JSON line ({error.reason})") from None
         if not isinstance(line, dict) or not isinstance(line.get("sha256"), str):
             raise UserError(f"{path}:{number}: not a ledger line (no 'sha256')")
         lines.append(line)

@@ -25,12 +25,10 @@ of ``leaderboard/README.md``, ranking only entries that the ledger shows re-run.
 
 from __future__ import annotations
 
-import gzip
 import json
 import os
 import sys
 import time
-import zlib
 from collections.abc import Callable, Collection, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -45,6 +43,7 @@ from ..analysis.report import (
 from ..analysis.suite_report import is_suite_dir
 from ..envs.calibration import backend_calibration, stored_calibration
 from ..errors import UserError
+from ..harness import untrusted
 from ..harness.config import RunConfig, parse_config
 from ..harness.machine import cpu_identity
 from ..harness.metrics import eval_curve, summarize
@@ -199,14 +198,14 @@ def submission_files(submissions_dir: Path) -> list[Path]:
 
 
 def _decompressed(path: Path) -> bytes:
-    """The file's bytes, gunzipped for ``.gz``; unreadable is a one-line SubmissionError."""
+    """The file's bytes, gunzipped for ``.gz``, at most
+    :data:`~hgrail_bench.harness.untrusted.MAX_SUBMISSION_BYTES` of them; a link, anything but
+    a regular file, or a larger or unreadable file is a one-line SubmissionError."""
     try:
-        raw = path.read_bytes()
-        return gzip.decompress(raw) if path.suffix == ".gz" else raw
-    except FileNotFoundError:
-        raise SubmissionError(path, "no such file") from None
-    except (OSError, EOFError, zlib.error) as error:  # gzip.BadGzipFile is an OSError
-        raise SubmissionError(path, f"not a readable file ({type(error).__name__})") from None
+        limit = untrusted.MAX_SUBMISSION_BYTES
+        return untrusted.read_bounded(path, limit, gunzip=path.suffix == ".gz")
+    except untrusted.UntrustedFileError as error:
+        raise SubmissionError(path, error.reason) from None
 
 
 def _read_submission(
@@ -215,14 +214,17 @@ def _read_submission(
     """The submission's JSON and the same validated by its model (:mod:`hgrail_bench.records`:
     no unknown key anywhere, every value of its declared type)."""
     try:
-        data = json.loads(_decompressed(path))
-    except (UnicodeDecodeError, json.JSONDecodeError) as error:
-        raise SubmissionError(path, f"not readable JSON ({type(error).__name__})") from None
+        data = untrusted.loads(_decompressed(path), path)  # its depth bounded before parsing
+    except untrusted.UntrustedFileError as error:
+        raise SubmissionError(path, error.reason) from None
     if not isinstance(data, dict):
         raise SubmissionError(path, "not a JSON object")
     if data.get("format") not in (FORMAT, *PREVIOUS_FORMATS, *LEGACY_FORMATS):
         raise SubmissionError(path, f"format is {data.get('format')!r}, expected {FORMAT}")
-    return data, checked_submission(path, data)
+    try:
+        return data, checked_submission(path, data)
+    except untrusted.FAILURES as error:  # what the model's validation did not turn into one line
+        raise SubmissionError(path, untrusted.describe_failure(error)) from None
 
 
 def verify(
@@ -509,7 +511,7 @@ def compare_with_references(
         path = folder / f"reference-{name}_{system}.json.gz"
         if not path.is_file():
             continue
-        data = json.loads(_decompressed(path))
+        data = untrusted.loads(_decompressed(path), path)
         parts = (
             [(task, entry, run_dir / "tasks" / task) for task, entry in data["tasks"].items()]
             if suite
@@ -528,7 +530,7 @@ def compare_with_references(
                 raw = where / "raw" / system / f"seed_{seed:03d}.json"
                 if not raw.is_file():
                     continue
-                records = json.loads(raw.read_text())
+                records = load_json(raw)  # bounded in size and depth
                 if same:
                     records["config_hash"] = entry["config_hash"]
                 records = like(records, submitted)
@@ -626,7 +628,7 @@ def _unverified_table(entries: Sequence[Mapping[str, Any]]) -> list[str]:
     for e in sorted(entries, key=lambda e: (e["name"], e["system"])):
         final = format_agg(_task(e)["final"]) if e.get("summary") else f"IQM {_suite_iqm(e):.2f}"
         cells = [markdown_text(e["name"]), markdown_text(e["system"])]
-        cells += [escape_cell(e["code_label"]), str(e["seeds"]), escape_cell(final)]
+        cells += [markdown_text(e["code_label"]), str(e["seeds"]), escape_cell(final)]
         cells.append(markdown_text(e["verification"]["status"]))  # may quote the file
         lines.append("| " + " | ".join(cells) + " |")
     return [*lines, ""]
@@ -681,8 +683,9 @@ def build(
             progress(f"[{number}/{len(files)}] {path.name}")
         try:
             entries.append(verify(path, official_dir, rerun, ledger=ledger))
-        except SubmissionError as error:
-            refused.append((path.name, str(error).removeprefix(f"{path}: ")))
+        except untrusted.REFUSALS as error:  # this file refused, the others built
+            why = untrusted.describe_failure(error).removeprefix(f"{path}: ")
+            refused.append((path.name, why))
     lines_ = read_ledger(ledger)
     need = DEFAULT_MIN_SEEDS if min_seeds is None else min_seeds
     for entry in entries:

@@ -41,18 +41,30 @@ if TYPE_CHECKING:
 
 
 def escape_cell(text: str) -> str:
+    """Text of ours (numbers, fixed words) in a Markdown table cell: no ``|`` ends the cell."""
     return text.replace("|", "\\|").replace("\n", " ")
 
 
-#: columns whose text comes from the submitter: escaped so that it renders as plain text
-SUBMITTED_COLUMNS = frozenset({"name", "system"})
-_MARKDOWN_SPECIAL = re.compile(r"([\\`*_{}\[\]<>|~])")  # no link without [ ]
+#: columns whose text comes from the submitter or from the ledger (the code and the
+#: verification that a verifier's re-run recorded): escaped so that it renders as plain text
+SUBMITTED_COLUMNS = frozenset({"name", "system", "code"})
+_MARKDOWN_SPECIAL = re.compile(r"([\\`*_{}\[\]|~])")  # no link without [ ], no code without `
+_HTML_SPECIAL = {"&": "&amp;", "<": "&lt;", ">": "&gt;"}  # entities: literal in Markdown and HTML
+_CONTROL = re.compile(r"[\x00-\x1f\x7f-\x9f]")
+
+
+def is_submitted(title: str) -> bool:
+    """Whether the column ``title`` shows text from a submission or the ledger."""
+    return title in SUBMITTED_COLUMNS or title.startswith("verified")
 
 
 def markdown_text(text: str) -> str:
-    """``text`` shown literally in a Markdown table cell: no link, emphasis, HTML or code."""
-    one_line = " ".join(text.split())
-    return _MARKDOWN_SPECIAL.sub(r"\\\1", one_line.replace("&", "&amp;"))
+    """``text`` shown literally in Markdown, in a table cell or a line of prose: no link,
+    emphasis, code, HTML tag or entity, and one line. Every field of a submission or the
+    ledger that the leaderboard's Markdown prints goes through here."""
+    one_line = " ".join(_CONTROL.sub(" ", str(text)).split())
+    html_safe = re.sub(r"[&<>]", lambda m: _HTML_SPECIAL[m.group()], one_line)
+    return _MARKDOWN_SPECIAL.sub(r"\\\1", html_safe)
 
 
 def describe_protocol(config: RunConfig) -> str:
@@ -226,7 +238,7 @@ def _rows(
     lines = []
     for rank, entry in enumerate(order(entries), start=1):
         row = [str(rank) if ranked_ else "-"] + [
-            markdown_text(cell(entry)) if title in SUBMITTED_COLUMNS else escape_cell(cell(entry))
+            markdown_text(cell(entry)) if is_submitted(title) else escape_cell(cell(entry))
             for title, cell in columns
         ]
         lines.append("| " + " | ".join(row) + " |")
@@ -257,6 +269,8 @@ def markdown_tables(
             f"{DESCRIPTIONS[track].capitalize()}. {ranking.rule}",
         ]
         lines += ["", *table, *_rows(mine, columns, track != PRIVILEGED, ranking.order), ""]
-        if problems := open_problems_line(track, best_by_depth(mine), level):
+        # the best entry of each depth is named in prose: its name is the submitter's
+        best = {d: (v, markdown_text(who)) for d, (v, who) in best_by_depth(mine).items()}
+        if problems := open_problems_line(track, best, level):
             lines += [problems, ""]
     return lines

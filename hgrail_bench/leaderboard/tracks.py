@@ -23,6 +23,7 @@ from typing import Any, Literal
 import numpy as np
 
 from ..errors import UserError
+from ..harness import untrusted
 
 Track = Literal["learnt skills", "given skills", "privileged"]
 LEARNT: Track = "learnt skills"
@@ -146,11 +147,15 @@ def track_reason(entry: Mapping[str, Any]) -> str:
 
 
 def format_perception(perception: str | None) -> str:
-    return PERCEPTIONS.get(perception or "", "unknown (not installed)")
+    # the ledger's record of a re-run may say anything: only a known perception is shown
+    known = isinstance(perception, str) and perception in PERCEPTIONS
+    return PERCEPTIONS[perception] if known else "unknown (not installed)"  # type: ignore[index]
 
 
 def format_scripted(scripted_motion: bool | None) -> str:
-    return {True: "yes", False: "no", None: "unknown (not installed)"}[scripted_motion]
+    if scripted_motion is None or type(scripted_motion) is not bool:
+        return "unknown (not installed)"
+    return "yes" if scripted_motion else "no"
 
 
 #: the columns that decide the track, as (header, cell of an entry), shown in every table
@@ -237,13 +242,12 @@ def reference_figures(folder: Path) -> list[tuple[str, str, float, Track]]:
 
     :param folder: a folder of submissions (``leaderboard/submissions/``).
     """
-    import gzip
-    import json
-
     out = []
     for path in sorted([*folder.glob("*.json"), *folder.glob("*.json.gz")]):
-        raw = path.read_bytes()
-        data = json.loads(gzip.decompress(raw) if path.suffix == ".gz" else raw)
+        # bounded as the leaderboard reads a submission (harness/untrusted.py)
+        data = untrusted.load_json_file(
+            path, untrusted.MAX_SUBMISSION_BYTES, gunzip=path.suffix == ".gz", follow=False
+        )
         if "suite" in data:
             runs = [r for task in data["tasks"].values() for r in task["runs"]]
             kind = next(iter(data["tasks"].values()))["config"]["systems"][data["system"]]["type"]
