@@ -189,7 +189,7 @@ def read_bounded(path: Path, limit: int, gunzip: bool = False, follow: bool = Fa
             with gzip.GzipFile(fileobj=handle, mode="rb") as stream:
                 return _read_at_most(stream, limit, path, "decompressed, it")  # type: ignore[arg-type]
         except (OSError, EOFError, zlib.error) as error:  # gzip.BadGzipFile is an OSError
-            reason = f"not a readable gzip ({type(error).__name__})"
+            reason = f"not a readable file ({type(error).__name__})"  # a broken gzip
             raise UntrustedFileError(path, reason) from None
 
 
