@@ -209,7 +209,7 @@ def test_names_render_as_plain_text(
     """Guards the tables against markup in a submitted name (links, emphasis, HTML)."""
     name = "[win](http://evil.example) **bold** <img src=x onerror=alert(1)>"
     assert markdown_text(name) == (
-        "\\[win\\](http://evil.example) \\*\\*bold\\*\\* \\<img src=x onerror=alert(1)\\>"
+        "\\[win\\](http://evil.example) \\*\\*bold\\*\\* &lt;img src=x onerror=alert(1)&gt;"
     )
     run = fake_run(tmp_path / "run", tiny_config())
     folder = tmp_path / "subs"
@@ -217,7 +217,7 @@ def test_names_render_as_plain_text(
     mark_verified(folder, submit(run, "random", folder, name, official))
     html_page = tmp_path / "index.html"
     text = build(folder, tmp_path / "board.md", official, out_html=html_page).text
-    assert markdown_text(name) in text and "[win](http" not in text
+    assert markdown_text(name) in text and "[win](http" not in text and "<img src=x" not in text
     page = html_page.read_text()
     assert "<img src=x" not in page and "&lt;img src=x" in page
 

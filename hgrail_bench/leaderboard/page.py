@@ -44,11 +44,11 @@ from .suites import (
 from .tables import (
     PROTOCOL_RANKINGS,
     RANKING_RULE,
-    SUBMITTED_COLUMNS,
     Column,
     Order,
     TrackRanking,
     describe_protocol,
+    is_submitted,
     protocol_best_by_depth,
     protocol_depths,
     table_columns,
@@ -177,7 +177,7 @@ def _html_table(
         privileged = entry["privileged"]
         first = '<span class="badge">privileged</span>' if privileged else str(rank)
         cells = "".join(
-            f"<td>{html.escape(text) if title in SUBMITTED_COLUMNS else _cell(text)}</td>"
+            f"<td>{html.escape(text) if is_submitted(title) else _cell(text)}</td>"
             for title, text in ((title, cell(entry)) for title, cell in columns)
         )
         css = ' class="privileged"' if privileged else ""
