@@ -28,6 +28,7 @@ from ..analysis.report import (
     protocol_part,
 )
 from ..errors import UserError
+from ..harness import untrusted
 from ..harness.config import RunConfig, load_config
 from ..harness.shipped import DEFAULT_SUBMISSIONS_DIR, shipped_configs
 from ..harness.storage import atomic_write_bytes
@@ -119,9 +120,9 @@ def write_submission(submission: Mapping[str, Any], out: Path | None, stem: str)
 def run_code(run_dir: Path, config: RunConfig, system: str) -> dict[str, Any] | None:
     """The code identity recorded when the run started (``manifest.json``), else today's."""
     try:
-        manifest = json.loads((run_dir / "manifest.json").read_text())
+        manifest = untrusted.load_json_file(run_dir / "manifest.json")  # bounded
         return manifest["systems"][system]["code"]
-    except (OSError, ValueError, KeyError, TypeError):
+    except (untrusted.UntrustedFileError, KeyError, TypeError):
         return config.system_code(system)
 
 
