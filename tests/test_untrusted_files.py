@@ -173,6 +173,25 @@ def test_any_failure_while_checking_refuses_that_file_only(
     assert why == "nested too deeply to read"
 
 
+def test_a_gzip_larger_than_the_cap_compressed_is_refused_unread(
+    board: Path,
+    official: Path,  # noqa: F811
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A small member padded with megabytes (which hashing the file would read whole)."""
+    size = len(_good(board))
+    monkeypatch.setattr(untrusted, "MAX_SUBMISSION_BYTES", size + 10)
+    (board / "padded.json.gz").write_bytes(gzip.compress(b"{}") + bytes(2 * size))
+    _, why = _built(board, official, "padded.json.gz")
+    assert "over the cap of" in why
+
+
+def test_an_integer_of_too_many_digits_is_refused(board: Path, official: Path) -> None:  # noqa: F811
+    (board / "digits.json").write_text('{"format": ' + "9" * 10_000 + "}")
+    _, why = _built(board, official, "digits.json")
+    assert why.startswith("not readable JSON")
+
+
 # -- the ledger and run folders ---------------------------------------------------------------
 
 
@@ -201,6 +220,34 @@ def test_a_ledger_over_its_cap_or_not_a_file_is_one_line(
     path.symlink_to("/dev/zero")
     with pytest.raises(UserError, match="symbolic link"):
         ledger.read_ledger(path)
+
+
+@pytest.mark.parametrize(
+    "field",
+    [
+        {"seeds": {"exp2": ["x"]}},
+        {"seeds": 5},
+        {"cpu": {"simd": 3}},
+        {"cpu": "x"},
+        {"source": "x"},
+        {"source": {"origin": 1}},
+        {"declared": [1]},
+    ],
+)
+def test_a_ledger_line_of_the_wrong_shape_is_one_line(
+    board: Path,
+    official: Path,  # noqa: F811
+    field: dict[str, Any],
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """A line that a build would apply and print, with a field of another type than it
+    reads: refused as the ledger is read, never a traceback halfway through the tables."""
+    digest = ledger.file_digest(next(board.glob("Good*.json.gz")))
+    ledger.append(ledger.ledger_path(board), {"sha256": digest, "passed": True, **field})
+    with pytest.raises(UserError, match=r"ledger.jsonl:2: not a ledger line \("):
+        ledger.read_ledger(ledger.ledger_path(board))
+    out = board.parent / "README.md"
+    _one_line_error(["leaderboard", "--submissions", str(board), "--out", str(out)], capsys)
 
 
 def test_deep_json_in_a_run_folder_is_one_line(
@@ -403,3 +450,24 @@ def test_markup_in_an_open_problems_line_is_plain_text() -> None:
     problems = next(line for line in lines if line.startswith("Open problems"))
     assert "depth 3 (best: &lt;script&gt;alert(1)&lt;/script&gt;" in problems
     _no_raw_markup("\n".join(lines), RAW_MARKDOWN)
+
+
+def test_controls_and_bidi_overrides_do_not_reach_a_table_or_a_terminal(
+    tmp_path: Path,
+    official: Path,  # noqa: F811
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from hgrail_bench.leaderboard import schema
+    from hgrail_bench.leaderboard.tables import markdown_text
+
+    monkeypatch.setattr(schema, "DEFAULT_OFFICIAL_DIR", official)
+
+    name = "Good\u202e team\x1b[31m"
+    assert markdown_text(name) == "Good team [31m".replace("[", "\\[")
+    run = fake_run(tmp_path / "run", tiny_config())
+    path = submit(run, "random", tmp_path / "n.json", "x", official)
+    _rewrite(path, lambda d: d.update(name=name))
+    assert main(["verify", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "\x1b" not in out and "\u202e" not in out and out.count("\n") == 1

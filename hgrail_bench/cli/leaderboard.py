@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 from ..errors import UserError
+from ..harness.untrusted import one_line
 from .common import Subcommands, positive
 
 
@@ -41,8 +42,8 @@ def cmd_leaderboard(args: argparse.Namespace) -> None:
         + f": {ranked} of {len(result.entries)} entries verified and ranked"
     )
     if result.refused:
-        for name, why in result.refused:
-            print(f"refused {name}: {why}", file=sys.stderr)
+        for name, why in result.refused:  # a file's name can hold a terminal's escapes
+            print(f"refused {one_line(name)}: {one_line(why)}", file=sys.stderr)
         raise UserError(f"{len(result.refused)} submissions refused (listed in {out})")
 
 
@@ -88,17 +89,18 @@ def cmd_verify(args: argparse.Namespace) -> None:
         if reran
         else "; not re-run (unverified: --rerun K re-runs K seeds)"
     )
+    entry = one_line(f"{result['name']} / {result['system']}")  # no terminal escapes
     if result.get("suite"):
         iqm = result["final"]["task_competence"]["IQM"]
         print(
-            f"{args.submission}: ok: {result['name']} / {result['system']} on suite "
+            f"{args.submission}: ok: {entry} on suite "
             f"{result['suite']}, {len(result['tasks'])} tasks x {result['seeds']} seeds, IQM "
             f"final task competence {iqm.point:.2f} [{iqm.lo:.2f}, {iqm.hi:.2f}]" + replicated
         )
         return
     task = result["summary"]["task_competence"]["final"]
     print(
-        f"{args.submission}: ok: {result['name']} / {result['system']} on {result['protocol']}, "
+        f"{args.submission}: ok: {entry} on {result['protocol']}, "
         f"{result['seeds']} seeds, final task competence {task['mean']:.2f}"
         + replicated
         + (" (legacy: no versions or commit)" if result["legacy"] else "")

@@ -60,7 +60,8 @@ _ESCAPE = re.compile(rb"\\.", re.DOTALL)  # a backslash and what it escapes, ins
 _STRING = re.compile(rb'"[^"]*"')  # a string once its escapes are gone: linear to find
 _STEPS = bytes.maketrans(b"[{]}", b"\x01\x01\xff\xff")  # +1 opens a level, -1 closes one
 _NOT_BRACKETS = bytes(sorted(set(range(256)) - set(b"[]{}")))
-_CONTROL = re.compile(r"[\x00-\x1f\x7f-\x9f]")
+#: control characters, and the bidirectional overrides that would reorder what is shown
+_CONTROL = re.compile(r"[\x00-\x1f\x7f-\x9f\u200e\u200f\u202a-\u202e\u2066-\u2069]")
 
 
 class UntrustedFileError(UserError):
@@ -173,17 +174,18 @@ def _size(count: int) -> str:
 
 def read_bounded(path: Path, limit: int, gunzip: bool = False, follow: bool = False) -> bytes:
     """The bytes of the regular file ``path`` (gunzipped as a stream when ``gunzip``), at most
-    ``limit`` of them, decompressed; a larger file is refused before it is read, a gzip as
-    soon as it inflates past ``limit``.
+    ``limit`` of them, decompressed; a larger file (compressed or not) is refused before it is
+    read, a gzip as soon as it inflates past ``limit``.
 
     :raises UntrustedFileError: for a file that is not regular (:func:`open_regular`), too
         large, or not a readable gzip.
     """
     with open_regular(path, follow) as handle:
+        # a gzip is held to the cap too: its padding would be read whole to hash the file
+        size = os.fstat(handle.fileno()).st_size
+        if size > limit:
+            raise UntrustedFileError(path, f"{_size(size)}, over the cap of {_size(limit)}")
         if not gunzip:
-            size = os.fstat(handle.fileno()).st_size
-            if size > limit:
-                raise UntrustedFileError(path, f"{_size(size)}, over the cap of {_size(limit)}")
             return _read_at_most(handle, limit, path, "the file")
         try:
             with gzip.GzipFile(fileobj=handle, mode="rb") as stream:

@@ -22,6 +22,7 @@ from typing import Any
 
 from ..errors import UserError
 from ..harness import untrusted
+from .ledger_shape import line_problem
 
 LEDGER_NAME = "ledger.jsonl"
 #: seeds that must have re-run for an entry of a protocol to be ranked
@@ -63,6 +64,8 @@ def read_ledger(path: Path) -> list[dict[str, Any]]:
             raise UserError(f"{path}:{number}: not a JSON line ({error.reason})") from None
         if not isinstance(line, dict) or not isinstance(line.get("sha256"), str):
             raise UserError(f"{path}:{number}: not a ledger line (no 'sha256')")
+        if (why := line_problem(line)) is not None:  # what a build reads, of the types it reads
+            raise UserError(f"{path}:{number}: not a ledger line ({why})")
         lines.append(line)
     return lines
 

@@ -90,6 +90,7 @@ from ..analysis.report import (
     load_run_config,
 )
 from ..errors import UserError
+from ..harness import untrusted
 from ..harness.config import RunConfig
 from ..harness.evaluate import retention_table
 from ..harness.metrics import CURVES, METRIC, eval_curve, seed_metrics, summarize
@@ -100,7 +101,6 @@ from .submissions import (
     OFFICIAL,
     OFFICIAL_SUITES,
     PROTOCOL_RANKINGS,
-    SubmissionError,
     apply_ledger,
     escape_cell,
     markdown_text,
@@ -188,7 +188,7 @@ def collect(submissions_dir: Path, progress: Callable[[str], None] | None = None
             progress(f"[{number}/{len(files)}] {path.name}")
         try:
             entry = verify(path)
-        except SubmissionError:
+        except untrusted.REFUSALS:
             continue  # the leaderboard lists it as refused; no table shows it
         apply_ledger(entry, ledger, DEFAULT_MIN_SEEDS)
         entry["file"] = path.name

@@ -50,7 +50,8 @@ def escape_cell(text: str) -> str:
 SUBMITTED_COLUMNS = frozenset({"name", "system", "code"})
 _MARKDOWN_SPECIAL = re.compile(r"([\\`*_{}\[\]|~])")  # no link without [ ], no code without `
 _HTML_SPECIAL = {"&": "&amp;", "<": "&lt;", ">": "&gt;"}  # entities: literal in Markdown and HTML
-_CONTROL = re.compile(r"[\x00-\x1f\x7f-\x9f]")
+# control characters, and the bidirectional overrides that would reorder what is shown
+_CONTROL = re.compile(r"[\x00-\x1f\x7f-\x9f\u200e\u200f\u202a-\u202e\u2066-\u2069]")
 
 
 def is_submitted(title: str) -> bool:
