@@ -28,7 +28,9 @@ from typing import Any
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 
 from ..errors import UserError
+from ..harness import untrusted
 from ..harness.storage import atomic_write_text
+from .ledger_shape import line_problem
 from .signing import SIGNATURE, read_verifiers, sign, signed_lines, signer, verifiers_path
 
 LEDGER_NAME = "ledger.jsonl"
@@ -60,18 +62,24 @@ def now() -> str:
 def read_ledger(path: Path) -> list[dict[str, Any]]:
     """Every line of the ledger at ``path`` (none when it does not exist); a line that is not
     a JSON object with a ``sha256`` is a one-line UserError naming the line."""
-    if not path.exists():
+    if not os.path.lexists(path):  # a dangling link is refused below, not taken for none
         return []
+    try:  # bounded: never a link, a FIFO or a device, never past its cap
+        data = untrusted.read_bounded(path, untrusted.MAX_LEDGER_BYTES)
+    except untrusted.UntrustedFileError as error:
+        raise UserError(str(error)) from None
     lines = []
-    for number, text in enumerate(path.read_text().splitlines(), start=1):
+    for number, text in enumerate(data.splitlines(), start=1):
         if not text.strip():
             continue
         try:
-            line = json.loads(text)
-        except json.JSONDecodeError:
-            raise UserError(f"{path}:{number}: not a JSON line") from None
+            line = untrusted.loads(text, f"{path}:{number}")
+        except untrusted.UntrustedFileError as error:
+            raise UserError(f"{path}:{number}: not a JSON line ({error.reason})") from None
         if not isinstance(line, dict) or not isinstance(line.get("sha256"), str):
             raise UserError(f"{path}:{number}: not a ledger line (no 'sha256')")
+        if (why := line_problem(line)) is not None:  # what a build reads, of the types it reads
+            raise UserError(f"{path}:{number}: not a ledger line ({why})")
         lines.append(line)
     return lines
 
