@@ -24,6 +24,9 @@ from hgrail_bench.leaderboard.agent_checker import CONTRACTS
 ROOT = Path(__file__).resolve().parents[1]
 DOC = ROOT / "docs" / "byo_agent.md"
 EXAMPLE = ROOT / "examples" / "novelty_agent"
+SUBMISSIONS = ROOT / "leaderboard" / "submissions"
+#: committed exp1_robot references (small files) copied beside the tiny exp1 references
+ROBOT_REFERENCES = ("reference-exp1_robot_oracle.json.gz", "reference-exp1_robot_random.json.gz")
 #: experiment 1 shrunk to seconds: the doc's commands run against this as configs/exp1.yaml
 TINY_EXP1 = {
     "name": "exp1",
@@ -61,6 +64,8 @@ def sandbox(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
     leaderboard/submissions/."""
     (tmp_path / "configs").mkdir()
     (tmp_path / "configs" / "exp1.yaml").write_text(yaml.safe_dump(TINY_EXP1))
+    # exp1_robot's official config, for its committed references that the test copies in
+    shutil.copy(ROOT / "configs" / "exp1_robot.yaml", tmp_path / "configs")
     (tmp_path / "leaderboard" / "submissions").mkdir(parents=True)
     monkeypatch.setattr(leaderboard_schema, "DEFAULT_OFFICIAL_DIR", tmp_path / "configs")
     monkeypatch.setattr(
@@ -87,10 +92,15 @@ def test_walk_through(
     site = sandbox / "site"
     install_example(site, sandbox)
     monkeypatch.syspath_prepend(str(site))
-    # the leaderboard's reference of the (tiny) experiment 1, for the doc's compare
-    reference = ["run", "configs/exp1.yaml", "--systems", "hgrail", "--out", "runs/reference"]
+    # the leaderboard's references of the (tiny) experiment 1, more than one as committed, and
+    # exp1_robot's beside them: their files start `reference-exp1` too, and compare must leave
+    # them out (their protocol differs)
+    reference = ["run", "configs/exp1.yaml", "--systems", "hgrail,mgrail", "--out", "runs/ref"]
     assert main([*reference, "--workers", "1", "--quiet"]) == 0
-    leaderboard.submit(sandbox / "runs" / "reference", "hgrail", None, "reference-exp1")
+    for system in ("hgrail", "mgrail"):
+        leaderboard.submit(sandbox / "runs" / "ref", system, None, "reference-exp1")
+    for robot in ROBOT_REFERENCES:
+        shutil.copy(SUBMISSIONS / robot, sandbox / "leaderboard" / "submissions")
     capsys.readouterr()
     outputs = {}
     for command in commands[1:]:
@@ -105,8 +115,9 @@ def test_walk_through(
     assert all(f"ok  {contract}" in outputs["check-agent"] for contract in CONTRACTS)
     for system in ("novelty", "hgrail", "bandit_mdb"):
         assert f"│ {system}" in outputs["report"]
-    for row in ("runs/exp1-novelty/novelty", "reference-exp1/hgrail"):
+    for row in ("runs/exp1-novelty/novelty", "reference-exp1/hgrail", "reference-exp1/mgrail"):
         assert f"│ {row}" in outputs["compare"]
+    assert "exp1_robot" not in outputs["compare"]
     assert (
         sandbox / "runs" / "exp1-novelty" / "plots" / "compare" / "task_competence.png"
     ).exists()

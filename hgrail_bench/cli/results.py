@@ -53,16 +53,18 @@ def cmd_compare(args: argparse.Namespace) -> None:
 def _compare_with_submissions(paths: list[Path], args: argparse.Namespace) -> None:
     """Run directories beside submission files and/or an official protocol's references."""
     from ..analysis.report import compare
-    from ..leaderboard.references import is_submission_file, reference_files, submitted
+    from ..leaderboard.references import is_submission_file, references, submitted
 
     files = [p for p in paths if is_submission_file(p)]
     dirs = [p for p in paths if p not in files]
     if not dirs:
         raise UserError("compare needs at least one run directory (it sets the protocol)")
+    rows = submitted(files)
     if args.references:
         folder = Path(args.submissions) if args.submissions else None
-        files += [f for f in reference_files(args.references, folder) if f not in files]
-    compare(dirs, console(), submitted(files))
+        named = {f.resolve() for f in files}
+        rows += [r for r in references(args.references, folder) if r.source.resolve() not in named]
+    compare(dirs, console(), rows)
 
 
 def cmd_trace(args: argparse.Namespace) -> None:
@@ -132,7 +134,7 @@ def add_compare(sub: Subcommands) -> None:
         "--references",
         metavar="PROTOCOL",
         help="also the leaderboard's reference submissions of this official protocol (exp1, "
-        "exp2): nothing is re-run",
+        "exp1_robot, exp2; matched by the protocol each file records): nothing is re-run",
     )
     p.add_argument(
         "--submissions",
