@@ -7,8 +7,9 @@ command that runs ``random`` and ``oracle`` never imports torch or Stable-Baseli
 from __future__ import annotations
 
 import importlib
+import importlib.util
 from collections.abc import Iterator, Mapping
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 if TYPE_CHECKING:
     from .base import Agent
@@ -39,6 +40,73 @@ TARGETS: dict[str, str] = {
     "mgrail_scripted": "scripted_skills:MGrailScripted",
     "random_scripted": "scripted_skills:RandomScripted",
 }
+
+
+class Declaration(NamedTuple):
+    """What a built-in's class declares (:class:`~hgrail_bench.agents.base.Agent`'s class
+    attributes of the same names)."""
+
+    scripted_motion: bool
+    perception: str
+    privileged: tuple[str, ...]
+
+
+_LEARNT_PAPER = Declaration(False, "paper", ())
+_LEARNT_VECTOR = Declaration(False, "vector", ())
+_SCRIPTED = Declaration(True, "vector", ())
+
+#: every built-in's declarations, readable without importing its module: the leaderboard,
+#: ``compare`` and ``report`` read them for entries whose system needs an optional extra that
+#: may not be installed (hgrail_torchrl without tensordict). tests/test_newcomer_mistakes.py
+#: checks each against its class.
+DECLARATIONS: dict[str, Declaration] = {
+    "random": _LEARNT_VECTOR,
+    "oracle": Declaration(True, "vector", ("graph",)),
+    "hgrail": _LEARNT_PAPER,
+    "mgrail": _LEARNT_PAPER,
+    "mgrail_chain": _LEARNT_PAPER,
+    "bandit_mdb": _LEARNT_PAPER,
+    "flat_ppo": _LEARNT_VECTOR,
+    "flat_sac": _LEARNT_VECTOR,
+    "hgrail_sac": _LEARNT_VECTOR,
+    "mgrail_sac": _LEARNT_VECTOR,
+    "mgrail_chain_sac": _LEARNT_VECTOR,
+    "bandit_mdb_sac": _LEARNT_VECTOR,
+    "hier_sb3": _LEARNT_VECTOR,
+    "hgrail_torchrl": _LEARNT_VECTOR,
+    "infer_scripted": _SCRIPTED,
+    "infer_explore_scripted": _SCRIPTED,
+    "hgrail_scripted": _SCRIPTED,
+    "mgrail_scripted": _SCRIPTED,
+    "random_scripted": _SCRIPTED,
+}
+
+
+def declaration(name: str) -> Declaration:
+    """What built-in ``name`` declares, nothing imported.
+
+    :raises KeyError: ``name`` is not a built-in.
+    """
+    return DECLARATIONS[name]
+
+
+#: built-ins that need an optional extra: name -> (the extra, the modules it installs)
+EXTRAS: dict[str, tuple[str, tuple[str, ...]]] = {
+    "hgrail_torchrl": ("torchrl", ("torchrl", "tensordict")),
+}
+
+
+def missing_extra(name: str) -> str | None:
+    """The optional extra that built-in ``name`` needs and that is not installed here (found
+    without importing it), or ``None``."""
+    if name not in EXTRAS:
+        return None
+    extra, modules = EXTRAS[name]
+    try:
+        found = all(importlib.util.find_spec(module) is not None for module in modules)
+    except (ImportError, ValueError):  # a module blocked in sys.modules, or half-installed
+        found = False
+    return None if found else extra
 
 
 def target(name: str) -> str:

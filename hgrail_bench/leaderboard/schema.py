@@ -132,12 +132,16 @@ def system_source(system_type: str) -> dict[str, Any]:
     not run (package it with an entry point, ``docs/byo_agent.md``)."""
     if ":" not in system_type and system_type in registry.TARGETS:
         version = installed_version("hgrail-bench")
-        return {
+        source = {
             "origin": "built-in",
             "distribution": "hgrail-bench",
             "version": version,
             "rerunnable": True,
         }
+        if (extra := registry.missing_extra(system_type)) is not None:
+            # listed from its records all the same; a re-run says which extra to install
+            source["missing_extra"] = extra
+        return source
     if ":" not in system_type and (ep := _entry_points().get(system_type)) is not None:
         dist = ep.dist
         return {
@@ -154,7 +158,8 @@ def code_label(source: Mapping[str, Any]) -> str:
     """How the table shows an entry's code: what the verifier resolved (:func:`system_source`,
     or the ledger's record of what it re-ran), never what the submission says."""
     if source["origin"] == "built-in":
-        return "built-in"
+        extra = source.get("missing_extra")
+        return f"built-in (needs the {extra} extra, not installed here)" if extra else "built-in"
     if source["origin"] == "entry point":
         return f"{source.get('distribution')} {source.get('version')}"
     if source["origin"] == "import path":
@@ -436,4 +441,5 @@ def is_privileged(system_type: str) -> bool:
     counts as an unverified learner."""
     if ":" in system_type or system_type not in registry.TARGETS:
         return False
-    return bool(registry.load(system_type).privileged)
+    # the registry's table: importing the class would need its optional extra installed
+    return bool(registry.declaration(system_type).privileged)

@@ -91,8 +91,10 @@ def declared(system_type: str) -> Declared:
 
     if ":" in system_type or system_type not in registry.TARGETS:
         return Declared(None, None, False)
-    cls = registry.load(system_type)
-    return Declared(bool(cls.scripted_motion), str(cls.perception), bool(cls.privileged))
+    # the registry's table, not the class: a system of an optional extra that is not
+    # installed here (hgrail_torchrl) is still listed with its declarations
+    found = registry.declaration(system_type)
+    return Declared(found.scripted_motion, found.perception, bool(found.privileged))
 
 
 def assign(privileged: bool, scripted_motion: bool | None, first_skill: float) -> Track:
