@@ -9,7 +9,7 @@ from dataclasses import dataclass
 from typing import Any, ClassVar, Literal, get_args
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict
+from pydantic import BaseModel, ConfigDict, ValidationError
 
 from ..envs.task import ButtonTask, Graph
 from ..envs.world import ObsMode, Perception
@@ -230,7 +230,45 @@ def interface_problem(cls: type[Agent]) -> str | None:
         )
     except ValueError:  # no signature to read (a builtin): nothing to say
         return None
+    try:
+        # the protocol builds every agent as cls(task, params, seed) (harness/systems.py)
+        inspect.signature(cls).bind(None, None, 0)
+    except TypeError:
+        return (
+            f"{cls.__qualname__}.__init__ takes {inspect.signature(cls)}: the protocol calls "
+            "it as (task, params, seed)"
+        )
+    except ValueError:
+        return None
     return None
+
+
+#: a key no system's ``Params`` has: :func:`params_problem` offers it
+UNKNOWN_KEY = "surely_not_a_parameter"
+
+
+def params_problem(cls: type[Agent]) -> str | None:
+    """Why ``cls.Params`` is not strict enough, or ``None``: a ``Params`` that accepts an
+    unknown key drops a mistyped one silently (a plain pydantic model does). Checked by the
+    config (``run``) and by ``check-agent``."""
+    try:
+        defaults = cls.Params().model_dump()
+    except ValidationError:  # required fields: what the model says is all there is to read
+        strict = cls.Params.model_config.get("extra") == "forbid"
+    else:
+        try:
+            cls.Params.model_validate({**defaults, UNKNOWN_KEY: 1})
+        except ValidationError:
+            strict = True
+        else:
+            strict = False
+    if strict:
+        return None
+    return (
+        f"{cls.__name__}.Params accepts the unknown key {UNKNOWN_KEY!r} (a mistyped key "
+        "would be dropped silently): derive it from hgrail_bench.agents.base.Params "
+        "(extra='forbid')"
+    )
 
 
 def reach(offsets: np.ndarray, step_size: float) -> np.ndarray:

@@ -7,7 +7,7 @@
 from __future__ import annotations
 
 import io
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -51,7 +51,13 @@ def load_run_config(run_dir: Path) -> RunConfig:
 def load_summary(run_dir: Path) -> dict[str, Any]:
     """``summary.json`` of a run directory, checked to hold a ``systems`` mapping."""
     path = run_dir / "summary.json"
-    summary = load_json(path)
+    try:
+        summary = load_json(path)
+    except UserError as error:  # truncated: every number in it comes from raw/
+        raise UserError(
+            f"{error}: rerun the run's command with --out {run_dir} to rewrite it from the raw "
+            "records (finished seeds are kept)"
+        ) from None
     if not isinstance(summary, dict) or not isinstance(summary.get("systems"), dict):
         raise UserError(f"{path} is corrupt: no 'systems' mapping")
     return summary
@@ -662,8 +668,21 @@ def report(run_dir: Path, console: Console, markdown: bool = False) -> None:
     if not any(records.values()):
         console.print(f"no raw records under {run_dir / 'raw'}: no plots")
         return
-    written = plot_curves(run_dir, config, records)
+    written = _plotted(run_dir / "plots", lambda: plot_curves(run_dir, config, records))
     console.print(f"plots: {len(written)} PNG files in {run_dir / 'plots'}")
+
+
+def _plotted(folder: Path, plot: Callable[[], list[Path]]) -> list[Path]:
+    """``plot()``'s files; a folder that cannot be written (a read-only run) is one line,
+    after the tables, which are already printed."""
+    try:
+        return plot()
+    except OSError as error:
+        reason = error.strerror or type(error).__name__
+        raise UserError(
+            f"plots not written: cannot write in {folder} ({reason}); the tables above are "
+            "complete (report a writable copy of the run for its plots)"
+        ) from None
 
 
 @dataclass(frozen=True)
@@ -770,7 +789,7 @@ def compare(
         table.add_row(*row)
     console.print(table)
     plots = run_dirs[0] / "plots" / "compare"
-    written = plot_curves(run_dirs[0], first_config, seeds_by_row, plots)
+    written = _plotted(plots, lambda: plot_curves(run_dirs[0], first_config, seeds_by_row, plots))
     console.print(f"plots: {len(written)} PNG files in {plots}")
 
 

@@ -4,7 +4,8 @@
 from __future__ import annotations
 
 import argparse
-from collections.abc import Sequence
+import difflib
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import TypeAlias
 
@@ -64,12 +65,35 @@ def config_from(args: argparse.Namespace):  # -> RunConfig
         wanted = [name.strip() for name in args.systems.split(",") if name.strip()]
         unknown = [name for name in wanted if name not in config.systems]
         if unknown:
+            # a typo first (names only, nothing imported): searching the other configs for
+            # the name loads each of them, which imports their systems (seconds)
+            hint = _did_you_mean(unknown, config.systems) or _where_systems_are(
+                unknown, args.config
+            )
             raise UserError(
                 f"--systems: {', '.join(unknown)} not in the config "
-                f"(it has: {', '.join(config.systems)}){_where_systems_are(unknown, args.config)}"
+                f"(it has: {', '.join(config.systems)}){hint}"
             )
         config.systems = {name: config.systems[name] for name in wanted}
     return config
+
+
+def _did_you_mean(names: Sequence[str], in_config: Iterable[str]) -> str:
+    """``; did you mean 'random'?`` for names close to a system of the config or a known
+    system (built-in or entry point; nothing imported), else empty."""
+    from ..agents import registry
+    from ..harness.systems import _entry_points
+
+    own = list(in_config)
+    known = [*own, *(n for n in [*registry.TARGETS, *_entry_points()] if n not in own)]
+    guesses = []
+    for name in names:
+        if name in known:  # a real system, missing from this config: not a typo
+            continue
+        close = difflib.get_close_matches(name, known, n=1, cutoff=0.75)
+        if close:
+            guesses.append(f"{close[0]!r} for {name!r}" if len(names) > 1 else repr(close[0]))
+    return f"; did you mean {', '.join(guesses)}?" if guesses else ""
 
 
 def _where_systems_are(names: Sequence[str], config_path: str) -> str:

@@ -8,9 +8,11 @@ Bad input prints one line naming what is wrong and exits 2; nothing computed is 
 from __future__ import annotations
 
 import argparse
+import difflib
 import os
 import sys
 from collections.abc import Sequence
+from typing import Any, NoReturn
 
 from ..errors import UserError
 from . import bench, docs, leaderboard, results, run, systems
@@ -28,8 +30,43 @@ def _version() -> str:
         return __version__
 
 
+class _Parser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` that takes no abbreviations (``--seed 1`` was silently read as
+    ``--seeds 1``); every verb's parser is one, as ``add_subparsers`` makes its parsers of
+    the parent's class."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
+
+    def error(self, message: str) -> NoReturn:
+        """One line (no usage dump), with the closest option for a mistyped one."""
+        if message.startswith("unrecognized arguments:"):
+            options = sorted(_option_strings(self))
+            for token in message.partition(":")[2].split():
+                close = difflib.get_close_matches(token.partition("=")[0], options, n=1)
+                if token.startswith("--") and close:
+                    message += f" (did you mean {close[0]}?)"
+                    break
+        self.exit(2, f"{self.prog}: error: {message} (--help lists the options)\n")
+
+
+def _option_strings(parser: argparse.ArgumentParser) -> set[str]:
+    """Every long option of ``parser``."""
+    return {o for action in parser._actions for o in action.option_strings if o.startswith("--")}
+
+
+def _verb_parser(parser: argparse.ArgumentParser, command: str) -> argparse.ArgumentParser:
+    """The parser of verb ``command`` (whose options a mistyped one is matched against)."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction) and command in action.choices:
+            verb: argparse.ArgumentParser = action.choices[command]
+            return verb
+    return parser
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="hgrail-bench",
         description="Benchmark of autonomous open-ended learning of interdependent tasks.",
     )
@@ -60,7 +97,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args, extra = parser.parse_known_args(argv)
+    if extra:  # said by the verb's own parser, which knows the verb's options
+        _verb_parser(parser, args.command).error(f"unrecognized arguments: {' '.join(extra)}")
     if args.verbose:  # read by the robosuite log filter, here and in worker processes
         from ..envs.robosuite_quiet import VERBOSE_ENV
 

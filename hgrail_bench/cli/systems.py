@@ -33,8 +33,8 @@ def cmd_check_agent(args: argparse.Namespace) -> None:
     params: dict[str, Any] = {}
     for assignment in args.set or []:
         apply_override(params, assignment)
-    for passed in check_agent(args.type, params):
-        print(f"ok  {passed}")
+    # each line as its contract holds (the checks take a minute; a failure shows after them)
+    check_agent(args.type, params, on_ok=lambda passed: print(f"ok  {passed}", flush=True))
     print(f"{args.type}: keeps every contract of the protocol")
     for line in track_report(args.type, params):  # its leaderboard track (tracks.py)
         print(line)

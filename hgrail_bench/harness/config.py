@@ -24,7 +24,7 @@ from pydantic import (
     model_serializer,
 )
 
-from ..agents.base import interface_problem
+from ..agents.base import interface_problem, params_problem
 from ..envs.backends import BackendName
 from ..envs.task import (
     DEFAULT_HOME,
@@ -367,7 +367,7 @@ def _check_systems(config: RunConfig) -> dict[str, dict[str, Any]]:
         raw.pop(CODE_KEY, None)  # recorded from the code in use, never read
         field = f"systems.{name}.type" if name != kind else f"systems.{name}"
         cls = resolve_system(kind, field)
-        if (problem := interface_problem(cls)) is not None:
+        if (problem := interface_problem(cls) or params_problem(cls)) is not None:
             raise ConfigError(field, problem)
         try:
             # Partial nested settings keep the system's own defaults for the other fields

@@ -70,6 +70,36 @@ def checked_goal(goal: Any, n_goals: int, system: str, method: str) -> Any:
     return goal
 
 
+class BadActions(UserError):
+    """A system's ``act`` returned what the world cannot step: the wrong shape, NaN or
+    infinite values, or values outside ``[-1, 1]``."""
+
+
+def action_problem(actions: Any, batch: int, rows: np.ndarray | None = None) -> str | None:
+    """What is wrong with ``act``'s answer for a batch of ``batch`` worlds, or ``None``: it must
+    be ``(batch, 3)``, finite and in ``[-1, 1]`` (``rows``: the worlds whose actions are used;
+    an idle world's are discarded). Shared by the protocol and ``check-agent``."""
+    array = np.asarray(actions)
+    if array.shape != (batch, 3):
+        return f"returned shape {array.shape}, expected ({batch}, 3)"
+    used = array if rows is None else array[rows]
+    if used.dtype.kind not in "biuf":
+        return f"returned values of dtype {used.dtype}, not numbers"
+    if not np.isfinite(used).all():
+        return "returned NaN or infinite values"
+    if used.size and np.abs(used).max() > 1.0:
+        return f"returned {np.abs(used).max():.3g}, outside [-1, 1]"
+    return None
+
+
+def checked_actions(actions: Any, batch: int, system: str, rows: np.ndarray | None = None) -> Any:
+    """``actions`` unchanged if :func:`action_problem` finds nothing; otherwise a one-line
+    :class:`BadActions` naming the system (not a reshape error deep in a world's step)."""
+    if (problem := action_problem(actions, batch, rows)) is not None:
+        raise BadActions(f"system {system!r}: act {problem}")
+    return actions
+
+
 def unit_seeds(base_seed: int, seed_index: int) -> tuple[int, int]:
     """(training seed, evaluation seed) of run ``seed_index``. Every system gets the same
     pair for the same index (common random numbers), whatever the worker it lands on."""
@@ -195,7 +225,9 @@ def _run_trials(
     while not done.all():
         seen = perceived(perception, agent.perception)
         # finished worlds' actions are discarded: a system may skip them (same draws)
-        actions = np.array(agent.act_skipping_idle(goals, seen, False, rng, done), dtype=np.float64)
+        acted = agent.act_skipping_idle(goals, seen, False, rng, done)
+        checked_actions(acted, batch, type(agent).__name__, ~done)
+        actions = np.array(acted, dtype=np.float64)
         actions[done] = 0.0  # finished worlds wait: no motion, so no press
         lit_before = perception.lit.copy()
         perception, activated = world.step(actions)
@@ -344,6 +376,8 @@ class UnitRun:
         #: end of training): what ``hgrail-bench evaluate`` re-evaluates on any backend
         self.final_state: dict[str, Any] | None = None
         self._session_start = time.perf_counter()
+        #: what the run is doing, for a failure's message (``training epoch 3``)
+        self.at = f"training epoch {self.resumed_from}"
 
     def elapsed(self) -> dict[str, float]:
         """Wall time and control steps of this seed so far, over every session it ran in."""
@@ -416,7 +450,9 @@ class UnitRun:
                 perception = world.perceive()
             while t < protocol.trial_steps and not success:
                 seen = perceived(perception, agent.perception)
-                action = agent.act(goal_batch, seen, True, agent.rng)[0]
+                action = checked_actions(
+                    agent.act(goal_batch, seen, True, agent.rng), 1, self.system
+                )[0]
                 next_perception, activated = world.step(action[None])
                 seen_next = perceived(next_perception, agent.perception)
                 agent.observe(goal, seen, action, seen_next, activated[0])
@@ -451,14 +487,18 @@ class UnitRun:
         self._session_start = time.perf_counter()
         start = self.records["epochs_done"]
         if start == 0 and not self.records["evals"]:
+            self.at = "the evaluation at epoch 0"
             self._evaluate(0)
         for epoch in range(start, protocol.epochs):
+            self.at = f"training epoch {epoch}"
             self.train_epoch(epoch)
             done = epoch + 1
             if done == protocol.epochs:
                 self.final_state = self.final_agent_state()
             if done % protocol.eval_every == 0 or done == protocol.epochs:
+                self.at = f"the evaluation at epoch {done}"
                 self._evaluate(done)
+            self.at = f"the checkpoint after epoch {done}"
             if done % protocol.checkpoint_every == 0 and done < protocol.epochs:
                 self._save_checkpoint()
             if on_epoch is not None:

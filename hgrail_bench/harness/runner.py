@@ -21,17 +21,21 @@ Layout of a run directory::
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
 import platform
+import shlex
 import shutil
 import signal
 import subprocess
+import sys
 import threading
 import time
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from contextlib import contextmanager
 from dataclasses import dataclass
 from importlib import metadata
 from multiprocessing import get_context
@@ -45,7 +49,7 @@ from .. import kernels
 from ..agents.seed_batch import BATCHER
 from ..envs.backends import BACKENDS
 from ..envs.calibration import backend_calibration, stored_calibration
-from ..errors import UserError
+from ..errors import UserError, one_line
 from ..records import RunRecord
 from .config import RunConfig, parse_config
 from .machine import cpu_identity
@@ -314,6 +318,26 @@ ProgressQueue = Any  # a multiprocessing queue of (unit, epochs_done)
 StopFlag = Any  # a threading or multiprocessing-manager Event: set means "stop after this epoch"
 
 
+class SeedFailed(UserError):
+    """One seed's run raised: one line naming the system, the seed and where (the epoch).
+    Only that seed stops; the others run on (picklable: it crosses from a worker)."""
+
+    def __init__(self, message: str, unit: Unit) -> None:
+        super().__init__(message, unit)
+        self.unit = unit
+
+    def __str__(self) -> str:
+        return str(self.args[0])
+
+    @classmethod
+    def of(cls, unit: Unit, at: str, error: Exception) -> SeedFailed:
+        """The failure of ``unit`` in ``at`` (``training epoch 3``) with ``error``: a
+        :class:`UserError` (a bad goal or action, an unstorable state) says what it is; any
+        other exception names its type and the line of code that raised it."""
+        what = " ".join(str(error).split()) if isinstance(error, UserError) else one_line(error)
+        return cls(f"{unit.system} seed {unit.seed_index} failed in {at}: {what}", unit)
+
+
 class RunInterrupted(KeyboardInterrupt):
     """The user stopped a run and some of its units are unfinished (their state is kept)."""
 
@@ -330,6 +354,7 @@ def run_unit(
 
     :param isolated: the agent runs in its own process (``isolation.py``).
     :raises UnitStopped: when ``stop`` is set; the unit is checkpointed at the end of its epoch.
+    :raises SeedFailed: when the run raises (its last checkpoint is kept).
     """
     if stop is not None and stop.is_set():  # queued before the stop: do not start it
         raise UnitStopped(0)
@@ -347,8 +372,25 @@ def run_unit(
         # unseen, writing into a run directory that a resumed run may be writing as well.
         return _orphaned() or (stop is not None and stop.is_set())
 
-    unit_run = UnitRun(config, unit.system, unit.seed_index, checkpoint, isolated=isolated)
-    records = unit_run.run(report, should_stop)
+    unit_run: UnitRun | None = None
+    try:
+        unit_run = UnitRun(config, unit.system, unit.seed_index, checkpoint, isolated=isolated)
+        records = unit_run.run(report, should_stop)
+        unit_run.at = "storing its results"
+        _store_unit(config, unit, run_dir, unit_run, records)
+    except UnitStopped:
+        raise
+    except Exception as error:  # the agent's (or its state's): this seed stops, no other
+        raise SeedFailed.of(unit, unit_run.at if unit_run else "its start", error) from None
+    return unit
+
+
+def _store_unit(
+    config: RunConfig, unit: Unit, run_dir: RunDir, unit_run: UnitRun, records: dict[str, Any]
+) -> None:
+    """Write a finished unit's timing, final agent, TensorBoard events and raw records, then
+    drop its checkpoint."""
+    checkpoint = run_dir.checkpoint(unit)
     elapsed = unit_run.elapsed()
     wall, steps = elapsed["wall_s"], elapsed["train_steps"] + elapsed["eval_steps"]
     atomic_write_json(
@@ -368,7 +410,6 @@ def run_unit(
     write_tensorboard(run_dir.tensorboard(unit), stored)
     atomic_write_json(run_dir.raw(unit), stored)
     checkpoint.unlink(missing_ok=True)
-    return unit
 
 
 class _EitherStop:
@@ -445,12 +486,19 @@ def plan_jobs(
 
 
 def _resumed_epochs(run_dir: RunDir, unit: Unit) -> int:
-    """Epochs already done by an unfinished unit, for the progress bar."""
+    """Epochs already done by an unfinished unit, for the progress bar; a checkpoint that
+    cannot be read (truncated by a full disk, say) is refused before any work starts."""
     path = run_dir.checkpoint(unit)
+    if not path.exists():
+        return 0
     try:
         return int(load_state(path, part="records")["epochs_done"])
-    except (UserError, KeyError, TypeError, ValueError):
-        return 0
+    except (UserError, KeyError, TypeError, ValueError) as error:
+        problem = str(error) if isinstance(error, UserError) else f"{path} is damaged"
+        raise UserError(
+            f"{problem}: delete it to rerun {unit.system} seed {unit.seed_index} from the "
+            "start (runs are deterministic: the same records; finished seeds are kept)"
+        ) from None
 
 
 class RunProgress:
@@ -651,16 +699,37 @@ def _run_sequential(
     root: Path,
     progress: RunProgress,
     isolated: bool = False,
+    failures: list[SeedFailed] | None = None,
 ) -> list[Unit]:
     stop = threading.Event()
     with _StopOnInterrupt(stop, progress):
         for i, job in enumerate(jobs):
-            stopped = run_job(data, job, str(root), _LocalProgress(progress), stop, isolated)
+            try:
+                stopped = run_job(data, job, str(root), _LocalProgress(progress), stop, isolated)
+            except SeedFailed as failure:
+                if failures is None:
+                    raise
+                failures.append(failure)  # the next jobs run all the same
+                continue
             for _ in range(len(job) - len(stopped)):
                 progress.unit_finished()
             if stopped or stop.is_set():
                 return [*stopped, *(u for later in jobs[i + 1 :] for u in later)]
     return []
+
+
+def _job_result(future: Future[list[Unit]], failures: list[SeedFailed] | None) -> list[Unit] | None:
+    """A finished job's stopped units, or ``None`` for a seed that failed (added to
+    ``failures``; raised without it). Any other exception of a worker's is raised."""
+    try:
+        return future.result()  # a worker's exception surfaces here
+    except SeedFailed as failure:
+        if failures is None:
+            raise
+        # only that seed stops: killing the other workers, as before, lost their seeds'
+        # work since their last checkpoint (from scratch on resume, for a seed without one)
+        failures.append(failure)
+        return None
 
 
 def _run_local(
@@ -670,12 +739,17 @@ def _run_local(
     workers: int,
     progress: RunProgress,
     isolated: bool = False,
+    failures: list[SeedFailed] | None = None,
 ) -> list[Unit]:
-    """Run ``units`` in ``workers`` processes; return those left unfinished by a Ctrl-C."""
+    """Run ``units`` in ``workers`` processes; return those left unfinished by a Ctrl-C.
+
+    :param failures: receives each seed that failed (:class:`SeedFailed`), while the others
+        run on; without it the first failure is raised (and the other workers killed).
+    """
     data = config.resolved()
     jobs = plan_jobs(config, units, workers, isolated)
     if workers <= 1 or len(jobs) == 1:
-        return _run_sequential(data, jobs, root, progress, isolated)
+        return _run_sequential(data, jobs, root, progress, isolated, failures)
     context = get_context("spawn")  # no torch or MuJoCo state inherited by a fork
     manager = SyncManager(ctx=context)
     manager.start(_start_manager)
@@ -706,7 +780,9 @@ def _run_local(
                     if future.cancelled():
                         unfinished += job
                         continue
-                    stopped = future.result()  # a worker's exception surfaces here
+                    stopped = _job_result(future, failures)
+                    if stopped is None:
+                        continue
                     unfinished += stopped
                     for _ in range(len(job) - len(stopped)):
                         progress.unit_finished()
@@ -794,6 +870,40 @@ def _resume_message(root: Path, units: int, kept: int, continued: Sequence[int])
     return f"resuming {root}: " + ", ".join(parts)
 
 
+#: in a run directory while a run writes it: who holds it (pid, start, command)
+LOCK_FILE = ".lock"
+
+
+@contextmanager
+def out_lock(root: Path) -> Iterator[None]:
+    """Hold ``root``'s lock for a run (``fcntl.flock``, released when the process ends,
+    however it ends): a second run into the same ``--out`` at once is refused in one line
+    naming the first, rather than doing all the work twice."""
+    path = root / LOCK_FILE
+    handle = path.open("a+")
+    try:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.seek(0)
+            holder = " ".join(handle.read().split()) or "another process"
+            raise UserError(
+                f"{root} is being written by another run ({holder}): wait for it to finish "
+                "or stop it, then rerun to resume; or choose another --out"
+            ) from None
+        except OSError:  # a file system without locks (some network mounts): run unlocked
+            yield
+            return
+        handle.seek(0)
+        handle.truncate()
+        started = time.strftime("%Y-%m-%d %H:%M:%S")
+        handle.write(f"pid {os.getpid()}, started {started}: {shlex.join(sys.argv)}\n")
+        handle.flush()
+        yield
+    finally:
+        handle.close()  # releases the lock
+
+
 def run(
     config: RunConfig,
     out: Path,
@@ -814,6 +924,21 @@ def run(
     run_dir = RunDir(out)
     wanted = list(config.systems)
     config = run_dir.prepare(config)  # a subset of systems runs under the directory's config
+    with out_lock(run_dir.root):
+        return _run_locked(run_dir, config, wanted, workers, use_ray, show_progress, isolated)
+
+
+def _run_locked(
+    run_dir: RunDir,
+    config: RunConfig,
+    wanted: Sequence[str],
+    workers: int | None,
+    use_ray: bool,
+    show_progress: bool,
+    isolated: bool,
+) -> dict[str, Any]:
+    """:func:`run`'s work, under the run directory's lock."""
+    out = run_dir.root
     units = [Unit(s, k) for s in wanted for k in range(config.seeds)]
     pending = [unit for unit in units if not run_dir.finished(unit, config)]
     for unit in pending:
@@ -833,12 +958,15 @@ def run(
     message = _resume_message(out, len(units), kept, [e for e in resumed if e])
     if message:
         progress.say(message)
+    failures: list[SeedFailed] = []
     with progress:
         if use_ray:
             unfinished = _run_ray(config, pending, out, progress, isolated)
         else:
             workers = workers if len(pending) > 1 else 1
-            unfinished = _run_local(config, pending, out, workers, progress, isolated)
+            unfinished = _run_local(config, pending, out, workers, progress, isolated, failures)
+    if failures:
+        raise _failed(run_dir, config, units, failures, unfinished)
     if unfinished:
         raise RunInterrupted(
             f"interrupted: {len(unfinished)} of {len(units)} runs unfinished (finished runs "
@@ -847,13 +975,47 @@ def run(
     return write_summary(run_dir, config)
 
 
+def _failed(
+    run_dir: RunDir,
+    config: RunConfig,
+    units: Sequence[Unit],
+    failures: Sequence[SeedFailed],
+    unfinished: Sequence[Unit],
+) -> UserError:
+    """The one line a run with failed seeds ends on (``summary.json`` written first for the
+    systems whose seeds all finished): the first failure, how many more, what is kept and how
+    to resume."""
+    complete = [
+        name
+        for name in config.systems
+        if all(run_dir.finished(Unit(name, k), config) for k in range(config.seeds))
+    ]
+    if complete:
+        write_summary(run_dir, config)  # the systems whose seeds all finished
+    finished = sum(run_dir.finished(unit, config) for unit in units)
+    more = f" (and {len(failures) - 1} more seeds failed)" if len(failures) > 1 else ""
+    left = f", {len(unfinished)} interrupted" if unfinished else ""
+    return UserError(
+        f"{failures[0]}{more}; {finished} of {len(units)} runs finished and kept{left}: fix "
+        "the agent and rerun the same command to resume (each unfinished seed continues from "
+        "its last checkpoint)"
+    )
+
+
 def write_summary(run_dir: RunDir, config: RunConfig) -> dict[str, Any]:
     """Recompute every metric from the raw records and store ``summary.json``: every system of
     ``config`` whose seeds are all finished (a run of a subset of its systems leaves the others
     out until they are run)."""
     from .metrics import summarize
 
-    manifest = read_json(run_dir.root / "manifest.json")
+    path = run_dir.root / "manifest.json"
+    try:
+        manifest = read_json(path)
+    except (OSError, ValueError) as error:  # JSONDecodeError is a ValueError
+        raise UserError(
+            f"{path} is damaged ({type(error).__name__}): the raw records are kept, but not "
+            "what ran them (versions, commit, code); rerun into a new --out (the same records)"
+        ) from None
     finished = [
         name
         for name in config.systems

@@ -33,20 +33,27 @@ import json
 import pickle
 import sys
 import tempfile
+import traceback
 import types
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from pydantic import ValidationError
 
-from ..agents.base import PRIVILEGES, Agent, interface_problem, perceived
+from ..agents.base import (
+    PRIVILEGES,
+    Agent,
+    interface_problem,
+    params_problem,
+    perceived,
+)
 from ..envs.kinematic import KinematicWorld
 from ..envs.task import ButtonTask, Graph, Schedule
-from ..errors import UserError
+from ..errors import UserError, one_line
 from ..harness.config import RunConfig, parse_config
-from ..harness.protocol import GoalOutOfRange, UnitRun, build_agent
+from ..harness.protocol import GoalOutOfRange, UnitRun, action_problem, build_agent
 from ..harness.state_io import StateFileError
 from ..harness.systems import resolve_system
 from .tracks import (
@@ -73,7 +80,6 @@ CONTRACTS = (
     "state_dict round-trips",  # last: a state file refuses what a cheat keeps (a Schedule)
 )
 NAME = "agent"  # the system's name in the checker's config
-UNKNOWN_KEY = "surely_not_a_parameter"
 #: the budget: 3 epochs of 3 trials of 12 steps, evaluated after every epoch.
 TINY_PROTOCOL = {
     "epochs": 3,
@@ -260,15 +266,8 @@ def _config(spec: str, params: Mapping[str, Any]) -> RunConfig:
 
 
 def _check_params(cls: type[Agent]) -> None:
-    try:
-        cls.Params.model_validate({**cls.Params().model_dump(), UNKNOWN_KEY: 1})
-    except ValidationError:
-        return
-    raise AgentContractError(
-        "Params reject unknown keys",
-        f"{cls.__name__}.Params accepts the unknown key {UNKNOWN_KEY!r}: derive it from "
-        "hgrail_bench.agents.base.Params (extra='forbid')",
-    )
+    if (problem := params_problem(cls)) is not None:
+        raise AgentContractError("Params reject unknown keys", problem)
 
 
 def _check_declarations(cls: type[Agent]) -> None:
@@ -298,24 +297,14 @@ def _check_actions(config: RunConfig, cls: type[Agent]) -> None:
             seen = perceived(perception, cls.perception)
             actions = np.asarray(agent.act(goals, seen, explore, np.random.default_rng(1)))
             call = f"act(goals of shape ({batch},), explore={explore})"
-            if actions.shape != (batch, 3):
-                raise AgentContractError(
-                    "actions for batches",
-                    f"{call} returned shape {actions.shape}, expected ({batch}, 3)",
-                )
-            if not np.isfinite(actions).all():
+            if (problem := action_problem(actions, batch)) is not None:
                 hint = (
                     ": a 'paper'-perception agent gets NaN wrist and offsets (declare "
                     "perception = 'vector' to read them)"
-                    if cls.perception == "paper"
+                    if cls.perception == "paper" and "NaN" in problem
                     else ""
                 )
-                raise AgentContractError("actions for batches", f"{call} returned NaN{hint}")
-            if np.abs(actions).max() > 1.0:
-                raise AgentContractError(
-                    "actions for batches",
-                    f"{call} returned {np.abs(actions).max():.3g}, outside [-1, 1]",
-                )
+                raise AgentContractError("actions for batches", f"{call} {problem}{hint}")
 
 
 def _check_goals(config: RunConfig) -> tuple[dict[str, Any], UnitRun]:
@@ -401,15 +390,50 @@ def _check_resume(config: RunConfig, straight: dict[str, Any]) -> None:
         )
 
 
-def check_agent(system: str | type[Agent], params: Mapping[str, Any] | None = None) -> list[str]:
+@contextmanager
+def _guard(contract: str) -> Iterator[None]:
+    """Checking ``contract``: an exception of the agent's own (not a :class:`UserError`)
+    becomes one line naming the contract, the exception and the line that raised it; one
+    raised while copying its state names the state instead (the default ``state_dict``
+    deep-copies every attribute)."""
+    try:
+        yield
+    except UserError:
+        raise
+    except Exception as error:
+        frames = traceback.extract_tb(error.__traceback__)
+        if any(Path(frame.filename).name == "copy.py" for frame in frames):
+            raise AgentContractError(
+                "picklable",
+                f"its state cannot be copied ({one_line(error)}): state_dict() must hold "
+                "plain data, arrays, tensors, generators or objects of the system's classes, "
+                "not locks, files or open handles",
+            ) from None
+        raise AgentContractError(contract, f"the agent raised {one_line(error)}") from None
+
+
+def check_agent(
+    system: str | type[Agent],
+    params: Mapping[str, Any] | None = None,
+    on_ok: Callable[[str], None] | None = None,
+) -> list[str]:
     """Check that ``system`` keeps the protocol's contracts, on a tiny budget.
 
     :param system: a system name, an import path ``package.module:Class``, or the class.
     :param params: its parameters (as under ``systems.<name>`` in a config); defaults if
         ``None``.
+    :param on_ok: called with each contract as soon as it holds (``check-agent`` prints it:
+        the checks take a minute, and on a failure the lines before it still show).
     :return: the contracts checked (all of :data:`CONTRACTS`), in order.
     :raises AgentContractError: (a :class:`UserError`) naming the first contract broken.
     """
+    passed: list[str] = []
+
+    def ok(contract: str) -> None:
+        passed.append(contract)
+        if on_ok is not None:
+            on_ok(contract)
+
     spec = _class_spec(system)
     try:
         cls = resolve_system(spec, "type")
@@ -417,14 +441,26 @@ def check_agent(system: str | type[Agent], params: Mapping[str, Any] | None = No
         raise AgentContractError("is an agent", str(error)) from None
     if (problem := interface_problem(cls)) is not None:
         raise AgentContractError("is an agent", problem)
+    ok("is an agent")
     _check_params(cls)
+    ok("Params reject unknown keys")
     _check_declarations(cls)
+    ok("declares what it reads")
     config = _config(spec, params or {})
-    _check_actions(config, cls)
-    straight, run = _check_goals(config)
-    _check_same_seed(config, straight)
-    _check_evaluation(config)
+    with _guard("actions for batches"):
+        _check_actions(config, cls)
+    ok("actions for batches")
+    with _guard("goals in range"):
+        straight, run = _check_goals(config)
+    ok("goals in range")
+    with _guard("same seed, same records"):
+        _check_same_seed(config, straight)
+    ok("same seed, same records")
+    with _guard("evaluation changes nothing"):
+        _check_evaluation(config)
+    ok("evaluation changes nothing")
     _check_pickle(cls, run.agent)
+    ok("picklable")
     graphs = [graph for _, graph in config.task().schedule.entries]
     if "graph" not in cls.privileged and (where := find_graph(run.agent, graphs=graphs)):
         raise AgentContractError(
@@ -432,8 +468,12 @@ def check_agent(system: str | type[Agent], params: Mapping[str, Any] | None = No
             f"{where} is reachable from a learner: agents get a TaskView; only a system "
             "with privileged = ('graph',) is told the graph",
         )
-    _check_resume(config, straight)
-    return list(CONTRACTS)
+    ok("does not read the graph")
+    with _guard("state_dict round-trips"):
+        _check_resume(config, straight)
+    ok("state_dict round-trips")
+    assert passed == list(CONTRACTS)  # every contract, in the documented order
+    return passed
 
 
 # -- the track the leaderboard will give it (hgrail_bench/leaderboard/tracks.py) -------------------
