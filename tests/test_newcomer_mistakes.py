@@ -5,15 +5,20 @@ finished before it is kept."""
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import sys
+import time
 from pathlib import Path
 
 import pytest
 import yaml
 
 from hgrail_bench.agents import registry
+from hgrail_bench.analysis import report as report_module
 from hgrail_bench.cli.main import main
+from hgrail_bench.harness.runner import out_lock
+from hgrail_bench.leaderboard.agent_checker import CONTRACTS
 
 ROOT = Path(__file__).resolve().parents[1]
 SUBMISSIONS = ROOT / "leaderboard" / "submissions"
@@ -67,6 +72,7 @@ def test_leaderboard_without_the_torchrl_extra(
 #: a newcomer's agents, each with one mistake (written to a module of the test's own)
 MISTAKES = """
 import os
+import threading
 
 import numpy as np
 from pydantic import BaseModel
@@ -117,6 +123,12 @@ class Unstorable(RandomAgent):
     def __init__(self, task, params, seed):
         super().__init__(task, params, seed)
         self.hook = lambda: None
+
+
+class Locked(RandomAgent):
+    def __init__(self, task, params, seed):
+        super().__init__(task, params, seed)
+        self.lock = threading.Lock()
 """
 
 TINY_RUN = {
@@ -210,3 +222,108 @@ def test_a_crash_keeps_every_other_seed_and_resumes(
     assert main([*command[:-1], "1"]) == 0
     err = capsys.readouterr().err
     assert "2 of 4 runs finished (kept), 2 continued from epoch 3" in err, err
+
+
+# -- the last tracebacks ----------------------------------------------------------------------
+
+
+def test_check_agent_prints_each_contract_and_names_an_uncopyable_state(
+    workdir: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The ok lines come as the contracts hold (flushed), and stay on a failure; a state that
+    cannot be deep-copied is one line naming the state, not deepcopy's traceback."""
+    code = main(["check-agent", "mistakes:Locked"])
+    out = capsys.readouterr()
+    assert code == 2 and "Traceback" not in out.err
+    assert out.out.splitlines() == [f"ok  {c}" for c in CONTRACTS[:4]], out.out
+    (line,) = out.err.splitlines()
+    assert line.startswith("hgrail-bench check-agent: error: picklable: its state cannot be")
+    assert "cannot pickle '_thread.lock' object" in line
+
+
+def finished_run(workdir: Path) -> Path:
+    argv = ["run", "tiny.yaml", "--out", "runs/a", "--quiet", "--workers", "1"]
+    assert main([*argv, "--systems", "random"]) == 0
+    return workdir / "runs" / "a"
+
+
+def test_a_second_run_into_one_out_is_refused(
+    workdir: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    root = finished_run(workdir)
+    capsys.readouterr()
+    with out_lock(root):  # another run holds it
+        again = ["run", "tiny.yaml", "--out", "runs/a", "--quiet", "--systems", "random"]
+        line = one_line_error(capsys, main(again))
+    assert f"runs/a is being written by another run (pid {os.getpid()}, started " in line, line
+    assert "choose another --out" in line
+
+
+def test_damaged_files_say_how_to_recover(
+    workdir: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A truncated summary.json, manifest.json or checkpoint: one line that says what to do,
+    and the finished seeds are still there."""
+    root = finished_run(workdir)
+    capsys.readouterr()
+    summary = (root / "summary.json").read_text()
+    (root / "summary.json").write_text(summary[:40])
+    line = one_line_error(capsys, main(["report", "runs/a"]))
+    assert "summary.json is not readable JSON (JSONDecodeError): rerun the run's" in line, line
+    (root / "summary.json").write_text(summary)
+    (root / "manifest.json").write_text((root / "manifest.json").read_text()[:40])
+    rerun = ["run", "tiny.yaml", "--out", "runs/a", "--quiet", "--workers", "1"]
+    line = one_line_error(capsys, main([*rerun, "--systems", "random"]))
+    assert "manifest.json is damaged (JSONDecodeError): the raw records are kept" in line, line
+    assert random_seeds_kept(workdir)
+
+
+def test_a_truncated_checkpoint_is_refused_before_any_work(
+    workdir: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    one_line_error(capsys, run_mine("Crash"))  # leaves mine's checkpoints at epoch 3
+    checkpoint = workdir / "runs" / "a" / "ckpt" / "mine" / "seed_000.npz"
+    checkpoint.write_bytes(checkpoint.read_bytes()[:100])
+    line = one_line_error(capsys, run_mine("Crash"))
+    assert line.endswith(
+        "delete it to rerun mine seed 0 from the start (runs are deterministic: the same "
+        "records; finished seeds are kept)"
+    ), line
+    assert str(checkpoint.relative_to(workdir)) in line and random_seeds_kept(workdir)
+
+
+def test_report_on_a_read_only_run_prints_its_tables(
+    workdir: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The plots cannot be written (a read-only folder; faked, as root writes anywhere): the
+    tables come first, then one line."""
+    finished_run(workdir)
+    capsys.readouterr()
+
+    def refuse(path: Path, data: bytes) -> None:
+        raise PermissionError(13, "Permission denied", str(path))
+
+    monkeypatch.setattr(report_module, "atomic_write_bytes", refuse)
+    code = main(["report", "runs/a"])
+    out = capsys.readouterr()
+    assert code == 2 and "│ random" in out.out
+    (line,) = out.err.splitlines()
+    assert line.startswith("hgrail-bench report: error: plots not written: cannot write in ")
+    assert "(Permission denied); the tables above are complete" in line
+
+
+def test_no_abbreviations_and_close_names(
+    workdir: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``--seed 1`` is not ``--seeds 1``; ``--systems randon`` suggests random at once."""
+    with pytest.raises(SystemExit) as exit_:  # argparse's errors exit
+        main(["run", "tiny.yaml", "--seed", "1"])
+    line = one_line_error(capsys, int(exit_.value.code or 0))
+    assert line == (
+        "hgrail-bench run: error: unrecognized arguments: --seed 1 (did you mean --seeds?) "
+        "(--help lists the options)"
+    )
+    started = time.perf_counter()
+    line = one_line_error(capsys, main(["run", "tiny.yaml", "--systems", "randon"]))
+    assert line.endswith("not in the config (it has: mine, random); did you mean 'random'?")
+    assert time.perf_counter() - started < 5  # no other config loaded (10 s before)

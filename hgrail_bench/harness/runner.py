@@ -126,6 +126,14 @@ def is_subset(config: RunConfig, held: RunConfig) -> bool:
     return only_systems(held, list(config.systems)).config_hash() == config.config_hash()
 
 
+def damaged_manifest(path: Path, error: Exception) -> UserError:
+    """A ``manifest.json`` that cannot be read (truncated): what it held cannot be rebuilt."""
+    return UserError(
+        f"{path} is damaged ({type(error).__name__}): the raw records are kept, but not what "
+        "ran them (versions, commit, code); rerun into a new --out (the same records)"
+    )
+
+
 class RunDir:
     """Paths and checks of a run directory.
 
@@ -232,8 +240,10 @@ class RunDir:
         """A run is resumed only under the backend calibration it was started with."""
         try:
             manifest = read_json(self.root / "manifest.json")
-        except (OSError, json.JSONDecodeError):
+        except FileNotFoundError:
             return  # no manifest to say otherwise (a run directory older than manifests)
+        except (OSError, ValueError) as error:  # before any work, not at its end
+            raise damaged_manifest(self.root / "manifest.json", error) from None
         held = stored_calibration(backend, manifest.get("calibration"))
         if held != backend_calibration(backend):
             raise UserError(
@@ -1012,10 +1022,7 @@ def write_summary(run_dir: RunDir, config: RunConfig) -> dict[str, Any]:
     try:
         manifest = read_json(path)
     except (OSError, ValueError) as error:  # JSONDecodeError is a ValueError
-        raise UserError(
-            f"{path} is damaged ({type(error).__name__}): the raw records are kept, but not "
-            "what ran them (versions, commit, code); rerun into a new --out (the same records)"
-        ) from None
+        raise damaged_manifest(path, error) from None
     finished = [
         name
         for name in config.systems
