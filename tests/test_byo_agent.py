@@ -87,6 +87,7 @@ def test_walk_through(
         "report",
         "compare",
         "submit",
+        "verify",
         "leaderboard",
     ]
     site = sandbox / "site"
@@ -107,12 +108,19 @@ def test_walk_through(
         args = shlex.split(command)[1:]
         if args[0] == "run":
             args += ["--workers", "1", "--quiet"]  # one process: the example is on sys.path
+        if args[0] == "verify":
+            args[args.index("--rerun") + 1] = "1"  # the tiny experiment has one seed
         assert main(args) == 0, command
         outputs[args[0]] = capsys.readouterr().out
 
     assert "hgrail_novelty.agent:CountNovelty" in outputs["systems"]
     assert "hgrail-novelty 0.1.0" in outputs["systems"]
     assert all(f"ok  {contract}" in outputs["check-agent"] for contract in CONTRACTS)
+    assert (
+        "next: hgrail-bench verify leaderboard/submissions/Count_novelty_example_novelty"
+        in (outputs["submit"])
+    )
+    assert "1 seeds re-run (0): outcomes identical" in outputs["verify"], outputs["verify"]
     for system in ("novelty", "hgrail", "bandit_mdb"):
         assert f"│ {system}" in outputs["report"]
     for row in ("runs/exp1-novelty/novelty", "reference-exp1/hgrail", "reference-exp1/mgrail"):

@@ -18,6 +18,10 @@ def cmd_submit(args: argparse.Namespace) -> None:
     out = Path(args.out) if args.out else None
     path = submit(Path(args.dir), args.system, out, args.name or args.system)
     print(f"wrote {path}")
+    print(  # the next step: without a verifier's signed re-run, nothing ranks
+        f"next: hgrail-bench verify {path} --rerun 2 (re-runs 2 seeds here: do they replicate?);"
+        " it is ranked once a listed verifier's signed re-run is in the ledger (docs/trust.md)"
+    )
 
 
 def cmd_leaderboard(args: argparse.Namespace) -> None:
