@@ -16,7 +16,9 @@ import yaml
 
 from hgrail_bench.agents import registry
 from hgrail_bench.analysis import report as report_module
+from hgrail_bench.analysis.report import format_agg
 from hgrail_bench.cli.main import main
+from hgrail_bench.harness import metrics
 from hgrail_bench.harness.runner import out_lock
 from hgrail_bench.leaderboard.agent_checker import CONTRACTS
 
@@ -327,3 +329,20 @@ def test_no_abbreviations_and_close_names(
     line = one_line_error(capsys, main(["run", "tiny.yaml", "--systems", "randon"]))
     assert line.endswith("not in the config (it has: mine, random); did you mean 'random'?")
     assert time.perf_counter() - started < 5  # no other config loaded (10 s before)
+
+
+# -- undefined figures ------------------------------------------------------------------------
+
+
+def test_executed_precision_is_undefined_where_nothing_was_executed() -> None:
+    """An agent that never sequences implies no edge: precision 1 by convention, shown as
+    undefined, not perfect; one chain in the final window makes it a number again."""
+    final = {"mean": 1.0, "ci95": [1.0, 1.0], "iqm": 1.0}
+    out = {"curriculum_executed_precision": {"final": dict(final), "auc": dict(final)}}
+    never = {"precision": [1.0] * 10, "recall": [0.0] * 10, "executed": [1.0] + [0.0] * 9}
+    metrics._mark_undefined_precision(out, [never, never], final_fraction=0.1)
+    assert format_agg(out["curriculum_executed_precision"]["final"]) == "n/a (nothing executed)"
+    out = {"curriculum_executed_precision": {"final": dict(final)}}
+    once = {**never, "executed": [0.0] * 9 + [1.0]}
+    metrics._mark_undefined_precision(out, [never, once], final_fraction=0.1)
+    assert format_agg(out["curriculum_executed_precision"]["final"]) == "1.00 [1.00, 1.00]"

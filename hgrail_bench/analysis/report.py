@@ -24,6 +24,7 @@ from ..harness.metrics import (
     DROP_WINDOW,
     METRIC,
     METRICS,
+    UNDEFINED,
     Metric,
     curve_metrics,
     eval_curve,
@@ -168,6 +169,8 @@ def format_agg(agg: Mapping[str, Any] | None, digits: int = 2) -> str:
     at the threshold when the graph changed)."""
     if not agg:
         return "-"
+    if agg.get(UNDEFINED):  # e.g. executed precision where nothing was executed
+        return f"n/a ({agg[UNDEFINED]})"
     if "mean" not in agg and "value" not in agg:
         return "did not drop" if agg.get("level_before", 1.0) else "not at level before"
     lo, hi = agg["ci95"]

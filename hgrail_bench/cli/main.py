@@ -66,7 +66,7 @@ def _verb_parser(parser: argparse.ArgumentParser, command: str) -> argparse.Argu
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(
+    parser: argparse.ArgumentParser = _Parser(
         prog="hgrail-bench",
         description="Benchmark of autonomous open-ended learning of interdependent tasks.",
     )

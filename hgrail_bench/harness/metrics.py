@@ -183,6 +183,11 @@ def _change_metrics(
     return out
 
 
+def final_count(evaluations: int, final_fraction: float) -> int:
+    """How many of the last evaluations ``final`` averages (at least one)."""
+    return max(1, math.floor(final_fraction * evaluations + 0.5 + _TOL))
+
+
 def curve_metrics(
     epochs: Sequence[int],
     values: Sequence[float],
@@ -250,7 +255,7 @@ def curve_metrics(
         raise ValueError("epochs and values must be non-empty 1-D sequences of one length")
     measured = x if measured_epochs is None else np.asarray(measured_epochs, dtype=np.int64)
 
-    count = max(1, math.floor(final_fraction * y.size + 0.5 + _TOL))
+    count = final_count(y.size, final_fraction)
     first = _first_at_or_above(y, threshold)
     changes = sorted(c for c in change_epochs if 0 < c < total_epochs)
     stretch_end = changes[0] if changes else total_epochs
@@ -480,26 +485,32 @@ def scalar_curve_names(records: Sequence[Mapping[str, Any]]) -> list[str]:
     return sorted(common or ())
 
 
+#: the key of an aggregate whose figure is undefined; its value says why
+UNDEFINED = "undefined"
+
+
 def executed_curriculum_curves(
     config: RunConfig, records: Mapping[str, Any]
 ) -> dict[str, list[float]] | None:
     """One seed's executed-curriculum precision and recall at each evaluation: the chains of
     its task-competence trials (``task_lit_order``) scored against the transitive closure of
     the graph in force at that evaluation (:func:`~hgrail_bench.agents.curriculum.
-    executed_ancestors`, :func:`~hgrail_bench.agents.curriculum.edge_scores`). ``None`` for
-    records made before evaluations kept their chains.
+    executed_ancestors`, :func:`~hgrail_bench.agents.curriculum.edge_scores`), and ``executed``:
+    1 where the chains implied any edge, 0 where nothing was executed (precision is then 1 by
+    convention). ``None`` for records made before evaluations kept their chains.
     """
     evals = records["evals"]
     if not evals or any("task_lit_order" not in e for e in evals):
         return None
     schedule = config.task().schedule
     n = len(records["buttons"])
-    curves: dict[str, list[float]] = {"precision": [], "recall": []}
+    curves: dict[str, list[float]] = {"precision": [], "recall": [], "executed": []}
     for evaluation in evals:
         implied = executed_ancestors(evaluation["task_lit_order"], n)
         precision, recall = edge_scores(implied, schedule.graph_at(evaluation["epoch"]).ancestors())
         curves["precision"].append(precision)
         curves["recall"].append(recall)
+        curves["executed"].append(float(implied.any()))  # 0: precision is 1 by convention
     return curves
 
 
@@ -521,6 +532,19 @@ def seed_metrics(config: RunConfig, records: Mapping[str, Any]) -> dict[str, dic
         )
         for name, (x, y, m) in curves.items()
     }
+
+
+def _mark_undefined_precision(
+    out: dict[str, Any], executed: Sequence[Mapping[str, list[float]]], final_fraction: float
+) -> None:
+    """A system that never sequences executes no chain: its executed precision, 1 by
+    convention (nothing implied, nothing wrong), is undefined, not perfect. Marked
+    (:data:`UNDEFINED`) where no seed executed anything in the evaluations that ``final``
+    averages; the numbers stay as they were."""
+    window = [c["executed"][-final_count(len(c["executed"]), final_fraction) :] for c in executed]
+    if not any(any(w) for w in window):
+        for agg in out["curriculum_executed_precision"].values():
+            agg[UNDEFINED] = "nothing executed"
 
 
 def _system_summary(config: RunConfig, records: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
@@ -594,6 +618,7 @@ def _system_summary(config: RunConfig, records: Sequence[Mapping[str, Any]]) -> 
             out[f"curriculum_executed_{part}"] = scalar_summary(
                 [(x, c[part], None) for x, c in zip(epochs, executed, strict=True) if c]
             )
+        _mark_undefined_precision(out, [c for c in executed if c], metrics.final_fraction)
     out["seeds"] = len(records)
     return out
 
