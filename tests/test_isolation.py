@@ -15,8 +15,9 @@ from hgrail_bench.envs.task import Graph
 from hgrail_bench.envs.world import Perception
 from hgrail_bench.errors import UserError
 from hgrail_bench.harness.config import RunConfig, parse_config
+from hgrail_bench.harness.isolated_batch import run_seeds
 from hgrail_bench.harness.isolation import IsolatedAgentError
-from hgrail_bench.harness.protocol import UnitRun, UnitStopped
+from hgrail_bench.harness.protocol import UnitRun, UnitStopped, unit_seeds
 from hgrail_bench.leaderboard.replicate import raw_bytes
 
 
@@ -179,3 +180,49 @@ def test_an_isolated_checkpoint_resumes_in_process(tmp_path: Path) -> None:
     with pytest.raises(UnitStopped):
         UnitRun(config, "hgrail", 0, checkpoint, isolated=True).run(should_stop=lambda: True)
     assert raw_bytes(UnitRun(config, "hgrail", 0, checkpoint).run()) == straight
+
+
+class FailsOnSeed(StackWalker):
+    """Fails at its first trial's end on one seed only (the others are sound)."""
+
+    def __init__(self, task: TaskView, params: Any, seed: int) -> None:
+        super().__init__(task, params, seed)
+        self.fails = seed == unit_seeds(0, 1)[0]
+
+    def end_trial(self, goal: int, success: bool, lit_before: np.ndarray, lit: np.ndarray) -> None:
+        if self.fails:
+            raise ValueError("seed 1 ends here")
+
+
+@pytest.mark.parametrize("system", ["random", "hgrail"])
+def test_a_batch_of_seeds_in_one_sandbox_is_byte_identical(system: str) -> None:
+    config = config_of({system: {}}, epochs=3, trials_per_epoch=4, trial_steps=20)
+    alone = {i: raw_bytes(UnitRun(config, system, i).run()) for i in range(3)}
+    batched = run_seeds(config, system, [0, 1, 2])
+    for index, result in batched.items():
+        assert not isinstance(result, BaseException), result
+        assert raw_bytes(result[0]) == alone[index]
+
+
+@pytest.mark.slow
+def test_a_batch_of_torch_seeds_keeps_each_seeds_generator() -> None:
+    config = config_of({"hgrail_sac": {}}, epochs=2, trials_per_epoch=3, trial_steps=12)
+    alone = {i: raw_bytes(UnitRun(config, "hgrail_sac", i).run()) for i in range(3)}
+    for index, result in run_seeds(config, "hgrail_sac", [0, 1, 2]).items():
+        assert not isinstance(result, BaseException), result
+        assert raw_bytes(result[0]) == alone[index]
+
+
+def test_a_crash_in_a_batch_ends_only_its_seed() -> None:
+    config = config_of({"fails": {"type": "test_isolation:FailsOnSeed"}}, epochs=2)
+    assert config.seed == 0  # FailsOnSeed names seed 1's training seed under seed 0
+    results = run_seeds(config, "fails", [0, 1, 2])
+    crashed = results[1]
+    assert isinstance(crashed, IsolatedAgentError)
+    assert "ValueError in end_trial: seed 1 ends here" in str(crashed)
+    for index in (0, 2):
+        result = results[index]
+        assert not isinstance(result, BaseException), result
+        # alone in a sandbox of its own (in this process the stack walker finds the graph)
+        alone = UnitRun(config, "fails", index, isolated=True).run()
+        assert raw_bytes(result[0]) == raw_bytes(alone)

@@ -123,6 +123,12 @@ _DECLARED_TYPES: dict[str, type | tuple[type, ...]] = {
 }
 
 
+def torch_threads() -> int:
+    """torch's threads for the child: as here, or one as the runner's workers have
+    (reproducible numbers)."""
+    return int(sys.modules["torch"].get_num_threads()) if "torch" in sys.modules else 1
+
+
 def checked_declarations(declared: Any, spec: str) -> dict[str, Any]:
     """The child's reply to ``declare`` when it has the shape of declarations: each key of
     :data:`_DECLARED_TYPES` with its type, a known perception and known privileges.
@@ -229,7 +235,12 @@ class IsolatedAgent(Agent):
             spec,
         )
         view = TaskView.of(config.task(), declared["perception"])
-        super().__init__(view, Params(), seed)
+        self._adopt(view, seed, declared)
+        self._ask("build", view, seed, torch_threads())
+
+    def _adopt(self, view: TaskView, seed: int, declared: dict[str, Any]) -> None:
+        """Stand for an agent of the declarations ``declared`` (checked)."""
+        Agent.__init__(self, view, Params(), seed)
         self.declarations = declared
         self.system_class = declared["class"]
         # The class's declarations, per instance: one proxy class stands for every system.
@@ -239,9 +250,6 @@ class IsolatedAgent(Agent):
         self.scripted_motion = declared["scripted_motion"]  # type: ignore[misc]
         # torch, if any, is the child's; its generator's state is in state_dict
         self.uses_torch = False  # type: ignore[misc]
-        # torch's threads as here, or one as the runner's workers have (reproducible numbers)
-        threads = sys.modules["torch"].get_num_threads() if "torch" in sys.modules else 1
-        self._ask("build", view, seed, threads)
 
     # -- the pipe --------------------------------------------------------------------------
     def _send(self, message: tuple[Any, ...]) -> None:

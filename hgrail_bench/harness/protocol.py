@@ -11,7 +11,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -28,6 +28,9 @@ from .config import RunConfig
 from .isolation import IsolatedAgent, in_process_state
 from .state_io import load_state, save_state, system_modules
 from .systems import make_agent, resolve_system
+
+if TYPE_CHECKING:
+    from .isolated_batch import SandboxBatch
 
 EpochCallback = Callable[[int], None]
 
@@ -85,9 +88,14 @@ def build_agent(config: RunConfig, system: str, seed: int) -> Agent:
     )
 
 
-def start_agent(config: RunConfig, system: str, seed: int, isolated: bool) -> Agent:
+def start_agent(
+    config: RunConfig, system: str, seed: int, isolated: bool, batch: SandboxBatch | None = None
+) -> Agent:
     """:func:`build_agent`, or, when ``isolated``, the same agent in its own process
-    (:class:`~hgrail_bench.harness.isolation.IsolatedAgent`)."""
+    (:class:`~hgrail_bench.harness.isolation.IsolatedAgent`), or in ``batch``'s when given
+    (:class:`~hgrail_bench.harness.isolated_batch.SandboxBatch`, built for ``seed``)."""
+    if batch is not None:
+        return batch.agent(seed)
     return IsolatedAgent(config, system, seed) if isolated else build_agent(config, system, seed)
 
 
@@ -301,6 +309,8 @@ class UnitRun:
     :param world_kwargs: backend options of the training world (e.g. rendering).
     :param isolated: run the agent in its own process, where only what its
         :class:`TaskView` allows crosses (``isolation.py``); the records are the same.
+    :param batch: with ``isolated``, the sandbox that hosts this seed's agent beside other
+        seeds' (``isolated_batch.py``), their calls batched; the records are the same.
     """
 
     #: called with the training world after every training step (recording a video)
@@ -314,6 +324,7 @@ class UnitRun:
         checkpoint: Path | None = None,
         world_kwargs: dict[str, Any] | None = None,
         isolated: bool = False,
+        batch: SandboxBatch | None = None,
     ) -> None:
         self.config = config
         self.system = system
@@ -322,7 +333,7 @@ class UnitRun:
         self.task: ButtonTask = config.task()
         agent_seed, eval_seed = unit_seeds(config.seed, seed_index)
         if checkpoint is not None and checkpoint.exists():
-            self.agent = start_agent(config, system, agent_seed, isolated)
+            self.agent = start_agent(config, system, agent_seed, isolated, batch)
             state = load_state(checkpoint, self.state_modules)
             if not isolated:  # a checkpoint of an isolated run opens here too
                 state = in_process_state(state, type(self.agent))
@@ -333,7 +344,7 @@ class UnitRun:
             # wall time and steps of the sessions before this one (absent in older checkpoints)
             self.earlier: dict[str, float] = dict(state.get("elapsed", _NOTHING_ELAPSED))
         else:
-            self.agent = start_agent(config, system, agent_seed, isolated)
+            self.agent = start_agent(config, system, agent_seed, isolated, batch)
             self.eval_rng = np.random.default_rng(eval_seed)
             self.records = _empty_records(config, system, seed_index)
             self.earlier = dict(_NOTHING_ELAPSED)

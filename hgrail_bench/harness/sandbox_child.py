@@ -20,6 +20,7 @@ from __future__ import annotations
 import io
 import pickle
 import sys
+import time
 import traceback
 from collections.abc import Mapping, Sequence
 from multiprocessing.connection import Connection
@@ -240,9 +241,12 @@ def serve(conn: Connection) -> None:
         return
     reply("ok", declared)
     try:
-        _, view, seed, torch_threads = receive()
+        kind, view, seed, torch_threads = receive()
     except (EOFError, OSError):
         return  # only the declarations were asked for
+    if kind == "build_batch":
+        _serve_batch(cls, params, view, seed, torch_threads, conn, reply)
+        return
     try:
         if cls.uses_torch:
             import torch
@@ -274,3 +278,114 @@ def _answer(child: _Child, conn: Connection, receive: Any, reply: Any) -> None:
         except Exception as error:
             reply("error", _failure(error, method))
             return
+
+
+def _run_calls(child: _Child, data: bytes) -> tuple[list[Any], tuple[str, Any] | None]:
+    """One seed's part of a message (its tells in order, then the calls that want a reply):
+    the replies' values, and the error that ended the agent (``None`` when none did)."""
+    stream = io.BytesIO(data)
+    method, values = "?", []
+    try:
+        while stream.tell() < len(data):
+            method, args, wants_reply = pickle.load(stream)
+            value = getattr(child, method)(*args)
+            if wants_reply:
+                values.append(value)
+    except Exception as error:
+        return values, ("error", _failure(error, method))
+    return values, None
+
+
+class _TorchGenerator:
+    """torch's global generator, one state per agent: each agent's calls run with its own
+    state swapped in, so that its draws are those it makes alone in a process (after
+    ``make_agent`` seeded it)."""
+
+    def __init__(self) -> None:
+        import torch
+
+        self.torch = torch
+        self.states: dict[int, Any] = {}
+
+    def keep(self, slot: int) -> None:
+        self.states[slot] = self.torch.get_rng_state()
+
+    def restore(self, slot: int) -> None:
+        self.torch.set_rng_state(self.states[slot])
+
+
+def _serve_batch(
+    cls: type[Agent],
+    params: Mapping[str, Any],
+    views: Any,
+    seeds: Any,
+    torch_threads: int,
+    conn: Connection,
+    reply: Any,
+) -> None:
+    """Host several seeds' agents of one class (``("build_batch", views, seeds,
+    torch_threads)``), then answer messages that each carry every live seed's calls.
+
+    A message is a pickled list of ``(slot, calls)``: ``calls`` is a seed's part as one
+    agent's message is (its tells, then its call); the reply is one pickled list of
+    ``(slot, ("ok", values) | ("error", failure))``, in the same order. An agent that fails
+    (at its build or any call) is dropped, and the others go on: each seed is its own
+    experiment. Nothing is shared between agents but the process: torch's generator is swapped
+    per agent (:class:`_TorchGenerator`); NumPy's and Python's global generators are not (an
+    agent draws from its own ``rng``, as :class:`Agent` says). ``("stats",)`` replies the
+    seconds spent in the agents' calls so far (the isolation bench).
+    """
+    children: dict[int, _Child] = {}
+    built: list[tuple[int, tuple[str, Any]]] = []
+    generator: _TorchGenerator | None = None
+    try:
+        if cls.uses_torch:
+            import torch
+
+            torch.set_num_threads(torch_threads)
+            generator = _TorchGenerator()
+    except Exception as error:
+        reply("error", _failure(error, "__init__"))
+        return
+    for slot, (view, seed) in enumerate(zip(views, seeds, strict=True)):
+        try:
+            assert isinstance(view, TaskView)
+            children[slot] = _Child(make_agent(cls, params, view, seed))
+            if generator is not None:
+                generator.keep(slot)  # make_agent seeded it: the agent's own from here on
+            built.append((slot, ("ok", None)))
+        except Exception as error:
+            built.append((slot, ("error", _failure(error, "__init__"))))
+    reply("ok", built)
+    _answer_batch(children, generator, conn, reply)
+
+
+def _answer_batch(
+    children: dict[int, _Child], generator: _TorchGenerator | None, conn: Connection, reply: Any
+) -> None:
+    busy = 0.0  # seconds in the agents' calls
+    while True:
+        try:
+            message = pickle.loads(conn.recv_bytes())  # from the protocol's process: trusted
+        except (EOFError, OSError):
+            return
+        if message == ("stats",):
+            reply("ok", {"agent_s": busy})
+            continue
+        started = time.perf_counter()
+        replies: list[tuple[int, tuple[str, Any]]] = []
+        for slot, data in message:
+            child = children.get(slot)
+            if child is None:
+                replies.append((slot, ("error", ("agent", "the agent has ended", ""))))
+                continue
+            if generator is not None:
+                generator.restore(slot)
+            values, failed = _run_calls(child, data)
+            if generator is not None:
+                generator.keep(slot)
+            if failed is not None:
+                del children[slot]  # only this seed ends
+            replies.append((slot, failed or ("ok", values)))
+        busy += time.perf_counter() - started
+        reply("ok", replies)

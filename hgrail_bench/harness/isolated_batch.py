@@ -1,0 +1,308 @@
+"""Several seeds of one isolated system in one sandbox, their calls batched.
+
+A sandboxed seed pays a round trip (tens to hundreds of microseconds) for every call that
+wants a reply, about one a step, where a cheap agent computes its step in a few tens. When
+several seeds of one outside system run (``run --isolated`` on a worker, ``verify --rerun``),
+:class:`SandboxBatch` starts one sandbox that hosts all their agents
+(``sandbox_child._serve_batch``), and the seeds' :class:`~protocol.UnitRun` run in lock-step
+as threads here (as ``agents/seed_batch.py`` runs the seeds of a torch system): a seed's
+call waits until every live seed has one pending (or has ended), then one message carries
+every seed's calls (with its buffered tells) and one reply carries every result. One round
+trip a step for the batch, not for each seed.
+
+Each seed is still its own experiment: its agent, its world, its evaluation stream and its
+torch generator (swapped per agent in the child) are its own, and its records are
+byte-identical to the seed run alone, in this process or in a sandbox of its own
+(``tests/test_isolation.py``). Who is in the batch changes only the speed. An agent that fails
+ends only its seed (its error is raised there); the others go on. What the agents share is the
+child's process: its limits (:class:`SandboxLimits` times the seeds), NumPy's and Python's
+global generators (an agent draws from its own ``rng``), and any module-level state an agent
+keeps.
+"""
+
+from __future__ import annotations
+
+import pickle
+import threading
+import time
+import weakref
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+from ..agents.base import TaskView
+from .isolation import (
+    IsolatedAgent,
+    IsolatedAgentError,
+    SandboxLimitError,
+    SandboxLimits,
+    _failure,
+    _read_reply,
+    checked_declarations,
+    torch_threads,
+)
+from .sandbox import Sandbox, stop
+
+if TYPE_CHECKING:
+    from .config import RunConfig
+
+__all__ = ["BatchedAgent", "SandboxBatch", "run_seeds"]
+
+
+@dataclass
+class _Pending:
+    calls: bytes
+    value: Any = None
+    error: BaseException | None = None
+    done: bool = False
+
+
+class SandboxBatch:
+    """One sandbox hosting the agents of system ``system`` for the training seeds ``seeds``.
+
+    :param config: the validated run config (its systems unresolved: nothing is imported).
+    :param system: a name under ``config.systems``.
+    :param seeds: the agents' training seeds (``protocol.unit_seeds``' first), one agent each.
+    :param limits: what each agent may use: the child gets it times ``len(seeds)``.
+    :raises UserError: no sandbox can start here, or the declarations or parameters are bad.
+    """
+
+    def __init__(
+        self,
+        config: RunConfig,
+        system: str,
+        seeds: Sequence[int],
+        limits: SandboxLimits | None = None,
+    ) -> None:
+        spec = config.system_type(system)
+        self.system_class = spec
+        each = limits or SandboxLimits()
+        shared = SandboxLimits(each.memory_mb * len(seeds), each.cpu_seconds * len(seeds))
+        self._sandbox = Sandbox(spec, shared)
+        self._conn = self._sandbox.conn
+        self._finalizer = weakref.finalize(self, stop, self._conn, self._sandbox.process)
+        self._lock = threading.Condition()
+        self._pending: dict[int, _Pending] = {}
+        #: messages sent (one per step of the batch), and the calls they carried
+        self.exchanges = 0
+        self.calls = 0
+        #: wall seconds between sending a message and its reply (the child's work included)
+        self.exchange_s = 0.0
+        params = config.system_params(system)
+        declared = checked_declarations(
+            self._ask(
+                "declare", spec, params, f"systems.{system}.type", ("systems", system), False
+            ),
+            spec,
+        )
+        self.system_class = declared["class"]
+        view = TaskView.of(config.task(), declared["perception"])
+        built = self._ask("build_batch", [view] * len(seeds), list(seeds), torch_threads())
+        if not (isinstance(built, list) and len(built) == len(seeds)):
+            self.close()
+            raise IsolatedAgentError(f"the process of {spec} built no batch of agents")
+        self._agents: dict[int, BatchedAgent | BaseException] = {}
+        self._live: set[int] = set()
+        for slot, (seed, (_, (status, value))) in enumerate(zip(seeds, built, strict=True)):
+            if status == "ok":
+                self._agents[seed] = BatchedAgent(self, slot, view, seed, declared)
+                self._live.add(slot)
+            else:
+                self._agents[seed] = _failure(value, self.system_class)
+        self._slots = {seed: slot for slot, seed in enumerate(seeds)}
+
+    def _ask(self, *message: Any) -> Any:
+        """One message of the start (declare, build) and its reply's value."""
+        try:
+            self._conn.send_bytes(pickle.dumps(message, pickle.HIGHEST_PROTOCOL))
+            data = self._conn.recv_bytes()
+        except (EOFError, OSError):
+            raise self._ended() from None
+        status, value = _read_reply(data)
+        if status != "ok":
+            self.close()
+            raise _failure(value, self.system_class)
+        return value
+
+    def _ended(self) -> Exception:
+        why = self._sandbox.why_ended()
+        kind = SandboxLimitError if "limit" in why else IsolatedAgentError
+        return kind(f"the sandboxed process of {self.system_class} {why}")
+
+    def agent(self, seed: int) -> BatchedAgent:
+        """The agent of training seed ``seed``.
+
+        :raises Exception: its build's error (the others were built)."""
+        found = self._agents[seed]
+        if isinstance(found, BaseException):
+            raise found
+        return found
+
+    def call(self, slot: int, calls: bytes) -> Any:
+        """Send ``calls`` (a seed's tells, then its call) with every live seed's, once each
+        has one; the call's reply value.
+
+        :raises Exception: the agent's error (its seed alone ends), or the process's end.
+        """
+        request = _Pending(calls)
+        with self._lock:
+            if slot not in self._live:
+                raise IsolatedAgentError(f"the agent of {self.system_class} has ended")
+            self._pending[slot] = request
+            self._exchange_if_all_waiting()
+            while not request.done:
+                self._lock.wait()
+        if request.error is not None:
+            raise request.error
+        return request.value
+
+    def leave(self, seed: int) -> None:
+        """Seed ``seed`` is done (or failed): the others no longer wait for it."""
+        with self._lock:
+            self._live.discard(self._slots[seed])
+            self._exchange_if_all_waiting()
+
+    def _exchange_if_all_waiting(self) -> None:
+        """Under the lock: one message for every pending call, when no live seed is still
+        computing; every live seed is then waiting, so the lock is held through the pipe."""
+        if not self._pending or len(self._pending) < len(self._live):
+            return
+        pending = sorted(self._pending.items())
+        self._pending.clear()
+        started = time.perf_counter()
+        try:
+            self._conn.send_bytes(
+                pickle.dumps([(slot, p.calls) for slot, p in pending], pickle.HIGHEST_PROTOCOL)
+            )
+            replies = self._receive()
+        except (EOFError, OSError):
+            # the whole process ended (a limit, a crash): every seed in it ends, each told why
+            for slot, request in pending:
+                request.error = self._ended()
+                self._live.discard(slot)
+        except IsolatedAgentError as error:
+            for slot, request in pending:
+                request.error = IsolatedAgentError(str(error))
+                self._live.discard(slot)
+        else:
+            self._settle(pending, replies)
+        self.exchange_s += time.perf_counter() - started
+        self.exchanges += 1
+        self.calls += len(pending)
+        for _, request in pending:
+            request.done = True
+        self._lock.notify_all()
+
+    def _receive(self) -> dict[int, Any]:
+        reply = _read_reply(self._conn.recv_bytes())
+        if not (isinstance(reply, tuple) and len(reply) == 2 and reply[0] == "ok"):
+            raise IsolatedAgentError(f"the process of {self.system_class} sent no reply")
+        replies = reply[1]
+        if not (isinstance(replies, list) and all(_is_slot_reply(r) for r in replies)):
+            raise IsolatedAgentError(f"the process of {self.system_class} sent no reply")
+        return dict(replies)
+
+    def _settle(self, pending: list[tuple[int, _Pending]], replies: dict[int, Any]) -> None:
+        for slot, request in pending:
+            status, value = replies.get(slot, ("none", None))
+            if status == "ok" and isinstance(value, list) and len(value) == 1:
+                request.value = value[0]
+                continue
+            self._live.discard(slot)  # this seed alone ends
+            request.error = (
+                _failure(value, self.system_class)
+                if status == "error"
+                else IsolatedAgentError(f"the process of {self.system_class} sent no reply")
+            )
+
+    def child_stats(self) -> dict[str, float]:
+        """The child's own count: seconds its agents' calls took (unpickling included)."""
+        with self._lock:
+            if self._live:
+                raise RuntimeError("the child's count is read once the seeds are done")
+            stats: dict[str, float] = self._ask("stats")
+            return stats
+
+    def close(self) -> None:
+        """End the child process (it also ends when this object is collected)."""
+        self._finalizer()
+
+
+def _is_slot_reply(item: Any) -> bool:
+    return (
+        isinstance(item, tuple)
+        and len(item) == 2
+        and isinstance(item[0], int)
+        and isinstance(item[1], tuple)
+        and len(item[1]) == 2
+    )
+
+
+class BatchedAgent(IsolatedAgent):
+    """One seed's agent in a :class:`SandboxBatch`: an :class:`IsolatedAgent` whose calls
+    cross with the other seeds' (built by the batch, never directly)."""
+
+    def __init__(
+        self,
+        batch: SandboxBatch,
+        slot: int,
+        view: TaskView,
+        seed: int,
+        declared: dict[str, Any],
+    ) -> None:
+        self._batch = batch
+        self._slot = slot
+        self._seed = seed
+        self._told = bytearray()
+        self.round_trips = 0
+        self._adopt(view, seed, declared)
+
+    def _call(self, method: str, *args: Any) -> Any:
+        self.round_trips += 1
+        self._told += pickle.dumps((method, args, True), pickle.HIGHEST_PROTOCOL)
+        calls = bytes(self._told)
+        del self._told[:]
+        return self._batch.call(self._slot, calls)
+
+    def close(self) -> None:
+        """This seed is done: the batch no longer waits for it (the child goes with the batch)."""
+        self._batch.leave(self._seed)
+
+
+def run_seeds(
+    config: RunConfig,
+    system: str,
+    seed_indices: Sequence[int],
+    limits: SandboxLimits | None = None,
+) -> dict[int, tuple[dict[str, Any], dict[str, Any] | None] | BaseException]:
+    """Seeds ``seed_indices`` of ``system`` from scratch, batched in one sandbox: per seed
+    index, its records and final state (``UnitRun.final_state``), or the exception that
+    ended that seed (the others went on).
+
+    :raises UserError: the sandbox cannot start, or the system's declarations are bad.
+    """
+    from .protocol import UnitRun, unit_seeds
+
+    seeds = {index: unit_seeds(config.seed, index)[0] for index in seed_indices}
+    batch = SandboxBatch(config, system, list(seeds.values()), limits)
+    results: dict[int, tuple[dict[str, Any], dict[str, Any] | None] | BaseException] = {}
+
+    def one(index: int) -> None:
+        try:
+            unit = UnitRun(config, system, index, isolated=True, batch=batch)
+            records = unit.run()
+            results[index] = (records, unit.final_state)
+        except BaseException as error:  # this seed's: the others go on
+            results[index] = error
+        finally:
+            batch.leave(seeds[index])  # never wait for a seed that is gone
+
+    try:
+        threads = [threading.Thread(target=one, args=(i,), name=f"seed_{i}") for i in seeds]
+        for thread in threads:
+            thread.start()
+        for thread in threads:
+            thread.join()
+    finally:
+        batch.close()
+    return {index: results[index] for index in seed_indices}
