@@ -226,3 +226,24 @@ def test_a_crash_in_a_batch_ends_only_its_seed() -> None:
         # alone in a sandbox of its own (in this process the stack walker finds the graph)
         alone = UnitRun(config, "fails", index, isolated=True).run()
         assert raw_bytes(result[0]) == raw_bytes(alone)
+
+
+def test_a_verifier_reruns_several_outside_seeds_together() -> None:
+    from hgrail_bench.leaderboard.replicate import replication_problem, rerun_seed, rerun_seeds
+
+    config = config_of({"hgrail": {}}, epochs=2, trials_per_epoch=3, trial_steps=20)
+    together = rerun_seeds(config, "hgrail", [0, 2, 3], "hash", isolated=True)
+    assert sorted(together) == [0, 2, 3]
+    assert rerun_seeds(config, "hgrail", [0], "hash", isolated=True) == {}  # alone: as before
+    for index, rerun in together.items():
+        assert not isinstance(rerun, BaseException), rerun
+        records, final_state = rerun
+        alone, alone_final = rerun_seed(config, "hgrail", index, "hash")
+        assert raw_bytes(records) == raw_bytes(alone)
+        assert final_state is not None and alone_final is not None
+        assert final_state["epoch"] == alone_final["epoch"] == 2
+        problem, _ = replication_problem(config, "hash", "hgrail", alone, False, True, None, rerun)
+        assert problem is None
+    crashed = ValueError("the agent's")
+    with pytest.raises(ValueError, match="the agent's"):
+        replication_problem(config, "hash", "hgrail", alone, False, True, None, crashed)

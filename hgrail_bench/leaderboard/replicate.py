@@ -195,6 +195,33 @@ def rerun_seed(
     return records, unit_run.final_state
 
 
+#: a seed re-run ahead of its comparison: its records and final state, or what ended it
+Rerun = tuple[dict[str, Any], dict[str, Any] | None] | BaseException
+
+
+def rerun_seeds(
+    config: RunConfig, system: str, seed_indices: Sequence[int], config_hash: str, isolated: bool
+) -> dict[int, Rerun]:
+    """Several seeds of an outside system re-run together, in one sandbox whose calls are
+    batched (:mod:`hgrail_bench.harness.isolated_batch`): per seed, what :func:`rerun_seed`
+    returns, or the exception that ended that seed (the others went on). Each seed's records
+    are the ones it has alone. Nothing (``{}``: re-run each seed on its own) for a built-in
+    or a single seed.
+    """
+    if not isolated or len(seed_indices) < 2:
+        return {}
+    from ..harness.isolated_batch import run_seeds
+
+    try:
+        ran = run_seeds(config, system, seed_indices)
+    except Exception as error:  # the batch did not start: every seed's failure (the first told)
+        return dict.fromkeys(seed_indices, error)
+    for result in ran.values():
+        if not isinstance(result, BaseException):
+            result[0]["config_hash"] = config_hash
+    return dict(ran)
+
+
 def transfer_divergence(
     rerun: Mapping[str, Any], submitted: Mapping[str, Any]
 ) -> Divergence | None:
@@ -214,6 +241,7 @@ def replication_problem(
     legacy: bool,
     isolated: bool = False,
     transfer: Mapping[str, Any] | None = None,
+    rerun: Rerun | None = None,
 ) -> tuple[Divergence | None, Comparison]:
     """Re-run one submitted seed and compare it under the replication rule.
 
@@ -225,10 +253,14 @@ def replication_problem(
     :param isolated: run the agent in its own process.
     :param transfer: that seed's submitted robot evaluation (a transfer block's entry), to
         redo with the re-run's final agent; ``None``: none submitted.
+    :param rerun: the seed already re-run (:func:`rerun_seeds`), else ``None``: re-run it here.
     :return: the divergence that fails it (``None`` when it replicates) and the comparison.
+    :raises BaseException: what ended the re-run (``rerun``'s, when it is an exception).
     """
     seed_index = int(submitted["seed_index"])
-    records, final_state = rerun_seed(config, system, seed_index, config_hash, isolated)
+    if isinstance(rerun, BaseException):
+        raise rerun
+    records, final_state = rerun or rerun_seed(config, system, seed_index, config_hash, isolated)
     if legacy:
         records = like(records, submitted)
     comparison = compare_records(json.loads(raw_bytes(records)), submitted)

@@ -71,6 +71,7 @@ from .replicate import (
     like,
     raw_bytes,
     replication_problem,
+    rerun_seeds,
 )
 from .schema import DEFAULT_OFFICIAL_DIR as DEFAULT_OFFICIAL_DIR
 from .schema import (
@@ -528,6 +529,14 @@ def replicate(
         else {}
     )
     within, largest = 0, 0.0
+    # an outside system's seeds re-run together, in one sandbox (each its own records)
+    if isolated and len(drawn) > 1:
+        print(
+            f"{path.name}: {where}re-running seeds {drawn} together in one sandbox",
+            file=sys.stderr,
+            flush=True,
+        )
+    together = rerun_seeds(config, system, drawn, data["config_hash"], isolated)
     for number, index in enumerate(drawn, start=1):
         started = time.perf_counter()
         try:
@@ -539,6 +548,7 @@ def replicate(
                 legacy,
                 isolated,
                 transfer.get(index),
+                together.get(index),
             )
         except UserError:
             raise  # the verifier's side (a missing extra, a refused config): no verdict
