@@ -173,6 +173,21 @@ def test_run_isolated_writes_the_same_raw_records(tmp_path: Path) -> None:
         assert twin.read_bytes() == path.read_bytes()
 
 
+def test_run_isolated_batches_a_workers_seeds_and_writes_the_same_records(
+    tmp_path: Path,
+) -> None:
+    from hgrail_bench.harness.runner import run
+
+    config = config_of({"hgrail": {}}, epochs=2, trials_per_epoch=3).model_copy(update={"seeds": 3})
+    run(config, tmp_path / "plain", workers=1, show_progress=False)
+    run(config, tmp_path / "isolated", workers=1, show_progress=False, isolated=True)
+    plain = sorted((tmp_path / "plain" / "raw").rglob("*.json"))
+    assert len(plain) == 3
+    for path in plain:
+        twin = tmp_path / "isolated" / path.relative_to(tmp_path / "plain")
+        assert twin.read_bytes() == path.read_bytes()
+
+
 def test_an_isolated_checkpoint_resumes_in_process(tmp_path: Path) -> None:
     config = config_of({"hgrail": {}}, epochs=3, trials_per_epoch=4, trial_steps=20)
     straight = raw_bytes(UnitRun(config, "hgrail", 0).run())

@@ -148,8 +148,13 @@ def test_the_runner_deals_a_batching_systems_seeds_into_one_job_per_worker() -> 
         tuple(Unit("hgrail_torchrl", k) for k in (1, 3)),
     ]
     assert jobs[2:] == [(Unit("hgrail", k),) for k in range(5)]
-    isolated = plan_jobs(config, units, workers=2, isolated=True)  # its own process each
-    assert all(len(job) == 1 for job in isolated)
+    # isolated: every system's seeds share a sandbox per worker (isolated_batch.py)
+    isolated = plan_jobs(config, units, workers=2, isolated=True)
+    assert isolated == [
+        tuple(Unit(s, k) for k in ks)
+        for s in ("hgrail_torchrl", "hgrail")
+        for ks in ((0, 2, 4), (1, 3))
+    ]
 
 
 def test_the_batcher_waits_for_every_member_and_runs_non_members_at_once() -> None:

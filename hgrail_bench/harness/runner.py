@@ -48,8 +48,9 @@ from ..envs.calibration import backend_calibration, stored_calibration
 from ..errors import UserError
 from ..records import RunRecord
 from .config import RunConfig, parse_config
+from .isolated_batch import SandboxBatch
 from .machine import cpu_identity
-from .protocol import UnitRun, UnitStopped, single_threaded_torch
+from .protocol import UnitRun, UnitStopped, single_threaded_torch, unit_seeds
 from .state_io import load_state, save_state
 from .storage import (
     atomic_write_json,
@@ -327,10 +328,12 @@ def run_unit(
     progress: ProgressQueue | None = None,
     stop: StopFlag | None = None,
     isolated: bool = False,
+    batch: SandboxBatch | None = None,
 ) -> Unit:
     """Run one unit to the end in this process and store it (a worker's whole job).
 
     :param isolated: the agent runs in its own process (``isolation.py``).
+    :param batch: with ``isolated``, the sandbox its agent shares with the job's other seeds.
     :raises UnitStopped: when ``stop`` is set; the unit is checkpointed at the end of its epoch.
     """
     if stop is not None and stop.is_set():  # queued before the stop: do not start it
@@ -352,7 +355,9 @@ def run_unit(
         # unseen, writing into a run directory that a resumed run may be writing as well.
         return _orphaned() or (stop is not None and stop.is_set())
 
-    unit_run = UnitRun(config, unit.system, unit.seed_index, checkpoint, isolated=isolated)
+    unit_run = UnitRun(
+        config, unit.system, unit.seed_index, checkpoint, isolated=isolated, batch=batch
+    )
     records = unit_run.run(report, should_stop)
     elapsed = unit_run.elapsed()
     wall, steps = elapsed["wall_s"], elapsed["train_steps"] + elapsed["eval_steps"]
@@ -397,8 +402,10 @@ def run_job(
     """Run a job's units to the end in this process; return those stopped (checkpointed).
 
     One unit runs as :func:`run_unit`. Several (the seeds of a system that trains its seeds
-    together) run as threads whose gradient steps are batched (``agents/seed_batch.py``);
-    the first failure stops the others at the end of their epoch, and is raised.
+    together, or of an isolated system) run as threads whose gradient steps are batched
+    (``agents/seed_batch.py``), or whose agents share one sandbox and its messages
+    (``isolated_batch.py``); the first failure stops the others at the end of their epoch,
+    and is raised.
     """
     if len(units) == 1:
         try:
@@ -410,41 +417,64 @@ def run_job(
     either = _EitherStop(stop, failed)
     stopped: list[Unit] = []
     errors: list[BaseException] = []
+    batch, seeds = _sandbox_batch(config_data, units) if isolated else (None, {})
 
     def one(unit: Unit) -> None:
         with BATCHER.member():
             try:
-                run_unit(config_data, unit, root, progress, either, isolated)
+                run_unit(config_data, unit, root, progress, either, isolated, batch)
             except UnitStopped:
                 stopped.append(unit)
             except BaseException as error:
                 errors.append(error)
                 failed.set()
+            finally:
+                if batch is not None:  # the other seeds no longer wait for this one
+                    batch.leave(seeds[unit])
 
     threads = [threading.Thread(target=one, args=(u,), name=u.stem) for u in units]
-    for thread in threads:
-        thread.start()
-    for thread in threads:
-        thread.join()
+    try:
+        for thread in threads:
+            thread.start()
+        for thread in threads:
+            thread.join()
+    finally:
+        if batch is not None:
+            batch.close()
     if errors:
         raise errors[0]
     return [u for u in units if u in stopped]
+
+
+def _sandbox_batch(
+    config_data: dict[str, Any], units: Sequence[Unit]
+) -> tuple[SandboxBatch, dict[Unit, int]]:
+    """One sandbox for the agents of ``units`` (seeds of one isolated system), and each
+    unit's training seed."""
+    config = parse_config(config_data, resolve_systems=False)
+    (system,) = {u.system for u in units}
+    seeds = {u: unit_seeds(config.seed, u.seed_index)[0] for u in units}
+    return SandboxBatch(config, system, list(seeds.values())), seeds
 
 
 def plan_jobs(
     config: RunConfig, units: Sequence[Unit], workers: int, isolated: bool
 ) -> list[tuple[Unit, ...]]:
     """The units as jobs: each unit alone, except the seeds of a system that trains its
-    seeds together (:attr:`~agents.base.Agent.trains_seeds_together`), dealt round-robin
-    into one job per worker (an isolated agent runs alone: its process is its own)."""
+    seeds together (:attr:`~agents.base.Agent.trains_seeds_together`) or of any isolated
+    system (one sandbox hosts a job's agents, ``isolated_batch.py``), dealt round-robin into
+    one job per worker."""
     jobs: list[tuple[Unit, ...]] = []
     for system in dict.fromkeys(u.system for u in units):
         mine = [u for u in units if u.system == system]
-        if isolated:  # nothing of the system imported here
-            jobs += [(u,) for u in mine]
-            continue
-        cls = resolve_system(config.system_type(system), f"systems.{system}.type")
-        if cls.trains_seeds_together and not isolated and len(mine) > 1:
+        # isolated: nothing of the system is imported here
+        together = (
+            isolated
+            or resolve_system(
+                config.system_type(system), f"systems.{system}.type"
+            ).trains_seeds_together
+        )
+        if together and len(mine) > 1:
             groups = min(workers, len(mine))
             jobs += [tuple(mine[i::groups]) for i in range(groups)]
         else:
