@@ -31,17 +31,12 @@ def cmd_bench(args: argparse.Namespace) -> None:
     elif args.isolation:
         from ..analysis.bench_isolation import bench_isolation
 
-        result = bench_isolation(epochs=args.epochs)
+        result = bench_isolation(epochs=args.epochs, seeds=args.seeds)
         lines = [
-            f"{name}: {timed['skipped']}"
-            if "skipped" in timed
-            else f"{name} ({timed['type']}): {timed['in_process_s']} s in this process, "
-            f"{timed['sandboxed_s']} s sandboxed (x{timed['ratio']}; goal at most "
-            f"x{result['goal']['ratio_at_most']}; start {timed['sandbox_start_s']} s, "
-            f"{timed['round_trips']:,} round trips of {timed['us_per_round_trip']} us), "
-            f"records identical: {timed['records_identical']}"
+            f"{name}: {timed['skipped']}" if "skipped" in timed else _isolation_line(name, timed)
             for name, timed in result["systems"].items()
         ]
+        lines.append(f"goal: a sandboxed seed at most x{result['goal']['ratio_at_most']}")
     elif args.learners:
         from ..analysis.bench_learners import bench_learners
 
@@ -115,6 +110,21 @@ def cmd_bench(args: argparse.Namespace) -> None:
     print(json.dumps(result, indent=1) if args.json else "\n".join(lines))
 
 
+def _isolation_line(name: str, timed: dict[str, Any]) -> str:
+    went, alone = timed["where_batched_time_went"], timed["alone"]
+    return (
+        f"{name} ({timed['type']}): {timed['seeds']} seeds {timed['in_process_s']} s in this "
+        f"process, {timed['batched_s']} s batched in one sandbox (x{timed['ratio']} a seed, "
+        f"x{timed['ratio_without_start']} without the start); there: start "
+        f"{went['sandbox_start_s']} s, the child's agents {went['child_agents_s']} s, pipe "
+        f"{went['pipe_and_wakeups_s']} s ({went['exchanges']:,} messages of "
+        f"{went['calls_per_exchange']} calls, {went['us_per_exchange_in_pipe']} us each), this "
+        f"process {went['parent_outside_pipe_s']} s; seed 0 alone sandboxed "
+        f"{alone['sandboxed_s']} s (x{alone['ratio']}); records identical: "
+        f"{timed['records_identical'] and alone['records_identical']}"
+    )
+
+
 def _bench_runs(args: argparse.Namespace) -> dict[str, Any]:
     import tempfile
 
@@ -186,8 +196,8 @@ def add_bench(sub: Subcommands) -> None:
     p.add_argument(
         "--isolation",
         action="store_true",
-        help="one seed of an outside agent in this process beside the same seed sandboxed "
-        "(run --isolated): a scripted agent and examples/novelty_agent",
+        help="seeds of an outside agent in this process beside the same seeds batched in one "
+        "sandbox (run --isolated, verify --rerun): a scripted agent and examples/novelty_agent",
     )
     p.add_argument(
         "--epochs",
@@ -195,6 +205,12 @@ def add_bench(sub: Subcommands) -> None:
         default=20,
         help="protocol epochs timed by --sb3 and --isolation, and by --learners per system "
         "and path",
+    )
+    p.add_argument(
+        "--seeds",
+        type=positive,
+        default=5,
+        help="--isolation: seeds timed in this process and batched in one sandbox (default: 5)",
     )
     p.add_argument(
         "--runs",

@@ -254,6 +254,7 @@ class BatchedAgent(IsolatedAgent):
         self._slot = slot
         self._seed = seed
         self._told = bytearray()
+        self._last_perception = None
         self.round_trips = 0
         self._adopt(view, seed, declared)
 
@@ -274,17 +275,24 @@ def run_seeds(
     system: str,
     seed_indices: Sequence[int],
     limits: SandboxLimits | None = None,
+    stats: dict[str, float] | None = None,
 ) -> dict[int, tuple[dict[str, Any], dict[str, Any] | None] | BaseException]:
     """Seeds ``seed_indices`` of ``system`` from scratch, batched in one sandbox: per seed
     index, its records and final state (``UnitRun.final_state``), or the exception that
     ended that seed (the others went on).
 
+    :param stats: filled, when given, with where the time went (the isolation bench):
+        ``start_s`` (the sandbox and its agents built), ``exchanges``, ``calls``,
+        ``exchange_s`` (wall seconds from a message sent to its reply) and ``child_agent_s``
+        (the child's seconds in the agents' calls, unpickling included).
     :raises UserError: the sandbox cannot start, or the system's declarations are bad.
     """
     from .protocol import UnitRun, unit_seeds
 
     seeds = {index: unit_seeds(config.seed, index)[0] for index in seed_indices}
+    started = time.perf_counter()
     batch = SandboxBatch(config, system, list(seeds.values()), limits)
+    start_s = time.perf_counter() - started
     results: dict[int, tuple[dict[str, Any], dict[str, Any] | None] | BaseException] = {}
 
     def one(index: int) -> None:
@@ -303,6 +311,14 @@ def run_seeds(
             thread.start()
         for thread in threads:
             thread.join()
+        if stats is not None:
+            stats.update(
+                start_s=start_s,
+                exchanges=batch.exchanges,
+                calls=batch.calls,
+                exchange_s=batch.exchange_s,
+                child_agent_s=batch.child_stats()["agent_s"],
+            )
     finally:
         batch.close()
     return {index: results[index] for index in seed_indices}

@@ -41,7 +41,14 @@ from ..agents.base import PRIVILEGES, Agent, Params, TaskView
 from ..envs.world import ObsMode, Perception
 from ..errors import UserError
 from .sandbox import Sandbox, SandboxLimitError, SandboxLimits, stop
-from .sandbox_child import ISOLATED_STATE, pack, pack_perception, unpack
+from .sandbox_child import (
+    ISOLATED_STATE,
+    SAME_PERCEPTION,
+    Packed,
+    pack,
+    pack_perception,
+    unpack,
+)
 from .state_io import state_from_bytes, system_modules
 
 if TYPE_CHECKING:
@@ -222,6 +229,7 @@ class IsolatedAgent(Agent):
         self.system_class = spec
         # the calls without a reply, pickled when made (their arrays may change after)
         self._told = bytearray()
+        self._last_perception: tuple[Packed, ...] | None = None
         #: messages sent that waited for a reply (round trips), for the isolation bench
         self.round_trips = 0
         self._sandbox = Sandbox(spec, limits or SandboxLimits())
@@ -291,6 +299,15 @@ class IsolatedAgent(Agent):
             del self._told[:]
         return self._receive()
 
+    def _perception(self, perception: Perception) -> tuple[Packed, ...] | str:
+        """``perception`` packed, or :data:`SAME_PERCEPTION` when it is the one sent last
+        (the child unpacks it once: a step's ``act`` and ``observe`` share it)."""
+        packed = pack_perception(perception)
+        if packed == self._last_perception:
+            return SAME_PERCEPTION
+        self._last_perception = packed
+        return packed
+
     def _tell(self, method: str, *args: Any) -> None:
         # no reply: it crosses with the next call, and an error comes back with that one
         self._told += pickle.dumps((method, args, False), pickle.HIGHEST_PROTOCOL)
@@ -320,7 +337,7 @@ class IsolatedAgent(Agent):
     ) -> np.ndarray:
         own = rng is self.rng
         state = None if own else rng.bit_generator.state
-        packed, state = self._call("act", pack(goals), pack_perception(perception), explore, state)
+        packed, state = self._call("act", pack(goals), self._perception(perception), explore, state)
         if not own:
             rng.bit_generator.state = state
         try:
@@ -339,9 +356,9 @@ class IsolatedAgent(Agent):
         self._tell(
             "observe",
             goal,
-            pack_perception(perception),
+            self._perception(perception),
             pack(action),
-            pack_perception(next_perception),
+            self._perception(next_perception),
             pack(activated),
         )
 

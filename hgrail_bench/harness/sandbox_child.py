@@ -18,6 +18,7 @@ the sandbox) or ``agent`` (any other exception, with its traceback).
 from __future__ import annotations
 
 import io
+import math
 import pickle
 import sys
 import time
@@ -52,18 +53,38 @@ def pack(array: np.ndarray) -> Packed:
     return array.dtype.str, array.shape, array.tobytes()
 
 
+#: the dtypes of the strings seen so far, checked once (``np.dtype`` of a string costs more
+#: than the rest of an unpack)
+_DTYPES: dict[str, np.dtype[Any]] = {}
+
+
+def _dtype(kind: str) -> np.dtype[Any]:
+    dtype = _DTYPES.get(kind)
+    if dtype is None:
+        dtype = np.dtype(kind)
+        if dtype.kind not in _KINDS:
+            raise ValueError(f"an array of dtype {kind} does not cross")
+        if len(_DTYPES) < 64:  # a handful in practice; never a sender's to grow
+            _DTYPES[kind] = dtype
+    return dtype
+
+
 def unpack(packed: Any) -> np.ndarray:
     """The array :func:`pack` gave, a writable copy; anything else (another shape of data,
     an object dtype, a size that does not match) is a :class:`ValueError`."""
-    if not (isinstance(packed, tuple) and len(packed) == 3):
+    if not (type(packed) is tuple and len(packed) == 3):
         raise ValueError("not a packed array")
     kind, shape, data = packed
-    if not (isinstance(kind, str) and isinstance(shape, tuple) and isinstance(data, bytes)):
+    if not (type(kind) is str and type(shape) is tuple and type(data) is bytes):
         raise ValueError("not a packed array")
-    dtype = np.dtype(kind)
-    if dtype.kind not in _KINDS or not all(isinstance(d, int) and d >= 0 for d in shape):
-        raise ValueError(f"an array of dtype {kind} or shape {shape} does not cross")
-    return np.frombuffer(data, dtype).reshape(shape).copy()
+    dtype = _dtype(kind)
+    for d in shape:
+        if not (type(d) is int and d >= 0):
+            raise ValueError(f"an array of dtype {kind} or shape {shape} does not cross")
+    if len(data) != dtype.itemsize * math.prod(shape):
+        raise ValueError(f"{len(data)} bytes are no array of dtype {kind} and shape {shape}")
+    # over a copy of the bytes: writable, and several times faster than frombuffer's copy
+    return np.ndarray(shape, dtype, bytearray(data))
 
 
 def pack_perception(perception: Perception) -> tuple[Packed, Packed, Packed, Packed]:
@@ -80,6 +101,12 @@ def unpack_perception(packed: tuple[Packed, ...]) -> Perception:
     """The perception :func:`pack_perception` gave."""
     wrist, offsets, distances, lit = (unpack(p) for p in packed)
     return Perception(wrist, offsets, distances, lit)
+
+
+#: in place of a packed perception: the same as the last one sent to this agent (a step's
+#: ``act`` and ``observe`` see the same perception, and the next ``act`` the one observed
+#: last, as the protocol passes the same object in one process)
+SAME_PERCEPTION = "same"
 
 
 def declarations(
@@ -139,6 +166,13 @@ class _Child:
     def __init__(self, agent: Agent) -> None:
         self.agent = agent
         self.mirror: np.random.Generator | None = None
+        self.last: Perception | None = None  # the last perception unpacked
+
+    def perception(self, packed: Any) -> Perception:
+        if packed == SAME_PERCEPTION and self.last is not None:
+            return self.last
+        self.last = unpack_perception(packed)
+        return self.last
 
     def rng(self, state: Mapping[str, Any] | None) -> np.random.Generator:
         if state is None:
@@ -151,26 +185,23 @@ class _Child:
 
     # the calls that carry arrays get them packed (see pack)
     def act(
-        self, goals: Packed, perception: tuple[Packed, ...], explore: bool, state: Any
+        self, goals: Packed, perception: tuple[Packed, ...] | str, explore: bool, state: Any
     ) -> tuple[Packed, Any]:
         rng = self.rng(state)
-        actions = self.agent.act(unpack(goals), unpack_perception(perception), explore, rng)
+        actions = self.agent.act(unpack(goals), self.perception(perception), explore, rng)
         return pack(np.asarray(actions)), None if state is None else rng.bit_generator.state
 
     def observe(
         self,
         goal: int,
-        perception: tuple[Packed, ...],
+        perception: tuple[Packed, ...] | str,
         action: Packed,
-        next_perception: tuple[Packed, ...],
+        next_perception: tuple[Packed, ...] | str,
         activated: Packed,
     ) -> None:
+        seen = self.perception(perception)
         self.agent.observe(
-            goal,
-            unpack_perception(perception),
-            unpack(action),
-            unpack_perception(next_perception),
-            unpack(activated),
+            goal, seen, unpack(action), self.perception(next_perception), unpack(activated)
         )
 
     def end_trial(self, goal: int, success: bool, lit_before: Packed, lit: Packed) -> None:
