@@ -164,7 +164,7 @@ def bench_system(config: RunConfig, system: str, seeds: int) -> dict[str, Any]:
     }
 
 
-def bench_isolation(epochs: int = 20, seeds: int = 5) -> dict[str, Any]:
+def bench_isolation(epochs: int = 20, seeds: int = 10) -> dict[str, Any]:
     """Seconds of ``seeds`` seeds in this process and batched in a sandbox, and their
     ratio (the same per seed), for the scripted agent and the worked example.
 

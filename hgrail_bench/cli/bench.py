@@ -209,8 +209,8 @@ def add_bench(sub: Subcommands) -> None:
     p.add_argument(
         "--seeds",
         type=positive,
-        default=5,
-        help="--isolation: seeds timed in this process and batched in one sandbox (default: 5)",
+        default=10,
+        help="--isolation: seeds timed in this process and batched in one sandbox (default: 10)",
     )
     p.add_argument(
         "--runs",
