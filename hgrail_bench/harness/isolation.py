@@ -14,6 +14,8 @@ call the protocol makes (``begin_epoch``, ``select_goal``, ``act``, ``observe``,
 ``state_dict``, ``load_state_dict``; ``observe_graph`` for a privileged system only) goes
 over a pipe with what the call carries: goals, perceptions as the agent may see them,
 actions, outcomes. The calls without a reply wait and cross with the next that has one.
+Several seeds of one system can share a sandbox, their calls crossing together, one message
+a step for all of them (``isolated_batch.py``).
 
 The evaluation's random generator stays in step: each ``act`` sends its state, the child
 draws from a copy, and the parent takes the state back, so the draws are the ones the agent
