@@ -11,10 +11,12 @@
    in order, then the call that does, whose value is the reply.
 
 A reply is ``("ok", value)`` or ``("error", (kind, message, traceback))``; the first error
-ends the process. In place of 2., ``("build_batch", views, seeds, torch_threads)`` builds one
-agent per seed, and every later message carries every live seed's calls
-(:func:`_serve_batch`, for ``isolated_batch.py``); there an error ends only its seed. ``kind`` is ``user`` (a one-line :class:`UserError`), ``limit`` (a limit of
+ends the process. ``kind`` is ``user`` (a one-line :class:`UserError`), ``limit`` (a limit of
 the sandbox) or ``agent`` (any other exception, with its traceback).
+
+In place of 2., ``("build_batch", views, seeds, torch_threads)`` builds one agent per seed,
+and every later message carries every live seed's calls (:func:`_serve_batch`, for
+``isolated_batch.py``); there an error ends only its seed.
 """
 
 from __future__ import annotations
