@@ -175,45 +175,50 @@ class SandboxBatch:
                 pickle.dumps([(slot, p.calls) for slot, p in pending], pickle.HIGHEST_PROTOCOL)
             )
             replies = self._receive()
+            for slot, request in pending:
+                self._settle(slot, request, replies.get(slot))
         except (EOFError, OSError):
             # the whole process ended (a limit, a crash): every seed in it ends, each told why
             for slot, request in pending:
                 request.error = self._ended()
                 self._live.discard(slot)
-        except IsolatedAgentError as error:
+        except BaseException as error:  # a reply of the wrong shape: no seed waits for ever
             for slot, request in pending:
-                request.error = IsolatedAgentError(str(error))
-                self._live.discard(slot)
-        else:
-            self._settle(pending, replies)
-        self.exchange_s += time.perf_counter() - started
-        self.exchanges += 1
-        self.calls += len(pending)
-        for _, request in pending:
-            request.done = True
-        self._lock.notify_all()
+                if not request.done:
+                    request.error = IsolatedAgentError(
+                        f"the process of {self.system_class} sent no reply ({error})"
+                    )
+                    self._live.discard(slot)
+        finally:
+            self.exchange_s += time.perf_counter() - started
+            self.exchanges += 1
+            self.calls += len(pending)
+            for _, request in pending:
+                request.done = True
+            self._lock.notify_all()
 
-    def _receive(self) -> dict[int, Any]:
+    def _receive(self) -> dict[Any, Any]:
         reply = _read_reply(self._conn.recv_bytes())
-        if not (isinstance(reply, tuple) and len(reply) == 2 and reply[0] == "ok"):
-            raise IsolatedAgentError(f"the process of {self.system_class} sent no reply")
+        if not (type(reply) is tuple and len(reply) == 2 and reply[0] == "ok"):
+            raise IsolatedAgentError("not a batch's reply")
         replies = reply[1]
-        if not (isinstance(replies, list) and all(_is_slot_reply(r) for r in replies)):
-            raise IsolatedAgentError(f"the process of {self.system_class} sent no reply")
+        if not (type(replies) is list and all(_is_slot_reply(r) for r in replies)):
+            raise IsolatedAgentError("not a batch's reply")
         return dict(replies)
 
-    def _settle(self, pending: list[tuple[int, _Pending]], replies: dict[int, Any]) -> None:
-        for slot, request in pending:
-            status, value = replies.get(slot, ("none", None))
-            if status == "ok" and isinstance(value, list) and len(value) == 1:
-                request.value = value[0]
-                continue
-            self._live.discard(slot)  # this seed alone ends
+    def _settle(self, slot: int, request: _Pending, reply: Any) -> None:
+        """One seed's reply: its value, or its agent's error (that seed alone ends)."""
+        status, value = reply if reply is not None else ("none", None)
+        if status == "ok" and type(value) is list and len(value) == 1:
+            request.value = value[0]
+        else:
+            self._live.discard(slot)
             request.error = (
                 _failure(value, self.system_class)
                 if status == "error"
                 else IsolatedAgentError(f"the process of {self.system_class} sent no reply")
             )
+        request.done = True
 
     def child_stats(self) -> dict[str, float]:
         """The child's own count: seconds its agents' calls took (unpickling included)."""
@@ -229,12 +234,15 @@ class SandboxBatch:
 
 
 def _is_slot_reply(item: Any) -> bool:
+    """``(slot, (status, value))`` with a string status (checked before any comparison: an
+    array's ``==`` is no truth value)."""
     return (
-        isinstance(item, tuple)
+        type(item) is tuple
         and len(item) == 2
-        and isinstance(item[0], int)
-        and isinstance(item[1], tuple)
+        and type(item[0]) is int
+        and type(item[1]) is tuple
         and len(item[1]) == 2
+        and type(item[1][0]) is str
     )
 
 
