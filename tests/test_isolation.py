@@ -15,8 +15,9 @@ from hgrail_bench.envs.task import Graph
 from hgrail_bench.envs.world import Perception
 from hgrail_bench.errors import UserError
 from hgrail_bench.harness.config import RunConfig, parse_config
+from hgrail_bench.harness.isolated_batch import run_seeds
 from hgrail_bench.harness.isolation import IsolatedAgentError
-from hgrail_bench.harness.protocol import UnitRun, UnitStopped
+from hgrail_bench.harness.protocol import UnitRun, UnitStopped, unit_seeds
 from hgrail_bench.leaderboard.replicate import raw_bytes
 
 
@@ -172,6 +173,21 @@ def test_run_isolated_writes_the_same_raw_records(tmp_path: Path) -> None:
         assert twin.read_bytes() == path.read_bytes()
 
 
+def test_run_isolated_batches_a_workers_seeds_and_writes_the_same_records(
+    tmp_path: Path,
+) -> None:
+    from hgrail_bench.harness.runner import run
+
+    config = config_of({"hgrail": {}}, epochs=2, trials_per_epoch=3).model_copy(update={"seeds": 3})
+    run(config, tmp_path / "plain", workers=1, show_progress=False)
+    run(config, tmp_path / "isolated", workers=1, show_progress=False, isolated=True)
+    plain = sorted((tmp_path / "plain" / "raw").rglob("*.json"))
+    assert len(plain) == 3
+    for path in plain:
+        twin = tmp_path / "isolated" / path.relative_to(tmp_path / "plain")
+        assert twin.read_bytes() == path.read_bytes()
+
+
 def test_an_isolated_checkpoint_resumes_in_process(tmp_path: Path) -> None:
     config = config_of({"hgrail": {}}, epochs=3, trials_per_epoch=4, trial_steps=20)
     straight = raw_bytes(UnitRun(config, "hgrail", 0).run())
@@ -179,3 +195,70 @@ def test_an_isolated_checkpoint_resumes_in_process(tmp_path: Path) -> None:
     with pytest.raises(UnitStopped):
         UnitRun(config, "hgrail", 0, checkpoint, isolated=True).run(should_stop=lambda: True)
     assert raw_bytes(UnitRun(config, "hgrail", 0, checkpoint).run()) == straight
+
+
+class FailsOnSeed(StackWalker):
+    """Fails at its first trial's end on one seed only (the others are sound)."""
+
+    def __init__(self, task: TaskView, params: Any, seed: int) -> None:
+        super().__init__(task, params, seed)
+        self.fails = seed == unit_seeds(0, 1)[0]
+
+    def end_trial(self, goal: int, success: bool, lit_before: np.ndarray, lit: np.ndarray) -> None:
+        if self.fails:
+            raise ValueError("seed 1 ends here")
+
+
+@pytest.mark.parametrize("system", ["random", "hgrail"])
+def test_a_batch_of_seeds_in_one_sandbox_is_byte_identical(system: str) -> None:
+    config = config_of({system: {}}, epochs=3, trials_per_epoch=4, trial_steps=20)
+    alone = {i: raw_bytes(UnitRun(config, system, i).run()) for i in range(3)}
+    batched = run_seeds(config, system, [0, 1, 2])
+    for index, result in batched.items():
+        assert not isinstance(result, BaseException), result
+        assert raw_bytes(result[0]) == alone[index]
+
+
+@pytest.mark.slow
+def test_a_batch_of_torch_seeds_keeps_each_seeds_generator() -> None:
+    config = config_of({"hgrail_sac": {}}, epochs=2, trials_per_epoch=3, trial_steps=12)
+    alone = {i: raw_bytes(UnitRun(config, "hgrail_sac", i).run()) for i in range(3)}
+    for index, result in run_seeds(config, "hgrail_sac", [0, 1, 2]).items():
+        assert not isinstance(result, BaseException), result
+        assert raw_bytes(result[0]) == alone[index]
+
+
+def test_a_crash_in_a_batch_ends_only_its_seed() -> None:
+    config = config_of({"fails": {"type": "test_isolation:FailsOnSeed"}}, epochs=2)
+    assert config.seed == 0  # FailsOnSeed names seed 1's training seed under seed 0
+    results = run_seeds(config, "fails", [0, 1, 2])
+    crashed = results[1]
+    assert isinstance(crashed, IsolatedAgentError)
+    assert "ValueError in end_trial: seed 1 ends here" in str(crashed)
+    for index in (0, 2):
+        result = results[index]
+        assert not isinstance(result, BaseException), result
+        # alone in a sandbox of its own (in this process the stack walker finds the graph)
+        alone = UnitRun(config, "fails", index, isolated=True).run()
+        assert raw_bytes(result[0]) == raw_bytes(alone)
+
+
+def test_a_verifier_reruns_several_outside_seeds_together() -> None:
+    from hgrail_bench.leaderboard.replicate import replication_problem, rerun_seed, rerun_seeds
+
+    config = config_of({"hgrail": {}}, epochs=2, trials_per_epoch=3, trial_steps=20)
+    together = rerun_seeds(config, "hgrail", [0, 2, 3], "hash", isolated=True)
+    assert sorted(together) == [0, 2, 3]
+    assert rerun_seeds(config, "hgrail", [0], "hash", isolated=True) == {}  # alone: as before
+    for index, rerun in together.items():
+        assert not isinstance(rerun, BaseException), rerun
+        records, final_state = rerun
+        alone, alone_final = rerun_seed(config, "hgrail", index, "hash")
+        assert raw_bytes(records) == raw_bytes(alone)
+        assert final_state is not None and alone_final is not None
+        assert final_state["epoch"] == alone_final["epoch"] == 2
+        problem, _ = replication_problem(config, "hash", "hgrail", alone, False, True, None, rerun)
+        assert problem is None
+    crashed = ValueError("the agent's")
+    with pytest.raises(ValueError, match="the agent's"):
+        replication_problem(config, "hash", "hgrail", alone, False, True, None, crashed)

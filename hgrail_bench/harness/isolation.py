@@ -14,6 +14,8 @@ call the protocol makes (``begin_epoch``, ``select_goal``, ``act``, ``observe``,
 ``state_dict``, ``load_state_dict``; ``observe_graph`` for a privileged system only) goes
 over a pipe with what the call carries: goals, perceptions as the agent may see them,
 actions, outcomes. The calls without a reply wait and cross with the next that has one.
+Several seeds of one system can share a sandbox, their calls crossing together, one message
+a step for all of them (``isolated_batch.py``).
 
 The evaluation's random generator stays in step: each ``act`` sends its state, the child
 draws from a copy, and the parent takes the state back, so the draws are the ones the agent
@@ -41,7 +43,14 @@ from ..agents.base import PRIVILEGES, Agent, Params, TaskView
 from ..envs.world import ObsMode, Perception
 from ..errors import UserError
 from .sandbox import Sandbox, SandboxLimitError, SandboxLimits, stop
-from .sandbox_child import ISOLATED_STATE, pack, pack_perception, unpack
+from .sandbox_child import (
+    ISOLATED_STATE,
+    SAME_PERCEPTION,
+    Packed,
+    pack,
+    pack_perception,
+    unpack,
+)
 from .state_io import state_from_bytes, system_modules
 
 if TYPE_CHECKING:
@@ -121,6 +130,12 @@ _DECLARED_TYPES: dict[str, type | tuple[type, ...]] = {
     "params": dict,
     "code": dict,
 }
+
+
+def torch_threads() -> int:
+    """torch's threads for the child: as here, or one as the runner's workers have
+    (reproducible numbers)."""
+    return int(sys.modules["torch"].get_num_threads()) if "torch" in sys.modules else 1
 
 
 def checked_declarations(declared: Any, spec: str) -> dict[str, Any]:
@@ -216,6 +231,7 @@ class IsolatedAgent(Agent):
         self.system_class = spec
         # the calls without a reply, pickled when made (their arrays may change after)
         self._told = bytearray()
+        self._last_perception: tuple[Packed, ...] | None = None
         #: messages sent that waited for a reply (round trips), for the isolation bench
         self.round_trips = 0
         self._sandbox = Sandbox(spec, limits or SandboxLimits())
@@ -229,7 +245,12 @@ class IsolatedAgent(Agent):
             spec,
         )
         view = TaskView.of(config.task(), declared["perception"])
-        super().__init__(view, Params(), seed)
+        self._adopt(view, seed, declared)
+        self._ask("build", view, seed, torch_threads())
+
+    def _adopt(self, view: TaskView, seed: int, declared: dict[str, Any]) -> None:
+        """Stand for an agent of the declarations ``declared`` (checked)."""
+        Agent.__init__(self, view, Params(), seed)
         self.declarations = declared
         self.system_class = declared["class"]
         # The class's declarations, per instance: one proxy class stands for every system.
@@ -239,9 +260,6 @@ class IsolatedAgent(Agent):
         self.scripted_motion = declared["scripted_motion"]  # type: ignore[misc]
         # torch, if any, is the child's; its generator's state is in state_dict
         self.uses_torch = False  # type: ignore[misc]
-        # torch's threads as here, or one as the runner's workers have (reproducible numbers)
-        threads = sys.modules["torch"].get_num_threads() if "torch" in sys.modules else 1
-        self._ask("build", view, seed, threads)
 
     # -- the pipe --------------------------------------------------------------------------
     def _send(self, message: tuple[Any, ...]) -> None:
@@ -283,6 +301,15 @@ class IsolatedAgent(Agent):
             del self._told[:]
         return self._receive()
 
+    def _perception(self, perception: Perception) -> tuple[Packed, ...] | str:
+        """``perception`` packed, or :data:`SAME_PERCEPTION` when it is the one sent last
+        (the child unpacks it once: a step's ``act`` and ``observe`` share it)."""
+        packed = pack_perception(perception)
+        if packed == self._last_perception:
+            return SAME_PERCEPTION
+        self._last_perception = packed
+        return packed
+
     def _tell(self, method: str, *args: Any) -> None:
         # no reply: it crosses with the next call, and an error comes back with that one
         self._told += pickle.dumps((method, args, False), pickle.HIGHEST_PROTOCOL)
@@ -312,7 +339,7 @@ class IsolatedAgent(Agent):
     ) -> np.ndarray:
         own = rng is self.rng
         state = None if own else rng.bit_generator.state
-        packed, state = self._call("act", pack(goals), pack_perception(perception), explore, state)
+        packed, state = self._call("act", pack(goals), self._perception(perception), explore, state)
         if not own:
             rng.bit_generator.state = state
         try:
@@ -331,9 +358,9 @@ class IsolatedAgent(Agent):
         self._tell(
             "observe",
             goal,
-            pack_perception(perception),
+            self._perception(perception),
             pack(action),
-            pack_perception(next_perception),
+            self._perception(next_perception),
             pack(activated),
         )
 

@@ -13,13 +13,19 @@
 A reply is ``("ok", value)`` or ``("error", (kind, message, traceback))``; the first error
 ends the process. ``kind`` is ``user`` (a one-line :class:`UserError`), ``limit`` (a limit of
 the sandbox) or ``agent`` (any other exception, with its traceback).
+
+In place of 2., ``("build_batch", views, seeds, torch_threads)`` builds one agent per seed,
+and every later message carries every live seed's calls (:func:`_serve_batch`, for
+``isolated_batch.py``); there an error ends only its seed.
 """
 
 from __future__ import annotations
 
 import io
+import math
 import pickle
 import sys
+import time
 import traceback
 from collections.abc import Mapping, Sequence
 from multiprocessing.connection import Connection
@@ -51,18 +57,38 @@ def pack(array: np.ndarray) -> Packed:
     return array.dtype.str, array.shape, array.tobytes()
 
 
+#: the dtypes of the strings seen so far, checked once (``np.dtype`` of a string costs more
+#: than the rest of an unpack)
+_DTYPES: dict[str, np.dtype[Any]] = {}
+
+
+def _dtype(kind: str) -> np.dtype[Any]:
+    dtype = _DTYPES.get(kind)
+    if dtype is None:
+        dtype = np.dtype(kind)
+        if dtype.kind not in _KINDS:
+            raise ValueError(f"an array of dtype {kind} does not cross")
+        if len(_DTYPES) < 64:  # a handful in practice; never a sender's to grow
+            _DTYPES[kind] = dtype
+    return dtype
+
+
 def unpack(packed: Any) -> np.ndarray:
     """The array :func:`pack` gave, a writable copy; anything else (another shape of data,
     an object dtype, a size that does not match) is a :class:`ValueError`."""
-    if not (isinstance(packed, tuple) and len(packed) == 3):
+    if not (type(packed) is tuple and len(packed) == 3):
         raise ValueError("not a packed array")
     kind, shape, data = packed
-    if not (isinstance(kind, str) and isinstance(shape, tuple) and isinstance(data, bytes)):
+    if not (type(kind) is str and type(shape) is tuple and type(data) is bytes):
         raise ValueError("not a packed array")
-    dtype = np.dtype(kind)
-    if dtype.kind not in _KINDS or not all(isinstance(d, int) and d >= 0 for d in shape):
-        raise ValueError(f"an array of dtype {kind} or shape {shape} does not cross")
-    return np.frombuffer(data, dtype).reshape(shape).copy()
+    dtype = _dtype(kind)
+    for d in shape:
+        if not (type(d) is int and d >= 0):
+            raise ValueError(f"an array of dtype {kind} or shape {shape} does not cross")
+    if len(data) != dtype.itemsize * math.prod(shape):
+        raise ValueError(f"{len(data)} bytes are no array of dtype {kind} and shape {shape}")
+    # over a copy of the bytes: writable, and several times faster than frombuffer's copy
+    return np.ndarray(shape, dtype, bytearray(data))
 
 
 def pack_perception(perception: Perception) -> tuple[Packed, Packed, Packed, Packed]:
@@ -79,6 +105,12 @@ def unpack_perception(packed: tuple[Packed, ...]) -> Perception:
     """The perception :func:`pack_perception` gave."""
     wrist, offsets, distances, lit = (unpack(p) for p in packed)
     return Perception(wrist, offsets, distances, lit)
+
+
+#: in place of a packed perception: the same as the last one sent to this agent (a step's
+#: ``act`` and ``observe`` see the same perception, and the next ``act`` the one observed
+#: last, as the protocol passes the same object in one process)
+SAME_PERCEPTION = "same"
 
 
 def declarations(
@@ -138,6 +170,13 @@ class _Child:
     def __init__(self, agent: Agent) -> None:
         self.agent = agent
         self.mirror: np.random.Generator | None = None
+        self.last: Perception | None = None  # the last perception unpacked
+
+    def perception(self, packed: Any) -> Perception:
+        if packed == SAME_PERCEPTION and self.last is not None:
+            return self.last
+        self.last = unpack_perception(packed)
+        return self.last
 
     def rng(self, state: Mapping[str, Any] | None) -> np.random.Generator:
         if state is None:
@@ -150,26 +189,23 @@ class _Child:
 
     # the calls that carry arrays get them packed (see pack)
     def act(
-        self, goals: Packed, perception: tuple[Packed, ...], explore: bool, state: Any
+        self, goals: Packed, perception: tuple[Packed, ...] | str, explore: bool, state: Any
     ) -> tuple[Packed, Any]:
         rng = self.rng(state)
-        actions = self.agent.act(unpack(goals), unpack_perception(perception), explore, rng)
+        actions = self.agent.act(unpack(goals), self.perception(perception), explore, rng)
         return pack(np.asarray(actions)), None if state is None else rng.bit_generator.state
 
     def observe(
         self,
         goal: int,
-        perception: tuple[Packed, ...],
+        perception: tuple[Packed, ...] | str,
         action: Packed,
-        next_perception: tuple[Packed, ...],
+        next_perception: tuple[Packed, ...] | str,
         activated: Packed,
     ) -> None:
+        seen = self.perception(perception)
         self.agent.observe(
-            goal,
-            unpack_perception(perception),
-            unpack(action),
-            unpack_perception(next_perception),
-            unpack(activated),
+            goal, seen, unpack(action), self.perception(next_perception), unpack(activated)
         )
 
     def end_trial(self, goal: int, success: bool, lit_before: Packed, lit: Packed) -> None:
@@ -240,9 +276,12 @@ def serve(conn: Connection) -> None:
         return
     reply("ok", declared)
     try:
-        _, view, seed, torch_threads = receive()
+        kind, view, seed, torch_threads = receive()
     except (EOFError, OSError):
         return  # only the declarations were asked for
+    if kind == "build_batch":
+        _serve_batch(cls, params, view, seed, torch_threads, conn, reply)
+        return
     try:
         if cls.uses_torch:
             import torch
@@ -274,3 +313,114 @@ def _answer(child: _Child, conn: Connection, receive: Any, reply: Any) -> None:
         except Exception as error:
             reply("error", _failure(error, method))
             return
+
+
+def _run_calls(child: _Child, data: bytes) -> tuple[list[Any], tuple[str, Any] | None]:
+    """One seed's part of a message (its tells in order, then the calls that want a reply):
+    the replies' values, and the error that ended the agent (``None`` when none did)."""
+    stream = io.BytesIO(data)
+    method, values = "?", []
+    try:
+        while stream.tell() < len(data):
+            method, args, wants_reply = pickle.load(stream)
+            value = getattr(child, method)(*args)
+            if wants_reply:
+                values.append(value)
+    except Exception as error:
+        return values, ("error", _failure(error, method))
+    return values, None
+
+
+class _TorchGenerator:
+    """torch's global generator, one state per agent: each agent's calls run with its own
+    state swapped in, so that its draws are those it makes alone in a process (after
+    ``make_agent`` seeded it)."""
+
+    def __init__(self) -> None:
+        import torch
+
+        self.torch = torch
+        self.states: dict[int, Any] = {}
+
+    def keep(self, slot: int) -> None:
+        self.states[slot] = self.torch.get_rng_state()
+
+    def restore(self, slot: int) -> None:
+        self.torch.set_rng_state(self.states[slot])
+
+
+def _serve_batch(
+    cls: type[Agent],
+    params: Mapping[str, Any],
+    views: Any,
+    seeds: Any,
+    torch_threads: int,
+    conn: Connection,
+    reply: Any,
+) -> None:
+    """Host several seeds' agents of one class (``("build_batch", views, seeds,
+    torch_threads)``), then answer messages that each carry every live seed's calls.
+
+    A message is a pickled list of ``(slot, calls)``: ``calls`` is a seed's part as one
+    agent's message is (its tells, then its call); the reply is one pickled list of
+    ``(slot, ("ok", values) | ("error", failure))``, in the same order. An agent that fails
+    (at its build or any call) is dropped, and the others go on: each seed is its own
+    experiment. Nothing is shared between agents but the process: torch's generator is swapped
+    per agent (:class:`_TorchGenerator`); NumPy's and Python's global generators are not (an
+    agent draws from its own ``rng``, as :class:`Agent` says). ``("stats",)`` replies the
+    seconds spent in the agents' calls so far (the isolation bench).
+    """
+    children: dict[int, _Child] = {}
+    built: list[tuple[int, tuple[str, Any]]] = []
+    generator: _TorchGenerator | None = None
+    try:
+        if cls.uses_torch:
+            import torch
+
+            torch.set_num_threads(torch_threads)
+            generator = _TorchGenerator()
+    except Exception as error:
+        reply("error", _failure(error, "__init__"))
+        return
+    for slot, (view, seed) in enumerate(zip(views, seeds, strict=True)):
+        try:
+            assert isinstance(view, TaskView)
+            children[slot] = _Child(make_agent(cls, params, view, seed))
+            if generator is not None:
+                generator.keep(slot)  # make_agent seeded it: the agent's own from here on
+            built.append((slot, ("ok", None)))
+        except Exception as error:
+            built.append((slot, ("error", _failure(error, "__init__"))))
+    reply("ok", built)
+    _answer_batch(children, generator, conn, reply)
+
+
+def _answer_batch(
+    children: dict[int, _Child], generator: _TorchGenerator | None, conn: Connection, reply: Any
+) -> None:
+    busy = 0.0  # seconds in the agents' calls
+    while True:
+        try:
+            message = pickle.loads(conn.recv_bytes())  # from the protocol's process: trusted
+        except (EOFError, OSError):
+            return
+        if message == ("stats",):
+            reply("ok", {"agent_s": busy})
+            continue
+        started = time.perf_counter()
+        replies: list[tuple[int, tuple[str, Any]]] = []
+        for slot, data in message:
+            child = children.get(slot)
+            if child is None:
+                replies.append((slot, ("error", ("agent", "the agent has ended", ""))))
+                continue
+            if generator is not None:
+                generator.restore(slot)
+            values, failed = _run_calls(child, data)
+            if generator is not None:
+                generator.keep(slot)
+            if failed is not None:
+                del children[slot]  # only this seed ends
+            replies.append((slot, failed or ("ok", values)))
+        busy += time.perf_counter() - started
+        reply("ok", replies)
