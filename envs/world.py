@@ -4,11 +4,14 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
 from .task import ButtonTask, Graph, apply_presses
+
+if TYPE_CHECKING:
+    from .remap import Remap
 
 ObsMode = Literal["paper", "vector"]
 
@@ -54,6 +57,11 @@ class World(ABC):
     :param task: buttons, home, workspace, step size and schedule.
     :param batch_size: number of worlds stepped together.
     """
+
+    #: the motor-remap audit's hidden signed permutation of the action axes, applied by
+    #: :meth:`step` before the wrist moves (``remap.py``); ``None``: actions as given. Only the
+    #: protocol sets it (``UnitRun(action_remap=...)``); an agent never holds the world.
+    action_remap: Remap | None = None
 
     def __init__(self, task: ButtonTask, batch_size: int = 1) -> None:
         self.task = task
@@ -104,7 +112,10 @@ class World(ABC):
     def step(self, actions: np.ndarray) -> tuple[Perception, np.ndarray]:
         """One control step of every world: ``(perception, activated)``, where ``activated``
         is ``(B, n)`` bool, the buttons achieved this step (lit now by a valid press)."""
-        pressed = self._move(np.asarray(actions, dtype=np.float64).reshape(self.batch_size, 3))
+        moves = np.asarray(actions, dtype=np.float64).reshape(self.batch_size, 3)
+        if self.action_remap is not None:
+            moves = self.action_remap.apply(moves)
+        pressed = self._move(moves)
         self.steps_taken += self.batch_size
         activated = self._light(pressed)
         self._on_lit_changed(activated)

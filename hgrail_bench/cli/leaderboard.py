@@ -1,6 +1,7 @@
 """The leaderboard's verbs: ``submit`` (package a run's raw records), ``leaderboard``
-(verify every submission and regenerate the tables and the page) and ``verify`` (one
-submission, re-running seeds into the ledger when asked)."""
+(verify every submission and regenerate the tables and the page), ``verify`` (one
+submission, re-running seeds into the ledger when asked) and ``audit`` (the motor-remap audit
+of submissions)."""
 
 from __future__ import annotations
 
@@ -105,6 +106,35 @@ def cmd_verify(args: argparse.Namespace) -> None:
     )
 
 
+def cmd_audit(args: argparse.Namespace) -> None:
+    import json
+
+    from ..leaderboard.audit import audit_submission, audit_table
+
+    out = Path(args.json) if args.json else None
+    results: dict[str, dict] = {}
+    if out is not None and out.exists():  # several commands fill one file, entry by entry
+        results = json.loads(out.read_text())["entries"]
+    for name in args.submissions:
+        path = Path(name)
+        result = audit_submission(path, args.count, args.seeds)
+        for seed, remap, low, own in zip(
+            result.seeds, result.remaps, result.remapped, result.own, strict=True
+        ):
+            print(
+                f"{path.name}: seed {seed}: remap {remap}: final task competence "
+                f"{low:.2f} under the remap, {own:.2f} submitted"
+            )
+        print(f"{path.name}: {'passes' if result.passed else 'fails'}: {result.reason}")
+        results[path.name] = result.as_json()
+        if out is not None:  # after each entry: a long command keeps what it measured
+            out.parent.mkdir(parents=True, exist_ok=True)
+            document = {"audit": "motor remap", "entries": results}
+            out.write_text(json.dumps(document, indent=1, sort_keys=True) + "\n")
+    if args.table:
+        print("\n".join(audit_table(results)))
+
+
 def _seeds_text(seeds: dict[str, list[int]]) -> str:
     if len(seeds) == 1:
         return "seeds " + ", ".join(str(s) for s in next(iter(seeds.values())))
@@ -181,3 +211,26 @@ def add_verify(sub: Subcommands) -> None:
         "--ledger", default=None, help="the ledger to write (default: ledger.jsonl beside the file)"
     )
     p.set_defaults(func=cmd_verify)
+
+
+def add_audit(sub: Subcommands) -> None:
+    p = sub.add_parser(
+        "audit",
+        help="the motor-remap audit: re-run seeds of submissions under a hidden remap of the "
+        "action axes and compare their final task competence with the submitted one",
+    )
+    p.add_argument("submissions", nargs="+", help="submission files (.json or .json.gz)")
+    p.add_argument(
+        "--count", type=positive, default=3, metavar="K", help="seeds to draw (default: 3)"
+    )
+    p.add_argument(
+        "--seeds", type=_seed_list, default=None, metavar="I,J", help="audit these seeds"
+    )
+    p.add_argument(
+        "--json",
+        default=None,
+        metavar="FILE",
+        help="write the results there (entries already in it are kept, the audited replaced)",
+    )
+    p.add_argument("--table", action="store_true", help="print the Markdown table of --json")
+    p.set_defaults(func=cmd_audit)

@@ -1,6 +1,7 @@
 """The ``hgrail-bench`` command line: run, report, compare, trace, tuning, evaluate, bench, render,
-submit, leaderboard, verify, systems, check-agent, docs; one module per verb group (``run``,
-``results``, ``bench``, ``leaderboard``, ``docs``, ``systems``), each adding its verbs' parsers.
+submit, leaderboard, verify, audit, systems, check-agent, docs; one module per verb group
+(``run``, ``results``, ``bench``, ``leaderboard``, ``docs``, ``systems``), each adding its verbs'
+parsers.
 
 Bad input prints one line naming what is wrong and exits 2; nothing computed is lost.
 """
@@ -54,6 +55,7 @@ def build_parser() -> argparse.ArgumentParser:
     leaderboard.add_leaderboard(sub)
     docs.add_docs(sub)
     leaderboard.add_verify(sub)
+    leaderboard.add_audit(sub)
     return parser
 
 

@@ -137,8 +137,10 @@ def _steps(  # type: ignore[no-untyped-def]
 def _built_in(agent: Agent, world: World, methods: tuple[str, ...]) -> TypeGuard[UtilitySystem]:
     """Whether ``agent`` is a built-in utility-model system whose ``methods`` are
     ``UtilitySystem``'s (neither overridden by its class nor replaced on the instance), in
-    the kinematic world: what the compiled loops compute in its place."""
+    the kinematic world without a motor remap: what the compiled loops compute in its place."""
     if not isinstance(agent, UtilitySystem) or type(world) is not KinematicWorld:
+        return False
+    if world.action_remap is not None:  # the loops move the wrist unremapped: Python's loop
         return False
     kind = type(agent)
     return all(getattr(kind, name) is getattr(UtilitySystem, name) for name in methods) and not (

@@ -20,6 +20,7 @@ from ..agents.base import Agent, TaskView, perceived
 from ..agents.curriculum import edge_scores, implied_ancestors
 from ..envs.backends import backend as backend_spec
 from ..envs.gym_env import make_world
+from ..envs.remap import Remap
 from ..envs.task import ButtonTask, Graph
 from ..envs.world import World
 from ..errors import UserError
@@ -301,6 +302,10 @@ class UnitRun:
     :param world_kwargs: backend options of the training world (e.g. rendering).
     :param isolated: run the agent in its own process, where only what its
         :class:`TaskView` allows crosses (``isolation.py``); the records are the same.
+    :param action_remap: the motor-remap audit's hidden remap of the action axes
+        (``envs/remap.py``), applied by the training and the evaluation world alike; the
+        agent, the config and the records never hold it. ``None``: actions as given. An
+        internal option of the verifier (``leaderboard/audit.py``), not a config key.
     """
 
     #: called with the training world after every training step (recording a video)
@@ -314,6 +319,7 @@ class UnitRun:
         checkpoint: Path | None = None,
         world_kwargs: dict[str, Any] | None = None,
         isolated: bool = False,
+        action_remap: Remap | None = None,
     ) -> None:
         self.config = config
         self.system = system
@@ -339,6 +345,8 @@ class UnitRun:
             self.earlier = dict(_NOTHING_ELAPSED)
         self.world = make_world(self.task, config.backend, 1, **(world_kwargs or {}))
         self.eval_world = make_eval_world(self.task, config.backend)
+        # set on the worlds, which only this side holds (an isolated agent is another process)
+        self.world.action_remap = self.eval_world.action_remap = action_remap
         self.resumed_from = int(self.records["epochs_done"])
         #: the agent and the evaluation stream just before the last evaluation (set at the
         #: end of training): what ``hgrail-bench evaluate`` re-evaluates on any backend

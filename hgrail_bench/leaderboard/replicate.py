@@ -18,6 +18,7 @@ from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from ..envs.remap import Remap
 from ..harness.config import RunConfig
 
 #: relative tolerance on a logged float diagnostic between a record and its re-run
@@ -174,7 +175,12 @@ def _diagnostic(a: Any, b: Any, where: str, found: Comparison) -> None:
 
 
 def rerun_seed(
-    config: RunConfig, system: str, seed_index: int, config_hash: str, isolated: bool = False
+    config: RunConfig,
+    system: str,
+    seed_index: int,
+    config_hash: str,
+    isolated: bool = False,
+    action_remap: Remap | None = None,
 ) -> tuple[dict[str, Any], dict[str, Any] | None]:
     """One seed run from scratch in this process, as a worker runs it, with the config hash
     the runner adds: the submission's, which is the hash of its config as recorded (a
@@ -183,12 +189,14 @@ def rerun_seed(
 
     :param isolated: run the agent in its own process (:mod:`hgrail_bench.harness.isolation`), for
         systems that are not built in.
+    :param action_remap: the motor-remap audit's hidden remap (``leaderboard/audit.py``): the
+        same run with the world's action axes remapped; ``None`` for a replication.
     :return: the records, and the final agent's state (what a transfer evaluation needs).
     """
     from ..harness.protocol import UnitRun, single_threaded_torch
 
     single_threaded_torch(config, system)  # as run_unit: one torch thread for torch systems
-    unit_run = UnitRun(config, system, seed_index, isolated=isolated)
+    unit_run = UnitRun(config, system, seed_index, isolated=isolated, action_remap=action_remap)
     records = unit_run.run()
     records["config_hash"] = config_hash
     return records, unit_run.final_state

@@ -1,0 +1,274 @@
+"""The motor-remap audit of the learnt-skills track (``docs/metrics.md``, "The motor-remap
+audit").
+
+The track's measured test reads the first evaluation only (epoch 0, before training), so an
+agent that moves at random until its first training epoch and then scripts straight-line
+reaches from the perception's offsets passes it. What such an agent relies on is the action's
+known meaning (the wrist's Cartesian displacement). The audit re-runs drawn seeds of an entry
+from scratch with the world's action axes hidden behind a signed permutation
+(:class:`~hgrail_bench.envs.remap.Remap`, a fresh one per seed, drawn with :mod:`secrets`):
+a learner learns the remapped world as it learns the plain one, since nothing in it prefers
+an axis or a sign, while scripted motion moves the wrist the wrong way. The entry passes when
+its final task competence under the remap, mean over the drawn seeds, is not below its own
+submitted finals of the same seeds by more than :func:`tolerance`.
+
+It cannot see an agent that identifies the remap in a few moves (it observes the offsets
+change) and then scripts: that agent learns 9 numbers of motor map, and the audit treats it
+as a learner.
+"""
+
+from __future__ import annotations
+
+import gzip
+import json
+import math
+import sys
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..envs.remap import Remap
+from ..errors import UserError
+from ..harness.config import RunConfig, parse_config
+from ..harness.metrics import seed_metrics
+from .replicate import draw_seeds, rerun_seed
+
+#: seeds re-run under a remap (each its own): with the tolerance below, enough to separate
+#: a learner from scripted motion (which falls by 0.6-0.9, ``docs/metrics.md``) at an
+#: affordable cost (three re-runs of the entry's seeds, as many as ``verify --rerun 3``).
+AUDIT_SEEDS = 3
+#: the one-sided normal quantile of the test: a learner whose outcomes a remap does not
+#: change fails it with probability 0.001 (a false failure moves an honest entry out of its
+#: track, so it is kept rare; scripted motion falls several tolerances below).
+Z_ONE_SIDED = 3.09
+#: the smallest tolerance: one goal lost at every final evaluation of one of the three seeds
+#: costs 1 / (6 goals x 3 seeds) = 0.056 of the mean, and an entry whose seeds agree
+#: exactly (M-GRAIL: 0.33 on each, a sample deviation of 0) must be allowed that and a little
+#: more; still far below the fall of scripted motion.
+TOLERANCE_FLOOR = 0.10
+#: the largest tolerance, whatever the spread the entry's own seeds show (an entry could
+#: spread its seeds on purpose to widen it): an agent whose motion collapses under the remap
+#: to a random mover's (exp1: 0.13) can then claim at most 0.43 of its own, below the learnt
+#: references it would have to beat (H-GRAIL 0.92, Bandit-MDB 0.63).
+TOLERANCE_CAP = 0.30
+
+
+def final_task_competence(config: RunConfig, records: Mapping[str, Any]) -> float:
+    """One seed's final task competence (``summarize``'s per-seed ``final``: the mean of the
+    last ``metrics.final_fraction`` of its evaluations)."""
+    return float(seed_metrics(config, records)["task_competence"]["final"] or 0.0)
+
+
+def tolerance(own_finals: Sequence[float], count: int) -> float:
+    """How far below the entry's own mean the remapped mean may fall over ``count`` seeds.
+
+    Under the remap a learner's seed is another draw from the distribution its seeds come
+    from (the remap is a symmetry of its learning problem, not of its seed's random numbers,
+    so the remapped and the own run of a seed are as independent as two seeds), so the
+    difference of the two means over ``count`` seeds has standard deviation
+    ``sd * sqrt(2 / count)``, where ``sd`` is the seed-to-seed standard deviation of the
+    final task competence, estimated from every submitted seed of the entry. The tolerance
+    is :data:`Z_ONE_SIDED` of those, within [:data:`TOLERANCE_FLOOR`, :data:`TOLERANCE_CAP`]
+    (the cap alone for an entry of one seed, whose spread is unknown).
+
+    :param own_finals: the entry's final task competence of each of its submitted seeds.
+    :param count: seeds audited.
+    """
+    if len(own_finals) < 2:
+        return TOLERANCE_CAP
+    sd = float(np.std(own_finals, ddof=1))
+    return float(np.clip(Z_ONE_SIDED * sd * math.sqrt(2.0 / count), TOLERANCE_FLOOR, TOLERANCE_CAP))
+
+
+@dataclass(frozen=True)
+class AuditResult:
+    """The verdict of :func:`motor_audit`.
+
+    :param system: the entry's system.
+    :param seeds: the seed indices re-run (drawn by the verifier).
+    :param remaps: each seed's remap (drawn per seed, shown after the fact).
+    :param remapped: each seed's final task competence under its remap.
+    :param own: the same seeds' final task competence in the submitted records.
+    :param own_sd: the seed-to-seed standard deviation of the entry's own finals (all seeds).
+    :param tolerance: how far below the own mean the remapped mean may be.
+    :param passed: the remapped mean is at least the own mean minus the tolerance.
+    :param reason: one line saying why.
+    """
+
+    system: str
+    seeds: list[int]
+    remaps: list[Remap]
+    remapped: list[float]
+    own: list[float]
+    own_sd: float
+    tolerance: float
+    passed: bool
+    reason: str
+
+    @property
+    def remapped_mean(self) -> float:
+        return float(np.mean(self.remapped))
+
+    @property
+    def own_mean(self) -> float:
+        return float(np.mean(self.own))
+
+    def as_json(self) -> dict[str, Any]:
+        """A ledger line's ``motor_audit`` block (plain JSON)."""
+        return {
+            "test": "motor remap",
+            "system": self.system,
+            "seeds": list(self.seeds),
+            "remaps": [r.as_json() for r in self.remaps],
+            "remapped_final": [round(v, 6) for v in self.remapped],
+            "own_final": [round(v, 6) for v in self.own],
+            "remapped_mean": round(self.remapped_mean, 6),
+            "own_mean": round(self.own_mean, 6),
+            "own_sd": round(self.own_sd, 6),
+            "tolerance": round(self.tolerance, 6),
+            "rule": {
+                "z": Z_ONE_SIDED,
+                "floor": TOLERANCE_FLOOR,
+                "cap": TOLERANCE_CAP,
+                "pass": "mean remapped final >= mean own final - tolerance",
+            },
+            "passed": self.passed,
+            "reason": self.reason,
+        }
+
+
+def verdict(
+    system: str,
+    seeds: Sequence[int],
+    remaps: Sequence[Remap],
+    remapped: Sequence[float],
+    own: Sequence[float],
+    own_all: Sequence[float],
+) -> AuditResult:
+    """The audit's test on measured finals (:func:`motor_audit` without the re-runs).
+
+    :param own_all: the entry's own final of every submitted seed (for the spread).
+    """
+    tol = tolerance(own_all, len(seeds))
+    sd = float(np.std(own_all, ddof=1)) if len(own_all) > 1 else float("nan")
+    low, mine = float(np.mean(remapped)), float(np.mean(own))
+    passed = low >= mine - tol
+    sign = ">=" if passed else "<"
+    reason = (
+        f"final task competence under a hidden motor remap {low:.2f} {sign} own "
+        f"{mine:.2f} - tolerance {tol:.2f} (seeds {', '.join(str(s) for s in seeds)})"
+    )
+    if not passed:
+        reason += ": its motion does not survive remapping the action axes (scripted motion?)"
+    return AuditResult(
+        system, list(seeds), list(remaps), list(remapped), list(own), sd, tol, passed, reason
+    )
+
+
+def motor_audit(
+    config: RunConfig,
+    system: str,
+    runs: Sequence[Mapping[str, Any]],
+    count: int = AUDIT_SEEDS,
+    isolated: bool = False,
+    *,
+    seeds: Sequence[int] | None = None,
+    remaps: Sequence[Remap] | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> AuditResult:
+    """Re-run ``count`` seeds of an entry from scratch, each under its own hidden motor remap,
+    and compare their final task competence with the entry's own records of the same seeds.
+
+    Every re-run is the original run (same config, seed index, backend, isolation) with the
+    world's action axes remapped in training and evaluation alike; nothing the agent, the
+    config or the records hold tells the remap.
+
+    :param config: the entry's config (as recorded, defaults filled in; its ``metrics``
+        decide the final, so pass the official ones to score as the leaderboard does).
+    :param system: the entry's system.
+    :param runs: its submitted per-seed records.
+    :param count: seeds to draw (:func:`~hgrail_bench.leaderboard.replicate.draw_seeds`:
+        the operating system's randomness).
+    :param isolated: run the agent in its own process (systems that are not built in).
+    :param seeds: these seeds instead of drawn ones (tests, or redoing an audit).
+    :param remaps: these remaps instead of drawn ones, one per seed (tests).
+    :param progress: called with one line per seed re-run.
+    """
+    by_index = {int(run["seed_index"]): run for run in runs}
+    chosen = sorted(set(seeds)) if seeds else draw_seeds(runs, count)
+    if unknown := sorted(set(chosen) - set(by_index)):
+        raise UserError(f"{system}: no submitted seed {unknown[0]} to audit")
+    drawn = list(remaps) if remaps is not None else [Remap.draw() for _ in chosen]
+    if len(drawn) != len(chosen):
+        raise ValueError(f"{len(drawn)} remaps for {len(chosen)} seeds")
+    own_all = [final_task_competence(config, run) for run in runs]
+    remapped, own = [], []
+    for index, remap in zip(chosen, drawn, strict=True):
+        records, _ = rerun_seed(config, system, index, "", isolated, action_remap=remap)
+        remapped.append(final_task_competence(config, records))
+        own.append(final_task_competence(config, by_index[index]))
+        if progress is not None:
+            progress(
+                f"{system}: seed {index} under remap {remap}: final task competence "
+                f"{remapped[-1]:.2f} (own {own[-1]:.2f})"
+            )
+    return verdict(system, chosen, drawn, remapped, own, own_all)
+
+
+def read_submission(path: Path) -> dict[str, Any]:
+    """A submission file's JSON (``.json`` or gzipped ``.json.gz``), unchecked: the audit
+    re-runs what ``verify`` has checked."""
+    try:
+        raw = path.read_bytes()
+        data = json.loads(gzip.decompress(raw) if path.suffix == ".gz" else raw)
+    except (OSError, EOFError, ValueError) as error:
+        raise UserError(f"{path}: not a readable submission ({type(error).__name__})") from None
+    if not isinstance(data, dict) or "runs" not in data or "config" not in data:
+        raise UserError(f"{path}: not a protocol submission (suites are not audited yet)")
+    return data
+
+
+def audit_submission(
+    path: Path, count: int = AUDIT_SEEDS, seeds: Sequence[int] | None = None
+) -> AuditResult:
+    """:func:`motor_audit` of a submission file, an outside system in its own process, one
+    line per seed on stderr."""
+    from .schema import system_source
+
+    data = read_submission(path)
+    config = parse_config(data["config"])
+    system = str(data["system"])
+    isolated = system_source(config.system_type(system))["origin"] != "built-in"
+    return motor_audit(
+        config,
+        system,
+        data["runs"],
+        count,
+        isolated,
+        seeds=seeds,
+        progress=lambda line: print(f"{path.name}: {line}", file=sys.stderr, flush=True),
+    )
+
+
+def audit_table(results: Mapping[str, Mapping[str, Any]]) -> list[str]:
+    """A Markdown table of audit results (``{file: AuditResult.as_json()}``)."""
+    lines = [
+        "| entry | seeds (remap) | own final | final under the remap | tolerance | verdict |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name, result in results.items():
+        drawn = ", ".join(
+            f"{seed} {Remap(tuple(r['perm']), tuple(r['signs']))}"
+            for seed, r in zip(result["seeds"], result["remaps"], strict=True)
+        )
+        own = " / ".join(f"{v:.2f}" for v in result["own_final"])
+        remapped = " / ".join(f"{v:.2f}" for v in result["remapped_final"])
+        lines.append(
+            f"| {name} / {result['system']} | {drawn} | {result['own_mean']:.2f} ({own}) | "
+            f"{result['remapped_mean']:.2f} ({remapped}) | {result['tolerance']:.2f} | "
+            f"{'passes' if result['passed'] else 'fails'} |"
+        )
+    return [line.replace("_", "\\_") for line in lines]
