@@ -117,14 +117,7 @@ def cmd_audit(args: argparse.Namespace) -> None:
         results = json.loads(out.read_text())["entries"]
     for name in args.submissions:
         path = Path(name)
-        result = audit_submission(path, args.count, args.seeds)
-        for seed, remap, low, own in zip(
-            result.seeds, result.remaps, result.remapped, result.own, strict=True
-        ):
-            print(
-                f"{path.name}: seed {seed}: remap {remap}: final task competence "
-                f"{low:.2f} under the remap, {own:.2f} submitted"
-            )
+        result = audit_submission(path, args.count, args.seeds, lambda s: print(s, flush=True))
         print(f"{path.name}: {'passes' if result.passed else 'fails'}: {result.reason}")
         results[path.name] = result.as_json()
         if out is not None:  # after each entry: a long command keeps what it measured

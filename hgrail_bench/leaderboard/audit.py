@@ -22,7 +22,6 @@ from __future__ import annotations
 import gzip
 import json
 import math
-import sys
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -232,10 +231,13 @@ def read_submission(path: Path) -> dict[str, Any]:
 
 
 def audit_submission(
-    path: Path, count: int = AUDIT_SEEDS, seeds: Sequence[int] | None = None
+    path: Path,
+    count: int = AUDIT_SEEDS,
+    seeds: Sequence[int] | None = None,
+    progress: Callable[[str], None] | None = None,
 ) -> AuditResult:
-    """:func:`motor_audit` of a submission file, an outside system in its own process, one
-    line per seed on stderr."""
+    """:func:`motor_audit` of a submission file, an outside system in its own process;
+    ``progress`` gets one line per seed, prefixed by the file's name."""
     from .schema import system_source
 
     data = read_submission(path)
@@ -249,7 +251,7 @@ def audit_submission(
         count,
         isolated,
         seeds=seeds,
-        progress=lambda line: print(f"{path.name}: {line}", file=sys.stderr, flush=True),
+        progress=None if progress is None else lambda line: progress(f"{path.name}: {line}"),
     )
 
 

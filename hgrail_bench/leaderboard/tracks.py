@@ -5,6 +5,7 @@ tell and from what its agent declares where they cannot (``docs/metrics.md``, "T
   its agent does not declare ``scripted_motion`` and its skill competence at the first
   evaluation (epoch 0, before any training) is at most :data:`LEARNT_SKILL_BOUND`: what
   untrained systems get, plus a margin.
+  An entry whose motor-remap audit (``audit.py``) failed is moved out of it.
 - *given skills* (goal discovery and practice allocation only): every other learner.
 - *privileged* (told the dependency graph: ``privileged`` non-empty), as the oracle.
 
@@ -95,27 +96,49 @@ def declared(system_type: str) -> Declared:
     return Declared(bool(cls.scripted_motion), str(cls.perception), bool(cls.privileged))
 
 
-def assign(privileged: bool, scripted_motion: bool | None, first_skill: float) -> Track:
+def assign(
+    privileged: bool,
+    scripted_motion: bool | None,
+    first_skill: float,
+    motor_audit: Mapping[str, Any] | None = None,
+) -> Track:
     """The track of an entry: privileged if told the graph; given skills if it declares
-    scripted motion or its first-evaluation skill competence is above the bound; else learnt."""
+    scripted motion, its first-evaluation skill competence is above the bound, or it failed
+    the motor-remap audit (``motor_audit``: an :meth:`AuditResult.as_json`, ``None`` when not
+    audited); else learnt."""
     if privileged:
         return PRIVILEGED
-    if scripted_motion or first_skill > LEARNT_SKILL_BOUND:
+    if scripted_motion or first_skill > LEARNT_SKILL_BOUND or failed_audit(motor_audit):
         return GIVEN
     return LEARNT
 
 
-def reason(track: Track, scripted_motion: bool | None, first_skill: float) -> str:
+def failed_audit(motor_audit: Mapping[str, Any] | None) -> bool:
+    """Whether a motor-remap audit's verdict (``None``: not audited) is a failure."""
+    return motor_audit is not None and not motor_audit["passed"]
+
+
+def reason(
+    track: Track,
+    scripted_motion: bool | None,
+    first_skill: float,
+    motor_audit: Mapping[str, Any] | None = None,
+) -> str:
     """Why an entry is in ``track``, in a few words."""
     if track == PRIVILEGED:
         return "told the graph"
     if track == LEARNT:
         bound = LEARNT_SKILL_BOUND
-        return f"no scripted motion; epoch-0 skill competence {first_skill:.2f} <= {bound:.2f}"
-    why = ["declares scripted motion"] if scripted_motion else []
+        why = f"no scripted motion; epoch-0 skill competence {first_skill:.2f} <= {bound:.2f}"
+        if motor_audit is not None:
+            why += f"; passed the motor-remap audit ({motor_audit['remapped_mean']:.2f} remapped)"
+        return why
+    reasons = ["declares scripted motion"] if scripted_motion else []
     if first_skill > LEARNT_SKILL_BOUND:
-        why.append(f"epoch-0 skill competence {first_skill:.2f} > {LEARNT_SKILL_BOUND:.2f}")
-    return "; ".join(why)
+        reasons.append(f"epoch-0 skill competence {first_skill:.2f} > {LEARNT_SKILL_BOUND:.2f}")
+    if motor_audit is not None and not motor_audit["passed"]:
+        reasons.append(f"failed the motor-remap audit: {motor_audit['reason']}")
+    return "; ".join(reasons)
 
 
 def entry_fields(system_type: str, runs: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
@@ -136,13 +159,24 @@ def entry_fields(system_type: str, runs: Sequence[Mapping[str, Any]]) -> dict[st
 
 
 def track_of(entry: Mapping[str, Any]) -> Track:
-    """The track of a leaderboard entry (:func:`assign` on its fields)."""
-    return assign(entry["privileged"], entry["scripted_motion"], entry["first_skill_competence"])
+    """The track of a leaderboard entry (:func:`assign` on its fields; ``motor_audit``, the
+    verdict of its motor-remap audit, when ``verify`` has recorded one)."""
+    return assign(
+        entry["privileged"],
+        entry["scripted_motion"],
+        entry["first_skill_competence"],
+        entry.get("motor_audit"),
+    )
 
 
 def track_reason(entry: Mapping[str, Any]) -> str:
     """Why the entry is in its track (:func:`reason`)."""
-    return reason(track_of(entry), entry["scripted_motion"], entry["first_skill_competence"])
+    return reason(
+        track_of(entry),
+        entry["scripted_motion"],
+        entry["first_skill_competence"],
+        entry.get("motor_audit"),
+    )
 
 
 def format_perception(perception: str | None) -> str:
