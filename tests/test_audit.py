@@ -262,6 +262,6 @@ def test_the_audit_command_on_a_submission_file(
     printed = capsys.readouterr().out.splitlines()
     assert sum(": seed " in line for line in printed) == 2
     assert any(line.startswith("attack.json: fails: ") for line in printed)
-    assert printed[-1].startswith("| attack.json / attack |") and printed[-1].endswith("fails |")
+    assert printed[-1].startswith("| attack / attack |") and printed[-1].endswith("fails |")
     stored = json.loads(out.read_text())["entries"]["attack.json"]
     assert stored["passed"] is False and len(stored["seeds"]) == 2

@@ -256,21 +256,28 @@ def audit_submission(
 
 
 def audit_table(results: Mapping[str, Mapping[str, Any]]) -> list[str]:
-    """A Markdown table of audit results (``{file: AuditResult.as_json()}``)."""
+    """A Markdown table of audit results (``{file: AuditResult.as_json()}``), one row per
+    entry, highest submitted mean first: its seeds and their remaps, the final task
+    competence submitted and under the remap (mean, then per seed), the tolerance and the
+    verdict."""
+    from .tables import markdown_text
+
     lines = [
-        "| entry | seeds (remap) | own final | final under the remap | tolerance | verdict |",
+        "| entry | seeds (remap) | final task competence: submitted | under the remap "
+        "| tolerance | verdict |",
         "|---|---|---|---|---|---|",
     ]
-    for name, result in results.items():
+    for name, result in sorted(results.items(), key=lambda i: (-i[1]["own_mean"], i[0])):
         drawn = ", ".join(
             f"{seed} {Remap(tuple(r['perm']), tuple(r['signs']))}"
             for seed, r in zip(result["seeds"], result["remaps"], strict=True)
         )
         own = " / ".join(f"{v:.2f}" for v in result["own_final"])
         remapped = " / ".join(f"{v:.2f}" for v in result["remapped_final"])
+        entry = markdown_text(f"{name.split('.json')[0]} / {result['system']}")
         lines.append(
-            f"| {name} / {result['system']} | {drawn} | {result['own_mean']:.2f} ({own}) | "
+            f"| {entry} | {drawn} | {result['own_mean']:.2f} ({own}) | "
             f"{result['remapped_mean']:.2f} ({remapped}) | {result['tolerance']:.2f} | "
             f"{'passes' if result['passed'] else 'fails'} |"
         )
-    return [line.replace("_", "\\_") for line in lines]
+    return lines

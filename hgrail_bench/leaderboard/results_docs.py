@@ -38,7 +38,7 @@ spaces):
   (one column per goal depth) and ``CURVE.METRIC`` (the mean over tasks of a metric's mean
   over seeds).
 
-Nine kinds of block read committed files instead (paths from the repository's root), each
+Ten kinds of block read committed files instead (paths from the repository's root), each
 recomputed from its files every time (a second or two), so that ``--cached`` needs nothing
 stored for them:
 
@@ -65,6 +65,8 @@ stored for them:
 - ``results:runs``: ``hgrail-bench bench --runs NAMES --json``'s timed runs (``file=``, a list of
   benches or one): per benchmark, the wall and CPU time, median (range), with the
   references and the records' agreement with the reference entries.
+- ``results:audit``: ``hgrail-bench audit FILES --json``'s file (``file=``): the motor-remap
+  audit of each entry, its seeds and remaps, its finals submitted and remapped, the verdict.
 """
 
 from __future__ import annotations
@@ -859,6 +861,14 @@ def _markdown(header: Sequence[str]) -> list[str]:
     return ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
 
 
+def audit_block(block: Block, root: Path) -> list[str]:
+    """The table of a ``results:audit`` block: ``hgrail-bench audit --json``'s file
+    (``file=``), one row per audited entry (:func:`~hgrail_bench.leaderboard.audit.audit_table`)."""
+    from .audit import audit_table
+
+    return audit_table(_json_file(block, root)["entries"])
+
+
 KINDS: dict[str, Callable[[Block, Sequence[Mapping[str, Any]]], list[str]]] = {
     "protocol": protocol_table,
     "suite": suite_table,
@@ -874,6 +884,7 @@ FILE_KINDS: dict[str, Callable[[Block, Path], list[str]]] = {
     "fidelity": fidelity_block,
     "learners": learners_block,
     "runs": runs_block,
+    "audit": audit_block,
 }
 
 
