@@ -155,6 +155,7 @@ FILE_BLOCKS = {
     "kinematic-bench": ("docs/speed.md", "139,264 (137,409-141,094)"),
     "seeds": ("docs/on_demand.md", "260, 140, 440"),
     "runs": ("docs/speed.md", "454 s"),
+    "audit": ("docs/metrics.md", "0.98 (0.93 / 1.00 / 1.00)"),
 }
 
 
