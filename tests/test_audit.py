@@ -19,6 +19,7 @@ from hgrail_bench.envs.remap import IDENTITY, Remap
 from hgrail_bench.envs.world import Perception
 from hgrail_bench.harness.config import RunConfig, parse_config
 from hgrail_bench.harness.protocol import UnitRun, build_agent
+from hgrail_bench.harness.shipped import DEFAULT_SUBMISSIONS_DIR
 from hgrail_bench.leaderboard import audit, tracks
 from hgrail_bench.leaderboard.replicate import raw_bytes, rerun_seed
 
@@ -234,6 +235,15 @@ def test_an_honest_learner_runs_under_the_remap() -> None:
     config = _tiny("hgrail", "hgrail", epochs=4, seeds=2)
     runs = _runs(config, "hgrail")
     result = audit.motor_audit(config, "hgrail", runs, 2, remaps=FIXED[:2])
+    assert result.passed, result.reason
+
+
+@pytest.mark.slow
+def test_the_reference_hgrail_entry_passes() -> None:
+    """The exp1 reference entry of H-GRAIL, one drawn seed under a drawn remap, as ``verify``
+    would audit it (about 10 s)."""
+    path = DEFAULT_SUBMISSIONS_DIR / "reference-exp1_hgrail.json.gz"
+    result = audit.audit_submission(path, count=1)
     assert result.passed, result.reason
 
 
