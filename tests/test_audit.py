@@ -137,6 +137,28 @@ def test_a_remap_moves_the_worlds_axes_as_it_says() -> None:
     assert str(world.action_remap) == "(-z, +x, +y)"
 
 
+def test_no_backend_steps_around_the_remap() -> None:
+    """Every backend's world moves through ``World.step``, where the remap is applied: no
+    subclass of ``World`` defines its own ``step`` (read from the source, since the robot's
+    module imports robosuite)."""
+    import ast
+
+    import hgrail_bench.envs as envs
+
+    worlds = {"World"}
+    found: dict[str, list[str]] = {}
+    for path in sorted(Path(envs.__file__).parent.glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if (
+                isinstance(node, ast.ClassDef)
+                and {b.id for b in node.bases if isinstance(b, ast.Name)} & worlds
+            ):
+                worlds.add(node.name)
+                found[node.name] = [f.name for f in node.body if isinstance(f, ast.FunctionDef)]
+    assert {"KinematicWorld", "BaxterWorld"} <= set(found)
+    assert [name for name, methods in found.items() if "step" in methods] == []
+
+
 def test_drawn_remaps_are_never_the_identity_and_cover_the_group() -> None:
     drawn = {Remap.draw() for _ in range(400)}
     assert IDENTITY not in drawn and all(not r.identity for r in drawn)
