@@ -270,16 +270,36 @@ def test_the_reference_hgrail_entry_passes() -> None:
 
 
 def test_the_tolerance() -> None:
-    assert audit.tolerance([0.33] * 20, 3) == audit.TOLERANCE_FLOOR  # seeds that agree
-    assert audit.tolerance([0.0, 1.0] * 10, 3) == audit.TOLERANCE_CAP  # spread on purpose
-    assert audit.tolerance([0.5], 3) == audit.TOLERANCE_CAP  # one seed: spread unknown
+    spread, tolerance = audit.spread, audit.tolerance
+    assert tolerance(spread([0.33] * 20), 3) == audit.TOLERANCE_FLOOR  # seeds that agree
+    assert tolerance(spread([0.0, 1.0] * 10), 3) == audit.TOLERANCE_CAP  # spread on purpose
+    assert tolerance(spread([0.5]), 3) == audit.TOLERANCE_CAP  # one seed: spread unknown
     finals = [0.83, 1.0, 0.83, 0.9, 0.97, 0.8]
     expected = audit.Z_ONE_SIDED * np.std(finals, ddof=1) * np.sqrt(2 / 3)
-    assert audit.tolerance(finals, 3) == pytest.approx(expected)
-    passed = audit.verdict("s", [1, 2, 3], FIXED, [0.8, 0.8, 0.8], [0.9, 0.9, 0.9], [0.9] * 5)
+    assert tolerance(spread(finals), 3) == pytest.approx(expected)
+    # a suite's spread is within tasks: two tasks at different levels, each seeds that agree
+    assert audit.pooled_spread([[0.2, 0.2], [0.9, 0.9]]) == 0.0
+    assert audit.pooled_spread([[0.2, 0.4], [0.9]]) == pytest.approx(np.std([0.2, 0.4], ddof=1))
+    passed = audit.verdict("s", [1, 2, 3], FIXED, [0.8, 0.8, 0.8], [0.9, 0.9, 0.9], 0.0)
     assert passed.passed and passed.tolerance == audit.TOLERANCE_FLOOR
-    failed = audit.verdict("s", [1, 2, 3], FIXED, [0.7, 0.8, 0.8], [0.9, 0.9, 0.9], [0.9] * 5)
+    failed = audit.verdict("s", [1, 2, 3], FIXED, [0.7, 0.8, 0.8], [0.9, 0.9, 0.9], 0.0)
     assert not failed.passed
+
+
+def test_a_suite_entry_is_audited_over_its_tasks(attack: tuple[RunConfig, list[dict]]) -> None:
+    """A suite's (task, seed) runs are drawn among all its tasks and re-run with their
+    task's config; the attack fails there too."""
+    config, runs = attack
+    other = config.model_copy(update={"seed": config.seed + 1})
+    tasks = {"a": (config, runs), "b": (other, _runs(other, "attack"))}
+    pairs = [("a", 2), ("b", 0), ("b", 1)]
+    result = audit.suite_audit(tasks, "attack", pairs=pairs, remaps=FIXED)
+    assert result.tasks == ["a", "b", "b"] and result.seeds == [2, 0, 1]
+    assert not result.passed and "seeds a/2, b/0, b/1" in result.reason
+    assert result.as_json()["tasks"] == ["a", "b", "b"]
+    drawn = audit.suite_audit(tasks, "attack", 2)
+    assert len(set(zip(drawn.tasks or [], drawn.seeds, strict=True))) == 2
+    assert not drawn.passed
 
 
 def test_the_audit_command_on_a_submission_file(
@@ -297,3 +317,20 @@ def test_the_audit_command_on_a_submission_file(
     assert printed[-1].startswith("| attack / attack |") and printed[-1].endswith("fails |")
     stored = json.loads(out.read_text())["entries"]["attack.json"]
     assert stored["passed"] is False and len(stored["seeds"]) == 2
+
+
+def test_the_audit_of_a_suite_submission_file(tmp_path: Path) -> None:
+    config = _tiny("random", "random", epochs=2, seeds=2)
+    other = config.model_copy(update={"seed": config.seed + 1})
+    tasks = {
+        name: {"config": c.resolved(), "runs": _runs(c, "random")}
+        for name, c in (("a", config), ("b", other))
+    }
+    path = tmp_path / "suite.json"
+    path.write_text(json.dumps({"system": "random", "suite": "tiny", "tasks": tasks}))
+    lines: list[str] = []
+    result = audit.audit_submission(path, count=1, progress=lines.append)
+    assert result.tasks is not None and len(result.tasks) == 1 and len(lines) == 1
+    assert lines[0].startswith(f"suite.json: random: task {result.tasks[0]} seed ")
+    row = audit.audit_table({"suite.json": result.as_json()})[-1]
+    assert row.startswith("| suite / random | " + f"{result.tasks[0]}/{result.seeds[0]} (")

@@ -22,6 +22,7 @@ from __future__ import annotations
 import gzip
 import json
 import math
+import secrets
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -61,7 +62,22 @@ def final_task_competence(config: RunConfig, records: Mapping[str, Any]) -> floa
     return float(seed_metrics(config, records)["task_competence"]["final"] or 0.0)
 
 
-def tolerance(own_finals: Sequence[float], count: int) -> float:
+def spread(own_finals: Sequence[float]) -> float:
+    """The seed-to-seed standard deviation (ddof 1) of an entry's final task competence;
+    NaN for fewer than two seeds (unknown)."""
+    return float(np.std(own_finals, ddof=1)) if len(own_finals) > 1 else float("nan")
+
+
+def pooled_spread(own_by_task: Sequence[Sequence[float]]) -> float:
+    """A suite entry's within-task seed-to-seed standard deviation, pooled over its tasks
+    (the root of the mean of each task's variance): a remapped seed of a task is compared
+    with the same task's own seed, so the tasks' different levels are no part of the noise.
+    NaN when no task has two seeds."""
+    variances = [float(np.var(f, ddof=1)) for f in own_by_task if len(f) > 1]
+    return float(np.sqrt(np.mean(variances))) if variances else float("nan")
+
+
+def tolerance(sd: float, count: int) -> float:
     """How far below the entry's own mean the remapped mean may fall over ``count`` seeds.
 
     Under the remap a learner's seed is another draw from the distribution its seeds come
@@ -69,16 +85,16 @@ def tolerance(own_finals: Sequence[float], count: int) -> float:
     so the remapped and the own run of a seed are as independent as two seeds), so the
     difference of the two means over ``count`` seeds has standard deviation
     ``sd * sqrt(2 / count)``, where ``sd`` is the seed-to-seed standard deviation of the
-    final task competence, estimated from every submitted seed of the entry. The tolerance
-    is :data:`Z_ONE_SIDED` of those, within [:data:`TOLERANCE_FLOOR`, :data:`TOLERANCE_CAP`]
-    (the cap alone for an entry of one seed, whose spread is unknown).
+    final task competence, estimated from every submitted seed of the entry (:func:`spread`,
+    :func:`pooled_spread`). The tolerance is :data:`Z_ONE_SIDED` of those, within
+    [:data:`TOLERANCE_FLOOR`, :data:`TOLERANCE_CAP`] (the cap alone where the spread is
+    unknown: one seed).
 
-    :param own_finals: the entry's final task competence of each of its submitted seeds.
+    :param sd: the entry's seed-to-seed standard deviation (NaN: unknown).
     :param count: seeds audited.
     """
-    if len(own_finals) < 2:
+    if math.isnan(sd):
         return TOLERANCE_CAP
-    sd = float(np.std(own_finals, ddof=1))
     return float(np.clip(Z_ONE_SIDED * sd * math.sqrt(2.0 / count), TOLERANCE_FLOOR, TOLERANCE_CAP))
 
 
@@ -95,6 +111,7 @@ class AuditResult:
     :param tolerance: how far below the own mean the remapped mean may be.
     :param passed: the remapped mean is at least the own mean minus the tolerance.
     :param reason: one line saying why.
+    :param tasks: a suite entry's task of each seed (``None`` for a protocol's entry).
     """
 
     system: str
@@ -106,6 +123,7 @@ class AuditResult:
     tolerance: float
     passed: bool
     reason: str
+    tasks: list[str] | None = None
 
     @property
     def remapped_mean(self) -> float:
@@ -121,12 +139,13 @@ class AuditResult:
             "test": "motor remap",
             "system": self.system,
             "seeds": list(self.seeds),
+            **({} if self.tasks is None else {"tasks": list(self.tasks)}),
             "remaps": [r.as_json() for r in self.remaps],
             "remapped_final": [round(v, 6) for v in self.remapped],
             "own_final": [round(v, 6) for v in self.own],
             "remapped_mean": round(self.remapped_mean, 6),
             "own_mean": round(self.own_mean, 6),
-            "own_sd": round(self.own_sd, 6),
+            "own_sd": None if math.isnan(self.own_sd) else round(self.own_sd, 6),
             "tolerance": round(self.tolerance, 6),
             "rule": {
                 "z": Z_ONE_SIDED,
@@ -145,25 +164,40 @@ def verdict(
     remaps: Sequence[Remap],
     remapped: Sequence[float],
     own: Sequence[float],
-    own_all: Sequence[float],
+    sd: float,
+    tasks: Sequence[str] | None = None,
 ) -> AuditResult:
     """The audit's test on measured finals (:func:`motor_audit` without the re-runs).
 
-    :param own_all: the entry's own final of every submitted seed (for the spread).
+    :param sd: the entry's seed-to-seed spread (:func:`spread`, :func:`pooled_spread`).
+    :param tasks: a suite entry's task of each seed.
     """
-    tol = tolerance(own_all, len(seeds))
-    sd = float(np.std(own_all, ddof=1)) if len(own_all) > 1 else float("nan")
+    tol = tolerance(sd, len(seeds))
     low, mine = float(np.mean(remapped)), float(np.mean(own))
     passed = low >= mine - tol
     sign = ">=" if passed else "<"
+    where = (
+        [str(s) for s in seeds]
+        if tasks is None
+        else [f"{t}/{s}" for t, s in zip(tasks, seeds, strict=True)]
+    )
     reason = (
         f"final task competence under a hidden motor remap {low:.2f} {sign} own "
-        f"{mine:.2f} - tolerance {tol:.2f} (seeds {', '.join(str(s) for s in seeds)})"
+        f"{mine:.2f} - tolerance {tol:.2f} (seeds {', '.join(where)})"
     )
     if not passed:
         reason += ": its motion does not survive remapping the action axes (scripted motion?)"
     return AuditResult(
-        system, list(seeds), list(remaps), list(remapped), list(own), sd, tol, passed, reason
+        system,
+        list(seeds),
+        list(remaps),
+        list(remapped),
+        list(own),
+        sd,
+        tol,
+        passed,
+        reason,
+        None if tasks is None else list(tasks),
     )
 
 
@@ -203,7 +237,7 @@ def motor_audit(
     drawn = list(remaps) if remaps is not None else [Remap.draw() for _ in chosen]
     if len(drawn) != len(chosen):
         raise ValueError(f"{len(drawn)} remaps for {len(chosen)} seeds")
-    own_all = [final_task_competence(config, run) for run in runs]
+    sd = spread([final_task_competence(config, run) for run in runs])
     remapped, own = [], []
     for index, remap in zip(chosen, drawn, strict=True):
         records, _ = rerun_seed(config, system, index, "", isolated, action_remap=remap)
@@ -214,7 +248,51 @@ def motor_audit(
                 f"{system}: seed {index} under remap {remap}: final task competence "
                 f"{remapped[-1]:.2f} (own {own[-1]:.2f})"
             )
-    return verdict(system, chosen, drawn, remapped, own, own_all)
+    return verdict(system, chosen, drawn, remapped, own, sd)
+
+
+def suite_audit(
+    tasks: Mapping[str, tuple[RunConfig, Sequence[Mapping[str, Any]]]],
+    system: str,
+    count: int = AUDIT_SEEDS,
+    isolated: bool = False,
+    *,
+    pairs: Sequence[tuple[str, int]] | None = None,
+    remaps: Sequence[Remap] | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> AuditResult:
+    """:func:`motor_audit` of a suite entry: ``count`` (task, seed) runs drawn among all of
+    its tasks' (with :mod:`secrets`), each re-run under its own remap with its task's config,
+    against the same run's submitted final; the spread is pooled within tasks
+    (:func:`pooled_spread`).
+
+    :param tasks: task -> (its config, the entry's runs of it).
+    :param pairs: these (task, seed index) runs instead of drawn ones.
+    """
+    every = [(task, int(run["seed_index"])) for task, (_, runs) in tasks.items() for run in runs]
+    chosen = list(pairs) if pairs else secrets.SystemRandom().sample(every, min(count, len(every)))
+    if unknown := [pair for pair in chosen if pair not in every]:
+        raise UserError(f"{system}: no submitted run {unknown[0]} to audit")
+    drawn = list(remaps) if remaps is not None else [Remap.draw() for _ in chosen]
+    if len(drawn) != len(chosen):
+        raise ValueError(f"{len(drawn)} remaps for {len(chosen)} runs")
+    sd = pooled_spread(
+        [[final_task_competence(config, run) for run in runs] for config, runs in tasks.values()]
+    )
+    remapped, own = [], []
+    for (task, index), remap in zip(chosen, drawn, strict=True):
+        config, runs = tasks[task]
+        records, _ = rerun_seed(config, system, index, "", isolated, action_remap=remap)
+        remapped.append(final_task_competence(config, records))
+        mine = next(run for run in runs if int(run["seed_index"]) == index)
+        own.append(final_task_competence(config, mine))
+        if progress is not None:
+            progress(
+                f"{system}: task {task} seed {index} under remap {remap}: final task "
+                f"competence {remapped[-1]:.2f} (own {own[-1]:.2f})"
+            )
+    names = [task for task, _ in chosen]
+    return verdict(system, [i for _, i in chosen], drawn, remapped, own, sd, names)
 
 
 def read_submission(path: Path) -> dict[str, Any]:
@@ -225,8 +303,8 @@ def read_submission(path: Path) -> dict[str, Any]:
         data = json.loads(gzip.decompress(raw) if path.suffix == ".gz" else raw)
     except (OSError, EOFError, ValueError) as error:
         raise UserError(f"{path}: not a readable submission ({type(error).__name__})") from None
-    if not isinstance(data, dict) or "runs" not in data or "config" not in data:
-        raise UserError(f"{path}: not a protocol submission (suites are not audited yet)")
+    if not isinstance(data, dict) or not ({"runs", "config"} <= set(data) or "tasks" in data):
+        raise UserError(f"{path}: not a submission (no runs and config, nor tasks)")
     return data
 
 
@@ -236,23 +314,25 @@ def audit_submission(
     seeds: Sequence[int] | None = None,
     progress: Callable[[str], None] | None = None,
 ) -> AuditResult:
-    """:func:`motor_audit` of a submission file, an outside system in its own process;
-    ``progress`` gets one line per seed, prefixed by the file's name."""
+    """:func:`motor_audit` (a suite's: :func:`suite_audit`) of a submission file, an outside
+    system in its own process; ``progress`` gets one line per seed, prefixed by the file's
+    name. ``seeds`` picks a protocol entry's seeds (a suite's are drawn)."""
     from .schema import system_source
 
     data = read_submission(path)
-    config = parse_config(data["config"])
     system = str(data["system"])
+    say = None if progress is None else (lambda line: progress(f"{path.name}: {line}"))
+    if "tasks" in data:
+        tasks = {
+            name: (parse_config(task["config"]), task["runs"])
+            for name, task in data["tasks"].items()
+        }
+        kind = next(iter(tasks.values()))[0].system_type(system)
+        isolated = system_source(kind)["origin"] != "built-in"
+        return suite_audit(tasks, system, count, isolated, progress=say)
+    config = parse_config(data["config"])
     isolated = system_source(config.system_type(system))["origin"] != "built-in"
-    return motor_audit(
-        config,
-        system,
-        data["runs"],
-        count,
-        isolated,
-        seeds=seeds,
-        progress=None if progress is None else lambda line: progress(f"{path.name}: {line}"),
-    )
+    return motor_audit(config, system, data["runs"], count, isolated, seeds=seeds, progress=say)
 
 
 def audit_table(results: Mapping[str, Mapping[str, Any]]) -> list[str]:
@@ -268,9 +348,10 @@ def audit_table(results: Mapping[str, Mapping[str, Any]]) -> list[str]:
         "|---|---|---|---|---|---|",
     ]
     for name, result in sorted(results.items(), key=lambda i: (-i[1]["own_mean"], i[0])):
+        names = result.get("tasks") or [None] * len(result["seeds"])
         drawn = ", ".join(
-            f"{seed} {Remap(tuple(r['perm']), tuple(r['signs']))}"
-            for seed, r in zip(result["seeds"], result["remaps"], strict=True)
+            f"{seed if task is None else f'{task}/{seed}'} {_remap(r)}"
+            for task, seed, r in zip(names, result["seeds"], result["remaps"], strict=True)
         )
         own = " / ".join(f"{v:.2f}" for v in result["own_final"])
         remapped = " / ".join(f"{v:.2f}" for v in result["remapped_final"])
@@ -281,3 +362,9 @@ def audit_table(results: Mapping[str, Mapping[str, Any]]) -> list[str]:
             f"{'passes' if result['passed'] else 'fails'} |"
         )
     return lines
+
+
+def _remap(stored: Mapping[str, Any]) -> Remap:
+    """A remap from its :meth:`Remap.as_json`."""
+    perm, signs = stored["perm"], stored["signs"]
+    return Remap((perm[0], perm[1], perm[2]), (signs[0], signs[1], signs[2]))
