@@ -334,3 +334,20 @@ def test_the_audit_of_a_suite_submission_file(tmp_path: Path) -> None:
     assert lines[0].startswith(f"suite.json: random: task {result.tasks[0]} seed ")
     row = audit.audit_table({"suite.json": result.as_json()})[-1]
     assert row.startswith("| suite / random | " + f"{result.tasks[0]}/{result.seeds[0]} (")
+
+
+def test_the_ledger_verdict_of_a_file() -> None:
+    """A failed audit is conclusive; else the latest pass; never audited: ``None``. Audit
+    lines carry their verdict under their own key, beside the file's re-run lines."""
+    ok = audit.verdict("s", [1, 2, 3], FIXED, [0.9] * 3, [0.9] * 3, 0.0)
+    bad = audit.verdict("s", [4, 5, 6], FIXED, [0.0] * 3, [0.9] * 3, 0.0)
+    base = {"file": "f.json", "sha256": "abc"}
+    rerun = {**base, "passed": True, "seeds": {"exp1": [1, 2]}}
+    lines = [rerun, audit.ledger_line(ok, base), {**audit.ledger_line(bad, base), "sha256": "x"}]
+    assert audit.ledger_verdict(lines, "abc") == ok.as_json()
+    assert audit.ledger_verdict(lines, "x") == bad.as_json()
+    assert audit.ledger_verdict(lines, "none") is None
+    lines.append(audit.ledger_line(bad, base))
+    lines.append(audit.ledger_line(ok, base))
+    assert audit.ledger_verdict(lines, "abc") == bad.as_json()
+    assert "passed" not in audit.ledger_line(ok, base) and "seeds" not in audit.ledger_line(ok, {})

@@ -56,6 +56,29 @@ TOLERANCE_FLOOR = 0.10
 TOLERANCE_CAP = 0.30
 
 
+#: the key of a ledger line that records a motor-remap audit, holding its
+#: :meth:`AuditResult.as_json` (the line has no ``passed`` or ``seeds`` of its own, which
+#: are a replication's: ``ledger.standing`` must skip such lines)
+LEDGER_KEY = "motor_audit"
+
+
+def ledger_line(result: AuditResult, base: Mapping[str, Any]) -> dict[str, Any]:
+    """A ledger line of an audit: ``base`` (the file, its sha256, name, system, when, cpu,
+    versions, commit: as a re-run's line) and the verdict under :data:`LEDGER_KEY`."""
+    return {**base, LEDGER_KEY: result.as_json()}
+
+
+def ledger_verdict(lines: Sequence[Mapping[str, Any]], digest: str) -> dict[str, Any] | None:
+    """The ledger's motor-remap verdict on the file whose SHA-256 is ``digest``: its first
+    failed audit (a failure is conclusive, as a failed re-run is), else its latest passed one;
+    ``None`` when it was never audited. What ``entry["motor_audit"]`` takes (``tracks.py``)."""
+    audits = [
+        line[LEDGER_KEY] for line in lines if line.get("sha256") == digest and LEDGER_KEY in line
+    ]
+    failed = [a for a in audits if not a["passed"]]
+    return dict(failed[0]) if failed else (dict(audits[-1]) if audits else None)
+
+
 def final_task_competence(config: RunConfig, records: Mapping[str, Any]) -> float:
     """One seed's final task competence (``summarize``'s per-seed ``final``: the mean of the
     last ``metrics.final_fraction`` of its evaluations)."""
