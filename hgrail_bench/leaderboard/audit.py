@@ -37,12 +37,14 @@ from ..harness.metrics import seed_metrics
 from .replicate import draw_seeds, rerun_seed
 
 #: seeds re-run under a remap (each its own): with the tolerance below, enough to separate
-#: a learner from scripted motion (which falls by 0.6-0.9, ``docs/metrics.md``) at an
-#: affordable cost (three re-runs of the entry's seeds, as many as ``verify --rerun 3``).
+#: a learner from scripted motion (the delayed-scripting agent of ``tests/test_audit.py``
+#: falls by 0.72-0.89 over three seeds, whichever the remaps) at an affordable cost (three
+#: re-runs of the entry's seeds, as many as ``verify --rerun 3``).
 AUDIT_SEEDS = 3
-#: the one-sided normal quantile of the test: a learner whose outcomes a remap does not
-#: change fails it with probability 0.001 (a false failure moves an honest entry out of its
-#: track, so it is kept rare; scripted motion falls several tolerances below).
+#: the one-sided normal quantile of 0.001: a learner whose outcomes a remap does not change
+#: fails the test with probability about 0.001 (the normal approximation of a difference of
+#: means; a false failure moves an honest entry out of its track, so it is kept rare, while
+#: scripted motion falls several tolerances below).
 Z_ONE_SIDED = 3.09
 #: the smallest tolerance: one goal lost at every final evaluation of one of the three seeds
 #: costs 1 / (6 goals x 3 seeds) = 0.056 of the mean, and an entry whose seeds agree
