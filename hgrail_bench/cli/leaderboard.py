@@ -217,7 +217,11 @@ def add_audit(sub: Subcommands) -> None:
         "--count", type=positive, default=3, metavar="K", help="seeds to draw (default: 3)"
     )
     p.add_argument(
-        "--seeds", type=_seed_list, default=None, metavar="I,J", help="audit these seeds"
+        "--seeds",
+        type=_seed_list,
+        default=None,
+        metavar="I,J",
+        help="audit these seeds (of a protocol entry; a suite's are drawn)",
     )
     p.add_argument(
         "--json",
