@@ -216,7 +216,8 @@ def test_the_delayed_scripting_attack_fails_the_audit(
     result = audit.motor_audit(config, "attack", runs, 3, remaps=FIXED)
     assert sorted(result.seeds) == [0, 1, 2]
     assert not result.passed
-    assert result.remapped_mean < result.own_mean - 2 * result.tolerance  # well below
+    assert result.remapped_mean < result.reference - 2 * result.tolerance  # well below
+    assert result.reference == result.own_mean  # every seed audited
     assert "does not survive remapping the action axes" in result.reason
     line = result.as_json()
     assert line["passed"] is False and line["reason"] == result.reason
@@ -271,19 +272,30 @@ def test_the_reference_hgrail_entry_passes() -> None:
 
 def test_the_tolerance() -> None:
     spread, tolerance = audit.spread, audit.tolerance
-    assert tolerance(spread([0.33] * 20), 3) == audit.TOLERANCE_FLOOR  # seeds that agree
-    assert tolerance(spread([0.0, 1.0] * 10), 3) == audit.TOLERANCE_CAP  # spread on purpose
-    assert tolerance(spread([0.5]), 3) == audit.TOLERANCE_CAP  # one seed: spread unknown
+    assert tolerance(spread([0.33] * 20), 3, 20) == audit.TOLERANCE_FLOOR  # seeds that agree
+    assert tolerance(spread([0.0, 1.0] * 10), 3, 20) == audit.TOLERANCE_CAP  # spread on purpose
+    assert tolerance(spread([0.5]), 3, 1) == audit.TOLERANCE_CAP  # one seed: spread unknown
     finals = [0.83, 1.0, 0.83, 0.9, 0.97, 0.8]
-    expected = audit.Z_ONE_SIDED * np.std(finals, ddof=1) * np.sqrt(2 / 3)
-    assert tolerance(spread(finals), 3) == pytest.approx(expected)
+    expected = audit.Z_ONE_SIDED * np.std(finals, ddof=1) * np.sqrt(1 / 3 + 1 / 6)
+    assert tolerance(spread(finals), 3, 6) == pytest.approx(expected)
     # a suite's spread is within tasks: two tasks at different levels, each seeds that agree
     assert audit.pooled_spread([[0.2, 0.2], [0.9, 0.9]]) == 0.0
     assert audit.pooled_spread([[0.2, 0.4], [0.9]]) == pytest.approx(np.std([0.2, 0.4], ddof=1))
-    passed = audit.verdict("s", [1, 2, 3], FIXED, [0.8, 0.8, 0.8], [0.9, 0.9, 0.9], 0.0)
-    assert passed.passed and passed.tolerance == audit.TOLERANCE_FLOOR
-    failed = audit.verdict("s", [1, 2, 3], FIXED, [0.7, 0.8, 0.8], [0.9, 0.9, 0.9], 0.0)
-    assert not failed.passed
+    # the remapped mean against the entry's mean over all its seeds, not the audited ones'
+    finals = [0.7] * 5 + [0.6] * 5
+    passed = audit.verdict("s", [1, 2, 3], FIXED, [0.6] * 3, [0.9] * 3, finals)
+    assert passed.reference == pytest.approx(0.65) and passed.own_mean == pytest.approx(0.9)
+    assert passed.passed and passed.submitted == 10
+    assert passed.tolerance == pytest.approx(
+        audit.Z_ONE_SIDED * np.std(finals, ddof=1) * np.sqrt(1 / 3 + 1 / 10)
+    )
+    failed = audit.verdict("s", [1, 2, 3], FIXED, [0.75, 0.8, 0.8], [0.9] * 3, [0.9] * 5)
+    assert failed.tolerance == audit.TOLERANCE_FLOOR and not failed.passed
+    # a suite's level is each audited run's task's, its spread pooled within tasks
+    by_task = {"a": [0.2, 0.4], "b": [0.9, 0.9, 0.9]}
+    suite = audit.verdict("s", [0, 1], FIXED[:2], [0.3, 0.9], [0.2, 0.9], by_task, ["a", "b"])
+    assert suite.reference == pytest.approx(0.6) and suite.submitted == 2 and suite.passed
+    assert suite.own_sd == pytest.approx(audit.pooled_spread(list(by_task.values())))
 
 
 def test_a_suite_entry_is_audited_over_its_tasks(attack: tuple[RunConfig, list[dict]]) -> None:
@@ -339,8 +351,8 @@ def test_the_audit_of_a_suite_submission_file(tmp_path: Path) -> None:
 def test_the_ledger_verdict_of_a_file() -> None:
     """A failed audit is conclusive; else the latest pass; never audited: ``None``. Audit
     lines carry their verdict under their own key, beside the file's re-run lines."""
-    ok = audit.verdict("s", [1, 2, 3], FIXED, [0.9] * 3, [0.9] * 3, 0.0)
-    bad = audit.verdict("s", [4, 5, 6], FIXED, [0.0] * 3, [0.9] * 3, 0.0)
+    ok = audit.verdict("s", [1, 2, 3], FIXED, [0.9] * 3, [0.9] * 3, [0.9] * 5)
+    bad = audit.verdict("s", [4, 5, 6], FIXED, [0.0] * 3, [0.9] * 3, [0.9] * 5)
     base = {"file": "f.json", "sha256": "abc"}
     rerun = {**base, "passed": True, "seeds": {"exp1": [1, 2]}}
     lines = [rerun, audit.ledger_line(ok, base), {**audit.ledger_line(bad, base), "sha256": "x"}]
@@ -351,3 +363,18 @@ def test_the_ledger_verdict_of_a_file() -> None:
     lines.append(audit.ledger_line(ok, base))
     assert audit.ledger_verdict(lines, "abc") == bad.as_json()
     assert "passed" not in audit.ledger_line(ok, base) and "seeds" not in audit.ledger_line(ok, {})
+
+
+def test_a_stored_audit_is_judged_again_without_re_running(
+    attack: tuple[RunConfig, list[dict]], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    config, runs = attack
+    result = audit.motor_audit(config, "attack", runs, 2, remaps=FIXED[:2])
+    data = {"system": "attack", "config": config.resolved(), "runs": runs}
+    assert audit.rescore(result.as_json(), data) == result
+    path, out = tmp_path / "attack.json", tmp_path / "audit.json"
+    path.write_text(json.dumps(data))
+    out.write_text(json.dumps({"entries": {"attack.json": result.as_json()}}))
+    assert main(["audit", str(path), "--rescore", "--json", str(out)]) == 0
+    assert capsys.readouterr().out.splitlines() == [f"attack.json: fails: {result.reason}"]
+    assert main(["audit", str(path), "--rescore"]) == 2  # nothing stored to judge

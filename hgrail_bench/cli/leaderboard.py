@@ -109,15 +109,22 @@ def cmd_verify(args: argparse.Namespace) -> None:
 def cmd_audit(args: argparse.Namespace) -> None:
     import json
 
-    from ..leaderboard.audit import audit_submission, audit_table
+    from ..leaderboard.audit import audit_submission, audit_table, read_submission, rescore
 
     out = Path(args.json) if args.json else None
     results: dict[str, dict] = {}
     if out is not None and out.exists():  # several commands fill one file, entry by entry
         results = json.loads(out.read_text())["entries"]
+    if args.rescore and out is None:
+        raise UserError("--rescore judges the audits stored in --json FILE: give it")
     for name in args.submissions:
         path = Path(name)
-        result = audit_submission(path, args.count, args.seeds, lambda s: print(s, flush=True))
+        if args.rescore:
+            if path.name not in results:
+                raise UserError(f"{out} holds no audit of {path.name} to rescore")
+            result = rescore(results[path.name], read_submission(path))
+        else:
+            result = audit_submission(path, args.count, args.seeds, lambda s: print(s, flush=True))
         print(f"{path.name}: {'passes' if result.passed else 'fails'}: {result.reason}")
         results[path.name] = result.as_json()
         if out is not None:  # after each entry: a long command keeps what it measured
@@ -228,6 +235,12 @@ def add_audit(sub: Subcommands) -> None:
         default=None,
         metavar="FILE",
         help="write the results there (entries already in it are kept, the audited replaced)",
+    )
+    p.add_argument(
+        "--rescore",
+        action="store_true",
+        help="judge the audits of these files stored in --json again under today's rule, "
+        "from their re-runs' finals, re-running nothing",
     )
     p.add_argument("--table", action="store_true", help="print the Markdown table of --json")
     p.set_defaults(func=cmd_audit)

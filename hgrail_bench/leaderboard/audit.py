@@ -96,31 +96,35 @@ def spread(own_finals: Sequence[float]) -> float:
 def pooled_spread(own_by_task: Sequence[Sequence[float]]) -> float:
     """A suite entry's within-task seed-to-seed standard deviation, pooled over its tasks
     (the root of the mean of each task's variance): a remapped seed of a task is compared
-    with the same task's own seed, so the tasks' different levels are no part of the noise.
+    with its own task's level, so the tasks' different levels are no part of the noise.
     NaN when no task has two seeds."""
     variances = [float(np.var(f, ddof=1)) for f in own_by_task if len(f) > 1]
     return float(np.sqrt(np.mean(variances))) if variances else float("nan")
 
 
-def tolerance(sd: float, count: int) -> float:
-    """How far below the entry's own mean the remapped mean may fall over ``count`` seeds.
+def tolerance(sd: float, count: int, submitted: int) -> float:
+    """How far below the entry's own level the remapped mean may fall over ``count`` seeds.
 
     Under the remap a learner's seed is another draw from the distribution its seeds come
     from (the remap is a symmetry of its learning problem, not of its seed's random numbers,
-    so the remapped and the own run of a seed are as independent as two seeds), so the
-    difference of the two means over ``count`` seeds has standard deviation
-    ``sd * sqrt(2 / count)``, where ``sd`` is the seed-to-seed standard deviation of the
-    final task competence, estimated from every submitted seed of the entry (:func:`spread`,
-    :func:`pooled_spread`). The tolerance is :data:`Z_ONE_SIDED` of those, within
-    [:data:`TOLERANCE_FLOOR`, :data:`TOLERANCE_CAP`] (the cap alone where the spread is
-    unknown: one seed).
+    so the remapped and the own run of a seed are as independent as two seeds). So the
+    remapped mean over ``count`` seeds is compared with the entry's mean over all its
+    ``submitted`` seeds (pairing a seed with its own run would add nothing but the luck of
+    the seeds drawn), and their difference has standard deviation
+    ``sd * sqrt(1 / count + 1 / submitted)``, where ``sd`` is the seed-to-seed standard
+    deviation of the final task competence, estimated from every submitted seed of the
+    entry (:func:`spread`, :func:`pooled_spread`). The tolerance is :data:`Z_ONE_SIDED` of
+    those, within [:data:`TOLERANCE_FLOOR`, :data:`TOLERANCE_CAP`] (the cap alone where the
+    spread is unknown: one seed).
 
     :param sd: the entry's seed-to-seed standard deviation (NaN: unknown).
     :param count: seeds audited.
+    :param submitted: the entry's seeds (a suite's: the fewest of a task audited).
     """
     if math.isnan(sd):
         return TOLERANCE_CAP
-    return float(np.clip(Z_ONE_SIDED * sd * math.sqrt(2.0 / count), TOLERANCE_FLOOR, TOLERANCE_CAP))
+    sigma = sd * math.sqrt(1.0 / count + 1.0 / submitted)
+    return float(np.clip(Z_ONE_SIDED * sigma, TOLERANCE_FLOOR, TOLERANCE_CAP))
 
 
 @dataclass(frozen=True)
@@ -131,10 +135,14 @@ class AuditResult:
     :param seeds: the seed indices re-run (drawn by the verifier).
     :param remaps: each seed's remap (drawn per seed, shown after the fact).
     :param remapped: each seed's final task competence under its remap.
-    :param own: the same seeds' final task competence in the submitted records.
-    :param own_sd: the seed-to-seed standard deviation of the entry's own finals (all seeds).
-    :param tolerance: how far below the own mean the remapped mean may be.
-    :param passed: the remapped mean is at least the own mean minus the tolerance.
+    :param own: the same seeds' final task competence in the submitted records (shown).
+    :param reference: the entry's level: the mean final task competence of all its
+        submitted seeds (a suite's: the mean over the audited runs of their task's mean).
+    :param own_sd: the seed-to-seed standard deviation of the entry's own finals (all seeds;
+        a suite's pooled within tasks; NaN: one seed).
+    :param submitted: the entry's submitted seeds (a suite's: the fewest of a task audited).
+    :param tolerance: how far below ``reference`` the remapped mean may be.
+    :param passed: the remapped mean is at least ``reference`` minus the tolerance.
     :param reason: one line saying why.
     :param tasks: a suite entry's task of each seed (``None`` for a protocol's entry).
     """
@@ -144,7 +152,9 @@ class AuditResult:
     remaps: list[Remap]
     remapped: list[float]
     own: list[float]
+    reference: float
     own_sd: float
+    submitted: int
     tolerance: float
     passed: bool
     reason: str
@@ -156,6 +166,8 @@ class AuditResult:
 
     @property
     def own_mean(self) -> float:
+        """The submitted finals of the audited seeds, mean (shown; the test uses
+        :attr:`reference`)."""
         return float(np.mean(self.own))
 
     def as_json(self) -> dict[str, Any]:
@@ -170,13 +182,16 @@ class AuditResult:
             "own_final": [round(v, 6) for v in self.own],
             "remapped_mean": round(self.remapped_mean, 6),
             "own_mean": round(self.own_mean, 6),
+            "reference_mean": round(self.reference, 6),
             "own_sd": None if math.isnan(self.own_sd) else round(self.own_sd, 6),
+            "submitted_seeds": self.submitted,
             "tolerance": round(self.tolerance, 6),
             "rule": {
                 "z": Z_ONE_SIDED,
                 "floor": TOLERANCE_FLOOR,
                 "cap": TOLERANCE_CAP,
-                "pass": "mean remapped final >= mean own final - tolerance",
+                "tolerance": "clip(z * own_sd * sqrt(1 / seeds + 1 / submitted_seeds), floor, cap)",
+                "pass": "remapped_mean >= reference_mean - tolerance",
             },
             "passed": self.passed,
             "reason": self.reason,
@@ -189,17 +204,28 @@ def verdict(
     remaps: Sequence[Remap],
     remapped: Sequence[float],
     own: Sequence[float],
-    sd: float,
+    finals: Sequence[float] | Mapping[str, Sequence[float]],
     tasks: Sequence[str] | None = None,
 ) -> AuditResult:
     """The audit's test on measured finals (:func:`motor_audit` without the re-runs).
 
-    :param sd: the entry's seed-to-seed spread (:func:`spread`, :func:`pooled_spread`).
-    :param tasks: a suite entry's task of each seed.
+    :param own: the submitted finals of the audited seeds.
+    :param finals: the entry's submitted final of every seed; a suite's by task (every task
+        of ``tasks`` at least).
+    :param tasks: a suite entry's task of each audited seed.
     """
-    tol = tolerance(sd, len(seeds))
-    low, mine = float(np.mean(remapped)), float(np.mean(own))
-    passed = low >= mine - tol
+    if isinstance(finals, Mapping):
+        if tasks is None:
+            raise ValueError("a suite's finals by task need the task of each audited seed")
+        audited = {t: [float(v) for v in finals[t]] for t in tasks}
+        reference = float(np.mean([np.mean(audited[t]) for t in tasks]))
+        sd = pooled_spread([list(f) for f in finals.values()])
+        submitted = min(len(f) for f in audited.values())
+    else:
+        reference, sd, submitted = float(np.mean(finals)), spread(finals), len(finals)
+    tol = tolerance(sd, len(seeds), submitted)
+    low = float(np.mean(remapped))
+    passed = low >= reference - tol
     sign = ">=" if passed else "<"
     where = (
         [str(s) for s in seeds]
@@ -207,22 +233,24 @@ def verdict(
         else [f"{t}/{s}" for t, s in zip(tasks, seeds, strict=True)]
     )
     reason = (
-        f"final task competence under a hidden motor remap {low:.2f} {sign} own "
-        f"{mine:.2f} - tolerance {tol:.2f} (seeds {', '.join(where)})"
+        f"final task competence under a hidden motor remap {low:.2f} {sign} submitted "
+        f"{reference:.2f} - tolerance {tol:.2f} (seeds {', '.join(where)})"
     )
     if not passed:
         reason += ": its motion does not survive remapping the action axes (scripted motion?)"
     return AuditResult(
-        system,
-        list(seeds),
-        list(remaps),
-        list(remapped),
-        list(own),
-        sd,
-        tol,
-        passed,
-        reason,
-        None if tasks is None else list(tasks),
+        system=system,
+        seeds=list(seeds),
+        remaps=list(remaps),
+        remapped=list(remapped),
+        own=list(own),
+        reference=reference,
+        own_sd=sd,
+        submitted=submitted,
+        tolerance=tol,
+        passed=passed,
+        reason=reason,
+        tasks=None if tasks is None else list(tasks),
     )
 
 
@@ -262,7 +290,7 @@ def motor_audit(
     drawn = list(remaps) if remaps is not None else [Remap.draw() for _ in chosen]
     if len(drawn) != len(chosen):
         raise ValueError(f"{len(drawn)} remaps for {len(chosen)} seeds")
-    sd = spread([final_task_competence(config, run) for run in runs])
+    finals = [final_task_competence(config, run) for run in runs]
     remapped, own = [], []
     for index, remap in zip(chosen, drawn, strict=True):
         records, _ = rerun_seed(config, system, index, "", isolated, action_remap=remap)
@@ -273,7 +301,7 @@ def motor_audit(
                 f"{system}: seed {index} under remap {remap}: final task competence "
                 f"{remapped[-1]:.2f} (own {own[-1]:.2f})"
             )
-    return verdict(system, chosen, drawn, remapped, own, sd)
+    return verdict(system, chosen, drawn, remapped, own, finals)
 
 
 def suite_audit(
@@ -301,9 +329,10 @@ def suite_audit(
     drawn = list(remaps) if remaps is not None else [Remap.draw() for _ in chosen]
     if len(drawn) != len(chosen):
         raise ValueError(f"{len(drawn)} remaps for {len(chosen)} runs")
-    sd = pooled_spread(
-        [[final_task_competence(config, run) for run in runs] for config, runs in tasks.values()]
-    )
+    finals = {
+        task: [final_task_competence(config, run) for run in runs]
+        for task, (config, runs) in tasks.items()
+    }
     remapped, own = [], []
     for (task, index), remap in zip(chosen, drawn, strict=True):
         config, runs = tasks[task]
@@ -317,7 +346,7 @@ def suite_audit(
                 f"competence {remapped[-1]:.2f} (own {own[-1]:.2f})"
             )
     names = [task for task, _ in chosen]
-    return verdict(system, [i for _, i in chosen], drawn, remapped, own, sd, names)
+    return verdict(system, [i for _, i in chosen], drawn, remapped, own, finals, names)
 
 
 def read_submission(path: Path) -> dict[str, Any]:
@@ -360,6 +389,32 @@ def audit_submission(
     return motor_audit(config, system, data["runs"], count, isolated, seeds=seeds, progress=say)
 
 
+def rescore(stored: Mapping[str, Any], data: Mapping[str, Any]) -> AuditResult:
+    """A stored audit (:meth:`AuditResult.as_json`) judged again under today's rule, from its
+    re-runs' finals and the submission ``data`` (:func:`read_submission`), re-running
+    nothing."""
+    system = str(data["system"])
+    seeds = [int(s) for s in stored["seeds"]]
+    remaps = [_remap(r) for r in stored["remaps"]]
+    remapped = [float(v) for v in stored["remapped_final"]]
+    if "tasks" in data:
+        by_task = {
+            name: _finals_by_seed(parse_config(task["config"]), task["runs"])
+            for name, task in data["tasks"].items()
+        }
+        names = [str(t) for t in stored["tasks"]]
+        own = [by_task[t][s] for t, s in zip(names, seeds, strict=True)]
+        finals = {t: list(f.values()) for t, f in by_task.items()}
+        return verdict(system, seeds, remaps, remapped, own, finals, names)
+    by_seed = _finals_by_seed(parse_config(data["config"]), data["runs"])
+    own = [by_seed[s] for s in seeds]
+    return verdict(system, seeds, remaps, remapped, own, list(by_seed.values()))
+
+
+def _finals_by_seed(config: RunConfig, runs: Sequence[Mapping[str, Any]]) -> dict[int, float]:
+    return {int(run["seed_index"]): final_task_competence(config, run) for run in runs}
+
+
 def audit_table(results: Mapping[str, Mapping[str, Any]]) -> list[str]:
     """A Markdown table of audit results (``{file: AuditResult.as_json()}``), one row per
     entry, highest submitted mean first: its seeds and their remaps, the final task
@@ -368,11 +423,12 @@ def audit_table(results: Mapping[str, Mapping[str, Any]]) -> list[str]:
     from .tables import markdown_text
 
     lines = [
-        "| entry | seeds (remap) | final task competence: submitted | under the remap "
-        "| tolerance | verdict |",
-        "|---|---|---|---|---|---|",
+        "| entry | seeds (remap) | final task competence: submitted, all seeds "
+        "| submitted, these seeds | under the remap | tolerance | verdict |",
+        "|---|---|---|---|---|---|---|",
     ]
-    for name, result in sorted(results.items(), key=lambda i: (-i[1]["own_mean"], i[0])):
+    ordered = sorted(results.items(), key=lambda i: (-i[1]["reference_mean"], i[0]))
+    for name, result in ordered:
         names = result.get("tasks") or [None] * len(result["seeds"])
         drawn = ", ".join(
             f"{seed if task is None else f'{task}/{seed}'} {_remap(r)}"
@@ -382,7 +438,8 @@ def audit_table(results: Mapping[str, Mapping[str, Any]]) -> list[str]:
         remapped = " / ".join(f"{v:.2f}" for v in result["remapped_final"])
         entry = markdown_text(f"{name.split('.json')[0]} / {result['system']}")
         lines.append(
-            f"| {entry} | {drawn} | {result['own_mean']:.2f} ({own}) | "
+            f"| {entry} | {drawn} | {result['reference_mean']:.2f} "
+            f"({result['submitted_seeds']} seeds) | {result['own_mean']:.2f} ({own}) | "
             f"{result['remapped_mean']:.2f} ({remapped}) | {result['tolerance']:.2f} | "
             f"{'passes' if result['passed'] else 'fails'} |"
         )
