@@ -53,9 +53,11 @@ Z_ONE_SIDED = 3.09
 TOLERANCE_FLOOR = 0.10
 #: the largest tolerance, whatever the spread the entry's own seeds show (an entry could
 #: spread its seeds on purpose to widen it): an agent whose motion collapses under the remap
-#: to a random mover's (exp1: 0.13) can then claim at most 0.43 of its own, below the learnt
-#: references it would have to beat (H-GRAIL 0.92, Bandit-MDB 0.63).
-TOLERANCE_CAP = 0.30
+#: to a random mover's (exp1: 0.13) can then claim at most 0.53 of its own, below every
+#: learnt reference but the two lowest (M-GRAIL 0.33, flat_ppo 0.31), the place a cap of 0.30
+#: would leave it too; 0.40 keeps the most spread references' false failures near 1%
+#: (flat_sac, sd 0.29 over 20 seeds: 0.40 is 2.3 standard deviations of the difference).
+TOLERANCE_CAP = 0.40
 
 
 #: the key of a ledger line that records a motor-remap audit, holding its
