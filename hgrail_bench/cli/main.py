@@ -1,6 +1,7 @@
 """The ``hgrail-bench`` command line: run, report, compare, trace, tuning, evaluate, bench, render,
-submit, leaderboard, verify, systems, check-agent, docs; one module per verb group (``run``,
-``results``, ``bench``, ``leaderboard``, ``docs``, ``systems``), each adding its verbs' parsers.
+submit, leaderboard, verify, audit, systems, check-agent, docs; one module per verb group
+(``run``, ``results``, ``bench``, ``leaderboard``, ``docs``, ``systems``), each adding its verbs'
+parsers.
 
 Bad input prints one line naming what is wrong and exits 2; nothing computed is lost.
 """
@@ -93,6 +94,7 @@ def build_parser() -> argparse.ArgumentParser:
     leaderboard.add_verify(sub)
     leaderboard.add_verify_pr(sub)
     leaderboard.add_verifier_commands(sub)
+    leaderboard.add_audit(sub)
     return parser
 
 
