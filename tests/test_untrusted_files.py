@@ -6,6 +6,7 @@ file here stays small."""
 
 from __future__ import annotations
 
+import functools
 import gzip
 import io
 import json
@@ -16,6 +17,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from conftest import trust_test_verifier
 from test_leaderboard import _rewrite, mark_verified, official  # noqa: F401
 from test_report import fake_run, tiny_config
 
@@ -31,7 +33,7 @@ from hgrail_bench.harness.state_io import (
     state_bytes,
 )
 from hgrail_bench.harness.storage import load_json
-from hgrail_bench.leaderboard import ledger
+from hgrail_bench.leaderboard import ledger, signing
 from hgrail_bench.leaderboard.schema import SubmissionError
 from hgrail_bench.leaderboard.submissions import Build, build, submit, verify
 
@@ -405,21 +407,27 @@ def test_markup_in_every_field_is_plain_text(
     _rewrite(failed, lambda d: d.update(name=evil + " failed"))
     (folder / "refused.json").write_text(json.dumps({"format": evil}))
     parts = ["exp2"]
+    key = signing.load_private_key()
+    assert key is not None
+    trust_test_verifier(folder)  # the ledger's strings as a listed verifier signed them
+    sign = functools.partial(signing.sign, private=key)
     ledger.append(
         ledger.ledger_path(folder),
-        {
-            "sha256": ledger.file_digest(ranked),
-            "passed": True,
-            "when": evil,
-            "cpu": {"model": evil, "machine": evil, "family": evil},
-            "seeds": {part: [0, 1] for part in parts},
-            "source": {"origin": "entry point", "distribution": evil, "version": evil},
-            "declared": {"privileged": [], "perception": evil, "scripted_motion": evil},
-        },
+        sign(
+            {
+                "sha256": ledger.file_digest(ranked),
+                "passed": True,
+                "when": evil,
+                "cpu": {"model": evil, "machine": evil, "family": evil},
+                "seeds": {part: [0, 1] for part in parts},
+                "source": {"origin": "entry point", "distribution": evil, "version": evil},
+                "declared": {"privileged": [], "perception": evil, "scripted_motion": evil},
+            }
+        ),
     )
     ledger.append(
         ledger.ledger_path(folder),
-        {"sha256": ledger.file_digest(failed), "passed": False, "reason": evil},
+        sign({"sha256": ledger.file_digest(failed), "passed": False, "reason": evil}),
     )
     out = tmp_path / "board" / "README.md"
     out.parent.mkdir()

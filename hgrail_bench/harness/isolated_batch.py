@@ -27,7 +27,7 @@ import threading
 import time
 import weakref
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from ..agents.base import TaskView
@@ -55,6 +55,12 @@ class _Pending:
     value: Any = None
     error: BaseException | None = None
     done: bool = False
+    #: held until the reply is in: the seed's thread waits on it alone (no condition's lock
+    #: to take again when woken: the seeds' hand-overs are most of this process's cost)
+    ready: threading.Lock = field(default_factory=threading.Lock)
+
+    def __post_init__(self) -> None:
+        self.ready.acquire()
 
 
 class SandboxBatch:
@@ -81,7 +87,7 @@ class SandboxBatch:
         self._sandbox = Sandbox(spec, shared)
         self._conn = self._sandbox.conn
         self._finalizer = weakref.finalize(self, stop, self._conn, self._sandbox.process)
-        self._lock = threading.Condition()
+        self._lock = threading.Lock()
         self._pending: dict[int, _Pending] = {}
         #: messages sent (one per step of the batch), and the calls they carried
         self.exchanges = 0
@@ -150,8 +156,7 @@ class SandboxBatch:
                 raise IsolatedAgentError(f"the agent of {self.system_class} has ended")
             self._pending[slot] = request
             self._exchange_if_all_waiting()
-            while not request.done:
-                self._lock.wait()
+        request.ready.acquire()  # released by the exchange (at once when this thread made it)
         if request.error is not None:
             raise request.error
         return request.value
@@ -195,7 +200,7 @@ class SandboxBatch:
             self.calls += len(pending)
             for _, request in pending:
                 request.done = True
-            self._lock.notify_all()
+                request.ready.release()
 
     def _receive(self) -> dict[Any, Any]:
         reply = _read_reply(self._conn.recv_bytes())

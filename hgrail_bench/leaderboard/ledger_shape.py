@@ -21,9 +21,11 @@ def line_problem(line: Mapping[str, Any]) -> str | None:
         isinstance(seeds, dict) and all(isinstance(k, str) and _ints(v) for k, v in seeds.items())
     ):
         return "'seeds' is not a mapping of parts to lists of seed indices"
-    for key in ("declared", "cpu"):
+    for key in ("declared", "cpu", "failed_seed", "records", "signature"):
         if line.get(key) is not None and not isinstance(line[key], dict):
             return f"{key!r} is not a mapping"
+    if line.get("seed_choice") is not None and not isinstance(line["seed_choice"], str):
+        return "'seed_choice' is not a name"
     simd = (line.get("cpu") or {}).get("simd")
     if simd is not None and not (isinstance(simd, list) and all(isinstance(f, str) for f in simd)):
         return "'cpu.simd' is not a list of names"
