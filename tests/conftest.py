@@ -95,13 +95,3 @@ def test_verifier_key(verifier_key_file: Path, monkeypatch: pytest.MonkeyPatch) 
 
     monkeypatch.setenv(KEY_ENV, str(verifier_key_file))
     return verifier_key_file
-
-
-def trust_test_verifier(submissions_dir: Path) -> None:
-    """List the test key in the ``verifiers.json`` of the leaderboard of ``submissions_dir``
-    (beside it), so that lines signed in a test count there."""
-    from hgrail_bench.leaderboard.signing import add_verifier, entry_of, load_private_key
-
-    key = load_private_key()
-    assert key is not None
-    add_verifier(submissions_dir.parent / "verifiers.json", entry_of(key.public_key(), "test"))

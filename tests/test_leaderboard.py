@@ -12,11 +12,11 @@ from typing import Any
 
 import pytest
 import yaml
+from test_report import fake_run, tiny_config
 
 # The fake run directory of the report tests (tests/ is on sys.path under pytest's default
 # import mode, as it has no __init__.py).
-from conftest import trust_test_verifier
-from test_report import fake_run, tiny_config
+from verifier_support import trust_test_verifier
 
 from hgrail_bench.cli.main import main
 from hgrail_bench.errors import UserError

@@ -14,10 +14,10 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest import trust_test_verifier
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 from test_leaderboard import mark_verified, official, real_submission  # noqa: F401
 from test_report import fake_run, tiny_config
+from verifier_support import trust_test_verifier
 
 from hgrail_bench.cli.leaderboard import _line_standing
 from hgrail_bench.cli.main import main

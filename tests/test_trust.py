@@ -11,7 +11,6 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest import trust_test_verifier
 from test_leaderboard import (  # noqa: F401
     _rewrite,
     mark_verified,
@@ -20,6 +19,7 @@ from test_leaderboard import (  # noqa: F401
     submission,
 )
 from test_report import fake_run, tiny_config
+from verifier_support import trust_test_verifier
 
 from hgrail_bench.cli.main import main
 from hgrail_bench.errors import UserError

@@ -17,9 +17,9 @@ from typing import Any
 
 import numpy as np
 import pytest
-from conftest import trust_test_verifier
 from test_leaderboard import _rewrite, mark_verified, official  # noqa: F401
 from test_report import fake_run, tiny_config
+from verifier_support import trust_test_verifier
 
 from hgrail_bench.cli.main import main
 from hgrail_bench.errors import UserError
