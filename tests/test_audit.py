@@ -7,21 +7,22 @@ not. The agents are module level, so that they resolve as ``test_audit:Name``.""
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from hgrail_bench.agents.base import Agent, TaskView, press
-from hgrail_bench.cli.main import main
 from hgrail_bench.envs.gym_env import make_world
 from hgrail_bench.envs.remap import IDENTITY, Remap
 from hgrail_bench.envs.world import Perception
 from hgrail_bench.harness.config import RunConfig, parse_config
 from hgrail_bench.harness.protocol import UnitRun, build_agent
 from hgrail_bench.harness.shipped import DEFAULT_SUBMISSIONS_DIR
-from hgrail_bench.leaderboard import audit, tracks
+from hgrail_bench.leaderboard import audit, ledger, tracks
 from hgrail_bench.leaderboard.replicate import raw_bytes, rerun_seed
+from hgrail_bench.leaderboard.submissions import verify
 
 #: remaps that the tests use where a drawn one would make them flaky (every one but the
 #: identity breaks straight-line reaching; these are three kinds: a sign, a swap, a cycle)
@@ -262,12 +263,13 @@ def test_an_honest_learner_runs_under_the_remap() -> None:
 
 
 @pytest.mark.slow
-def test_the_reference_hgrail_entry_passes() -> None:
+def test_the_reference_hgrail_entry_passes(tmp_path: Path) -> None:
     """The exp1 reference entry of H-GRAIL, one drawn seed under a drawn remap, as ``verify``
     would audit it (about 10 s)."""
-    path = DEFAULT_SUBMISSIONS_DIR / "reference-exp1_hgrail.json.gz"
-    result = audit.audit_submission(path, count=1)
-    assert result.passed, result.reason
+    path = tmp_path / "reference-exp1_hgrail.json.gz"
+    shutil.copy(DEFAULT_SUBMISSIONS_DIR / path.name, path)
+    found = verify(path, audit=1)["motor_audit"]
+    assert found["passed"], found["reason"]
 
 
 def test_the_tolerance() -> None:
@@ -314,67 +316,32 @@ def test_a_suite_entry_is_audited_over_its_tasks(attack: tuple[RunConfig, list[d
     assert not drawn.passed
 
 
-def test_the_audit_command_on_a_submission_file(
-    attack: tuple[RunConfig, list[dict]], tmp_path: Path, capsys: pytest.CaptureFixture[str]
-) -> None:
-    config, runs = attack
-    path = tmp_path / "attack.json"
-    data = {"system": "attack", "config": config.resolved(), "runs": runs}
-    path.write_text(json.dumps(data))
-    out = tmp_path / "audit.json"
-    assert main(["audit", str(path), "--count", "2", "--json", str(out), "--table"]) == 0
-    printed = capsys.readouterr().out.splitlines()
-    assert sum(": seed " in line for line in printed) == 2
-    assert any(line.startswith("attack.json: fails: ") for line in printed)
-    assert printed[-1].startswith("| attack / attack |") and printed[-1].endswith("fails |")
-    stored = json.loads(out.read_text())["entries"]["attack.json"]
-    assert stored["passed"] is False and len(stored["seeds"]) == 2
-
-
-def test_the_audit_of_a_suite_submission_file(tmp_path: Path) -> None:
-    config = _tiny("random", "random", epochs=2, seeds=2)
-    other = config.model_copy(update={"seed": config.seed + 1})
-    tasks = {
-        name: {"config": c.resolved(), "runs": _runs(c, "random")}
-        for name, c in (("a", config), ("b", other))
-    }
-    path = tmp_path / "suite.json"
-    path.write_text(json.dumps({"system": "random", "suite": "tiny", "tasks": tasks}))
-    lines: list[str] = []
-    result = audit.audit_submission(path, count=1, progress=lines.append)
-    assert result.tasks is not None and len(result.tasks) == 1 and len(lines) == 1
-    assert lines[0].startswith(f"suite.json: random: task {result.tasks[0]} seed ")
-    row = audit.audit_table({"suite.json": result.as_json()})[-1]
-    assert row.startswith("| suite / random | " + f"{result.tasks[0]}/{result.seeds[0]} (")
-
-
-def test_the_ledger_verdict_of_a_file() -> None:
-    """A failed audit is conclusive; else the latest pass; never audited: ``None``. Audit
-    lines carry their verdict under their own key, beside the file's re-run lines."""
-    ok = audit.verdict("s", [1, 2, 3], FIXED, [0.9] * 3, [0.9] * 3, [0.9] * 5)
-    bad = audit.verdict("s", [4, 5, 6], FIXED, [0.0] * 3, [0.9] * 3, [0.9] * 5)
-    base = {"file": "f.json", "sha256": "abc"}
-    rerun = {**base, "passed": True, "seeds": {"exp1": [1, 2]}}
-    lines = [rerun, audit.ledger_line(ok, base), {**audit.ledger_line(bad, base), "sha256": "x"}]
-    assert audit.ledger_verdict(lines, "abc") == ok.as_json()
-    assert audit.ledger_verdict(lines, "x") == bad.as_json()
-    assert audit.ledger_verdict(lines, "none") is None
-    lines.append(audit.ledger_line(bad, base))
-    lines.append(audit.ledger_line(ok, base))
-    assert audit.ledger_verdict(lines, "abc") == bad.as_json()
-    assert "passed" not in audit.ledger_line(ok, base) and "seeds" not in audit.ledger_line(ok, {})
+def test_an_outside_entry_needs_a_passed_audit_for_learnt_skills() -> None:
+    """An outside system's entry is in given skills until a passed audit on drawn seeds is
+    signed into the ledger; a failure is conclusive; a pass on chosen seeds counts for nothing;
+    a built-in needs none (its code is the project's)."""
+    ok = audit.verdict("s", [1, 2, 3], FIXED, [0.9] * 3, [0.9] * 3, [0.9] * 5).as_json()
+    bad = audit.verdict("s", [4, 5, 6], FIXED, [0.0] * 3, [0.9] * 3, [0.9] * 5).as_json()
+    entry = {"privileged": False, "scripted_motion": None, "first_skill_competence": 0.1}
+    assert tracks.track_of({**entry, "audit_required": False}) == tracks.LEARNT
+    assert tracks.track_of({**entry, "audit_required": True}) == tracks.GIVEN
+    assert "without a passed motor-remap audit" in tracks.track_reason(
+        {**entry, "audit_required": True}
+    )
+    line = {"sha256": "abc", "seed_choice": "drawn"}
+    chosen = {**line, "seed_choice": "chosen", ledger.AUDIT_KEY: ok}
+    assert ledger.audit_verdict([chosen], "abc") is None
+    found = ledger.audit_verdict([{**line, ledger.AUDIT_KEY: ok}], "abc")
+    assert tracks.track_of({**entry, "audit_required": True, "motor_audit": found}) == tracks.LEARNT
+    both = [{**line, ledger.AUDIT_KEY: bad}, {**line, ledger.AUDIT_KEY: ok}]
+    assert ledger.audit_verdict(both, "abc") == bad
+    found = ledger.audit_verdict([{**chosen, ledger.AUDIT_KEY: bad}], "abc")
+    assert tracks.track_of({**entry, "motor_audit": found}) == tracks.GIVEN
 
 
 def test_a_stored_audit_is_judged_again_without_re_running(
-    attack: tuple[RunConfig, list[dict]], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    attack: tuple[RunConfig, list[dict]],
 ) -> None:
     config, runs = attack
     result = audit.motor_audit(config, "attack", runs, 2, remaps=FIXED[:2])
-    data = {"system": "attack", "config": config.resolved(), "runs": runs}
-    assert audit.rescore(result.as_json(), data) == result
-    path, out = tmp_path / "attack.json", tmp_path / "audit.json"
-    path.write_text(json.dumps(data))
-    out.write_text(json.dumps({"entries": {"attack.json": result.as_json()}}))
-    assert main(["audit", str(path), "--rescore", "--json", str(out)]) == 0
-    assert capsys.readouterr().out.splitlines() == [f"attack.json: fails: {result.reason}"]
-    assert main(["audit", str(path), "--rescore"]) == 2  # nothing stored to judge
+    assert audit.rescore(result.as_json(), "attack", {"exp1": (config, runs)}, False) == result

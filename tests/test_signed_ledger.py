@@ -266,8 +266,10 @@ def test_verify_pr_reruns_every_seed_of_a_good_pull_request(
     base, head = _pull_request(repo, lambda r: shutil.copy(honest, folder / "new.json"))
     main(["verify-pr", base, head, "--repo", str(repo)])
     assert "verified: new.json (every seed re-run" in capsys.readouterr().out
-    (line,) = ledger.trusted_lines(folder)
+    line, audited = ledger.trusted_lines(folder)  # the re-run's line, then the audit's
     assert line["passed"] and line["seed_choice"] == "all" and line["seeds"]["exp1"] == [0, 1, 2]
+    assert audited["seed_choice"] == "drawn" and ledger.AUDIT_KEY in audited
+    assert ledger.audit_verdict([audited], line["sha256"]) == audited[ledger.AUDIT_KEY]
     assert not (folder / "new.json").exists()  # the pull request's file was read, not checked out
 
 

@@ -180,7 +180,8 @@ def cmd_ledger_add(args: argparse.Namespace) -> None:
 def cmd_audit(args: argparse.Namespace) -> None:
     import json
 
-    from ..leaderboard.audit import audit_submission, audit_table, read_submission, rescore
+    from ..leaderboard.audit import audit_table
+    from ..leaderboard.submissions import rescore_audit, verify
 
     out = Path(args.json) if args.json else None
     results: dict[str, dict] = {}
@@ -193,11 +194,16 @@ def cmd_audit(args: argparse.Namespace) -> None:
         if args.rescore:
             if path.name not in results:
                 raise UserError(f"{out} holds no audit of {path.name} to rescore")
-            result = rescore(results[path.name], read_submission(path))
-        else:
-            result = audit_submission(path, args.count, args.seeds, lambda s: print(s, flush=True))
-        print(f"{path.name}: {'passes' if result.passed else 'fails'}: {result.reason}")
-        results[path.name] = result.as_json()
+            found = rescore_audit(path, results[path.name]).as_json()
+        else:  # checked as verify checks it, the verdict signed into the ledger
+            ledger = Path(args.ledger) if args.ledger else None
+            say = lambda s: print(s, flush=True)  # noqa: E731
+            entry = verify(
+                path, audit=args.count, audit_seeds=args.seeds, ledger=ledger, progress=say
+            )
+            found = entry["motor_audit"]
+        print(f"{path.name}: {'passes' if found['passed'] else 'fails'}: {found['reason']}")
+        results[path.name] = found
         if out is not None:  # after each entry: a long command keeps what it measured
             out.parent.mkdir(parents=True, exist_ok=True)
             document = {"audit": "motor remap", "entries": results}
@@ -348,4 +354,7 @@ def add_audit(sub: Subcommands) -> None:
         "from their re-runs' finals, re-running nothing",
     )
     p.add_argument("--table", action="store_true", help="print the Markdown table of --json")
+    p.add_argument(
+        "--ledger", default=None, help="the ledger to write (default: ledger.jsonl beside the file)"
+    )
     p.set_defaults(func=cmd_audit)

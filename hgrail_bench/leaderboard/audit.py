@@ -19,20 +19,17 @@ as a learner.
 
 from __future__ import annotations
 
-import gzip
-import json
 import math
 import secrets
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ..envs.remap import Remap
 from ..errors import UserError
-from ..harness.config import RunConfig, parse_config
+from ..harness.config import RunConfig
 from ..harness.metrics import seed_metrics
 from .replicate import draw_seeds, rerun_seed
 
@@ -58,29 +55,6 @@ TOLERANCE_FLOOR = 0.10
 #: would leave it too; 0.40 keeps the most spread references' false failures near 1%
 #: (flat_sac, sd 0.29 over 20 seeds: 0.40 is 2.3 standard deviations of the difference).
 TOLERANCE_CAP = 0.40
-
-
-#: the key of a ledger line that records a motor-remap audit, holding its
-#: :meth:`AuditResult.as_json` (the line has no ``passed`` or ``seeds`` of its own, which
-#: are a replication's: ``ledger.standing`` must skip such lines)
-LEDGER_KEY = "motor_audit"
-
-
-def ledger_line(result: AuditResult, base: Mapping[str, Any]) -> dict[str, Any]:
-    """A ledger line of an audit: ``base`` (the file, its sha256, name, system, when, cpu,
-    versions, commit: as a re-run's line) and the verdict under :data:`LEDGER_KEY`."""
-    return {**base, LEDGER_KEY: result.as_json()}
-
-
-def ledger_verdict(lines: Sequence[Mapping[str, Any]], digest: str) -> dict[str, Any] | None:
-    """The ledger's motor-remap verdict on the file whose SHA-256 is ``digest``: its first
-    failed audit (a failure is conclusive, as a failed re-run is), else its latest passed one;
-    ``None`` when it was never audited. What ``entry["motor_audit"]`` takes (``tracks.py``)."""
-    audits = [
-        line[LEDGER_KEY] for line in lines if line.get("sha256") == digest and LEDGER_KEY in line
-    ]
-    failed = [a for a in audits if not a["passed"]]
-    return dict(failed[0]) if failed else (dict(audits[-1]) if audits else None)
 
 
 def final_task_competence(config: RunConfig, records: Mapping[str, Any]) -> float:
@@ -351,64 +325,25 @@ def suite_audit(
     return verdict(system, [i for _, i in chosen], drawn, remapped, own, finals, names)
 
 
-def read_submission(path: Path) -> dict[str, Any]:
-    """A submission file's JSON (``.json`` or gzipped ``.json.gz``), unchecked: the audit
-    re-runs what ``verify`` has checked."""
-    try:
-        raw = path.read_bytes()
-        data = json.loads(gzip.decompress(raw) if path.suffix == ".gz" else raw)
-    except (OSError, EOFError, ValueError) as error:
-        raise UserError(f"{path}: not a readable submission ({type(error).__name__})") from None
-    if not isinstance(data, dict) or not ({"runs", "config"} <= set(data) or "tasks" in data):
-        raise UserError(f"{path}: not a submission (no runs and config, nor tasks)")
-    return data
-
-
-def audit_submission(
-    path: Path,
-    count: int = AUDIT_SEEDS,
-    seeds: Sequence[int] | None = None,
-    progress: Callable[[str], None] | None = None,
+def rescore(
+    stored: Mapping[str, Any],
+    system: str,
+    parts: Mapping[str, tuple[RunConfig, Sequence[Mapping[str, Any]]]],
+    suite: bool,
 ) -> AuditResult:
-    """:func:`motor_audit` (a suite's: :func:`suite_audit`) of a submission file, an outside
-    system in its own process; ``progress`` gets one line per seed, prefixed by the file's
-    name. ``seeds`` picks a protocol entry's seeds (a suite's are drawn)."""
-    from .schema import system_source
-
-    data = read_submission(path)
-    system = str(data["system"])
-    say = None if progress is None else (lambda line: progress(f"{path.name}: {line}"))
-    if "tasks" in data:
-        tasks = {
-            name: (parse_config(task["config"]), task["runs"])
-            for name, task in data["tasks"].items()
-        }
-        kind = next(iter(tasks.values()))[0].system_type(system)
-        isolated = system_source(kind)["origin"] != "built-in"
-        return suite_audit(tasks, system, count, isolated, progress=say)
-    config = parse_config(data["config"])
-    isolated = system_source(config.system_type(system))["origin"] != "built-in"
-    return motor_audit(config, system, data["runs"], count, isolated, seeds=seeds, progress=say)
-
-
-def rescore(stored: Mapping[str, Any], data: Mapping[str, Any]) -> AuditResult:
     """A stored audit (:meth:`AuditResult.as_json`) judged again under today's rule, from its
-    re-runs' finals and the submission ``data`` (:func:`read_submission`), re-running
-    nothing."""
-    system = str(data["system"])
+    re-runs' finals and the entry's parts (``{part: (config, runs)}``: a protocol entry's one,
+    a suite's tasks), re-running nothing."""
     seeds = [int(s) for s in stored["seeds"]]
     remaps = [_remap(r) for r in stored["remaps"]]
     remapped = [float(v) for v in stored["remapped_final"]]
-    if "tasks" in data:
-        by_task = {
-            name: _finals_by_seed(parse_config(task["config"]), task["runs"])
-            for name, task in data["tasks"].items()
-        }
+    by_part = {name: _finals_by_seed(config, runs) for name, (config, runs) in parts.items()}
+    if suite:
         names = [str(t) for t in stored["tasks"]]
-        own = [by_task[t][s] for t, s in zip(names, seeds, strict=True)]
-        finals = {t: list(f.values()) for t, f in by_task.items()}
+        own = [by_part[t][s] for t, s in zip(names, seeds, strict=True)]
+        finals = {t: list(f.values()) for t, f in by_part.items()}
         return verdict(system, seeds, remaps, remapped, own, finals, names)
-    by_seed = _finals_by_seed(parse_config(data["config"]), data["runs"])
+    by_seed = next(iter(by_part.values()))
     own = [by_seed[s] for s in seeds]
     return verdict(system, seeds, remaps, remapped, own, list(by_seed.values()))
 

@@ -44,6 +44,10 @@ LINE_FORMAT = 2
 #: how a line's seeds were picked, and which of those count towards a rank
 SEED_CHOICES = ("drawn", "all", "chosen", "unrecorded")
 COUNTED_CHOICES = frozenset({"drawn", "all", "unrecorded"})
+#: the key of a line that records a motor-remap audit (``leaderboard/audit.py``), holding
+#: its verdict; such a line is no re-run (:func:`standing` skips it, :func:`audit_verdict`
+#: reads it)
+AUDIT_KEY = "motor_audit"
 
 
 def ledger_path(submissions_dir: Path) -> Path:
@@ -151,6 +155,8 @@ def standing(
     found = Standing()
     carried = set(records)
     for line in lines:
+        if AUDIT_KEY in line:  # an audit's line: its verdict is audit_verdict's
+            continue
         condemned = _failed_record(line)
         if not line.get("passed") and condemned is not None and condemned in carried:
             found.failure = found.failure or dict(line)
@@ -166,6 +172,21 @@ def standing(
         for part, seeds in (line.get("seeds") or {}).items():
             found.seeds.setdefault(str(part), set()).update(int(s) for s in seeds)
     return found
+
+
+def audit_verdict(lines: Sequence[Mapping[str, Any]], digest: str) -> dict[str, Any] | None:
+    """The motor-remap verdict of lines that count (:func:`trusted_lines`) on the file whose
+    SHA-256 is ``digest``: its first failed audit, on whatever seeds (a failure is conclusive,
+    as a failed re-run is), else its latest passed audit on seeds the verifier drew; ``None``
+    when it has none."""
+    audits = [line for line in lines if AUDIT_KEY in line and line.get("sha256") == digest]
+    failed = [line[AUDIT_KEY] for line in audits if not line[AUDIT_KEY]["passed"]]
+    passed = [
+        line[AUDIT_KEY]
+        for line in audits
+        if line[AUDIT_KEY]["passed"] and line.get("seed_choice") in COUNTED_CHOICES
+    ]
+    return dict(failed[0]) if failed else (dict(passed[-1]) if passed else None)
 
 
 def resign_unsigned(path: Path, key: Ed25519PrivateKey) -> int:

@@ -21,6 +21,14 @@ def line_problem(line: Mapping[str, Any]) -> str | None:
         isinstance(seeds, dict) and all(isinstance(k, str) and _ints(v) for k, v in seeds.items())
     ):
         return "'seeds' is not a mapping of parts to lists of seed indices"
+    audit = line.get("motor_audit")
+    if audit is not None and not (
+        isinstance(audit, dict)
+        and type(audit.get("passed")) is bool
+        and isinstance(audit.get("reason"), str)
+        and type(audit.get("remapped_mean")) in (int, float)
+    ):
+        return "'motor_audit' is not a verdict (passed, reason, remapped_mean)"
     for key in ("declared", "cpu", "failed_seed", "records", "signature"):
         if line.get(key) is not None and not isinstance(line[key], dict):
             return f"{key!r} is not a mapping"

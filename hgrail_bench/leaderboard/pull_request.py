@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..errors import UserError
+from .audit import AUDIT_SEEDS
 from .ledger import LEDGER_NAME
 from .schema import OFFICIAL, OFFICIAL_SUITES, SubmissionError
 from .signing import VERIFIERS_NAME, load_private_key
@@ -128,7 +129,8 @@ def verify_pr(
     progress: Callable[[str], None] | None = None,
 ) -> Review:
     """Review the pull request ``base...head`` of ``repo``: refuse what it may not change,
-    then re-run every seed of every submission it adds into ``ledger`` (default: the
+    then re-run every seed of every submission it adds, and audit it under motor remaps
+    (``leaderboard/audit.py``), into ``ledger`` (default: the
     repository's ``leaderboard/submissions/ledger.jsonl``), each line signed by this
     verifier's key (:func:`hgrail_bench.leaderboard.submissions.verify`), under the official
     configs of the base's ``configs/``.
@@ -153,7 +155,9 @@ def verify_pr(
             if progress is not None:
                 progress(f"{name}: re-running every seed")
             try:
-                verify(local, repo / "configs", rerun=EVERY_SEED, ledger=out)
+                # every seed re-run, then the motor-remap audit on drawn seeds (its verdict
+                # signed too: an outside system ranks in learnt skills only after a pass)
+                verify(local, repo / "configs", rerun=EVERY_SEED, ledger=out, audit=AUDIT_SEEDS)
             except SubmissionError as error:
                 review.failed.append(f"{name}: {str(error).removeprefix(f'{local}: ')}")
                 continue

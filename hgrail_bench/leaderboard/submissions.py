@@ -54,6 +54,7 @@ from ..harness.systems import resolve_system
 from ..records import ProtocolSubmission, SuiteSubmission
 from . import ledger as ledger_io
 from . import signing
+from .audit import AUDIT_SEEDS, AuditResult, motor_audit, rescore, suite_audit
 from .ledger import (
     DEFAULT_MIN_SEEDS,
     DEFAULT_MIN_SEEDS_PER_TASK,
@@ -236,9 +237,14 @@ def verify(
     rerun: int = 0,
     seeds: Sequence[int] | None = None,
     ledger: Path | None = None,
+    audit: int = 0,
+    audit_seeds: Sequence[int] | None = None,
+    progress: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
     """Check a submission and score it from its raw records; with ``rerun`` or ``seeds``,
-    re-run seeds of it and write the result to the verification ledger.
+    re-run seeds of it and write the result to the verification ledger; with ``audit`` or
+    ``audit_seeds``, then run the motor-remap audit on that many drawn seeds (or those) and
+    write its verdict there too (:func:`audit_entry`).
 
     Checks: the format (format 1, without versions and commit, is accepted as legacy) and no
     unknown key in the file or its records; the config hashes to ``config_hash``; its
@@ -284,7 +290,83 @@ def verify(
     if rerun or seeds:
         out = ledger if ledger is not None else ledger_path(path.parent)
         entry["rerun"] = rerun_entry(path, entry, parts, rerun, seeds, out)
+    if audit or audit_seeds:
+        out = ledger if ledger is not None else ledger_path(path.parent)
+        found = audit_entry(path, entry, parts, audit, audit_seeds, out, progress)
+        entry["motor_audit"] = found.as_json()
     return entry
+
+
+def _audit_parts(
+    path: Path, entry: Mapping[str, Any], parts: Mapping[str, Mapping[str, Any]]
+) -> dict[str, tuple[RunConfig, Sequence[Mapping[str, Any]]]]:
+    """Each part's re-run config (:func:`rerun_config`: nothing outside imported here) and
+    its submitted records."""
+    system = entry["system"]
+    return {
+        str(part): (rerun_config(path, results["config"], system), results["runs"])
+        for part, results in parts.items()
+    }
+
+
+def audit_entry(
+    path: Path,
+    entry: Mapping[str, Any],
+    parts: Mapping[str, Mapping[str, Any]],
+    count: int,
+    seeds: Sequence[int] | None,
+    ledger: Path,
+    progress: Callable[[str], None] | None = None,
+) -> AuditResult:
+    """The motor-remap audit of a checked submission (``leaderboard/audit.py``): ``count``
+    seeds drawn by the verifier (``seeds``: those, which then rank nothing) re-run under
+    hidden remaps, an outside system in its sandbox; the verdict is appended to ``ledger`` as
+    a signed line of its own (``ledger.AUDIT_KEY``), whatever it is.
+
+    :raises SubmissionError: when the system cannot be re-run here.
+    """
+    source = entry["source"]
+    if not source["rerunnable"]:
+        raise SubmissionError(
+            path, f"system type {entry['type']!r} cannot be re-run here ({source['origin']})"
+        )
+    isolated = source["origin"] != "built-in"
+    say = None if progress is None else (lambda line: progress(f"{path.name}: {line}"))
+    tasks = _audit_parts(path, entry, parts)
+    if entry.get("suite"):
+        result = suite_audit(tasks, entry["system"], count or AUDIT_SEEDS, isolated, progress=say)
+    else:
+        config, runs = next(iter(tasks.values()))
+        result = motor_audit(
+            config, entry["system"], runs, count or AUDIT_SEEDS, isolated, seeds=seeds, progress=say
+        )
+    line: dict[str, Any] = {
+        "format": ledger_io.LINE_FORMAT,
+        "file": path.name,
+        "sha256": entry["sha256"],
+        "name": entry["name"],
+        "system": entry["system"],
+        "when": ledger_io.now(),
+        "cpu": cpu_identity(),
+        "versions": package_versions(),
+        "commit": git_commit(),
+        "source": source,
+        "seed_choice": "chosen" if seeds else "drawn",
+        "records": entry["records"],
+        ledger_io.AUDIT_KEY: result.as_json(),
+    }
+    _finish_line(line, ledger)
+    return result
+
+
+def rescore_audit(path: Path, stored: Mapping[str, Any]) -> AuditResult:
+    """A stored audit of the submission at ``path`` judged again under today's rule
+    (:func:`~hgrail_bench.leaderboard.audit.rescore`), the file checked and read as
+    :func:`verify` reads it."""
+    data, _ = _read_submission(path)
+    parts = data["tasks"] if "suite" in data else {data["protocol"]: data}
+    entry = {"system": data["system"]}
+    return rescore(stored, str(data["system"]), _audit_parts(path, entry, parts), "suite" in data)
 
 
 def seed_digests(parts: Mapping[str, Mapping[str, Any]]) -> dict[str, dict[str, str]]:
@@ -733,6 +815,10 @@ def apply_ledger(
     entry["verification"] = {"status": status, "seeds": seeds, "latest": found.latest}
     entry["verified"] = status == "verified"
     builtin = entry["source"]["origin"] == "built-in"
+    # an outside system's learnt skills need a passed motor-remap audit (tracks.py): its code
+    # is no one's reviewed code, and scripting after epoch 0 passes every measured test
+    entry["motor_audit"] = ledger_io.audit_verdict(lines, entry["sha256"])
+    entry["audit_required"] = not builtin
     if entry["verified"] and found.latest is not None and not builtin:
         # An outside class is never imported here: what it claimed in the sandbox when a
         # listed verifier re-ran it (a built-in's declarations and source are the registry's,

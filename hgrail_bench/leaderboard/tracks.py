@@ -104,14 +104,18 @@ def assign(
     scripted_motion: bool | None,
     first_skill: float,
     motor_audit: Mapping[str, Any] | None = None,
+    audit_required: bool = False,
 ) -> Track:
     """The track of an entry: privileged if told the graph; given skills if it declares
-    scripted motion, its first-evaluation skill competence is above the bound, or it failed
+    scripted motion, its first-evaluation skill competence is above the bound, it failed
     the motor-remap audit (``motor_audit``: an :meth:`AuditResult.as_json`, ``None`` when not
-    audited); else learnt."""
+    audited), or it needs a passed audit (``audit_required``: an outside system) and has
+    none; else learnt."""
     if privileged:
         return PRIVILEGED
     if scripted_motion or first_skill > LEARNT_SKILL_BOUND or failed_audit(motor_audit):
+        return GIVEN
+    if audit_required and motor_audit is None:
         return GIVEN
     return LEARNT
 
@@ -126,6 +130,7 @@ def reason(
     scripted_motion: bool | None,
     first_skill: float,
     motor_audit: Mapping[str, Any] | None = None,
+    audit_required: bool = False,
 ) -> str:
     """Why an entry is in ``track``, in a few words."""
     if track == PRIVILEGED:
@@ -141,6 +146,10 @@ def reason(
         reasons.append(f"epoch-0 skill competence {first_skill:.2f} > {LEARNT_SKILL_BOUND:.2f}")
     if motor_audit is not None and not motor_audit["passed"]:
         reasons.append(f"failed the motor-remap audit: {motor_audit['reason']}")
+    if audit_required and motor_audit is None:
+        reasons.append(
+            "an outside system without a passed motor-remap audit (learnt skills need one)"
+        )
     return "; ".join(reasons)
 
 
@@ -169,6 +178,7 @@ def track_of(entry: Mapping[str, Any]) -> Track:
         entry["scripted_motion"],
         entry["first_skill_competence"],
         entry.get("motor_audit"),
+        bool(entry.get("audit_required")),
     )
 
 
@@ -179,6 +189,7 @@ def track_reason(entry: Mapping[str, Any]) -> str:
         entry["scripted_motion"],
         entry["first_skill_competence"],
         entry.get("motor_audit"),
+        bool(entry.get("audit_required")),
     )
 
 
