@@ -337,6 +337,10 @@ def test_an_outside_entry_needs_a_passed_audit_for_learnt_skills() -> None:
     assert ledger.audit_verdict(both, "abc") == bad
     found = ledger.audit_verdict([{**chosen, ledger.AUDIT_KEY: bad}], "abc")
     assert tracks.track_of({**entry, "motor_audit": found}) == tracks.GIVEN
+    # the same records re-packed into another file (a new SHA-256) keep their verdict
+    repacked = {**line, "records": {"exp1": {"0": "d0"}}, ledger.AUDIT_KEY: bad}
+    assert ledger.audit_verdict([repacked], "another file", {"d0", "d1"}) == bad
+    assert ledger.audit_verdict([repacked], "another file", {"d1"}) is None
 
 
 def test_a_stored_audit_is_judged_again_without_re_running(

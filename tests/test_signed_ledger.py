@@ -22,7 +22,8 @@ from verifier_support import trust_test_verifier
 from hgrail_bench.cli.leaderboard import _line_standing
 from hgrail_bench.cli.main import main
 from hgrail_bench.errors import UserError
-from hgrail_bench.leaderboard import ledger, signing
+from hgrail_bench.leaderboard import ledger, signing, submissions
+from hgrail_bench.leaderboard.replicate import TRANSFER_PREFIX, Divergence
 from hgrail_bench.leaderboard.submissions import DEFAULT_SUBMISSIONS_DIR, build, submit, verify
 
 
@@ -167,6 +168,34 @@ def test_a_failed_seed_condemns_its_records_in_any_file(
     assert "carries the records of seed" in entry["verification"]["status"]
 
 
+def test_a_failed_transfer_condemns_only_its_file(
+    real_submission: tuple[Path, Path],  # noqa: F811
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A transfer block is what a file adds to its records (anyone may attach a wrong one to
+    another's records): when only it fails, the failed line condemns that file, not the
+    records that another file carries."""
+    path, official_dir = real_submission
+    trust_test_verifier(path.parent)
+    rival = path.parent / "rival.json"  # the same records in another file
+    rival.write_text(json.dumps({**json.loads(path.read_text()), "name": "Rival"}))
+    real = submissions.replication_problem
+
+    def transfer_differs(*args: Any, **kwargs: Any) -> Any:
+        _, comparison = real(*args, **kwargs)
+        return Divergence(f"{TRANSFER_PREFIX}task.0", "outcome", 0.0, 1.0), comparison
+
+    monkeypatch.setattr(submissions, "replication_problem", transfer_differs)
+    with pytest.raises(UserError, match="does not replicate"):
+        verify(path, official_dir, rerun=1)
+    (failed,) = ledger.read_ledger(ledger.ledger_path(path.parent))
+    assert "digest" not in failed["failed_seed"]
+    mark_verified(path.parent, rival, seeds=3)
+    path.unlink()  # the rival's file alone, its records the same
+    (entry,) = build(path.parent, path.parent / "b.md", official_dir).entries
+    assert entry["verified"], entry["verification"]
+
+
 def test_a_passenger_system_is_never_resolved(
     real_submission: tuple[Path, Path],  # noqa: F811
     tmp_path: Path,
@@ -247,6 +276,11 @@ def pr_repo(
     return repo, path
 
 
+def _write(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text)
+
+
 def _pull_request(repo: Path, change: Any) -> tuple[str, str]:
     base = _git(repo, "rev-parse", "HEAD")
     _git(repo, "checkout", "-q", "-b", f"pr-{len(_git(repo, 'branch').split())}")
@@ -281,8 +315,26 @@ def test_verify_pr_reruns_every_seed_of_a_good_pull_request(
         ("old.json", lambda f: (f / "old.json").unlink()),
         ("verifiers.json", lambda f: (f.parent / "verifiers.json").write_text("{}")),
         ("exp1.yaml", lambda f: (f.parents[1] / "configs" / "exp1.yaml").write_text("x: 1")),
+        ("verify-pr.sh", lambda f: _write(f.parents[1] / ".github" / "verify-pr.sh", "exit 0")),
+        (".gitattributes", lambda f: _write(f.parents[1] / ".gitattributes", "*.gz text\n")),
+        ("Verifiers.json", lambda f: _write(f.parent / "Verifiers.json", "{}")),
+        ("OLD.json", lambda f: _write(f / "OLD.json", "{}")),
+        ("README.md", lambda f: (f / "README.md").symlink_to("/etc/passwd")),
+        ("evil.py", lambda f: _write(f.parents[1] / "hgrail_bench" / "evil.py", "")),
     ],
-    ids=["ledger edit", "edited entry", "removed entry", "own key", "official config"],
+    ids=[
+        "ledger edit",
+        "edited entry",
+        "removed entry",
+        "own key",
+        "official config",
+        "the CI's script",
+        "gitattributes",
+        "keys by case",
+        "an entry by case",
+        "a link",
+        "code",
+    ],
 )
 def test_verify_pr_refuses_what_only_the_maintainers_write(
     pr_repo: tuple[Path, Path], what: str, edit: Any, capsys: pytest.CaptureFixture[str]

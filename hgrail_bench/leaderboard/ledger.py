@@ -142,7 +142,18 @@ class Standing:
 
 def _failed_record(line: Mapping[str, Any]) -> str | None:
     failed = line.get("failed_seed")
-    return str(failed.get("digest")) if isinstance(failed, Mapping) else None
+    digest = failed.get("digest") if isinstance(failed, Mapping) else None
+    return str(digest) if digest is not None else None  # none: only the file was at fault
+
+
+def _record_digests(line: Mapping[str, Any]) -> set[str]:
+    """The SHA-256s of the records a line names (``records``: part, then seed, to digest)."""
+    by_part = line.get("records")
+    if not isinstance(by_part, Mapping):
+        return set()
+    return {
+        str(d) for seeds in by_part.values() if isinstance(seeds, Mapping) for d in seeds.values()
+    }
 
 
 def standing(
@@ -174,12 +185,20 @@ def standing(
     return found
 
 
-def audit_verdict(lines: Sequence[Mapping[str, Any]], digest: str) -> dict[str, Any] | None:
+def audit_verdict(
+    lines: Sequence[Mapping[str, Any]], digest: str, records: Collection[str] = ()
+) -> dict[str, Any] | None:
     """The motor-remap verdict of lines that count (:func:`trusted_lines`) on the file whose
-    SHA-256 is ``digest``: its first failed audit, on whatever seeds (a failure is conclusive,
-    as a failed re-run is), else its latest passed audit on seeds the verifier drew; ``None``
-    when it has none."""
-    audits = [line for line in lines if AUDIT_KEY in line and line.get("sha256") == digest]
+    SHA-256 is ``digest`` and whose seeds' records have the SHA-256s ``records``: an audit of
+    that file or of any file carrying the same records (re-packing them draws no new remaps);
+    its first failed audit, on whatever seeds (a failure is conclusive, as a failed re-run
+    is), else its latest passed audit on seeds the verifier drew; ``None`` when it has none."""
+    carried = set(records)
+    audits = [
+        line
+        for line in lines
+        if AUDIT_KEY in line and (line.get("sha256") == digest or carried & _record_digests(line))
+    ]
     failed = [line[AUDIT_KEY] for line in audits if not line[AUDIT_KEY]["passed"]]
     passed = [
         line[AUDIT_KEY]

@@ -3,14 +3,16 @@ CI of a pull request runs it with the base's code, never the pull request's.
 
 It reads what the pull request changes between the two commits with git (the files of HEAD
 are read as data with ``git cat-file``: nothing of the pull request is checked out or run
-outside the sandbox), refuses a pull request that touches what only the maintainers write
+outside the sandbox), refuses a pull request that does anything but add submission files
 (the ledger, the verifiers' keys, the official configs and suites, a submission already
-there), re-runs **every seed** of each submission it adds (a suite: every task and seed) and
-appends the signed lines to the ledger itself. ``docs/trust.md`` gives the maintainers' flow.
+there, the CI's own code are the maintainers'), re-runs **every seed** of each submission it
+adds (a suite: every task and seed), audits it under motor remaps, and appends the signed
+lines to the ledger itself. ``docs/trust.md`` gives the maintainers' flow.
 """
 
 from __future__ import annotations
 
+import re
 import subprocess
 import tempfile
 from collections.abc import Callable, Sequence
@@ -38,10 +40,16 @@ EVERY_SEED = 10**9
 
 
 def protected_paths() -> set[str]:
-    """What a pull request may not change: the ledger, the verifiers' keys, and the official
-    configs and suites the entries are scored under."""
+    """What only the maintainers write: the ledger, the verifiers' keys, and the official
+    configs and suites the entries are scored under (named in a refusal's reason; a pull
+    request may change nothing but add submissions anyway, :func:`refusals`)."""
     official = {f"configs/{name}" for name in (*OFFICIAL.values(), *OFFICIAL_SUITES.values())}
     return {f"{SUBMISSIONS}/{LEDGER_NAME}", f"leaderboard/{VERIFIERS_NAME}", *official}
+
+
+#: the name of a submission a pull request may add (no case or character tricks: a name is
+#: compared case-folded with the tree's, so no file system can take it for another)
+SUBMISSION_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,150}\.json(\.gz)?")
 
 
 @dataclass(frozen=True)
@@ -91,27 +99,45 @@ def changes(repo: Path, base: str, head: str) -> list[Change]:
     return found
 
 
-def refusals(found: Sequence[Change]) -> list[str]:
-    """Why the pull request may not land as it is: one line per path it may not change."""
+def refusals(found: Sequence[Change], existing: Sequence[str] = ()) -> list[str]:
+    """Why the pull request may not land as it is, one line per path: a submission pull
+    request only adds regular files ``leaderboard/submissions/NAME.json[.gz]``, whose names
+    (case-folded) are no path already in the tree (``existing``) nor each other's. Anything
+    else (the workflow, its script, the package's code, ``.gitattributes``, a README, the
+    ledger, the keys, a config, an existing submission) is refused: what the base's CI runs
+    and trusts is the maintainers' alone."""
     protected = protected_paths()
+    taken = {path.casefold() for path in existing}
     why = []
     for change in found:
-        if change.path in protected:
-            why.append(
-                f"{change.path}: only the maintainers' CI writes it (the pull request edits it)"
-            )
-        elif change.path.startswith(f"{SUBMISSIONS}/") and change.status != "A":
-            why.append(f"{change.path}: a submission there is never changed ({change.status})")
-        elif change.path.startswith(f"{SUBMISSIONS}/") and not _is_submission(change.path):
-            if change.path != f"{SUBMISSIONS}/README.md":
-                why.append(f"{change.path}: not a submission (*.json or *.json.gz)")
-        elif change.path.startswith(f"{SUBMISSIONS}/") and change.mode != "100644":
-            why.append(f"{change.path}: not a regular file (git mode {change.mode})")
+        path = change.path
+        if path in protected or path.casefold() in {p.casefold() for p in protected}:
+            why.append(f"{path}: only the maintainers' CI writes it (the pull request edits it)")
+        elif change.status != "A":
+            why.append(f"{path}: a pull request only adds submissions ({change.status})")
+        elif not _is_submission(path):
+            why.append(f"{path}: a pull request only adds {SUBMISSIONS}/NAME.json[.gz]")
+        elif change.mode != "100644":
+            why.append(f"{path}: not a regular file (git mode {change.mode})")
+        elif path.casefold() in taken:
+            why.append(f"{path}: its name, case aside, is already taken")
+        taken.add(path.casefold())
     return why
 
 
 def _is_submission(path: str) -> bool:
-    return "/" not in path.removeprefix(f"{SUBMISSIONS}/") and path.endswith((".json", ".json.gz"))
+    name = path.removeprefix(f"{SUBMISSIONS}/")
+    return path.startswith(f"{SUBMISSIONS}/") and SUBMISSION_NAME.fullmatch(name) is not None
+
+
+def _merge_base(repo: Path, base: str, head: str) -> str:
+    return _git(repo, "merge-base", base, head).decode().strip()
+
+
+def tree_paths(repo: Path, commit: str) -> list[str]:
+    """Every file path of ``commit``'s tree."""
+    out = _git(repo, "ls-tree", "-r", "-z", "--name-only", commit).split(b"\0")
+    return [path.decode(errors="replace") for path in out if path]
 
 
 def _blob(repo: Path, head: str, path: str) -> bytes:
@@ -139,7 +165,7 @@ def verify_pr(
     if load_private_key() is None:  # lines it cannot sign would rank nothing
         raise UserError(f"no verifier key here: {KEY_HINT}")
     found = changes(repo, base, head)
-    review.refused = refusals(found)
+    review.refused = refusals(found, tree_paths(repo, _merge_base(repo, base, head)))
     added = [c.path for c in found if c.status == "A" and _is_submission(c.path)]
     if review.refused or not added:
         if not added and not review.refused:

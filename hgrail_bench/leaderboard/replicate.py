@@ -71,6 +71,10 @@ def is_diagnostic(path: Sequence[str | int]) -> bool:
     )
 
 
+#: where a divergence of a re-run's robot evaluation (not of the records) is reported
+TRANSFER_PREFIX = "transfer."
+
+
 @dataclass(frozen=True)
 class Divergence:
     """Where a re-run first departs from the submitted records.
@@ -237,7 +241,7 @@ def transfer_divergence(
     submitted one: its outcomes must be identical."""
     for key in ("epoch", "task", "skill"):
         if rerun[key] != submitted[key]:
-            return Divergence(f"transfer.{key}", "outcome", rerun[key], submitted[key])
+            return Divergence(f"{TRANSFER_PREFIX}{key}", "outcome", rerun[key], submitted[key])
     return None
 
 

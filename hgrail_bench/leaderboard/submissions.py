@@ -66,6 +66,7 @@ from .ledger import (
 from .page import write_page
 from .replicate import (
     DIAGNOSTIC_RTOL,
+    TRANSFER_PREFIX,
     compare_records,
     draw_seeds,
     like,
@@ -533,7 +534,7 @@ def rerun_entry(
     within, largest = 0, 0.0
     # seeds listed re-run by a signed line only: a forged line marking fabricated seeds
     # "done" would steer the draw to the honest ones
-    counted = ledger_io.trusted_lines(path.parent, ledger)
+    counted = ledger_io.trusted_lines(ledger.parent, ledger)  # the ledger's own keys
     before = ledger_io.standing(counted, entry["sha256"]).seeds
     try:
         for part, results in parts.items():
@@ -549,8 +550,9 @@ def rerun_entry(
         line["failed_seed"] = {
             "part": failure.part if entry.get("suite") else next(iter(parts)),
             "seed": failure.seed,
-            "digest": entry["records"][str(failure.part)][str(failure.seed)],
         }
+        if failure.records_at_fault:  # else only this file is condemned (its sha256)
+            line["failed_seed"]["digest"] = entry["records"][str(failure.part)][str(failure.seed)]
         _finish_line(line, ledger)
         raise failure.error from None
     line.update(passed=True, diagnostics_within_tolerance=within, largest_relative=largest)
@@ -562,9 +564,15 @@ class SeedFailure(Exception):
     """A seed that did not replicate (or whose agent crashed) in a re-run: its part, its
     index and the one-line error to raise once the failed line is written."""
 
-    def __init__(self, part: str, seed: int, error: SubmissionError) -> None:
+    def __init__(
+        self, part: str, seed: int, error: SubmissionError, records_at_fault: bool = True
+    ) -> None:
         super().__init__(str(error))
         self.part, self.seed, self.error = part, seed, error
+        #: whether the seed's records themselves failed (then every file that carries them is
+        #: condemned); not when only what the file adds to them failed (its transfer block,
+        #: which anyone may attach to another's records)
+        self.records_at_fault = records_at_fault
 
 
 def replicate(
@@ -639,7 +647,8 @@ def replicate(
         except Exception as error:  # the agent's failure is the entry's: a failed line
             first = (str(error).splitlines() or [""])[0][:200]
             crash = f"seed {index}: the re-run crashed ({type(error).__name__}: {first})"
-            raise SeedFailure(part, index, SubmissionError(path, where + crash)) from None
+            failure = SubmissionError(path, where + crash)
+            raise SeedFailure(part, index, failure, index not in transfer) from None
         within += comparison.within_tolerance
         largest = max(largest, comparison.largest_relative)
         took = time.perf_counter() - started
@@ -659,7 +668,8 @@ def replicate(
             reason += f" (versions differ here: {', '.join(differ)})"
         elif data.get("git_commit") and data["git_commit"] != git_commit():
             reason += f" (it was run at commit {data['git_commit'][:12]})"
-        raise SeedFailure(part, index, SubmissionError(path, where + reason))
+        in_records = not problem.where.startswith(TRANSFER_PREFIX)
+        raise SeedFailure(part, index, SubmissionError(path, where + reason), in_records)
     return drawn, within, largest
 
 
@@ -817,7 +827,7 @@ def apply_ledger(
     builtin = entry["source"]["origin"] == "built-in"
     # an outside system's learnt skills need a passed motor-remap audit (tracks.py): its code
     # is no one's reviewed code, and scripting after epoch 0 passes every measured test
-    entry["motor_audit"] = ledger_io.audit_verdict(lines, entry["sha256"])
+    entry["motor_audit"] = ledger_io.audit_verdict(lines, entry["sha256"], _all_digests(entry))
     entry["audit_required"] = not builtin
     if entry["verified"] and found.latest is not None and not builtin:
         # An outside class is never imported here: what it claimed in the sandbox when a
