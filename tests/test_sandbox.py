@@ -13,12 +13,18 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from hgrail_bench.errors import UserError
 from hgrail_bench.harness import sandbox
 from hgrail_bench.harness.config import RunConfig, parse_config
-from hgrail_bench.harness.isolation import IsolatedAgent, SandboxLimitError, sandbox_declarations
+from hgrail_bench.harness.isolation import (
+    IsolatedAgent,
+    IsolatedAgentError,
+    SandboxLimitError,
+    sandbox_declarations,
+)
 from hgrail_bench.leaderboard import submissions
 
 REPO = Path(__file__).resolve().parents[1]
@@ -120,6 +126,20 @@ from hgrail_bench.agents.baselines import RandomAgent
 class Hog(RandomAgent):
     def select_goal(self, lit):
         self.ballast = np.ones(2**31)  # 16 GiB
+        return 0
+
+    def next_subgoal(self, target, lit):  # never answers
+        import time
+
+        time.sleep(3600)
+
+
+
+class Filler(RandomAgent):
+    def select_goal(self, lit):  # fills its /tmp
+        with open("/tmp/fill", "wb") as out:
+            for _ in range(64):
+                out.write(bytes(1 << 20))
         return 0
 """
 
@@ -235,6 +255,27 @@ def test_an_agent_past_its_memory_limit_is_one_line(outside: Path) -> None:
         agent.select_goal(agent.rng.integers(2, size=6).astype(bool))
     assert "\n" not in str(caught.value)
     assert not getattr(caught.value, "__notes__", None)
+    agent.close()
+
+
+def test_an_agent_that_never_replies_is_killed_in_one_line(outside: Path) -> None:
+    """A call past ``reply_seconds`` kills the child: a verifier is never held for ever."""
+    agent = IsolatedAgent(config_of("hog:Hog"), "x", 0, sandbox.SandboxLimits(reply_seconds=2))
+    lit = np.zeros(6, dtype=bool)
+    with pytest.raises(SandboxLimitError, match="no reply within 2 s") as caught:
+        agent.next_subgoal(0, lit)
+    assert "\n" not in str(caught.value)
+    agent.close()
+
+
+def test_the_sandbox_tmp_has_a_size(outside: Path) -> None:
+    """``/tmp``, the child's writable folder, is as large as ``tmp_mb`` (where bwrap sets
+    sizes): writing past it fails in the agent."""
+    if not sandbox._sizes(sandbox.bwrap_path() or ""):
+        pytest.skip("this bwrap sets no tmpfs size")
+    agent = IsolatedAgent(config_of("hog:Filler"), "x", 0, sandbox.SandboxLimits(tmp_mb=16))
+    with pytest.raises(IsolatedAgentError, match="No space left"):
+        agent.select_goal(np.zeros(6, dtype=bool))
     agent.close()
 
 

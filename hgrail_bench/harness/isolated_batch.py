@@ -121,7 +121,7 @@ class SandboxBatch:
         """One message of the start (declare, build) and its reply's value."""
         try:
             self._conn.send_bytes(pickle.dumps(message, pickle.HIGHEST_PROTOCOL))
-            data = self._conn.recv_bytes()
+            data = self._sandbox.recv_bytes()
         except (EOFError, OSError):
             raise self._ended() from None
         status, value = _read_reply(data)
@@ -203,7 +203,7 @@ class SandboxBatch:
                 request.ready.release()
 
     def _receive(self) -> dict[Any, Any]:
-        reply = _read_reply(self._conn.recv_bytes())
+        reply = _read_reply(self._sandbox.recv_bytes())
         if not (type(reply) is tuple and len(reply) == 2 and reply[0] == "ok"):
             raise IsolatedAgentError("not a batch's reply")
         replies = reply[1]

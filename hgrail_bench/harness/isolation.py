@@ -191,7 +191,7 @@ def sandbox_declarations(
             )
         )
         try:
-            data = sandbox.conn.recv_bytes()
+            data = sandbox.recv_bytes()
         except (EOFError, OSError):
             why = sandbox.why_ended()
             raise IsolatedAgentError(f"the sandboxed process of {spec} {why}") from None
@@ -271,7 +271,7 @@ class IsolatedAgent(Agent):
 
     def _receive(self) -> Any:
         try:
-            data = self._conn.recv_bytes()
+            data = self._sandbox.recv_bytes()
         except (EOFError, OSError):
             why = self._sandbox.why_ended()
             kind = SandboxLimitError if "limit" in why else IsolatedAgentError

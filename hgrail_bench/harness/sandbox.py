@@ -67,10 +67,16 @@ class SandboxLimits:
         it). Default 16 GiB.
     :param cpu_seconds: CPU time over the process's life, every thread counted
         (``RLIMIT_CPU``). Default 72 hours.
+    :param reply_seconds: the longest wait for one reply (a call, or a batch's step, an
+        epoch's learning included); a child that takes longer is killed. Default 30 minutes.
+    :param tmp_mb: the size of the child's in-memory ``/tmp`` (its only writable folder
+        besides the packages' overlays), where bwrap sets one (``--size``). Default 1 GiB.
     """
 
     memory_mb: int = 16384
     cpu_seconds: int = 72 * 3600
+    reply_seconds: float = 1800.0
+    tmp_mb: int = 1024
 
     def rlimits(self) -> list[tuple[str, tuple[int, int]]]:
         """``(resource name, (soft, hard))`` pairs for :func:`resource.setrlimit`."""
@@ -156,6 +162,16 @@ def _problem(bwrap: str | None) -> str | None:
 
 
 @functools.cache
+@functools.cache
+def _sizes(bwrap: str) -> bool:
+    """Whether this bwrap sets a tmpfs's size (``--size``: bubblewrap 0.10 and later)."""
+    try:
+        shown = subprocess.run([bwrap, "--help"], capture_output=True, text=True, timeout=30)
+    except (OSError, subprocess.SubprocessError):
+        return False
+    return "--size" in shown.stdout + shown.stderr
+
+
 def _overlays(bwrap: str) -> bool:
     """Whether this bwrap mounts in-memory overlays (``--tmp-overlay``: bubblewrap 0.10 and
     later, and a kernel that allows them); without, the packages are bound read-only."""
@@ -257,12 +273,16 @@ def _top_level_paths(top: str) -> list[Path]:
     return [_real(found.origin)] if found.origin and Path(found.origin).is_file() else []
 
 
-def _mounts(outside: Sequence[Path], overlay: bool) -> list[str]:
-    """bwrap's arguments: namespaces, environment, and the read-only file system."""
+def _mounts(outside: Sequence[Path], overlay: bool, tmp_mb: int | None = None) -> list[str]:
+    """bwrap's arguments: namespaces, environment, and the read-only file system (``tmp_mb``:
+    the size of ``/tmp``, where this bwrap can set one)."""
     args = ["--unshare-all", "--die-with-parent", "--new-session", "--clearenv"]
     for name, value in _environment().items():
         args += ["--setenv", name, value]
-    args += ["--proc", "/proc", "--dev", "/dev", "--tmpfs", "/tmp", "--dir", _WORKDIR]
+    args += ["--proc", "/proc", "--dev", "/dev"]
+    if tmp_mb is not None:  # else the kernel's default: half the memory
+        args += ["--size", str(tmp_mb << 20)]
+    args += ["--tmpfs", "/tmp", "--dir", _WORKDIR]
     for folder in _SYSTEM_DIRS:
         args += ["--ro-bind-try", folder, folder]
     for file in _ETC_FILES:
@@ -330,11 +350,12 @@ class Sandbox:
         bwrap = bwrap_path()
         assert bwrap is not None  # sandbox_problem said so
         self.limits = limits
+        self.timed_out = False
         outside = outside_paths(spec)
         mine, theirs = socket.socketpair()
         # bwrap's arguments through a descriptor: the sandbox's /proc/1/cmdline shows none
         args_fd = os.memfd_create("bwrap-args", 0)
-        mounts = _mounts(outside, _overlays(bwrap))
+        mounts = _mounts(outside, _overlays(bwrap), limits.tmp_mb if _sizes(bwrap) else None)
         os.write(args_fd, b"".join(a.encode() + b"\0" for a in mounts))
         os.lseek(args_fd, 0, os.SEEK_SET)
         try:
@@ -361,8 +382,25 @@ class Sandbox:
         self.conn = Connection(mine.detach())
         self.conn.send((_search_path(outside), limits.rlimits()))
 
+    def recv_bytes(self) -> bytes:
+        """The child's next message, waited for at most ``limits.reply_seconds``; past that
+        the child is killed and this raises ``EOFError`` (:meth:`why_ended` says why).
+
+        :raises EOFError: the child ended, or was killed for taking too long.
+        """
+        if not self.conn.poll(self.limits.reply_seconds):
+            self.timed_out = True
+            self.process.kill()
+            raise EOFError("no reply in time")
+        return self.conn.recv_bytes()
+
     def why_ended(self) -> str:
         """Wait a little for the process, and say why it ended."""
+        if self.timed_out:
+            return (
+                f"passed its reply limit: no reply within {self.limits.reply_seconds:g} s "
+                "(SandboxLimits.reply_seconds)"
+            )
         try:
             self.process.wait(5)
         except subprocess.TimeoutExpired:
