@@ -18,7 +18,7 @@ from rich.table import Table
 
 from ..envs.task import Schedule
 from ..errors import UserError
-from ..harness.config import RunConfig
+from ..harness.config import RunConfig, first_difference
 from ..harness.metrics import CURVES as CURVE_NAMES
 from ..harness.metrics import (
     DROP_WINDOW,
@@ -130,28 +130,6 @@ def protocol_part(config: RunConfig, with_metrics: bool = True) -> dict[str, Any
     resolved = config.resolved()
     keys = ["backend", "world", "protocol"] + (["metrics"] if with_metrics else [])
     return {key: resolved[key] for key in keys}
-
-
-def first_difference(a: Any, b: Any, path: str = "") -> str | None:
-    """The dotted path of the first place where two pieces of plain data differ, or ``None``."""
-    if isinstance(a, dict) and isinstance(b, dict):
-        for key in sorted(set(a) | set(b), key=str):
-            where = f"{path}.{key}" if path else str(key)
-            if key not in a or key not in b:
-                return where
-            found = first_difference(a[key], b[key], where)
-            if found is not None:
-                return found
-        return None
-    if isinstance(a, list) and isinstance(b, list):
-        if len(a) != len(b):
-            return path or "(top)"
-        for i, (x, y) in enumerate(zip(a, b, strict=True)):
-            found = first_difference(x, y, f"{path}.{i}" if path else str(i))
-            if found is not None:
-                return found
-        return None
-    return None if a == b else (path or "(top)")
 
 
 # -- formatting -------------------------------------------------------------------------------

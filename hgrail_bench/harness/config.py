@@ -182,14 +182,41 @@ class RunConfig(StrictModel):
         """The config as plain data with every default filled in (what a run directory keeps)."""
         return self.model_dump(mode="json")
 
-    def config_hash(self) -> str:
-        """Hash of the experiment: the resolved config without the systems' code identity,
-        so that a new commit of a system's code does not make its runs a new experiment."""
+    def identity(self) -> dict[str, Any]:
+        """What :meth:`config_hash` hashes: the resolved config without the systems' code
+        identity, so that a new commit of a system's code does not make its runs a new
+        experiment."""
         data = self.resolved()
         for system in data["systems"].values():
             system.pop(CODE_KEY, None)
-        canonical = json.dumps(data, sort_keys=True, separators=(",", ":"))
+        return data
+
+    def config_hash(self) -> str:
+        """Hash of the experiment (:meth:`identity`)."""
+        canonical = json.dumps(self.identity(), sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(canonical.encode()).hexdigest()[:16]
+
+
+def first_difference(a: Any, b: Any, path: str = "") -> str | None:
+    """The dotted path of the first place where two pieces of plain data differ, or ``None``."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        for key in sorted(set(a) | set(b), key=str):
+            where = f"{path}.{key}" if path else str(key)
+            if key not in a or key not in b:
+                return where
+            found = first_difference(a[key], b[key], where)
+            if found is not None:
+                return found
+        return None
+    if isinstance(a, list) and isinstance(b, list):
+        if len(a) != len(b):
+            return path or "(top)"
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            found = first_difference(x, y, f"{path}.{i}" if path else str(i))
+            if found is not None:
+                return found
+        return None
+    return None if a == b else (path or "(top)")
 
 
 def resolve_graph(spec: str | Mapping[str, Sequence[str]]) -> Mapping[str, Sequence[str]]:

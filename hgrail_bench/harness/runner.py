@@ -51,7 +51,7 @@ from ..envs.backends import BACKENDS
 from ..envs.calibration import backend_calibration, stored_calibration
 from ..errors import UserError, one_line
 from ..records import RunRecord
-from .config import RunConfig, parse_config
+from .config import RunConfig, first_difference, parse_config
 from .isolated_batch import SandboxBatch
 from .machine import cpu_identity
 from .protocol import UnitRun, UnitStopped, single_threaded_torch, unit_seeds
@@ -127,6 +127,27 @@ def is_subset(config: RunConfig, held: RunConfig) -> bool:
     return only_systems(held, list(config.systems)).config_hash() == config.config_hash()
 
 
+def with_seeds(config: RunConfig, seeds: int) -> RunConfig:
+    """A copy of ``config`` with ``seeds`` seeds."""
+    return config.model_copy(update={"seeds": seeds}, deep=True)
+
+
+def runs_in(config: RunConfig, held: RunConfig) -> bool:
+    """Whether ``config``'s units run in a directory holding ``held``: the very config, or a
+    subset of its systems."""
+    return config.config_hash() == held.config_hash() or is_subset(config, held)
+
+
+def config_difference(config: RunConfig, held: RunConfig) -> str:
+    """Where ``config`` differs from ``held`` other than in its seed count and in systems it
+    leaves out: the first field path (``protocol.epochs``, ``systems.hgrail``)."""
+    compared = held
+    if set(config.systems) <= set(held.systems):
+        compared = only_systems(held, list(config.systems))
+    found = first_difference(compared.identity(), with_seeds(config, held.seeds).identity())
+    return found or "seeds"
+
+
 def damaged_manifest(path: Path, error: Exception) -> UserError:
     """A ``manifest.json`` that cannot be read (truncated): what it held cannot be rebuilt."""
     return UserError(
@@ -197,7 +218,8 @@ class RunDir:
 
     def prepare(self, config: RunConfig, isolated: bool = False) -> RunConfig:
         """Create the directory, or check that it holds this very config, or a config of which
-        ``config`` is a subset of the systems (``--systems``), to resume.
+        ``config`` is a subset of the systems (``--systems``), to resume; a config asking for
+        more seeds than the directory holds grows it (:meth:`grow`).
 
         :param isolated: the run is isolated: the directory's config, already resolved, is
             read without importing its systems.
@@ -208,14 +230,12 @@ class RunDir:
             raise UserError(f"{self.root} is a file, not a directory: choose another --out")
         if self.config_file.exists():
             held = self.load_config(resolve_systems=not isolated)
-            same = held.config_hash() == config.config_hash()
-            if not same and not is_subset(config, held):
-                raise UserError(
-                    f"{self.root} holds a different config (hash {held.config_hash()}, this one "
-                    f"{config.config_hash()}): choose another --out or delete it"
-                )
+            if not runs_in(config, held):
+                self._refuse(config, held)
             self._check_calibration(config.backend)
-            return config if same else held
+            if config.seeds > held.seeds:
+                held = self.grow(held, config.seeds)
+            return config if config.config_hash() == held.config_hash() else held
         if self.root.exists() and any(self.root.iterdir()):
             raise UserError(f"{self.root} exists and is not a run directory: choose another --out")
         make_output_dir(self.root)
@@ -238,6 +258,56 @@ class RunDir:
             },
         )
         return config
+
+    def _refuse(self, config: RunConfig, held: RunConfig) -> None:
+        """The one line refusing ``config`` in a directory holding ``held``: more seeds grow
+        it, so what is left is fewer seeds or another field, named."""
+        if runs_in(with_seeds(config, held.seeds), held):
+            if config.seeds > held.seeds:
+                return  # grown by prepare
+            raise UserError(
+                f"{self.root} holds {held.seeds} seeds of this config, this one {config.seeds}: "
+                f"a run directory grows but does not shrink; rerun with --seeds {held.seeds} "
+                "to resume it, or choose another --out"
+            )
+        raise UserError(
+            f"{self.root} holds a different config (hash {held.config_hash()}, this one "
+            f"{config.config_hash()}; they differ at {config_difference(config, held)}): "
+            "choose another --out or delete it"
+        )
+
+    def grow(self, held: RunConfig, seeds: int) -> RunConfig:
+        """The directory's config (``held``) raised to ``seeds`` seeds, every unit kept.
+
+        A unit's identity is its system and seed index (its random numbers come from the base
+        seed and the index, ``protocol.unit_seeds``), not the seed count, so a finished seed is
+        already what a run at ``seeds`` seeds from the start stores; only the config hash its
+        records carry names the count, and is rewritten to the grown config's: the records
+        are then byte for byte those of that run. Records first, ``config.yaml`` last, so that
+        a grow cut short is done again by the next run.
+        """
+        grown = with_seeds(held, seeds)
+        old, new = held.config_hash(), grown.config_hash()
+        with out_lock(self.root):
+            for path in sorted((self.root / "raw").glob("*/seed_*.json")):
+                try:
+                    records = read_json(path)
+                except (OSError, ValueError):
+                    continue  # unreadable: not finished, so recomputed (:meth:`finished`)
+                if isinstance(records, dict) and records.get("config_hash") in (old, new):
+                    atomic_write_json(path, {**records, "config_hash": new})
+            manifest_path = self.root / "manifest.json"
+            if manifest_path.exists():
+                try:
+                    manifest = read_json(manifest_path)
+                except (OSError, ValueError) as error:
+                    raise damaged_manifest(manifest_path, error) from None
+                atomic_write_json(manifest_path, {**manifest, "config_hash": new})
+            # the file as written, its seed count raised (the systems' code as recorded)
+            data = yaml.safe_load(self.config_file.read_text())
+            data["seeds"] = seeds
+            atomic_write_text(self.config_file, yaml.safe_dump(data, sort_keys=False))
+        return grown
 
     def _check_calibration(self, backend: str) -> None:
         """A run is resumed only under the backend calibration it was started with."""
