@@ -7,7 +7,7 @@
 from __future__ import annotations
 
 import io
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Collection, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -685,24 +685,67 @@ class Submitted:
 
 
 def _submitted_rows(
-    submitted: Sequence[Submitted], run_dir: Path, config: RunConfig
+    submitted: Sequence[Submitted], run_dir: Path, config: RunConfig, seeds: Collection[int]
 ) -> list[tuple[str, Mapping[str, Any], Sequence[Mapping[str, Any]]]]:
     """Rows of submitted seeds beside ``run_dir`` (of ``config``): refused in one line unless
     of its protocol (backend, world, protocol: :func:`protocol_part`, the leaderboard's test);
-    summarised under ``config``'s metric settings, so that every row is computed alike."""
+    summarised under ``config``'s metric settings, so that every row is computed alike.
+
+    :param seeds: the seed indices the runs hold. Under the same base seed a submission's seed
+        of an index is the same seed as the run's (``protocol.unit_seeds``), so a submission
+        holding more is cut to those, its row labelled partial (``3 of 20``).
+    """
     wanted = protocol_part(config, False)
     rows = []
     for entry in submitted:
         where = first_difference(wanted, protocol_part(entry.config, False))
+        if where == "protocol.epochs":
+            _refuse_other_epochs(entry, run_dir, config)
         if where is not None:
             raise UserError(
                 f"{entry.source}: its protocol differs from {run_dir}'s at {where}; only runs "
                 "of one protocol compare"
             )
         alike = entry.config.model_copy(update={"metrics": config.metrics}, deep=True)
-        summary = summarize(alike, {entry.system: entry.records})[entry.system]
-        rows.append((entry.label, summary, entry.records))
+        records = entry.records
+        if entry.config.seed == config.seed:
+            records = [r for r in entry.records if r["seed_index"] in seeds] or entry.records
+        summary = summarize(alike, {entry.system: records})[entry.system]
+        if len(records) < len(entry.records):
+            summary = {**summary, "seeds": f"{len(records)} of {len(entry.records)}"}
+        rows.append((entry.label, summary, records))
     return rows
+
+
+def _refuse_other_epochs(entry: Submitted, run_dir: Path, config: RunConfig) -> None:
+    """One line for a run of another epoch count than a submission's (all else equal): its
+    final numbers are of another budget, so no seed of it compares."""
+    ran, submitted = config.protocol.epochs, entry.config.protocol.epochs
+    fewer = "fewer" if ran < submitted else "more"
+    raise UserError(
+        f"{run_dir} ran {ran} epochs, {entry.source} {submitted}: a run of {fewer} epochs "
+        f"cannot be compared (its final numbers are of another budget); rerun it with "
+        f"--epochs {submitted}"
+    )
+
+
+def _partial_note(
+    rows: Sequence[tuple[str, Mapping[str, Any], Sequence[Mapping[str, Any]]]],
+    seeds: Collection[int],
+) -> str:
+    """The line under a table whose submitted rows were cut to the runs' seeds."""
+    if not any(isinstance(summary.get("seeds"), str) for _, summary, _ in rows):
+        return ""
+    indices = sorted(seeds)
+    span = (
+        f"seed indices 0-{indices[-1]}"
+        if indices == list(range(len(indices)))
+        else "seed indices " + ", ".join(map(str, indices))
+    )
+    return (
+        f"partial: a submitted row of 'k of n' seeds holds only the runs' {len(indices)} seeds "
+        f"({span}), the same seeds as theirs; its CIs are over those seeds"
+    )
 
 
 def compare(
@@ -723,6 +766,7 @@ def compare(
     reference = protocol_part(first_config)
     rows: list[tuple[str, Mapping[str, Any]]] = []
     seeds_by_row: dict[str, Sequence[Mapping[str, Any]]] = {}
+    held_seeds: set[int] = set()  # the seed indices of the runs, to which references are cut
     for run_dir in run_dirs:
         config = load_run_config(run_dir)
         where = first_difference(reference, protocol_part(config))
@@ -739,7 +783,9 @@ def compare(
         for system, summary in systems.items():
             rows.append((f"{run_dir}/{system}", summary))
             seeds_by_row[f"{run_dir}/{system}"] = records.get(system, [])
-    for label, summary, seeds in _submitted_rows(submitted, run_dirs[0], first_config):
+            held_seeds.update(int(r["seed_index"]) for r in records.get(system, []))
+    submitted_rows = _submitted_rows(submitted, run_dirs[0], first_config, held_seeds)
+    for label, summary, seeds in submitted_rows:
         rows.append((label, summary))
         seeds_by_row[label] = seeds
     change = _has_change(dict(rows))
@@ -769,6 +815,8 @@ def compare(
         row += [format_agg(summary.get("skill_competence", {}).get("final"))]
         table.add_row(*row)
     console.print(table)
+    if note := _partial_note(submitted_rows, held_seeds):
+        console.print(note, highlight=False, soft_wrap=True)
     plots = run_dirs[0] / "plots" / "compare"
     written = _plotted(plots, lambda: plot_curves(run_dirs[0], first_config, seeds_by_row, plots))
     console.print(f"plots: {len(written)} PNG files in {plots}")
