@@ -352,6 +352,9 @@ class UnitRun:
 
     #: called with the training world after every training step (recording a video)
     on_step: Callable[[World], None] | None = None
+    #: called with the records after the first evaluation and after every epoch (its
+    #: evaluation included), before its checkpoint: the live TensorBoard events
+    on_records: Callable[[dict[str, Any]], None] | None = None
 
     def __init__(
         self,
@@ -508,6 +511,7 @@ class UnitRun:
         if start == 0 and not self.records["evals"]:
             self.at = "the evaluation at epoch 0"
             self._evaluate(0)
+            self._records_changed()
         for epoch in range(start, protocol.epochs):
             self.at = f"training epoch {epoch}"
             self.train_epoch(epoch)
@@ -517,6 +521,7 @@ class UnitRun:
             if done % protocol.eval_every == 0 or done == protocol.epochs:
                 self.at = f"the evaluation at epoch {done}"
                 self._evaluate(done)
+            self._records_changed()
             self.at = f"the checkpoint after epoch {done}"
             if done % protocol.checkpoint_every == 0 and done < protocol.epochs:
                 self._save_checkpoint()
@@ -528,6 +533,10 @@ class UnitRun:
                 raise UnitStopped(done)
         self.close()
         return self.records
+
+    def _records_changed(self) -> None:
+        if self.on_records is not None:
+            self.on_records(self.records)
 
     def close(self) -> None:
         self.world.close()

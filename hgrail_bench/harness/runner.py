@@ -12,7 +12,7 @@ Layout of a run directory::
     timing/<system>/seed_<kkk>.json  wall time and control steps (training and evaluation) of
                              the unit, summed over the sessions it ran in (not part of
                              the results)
-    tb/<system>/seed_<kkk>/    TensorBoard events, written from the records
+    tb/<system>/seed_<kkk>/    TensorBoard events, written from the records as the seed runs
     summary.json             every metric, recomputed from raw/
     plots/                   learning curves
 
@@ -26,7 +26,6 @@ import json
 import os
 import platform
 import shlex
-import shutil
 import signal
 import subprocess
 import sys
@@ -64,6 +63,7 @@ from .storage import (
     read_json,
 )
 from .systems import resolve_system
+from .tensorboard_events import SeedEvents
 
 PACKAGES = (
     "hgrail-bench",
@@ -344,59 +344,6 @@ class RunDir:
         }
 
 
-def write_tensorboard(path: Path, records: dict[str, Any]) -> None:
-    """TensorBoard events of one seed, derived from its records (so a resumed run writes
-    exactly what an uninterrupted one does)."""
-    # TensorBoard's own protos and record framing, written in this thread: its
-    # EventFileWriter hands every event to a writer thread through a queue of 10, and
-    # that handoff cost more than the rest of the seed's bookkeeping together.
-    from tensorboard.compat.proto.event_pb2 import Event, SourceMetadata
-    from tensorboard.compat.proto.summary_pb2 import Summary
-    from tensorboard.summary.writer.record_writer import RecordWriter
-
-    # Written aside, then moved in: a worker of a killed run that is still finishing the same
-    # seed (Ray's are reaped late) must not delete the files this one is writing.
-    staging = path.with_name(f"{path.name}.writing-{os.getpid()}")
-    shutil.rmtree(staging, ignore_errors=True)
-    staging.mkdir(parents=True)
-    buttons = records["buttons"]
-    now = time.time()
-    name = f"events.out.tfevents.{int(now):010d}.{platform.node()}.{os.getpid()}.0"
-    with open(staging / name, "wb") as file:
-        events = RecordWriter(file)
-        source = SourceMetadata(writer="tensorboard.summary.writer.event_file_writer")
-        header = Event(wall_time=now, file_version="brain.Event:2", source_metadata=source)
-        events.write(header.SerializeToString())
-
-        def add_scalar(tag: str, value: float, step: int) -> None:
-            summary = Summary(value=[Summary.Value(tag=tag, simple_value=float(value))])
-            events.write(Event(wall_time=now, step=step, summary=summary).SerializeToString())
-
-        for evaluation in records["evals"]:
-            epoch = evaluation["epoch"]
-            add_scalar("competence/task", evaluation["task_competence"], epoch)
-            add_scalar("competence/skill", evaluation["skill_competence"], epoch)
-            for button, task, skill in zip(
-                buttons, evaluation["task"], evaluation["skill"], strict=True
-            ):
-                add_scalar(f"competence_task/{button}", task, epoch)
-                add_scalar(f"competence_skill/{button}", skill, epoch)
-            for tag, value in evaluation["scalars"].items():
-                add_scalar(tag, value, epoch)
-        train = records["train"]
-        for epoch, (goals, successes) in enumerate(
-            zip(train["goal"], train["success"], strict=True)
-        ):
-            add_scalar("charts/train_success", sum(successes) / len(successes), epoch + 1)
-            for b, button in enumerate(buttons):
-                add_scalar(f"selection/{button}", goals.count(b), epoch + 1)
-    shutil.rmtree(path, ignore_errors=True)
-    try:
-        staging.rename(path)
-    except OSError:  # another writer of the same seed moved its events in first
-        shutil.rmtree(staging, ignore_errors=True)
-
-
 ProgressQueue = Any  # a multiprocessing queue of (unit, epochs_done)
 StopFlag = Any  # a threading or multiprocessing-manager Event: set means "stop after this epoch"
 
@@ -461,10 +408,14 @@ def run_unit(
         return _orphaned() or (stop is not None and stop.is_set())
 
     unit_run: UnitRun | None = None
+    events: SeedEvents | None = None
     try:
         unit_run = UnitRun(
             config, unit.system, unit.seed_index, checkpoint, isolated=isolated, batch=batch
         )
+        # written as the seed runs (not at its end), so that TensorBoard shows it live
+        events = SeedEvents(run_dir.tensorboard(unit), unit_run.records)
+        unit_run.on_records = events.update
         records = unit_run.run(report, should_stop)
         unit_run.at = "storing its results"
         _store_unit(config, unit, run_dir, unit_run, records)
@@ -472,14 +423,17 @@ def run_unit(
         raise
     except Exception as error:  # the agent's (or its state's): this seed stops, no other
         raise SeedFailed.of(unit, unit_run.at if unit_run else "its start", error) from None
+    finally:
+        if events is not None:
+            events.close()
     return unit
 
 
 def _store_unit(
     config: RunConfig, unit: Unit, run_dir: RunDir, unit_run: UnitRun, records: dict[str, Any]
 ) -> None:
-    """Write a finished unit's timing, final agent, TensorBoard events and raw records, then
-    drop its checkpoint."""
+    """Write a finished unit's timing, final agent and raw records, then drop its checkpoint
+    (its TensorBoard events are written as it runs: :class:`SeedEvents`)."""
     checkpoint = run_dir.checkpoint(unit)
     elapsed = unit_run.elapsed()
     wall, steps = elapsed["wall_s"], elapsed["train_steps"] + elapsed["eval_steps"]
@@ -497,7 +451,6 @@ def _store_unit(
     stored = RunRecord.model_validate({**records, "config_hash": config.config_hash()}).as_json()
     if unit_run.final_state is not None:
         save_state(run_dir.final_agent(unit), unit_run.final_state, unit_run.state_modules)
-    write_tensorboard(run_dir.tensorboard(unit), stored)
     atomic_write_json(run_dir.raw(unit), stored)
     checkpoint.unlink(missing_ok=True)
 
