@@ -12,7 +12,7 @@ Layout of a run directory::
     timing/<system>/seed_<kkk>.json  wall time and control steps (training and evaluation) of
                              the unit, summed over the sessions it ran in (not part of
                              the results)
-    tb/<system>/seed_<kkk>/    TensorBoard events, written from the records
+    tb/<system>/seed_<kkk>/    TensorBoard events, written from the records as the seed runs
     summary.json             every metric, recomputed from raw/
     plots/                   learning curves
 
@@ -26,7 +26,6 @@ import json
 import os
 import platform
 import shlex
-import shutil
 import signal
 import subprocess
 import sys
@@ -51,7 +50,7 @@ from ..envs.backends import BACKENDS
 from ..envs.calibration import backend_calibration, stored_calibration
 from ..errors import UserError, one_line
 from ..records import RunRecord
-from .config import RunConfig, parse_config
+from .config import RunConfig, first_difference, parse_config
 from .isolated_batch import SandboxBatch
 from .machine import cpu_identity
 from .protocol import UnitRun, UnitStopped, single_threaded_torch, unit_seeds
@@ -64,6 +63,7 @@ from .storage import (
     read_json,
 )
 from .systems import resolve_system
+from .tensorboard_events import SeedEvents
 
 PACKAGES = (
     "hgrail-bench",
@@ -125,6 +125,27 @@ def is_subset(config: RunConfig, held: RunConfig) -> bool:
     if not set(config.systems) <= set(held.systems):
         return False
     return only_systems(held, list(config.systems)).config_hash() == config.config_hash()
+
+
+def with_seeds(config: RunConfig, seeds: int) -> RunConfig:
+    """A copy of ``config`` with ``seeds`` seeds."""
+    return config.model_copy(update={"seeds": seeds}, deep=True)
+
+
+def runs_in(config: RunConfig, held: RunConfig) -> bool:
+    """Whether ``config``'s units run in a directory holding ``held``: the very config, or a
+    subset of its systems."""
+    return config.config_hash() == held.config_hash() or is_subset(config, held)
+
+
+def config_difference(config: RunConfig, held: RunConfig) -> str:
+    """Where ``config`` differs from ``held`` other than in its seed count and in systems it
+    leaves out: the first field path (``protocol.epochs``, ``systems.hgrail``)."""
+    compared = held
+    if set(config.systems) <= set(held.systems):
+        compared = only_systems(held, list(config.systems))
+    found = first_difference(compared.identity(), with_seeds(config, held.seeds).identity())
+    return found or "seeds"
 
 
 def damaged_manifest(path: Path, error: Exception) -> UserError:
@@ -197,7 +218,8 @@ class RunDir:
 
     def prepare(self, config: RunConfig, isolated: bool = False) -> RunConfig:
         """Create the directory, or check that it holds this very config, or a config of which
-        ``config`` is a subset of the systems (``--systems``), to resume.
+        ``config`` is a subset of the systems (``--systems``), to resume; a config asking for
+        more seeds than the directory holds grows it (:meth:`grow`).
 
         :param isolated: the run is isolated: the directory's config, already resolved, is
             read without importing its systems.
@@ -208,14 +230,12 @@ class RunDir:
             raise UserError(f"{self.root} is a file, not a directory: choose another --out")
         if self.config_file.exists():
             held = self.load_config(resolve_systems=not isolated)
-            same = held.config_hash() == config.config_hash()
-            if not same and not is_subset(config, held):
-                raise UserError(
-                    f"{self.root} holds a different config (hash {held.config_hash()}, this one "
-                    f"{config.config_hash()}): choose another --out or delete it"
-                )
+            if not runs_in(config, held):
+                self._refuse(config, held)
             self._check_calibration(config.backend)
-            return config if same else held
+            if config.seeds > held.seeds:
+                held = self.grow(held, config.seeds)
+            return config if config.config_hash() == held.config_hash() else held
         if self.root.exists() and any(self.root.iterdir()):
             raise UserError(f"{self.root} exists and is not a run directory: choose another --out")
         make_output_dir(self.root)
@@ -238,6 +258,56 @@ class RunDir:
             },
         )
         return config
+
+    def _refuse(self, config: RunConfig, held: RunConfig) -> None:
+        """The one line refusing ``config`` in a directory holding ``held``: more seeds grow
+        it, so what is left is fewer seeds or another field, named."""
+        if runs_in(with_seeds(config, held.seeds), held):
+            if config.seeds > held.seeds:
+                return  # grown by prepare
+            raise UserError(
+                f"{self.root} holds {held.seeds} seeds of this config, this one {config.seeds}: "
+                f"a run directory grows but does not shrink; rerun with --seeds {held.seeds} "
+                "to resume it, or choose another --out"
+            )
+        raise UserError(
+            f"{self.root} holds a different config (hash {held.config_hash()}, this one "
+            f"{config.config_hash()}; they differ at {config_difference(config, held)}): "
+            "choose another --out or delete it"
+        )
+
+    def grow(self, held: RunConfig, seeds: int) -> RunConfig:
+        """The directory's config (``held``) raised to ``seeds`` seeds, every unit kept.
+
+        A unit's identity is its system and seed index (its random numbers come from the base
+        seed and the index, ``protocol.unit_seeds``), not the seed count, so a finished seed is
+        already what a run at ``seeds`` seeds from the start stores; only the config hash its
+        records carry names the count, and is rewritten to the grown config's: the records
+        are then byte for byte those of that run. Records first, ``config.yaml`` last, so that
+        a grow cut short is done again by the next run.
+        """
+        grown = with_seeds(held, seeds)
+        old, new = held.config_hash(), grown.config_hash()
+        with out_lock(self.root):
+            for path in sorted((self.root / "raw").glob("*/seed_*.json")):
+                try:
+                    records = read_json(path)
+                except (OSError, ValueError):
+                    continue  # unreadable: not finished, so recomputed (:meth:`finished`)
+                if isinstance(records, dict) and records.get("config_hash") in (old, new):
+                    atomic_write_json(path, {**records, "config_hash": new})
+            manifest_path = self.root / "manifest.json"
+            if manifest_path.exists():
+                try:
+                    manifest = read_json(manifest_path)
+                except (OSError, ValueError) as error:
+                    raise damaged_manifest(manifest_path, error) from None
+                atomic_write_json(manifest_path, {**manifest, "config_hash": new})
+            # the file as written, its seed count raised (the systems' code as recorded)
+            data = yaml.safe_load(self.config_file.read_text())
+            data["seeds"] = seeds
+            atomic_write_text(self.config_file, yaml.safe_dump(data, sort_keys=False))
+        return grown
 
     def _check_calibration(self, backend: str) -> None:
         """A run is resumed only under the backend calibration it was started with."""
@@ -272,59 +342,6 @@ class RunDir:
             ]
             for system in config.systems
         }
-
-
-def write_tensorboard(path: Path, records: dict[str, Any]) -> None:
-    """TensorBoard events of one seed, derived from its records (so a resumed run writes
-    exactly what an uninterrupted one does)."""
-    # TensorBoard's own protos and record framing, written in this thread: its
-    # EventFileWriter hands every event to a writer thread through a queue of 10, and
-    # that handoff cost more than the rest of the seed's bookkeeping together.
-    from tensorboard.compat.proto.event_pb2 import Event, SourceMetadata
-    from tensorboard.compat.proto.summary_pb2 import Summary
-    from tensorboard.summary.writer.record_writer import RecordWriter
-
-    # Written aside, then moved in: a worker of a killed run that is still finishing the same
-    # seed (Ray's are reaped late) must not delete the files this one is writing.
-    staging = path.with_name(f"{path.name}.writing-{os.getpid()}")
-    shutil.rmtree(staging, ignore_errors=True)
-    staging.mkdir(parents=True)
-    buttons = records["buttons"]
-    now = time.time()
-    name = f"events.out.tfevents.{int(now):010d}.{platform.node()}.{os.getpid()}.0"
-    with open(staging / name, "wb") as file:
-        events = RecordWriter(file)
-        source = SourceMetadata(writer="tensorboard.summary.writer.event_file_writer")
-        header = Event(wall_time=now, file_version="brain.Event:2", source_metadata=source)
-        events.write(header.SerializeToString())
-
-        def add_scalar(tag: str, value: float, step: int) -> None:
-            summary = Summary(value=[Summary.Value(tag=tag, simple_value=float(value))])
-            events.write(Event(wall_time=now, step=step, summary=summary).SerializeToString())
-
-        for evaluation in records["evals"]:
-            epoch = evaluation["epoch"]
-            add_scalar("competence/task", evaluation["task_competence"], epoch)
-            add_scalar("competence/skill", evaluation["skill_competence"], epoch)
-            for button, task, skill in zip(
-                buttons, evaluation["task"], evaluation["skill"], strict=True
-            ):
-                add_scalar(f"competence_task/{button}", task, epoch)
-                add_scalar(f"competence_skill/{button}", skill, epoch)
-            for tag, value in evaluation["scalars"].items():
-                add_scalar(tag, value, epoch)
-        train = records["train"]
-        for epoch, (goals, successes) in enumerate(
-            zip(train["goal"], train["success"], strict=True)
-        ):
-            add_scalar("charts/train_success", sum(successes) / len(successes), epoch + 1)
-            for b, button in enumerate(buttons):
-                add_scalar(f"selection/{button}", goals.count(b), epoch + 1)
-    shutil.rmtree(path, ignore_errors=True)
-    try:
-        staging.rename(path)
-    except OSError:  # another writer of the same seed moved its events in first
-        shutil.rmtree(staging, ignore_errors=True)
 
 
 ProgressQueue = Any  # a multiprocessing queue of (unit, epochs_done)
@@ -391,10 +408,14 @@ def run_unit(
         return _orphaned() or (stop is not None and stop.is_set())
 
     unit_run: UnitRun | None = None
+    events: SeedEvents | None = None
     try:
         unit_run = UnitRun(
             config, unit.system, unit.seed_index, checkpoint, isolated=isolated, batch=batch
         )
+        # written as the seed runs (not at its end), so that TensorBoard shows it live
+        events = SeedEvents(run_dir.tensorboard(unit), unit_run.records)
+        unit_run.on_records = events.update
         records = unit_run.run(report, should_stop)
         unit_run.at = "storing its results"
         _store_unit(config, unit, run_dir, unit_run, records)
@@ -402,14 +423,17 @@ def run_unit(
         raise
     except Exception as error:  # the agent's (or its state's): this seed stops, no other
         raise SeedFailed.of(unit, unit_run.at if unit_run else "its start", error) from None
+    finally:
+        if events is not None:
+            events.close()
     return unit
 
 
 def _store_unit(
     config: RunConfig, unit: Unit, run_dir: RunDir, unit_run: UnitRun, records: dict[str, Any]
 ) -> None:
-    """Write a finished unit's timing, final agent, TensorBoard events and raw records, then
-    drop its checkpoint."""
+    """Write a finished unit's timing, final agent and raw records, then drop its checkpoint
+    (its TensorBoard events are written as it runs: :class:`SeedEvents`)."""
     checkpoint = run_dir.checkpoint(unit)
     elapsed = unit_run.elapsed()
     wall, steps = elapsed["wall_s"], elapsed["train_steps"] + elapsed["eval_steps"]
@@ -427,7 +451,6 @@ def _store_unit(
     stored = RunRecord.model_validate({**records, "config_hash": config.config_hash()}).as_json()
     if unit_run.final_state is not None:
         save_state(run_dir.final_agent(unit), unit_run.final_state, unit_run.state_modules)
-    write_tensorboard(run_dir.tensorboard(unit), stored)
     atomic_write_json(run_dir.raw(unit), stored)
     checkpoint.unlink(missing_ok=True)
 
