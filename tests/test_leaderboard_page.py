@@ -61,8 +61,8 @@ def test_the_page_says_what_every_column_measures(page: Path) -> None:
     assert "task competence, epochs to 90%: first hit (seeds reached)" in headers
     assert "task competence: final by goal depth 0/1/2/3" in headers
     assert '<tr class="privileged"><td><span class="badge">privileged</span>' in text
-    # self-contained: nothing loaded from elsewhere
-    assert not re.search(r"""(src|href)=["'](?!data:)""", text)
+    # self-contained: nothing loaded from elsewhere (links within the page only)
+    assert not re.search(r"""(src|href)=["'](?!data:|#)""", text)
 
 
 @needs_chromium
@@ -78,12 +78,80 @@ def test_the_page_renders_in_headless_chromium(page: Path, tmp_path: Path) -> No
     dom = _headless("--virtual-time-budget=5000", "--dump-dom", probed.as_uri())
     widths = [int(w) for w in re.search(r'data-images="([^"]*)"', dom).group(1).split(",")]
     assert len(widths) == 3 and all(w > 100 for w in widths)  # two curves and a profile
-    assert dom.count("<table>") == 2  # exp2's learners and privileged systems
-    assert dom.count("<tr") == 2 + 2  # two header rows, the learner and the oracle
+    # exp2's learners and privileged systems, each a ranking part and its details
+    assert dom.count('<table class="ranking">') == 2
+    assert dom.count('<table class="details">') == 2
+    assert dom.count("<tr") == 2 * (2 + 2)  # per part, two header rows, the learner, the oracle
     assert "No submissions yet." in dom  # exp1
     shot = tmp_path / "shot.png"
     _headless("--hide-scrollbars", "--window-size=1200,900", f"--screenshot={shot}", page.as_uri())
     assert shot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+#: the window the page is read in: a common laptop screen
+WINDOW = (1366, 768)
+#: writes into the DOM, per ranking table, whether its ranking header is in the window's width
+#: (left edge at 0 or right of it, right edge inside) and where the contents list is
+_VIEWPORT_PROBE = """<script>
+const cells = Array.from(document.querySelectorAll("table.ranking th.ranking"));
+document.body.dataset.tables = document.querySelectorAll("table.ranking").length;
+document.body.dataset.inView = cells.map(c => {
+  const r = c.getBoundingClientRect();
+  return r.left >= 0 && r.right <= window.innerWidth ? 1 : 0; }).join(",");
+document.body.dataset.width = window.innerWidth;
+</script></body>"""
+
+
+def _ranking_in_view(page: Path, tmp_path: Path) -> tuple[int, list[int], int]:
+    """The ranking tables of ``page`` read at :data:`WINDOW`: how many, whether each one's
+    ranking header is within the width, and that width."""
+    probed = tmp_path / "viewport.html"
+    probed.write_text(page.read_text().replace("</body>", _VIEWPORT_PROBE, 1))
+    size = f"--window-size={WINDOW[0]},{WINDOW[1]}"
+    dom = _headless(
+        "--hide-scrollbars", size, "--virtual-time-budget=5000", "--dump-dom", probed.as_uri()
+    )
+    found = dict(re.findall(r'data-(tables|in-view|width)="([^"]*)"', dom))
+    in_view = [int(v) for v in found["in-view"].split(",") if v]
+    return int(found["tables"]), in_view, int(found["width"])
+
+
+@needs_chromium
+def test_every_ranking_column_is_in_view_at_1366_by_768(page: Path, tmp_path: Path) -> None:
+    tables, in_view, width = _ranking_in_view(page, tmp_path)
+    assert width == WINDOW[0]
+    assert tables == 2 and in_view == [1, 1]
+    text = page.read_text()
+    # per table: rank, name, system, then the ranking figure with its CI
+    assert '<tr><th>rank</th><th>name</th><th>system</th><th class="ranking">' in text
+    assert '<nav id="contents">' in text and '<a href="#exp2-learnt-skills">' in text
+
+
+@needs_chromium
+def test_the_committed_page_shows_every_ranking_column_at_1366_by_768(tmp_path: Path) -> None:
+    committed = ROOT / "leaderboard" / "index.html"
+    if not committed.is_file():
+        pytest.skip("no committed page")
+    tables, in_view, _ = _ranking_in_view(committed, tmp_path)
+    assert tables >= 10 and in_view == [1] * tables
+    shot = tmp_path / "shot.png"
+    size = f"--window-size={WINDOW[0]},{WINDOW[1]}"
+    _headless("--hide-scrollbars", size, f"--screenshot={shot}", committed.as_uri())
+    assert shot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_the_robot_calibration_is_shown_in_the_robot_section_only() -> None:
+    text = (ROOT / "leaderboard" / "README.md").read_text()
+    if "## exp1_robot" not in text:
+        pytest.skip("no committed page")
+    sections = re.split(r"^## ", text, flags=re.M)
+    with_calibration = [s.split("\n", 1)[0] for s in sections if "Robot calibration" in s]
+    with_picture = [s.split("\n", 1)[0] for s in sections if "baxter_oracle.png" in s]
+    assert with_calibration == with_picture == ["exp1_robot"]
+    # every section whose tables show "kept" says what it is and why it can exceed 100%
+    for section in sections:
+        if "kept on the robot (robot / twin)" in section:
+            assert "it exceeds 100% where" in section
 
 
 def _without_images(text: str) -> str:

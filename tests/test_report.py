@@ -218,8 +218,29 @@ def test_compare_runs_of_one_protocol(tmp_path: Path) -> None:
     console = _console()
     compare([a, b], console)
     text = console.file.getvalue()
-    assert f"{a}/oracle" in text and f"{b}/random" in text
+    assert f"{a.name}/oracle" in text and f"{b.name}/random" in text
     assert "task IQM" in text  # the caption mentions the IQM: the table shows it
+
+
+def test_compare_names_each_row_track_and_no_absolute_path(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from hgrail_bench.cli.results import _track_of, _track_order
+
+    monkeypatch.chdir(tmp_path)
+    a = fake_run(tmp_path / "a", tiny_config())
+    console = Console(file=io.StringIO(), width=400, color_system=None)
+    compare([a], console, track_of=_track_of, track_order=_track_order())
+    text = console.file.getvalue()
+    rows = [line for line in text.splitlines() if "│ a/" in line]
+    assert not any(str(tmp_path) in row for row in rows)  # relative to the working directory
+    # the learner first, the oracle (told the graph) after it, each with its track
+    assert [r.split("│")[1].strip() for r in rows] == ["a/random", "a/oracle"]
+    assert "learnt skills" in rows[0] and "privileged" in rows[1]
+    # outside the working directory: the run's own name
+    monkeypatch.chdir(tmp_path / "a")
+    elsewhere = fake_run(tmp_path / "b", tiny_config(seed=7))
+    assert report_module.run_label(elsewhere) == "b"
 
 
 def test_compare_refuses_another_protocol(tmp_path: Path) -> None:

@@ -450,9 +450,9 @@ def test_markup_in_an_open_problems_line_is_plain_text() -> None:
     entry["first_skill_competence"] = 0.0
     lines = markdown_tables(
         [entry],
-        [("name", lambda e: e["name"])],
+        [("name", lambda e: e["name"]), ("final", lambda e: "0.40")],
         "exp1",
-        {LEARNT: TrackRanking("rule", list)},
+        {LEARNT: TrackRanking("rule", list, "final")},
         lambda entries: {"3": (0.4, f"{evil} / {evil}")},
     )
     problems = next(line for line in lines if line.startswith("Open problems"))

@@ -727,24 +727,21 @@ def _submitted_rows(
     return rows
 
 
-def compare(
-    run_dirs: Sequence[Path], console: Console, submitted: Sequence[Submitted] = ()
-) -> None:
-    """One table of several runs (rows ``dir/system``), refusing runs of another protocol, and
-    their learning curves in ``<first run>/plots/compare/``.
+@dataclass(frozen=True)
+class _Row:
+    """One row of compare: a system's seeds in a run directory or a submission."""
 
-    :param run_dirs: run directories with ``config.yaml`` and ``summary.json``; the first one
-        sets the protocol (backend, world, protocol and metric settings) the others must share.
-    :param console: where the table goes.
-    :param submitted: seeds from submissions (the leaderboard's references), rows after the
-        runs' (nothing is re-run: their metrics are recomputed from their records).
-    """
-    if not run_dirs:
-        raise UserError("compare needs at least one run directory (it sets the protocol)")
-    first_config = load_run_config(run_dirs[0])
-    reference = protocol_part(first_config)
-    rows: list[tuple[str, Mapping[str, Any]]] = []
-    seeds_by_row: dict[str, Sequence[Mapping[str, Any]]] = {}
+    label: str
+    summary: Mapping[str, Any]
+    seeds: Sequence[Mapping[str, Any]]
+    config: RunConfig
+    system: str
+
+
+def _run_rows(run_dirs: Sequence[Path], console: Console, first: RunConfig) -> list[_Row]:
+    """The rows of the run directories, each refused unless of ``first``'s protocol."""
+    reference = protocol_part(first)
+    rows = []
     for run_dir in run_dirs:
         config = load_run_config(run_dir)
         where = first_difference(reference, protocol_part(config))
@@ -758,17 +755,78 @@ def compare(
             console.print(f"{run_dir}: unfinished run, the seeds finished so far")
         systems = _ordered(summary_of_run["systems"], list(config.systems))
         records = load_records(run_dir, config)
-        for system, summary in systems.items():
-            rows.append((f"{run_dir}/{system}", summary))
-            seeds_by_row[f"{run_dir}/{system}"] = records.get(system, [])
-    for label, summary, seeds in _submitted_rows(submitted, run_dirs[0], first_config):
-        rows.append((label, summary))
-        seeds_by_row[label] = seeds
+        rows += [
+            _Row(f"{run_label(run_dir)}/{name}", summary, records.get(name, []), config, name)
+            for name, summary in systems.items()
+        ]
+    return rows
+
+
+#: what decides a compare row's track: the row's config, system and seeds' records; the
+#: leaderboard's rule, passed in from the command line (tracks live a floor above analysis)
+TrackOf = Callable[[RunConfig, str, Sequence[Mapping[str, Any]]], str]
+
+
+def run_label(run_dir: Path) -> str:
+    """A run directory as a row or legend names it: relative to the working directory when
+    inside it, else its own name (never an absolute path, which is long and says little)."""
+    try:
+        return str(run_dir.resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return run_dir.name
+
+
+def compare(
+    run_dirs: Sequence[Path],
+    console: Console,
+    submitted: Sequence[Submitted] = (),
+    track_of: TrackOf | None = None,
+    track_order: Sequence[str] = (),
+) -> None:
+    """One table of several runs (rows ``dir/system``, the directory by :func:`run_label`),
+    refusing runs of another protocol, and their learning curves in
+    ``<first run>/plots/compare/``.
+
+    :param run_dirs: run directories with ``config.yaml`` and ``summary.json``; the first one
+        sets the protocol (backend, world, protocol and metric settings) the others must share.
+    :param console: where the table goes.
+    :param submitted: seeds from submissions (the leaderboard's references), rows after the
+        runs' (nothing is re-run: their metrics are recomputed from their records).
+    :param track_of: each row's track, shown in a column and in the legends; the rows are
+        grouped by track, in ``track_order`` (tracks rank differently, so rows of one track
+        read together).
+    """
+    if not run_dirs:
+        raise UserError("compare needs at least one run directory (it sets the protocol)")
+    first_config = load_run_config(run_dirs[0])
+    found = _run_rows(run_dirs, console, first_config)
+    found += [
+        _Row(label, summary, seeds, entry.config, entry.system)
+        for entry, (label, summary, seeds) in zip(
+            submitted, _submitted_rows(submitted, run_dirs[0], first_config), strict=True
+        )
+    ]
+    tracks: dict[str, str] = {}
+    if track_of is not None:
+        tracks = {row.label: track_of(row.config, row.system, row.seeds) for row in found}
+
+        def place(row: _Row) -> int:
+            track = tracks[row.label]
+            return track_order.index(track) if track in track_order else len(track_order)
+
+        found.sort(key=place)  # stable: each track's rows in the order given
+    rows = [(row.label, row.summary) for row in found]
+    # the legends name the track too: one plot holds them all
+    seeds_by_row = {
+        f"{row.label} ({tracks[row.label]})" if tracks else row.label: row.seeds for row in found
+    }
     change = _has_change(dict(rows))
     table = Table(
         title="Comparison", title_justify="left", caption=_caption(change), caption_justify="left"
     )
     table.add_column("run/system", style="bold", no_wrap=True)
+    if tracks:
+        table.add_column("track", no_wrap=True)
     table.add_column("seeds", justify="right")
     task_metrics = [summary.get("task_competence", {}) for _, summary in rows]
     curves = (*_CURVE_COLUMNS, *change_columns(task_metrics))
@@ -783,7 +841,8 @@ def compare(
     for label, summary in rows:
         task = summary.get("task_competence", {})
         final = task.get("final")
-        row = [label, str(summary.get("seeds", "?")), format_agg(final)]
+        row = [label, *([tracks[label]] if tracks else [])]
+        row += [str(summary.get("seeds", "?")), format_agg(final)]
         row += [f"{final['iqm']:.2f}" if final else "-"]
         if depths:
             row += [format_depths(summary.get("by_depth", {}).get("task_competence"), depths)]
@@ -804,7 +863,9 @@ def print_retention(rows: list[dict[str, Any]], console: Any) -> None:
     trained_on, backend = rows[0]["trained_on"], rows[0]["backend"]
     table = Table(
         title=f"Final agents trained on {trained_on}, evaluated on {backend}",
-        caption="mean [95% CI] over seeds; kept = task competence here / there",
+        caption="mean [95% CI] over seeds; kept = task competence here / there: a ratio of "
+        "two evaluations, each a finite sample of trials, so it exceeds 100% where this one "
+        "happens to light more goals; near chance (random) it is noise over noise",
     )
     for column in ("system", "seeds", f"task: {backend}", f"task: {trained_on}", "kept"):
         table.add_column(column, justify="left" if column == "system" else "right")

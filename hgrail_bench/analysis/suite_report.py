@@ -40,6 +40,7 @@ from .report import (
     load_run_config,
     protocol_part,
 )
+from .styles import LEGEND_FONT_SIZE, legend_height, line_styles
 
 #: the curves a suite scores (:data:`~hgrail_bench.harness.metrics.CURVES`)
 METRICS = {key: CURVES[key] for key in ("task_competence", "skill_competence")}
@@ -310,7 +311,8 @@ def _figure(size: tuple[float, float] = (10, 4)) -> tuple[Any, Any]:
 
 
 def _legend(figure: Any) -> None:
-    figure.legend(loc="outside right upper", fontsize="small")  # beside the curves, not on them
+    # beside the curves, not on them
+    figure.legend(loc="outside right upper", fontsize=LEGEND_FONT_SIZE)
 
 
 def _save(figure: Any, path: Path) -> None:
@@ -325,15 +327,19 @@ def _save(figure: Any, path: Path) -> None:
 def profile_figure(
     profiles: Mapping[str, np.ndarray], bands: Mapping[str, np.ndarray], title: str, xlabel: str
 ) -> Any:
-    """rliable's performance profile plot on an Agg figure."""
+    """rliable's performance profile plot on an Agg figure, each line styled by
+    :func:`~hgrail_bench.analysis.styles.line_styles` (rliable's palette repeats after 10)."""
     from rliable import plot_utils
 
-    figure, axes = _figure()
+    figure, axes = _figure((10, legend_height(len(profiles), 4)))
+    styles = line_styles(profiles)
     plot_utils.plot_performance_profiles(
         dict(profiles),
         aggregate.PROFILE_TAUS,
         performance_profile_cis=dict(bands),
         ax=axes,
+        colors={name: style.color for name, style in styles.items()},
+        linestyles={name: style.linestyle for name, style in styles.items()},
         xlabel=xlabel,
         ylabel="fraction of (seed, task) runs above",
         labelsize="medium",

@@ -5,10 +5,15 @@ from __future__ import annotations
 
 import argparse
 import json
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from ..errors import UserError
 from .common import Subcommands, console, non_negative_float, positive
+
+if TYPE_CHECKING:
+    from ..harness.config import RunConfig
 
 
 def cmd_report(args: argparse.Namespace) -> None:
@@ -47,7 +52,26 @@ def cmd_compare(args: argparse.Namespace) -> None:
     suites = [is_suite_dir(d) for d in paths]
     if any(suites) and not all(suites):
         raise UserError("compare takes run directories or suite directories, not a mix")
-    (compare_suites if all(suites) else compare)(paths, console())
+    if all(suites):
+        compare_suites(paths, console())
+    else:
+        compare(paths, console(), track_of=_track_of, track_order=_track_order())
+
+
+def _track_of(config: RunConfig, system: str, records: Sequence[Mapping[str, Any]]) -> str:
+    """A compare row's leaderboard track (``leaderboard/tracks.py``: declared and measured)."""
+    from ..leaderboard.tracks import assign, declared, first_skill_competence
+
+    if not records:
+        return "-"
+    found = declared(config.system_type(system))
+    return assign(found.privileged, found.scripted_motion, first_skill_competence(records))
+
+
+def _track_order() -> tuple[str, ...]:
+    from ..leaderboard.tracks import TRACKS
+
+    return TRACKS
 
 
 def _compare_with_submissions(paths: list[Path], args: argparse.Namespace) -> None:
@@ -64,7 +88,7 @@ def _compare_with_submissions(paths: list[Path], args: argparse.Namespace) -> No
         folder = Path(args.submissions) if args.submissions else None
         named = {f.resolve() for f in files}
         rows += [r for r in references(args.references, folder) if r.source.resolve() not in named]
-    compare(dirs, console(), rows)
+    compare(dirs, console(), rows, _track_of, _track_order())
 
 
 def cmd_trace(args: argparse.Namespace) -> None:

@@ -24,6 +24,7 @@ import numpy as np
 
 from ..analysis import aggregate
 from ..analysis.report import bootstrap_band
+from ..analysis.styles import LEGEND_FONT_SIZE, legend_height, line_styles
 from ..harness.config import RunConfig
 from ..harness.storage import atomic_write_text
 from ..harness.suites import Suite
@@ -42,19 +43,28 @@ from .suites import (
     suite_level,
 )
 from .tables import (
+    DETAILS_SENTENCE,
     PROTOCOL_RANKINGS,
     RANKING_RULE,
     Column,
-    Order,
     TrackRanking,
     describe_protocol,
     is_submitted,
+    layout,
     protocol_best_by_depth,
     protocol_depths,
+    ranking_cell,
     table_columns,
 )
-from .tracks import DESCRIPTIONS, Track, by_track, open_problems_line
-from .transfer import ROBOT_PICTURE, fidelity_line, has_scores, shows_robot
+from .tracks import DESCRIPTIONS, PRIVILEGED, Track, by_track, open_problems_line
+from .transfer import (
+    ROBOT_PICTURE,
+    fidelity_line,
+    has_scores,
+    robot_protocol,
+    shows_robot,
+    transfer_line,
+)
 
 STYLE = """
 body { font-family: system-ui, sans-serif; margin: 2em auto; max-width: 1400px; color: #222; }
@@ -66,7 +76,16 @@ table { display: block; max-width: 100%; overflow-x: auto; border-collapse: sepa
 th, td { border-right: 1px solid #ccc; border-bottom: 1px solid #ccc; padding: 4px 6px;
   text-align: right; background: #fff; }
 th { background: #f2f2f2; vertical-align: bottom; }
-td:nth-child(-n+4), th:nth-child(-n+4) { text-align: left; }
+td:nth-child(-n+3), th:nth-child(-n+3) { text-align: left; }
+table.details td, table.details th { text-align: left; }
+/* the column a table is ranked by, right after the names */
+th.ranking { background: #dde8f7; }
+td.ranking { font-weight: 600; }
+nav#contents { font-size: 14px; }
+nav#contents ul { margin: 0.3em 0; }
+details { margin: 0 0 1.5em 0; }
+summary { cursor: pointer; font-size: 14px; }
+p.kept { font-size: 14px; max-width: 1000px; }
 th:first-child, td:first-child { position: sticky; left: 0; z-index: 1;
   box-sizing: border-box; width: 6.5em; min-width: 6.5em; }
 th:nth-child(2), td:nth-child(2) { position: sticky; left: 6.5em; z-index: 1;
@@ -99,11 +118,14 @@ def _label(entry: Mapping[str, Any]) -> str:
 def curves_figure(
     entries: Sequence[Mapping[str, Any]], key: str, changes: Sequence[int], protocol: str
 ) -> Any:
-    """One line per entry: the mean over seeds of ``key`` with its 95% bootstrap band;
-    privileged entries dashed."""
+    """One line per entry: the mean over seeds of ``key`` with its 95% bootstrap band, each
+    entry in its own colour and dash (:func:`~hgrail_bench.analysis.styles.line_styles`)."""
     from matplotlib.figure import Figure
 
-    figure = Figure(figsize=(10.5, 4.2), layout="constrained")  # room for the legend beside
+    styles = line_styles(_label(e) for e in entries)
+    # room for the legend beside, one line per entry and the graph change
+    height = legend_height(len(entries) + bool(changes))
+    figure = Figure(figsize=(10.5, height), layout="constrained")
     axes = figure.add_subplot()
     for i, change in enumerate(changes):
         label = "graph change" if i == 0 else None
@@ -112,15 +134,15 @@ def curves_figure(
         x = np.asarray(entry["curves"]["epochs"])
         y = np.asarray(entry["curves"][key], dtype=float)
         mean, lo, hi = bootstrap_band(y)
-        style = "--" if entry["privileged"] else "-"
-        (line,) = axes.plot(x, mean, linestyle=style, label=f"{_label(entry)}, n={len(y)}")
-        axes.fill_between(x, lo, hi, color=line.get_color(), alpha=0.15, linewidth=0)
+        style = styles[_label(entry)]
+        axes.plot(x, mean, **style.as_kwargs(), label=f"{_label(entry)}, n={len(y)}")  # type: ignore[arg-type]
+        axes.fill_between(x, lo, hi, color=style.color, alpha=0.15, linewidth=0)
     axes.set_title(f"{protocol}: {CURVE_TITLES[key]} (mean over seeds, 95% bootstrap CI)")
     axes.set_xlabel("epoch")
     axes.set_ylabel(f"{CURVE_TITLES[key].lower()}, mean over goals")
     axes.set_ylim(-0.02, 1.02)
     axes.grid(alpha=0.3)
-    figure.legend(loc="outside right upper", fontsize="x-small")  # off the curves
+    figure.legend(loc="outside right upper", fontsize=LEGEND_FONT_SIZE)  # off the curves
     return figure
 
 
@@ -143,7 +165,12 @@ def _cell(text: str) -> str:
     return re.sub(r"`([^`]*)`", r"<code>\1</code>", html.escape(text))
 
 
+def _anchor(section: str, track: Track) -> str:
+    return f"{section}-{track.replace(' ', '-')}"
+
+
 def _track_tables(
+    section: str,
     entries: Sequence[Mapping[str, Any]],
     columns: Sequence[Column],
     rankings: Mapping[Track, TrackRanking],
@@ -151,31 +178,49 @@ def _track_tables(
     level: float,
 ) -> tuple[list[str], list[Mapping[str, Any]]]:
     """One table per track with entries, each with its rule and its open problems (as
-    :func:`hgrail_bench.leaderboard.tables.markdown_tables`); and every entry in the tables'
-    order."""
+    :func:`hgrail_bench.leaderboard.tables.markdown_tables`): the names and the ranking figure
+    first, the details behind a toggle; and every entry in the tables' order."""
     out: list[str] = []
     every: list[Mapping[str, Any]] = []
     for track, mine in by_track(entries):
         ranking = rankings[track]
-        out.append(f"<h3>{html.escape(track.capitalize())}</h3>")
+        ordered = ranking.order(mine)
+        parts = layout(columns, ranking.column)
+        out.append(f'<h3 id="{_anchor(section, track)}">{html.escape(track.capitalize())}</h3>')
         text = f"{DESCRIPTIONS[track].capitalize()}. {ranking.rule}"
         out.append(f"<p><strong>Ranking.</strong> {_cell(text)}</p>")
-        out += _html_table(mine, columns, ranking.order)
+        ranked = track != PRIVILEGED
+        ranking_column = (parts.ranking[0], lambda e, c=parts.ranking: ranking_cell(e, c))
+        shown = [*parts.names, ranking_column, *parts.metrics]
+        out += _html_table(ordered, shown, ranked, parts.ranking[0])
         if problems := open_problems_line(track, best_by_depth(mine), level):
             out.append(f'<p class="open-problems">{html.escape(problems)}</p>')
-        every += ranking.order(mine)
+        summary = f"Details: {DETAILS_SENTENCE}"
+        out.append(f"<details><summary>{html.escape(summary)}</summary>")
+        out += _html_table(ordered, [*parts.names, *parts.details], ranked)
+        out.append("</details>")
+        every += ordered
     return out, every
 
 
 def _html_table(
-    entries: Sequence[Mapping[str, Any]], columns: Sequence[Column], order: Order
+    ordered: Sequence[Mapping[str, Any]],
+    columns: Sequence[Column],
+    ranked: bool,
+    ranking: str | None = None,
 ) -> list[str]:
-    out = ["<table>", "<thead><tr><th>rank</th>"]
-    out += [f"<th>{html.escape(title)}</th>" for title, _ in columns]
+    """A table of ``ordered`` entries: the ranking part when ``ranking`` names the column
+    that ranks them (its header marked ``class="ranking"``), else the details part."""
+    kind = "details" if ranking is None else "ranking"
+    out = [f'<table class="{kind}">', "<thead><tr><th>rank</th>"]
+    for title, _ in columns:
+        mark = ' class="ranking"' if title == ranking else ""
+        out.append(f"<th{mark}>{html.escape(title)}</th>")
     out += ["</tr></thead>", "<tbody>"]
-    for rank, entry in enumerate(order(entries), start=1):
+    for rank, entry in enumerate(ordered, start=1):
         privileged = entry["privileged"]
         first = '<span class="badge">privileged</span>' if privileged else str(rank)
+        first = first if ranked or privileged else "-"
         cells = "".join(
             f"<td>{html.escape(text) if is_submitted(title) else _cell(text)}</td>"
             for title, text in ((title, cell(entry)) for title, cell in columns)
@@ -193,33 +238,49 @@ def _figure_html(png: str, alt: str, caption: str) -> str:
 
 
 def _protocol_section(
-    name: str, reference: RunConfig | None, entries: Sequence[Mapping[str, Any]]
+    name: str,
+    reference: RunConfig | None,
+    entries: Sequence[Mapping[str, Any]],
+    robot_section: str | None = None,
 ) -> list[str]:
+    """A protocol's section; ``robot_section``: the robot protocol's, which a twin protocol's
+    transfer scores point to (the calibration and picture are shown there only)."""
     out = [f'<section id="{name}">', f"<h2>{html.escape(name)}</h2>"]
     if reference is None:
         return [*out, f"<p>Official config configs/{OFFICIAL[name]} not found.</p>", "</section>"]
     out.append(f"<p>{html.escape(describe_protocol(reference))}.</p>")
     if not entries:
         return [*out, "<p>No submissions yet.</p>", "</section>"]
-    if shows_robot(reference, entries):
+    if shows_robot(reference):
         out.append(f"<p>{html.escape(fidelity_line())}</p>")
         if ROBOT_PICTURE.is_file():
             png = base64.b64encode(ROBOT_PICTURE.read_bytes()).decode()
             caption = "A reference agent (the oracle) at the end of an epoch on the robot."
             out.append(_figure_html(png, "the robot", caption))
+    transfer = has_scores(entries)
+    if transfer:
+        text = html.escape(transfer_line(robot_section))
+        if robot_section:  # the section's name as a link to it
+            named = html.escape(robot_section)
+            text = text.replace(named, f'<a href="#{named}">{named}</a>', 1)
+        out.append(f'<p class="kept">{text}</p>')
     changes = reference.task().schedule.change_epochs
-    columns = table_columns(bool(changes), protocol_depths(entries), has_scores(entries))
+    columns = table_columns(bool(changes), protocol_depths(entries), transfer)
     tables, every = _track_tables(
-        entries, columns, PROTOCOL_RANKINGS, protocol_best_by_depth, reference.metrics.threshold
+        name,
+        entries,
+        columns,
+        PROTOCOL_RANKINGS,
+        protocol_best_by_depth,
+        reference.metrics.threshold,
     )
     out += tables
     for key, title in CURVE_TITLES.items():
         png = _png(curves_figure(every, key, changes, name))
         caption = (
             f"{title} at each evaluation: the mean over seeds with its 95% bootstrap band, "
-            "one line per entry; privileged entries dashed"
-            + (", the graph change dashed grey" if changes else "")
-            + "."
+            "one line per entry, each in its own colour and dash; privileged entries marked "
+            "in the legend" + (", the graph change dashed grey" if changes else "") + "."
         )
         out.append(_figure_html(png, f"{name} {title.lower()} curves", caption))
     caption = (
@@ -252,7 +313,12 @@ def _suite_section(suite: Suite, entries: Sequence[Mapping[str, Any]]) -> list[s
     out.append(f"<p><strong>Ranking.</strong> {_cell(rule)}</p>")
     columns = suite_columns(suite_depths(entries))
     tables, every = _track_tables(
-        entries, columns, SUITE_RANKINGS, suite_best_by_depth, suite_level(suite)
+        f"suite-{suite.name}",
+        entries,
+        columns,
+        SUITE_RANKINGS,
+        suite_best_by_depth,
+        suite_level(suite),
     )
     out += tables
     caption = (
@@ -314,13 +380,36 @@ def render_page(
         f'<p id="ranking"><strong>Ranking.</strong> {html.escape(RANKING_RULE)}</p>',
         f"<p>{html.escape(_suites_sentence(suites, entries))}</p>",
     ]
+    robot = robot_protocol(official)
+    sections: list[str] = []
     for name in OFFICIAL:
         mine = [e for e in entries if e["protocol"] == name]
-        parts += _protocol_section(name, official.get(name), mine)
+        sections += _protocol_section(
+            name, official.get(name), mine, robot if name != robot else None
+        )
     for name, suite in suites.items():
         mine = [e for e in entries if e.get("suite") == name]
-        parts += _suite_section(suite, mine) if mine else []
-    return "\n".join([*parts, "</body></html>", ""])
+        sections += _suite_section(suite, mine) if mine else []
+    return "\n".join([*parts, *_contents(sections), *sections, "</body></html>", ""])
+
+
+def _contents(sections: Sequence[str]) -> list[str]:
+    """A contents list of the sections (``<section>`` with its ``<h2>``) and their tables
+    (``<h3 id>``), linked."""
+    items: list[tuple[str, str, list[str]]] = []
+    section_id = ""
+    for line in sections:
+        if found := re.fullmatch(r'<section id="([^"]*)">', line):
+            section_id = found.group(1)
+        elif (found := re.fullmatch(r"<h2>(.*)</h2>", line)) and section_id:
+            items.append((section_id, found.group(1), []))
+        elif (found := re.fullmatch(r'<h3 id="([^"]*)">(.*)</h3>', line)) and items:
+            items[-1][2].append(f'<a href="#{found.group(1)}">{found.group(2).lower()}</a>')
+    out = ['<nav id="contents"><strong>Contents</strong><ul>']
+    for anchor, title, tables in items:
+        inner = f": {', '.join(tables)}" if tables else ""
+        out.append(f'<li><a href="#{anchor}">{title}</a>{inner}</li>')
+    return [*out, "</ul></nav>"]
 
 
 def write_page(

@@ -99,6 +99,7 @@ from .tables import (
     _task,
     describe_protocol,
     escape_cell,
+    markdown_contents,
     markdown_tables,
     markdown_text,
     protocol_depths,
@@ -115,8 +116,10 @@ from .transfer import (
     fidelity_line,
     has_scores,
     official_calibration,
+    robot_protocol,
     score,
     shows_robot,
+    transfer_line,
 )
 
 
@@ -672,18 +675,27 @@ def compare_with_references(
     return found
 
 
-def _protocol_table(name: str, reference: RunConfig | None, entries: Sequence[dict]) -> list[str]:
+def _protocol_table(
+    name: str,
+    reference: RunConfig | None,
+    entries: Sequence[dict],
+    robot_section: str | None = None,
+) -> list[str]:
     lines = [f"## {name}", ""]
     if reference is None:
         return [*lines, f"Official config `configs/{OFFICIAL[name]}` not found.", ""]
     lines += [describe_protocol(reference) + ".", ""]
     if not entries:
         return [*lines, "No submissions yet.", ""]
-    if shows_robot(reference, entries):
+    if shows_robot(reference):
         picture = "![A reference agent's evaluation on the robot](../docs/img/baxter_oracle.png)"
         lines += [fidelity_line(), "", picture, ""]
+    transfer = has_scores(entries)
+    if transfer:
+        anchor = f"[{robot_section}](#{robot_section})" if robot_section else None
+        lines += [transfer_line(anchor), ""]
     change = bool(reference.task().schedule.change_epochs)
-    columns = table_columns(change, protocol_depths(entries), has_scores(entries))
+    columns = table_columns(change, protocol_depths(entries), transfer)
     return lines + markdown_tables(entries, columns, name, level=reference.metrics.threshold)
 
 
@@ -846,10 +858,11 @@ def build(
         "tables with the learning curves: `index.html` beside this file.",
         "",
     ]
+    intro_end = len(lines)
+    robot = robot_protocol(official)
     for name in OFFICIAL:
-        lines += _protocol_table(
-            name, official.get(name), [e for e in verified if e["protocol"] == name]
-        )
+        mine = [e for e in verified if e["protocol"] == name]
+        lines += _protocol_table(name, official.get(name), mine, robot if name != robot else None)
         lines += _unverified_table(
             [e for e in entries if e["protocol"] == name and not e["verified"]]
         )
@@ -865,6 +878,7 @@ def build(
         lines += ["## Refused submissions", "", "| file | reason |", "|---|---|"]
         lines += [f"| {markdown_text(f)} | {markdown_text(why)} |" for f, why in refused]
         lines.append("")
+    lines[intro_end:intro_end] = markdown_contents(lines[intro_end:])
     text = "\n".join(lines)
     atomic_write_text(out_md, text)
     if out_html is not None:

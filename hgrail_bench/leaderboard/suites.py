@@ -337,13 +337,20 @@ def suite_depths(entries: Sequence[Mapping[str, Any]]) -> dict[str, int]:
     return {d: found[d] for d in sorted(found, key=int)}
 
 
+def _estimate_header(metric: str, statistic: str) -> str:
+    return f"{METRICS[metric]}: {statistic} of final [95% CI]"
+
+
+SUITE_AUC_HEADER = "task competence: AUC, mean over tasks"
+
+
 def suite_columns(depths: Mapping[str, int]) -> list[Column]:
     """The suite table's columns, each header naming its metric and statistic; the Markdown
     table and the HTML page show the same."""
 
     def estimate(metric: str, statistic: str) -> Column:
         return (
-            f"{METRICS[metric]}: {statistic} of final [95% CI]",
+            _estimate_header(metric, statistic),
             lambda e: format_interval(e["final"][metric][statistic]),
         )
 
@@ -363,7 +370,7 @@ def suite_columns(depths: Mapping[str, int]) -> list[Column]:
         estimate("task_competence", "IQM"),
         estimate("task_competence", "mean"),
         *[at_depth(depth, tasks) for depth, tasks in depths.items()],
-        ("task competence: AUC, mean over tasks", lambda e: f"{mean_over_tasks(e, 'auc'):.2f}"),
+        (SUITE_AUC_HEADER, lambda e: f"{mean_over_tasks(e, 'auc'):.2f}"),
         estimate("skill_competence", "IQM"),
         estimate("skill_competence", "mean"),
         ("verified (seeds re-run per task, when, CPU)", verification_cell),
@@ -409,14 +416,20 @@ SUITE_RANKINGS: dict[Track, TrackRanking] = {
         "its mean, then the name); both perceptions are ranked together (the perception "
         "column).",
         ranked_suite,
+        _estimate_header("task_competence", "IQM"),
     ),
     GIVEN: TrackRanking(
         "Ranked by the mean over tasks of the task-competence AUC (mean over seeds), that is "
         "sample efficiency, since the final level saturates (ties: fewer epochs to 90%, first "
         "hit, mean over tasks; then the name).",
         ranked_suite_by_auc,
+        SUITE_AUC_HEADER,
     ),
-    PRIVILEGED: TrackRanking("Bounds, not ranked (listed by the IQM of the final).", ranked_suite),
+    PRIVILEGED: TrackRanking(
+        "Bounds, not ranked (listed by the IQM of the final).",
+        ranked_suite,
+        _estimate_header("task_competence", "IQM"),
+    ),
 }
 
 

@@ -122,10 +122,12 @@ class TrackRanking:
 
     :param rule: the ranking rule, one sentence.
     :param order: the entries in that order.
+    :param column: the header of the column that orders them (shown right after the names).
     """
 
     rule: str
     order: Order
+    column: str
 
 
 Column = tuple[str, Callable[[Mapping[str, Any]], str]]
@@ -208,15 +210,18 @@ PROTOCOL_RANKINGS: dict[Track, TrackRanking] = {
         "name); both perceptions are ranked together (the perception column says which one "
         "each entry reads).",
         ranked,
+        metric_column(METRIC["final"])[0],
     ),
     GIVEN: TrackRanking(
         "Ranked by the mean over seeds of the task-competence AUC, that is sample efficiency, "
         "since the final level saturates (ties: fewer epochs to 90%, first hit, then the name).",
         ranked_by_auc,
+        metric_column(METRIC["auc"])[0],
     ),
     PRIVILEGED: TrackRanking(
         "Bounds, not ranked (listed by final task competence).",
         ranked,
+        metric_column(METRIC["final"])[0],
     ),
 }
 
@@ -242,17 +247,79 @@ def protocol_depths(entries: Sequence[Mapping[str, Any]]) -> list[str]:
 Order = Callable[[Sequence[Mapping[str, Any]]], list[Mapping[str, Any]]]
 
 
-def _rows(
-    entries: Sequence[Mapping[str, Any]], columns: Sequence[Column], ranked_: bool, order: Order
+#: the columns that describe an entry rather than measure it (where its code comes from, its
+#: seeds, why it is in its track, its hash and verification): a table's second part, so that
+#: the ranking figure comes right after the names
+DETAIL_COLUMNS = frozenset(
+    {"code", "seeds", "tasks", "seeds per task", "config hash", *(t for t, _ in TRACK_COLUMNS)}
+)
+#: the columns that name an entry, first in both parts of a table
+NAME_COLUMNS = ("name", "system")
+
+
+def is_detail(title: str) -> bool:
+    """Whether the column ``title`` goes to a table's details part."""
+    return title in DETAIL_COLUMNS or title.startswith("verified")
+
+
+@dataclass(frozen=True)
+class TableLayout:
+    """A track's table in two parts: the ranking (the names, the ranking figure, the other
+    metrics) and the details (the names again, then what describes an entry).
+
+    :param names: the name columns.
+    :param ranking: the column the track is ranked by.
+    :param metrics: the other measured columns, in the metric table's order.
+    :param details: the describing columns.
+    """
+
+    names: list[Column]
+    ranking: Column
+    metrics: list[Column]
+    details: list[Column]
+
+
+def layout(columns: Sequence[Column], ranking_header: str) -> TableLayout:
+    """Split ``columns`` into :class:`TableLayout`'s parts; ``ranking_header`` must be one
+    of them."""
+    names = [c for c in columns if c[0] in NAME_COLUMNS]
+    (ranking,) = [c for c in columns if c[0] == ranking_header]
+    rest = [c for c in columns if c[0] not in NAME_COLUMNS and c is not ranking]
+    return TableLayout(
+        names,
+        ranking,
+        [c for c in rest if not is_detail(c[0])],
+        [c for c in rest if is_detail(c[0])],
+    )
+
+
+def ranking_cell(entry: Mapping[str, Any], ranking: Column) -> str:
+    """The text of an entry's ranking cell: its figure with the 95% CI (one function, so that
+    what the ranking column says is decided in one place)."""
+    return ranking[1](entry)
+
+
+def _markdown_cell(title: str, text: str) -> str:
+    return markdown_text(text) if is_submitted(title) else escape_cell(text)
+
+
+def _markdown_table(
+    entries: Sequence[Mapping[str, Any]], columns: Sequence[Column], ranks: Sequence[str]
 ) -> list[str]:
-    lines = []
-    for rank, entry in enumerate(order(entries), start=1):
-        row = [str(rank) if ranked_ else "-"] + [
-            markdown_text(cell(entry)) if is_submitted(title) else escape_cell(cell(entry))
-            for title, cell in columns
-        ]
+    header = ["rank"] + [title for title, _ in columns]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for rank, entry in zip(ranks, entries, strict=True):
+        row = [rank] + [_markdown_cell(title, cell(entry)) for title, cell in columns]
         lines.append("| " + " | ".join(row) + " |")
     return lines
+
+
+def _markdown_ranking(
+    entries: Sequence[Mapping[str, Any]], parts: TableLayout, ranks: Sequence[str]
+) -> list[str]:
+    """The ranking part; its ranking cells from :func:`ranking_cell`."""
+    ranking = (parts.ranking[0], lambda e: ranking_cell(e, parts.ranking))
+    return _markdown_table(entries, [*parts.names, ranking, *parts.metrics], ranks)
 
 
 def markdown_tables(
@@ -268,19 +335,50 @@ def markdown_tables(
     """One table per track that has entries (:func:`~hgrail_bench.leaderboard.tracks.by_track`),
     each under a heading ``Track (heading)`` with its ranking rule, then which goal depths no entry
     of the track solves (final below ``level``)."""
-    header = ["rank"] + [title for title, _ in columns]
-    table = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     lines = []
     for track, mine in by_track(entries):
         ranking = rankings[track]
+        ordered = ranking.order(mine)
+        ranks = [str(r) if track != PRIVILEGED else "-" for r in range(1, len(ordered) + 1)]
+        parts = layout(columns, ranking.column)
         lines += [
             f"### {track.capitalize()} ({heading})",
             "",
             f"{DESCRIPTIONS[track].capitalize()}. {ranking.rule}",
         ]
-        lines += ["", *table, *_rows(mine, columns, track != PRIVILEGED, ranking.order), ""]
+        lines += ["", *_markdown_ranking(ordered, parts, ranks), ""]
         # the best entry of each depth is named in prose: its name is the submitter's
         best = {d: (v, markdown_text(who)) for d, (v, who) in best_by_depth(mine).items()}
         if problems := open_problems_line(track, best, level):
             lines += [problems, ""]
+        lines += [f"Details ({track}, {heading}): {DETAILS_SENTENCE}", ""]
+        lines += [*_markdown_table(ordered, [*parts.names, *parts.details], ranks), ""]
     return lines
+
+
+#: what a table's details part holds, said above it
+DETAILS_SENTENCE = (
+    "where the code comes from, the seeds, why the entry is in its track, the config hash and "
+    "the verification, in the ranking's order."
+)
+
+
+def heading_anchor(heading: str) -> str:
+    """The anchor GitHub gives a Markdown heading: lower case, punctuation but ``-`` and ``_``
+    dropped, spaces as ``-``."""
+    return re.sub(r"[^\w\- ]", "", heading.lower()).replace(" ", "-")
+
+
+def markdown_contents(lines: Sequence[str]) -> list[str]:
+    """A contents list of the ``##`` sections in ``lines``, each with its ``###`` tables."""
+    sections: list[tuple[str, list[str]]] = []
+    for line in lines:
+        if line.startswith("## "):
+            sections.append((line[3:], []))
+        elif line.startswith("### ") and sections:
+            sections[-1][1].append(line[4:])
+    out = ["Contents:", ""]
+    for section, tables in sections:
+        links = ", ".join(f"[{t.split(' (')[0].lower()}](#{heading_anchor(t)})" for t in tables)
+        out.append(f"- [{section}](#{heading_anchor(section)})" + (f": {links}" if links else ""))
+    return [*out, ""]

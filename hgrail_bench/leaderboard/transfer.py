@@ -176,10 +176,40 @@ def has_scores(entries: Sequence[Mapping[str, Any]]) -> bool:
     return any("transfer" in entry for entry in entries)
 
 
-def shows_robot(reference: RunConfig, entries: Sequence[Mapping[str, Any]]) -> bool:
-    """Whether a protocol's table shows the robot's calibration, fidelity and picture: it is
-    trained on the robot, or one of its entries has a transfer score."""
-    return reference.backend == TRANSFER_BACKEND or has_scores(entries)
+def shows_robot(reference: RunConfig) -> bool:
+    """Whether a protocol's section shows the robot's calibration, fidelity and picture: the
+    protocol is trained on the robot (a twin protocol's transfer scores point there)."""
+    return reference.backend == TRANSFER_BACKEND
+
+
+def robot_protocol(official: Mapping[str, RunConfig]) -> str | None:
+    """The official protocol trained on the robot, whose section shows its calibration."""
+    return next((name for name, c in official.items() if shows_robot(c)), None)
+
+
+#: why "kept" can exceed 100%, said under every table that shows it
+KEPT_NOTE = (
+    "Kept on the robot: the mean over seeds of the final agents' task competence on the "
+    "robot divided by that of their last evaluation on the twin. It is a ratio of two "
+    "evaluations, each a finite sample of goal trials, not a share the robot can only lose: "
+    "it exceeds 100% where the robot's evaluation happens to light more goals than the twin's "
+    "last one did, which for an entry far below 1.0 a difference of a few trials does. "
+    "Random's competence is chance lighting, the noise an untrained agent shows at epoch 0, "
+    "so its ratio is noise over noise (hgrail-bench evaluate has shown 200% for it) and says "
+    "nothing about transfer."
+)
+
+
+def transfer_line(robot_section: str | None) -> str:
+    """A twin protocol's line above its tables when they show transfer scores: where the
+    robot's calibration is, and what "kept" is."""
+    where = (
+        f"The robot's calibration, the twin's fidelity to it and a picture: section "
+        f"{robot_section}. "
+        if robot_section
+        else ""
+    )
+    return f"Transfer scores: twin-trained agents evaluated on the robot. {where}{KEPT_NOTE}"
 
 
 def robot_cell(entry: Mapping[str, Any]) -> str:
