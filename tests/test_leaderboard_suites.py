@@ -127,9 +127,11 @@ def test_a_suite_run_is_submitted_verified_and_tabled(
     assert "task competence: final at goal depth 2 (1 tasks), mean [95% CI]" in header
     assert "skill competence: mean of final [95% CI]" in header
     uniform = verify(paths["random"], world["official"])["final"]["task_competence"]["IQM"]
-    row = next(line for line in section.splitlines() if line.startswith("| 1 | Uniform |"))
-    assert row.startswith("| 1 | Uniform | random | built-in | 2 | 3 | no scripted motion; ")
-    assert f" | {format_interval(uniform)} |" in row  # the track's columns, then the IQM
+    rows = [line for line in section.splitlines() if line.startswith("| 1 | Uniform |")]
+    # the ranking part: the names, then the IQM that ranks; the details part: code, tasks,
+    # seeds per task, why the track
+    assert rows[0].startswith(f"| 1 | Uniform | random | {format_interval(uniform)} |")
+    assert rows[1].startswith("| 1 | Uniform | random | built-in | 2 | 3 | no scripted motion; ")
     assert section.index("Privileged") < section.index("| - | Oracle | oracle |")
     assert "No submissions yet." in text.split("## Suite")[0]  # the protocols have none
 
@@ -138,7 +140,7 @@ def test_a_suite_run_is_submitted_verified_and_tabled(
     assert "no suite submission exists yet" not in page
     assert page.count("data:image/png;base64,") == 1  # the suite's performance profile
     assert '<tr class="privileged"><td><span class="badge">privileged</span>' in page
-    assert not re.search(r"""(src|href)=["'](?!data:)""", page)  # self-contained
+    assert not re.search(r"""(src|href)=["'](?!data:|#)""", page)  # self-contained
 
 
 def test_varied_scores_give_the_suite_reports_intervals(tmp_path: Path) -> None:
