@@ -121,7 +121,7 @@ def test_every_ranking_column_is_in_view_at_1366_by_768(page: Path, tmp_path: Pa
     tables, in_view, width = _ranking_in_view(page, tmp_path)
     assert width == WINDOW[0]
     assert tables == 2 and in_view == [1, 1]
-    text = page.read_text()
+    text = page.read_text().replace("\n", "")
     # per table: rank, name, system, then the ranking figure with its CI
     assert '<tr><th>rank</th><th>name</th><th>system</th><th class="ranking">' in text
     assert '<nav id="contents">' in text and '<a href="#exp2-learnt-skills">' in text

@@ -38,13 +38,13 @@ def line_styles(names: Iterable[str]) -> dict[str, LineStyle]:
     order they are drawn in does not matter)."""
     from matplotlib import colormaps
 
-    tab20 = colormaps["tab20"].colors  # dark, light, dark, light, ...
+    tab20 = colormaps["tab20"]  # 20 listed colours: dark, light, dark, light, ...
     styles = {}
     for index, name in enumerate(sorted(set(names))):
         group = index // 10
         shade = group % 2  # 0: dark, 1: light
-        color = tab20[2 * (index % 10) + shade]
-        styles[name] = LineStyle(tuple(color), DASHES[group % len(DASHES)])  # type: ignore[arg-type]
+        red, green, blue, _ = tab20(2 * (index % 10) + shade)
+        styles[name] = LineStyle((red, green, blue), DASHES[group % len(DASHES)])
     return styles
 
 
