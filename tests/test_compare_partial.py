@@ -56,9 +56,11 @@ def test_a_run_of_fewer_seeds_compares_with_the_same_seeds_of_the_references(
     assert main(["compare", "mine", "--references", "exp1"]) == 0
     output = capsys.readouterr().out
     mine, reference = _cells(output, "mine/random"), _cells(output, "reference-exp1/random")
-    assert mine[1] == "2" and reference[1] == "2 of 3"
+    # label, track, seeds, then the figures
+    assert mine[1] == reference[1] == "learnt skills"
+    assert mine[2] == "2" and reference[2] == "2 of 3"
     # the same system on the same seeds: every number the same, CIs included
-    assert mine[2:] == reference[2:]
+    assert mine[3:] == reference[3:]
     partial = "partial: a submitted row of 'k of n' seeds holds only the runs' 2 seeds"
     assert f"{partial} (seed indices 0-1), the same seeds as theirs" in output
 
