@@ -120,7 +120,7 @@ def test_walk_through(
         "next: hgrail-bench verify leaderboard/submissions/Count_novelty_example_novelty"
         in (outputs["submit"])
     )
-    assert "1 seeds re-run (0): outcomes identical" in outputs["verify"], outputs["verify"]
+    assert "1 seeds re-run (seeds 0): outcomes identical" in outputs["verify"], outputs["verify"]
     for system in ("novelty", "hgrail", "bandit_mdb"):
         assert f"│ {system}" in outputs["report"]
     for row in ("runs/exp1-novelty/novelty", "reference-exp1/hgrail", "reference-exp1/mgrail"):

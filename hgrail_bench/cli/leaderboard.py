@@ -19,6 +19,10 @@ def cmd_submit(args: argparse.Namespace) -> None:
 
     out = Path(args.out) if args.out else None
     path = submit(Path(args.dir), args.system, out, args.name or args.system)
+    try:  # the command to type next, from here
+        path = path.resolve().relative_to(Path.cwd().resolve())
+    except ValueError:
+        pass
     print(f"wrote {path}")
     print(  # the next step: without a verifier's signed re-run, nothing ranks
         f"next: hgrail-bench verify {path} --rerun 2 (re-runs 2 seeds here: do they replicate?);"
