@@ -299,9 +299,10 @@ def test_pickles_of_older_versions_are_refused_by_run_and_evaluate(
     message = capsys.readouterr().err.strip()
     assert str(old_checkpoint) in message and "delete it" in message and "\n" not in message
     assert not marker.exists()
-    # a pickle where this version's checkpoint goes: the progress bar reads nothing from it
+    # a pickle where this version's checkpoint goes: refused before any work, never opened
     run_dir.checkpoint(unit).write_bytes(old_pickle)
-    assert _resumed_epochs(run_dir, unit) == 0
+    with pytest.raises(UserError, match="is a pickle, which is never opened"):
+        _resumed_epochs(run_dir, unit)
     assert not marker.exists()
 
 

@@ -30,7 +30,7 @@ from typing import Any
 from ..harness.config import RunConfig, parse_config
 from ..harness.isolated_batch import run_seeds
 from ..harness.protocol import UnitRun
-from ..leaderboard.replicate import raw_bytes
+from ..harness.storage import raw_bytes
 
 #: the goal: a sandboxed seed costs at most this many times the same seed in this process
 GOAL_RATIO = 1.5

@@ -714,7 +714,6 @@ def _submitted_rows(
     return rows
 
 
-
 def _refuse_other_epochs(entry: Submitted, run_dir: Path, config: RunConfig) -> None:
     """One line for a run of another epoch count than a submission's (all else equal): its
     final numbers are of another budget, so no seed of it compares."""
@@ -725,7 +724,6 @@ def _refuse_other_epochs(entry: Submitted, run_dir: Path, config: RunConfig) -> 
         f"cannot be compared (its final numbers are of another budget); rerun it with "
         f"--epochs {submitted}"
     )
-
 
 
 def _partial_note(

@@ -311,7 +311,7 @@ def add_verify_pr(sub: Subcommands) -> None:
 
 def add_verifier_commands(sub: Subcommands) -> None:
     p = sub.add_parser("verifier", help="a verifier's key: make one, or sign old ledger lines")
-    verbs = p.add_subparsers(dest="verb", required=True)
+    verbs = p.add_subparsers(dest="verb", required=True, help="keygen, resign or add")
     keygen = verbs.add_parser("keygen", help="make this machine's key (outside any checkout)")
     keygen.add_argument("--name", required=True, help="who signs (e.g. project-ci)")
     keygen.add_argument("--key", default=None, help="where to write it (default: ~/.config/...)")

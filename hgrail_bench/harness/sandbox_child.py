@@ -37,9 +37,9 @@ from pydantic import ValidationError
 from ..agents.base import Agent, Params, TaskView, interface_problem
 from ..envs.world import Perception
 from ..errors import UserError
-from .config import _deep_merge, _first_problem
 from .state_io import state_bytes, state_from_bytes, system_modules
 from .systems import _distribution_of, make_agent, resolve_system
+from .validation import _deep_merge, _first_problem
 
 #: the key of an isolated agent's ``state_dict``: the child's state file bytes
 ISOLATED_STATE = "isolated_agent_state"

@@ -42,8 +42,13 @@ def atomic_write_text(path: Path, text: str) -> None:
     atomic_write_bytes(path, text.encode())
 
 
+def raw_bytes(data: Any) -> bytes:
+    """JSON as the runner stores it (a seed's records: ``raw/<system>/seed_<kkk>.json``)."""
+    return (json.dumps(data, indent=1, sort_keys=True) + "\n").encode()
+
+
 def atomic_write_json(path: Path, data: Any) -> None:
-    atomic_write_text(path, json.dumps(data, indent=1, sort_keys=True) + "\n")
+    atomic_write_bytes(path, raw_bytes(data))
 
 
 def read_json(path: Path) -> Any:

@@ -28,9 +28,10 @@ import yaml
 
 from ..envs.graphs import SPLITS, split_graphs
 from ..errors import UserError
-from .config import ConfigError, RunConfig, _deep_merge, apply_override, parse_config
+from .config import ConfigError, RunConfig, apply_override, parse_config
 from .shipped import shipped_configs
 from .storage import atomic_write_json, load_json, make_output_dir, safe_filename
+from .validation import _deep_merge
 
 SUITE_KEYS = {"purpose", "defaults", "tasks", "random_graphs"}
 RANDOM_KEYS = {"split", "depths", "per_depth"}

@@ -20,16 +20,12 @@ from typing import Any
 
 from ..envs.remap import Remap
 from ..harness.config import RunConfig
+from ..harness.storage import raw_bytes as raw_bytes
 
 #: relative tolerance on a logged float diagnostic between a record and its re-run
 DIAGNOSTIC_RTOL = 1e-6
 #: absolute tolerance under it, for diagnostics that are (nearly) zero
 DIAGNOSTIC_ATOL = 1e-12
-
-
-def raw_bytes(records: Any) -> bytes:
-    """A seed's records as the runner stores them (``raw/<system>/seed_<kkk>.json``)."""
-    return (json.dumps(records, indent=1, sort_keys=True) + "\n").encode()
 
 
 def draw_seeds(runs: Sequence[Any], count: int, done: Collection[int] = ()) -> list[int]:
