@@ -15,6 +15,7 @@ import os
 import pathlib
 import sys
 from collections import OrderedDict
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -40,9 +41,23 @@ from robosuite.controllers import load_composite_controller_config  # noqa: E402
 from robosuite.environments.manipulation.manipulation_env import ManipulationEnv  # noqa: E402
 from robosuite.models.arenas import TableArena  # noqa: E402
 from robosuite.models.tasks import ManipulationTask  # noqa: E402
-from robosuite.utils.mjcf_utils import array_to_string, new_body, new_geom  # noqa: E402
+from robosuite.utils.mjcf_utils import (  # noqa: E402
+    array_to_string,
+    new_body,
+    new_element,
+    new_geom,
+)
 
 from .baxter_osc import LeanOSC  # noqa: E402
+from .camera import (  # noqa: E402
+    MARKER_RADIUS,
+    MARKER_RGB,
+    CameraConfig,
+    CameraPipeline,
+    Detections,
+    Frame,
+    camera_config,
+)
 from .task import ButtonTask  # noqa: E402
 from .world import BUTTON_RGB, Perception, World  # noqa: E402
 
@@ -69,7 +84,13 @@ PRESS_WINDOW = 0.3
 # with HAND_DOWN_SEED and ArmControl.kp on development sequences of the fidelity bench's
 # wider families (seeds 500 and 700; docs/robot.md); calibration stylus-2026-12-14 had 1.
 RELEASE_STEPS = 2
+CEILING_CAMERA = "ceiling"  # the name of the ceiling camera in the model
 DIM = 0.25
+# The ceiling camera's marker: a sphere this far above the grip site along the hand's axis
+# (hand down: straight above it), on top of the wrist: from the ceiling the hand hangs under
+# the forearm, whose top is 0.40 m above the grip site at home, so the marker stands out of
+# it. Visual only: it collides with nothing and weighs nothing.
+MARKER_HEIGHT = 0.41
 # A right-arm posture with the hand pointing down at the default home. It seeds the home IK
 # and is the nullspace posture the OSC keeps. The elbow is rolled out (e0 1.42): with the
 # posture of calibration stylus-2026-12-14, (0.144, -0.483, 1.144, 1.589, -1.054, 1.187,
@@ -212,6 +233,8 @@ class BaxterButtonsEnv(ManipulationEnv):
     :param prune_contacts: drop contact pairs the task never needs (see
         :meth:`_prune_contacts`).
     :param jit: run the compiled controller kernel (else the NumPy reference).
+    :param ceiling: add the ceiling camera (``camera.py``) and the hand's marker to the
+        scene; ``None`` (default): neither, the model as it always was.
     :param kwargs: passed to ``ManipulationEnv`` (e.g. ``render_camera``).
     """
 
@@ -227,9 +250,11 @@ class BaxterButtonsEnv(ManipulationEnv):
         press_window: float = PRESS_WINDOW,
         prune_contacts: bool = True,
         jit: bool = True,
+        ceiling: CameraConfig | None = None,
         **kwargs: Any,
     ) -> None:
         self.task = task
+        self.ceiling = ceiling
         self.hand_down, self.orientation, self.jit = hand_down, orientation, jit
         self.control = ArmControl() if control is None else control
         self.goal = self.control.goal
@@ -286,6 +311,8 @@ class BaxterButtonsEnv(ManipulationEnv):
         self._add_probe(eef)
         arena = TableArena(table_full_size=table_size, table_offset=(0, 0, TABLE_TOP_Z))
         arena.set_origin([0, 0, 0])
+        if self.ceiling is not None:
+            self._add_ceiling_camera(arena, eef, self.ceiling)
         for name, pos in zip(self.task.names, np.asarray(self.task.positions), strict=True):
             arena.worldbody.append(self._button_body(name, pos))
         self.model = ManipulationTask(
@@ -350,6 +377,33 @@ class BaxterButtonsEnv(ManipulationEnv):
                 pos=array_to_string([0, 0, self.probe_depth]),
                 rgba=grey,
                 density=str(PROBE_DENSITY),
+            )
+        )
+
+    def _add_ceiling_camera(self, arena: Any, eef: Any, config: CameraConfig) -> None:
+        """The ceiling camera, looking straight down (image top: +y), and the hand's marker
+        (``MARKER_HEIGHT`` above the grip site), which collides with nothing and has no
+        mass, so that the physics is that of the scene without them."""
+        arena.worldbody.append(
+            new_element(
+                "camera",
+                CEILING_CAMERA,
+                pos=array_to_string(config.position),
+                xyaxes=array_to_string(config.xyaxes()),
+                fovy=str(config.fovy),
+            )
+        )
+        eef.append(
+            new_geom(
+                "hand_marker",
+                "sphere",
+                size=array_to_string([MARKER_RADIUS]),
+                pos=array_to_string([0, 0, -MARKER_HEIGHT]),
+                rgba=array_to_string([*(np.array(MARKER_RGB) / 255.0), 1.0]),
+                contype="0",
+                conaffinity="0",
+                mass="0",
+                group="1",
             )
         )
 
@@ -596,6 +650,11 @@ class BaxterWorld(World):
         ``sideview``) or ``None`` for a free camera looking at the buttons.
     :param release_steps: a cap is pressed by the onset of contact after this many control
         steps out of contact (``RELEASE_STEPS``, the official calibration's; 1: any onset).
+    :param perception: ``simulator`` (default): the wrist and the caps where the simulator
+        has them; ``camera``: the paper's, the ceiling camera's detections
+        (:mod:`~hgrail_bench.envs.camera`) with the lit states of the buttons' sensors.
+    :param ceiling: the ceiling camera of ``camera`` perception (a :class:`CameraConfig` or
+        its fields as a mapping); ``None``: :class:`CameraConfig`'s defaults.
     :param env_kwargs: passed to :class:`BaxterButtonsEnv`.
     """
 
@@ -605,12 +664,23 @@ class BaxterWorld(World):
         render: bool = False,
         camera: str | None = None,
         release_steps: int = RELEASE_STEPS,
+        perception: Literal["simulator", "camera"] = "simulator",
+        ceiling: CameraConfig | Mapping[str, Any] | None = None,
         **env_kwargs: Any,
     ) -> None:
         super().__init__(task, batch_size=1)
         if release_steps < 1:
             raise ValueError(f"release_steps must be at least 1, got {release_steps}")
+        if perception not in ("simulator", "camera"):
+            raise ValueError(f"perception must be 'simulator' or 'camera', not {perception!r}")
         self.release_steps = release_steps
+        self.perception = perception
+        self.ceiling: CameraConfig | None = None
+        if perception == "camera":
+            self.ceiling = camera_config(ceiling)
+            env_kwargs["ceiling"] = self.ceiling
+        elif ceiling is not None:
+            raise ValueError("a ceiling camera is an option of perception='camera'")
         self.env = BaxterButtonsEnv(task, **env_kwargs)
         self.camera = camera
         self._low = np.asarray(task.workspace_low, dtype=np.float64)
@@ -621,6 +691,9 @@ class BaxterWorld(World):
         self._render_size: tuple[int, int] = (0, 0)
         if render:
             self._get_renderer(240, 240)
+        self._camera: _CeilingCamera | None = None
+        if self.ceiling is not None:
+            self._camera = _CeilingCamera(self, self.ceiling)
         self.reset()
 
     def reset(self, lit: np.ndarray | None = None) -> Perception:
@@ -628,6 +701,8 @@ class BaxterWorld(World):
         self.lit = self._initial_lit(lit)
         self.env.set_lit(self.lit[0])
         self._rearm(self.env.touching())
+        if self._camera is not None:
+            self._camera.restart()
         return self.perceive()
 
     def _rearm(self, touching: np.ndarray) -> None:
@@ -651,6 +726,8 @@ class BaxterWorld(World):
         pressed = touching & (self._released >= self.release_steps)
         self._released = np.where(touching, 0, self._released + 1)
         self._touching = touching
+        if self._camera is not None:
+            self._camera.tick()
         return pressed[None]
 
     def _on_lit_changed(self, activated: np.ndarray) -> None:
@@ -660,11 +737,31 @@ class BaxterWorld(World):
     def _on_positions_changed(self) -> None:
         self.env.set_button_positions(self.positions)
         self._rearm(self.env.touching())  # a cap moved onto the hand is not a press
+        if self._camera is not None:
+            self._camera.restart(moved=True)
 
     def perceive(self) -> Perception:
+        if self._camera is not None:
+            return self._camera.perceive()
+        return self.simulator_perception()
+
+    def simulator_perception(self) -> Perception:
+        """The wrist and the caps where the simulator has them (``simulator`` perception)."""
         wrist = self.env.eef_pos()[None]
         offsets = self.positions[None] - wrist[:, None, :]
         return Perception(wrist, offsets, np.linalg.norm(offsets, axis=-1), self.lit.copy())
+
+    def camera_frame(self) -> Frame:
+        """The ceiling camera's latest frame (``camera`` perception only)."""
+        if self._camera is None:
+            raise ValueError("the ceiling camera is an option of perception='camera'")
+        return self._camera.frame()
+
+    def camera_detections(self) -> Detections:
+        """What the latest frame's pipeline detected (``camera`` perception only)."""
+        if self._camera is None:
+            raise ValueError("the ceiling camera is an option of perception='camera'")
+        return self._camera.detections()
 
     def _get_renderer(self, height: int, width: int) -> mujoco.Renderer:
         if self._renderer is None or self._render_size != (height, width):
@@ -707,7 +804,144 @@ class BaxterWorld(World):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+        if getattr(self, "_camera", None) is not None:
+            self._camera.close()  # type: ignore[union-attr]
+            self._camera = None
         env = getattr(self, "env", None)
         if env is not None:
             env.close()
             self.env = None  # type: ignore[assignment]
+
+
+def _cap_band(task: ButtonTask, probe_depth: float, radius: float) -> tuple[float, float]:
+    """The heights the caps' visible surfaces can have (the upper half of each cap, wherever
+    the task's schedule puts it): where the pipeline looks for them."""
+    heights = [float(z) for z in np.asarray(task.positions)[:, 2]]
+    heights += [float(pos[2]) for _, moved in task.schedule.moves for pos in moved.values()]
+    return min(heights) - probe_depth - 0.005, max(heights) - probe_depth + radius + 0.02
+
+
+class _CeilingCamera:
+    """The ceiling camera of a :class:`BaxterWorld` with ``camera`` perception: its frames at
+    ``rate_hz``, rendered when the perception is next asked for, the pipeline's detections,
+    and what is reported for a button not seen (``CameraConfig.missing``)."""
+
+    def __init__(self, world: BaxterWorld, config: CameraConfig) -> None:
+        self.world, self.config = world, config
+        env = world.env
+        self._period = env.control_freq / config.rate_hz  # control steps between frames
+        if self._period < 1.0 - 1e-9:
+            raise ValueError(
+                f"rate_hz {config.rate_hz} is above the control frequency {env.control_freq} Hz"
+            )
+        m = env.sim.model._model
+        self._cam = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, CEILING_CAMERA)
+        self._renderer: mujoco.Renderer | None = None
+        radius = float(env.cap_size[0])
+        up = np.array([0.0, 0.0, 1.0])
+        self.pipeline = CameraPipeline(
+            config,
+            world.task.names,
+            cap_radius=radius,
+            cap_to_press=env.probe_depth * up,
+            marker_to_wrist=-MARKER_HEIGHT * up,
+            dim=DIM,
+            cap_band=_cap_band(world.task, env.probe_depth, radius),
+            marker_band=(
+                float(world.task.workspace_low[2]) + MARKER_HEIGHT - 0.03,
+                float(world.task.workspace_high[2]) + MARKER_HEIGHT + 0.05,
+            ),
+        )
+        n = world.task.n
+        self._seen_buttons = np.full((n, 3), np.nan)  # last detected press points
+        self._seen_wrist = np.full(3, np.nan)
+        self._frame: Frame | None = None
+        self._detections: Detections | None = None
+        self._perception: Perception | None = None
+        self._since = 0.0
+
+    def restart(self, moved: bool = False) -> None:
+        """A reset (the arm back home) or, ``moved``, a move of the caps (what was seen of
+        them is no longer where it was): a frame now."""
+        if moved:
+            self._seen_buttons[:] = np.nan
+        self._since = 0.0
+        self._perception = None
+
+    def tick(self) -> None:
+        """A control step has passed: a new frame is due every ``control_freq / rate_hz``."""
+        self._since += 1.0
+        if self._since >= self._period - 1e-9:
+            self._since -= self._period
+            self._perception = None
+
+    def _render(self) -> Frame:
+        env = self.world.env
+        m, d = env.sim.model._model, env.sim.data._data
+        if self._renderer is None:
+            _gl_for_rendering()
+            m.vis.global_.offwidth = max(m.vis.global_.offwidth, self.config.width)
+            m.vis.global_.offheight = max(m.vis.global_.offheight, self.config.height)
+            # One sample a pixel (no blend of colours and depths at objects' edges); no
+            # shadows, reflections or sky: a third of the cost of a frame on a CPU.
+            m.vis.quality.offsamples = 0
+            try:
+                self._renderer = mujoco.Renderer(m, self.config.height, self.config.width)
+            except Exception as error:  # the GL library loads, but no context can be made
+                raise RenderingUnavailable(
+                    f"no OpenGL context for the ceiling camera ({type(error).__name__}: "
+                    f"{error}); Debian: apt-get install libosmesa6"
+                ) from None
+            for flag in ("mjRND_SHADOW", "mjRND_REFLECTION", "mjRND_SKYBOX"):
+                self._renderer.scene.flags[getattr(mujoco.mjtRndFlag, flag)] = 0
+        renderer = self._renderer
+        renderer.update_scene(d, camera=self._cam)
+        rgb = renderer.render().copy()
+        renderer.enable_depth_rendering()
+        depth = renderer.render().astype(np.float32)
+        renderer.disable_depth_rendering()
+        return Frame(
+            rgb, depth, d.cam_xpos[self._cam].copy(), d.cam_xmat[self._cam].reshape(3, 3).copy()
+        )
+
+    def _update(self) -> Perception:
+        world = self.world
+        self._frame = self._render()
+        caps = world.positions - world.env.probe_depth * np.array([0.0, 0.0, 1.0])
+        found = self.pipeline.detect(self._frame, world.lit[0], caps)
+        self._detections = found
+        seen = ~np.isnan(found.buttons[:, 0])
+        last = self.config.missing == "last"
+        if last:
+            self._seen_buttons[seen] = found.buttons[seen]
+            if not np.isnan(found.wrist[0]):
+                self._seen_wrist = found.wrist.copy()
+            buttons, wrist = self._seen_buttons.copy(), self._seen_wrist.copy()
+        else:
+            buttons, wrist = found.buttons, found.wrist
+        offsets = buttons[None] - wrist[None, None, :]
+        return Perception(wrist[None], offsets, np.linalg.norm(offsets, axis=-1), world.lit.copy())
+
+    def perceive(self) -> Perception:
+        if self._perception is None:
+            self._perception = self._update()
+        p = self._perception
+        # the binary sensors are read at every call, the camera only at its rate
+        return Perception(
+            p.wrist.copy(), p.offsets.copy(), p.distances.copy(), self.world.lit.copy()
+        )
+
+    def frame(self) -> Frame:
+        self.perceive()
+        assert self._frame is not None
+        return self._frame
+
+    def detections(self) -> Detections:
+        self.perceive()
+        assert self._detections is not None
+        return self._detections
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
