@@ -221,7 +221,8 @@ class CameraPipeline:
             return None
         best = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
         area = int(stats[best, cv2.CC_STAT_AREA])
-        u, v = (float(c) for c in centroids[best])
+        # OpenCV's centroids count from pixel centres; ours from pixel corners (project()).
+        u, v = (float(c) + 0.5 for c in centroids[best])
         # The surface point on the centroid's ray: the median depth of the component's pixels
         # next to the centroid (its edges blend other surfaces), else of the whole component.
         rows, cols = np.nonzero(labels == best)
@@ -278,7 +279,7 @@ def draw_detections(rgb: np.ndarray, detections: Detections, names: tuple[str, .
     for label, (u, v) in zip(labels, detections.pixels, strict=True):
         if np.isnan(u):
             continue
-        centre = (round(u), round(v))
+        centre = (int(u), int(v))
         cv2.circle(image, centre, 9, (255, 255, 255), 1, cv2.LINE_AA)
         cv2.putText(
             image,

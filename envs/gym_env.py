@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Mapping, Sequence
-from typing import Any, ClassVar, SupportsFloat
+from typing import Any, ClassVar, Literal, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
@@ -12,9 +12,12 @@ from gymnasium import spaces
 
 from .backends import make_world
 from .task import PRESET_GRAPHS, ButtonTask, Graph, Schedule
-from .world import ObsMode, Perception, observation_size
+from .world import Perception, observation_size
 
 GraphSpec = str | Mapping[str, Sequence[str]]
+#: what an observation of :class:`ButtonsEnv` is: a perception's vector, or the camera's pixels
+EnvObsMode = Literal["paper", "vector", "rgbd"]
+MAX_DEPTH = 10.0  # metres: the rgbd mode's depth is clipped to it (the room is smaller)
 
 
 def _graph(names: Sequence[str], spec: GraphSpec | Graph) -> Graph:
@@ -23,7 +26,7 @@ def _graph(names: Sequence[str], spec: GraphSpec | Graph) -> Graph:
     return Graph.from_mapping(names, PRESET_GRAPHS[spec] if isinstance(spec, str) else spec)
 
 
-class ButtonsEnv(gym.Env[np.ndarray, np.ndarray]):
+class ButtonsEnv(gym.Env[Any, np.ndarray]):
     """The button world as a Gymnasium environment.
 
     ``reset()`` starts an epoch: arm home, every button off, the graph of the schedule in force
@@ -39,7 +42,12 @@ class ButtonsEnv(gym.Env[np.ndarray, np.ndarray]):
     :param backend: a name of ``backends.BACKENDS``: ``kinematic`` or ``robosuite``.
     :param graph: a preset name (``G1``, ``G2``, ``independent``) or ``{button: [preconditions]}``.
     :param schedule: ``[(from_epoch, graph), ...]``; overrides ``graph`` when given.
-    :param obs_mode: ``paper`` (distances and lit states) or ``vector`` (adds 3-D offsets).
+    :param obs_mode: ``paper`` (distances and lit states), ``vector`` (adds 3-D offsets) or
+        ``rgbd`` (the robot's ceiling camera: a ``Dict`` of ``rgb`` ``(H, W, 3)`` uint8 and
+        ``depth`` ``(H, W, 1)`` float32 metres; implies ``perception="camera"``).
+    :param perception: ``simulator`` (exact distances) or ``camera`` (the robot's ceiling
+        RGB-D camera's detections, ``envs/camera.py``; the camera's settings go in
+        ``backend_kwargs={"ceiling": {...}}``).
     :param goal: a button name to make the episode goal-directed, or ``None``.
     :param task: a full :class:`ButtonTask` (positions and their moves, workspace...) instead
         of the default; its graphs are replaced by ``graph`` or ``schedule``.
@@ -54,11 +62,12 @@ class ButtonsEnv(gym.Env[np.ndarray, np.ndarray]):
         backend: str = "kinematic",
         graph: GraphSpec = "G1",
         schedule: Sequence[tuple[int, GraphSpec]] | None = None,
-        obs_mode: ObsMode = "paper",
+        obs_mode: EnvObsMode = "paper",
         goal: str | None = None,
         task: ButtonTask | None = None,
         render_mode: str | None = None,
         backend_kwargs: Mapping[str, Any] | None = None,
+        perception: Literal["simulator", "camera"] | None = None,
     ) -> None:
         base = task if task is not None else ButtonTask.default()
         entries = schedule if schedule is not None else [(0, graph)]
@@ -67,19 +76,41 @@ class ButtonsEnv(gym.Env[np.ndarray, np.ndarray]):
         # The task's moves of buttons stay; its graphs are replaced by ``graph``/``schedule``.
         moves = base.schedule.moves
         self.task = dataclasses.replace(base, schedule=Schedule(schedule_entries, moves))
-        if obs_mode not in ("paper", "vector"):
-            raise ValueError(f"obs_mode must be 'paper' or 'vector', not {obs_mode!r}")
+        if obs_mode not in ("paper", "vector", "rgbd"):
+            raise ValueError(f"obs_mode must be 'paper', 'vector' or 'rgbd', not {obs_mode!r}")
+        if perception is None:
+            perception = "camera" if obs_mode == "rgbd" else "simulator"
+        if perception not in ("simulator", "camera"):
+            raise ValueError(f"perception must be 'simulator' or 'camera', not {perception!r}")
+        if perception == "camera" and backend != "robosuite":
+            raise ValueError("perception='camera' is the robot's (backend='robosuite')")
+        if obs_mode == "rgbd" and perception != "camera":
+            raise ValueError("obs_mode='rgbd' is the camera's pixels: perception='camera'")
         if goal is not None and goal not in names:
             raise ValueError(f"unknown goal {goal!r} (known: {', '.join(names)})")
         self.button_names = names
-        self.obs_mode: ObsMode = obs_mode
+        self.obs_mode: EnvObsMode = obs_mode
+        self.perception = perception
         self.goal = None if goal is None else names.index(goal)
         self.render_mode = render_mode
         kwargs = dict(backend_kwargs or {})
         if render_mode is not None:
             kwargs["render"] = True
+        if perception == "camera":
+            kwargs["perception"] = "camera"
         self.world = make_world(self.task, backend, 1, **kwargs)
         self.epoch = -1
+        if obs_mode == "rgbd":
+            camera = self.world.ceiling  # type: ignore[attr-defined]
+            size = (camera.height, camera.width)
+            self.observation_space = spaces.Dict(
+                {
+                    "rgb": spaces.Box(0, 255, (*size, 3), dtype=np.uint8),
+                    "depth": spaces.Box(0.0, MAX_DEPTH, (*size, 1), dtype=np.float32),
+                }
+            )
+            self.action_space = spaces.Box(-1.0, 1.0, (3,), dtype=np.float32)
+            return
         n = self.task.n
         size = observation_size(n, obs_mode)
         high = np.full(size, self.task.max_distance, dtype=np.float32)
@@ -89,12 +120,16 @@ class ButtonsEnv(gym.Env[np.ndarray, np.ndarray]):
         self.observation_space = spaces.Box(low, high, dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, (3,), dtype=np.float32)
 
-    def _obs(self, perception: Perception) -> np.ndarray:
+    def _obs(self, perception: Perception) -> Any:
+        if self.obs_mode == "rgbd":
+            frame = self.world.camera_frame()  # type: ignore[attr-defined]
+            depth = np.clip(frame.depth[..., None], 0.0, MAX_DEPTH)
+            return {"rgb": frame.rgb.copy(), "depth": depth}
         return perception.observation(self.obs_mode)[0]
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
-    ) -> tuple[np.ndarray, dict[str, Any]]:
+    ) -> tuple[Any, dict[str, Any]]:
         """Start the next epoch. ``options``: ``epoch`` (jump the schedule to it),
         ``lit`` (names or bool array of buttons lit at the start), ``goal`` (a button name)."""
         super().reset(seed=seed)
@@ -118,9 +153,7 @@ class ButtonsEnv(gym.Env[np.ndarray, np.ndarray]):
             return mask
         return np.asarray(lit, dtype=bool)
 
-    def step(
-        self, action: np.ndarray
-    ) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
+    def step(self, action: np.ndarray) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         before = self.world.lit[0].copy()
         perception, activated = self.world.step(action)
         lit = perception.lit[0]

@@ -27,7 +27,9 @@ def scripted_reach(step_size: float) -> Skill:
     """The straight-line reach of the oracle, as a skill for every goal."""
 
     def skill(goal: int, perception: Perception) -> np.ndarray:
-        return np.clip(perception.offsets[0, goal] / step_size, -1.0, 1.0)
+        # a cap the camera has not seen (NaN) is not reached for: the arm stays
+        offset = np.nan_to_num(perception.offsets[0, goal], nan=0.0)
+        return np.clip(offset / step_size, -1.0, 1.0)
 
     return skill
 

@@ -24,10 +24,11 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
+from .backends import make_world
 from .gym_env import GraphSpec, _graph
 from .kinematic import KinematicWorld
 from .task import ButtonTask, Schedule
-from .world import ObsMode, Perception, observation_size
+from .world import ObsMode, Perception, World, observation_size
 
 #: a batched skill: (goals ``(B,)`` int, perception of the ``B`` worlds) -> actions ``(B, 3)``
 BatchedSkill = Callable[[np.ndarray, Perception], np.ndarray]
@@ -112,6 +113,9 @@ class ButtonWorldEnv(EnvBase):
     :param trials_per_reset: K, the episodes of a world between two resets of it.
     :param device: where the tensordicts live (the world steps on the CPU).
     :param seed: seeds the goal draws (``set_seed`` again later).
+    :param backend: ``kinematic`` (the batch in NumPy) or ``robosuite`` (``batch_size`` 1).
+    :param perception: ``simulator`` or ``camera`` (the robot's ceiling camera).
+    :param backend_kwargs: passed to the backend (e.g. ``ceiling``, the camera's settings).
     """
 
     def __init__(
@@ -126,6 +130,9 @@ class ButtonWorldEnv(EnvBase):
         trials_per_reset: int = 1,
         device: torch.device | str = "cpu",
         seed: int | None = None,
+        backend: str = "kinematic",
+        perception: Literal["simulator", "camera"] = "simulator",
+        backend_kwargs: dict[str, Any] | None = None,
     ) -> None:
         if trials_per_reset < 1:
             raise ValueError(f"trials_per_reset must be positive, not {trials_per_reset!r}")
@@ -144,7 +151,15 @@ class ButtonWorldEnv(EnvBase):
         self.goal_mode = goal
         self.obs_mode: ObsMode = obs_mode
         self.max_steps = max_steps
-        self.world = KinematicWorld(self.task, batch_size)
+        kwargs = dict(backend_kwargs or {})
+        if perception == "camera":
+            if backend != "robosuite":
+                raise ValueError("perception='camera' is the robot's (backend='robosuite')")
+            kwargs["perception"] = "camera"
+        if backend == "kinematic" and not kwargs:
+            self.world: World = KinematicWorld(self.task, batch_size)
+        else:
+            self.world = make_world(self.task, backend, batch_size, **kwargs)
         self.enter_epoch(epoch)
         fixed = -1 if goal in (None, RANDOM_GOAL) else names.index(goal)
         self.goals = np.full(batch_size, fixed, dtype=np.int64)

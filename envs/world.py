@@ -100,6 +100,13 @@ class World(ABC):
     def reset(self, lit: np.ndarray | None = None) -> Perception:
         """Arm home, buttons off (or lit as given, broadcast over the batch)."""
 
+    def reset_where(self, mask: np.ndarray, lit: np.ndarray | None = None) -> Perception:
+        """Reset the worlds where ``mask`` (``(B,)`` bool) is true; the perception of all.
+        This default resets the whole batch if any is asked for (one world: the robot)."""
+        if np.asarray(mask).any():
+            return self.reset(lit)
+        return self.perceive()
+
     @abstractmethod
     def _move(self, actions: np.ndarray) -> np.ndarray:
         """Move the wrist by ``actions`` (``(B, 3)`` in ``[-1, 1]``); return the ``(B, n)``

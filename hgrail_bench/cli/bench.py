@@ -97,6 +97,17 @@ def cmd_bench(args: argparse.Namespace) -> None:
             f"batched world (batch {result['batch']}): {result['batched_steps_per_s']:,} "
             "steps/s (target 2,000,000)",
         ]
+    elif args.camera:
+        if args.backend != "robosuite" or args.release_steps is not None:
+            raise UserError("--camera is an option of the robot bench (--backend robosuite)")
+        check_gl(["robosuite"])
+        from ..analysis.bench_camera import bench_camera
+
+        result = bench_camera(
+            speed_steps=args.steps,
+            progress=Progress("bench --camera", 2, "timings"),
+        )
+        lines = _camera_lines(result)
     else:
         check_gl(["robosuite"])
         from ..analysis.bench_robot import bench_robosuite
@@ -108,6 +119,36 @@ def cmd_bench(args: argparse.Namespace) -> None:
         )
         lines = [f"{key}: {value}" for key, value in result.items()]
     print(json.dumps(result, indent=1) if args.json else "\n".join(lines))
+
+
+def _camera_lines(result: dict[str, Any]) -> list[str]:
+    error, speed = result["distance_error"], result["speed"]
+    lines = [
+        f"camera distances against the simulator's: mean {100 * error['mean_m']:.2f} cm, p95 "
+        f"{100 * error['p95_m']:.2f} cm over {error['count']:,} detections (goal under 1 cm: "
+        f"{result['goal_error_under_1cm']})",
+        *(
+            f"  true distance {label}: mean {100 * bin_['mean_m']:.2f} cm, p95 "
+            f"{100 * bin_['p95_m']:.2f} cm ({bin_['count']:,})"
+            for label, bin_ in error["by_distance"].items()
+            if bin_["count"]
+        ),
+        *(
+            f"missed {name}: {100 * miss['share']:.1f}% of steps"
+            + (
+                f" (occluded {100 * miss['occluded']:.1f}%, out of view "
+                f"{100 * miss['out_of_view']:.1f}%)"
+                if "occluded" in miss
+                else ""
+            )
+            for name, miss in result["missed"].items()
+        ),
+        f"robot control steps/s: camera off {speed['steps_per_s_camera_off']:,}, on "
+        f"{speed['steps_per_s_camera_on']:,} (x{speed['ratio']}; goal at least x0.5: "
+        f"{speed['goal_camera_at_least_half']}); renderer {speed['render_frames_per_s']} "
+        f"frames/s, pipeline {speed['pipeline_ms_per_frame']} ms a frame",
+    ]
+    return lines
 
 
 def _isolation_line(name: str, timed: dict[str, Any]) -> str:
@@ -225,6 +266,12 @@ def add_bench(sub: Subcommands) -> None:
         "--runs-dir",
         type=Path,
         help="--runs: keep the run directories here (default: a temporary folder, removed)",
+    )
+    p.add_argument(
+        "--camera",
+        action="store_true",
+        help="with --backend robosuite: the ceiling camera's distances against the "
+        "simulator's, its misses, and the robot's speed with the camera on and off",
     )
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_bench)

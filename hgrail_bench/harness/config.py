@@ -80,6 +80,23 @@ class ScheduleEntry(StrictModel):
         return data
 
 
+class CameraSettings(StrictModel):
+    """The robot's ceiling camera (``perception: camera``; ``envs/camera.py``)."""
+
+    width: int = Field(default=160, ge=16, description="image width, pixels")
+    height: int = Field(default=160, ge=16, description="image height, pixels")
+    rate_hz: float = Field(
+        default=5.0, gt=0, description="frames per second, at most the control frequency (5 Hz)"
+    )
+    fovy: float = Field(default=30.0, gt=0, lt=180, description="vertical field of view, degrees")
+    position: Vec3 = Field(default=(0.55, -0.2, 2.2), description="camera position, metres")
+    look_at: Vec3 = Field(default=(0.075, -0.2, 0.78), description="where the camera looks")
+    missing: Literal["last", "nan"] = Field(
+        default="last",
+        description="a button not detected: its last detected position (NaN until seen), or NaN",
+    )
+
+
 class WorldConfig(StrictModel):
     """The button world, shared by both backends."""
 
@@ -99,6 +116,25 @@ class WorldConfig(StrictModel):
         description="graphs in force and moves of buttons from the given epochs (a "
         "non-stationary world)",
     )
+    perception: Literal["simulator", "camera"] = Field(
+        default="simulator",
+        description="simulator: exact distances; camera: the robot's ceiling RGB-D camera's "
+        "detections (backend robosuite)",
+    )
+    camera: CameraSettings = Field(
+        default_factory=CameraSettings, description="the ceiling camera of perception: camera"
+    )
+
+    @model_serializer(mode="wrap")
+    def _leave_out_defaults(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
+        # Without the camera a world resolves to the dict it always did: config hashes stay.
+        data = handler(self)
+        if data.get("perception") == "simulator":
+            data.pop("perception")
+            default = CameraSettings()
+            if data.get("camera") in (default.model_dump(), default.model_dump(mode="json")):
+                data.pop("camera")
+        return data
 
 
 class ProtocolConfig(StrictModel):
@@ -167,6 +203,12 @@ class RunConfig(StrictModel):
             press_radius=self.world.press_radius,
             schedule=Schedule(entries, moves),
         )
+
+    def world_options(self) -> dict[str, Any]:
+        """The backend options of ``world.perception`` (none for ``simulator``)."""
+        if self.world.perception == "simulator":
+            return {}
+        return {"perception": "camera", "ceiling": self.world.camera.model_dump()}
 
     def system_type(self, name: str) -> str:
         return str(self.systems[name].get("type", name))
@@ -438,6 +480,10 @@ def parse_config(
     except ValidationError as error:
         raise _first_problem(error, model=RunConfig) from None
     _check_world(config.world)
+    if config.world.perception == "camera" and config.backend != "robosuite":
+        raise ConfigError(
+            "world.perception", "camera is the robot's (backend: robosuite), not the twin's"
+        )
     if resolve_systems:
         config.systems = _check_systems(config, sandboxed)
     return config

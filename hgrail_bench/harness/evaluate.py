@@ -122,7 +122,9 @@ def evaluate_final(
         graph = task.schedule.graph_at(epoch)
         if agent.privileged:
             agent.observe_graph(graph)
-        world = make_eval_world(task, backend)
+        # world.perception's options are the config's backend's (the robot's camera)
+        options = config.world_options() if backend == config.backend else {}
+        world = make_eval_world(task, backend, **options)
         try:
             result = evaluate(
                 agent, world, graph, config, final_state["eval_rng"], task.positions_at(epoch)

@@ -303,10 +303,10 @@ def evaluate(
     return Evaluation(task, skill, subgoals, lit_order)
 
 
-def make_eval_world(task: ButtonTask, backend: str) -> World:
+def make_eval_world(task: ButtonTask, backend: str, **options: Any) -> World:
     """The separate evaluation world: every goal at once on the kinematic backend, one world
     on the robot."""
-    return make_world(task, backend, task.n if backend_spec(backend).batched else 1)
+    return make_world(task, backend, task.n if backend_spec(backend).batched else 1, **options)
 
 
 def _empty_records(config: RunConfig, system: str, seed_index: int) -> dict[str, Any]:
@@ -386,8 +386,9 @@ class UnitRun:
             self.eval_rng = np.random.default_rng(eval_seed)
             self.records = _empty_records(config, system, seed_index)
             self.earlier = dict(_NOTHING_ELAPSED)
-        self.world = make_world(self.task, config.backend, 1, **(world_kwargs or {}))
-        self.eval_world = make_eval_world(self.task, config.backend)
+        options = config.world_options()  # world.perception's
+        self.world = make_world(self.task, config.backend, 1, **options, **(world_kwargs or {}))
+        self.eval_world = make_eval_world(self.task, config.backend, **options)
         # set on the worlds, which only this side holds (an isolated agent is another process)
         self.world.action_remap = self.eval_world.action_remap = action_remap
         self.resumed_from = int(self.records["epochs_done"])
