@@ -168,3 +168,25 @@ def _speed(
         "pipeline_ms_per_frame": round(1000.0 * pipeline_s, 2),
         "steps": steps,
     }
+
+
+def camera_view(path: str, size: int = 320, steps: int = 14) -> None:
+    """Save the ceiling camera's view, detections drawn, after ``steps`` of the scripted
+    reach to green (the first cap lit on the way): ``docs/img/camera_view.png``."""
+    import imageio.v3 as iio
+
+    from ..envs.baxter import BaxterWorld
+    from ..envs.camera import CameraConfig, draw_detections
+    from ..envs.task import ButtonTask
+    from .fidelity import scripted_reaches
+
+    task = ButtonTask.default("independent")
+    world = BaxterWorld(task, perception="camera", ceiling=CameraConfig(width=size, height=size))
+    try:
+        world.reset()
+        for action in scripted_reaches(task, 0, 70)[:steps]:
+            world.step(action[None])
+        image = draw_detections(world.camera_frame().rgb, world.camera_detections(), task.names)
+        iio.imwrite(path, image)
+    finally:
+        world.close()
