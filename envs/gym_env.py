@@ -102,11 +102,11 @@ class ButtonsEnv(gym.Env[Any, np.ndarray]):
         self.epoch = -1
         if obs_mode == "rgbd":
             camera = self.world.ceiling  # type: ignore[attr-defined]
-            size = (camera.height, camera.width)
+            shape = (camera.height, camera.width)
             self.observation_space = spaces.Dict(
                 {
-                    "rgb": spaces.Box(0, 255, (*size, 3), dtype=np.uint8),
-                    "depth": spaces.Box(0.0, MAX_DEPTH, (*size, 1), dtype=np.float32),
+                    "rgb": spaces.Box(0, 255, (*shape, 3), dtype=np.uint8),
+                    "depth": spaces.Box(0.0, MAX_DEPTH, (*shape, 1), dtype=np.float32),
                 }
             )
             self.action_space = spaces.Box(-1.0, 1.0, (3,), dtype=np.float32)
