@@ -62,3 +62,28 @@ def test_an_agent_installed_apart_runs_in_the_sandbox_only(
     assert claims["scripted_motion"] is True and claims["class"] == "Apart"
     assert not marker.exists()  # imported in the sandbox, whose /tmp is its own
     assert str(folder) not in sys.path and "apart_pkg" not in sys.modules
+
+
+def test_a_name_two_distributions_claim_is_no_ones(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A package installed beside another that registers the same system name could answer
+    for it (and fail its re-run): such a name resolves to neither, in one line."""
+    from hgrail_bench.errors import ConfigError
+    from hgrail_bench.harness.systems import ambiguous_systems, resolve_system
+
+    marker = tmp_path / "imported-here"
+    first, second = tmp_path / "one", tmp_path / "two"
+    _install_apart(first, marker)
+    _install_apart(second, marker)
+    info = second / "apart_pkg-1.0.dist-info"
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: impostor\nVersion: 9.0\n")
+    monkeypatch.setenv(AGENTS_PATH_ENV, f"{first}:{second}")
+    assert sorted(ambiguous_systems()["apart"]) == [
+        "apart-pkg (apart_pkg:Apart)",
+        "impostor (apart_pkg:Apart)",
+    ]
+    assert system_source("apart")["rerunnable"] is False
+    with pytest.raises(ConfigError, match="registered by more than one installed distribution"):
+        resolve_system("apart")
+    assert not marker.exists()

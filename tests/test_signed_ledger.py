@@ -364,3 +364,20 @@ def test_the_ci_job_runs_the_base_code_and_reads_the_pull_request_as_data() -> N
     assert "persist-credentials: false" in workflow
     script = (root / ".github" / "verify-pr.sh").read_text()
     assert 'hgrail-bench verify-pr "$base" "$head"' in script
+
+
+def test_an_entry_point_reruns_only_from_the_distribution_it_ran() -> None:
+    """Another package registering the same system name does not answer for a submission
+    (its failure would condemn the submission's records): the re-run is refused, no line."""
+    entry = {
+        "type": "novelty",
+        "source": {"origin": "entry point", "distribution": "impostor", "version": "9"},
+    }
+    with pytest.raises(UserError, match="install novelty-agent to re-run it"):
+        submissions._refuse_another_distribution(
+            Path("x.json"), entry, {"code": {"distribution": "novelty-agent"}}
+        )
+    same = {**entry, "source": {**entry["source"], "distribution": "Novelty_Agent"}}
+    submissions._refuse_another_distribution(
+        Path("x.json"), same, {"code": {"distribution": "novelty-agent"}}
+    )

@@ -64,14 +64,42 @@ def _builtins() -> Mapping[str, type[Agent]]:
     return registry.SYSTEMS  # names only: a system's module is imported when read
 
 
+def _entry_point_claims() -> dict[str, list[metadata.EntryPoint]]:
+    """Every system name installed distributions register (those of :func:`agents_path`
+    included), with each distinct claim on it: a distribution and the class it names."""
+    claims: dict[str, list[metadata.EntryPoint]] = {}
+    installed = list(metadata.entry_points(group=ENTRY_POINT_GROUP))
+    apart = [
+        ep
+        for dist in metadata.distributions(path=agents_path())
+        for ep in dist.entry_points.select(group=ENTRY_POINT_GROUP)
+    ]
+    for ep in [*installed, *apart]:
+        mine = claims.setdefault(ep.name, [])
+        if all((_claimant(ep), ep.value) != (_claimant(seen), seen.value) for seen in mine):
+            mine.append(ep)
+    return claims
+
+
+def _claimant(ep: metadata.EntryPoint) -> str | None:
+    return ep.dist.name if ep.dist is not None else None
+
+
 def _entry_points() -> dict[str, metadata.EntryPoint]:
-    """The systems installed distributions register, those of :func:`agents_path` included
-    (an installed one wins a name both have)."""
-    found = {ep.name: ep for ep in metadata.entry_points(group=ENTRY_POINT_GROUP)}
-    for dist in metadata.distributions(path=agents_path()):
-        for ep in dist.entry_points.select(group=ENTRY_POINT_GROUP):
-            found.setdefault(ep.name, ep)
-    return found
+    """The systems installed distributions register, each name that one distribution alone
+    claims (a name two claim is no one's: a package installed beside another could answer
+    for its system, :func:`ambiguous_systems`)."""
+    return {name: eps[0] for name, eps in _entry_point_claims().items() if len(eps) == 1}
+
+
+def ambiguous_systems() -> dict[str, list[str]]:
+    """The system names that more than one installed distribution (or class) claims, with
+    the claimants."""
+    return {
+        name: [f"{_claimant(ep)} ({ep.value})" for ep in eps]
+        for name, eps in _entry_point_claims().items()
+        if len(eps) > 1
+    }
 
 
 def available_systems() -> list[SystemSource]:
@@ -177,6 +205,12 @@ def resolve_system(spec: str, field: str = "type") -> type[Agent]:
     elif (ep := _entry_points().get(spec)) is not None:
         target = _load_entry_point(ep, field)
     else:
+        if claimants := ambiguous_systems().get(spec):
+            raise ConfigError(
+                field,
+                f"system {spec!r} is registered by more than one installed distribution "
+                f"({', '.join(claimants)}): none is run; uninstall all but one",
+            )
         raise ConfigError(field, f"unknown system {spec!r} ({_known()})")
     if not (isinstance(target, type) and issubclass(target, Agent)):
         raise ConfigError(

@@ -291,6 +291,8 @@ def verify(
     entry["sha256"] = file_digest(path)
     parts = data["tasks"] if "suite" in data else {data["protocol"]: data}
     entry["records"] = seed_digests(parts)
+    if rerun or seeds or audit or audit_seeds:
+        _refuse_another_distribution(path, entry, data)
     if rerun or seeds:
         out = ledger if ledger is not None else ledger_path(path.parent)
         entry["rerun"] = rerun_entry(path, entry, parts, rerun, seeds, out)
@@ -299,6 +301,28 @@ def verify(
         found = audit_entry(path, entry, parts, audit, audit_seeds, out, progress)
         entry["motor_audit"] = found.as_json()
     return entry
+
+
+def _refuse_another_distribution(
+    path: Path, entry: Mapping[str, Any], data: Mapping[str, Any]
+) -> None:
+    """An entry point re-runs only from the distribution the submission names: another
+    package that registers the same name must not answer for it (its failure would condemn
+    the entry's records). No line is written: the verifier's installation is at fault."""
+    source, code = entry["source"], data.get("code")
+    named = code.get("distribution") if isinstance(code, Mapping) else None
+    if source["origin"] != "entry point" or not named:
+        return
+    if _canonical(str(named)) != _canonical(str(source.get("distribution") or "")):
+        raise SubmissionError(
+            path,
+            f"system type {entry['type']!r} is {source.get('distribution')} here, but the "
+            f"submission ran {named}: install {named} to re-run it (nothing was written)",
+        )
+
+
+def _canonical(distribution: str) -> str:
+    return distribution.lower().replace("_", "-").replace(".", "-")
 
 
 def _audit_parts(
