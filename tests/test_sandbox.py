@@ -349,3 +349,28 @@ def test_a_bad_parameter_of_an_isolated_outside_system_is_one_line(
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1].count("systems.spy") == 1 and "unknown key 'prot'" in err[-1]
     assert "spy_agent" not in __import__("sys").modules
+
+
+def test_the_installed_package_runs_an_isolated_agent(tmp_path: Path) -> None:
+    """From outside the checkout the package is the installed one (a strict editable
+    install's tree of links to the checkout's files, or a wheel's copy): the sandbox binds
+    the real files, so its child imports them (a bind of the link tree alone left them
+    dangling)."""
+    import subprocess
+    import sys
+
+    config = tmp_path / "tiny.yaml"
+    config.write_text(
+        "name: tiny\nseeds: 1\nprotocol: {epochs: 1, trials_per_epoch: 1, trial_steps: 3}\n"
+        "systems: {mine: {type: 'hgrail_bench.agents.baselines:RandomAgent'}}\n"
+    )
+    command = [sys.executable, "-m", "hgrail_bench", "run", str(config), "--isolated"]
+    done = subprocess.run(
+        [*command, "--out", str(tmp_path / "out"), "--quiet"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert (tmp_path / "out" / "summary.json").exists()

@@ -212,7 +212,9 @@ def _prefix_dirs() -> list[Path]:
 def _own_packages() -> tuple[Path, list[Path]]:
     """hgrail_bench's folder and the real folders of its linked subpackages (a checkout's
     ``envs`` and ``agents`` are links to ``../envs`` and ``../agents``)."""
-    package = _real(Path(__file__).parent.parent)
+    # this file's real path: in a strict editable install the package's folder is a tree of
+    # links to the checkout's files, which a bind of that folder alone leaves dangling
+    package = _real(__file__).parent.parent
     linked = [_real(child) for child in sorted(package.iterdir()) if child.is_symlink()]
     return package, [d for d in linked if d.is_dir()]
 
