@@ -112,13 +112,13 @@ def test_one_late_dip_does_not_move_the_recovery() -> None:
     assert m["drop"] == pytest.approx(0.5)
 
 
-def test_a_curve_that_never_falls_did_not_drop() -> None:
-    # Always at or above 0.9, the minimum (0.9) late: no recovery to measure.
+def test_a_curve_that_never_falls_recovers_at_once() -> None:
+    # Always at or above 0.9, the minimum (0.9) late: back at once, nothing to get back to.
     values = [0.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.9]
     m = curve_metrics(EPOCHS, values, 100, [50])
     assert m["drop"] == 0.0
     assert m["level_before"] == 1.0 and m["fell"] == 0.0
-    assert m["recovery_epochs"] is None and m["recovered"] is None
+    assert m["recovery_epochs"] == 0.0 and m["recovered"] is None
 
 
 def test_a_curve_below_the_level_before_the_change_cannot_fall() -> None:
@@ -132,7 +132,7 @@ def test_a_curve_below_the_level_before_the_change_cannot_fall() -> None:
 def test_a_dip_after_the_window_is_not_a_drop() -> None:
     values = [0.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.0]
     m = curve_metrics(EPOCHS, values, 100, [50], drop_window=30)  # window 50, 60, 70
-    assert m["fell"] == 0.0 and m["recovery_epochs"] is None
+    assert m["fell"] == 0.0 and m["recovery_epochs"] == 0.0
 
 
 def test_no_recovery_counts_the_remaining_span() -> None:
@@ -163,7 +163,7 @@ def test_two_changes_each_scored_in_its_own_segment() -> None:
 def test_two_changes_one_unhurt() -> None:
     values = [0.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.0, 1.0, 1.0, 1.0]
     m = curve_metrics(EPOCHS, values, 100, [30, 70])
-    assert m["fell@30"] == 0.0 and m["recovery_epochs@30"] is None
+    assert m["fell@30"] == 0.0 and m["recovery_epochs@30"] == 0.0
     assert m["fell@70"] == 1.0 and m["recovery_epochs@70"] == 10
 
 
@@ -184,16 +184,17 @@ def test_measured_epochs_place_training_blocks() -> None:
     assert m["recovered"] == 0.0
 
 
-def test_recovery_is_aggregated_over_the_seeds_that_fell() -> None:
+def test_recovery_is_aggregated_over_the_seeds_at_level() -> None:
     fell = [0.0, 1.0, 1.0, 1.0, 1.0, 0.0, 1.0, 1.0, 1.0, 1.0, 1.0]  # back in 10
-    unhurt = [0.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0]
+    unhurt = [0.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0]  # back at once: 0
     agg = aggregate_metrics([curve_metrics(EPOCHS, v, 100, [50]) for v in (fell, unhurt)], 100)
     recovery = agg["recovery_epochs"]
-    assert recovery["mean"] == 10.0 and recovery["per_seed"] == [10.0, None]
+    assert recovery["mean"] == 5.0 and recovery["per_seed"] == [10.0, 0.0]
     assert recovery["fell"] == 0.5 and recovery["recovered"] == 1.0
     assert recovery["level_before"] == 1.0
-    never = aggregate_metrics([curve_metrics(EPOCHS, unhurt, 100, [50])], 100)
-    assert never["recovery_epochs"] == {"per_seed": [None], "level_before": 1.0, "fell": 0.0}
+    low = [0.0] * 11
+    never = aggregate_metrics([curve_metrics(EPOCHS, low, 100, [50])], 100)
+    assert never["recovery_epochs"] == {"per_seed": [None], "level_before": 0.0, "fell": 0.0}
 
 
 def test_bootstrap_of_a_constant_is_the_constant() -> None:

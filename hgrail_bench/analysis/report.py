@@ -161,12 +161,35 @@ def first_difference(a: Any, b: Any, path: str = "") -> str | None:
 NEVER = "never"
 
 
+def format_survival(survival: Mapping[str, Any], digits: int = 0) -> str:
+    """A time to an event over every seed (:func:`~hgrail_bench.harness.survival.
+    time_to_event`): ``median [lo, hi]; never 25%; mean to 500: 180``, the Kaplan-Meier median
+    and its 95% interval, the share of seeds that never arrived, and the restricted mean up to
+    the horizon. A median that more than half the seeds never reached reads ``not by 500``; a
+    bound the data cannot place reads ``-``."""
+
+    def number(value: float | None) -> str:
+        return "-" if value is None else f"{value:.{digits}f}"
+
+    horizon = f"{survival['horizon']:.0f}"
+    median = survival["median"]
+    lo, hi = survival["ci95"]
+    head = f"not by {horizon}" if median is None else number(median)
+    if survival["never"] >= 1.0:
+        return f"{NEVER} (every seed)"
+    return (
+        f"{head} [{number(lo)}, {number(hi)}]; never {survival['never']:.0%}; "
+        f"mean to {horizon}: {survival['restricted_mean']:.{digits}f}"
+    )
+
+
 def format_agg(agg: Mapping[str, Any] | None, digits: int = 2) -> str:
     """``mean [lo, hi]`` (or a mean-curve crossing's ``value [lo, hi]``), with the fraction of
     seeds that reached, sustained, fell and recovered where the entry has one; ``never (0%)``
-    when no seed reached (sustained) the level, ``never`` when the mean curve did not. A recovery
-    entry that no seed needed reads "did not drop" (or "not at level before" when no seed was
-    at the threshold when the graph changed)."""
+    when no seed reached (sustained) the level, ``never`` when the mean curve did not. A time to
+    an event with its Kaplan-Meier figures reads as :func:`format_survival` (``never (every
+    seed)`` when no seed arrived), a recovery's with the share of seeds that fell and got back. A
+    recovery entry that no seed was at the level for reads "not at level before"."""
     if not agg:
         return "-"
     if agg.get(UNDEFINED):  # e.g. executed precision where nothing was executed
@@ -180,6 +203,13 @@ def format_agg(agg: Mapping[str, Any] | None, digits: int = 2) -> str:
             if not agg.get("reached", 1.0)
             else f"{agg['value']:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
         )
+    if "survival" in agg:  # a time to an event: every seed counted, the late ones censored
+        text = format_survival(agg["survival"], digits)
+        if "fell" not in agg:
+            return text
+        if not agg["fell"]:
+            return text + " (none fell)"
+        return text + f" (fell {agg['fell']:.0%}, back {agg.get('recovered', 0.0):.0%})"
     text = f"{agg['mean']:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
     if "fell" in agg:
         return text + f" (fell {agg['fell']:.0%}, back {agg.get('recovered', 0.0):.0%})"

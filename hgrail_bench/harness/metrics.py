@@ -22,6 +22,7 @@ import numpy as np
 from ..agents.curriculum import edge_scores, executed_ancestors
 from ..envs.graphs import depths
 from .config import RunConfig
+from .survival import time_to_event
 
 # Means of 0/1 outcomes such as 0.9 are not exact in binary; compare with a small tolerance
 # so that 9 successes out of 10 count as reaching a 0.9 threshold.
@@ -52,6 +53,9 @@ class Metric:
     :param report: a column of the run report's curve tables (``final`` has its own, with IQM).
     :param across_seeds: a statistic of the seeds together (the mean curve's crossing), not a
         per-seed number (not in ``report --per-seed``).
+    :param arrival: for a time to an event, the per-seed flag that says the seed arrived (0: it
+        is censored at its time); its entry then has the Kaplan-Meier ``survival`` figures
+        (:func:`~hgrail_bench.harness.survival.time_to_event`) over every seed with a time.
     """
 
     key: str
@@ -64,6 +68,7 @@ class Metric:
     flags: tuple[str, ...] = ()
     report: bool = True
     across_seeds: bool = False
+    arrival: str | None = None
 
     def sort_key(self, value: float) -> float:
         """``value`` as a sort key that puts the better first (ascending)."""
@@ -78,18 +83,20 @@ METRICS: tuple[Metric, ...] = (
         "epochs_to_90",
         "to 90%: first hit",
         0,
-        ", epochs to 90%: first hit (seeds reached)",
+        ", epochs to 90%: first hit, KM median [95% CI] (never; mean to run end)",
         short="epochs to 90%",
         higher_is_better=False,
         flags=("reached",),
+        arrival="reached",
     ),
     Metric(
         "epochs_to_90_sustained",
         "to 90%: sustained",
         0,
-        ", epochs to 90%: sustained (seeds held)",
+        ", epochs to 90%: sustained, KM median [95% CI] (never; mean to stretch end)",
         higher_is_better=False,
         flags=("sustained",),
+        arrival="sustained",
     ),
     Metric(
         "epochs_to_90_mean_curve",
@@ -112,11 +119,12 @@ METRICS: tuple[Metric, ...] = (
         "recovery_epochs",
         "recovery epochs",
         0,
-        ": recovery epochs (seeds that fell)",
+        ": recovery epochs, KM median [95% CI] (never; mean to segment end)",
         short="recovery epochs",
         higher_is_better=False,
         change=True,
         flags=("level_before", "fell", "recovered"),
+        arrival="recovered",
     ),
 )
 METRIC = {metric.key: metric for metric in METRICS}
@@ -172,7 +180,8 @@ def _change_metrics(
         "drop": level - float(y[window].min()),
         "level_before": float(at_level),
         "fell": float(fell),
-        "recovery_epochs": None,
+        # at the level and did not fall: back at once; not at the level: nothing to recover
+        "recovery_epochs": 0.0 if at_level else None,
         "recovered": None,
     }
     if fell:
@@ -210,11 +219,12 @@ def curve_metrics(
     - ``auc``: mean of the curve over its evaluations (equally spaced in the protocol, so this
       is the normalised area under the curve).
     - ``epochs_to_90`` (*first hit*): the first evaluation epoch with value ≥ ``threshold``; a
-      curve that never gets there counts as ``total_epochs``, and ``reached`` is 1 or 0.
+      curve that never gets there counts as ``total_epochs`` (censored there), and
+      ``reached`` is 1 or 0.
     - ``epochs_to_90_sustained``: the first evaluation epoch from which every evaluation up to
       the end of the first stretch (the first schedule change, or the end of the run) is
       ≥ ``threshold``; a curve whose last evaluation of the stretch is below counts as the
-      stretch's end, and ``sustained`` is 1 or 0. A level first held at the stretch's last
+      stretch's end (censored there), and ``sustained`` is 1 or 0. A level first held at the stretch's last
       evaluation counts: the definition cannot see beyond the stretch.
 
     For each schedule change ``c`` (a new graph or buttons moved; changes at or after
@@ -230,11 +240,12 @@ def curve_metrics(
       window. Positive when the change hurt; negative if the new graph is easier.
     - ``level_before``: 1 if the last point before the change is ≥ ``threshold``.
     - ``fell``: 1 if ``level_before`` and some point of the window is below ``threshold``.
-    - ``recovery_epochs``: only for a curve that fell: e - c, where e is the epoch of the
+    - ``recovery_epochs``: for a curve that fell, e - c, where e is the epoch of the
       first point after the first one below ``threshold`` in the window whose value is
       ≥ ``threshold``; a curve that never gets back before the next change (or the end)
-      counts as that remaining span, with ``recovered`` 0. ``None`` (with ``recovered``) for
-      a curve that did not fall: it did not drop, or was not at the level to drop from.
+      counts as that remaining span, with ``recovered`` 0 (censored there). 0 for a curve at
+      the level that did not fall (``recovered`` ``None``: it had nothing to get back to);
+      ``None`` (with ``recovered``) for a curve that was not at the level to drop from.
 
     The first change gives ``drop``, ``level_before``, ``fell``, ``recovery_epochs`` and
     ``recovered``; with several changes each change c also gives them suffixed ``@c``.
@@ -395,18 +406,32 @@ def aggregate_metrics(
     The 0/1 flags join the entry of the metric they qualify as a fraction of seeds:
     ``reached`` in ``epochs_to_90``, ``sustained`` in ``epochs_to_90_sustained``,
     ``level_before`` and ``fell`` in ``recovery_epochs`` (and ``...@c``). A metric that is
-    ``None`` for some seeds (``recovery_epochs`` of seeds that did not fall) is aggregated
-    over the others, its ``per_seed`` keeping ``None``; ``recovered`` is the fraction of those
-    others. With no such seed the entry holds only ``per_seed`` and the flags.
+    ``None`` for some seeds (``recovery_epochs`` of seeds not at the level before the change)
+    is aggregated over the others, its ``per_seed`` keeping ``None``; ``recovered`` is the
+    fraction of the seeds that fell. With no such seed the entry holds only ``per_seed`` and
+    the flags.
+
+    A time to an event (a metric with an ``arrival`` flag: the epochs to 90% and the recovery)
+    also gets ``survival``, the Kaplan-Meier figures over every seed with a time
+    (:func:`~hgrail_bench.harness.survival.time_to_event`), a seed whose flag is 0 censored at
+    its time (a recovery's ``recovered`` is ``None`` for a seed that did not fall: it arrived
+    at 0). Censoring happens only at the end of the run (or stretch, or segment), so the
+    entry's ``mean`` is the restricted mean and its ``ci95`` that mean's bootstrap interval.
     """
     out: dict[str, dict[str, Any]] = {}
     for key in per_seed[0]:
-        if key.split("@")[0] in _FLAGS:
+        name, at, change = key.partition("@")
+        if name in _FLAGS:
             continue
         values = [m[key] for m in per_seed]
         known = [v for v in values if v is not None]
         out[key] = aggregate(known, n_boot, seed) if known else {}
         out[key]["per_seed"] = values
+        metric = METRIC.get(name)
+        if known and metric is not None and metric.arrival is not None:
+            flag = metric.arrival + at + change
+            arrived = [m.get(flag) != 0.0 for m in per_seed if m[key] is not None]
+            out[key]["survival"] = time_to_event(known, arrived)
     for key in per_seed[0]:
         flag, at, change = key.partition("@")
         if flag in _FLAGS:
