@@ -1,0 +1,117 @@
+"""Paired comparisons of two systems on the seeds they share, Holm-corrected over a family.
+
+Every system of a protocol runs the same seeds (``protocol.unit_seeds``: one
+``SeedSequence`` per seed index, the same random numbers for every system), so two systems'
+seed k saw the same graph draws and the same evaluation noise. Comparing them seed by seed
+removes that shared noise: :func:`compare` takes the per-seed differences of a score (the
+final task competence) on the shared seed indices, their mean with a paired percentile
+bootstrap interval (the seeds resampled together, :func:`~hgrail_bench.harness.metrics.
+aggregate`), and the two-sided Wilcoxon signed-rank test of those differences
+(``scipy.stats.wilcoxon``; seeds with a zero difference dropped, as Wilcoxon does). A family
+of comparisons (the pairs of one protocol's table, or the neighbours down a ranking) has its
+p-values adjusted by Holm's step-down method (:func:`holm`), which keeps the chance of any
+false "ahead" in the family at 5%.
+
+Paper: Wilcoxon, "Individual comparisons by ranking methods", Biometrics Bulletin 1945;
+Holm, "A simple sequentially rejective multiple test procedure", Scand. J. Stat. 1979.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, replace
+
+import numpy as np
+from scipy import stats
+
+from ..harness.metrics import aggregate
+
+#: the family-wise error rate of a family of comparisons
+ALPHA = 0.05
+#: what a comparison says of the first system against the second
+AHEAD, BEHIND, TIED = "ahead", "behind", "tied"
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """The first system minus the second on their shared seeds.
+
+    :param seeds: the shared seed indices compared.
+    :param difference: the mean over those seeds of first minus second.
+    :param ci95: the paired bootstrap 95% interval of that mean.
+    :param p_value: the two-sided Wilcoxon signed-rank p-value (1 when every difference is 0).
+    :param adjusted: the p-value after Holm's correction over its family (``p_value`` alone).
+    """
+
+    seeds: int
+    difference: float
+    ci95: tuple[float, float]
+    p_value: float
+    adjusted: float
+
+    @property
+    def verdict(self) -> str:
+        """``ahead`` or ``behind`` where the Holm-adjusted p-value is below :data:`ALPHA`,
+        else ``tied``."""
+        if self.adjusted >= ALPHA or self.difference == 0.0:
+            return TIED
+        return AHEAD if self.difference > 0 else BEHIND
+
+
+def compare(
+    first: Mapping[int, float], second: Mapping[int, float], n_boot: int = 10000, seed: int = 0
+) -> Comparison:
+    """Compare two systems' per-seed scores (seed index -> score) on the seeds both have.
+
+    :raises ValueError: when they share no seed.
+    """
+    shared = sorted(set(first) & set(second))
+    if not shared:
+        raise ValueError("the two systems share no seed")
+    differences = np.array([first[k] - second[k] for k in shared], dtype=np.float64)
+    found = aggregate(differences, n_boot, seed)
+    if np.count_nonzero(differences) == 0:
+        p_value = 1.0
+    else:
+        p_value = float(stats.wilcoxon(differences).pvalue)
+    lo, hi = found["ci95"]
+    return Comparison(len(shared), found["mean"], (lo, hi), p_value, p_value)
+
+
+def holm(p_values: Sequence[float]) -> list[float]:
+    """Holm's step-down adjusted p-values, in the order given: the i-th smallest of m
+    p-values times (m - i + 1), made non-decreasing along that order and capped at 1."""
+    order = np.argsort(p_values, kind="stable")
+    m = len(p_values)
+    adjusted = np.empty(m)
+    running = 0.0
+    for rank, index in enumerate(order):
+        running = max(running, min(1.0, (m - rank) * float(p_values[index])))
+        adjusted[index] = running
+    return [float(p) for p in adjusted]
+
+
+def compare_family(
+    pairs: Sequence[tuple[Mapping[int, float], Mapping[int, float]]],
+    n_boot: int = 10000,
+    seed: int = 0,
+) -> list[Comparison]:
+    """:func:`compare` for every pair, the p-values Holm-corrected over the pairs together."""
+    found = [compare(first, second, n_boot, seed) for first, second in pairs]
+    adjusted = holm([c.p_value for c in found])
+    return [replace(c, adjusted=a) for c, a in zip(found, adjusted, strict=True)]
+
+
+def down_the_ranking(
+    ranked: Sequence[Mapping[int, float]], n_boot: int = 10000, seed: int = 0
+) -> list[Comparison | None]:
+    """Each entry of a ranked table against the one above it, ``compare(above, this)``
+    (``ahead``: the entry above is ahead of this one on shared seeds), the neighbours'
+    comparisons one Holm family; ``None`` for the first entry and for one that shares no seed
+    with the entry above."""
+    neighbours = [i for i in range(1, len(ranked)) if set(ranked[i - 1]) & set(ranked[i])]
+    found = compare_family([(ranked[i - 1], ranked[i]) for i in neighbours], n_boot, seed)
+    out: list[Comparison | None] = [None] * len(ranked)
+    for i, comparison in zip(neighbours, found, strict=True):
+        out[i] = comparison
+    return out

@@ -1,0 +1,56 @@
+"""Paired comparisons on shared seeds: paired bootstrap, Wilcoxon signed-rank, Holm."""
+
+from __future__ import annotations
+
+import pytest
+
+from hgrail_bench.analysis.paired import (
+    AHEAD,
+    BEHIND,
+    TIED,
+    compare,
+    compare_family,
+    down_the_ranking,
+    holm,
+)
+
+
+def test_holm_multiplies_by_rank_and_stays_ordered() -> None:
+    # sorted: 0.01 * 3, 0.02 * 2 (0.04), 0.04 * 1 (0.04): in the order given
+    assert holm([0.04, 0.01, 0.02]) == pytest.approx([0.04, 0.03, 0.04])
+    assert holm([0.5, 0.9]) == [1.0, 1.0]
+
+
+def test_a_shared_seed_offset_is_ahead_even_when_seeds_vary_widely() -> None:
+    base = {k: 0.1 * k for k in range(10)}  # seeds differ a lot, the offset is constant
+    better = {k: v + 0.05 for k, v in base.items()}
+    found = compare(better, base, n_boot=500)
+    assert found.seeds == 10 and found.difference == pytest.approx(0.05)
+    assert found.verdict == AHEAD
+    assert compare(base, better, n_boot=500).verdict == BEHIND
+
+
+def test_only_shared_seeds_are_compared_and_equal_scores_tie() -> None:
+    first = {0: 1.0, 1: 1.0, 2: 0.5}
+    second = {1: 1.0, 2: 0.5, 3: 0.0}
+    found = compare(first, second, n_boot=100)
+    assert found.seeds == 2 and found.p_value == 1.0 and found.verdict == TIED
+
+
+def test_the_family_correction_can_turn_ahead_into_tied() -> None:
+    base = {k: 0.0 for k in range(6)}
+    clear = {k: 1.0 for k in range(6)}  # exact Wilcoxon p: 2 / 64 = 0.03125
+    alone = compare(clear, base, n_boot=100)
+    assert alone.verdict == AHEAD
+    family = compare_family([(clear, base), (clear, base)], n_boot=100)
+    assert [c.adjusted for c in family] == pytest.approx([0.0625, 0.0625])
+    assert {c.verdict for c in family} == {TIED}
+
+
+def test_down_the_ranking_compares_each_entry_with_the_one_above() -> None:
+    top = {k: 1.0 for k in range(20)}
+    low = {k: 0.0 for k in range(20)}
+    found = down_the_ranking([top, top, low, {100: 0.0}], n_boot=100)
+    assert found[0] is None and found[3] is None  # first; no shared seed
+    assert found[1] is not None and found[1].verdict == TIED
+    assert found[2] is not None and found[2].verdict == AHEAD
