@@ -14,6 +14,7 @@ import yaml
 from test_leaderboard import mark_verified
 from test_report import fake_run, tiny_config
 
+from hgrail_bench.harness.metrics import METRIC
 from hgrail_bench.leaderboard.submissions import RANKING_RULE, build, submit
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -58,7 +59,7 @@ def test_the_page_says_what_every_column_measures(page: Path) -> None:
     not_metrics = {"track: why", "scripted motion (declared)", "perception (declared)"}
     metric_headers = [h for h in metric_headers if h not in not_metrics]
     assert metric_headers and all(re.match(r"(task|skill) competence", h) for h in metric_headers)
-    assert "task competence, epochs to 90%: first hit (seeds reached)" in headers
+    assert f"task competence{METRIC['epochs_to_90'].leaderboard}" in headers
     assert "task competence: final by goal depth 0/1/2/3" in headers
     assert '<tr class="privileged"><td><span class="badge">privileged</span>' in text
     # self-contained: nothing loaded from elsewhere

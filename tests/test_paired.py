@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from typing import Any
+
+import numpy as np
 import pytest
 
 from hgrail_bench.analysis.paired import (
@@ -12,7 +15,9 @@ from hgrail_bench.analysis.paired import (
     compare_family,
     down_the_ranking,
     holm,
+    probability_of_improvement,
 )
+from hgrail_bench.leaderboard.tables import rank_cells
 
 
 def test_holm_multiplies_by_rank_and_stays_ordered() -> None:
@@ -54,3 +59,26 @@ def test_down_the_ranking_compares_each_entry_with_the_one_above() -> None:
     assert found[0] is None and found[3] is None  # first; no shared seed
     assert found[1] is not None and found[1].verdict == TIED
     assert found[2] is not None and found[2].verdict == AHEAD
+
+
+def test_probability_of_improvement_is_rliable_s() -> None:
+    from rliable import metrics
+
+    x = [0.1 * k for k in range(10)]
+    y = [0.1 * k + 0.25 for k in range(10)]
+    point, lo, hi = probability_of_improvement(y, x, reps=500)
+    expected = metrics.probability_of_improvement(np.array(y)[:, None], np.array(x)[:, None])
+    assert point == pytest.approx(float(expected))
+    assert lo <= point <= hi
+    assert probability_of_improvement([1.0] * 3, [1.0] * 3, reps=50) == (0.5, 0.5, 0.5)
+
+
+def _entry(finals: list[float]) -> dict[str, Any]:
+    per_seed = {"final": {"per_seed": finals}}
+    return {"seed_indices": list(range(len(finals))), "summary": {"task_competence": per_seed}}
+
+
+def test_the_rank_column_says_whether_the_entry_above_is_ahead() -> None:
+    top, same, low = _entry([1.0] * 20), _entry([1.0] * 20), _entry([0.0] * 20)
+    assert rank_cells([top, same, low]) == ["1", "2 (tied with 1)", "3 (2 ahead)"]
+    assert rank_cells([{"name": "a suite entry"}, {"name": "another"}]) == ["1", "2"]

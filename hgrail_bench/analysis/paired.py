@@ -115,3 +115,30 @@ def down_the_ranking(
     for i, comparison in zip(neighbours, found, strict=True):
         out[i] = comparison
     return out
+
+
+def probability_of_improvement(
+    first: Sequence[float], second: Sequence[float], reps: int = 2000, seed: int = 0
+) -> tuple[float, float, float]:
+    """P(X > Y) of one protocol (one task): the chance that a seed of the first system scores
+    above a seed of the second (ties count half), rliable's ``probability_of_improvement``
+    (Agarwal et al., NeurIPS 2021), with a 95% percentile interval from resampling each
+    system's seeds independently, as rliable does, ``reps`` times from
+    ``numpy.random.default_rng(seed)``. The resamples are drawn here in one array rather than
+    through rliable's loop (which takes about as long per pair as a docs rebuild can spare);
+    rliable computes the point.
+
+    :return: ``(point, lo, hi)``.
+    """
+    from rliable import metrics
+
+    x = np.asarray(first, dtype=np.float64)
+    y = np.asarray(second, dtype=np.float64)
+    point = float(metrics.probability_of_improvement(x[:, None], y[:, None]))
+    wins = (x[:, None] > y[None, :]) + 0.5 * (x[:, None] == y[None, :])
+    rng = np.random.default_rng(seed)
+    rows = rng.integers(0, x.size, (reps, x.size))
+    columns = rng.integers(0, y.size, (reps, y.size))
+    resampled = wins[rows[:, :, None], columns[:, None, :]].mean(axis=(1, 2))
+    lo, hi = np.percentile(resampled, [2.5, 97.5])
+    return point, min(float(lo), point), max(float(hi), point)

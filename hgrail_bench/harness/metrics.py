@@ -224,8 +224,8 @@ def curve_metrics(
     - ``epochs_to_90_sustained``: the first evaluation epoch from which every evaluation up to
       the end of the first stretch (the first schedule change, or the end of the run) is
       ≥ ``threshold``; a curve whose last evaluation of the stretch is below counts as the
-      stretch's end (censored there), and ``sustained`` is 1 or 0. A level first held at the stretch's last
-      evaluation counts: the definition cannot see beyond the stretch.
+      stretch's end (censored there), and ``sustained`` is 1 or 0. A level first held at the
+      stretch's last evaluation counts: the definition cannot see beyond the stretch.
 
     For each schedule change ``c`` (a new graph or buttons moved; changes at or after
     ``total_epochs`` are ignored), the curve after ``c`` is the points measured at epoch ≥ c

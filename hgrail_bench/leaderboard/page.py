@@ -51,6 +51,7 @@ from .tables import (
     is_submitted,
     protocol_best_by_depth,
     protocol_depths,
+    rank_cells,
     table_columns,
 )
 from .tracks import DESCRIPTIONS, Track, by_track, open_problems_line
@@ -160,7 +161,7 @@ def _track_tables(
         out.append(f"<h3>{html.escape(track.capitalize())}</h3>")
         text = f"{DESCRIPTIONS[track].capitalize()}. {ranking.rule}"
         out.append(f"<p><strong>Ranking.</strong> {_cell(text)}</p>")
-        out += _html_table(mine, columns, ranking.order)
+        out += _html_table(mine, columns, ranking.order, ranking.compared_on)
         if problems := open_problems_line(track, best_by_depth(mine), level):
             out.append(f'<p class="open-problems">{html.escape(problems)}</p>')
         every += ranking.order(mine)
@@ -168,14 +169,18 @@ def _track_tables(
 
 
 def _html_table(
-    entries: Sequence[Mapping[str, Any]], columns: Sequence[Column], order: Order
+    entries: Sequence[Mapping[str, Any]],
+    columns: Sequence[Column],
+    order: Order,
+    compared_on: str = "final",
 ) -> list[str]:
     out = ["<table>", "<thead><tr><th>rank</th>"]
     out += [f"<th>{html.escape(title)}</th>" for title, _ in columns]
     out += ["</tr></thead>", "<tbody>"]
-    for rank, entry in enumerate(order(entries), start=1):
+    ordered = order(entries)
+    for rank, entry in zip(rank_cells(ordered, compared_on), ordered, strict=True):
         privileged = entry["privileged"]
-        first = '<span class="badge">privileged</span>' if privileged else str(rank)
+        first = '<span class="badge">privileged</span>' if privileged else html.escape(rank)
         cells = "".join(
             f"<td>{html.escape(text) if is_submitted(title) else _cell(text)}</td>"
             for title, text in ((title, cell(entry)) for title, cell in columns)

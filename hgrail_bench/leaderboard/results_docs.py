@@ -18,7 +18,7 @@ them), and rewrites every block; ``--cached`` rewrites the blocks from ``figures
 ``--check`` fails when a submission changed since ``figures.json`` or a committed block differs
 from what it regenerates to (``tests/test_results_docs.py`` runs it).
 
-Two kinds of block read the submissions (``key=value`` arguments, lists comma-separated, no
+Three kinds of block read the submissions (``key=value`` arguments, lists comma-separated, no
 spaces):
 
 - ``results:protocol``: entries of the official protocols (``exp1``, ``exp2``), one row each.
@@ -32,6 +32,10 @@ spaces):
   depth) or ``goals`` (final, one column per goal; ``goals.epochs_to_90``, that metric); ``seeds``,
   ``track``, ``first_skill`` (skill competence at epoch 0). With ``PROTOCOL:`` a row is a system,
   and its cell that protocol's reference entry's (``-`` where there is none).
+- ``results:paired``: the reference entries of one protocol (``protocol=exp1``) named in
+  ``systems=``, every pair compared on the final task competence of their shared seeds
+  (paired bootstrap of the mean difference, Wilcoxon signed-rank, Holm over the block's pairs;
+  :mod:`~hgrail_bench.analysis.paired`) with rliable's probability of improvement.
 - ``results:suite``: entries of an official suite (``suite=random-test``), rows as above
   (``NAME/SYSTEM`` or ``track=``). ``columns=``: ``CURVE.IQM`` and ``CURVE.mean`` (of the final
   competence over every (seed, task) run, with the stratified-bootstrap CI), ``task.depths``
@@ -71,6 +75,7 @@ stored for them:
 
 from __future__ import annotations
 
+import itertools
 import json
 import re
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -81,6 +86,7 @@ from typing import Any
 
 import numpy as np
 
+from ..analysis import paired
 from ..analysis.report import (
     Submitted,
     _seed_cell,
@@ -111,6 +117,7 @@ from .submissions import (
     verify,
 )
 from .suites import SUITE_RANKINGS
+from .tables import scores_by_seed
 from .tracks import GIVEN, LEARNT, PRIVILEGED, TRACKS, Track, track_of
 
 #: where the figures live, from the repository root
@@ -172,6 +179,8 @@ def _figures_of(entry: Mapping[str, Any]) -> dict[str, Any]:
     else:
         out["protocol"] = entry["protocol"]
         out["summary"] = _without_per_seed(entry["summary"])
+        # what the paired comparisons read: the final task competence of each seed index
+        out["task_final_by_seed"] = {str(k): v for k, v in scores_by_seed(entry).items()}
     return out
 
 
@@ -402,6 +411,66 @@ def protocol_table(block: Block, entries: Sequence[Mapping[str, Any]]) -> list[s
     lines = _markdown([label, *(title for title, _ in chosen)])
     for e in rows:
         row = [label_cell(e), *(escape_cell(cell(e)) for _, cell in chosen)]
+        lines.append("| " + " | ".join(row) + " |")
+    return lines
+
+
+#: bootstrap resamples of a paired block's intervals (the differences and P(X > Y))
+PAIRED_REPS = 2000
+
+
+def paired_table(block: Block, entries: Sequence[Mapping[str, Any]]) -> list[str]:
+    """The table of a ``results:paired`` block: every pair of the reference entries of
+    ``protocol=`` named in ``systems=`` (first listed against later), compared on the final
+    task competence of the seeds they share (:mod:`~hgrail_bench.analysis.paired`: the paired
+    bootstrap of the mean difference, the Wilcoxon signed-rank p-value, Holm-corrected over
+    the block's pairs), with rliable's probability of improvement."""
+    protocol = block.args.get("protocol", "")
+    if protocol not in OFFICIAL:
+        raise UserError(f"{block.where()}: protocol= one of {', '.join(OFFICIAL)}")
+    mine = {
+        e["system"]: e
+        for e in entries
+        if e.get("protocol") == protocol and e["name"] == f"reference-{protocol}"
+    }
+    systems = block.args.get("systems", "").split(",")
+    if missing := [s for s in systems if s not in mine]:
+        raise UserError(f"{block.where()}: no {protocol} reference entry of {', '.join(missing)}")
+    scores = {
+        s: {int(k): float(v) for k, v in mine[s]["task_final_by_seed"].items()} for s in systems
+    }
+    pairs = list(itertools.combinations(systems, 2))
+    found = paired.compare_family([(scores[a], scores[b]) for a, b in pairs], PAIRED_REPS)
+    lines = _markdown(
+        [
+            "A",
+            "B",
+            "shared seeds",
+            "final task competence A - B [95% paired CI]",
+            "Wilcoxon p",
+            "Holm p",
+            "verdict",
+            "P(A > B) [95% CI]",
+        ]
+    )
+    for (a, b), comparison in zip(pairs, found, strict=True):
+        lo, hi = comparison.ci95
+        verdict = {paired.AHEAD: f"{a} ahead", paired.BEHIND: f"{b} ahead"}.get(
+            comparison.verdict, "tied"
+        )
+        improvement = paired.probability_of_improvement(
+            list(scores[a].values()), list(scores[b].values()), PAIRED_REPS
+        )
+        row = [
+            markdown_text(a),
+            markdown_text(b),
+            str(comparison.seeds),
+            f"{comparison.difference:+.3f} [{lo:+.3f}, {hi:+.3f}]",
+            f"{comparison.p_value:.3g}",
+            f"{comparison.adjusted:.3g}",
+            markdown_text(verdict),
+            _format_interval(improvement),
+        ]
         lines.append("| " + " | ".join(row) + " |")
     return lines
 
@@ -871,6 +940,7 @@ def audit_block(block: Block, root: Path) -> list[str]:
 
 KINDS: dict[str, Callable[[Block, Sequence[Mapping[str, Any]]], list[str]]] = {
     "protocol": protocol_table,
+    "paired": paired_table,
     "suite": suite_table,
 }
 #: the blocks of committed files (read from the repository root), not of the submissions

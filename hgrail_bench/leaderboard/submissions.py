@@ -339,6 +339,7 @@ def _verify_protocol(
         "source": source,
         "code_label": code_label(source),
         "seeds": len(runs),
+        "seed_indices": [run["seed_index"] for run in runs],  # the summary's per-seed order
         "rerun": {},
         "summary": summarize(scoring, {system: runs})[system],
         **entry_fields(kind, runs),  # tracks: what decides the entry's track (tracks.py)

@@ -10,6 +10,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+from ..analysis.paired import AHEAD, BEHIND, TIED, down_the_ranking
 from ..analysis.report import (
     depth_keys,
     describe_changes,
@@ -112,7 +113,11 @@ RANKING_RULE = (
     "privileged (told the dependency graph, such as the oracle: bounds, not ranked). The "
     "track is measured from the records where it can be (skill competence at epoch 0, before "
     "any training, above that of random plus a margin puts an entry in given skills) and declared "
-    "by the agent where it cannot (scripted motion); definitions in docs/metrics.md, Tracks."
+    "by the agent where it cannot (scripted motion); definitions in docs/metrics.md, Tracks. "
+    "The rank column gives each ranked entry's paired verdict against the one above it "
+    '("1 ahead" or "tied with 1": a Wilcoxon signed-rank test on the seeds they share, of '
+    "the metric the track ranks by, Holm-corrected within the table; docs/metrics.md, Paired "
+    "comparisons)."
 )
 
 
@@ -122,10 +127,13 @@ class TrackRanking:
 
     :param rule: the ranking rule, one sentence.
     :param order: the entries in that order.
+    :param compared_on: the task-competence metric whose per-seed values the paired verdict
+        of the ranking column compares (:func:`rank_cells`).
     """
 
     rule: str
     order: Order
+    compared_on: str = "final"
 
 
 Column = tuple[str, Callable[[Mapping[str, Any]], str]]
@@ -213,6 +221,7 @@ PROTOCOL_RANKINGS: dict[Track, TrackRanking] = {
         "Ranked by the mean over seeds of the task-competence AUC, that is sample efficiency, "
         "since the final level saturates (ties: fewer epochs to 90%, first hit, then the name).",
         ranked_by_auc,
+        compared_on="auc",
     ),
     PRIVILEGED: TrackRanking(
         "Bounds, not ranked (listed by final task competence).",
@@ -242,12 +251,44 @@ def protocol_depths(entries: Sequence[Mapping[str, Any]]) -> list[str]:
 Order = Callable[[Sequence[Mapping[str, Any]]], list[Mapping[str, Any]]]
 
 
+def scores_by_seed(entry: Mapping[str, Any], metric: str = "final") -> dict[int, float]:
+    """A protocol entry's per-seed task competence ``metric`` by seed index."""
+    values = _task(entry)[metric]["per_seed"]
+    return dict(zip(entry["seed_indices"], values, strict=True))
+
+
+def rank_cells(ordered: Sequence[Mapping[str, Any]], compared_on: str = "final") -> list[str]:
+    """The ranking column of a ranked table, in its order: each rank with the paired verdict
+    against the entry above on their shared seeds (:func:`~hgrail_bench.analysis.paired.
+    down_the_ranking` of the per-seed task competence ``compared_on``, Holm-corrected within
+    the table): ``2 (1 ahead)``, ``3 (tied with 2)``; the rank alone for the first entry, one
+    sharing no seed with the entry above, or entries without per-seed seed indices (suites)."""
+    ranks = [str(rank) for rank in range(1, len(ordered) + 1)]
+    if not all("seed_indices" in e for e in ordered):
+        return ranks
+    found = down_the_ranking([scores_by_seed(e, compared_on) for e in ordered])
+    for i, comparison in enumerate(found):
+        if comparison is not None:
+            ranks[i] += {
+                AHEAD: f" ({i} ahead)",
+                TIED: f" (tied with {i})",
+                BEHIND: f" (ahead of {i})",
+            }[comparison.verdict]
+    return ranks
+
+
 def _rows(
-    entries: Sequence[Mapping[str, Any]], columns: Sequence[Column], ranked_: bool, order: Order
+    entries: Sequence[Mapping[str, Any]],
+    columns: Sequence[Column],
+    ranked_: bool,
+    order: Order,
+    compared_on: str = "final",
 ) -> list[str]:
     lines = []
-    for rank, entry in enumerate(order(entries), start=1):
-        row = [str(rank) if ranked_ else "-"] + [
+    ordered = order(entries)
+    ranks = rank_cells(ordered, compared_on) if ranked_ else ["-"] * len(ordered)
+    for rank, entry in zip(ranks, ordered, strict=True):
+        row = [rank] + [
             markdown_text(cell(entry)) if is_submitted(title) else escape_cell(cell(entry))
             for title, cell in columns
         ]
@@ -278,7 +319,8 @@ def markdown_tables(
             "",
             f"{DESCRIPTIONS[track].capitalize()}. {ranking.rule}",
         ]
-        lines += ["", *table, *_rows(mine, columns, track != PRIVILEGED, ranking.order), ""]
+        rows = _rows(mine, columns, track != PRIVILEGED, ranking.order, ranking.compared_on)
+        lines += ["", *table, *rows, ""]
         # the best entry of each depth is named in prose: its name is the submitter's
         best = {d: (v, markdown_text(who)) for d, (v, who) in best_by_depth(mine).items()}
         if problems := open_problems_line(track, best, level):
