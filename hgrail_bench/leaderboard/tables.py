@@ -114,8 +114,8 @@ RANKING_RULE = (
     "track is measured from the records where it can be (skill competence at epoch 0, before "
     "any training, above that of random plus a margin puts an entry in given skills) and declared "
     "by the agent where it cannot (scripted motion); definitions in docs/metrics.md, Tracks. "
-    "The rank column gives each ranked entry's paired verdict against the one above it "
-    '("1 ahead" or "tied with 1": a Wilcoxon signed-rank test on the seeds they share, of '
+    "The rank column gives the paired verdict of each ranked entry against the one above it "
+    "(2 (1 ahead), or 2 (tied with 1): a Wilcoxon signed-rank test on the seeds they share of "
     "the metric the track ranks by, Holm-corrected within the table; docs/metrics.md, Paired "
     "comparisons)."
 )
