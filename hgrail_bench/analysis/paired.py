@@ -69,7 +69,7 @@ def compare(
     if not shared:
         raise ValueError("the two systems share no seed")
     differences = np.array([first[k] - second[k] for k in shared], dtype=np.float64)
-    found = aggregate(differences, n_boot, seed)
+    found = aggregate(differences.tolist(), n_boot, seed)
     if np.count_nonzero(differences) == 0:
         p_value = 1.0
     else:

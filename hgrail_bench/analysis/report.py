@@ -165,8 +165,9 @@ def format_survival(survival: Mapping[str, Any], digits: int = 0) -> str:
     """A time to an event over every seed (:func:`~hgrail_bench.harness.survival.
     time_to_event`): ``median [lo, hi]; never 25%; mean to 500: 180``, the Kaplan-Meier median
     and its 95% interval, the share of seeds that never arrived, and the restricted mean up to
-    the horizon. A median that more than half the seeds never reached reads ``not by 500``; a
-    bound the data cannot place reads ``-``."""
+    the horizon (``mean 180`` when every seed arrived: then it is the plain mean). A median
+    that more than half the seeds never reached reads ``not by 500``; a bound the data cannot
+    place reads ``-``."""
 
     def number(value: float | None) -> str:
         return "-" if value is None else f"{value:.{digits}f}"
@@ -177,9 +178,11 @@ def format_survival(survival: Mapping[str, Any], digits: int = 0) -> str:
     head = f"not by {horizon}" if median is None else number(median)
     if survival["never"] >= 1.0:
         return f"{NEVER} (every seed)"
+    # with no seed censored the restricted mean is the plain mean, whatever the horizon
+    mean = "mean" if survival["never"] == 0.0 else f"mean to {horizon}:"
     return (
         f"{head} [{number(lo)}, {number(hi)}]; never {survival['never']:.0%}; "
-        f"mean to {horizon}: {survival['restricted_mean']:.{digits}f}"
+        f"{mean} {survival['restricted_mean']:.{digits}f}"
     )
 
 
