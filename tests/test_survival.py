@@ -69,3 +69,10 @@ def test_recovery_counts_every_seed_at_level_a_seed_unhurt_at_zero() -> None:
     assert entry["survival"]["never"] == pytest.approx(1 / 3)
     assert entry["survival"]["restricted_mean"] == pytest.approx(20.0)
     assert entry["fell"] == 0.5 and entry["recovered"] == 0.5
+
+
+def test_every_seed_arrived_reads_the_plain_mean() -> None:
+    found = time_to_event([10, 20, 30, 40], [True] * 4)
+    assert format_agg({"survival": found, "mean": 25.0, "ci95": [15.0, 35.0]}, 0).endswith(
+        "; mean 25"
+    )

@@ -165,7 +165,7 @@ def format_survival(survival: Mapping[str, Any], digits: int = 0) -> str:
     """A time to an event over every seed (:func:`~hgrail_bench.harness.survival.
     time_to_event`): ``median [lo, hi]; never 25%; mean to 500: 180``, the Kaplan-Meier median
     and its 95% interval, the share of seeds that never arrived, and the restricted mean up to
-    the horizon (``mean 180`` when every seed arrived: then it is the plain mean). A median
+    the horizon (``median [lo, hi]; mean 180`` when every seed arrived: the plain mean). A median
     that more than half the seeds never reached reads ``not by 500``; a bound the data cannot
     place reads ``-``."""
 
@@ -178,12 +178,11 @@ def format_survival(survival: Mapping[str, Any], digits: int = 0) -> str:
     head = f"not by {horizon}" if median is None else number(median)
     if survival["never"] >= 1.0:
         return f"{NEVER} (every seed)"
-    # with no seed censored the restricted mean is the plain mean, whatever the horizon
-    mean = "mean" if survival["never"] == 0.0 else f"mean to {horizon}:"
-    return (
-        f"{head} [{number(lo)}, {number(hi)}]; never {survival['never']:.0%}; "
-        f"{mean} {survival['restricted_mean']:.{digits}f}"
-    )
+    text = f"{head} [{number(lo)}, {number(hi)}]; "
+    if survival["never"] == 0.0:  # nothing censored: the restricted mean is the plain mean
+        return text + f"mean {survival['restricted_mean']:.{digits}f}"
+    never = f"never {survival['never']:.0%}"
+    return text + f"{never}; mean to {horizon}: {survival['restricted_mean']:.{digits}f}"
 
 
 def format_agg(agg: Mapping[str, Any] | None, digits: int = 2) -> str:
@@ -247,11 +246,15 @@ def format_depths(by_depth: Mapping[str, Any] | None, depths: Sequence[str]) -> 
 
 def _caption(change: bool) -> str:
     text = (
-        "mean [95% CI] over seeds; IQM of final; (n%): seeds that reached / held the level; "
-        "epochs to 90%: first hit, sustained (held from then on), across-seed mean curve"
+        "mean [95% CI] over seeds; IQM of final; epochs to 90%: first hit, sustained (held "
+        "from then on): Kaplan-Meier median [95% CI], share never there, restricted mean; "
+        "across-seed mean curve"
     )
     if change:
-        text += f"; drop: within {DROP_WINDOW} epochs of the change; recovery: seeds that fell"
+        text += (
+            f"; drop: within {DROP_WINDOW} epochs of the change; recovery: seeds at the level "
+            "before it, 0 for one that did not fall"
+        )
     return text
 
 
