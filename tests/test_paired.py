@@ -82,3 +82,22 @@ def test_the_rank_column_says_whether_the_entry_above_is_ahead() -> None:
     top, same, low = _entry([1.0] * 20), _entry([1.0] * 20), _entry([0.0] * 20)
     assert rank_cells([top, same, low]) == ["1", "2 (tied with 1)", "3 (2 ahead)"]
     assert rank_cells([{"name": "a suite entry"}, {"name": "another"}]) == ["1", "2"]
+
+
+def test_a_paired_block_compares_every_pair_of_its_systems() -> None:
+    from pathlib import Path
+
+    from hgrail_bench.leaderboard.results_docs import Block, paired_table
+
+    def entry(system: str, finals: list[float]) -> dict[str, Any]:
+        by_seed = {str(k): v for k, v in enumerate(finals)}
+        return {"protocol": "exp1", "name": "reference-exp1", "system": system,
+                "task_final_by_seed": by_seed}  # fmt: skip
+
+    entries = [entry("a", [1.0] * 20), entry("b", [0.5] * 20), entry("c", [0.5] * 20)]
+    args = {"protocol": "exp1", "systems": "a,b,c"}
+    lines = paired_table(Block(Path("x.md"), 1, "paired", args, "", 0, 0, ""), entries)
+    rows = [line.split(" | ") for line in lines[2:]]
+    assert [(r[0], r[1]) for r in rows] == [("| a", "b"), ("| a", "c"), ("| b", "c")]
+    assert [r[6] for r in rows] == ["a ahead", "a ahead", "tied"]
+    assert rows[0][3] == "+0.500 [+0.500, +0.500]" and rows[0][7].startswith("1.00 [1.00, 1.00]")
