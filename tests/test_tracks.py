@@ -214,4 +214,4 @@ def test_tables_per_track_on_a_folder_of_submissions(tmp_path: Path) -> None:
     assert "skill competence at epoch 0 (before training, measured)" in text
     assert "Open problems (learnt skills): no entry reaches 0.9" in text
     page = (tmp_path / "index.html").read_text()
-    assert "<h3>Learnt skills</h3>" in page and "Open problems (learnt skills)" in page
+    assert ">Learnt skills</h3>" in page and "Open problems (learnt skills)" in page

@@ -136,12 +136,37 @@ def protocol_part(config: RunConfig, with_metrics: bool = True) -> dict[str, Any
 NEVER = "never"
 
 
+def format_survival(survival: Mapping[str, Any], digits: int = 0) -> str:
+    """A time to an event over every seed (:func:`~hgrail_bench.harness.survival.
+    time_to_event`): ``median [lo, hi]; never 25%; mean to 500: 180``, the Kaplan-Meier median
+    and its 95% interval, the share of seeds that never arrived, and the restricted mean up to
+    the horizon (``median [lo, hi]; mean 180`` when every seed arrived: the plain mean). A median
+    that more than half the seeds never reached reads ``not by 500``; a bound the data cannot
+    place reads ``-``."""
+
+    def number(value: float | None) -> str:
+        return "-" if value is None else f"{value:.{digits}f}"
+
+    horizon = f"{survival['horizon']:.0f}"
+    median = survival["median"]
+    lo, hi = survival["ci95"]
+    head = f"not by {horizon}" if median is None else number(median)
+    if survival["never"] >= 1.0:
+        return f"{NEVER} (every seed)"
+    text = f"{head} [{number(lo)}, {number(hi)}]; "
+    if survival["never"] == 0.0:  # nothing censored: the restricted mean is the plain mean
+        return text + f"mean {survival['restricted_mean']:.{digits}f}"
+    never = f"never {survival['never']:.0%}"
+    return text + f"{never}; mean to {horizon}: {survival['restricted_mean']:.{digits}f}"
+
+
 def format_agg(agg: Mapping[str, Any] | None, digits: int = 2) -> str:
     """``mean [lo, hi]`` (or a mean-curve crossing's ``value [lo, hi]``), with the fraction of
     seeds that reached, sustained, fell and recovered where the entry has one; ``never (0%)``
-    when no seed reached (sustained) the level, ``never`` when the mean curve did not. A recovery
-    entry that no seed needed reads "did not drop" (or "not at level before" when no seed was
-    at the threshold when the graph changed)."""
+    when no seed reached (sustained) the level, ``never`` when the mean curve did not. A time to
+    an event with its Kaplan-Meier figures reads as :func:`format_survival` (``never (every
+    seed)`` when no seed arrived), a recovery's with the share of seeds that fell and got back. A
+    recovery entry that no seed was at the level for reads "not at level before"."""
     if not agg:
         return "-"
     if agg.get(UNDEFINED):  # e.g. executed precision where nothing was executed
@@ -155,6 +180,13 @@ def format_agg(agg: Mapping[str, Any] | None, digits: int = 2) -> str:
             if not agg.get("reached", 1.0)
             else f"{agg['value']:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
         )
+    if "survival" in agg:  # a time to an event: every seed counted, the late ones censored
+        text = format_survival(agg["survival"], digits)
+        if "fell" not in agg:
+            return text
+        if not agg["fell"]:
+            return text + " (none fell)"
+        return text + f" (fell {agg['fell']:.0%}, back {agg.get('recovered', 0.0):.0%})"
     text = f"{agg['mean']:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
     if "fell" in agg:
         return text + f" (fell {agg['fell']:.0%}, back {agg.get('recovered', 0.0):.0%})"
@@ -189,11 +221,15 @@ def format_depths(by_depth: Mapping[str, Any] | None, depths: Sequence[str]) -> 
 
 def _caption(change: bool) -> str:
     text = (
-        "mean [95% CI] over seeds; IQM of final; (n%): seeds that reached / held the level; "
-        "epochs to 90%: first hit, sustained (held from then on), across-seed mean curve"
+        "mean [95% CI] over seeds; IQM of final; epochs to 90%: first hit, sustained (held "
+        "from then on): Kaplan-Meier median [95% CI], share never there, restricted mean; "
+        "across-seed mean curve"
     )
     if change:
-        text += f"; drop: within {DROP_WINDOW} epochs of the change; recovery: seeds that fell"
+        text += (
+            f"; drop: within {DROP_WINDOW} epochs of the change; recovery: seeds at the level "
+            "before it, 0 for one that did not fall"
+        )
     return text
 
 

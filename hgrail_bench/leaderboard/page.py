@@ -53,6 +53,7 @@ from .tables import (
     layout,
     protocol_best_by_depth,
     protocol_depths,
+    rank_cells,
     ranking_cell,
     table_columns,
 )
@@ -192,12 +193,13 @@ def _track_tables(
         ranked = track != PRIVILEGED
         ranking_column = (parts.ranking[0], lambda e, c=parts.ranking: ranking_cell(e, c))
         shown = [*parts.names, ranking_column, *parts.metrics]
-        out += _html_table(ordered, shown, ranked, parts.ranking[0])
+        ranks = rank_cells(ordered, ranking.compared_on) if ranked else ["-"] * len(ordered)
+        out += _html_table(ordered, shown, ranks, parts.ranking[0])
         if problems := open_problems_line(track, best_by_depth(mine), level):
             out.append(f'<p class="open-problems">{html.escape(problems)}</p>')
         summary = f"Details: {DETAILS_SENTENCE}"
         out.append(f"<details><summary>{html.escape(summary)}</summary>")
-        out += _html_table(ordered, [*parts.names, *parts.details], ranked)
+        out += _html_table(ordered, [*parts.names, *parts.details], ranks)
         out.append("</details>")
         every += ordered
     return out, every
@@ -206,7 +208,7 @@ def _track_tables(
 def _html_table(
     ordered: Sequence[Mapping[str, Any]],
     columns: Sequence[Column],
-    ranked: bool,
+    ranks: Sequence[str],
     ranking: str | None = None,
 ) -> list[str]:
     """A table of ``ordered`` entries: the ranking part when ``ranking`` names the column
@@ -217,10 +219,9 @@ def _html_table(
         mark = ' class="ranking"' if title == ranking else ""
         out.append(f"<th{mark}>{html.escape(title)}</th>")
     out += ["</tr></thead>", "<tbody>"]
-    for rank, entry in enumerate(ordered, start=1):
+    for rank, entry in zip(ranks, ordered, strict=True):
         privileged = entry["privileged"]
-        first = '<span class="badge">privileged</span>' if privileged else str(rank)
-        first = first if ranked or privileged else "-"
+        first = '<span class="badge">privileged</span>' if privileged else html.escape(rank)
         cells = "".join(
             f"<td>{html.escape(text) if is_submitted(title) else _cell(text)}</td>"
             for title, text in ((title, cell(entry)) for title, cell in columns)

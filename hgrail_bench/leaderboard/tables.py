@@ -10,6 +10,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+from ..analysis.paired import AHEAD, BEHIND, TIED, down_the_ranking
 from ..analysis.report import (
     depth_keys,
     describe_changes,
@@ -112,7 +113,11 @@ RANKING_RULE = (
     "privileged (told the dependency graph, such as the oracle: bounds, not ranked). The "
     "track is measured from the records where it can be (skill competence at epoch 0, before "
     "any training, above that of random plus a margin puts an entry in given skills) and declared "
-    "by the agent where it cannot (scripted motion); definitions in docs/metrics.md, Tracks."
+    "by the agent where it cannot (scripted motion); definitions in docs/metrics.md, Tracks. "
+    "The rank column gives the paired verdict of each ranked entry against the one above it "
+    "(2 (1 ahead), or 2 (tied with 1): a Wilcoxon signed-rank test on the seeds they share of "
+    "the metric the track ranks by, Holm-corrected within the table; docs/metrics.md, Paired "
+    "comparisons)."
 )
 
 
@@ -123,11 +128,14 @@ class TrackRanking:
     :param rule: the ranking rule, one sentence.
     :param order: the entries in that order.
     :param column: the header of the column that orders them (shown right after the names).
+    :param compared_on: the task-competence metric whose per-seed values the paired verdict
+        of the ranking column compares (:func:`rank_cells`).
     """
 
     rule: str
     order: Order
     column: str
+    compared_on: str = "final"
 
 
 Column = tuple[str, Callable[[Mapping[str, Any]], str]]
@@ -217,6 +225,7 @@ PROTOCOL_RANKINGS: dict[Track, TrackRanking] = {
         "since the final level saturates (ties: fewer epochs to 90%, first hit, then the name).",
         ranked_by_auc,
         metric_column(METRIC["auc"])[0],
+        compared_on="auc",
     ),
     PRIVILEGED: TrackRanking(
         "Bounds, not ranked (listed by final task competence).",
@@ -245,6 +254,32 @@ def protocol_depths(entries: Sequence[Mapping[str, Any]]) -> list[str]:
 
 
 Order = Callable[[Sequence[Mapping[str, Any]]], list[Mapping[str, Any]]]
+
+
+def scores_by_seed(entry: Mapping[str, Any], metric: str = "final") -> dict[int, float]:
+    """A protocol entry's per-seed task competence ``metric`` by seed index."""
+    values = _task(entry)[metric]["per_seed"]
+    return dict(zip(entry["seed_indices"], values, strict=True))
+
+
+def rank_cells(ordered: Sequence[Mapping[str, Any]], compared_on: str = "final") -> list[str]:
+    """The ranking column of a ranked table, in its order: each rank with the paired verdict
+    against the entry above on their shared seeds (:func:`~hgrail_bench.analysis.paired.
+    down_the_ranking` of the per-seed task competence ``compared_on``, Holm-corrected within
+    the table): ``2 (1 ahead)``, ``3 (tied with 2)``; the rank alone for the first entry, one
+    sharing no seed with the entry above, or entries without per-seed seed indices (suites)."""
+    ranks = [str(rank) for rank in range(1, len(ordered) + 1)]
+    if not all("seed_indices" in e for e in ordered):
+        return ranks
+    found = down_the_ranking([scores_by_seed(e, compared_on) for e in ordered])
+    for i, comparison in enumerate(found):
+        if comparison is not None:
+            ranks[i] += {
+                AHEAD: f" ({i} ahead)",
+                TIED: f" (tied with {i})",
+                BEHIND: f" (ahead of {i})",
+            }[comparison.verdict]
+    return ranks
 
 
 #: the columns that describe an entry rather than measure it (where its code comes from, its
@@ -339,7 +374,8 @@ def markdown_tables(
     for track, mine in by_track(entries):
         ranking = rankings[track]
         ordered = ranking.order(mine)
-        ranks = [str(r) if track != PRIVILEGED else "-" for r in range(1, len(ordered) + 1)]
+        ranked = track != PRIVILEGED
+        ranks = rank_cells(ordered, ranking.compared_on) if ranked else ["-"] * len(ordered)
         parts = layout(columns, ranking.column)
         lines += [
             f"### {track.capitalize()} ({heading})",
