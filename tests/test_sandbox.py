@@ -374,3 +374,22 @@ def test_the_installed_package_runs_an_isolated_agent(tmp_path: Path) -> None:
     )
     assert done.returncode == 0, done.stderr[-2000:]
     assert (tmp_path / "out" / "summary.json").exists()
+
+
+def test_check_agent_isolated_runs_the_whole_check_in_the_sandbox(
+    outside: Path, capfd: pytest.CaptureFixture[str]
+) -> None:
+    """``check-agent --isolated``: the agent's module is imported only in the sandbox (the
+    patcher's import patches nothing here), and the check's lines are this process's output."""
+    from hgrail_bench.cli.main import main
+
+    original = submissions.replication_problem
+    assert main(["check-agent", "patcher:Patched", "--isolated"]) == 0
+    out = capfd.readouterr().out
+    assert "patcher:Patched: keeps every contract of the protocol" in out
+    assert submissions.replication_problem is original
+    assert "patcher" not in __import__("sys").modules
+    with pytest.raises(SystemExit) as ended:  # a failed check: the sandbox's one line, its code
+        main(["check-agent", "hog:Hog", "--isolated", "--set", "nope=1"])
+    assert ended.value.code == 2
+    assert "nope" in capfd.readouterr().err

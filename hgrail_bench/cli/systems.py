@@ -33,6 +33,13 @@ def cmd_check_agent(args: argparse.Namespace) -> None:
     params: dict[str, Any] = {}
     for assignment in args.set or []:
         apply_override(params, assignment)
+    if args.isolated:  # the whole check in a sandbox: the agent's code never runs here
+        from ..harness.sandbox import run_command
+
+        sets = [item for assignment in args.set or [] for item in ("--set", assignment)]
+        if code := run_command(args.type, ["check-agent", args.type, *sets]):
+            raise SystemExit(code)  # the sandboxed command has said why, in one line
+        return
     # each line as its contract holds (the checks take a minute; a failure shows after them)
     check_agent(args.type, params, on_ok=lambda passed: print(f"ok  {passed}", flush=True))
     print(f"{args.type}: keeps every contract of the protocol")
@@ -49,4 +56,10 @@ def add_check_agent(sub: Subcommands) -> None:
     p = sub.add_parser("check-agent", help="check that a system keeps the protocol's contract")
     p.add_argument("type", help="a system name or an import path 'package.module:Class'")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="a system parameter")
+    p.add_argument(
+        "--isolated",
+        action="store_true",
+        help="run the whole check in the sandbox of isolated runs (an outside system's code "
+        "never runs in this process)",
+    )
     p.set_defaults(func=cmd_check_agent)
