@@ -325,6 +325,26 @@ def _canonical(distribution: str) -> str:
     return distribution.lower().replace("_", "-").replace(".", "-")
 
 
+def _line_base(path: Path, entry: Mapping[str, Any]) -> dict[str, Any]:
+    """What every ledger line says of its file and of the verifier that wrote it: the file,
+    its SHA-256, name and system; when, on what CPU, kernels path and MKL branch, with which
+    versions and commit, and what the verifier resolved the system to."""
+    return {
+        "format": ledger_io.LINE_FORMAT,
+        "file": path.name,
+        "sha256": entry["sha256"],
+        "name": entry["name"],
+        "system": entry["system"],
+        "when": ledger_io.now(),
+        "cpu": cpu_identity(),
+        "kernels": kernels.active(),  # the learners' NumPy or compiled path re-ran it
+        "mkl_cbwr": os.environ.get("MKL_CBWR"),  # torch's MKL branch (docs/trust.md)
+        "versions": package_versions(),
+        "commit": git_commit(),
+        "source": entry["source"],
+    }
+
+
 def _audit_parts(
     path: Path, entry: Mapping[str, Any], parts: Mapping[str, Mapping[str, Any]]
 ) -> dict[str, tuple[RunConfig, Sequence[Mapping[str, Any]]]]:
@@ -368,17 +388,8 @@ def audit_entry(
         result = motor_audit(
             config, entry["system"], runs, count or AUDIT_SEEDS, isolated, seeds=seeds, progress=say
         )
-    line: dict[str, Any] = {
-        "format": ledger_io.LINE_FORMAT,
-        "file": path.name,
-        "sha256": entry["sha256"],
-        "name": entry["name"],
-        "system": entry["system"],
-        "when": ledger_io.now(),
-        "cpu": cpu_identity(),
-        "versions": package_versions(),
-        "commit": git_commit(),
-        "source": source,
+    line = {
+        **_line_base(path, entry),
         "seed_choice": "chosen" if seeds else "drawn",
         "records": entry["records"],
         ledger_io.AUDIT_KEY: result.as_json(),
@@ -537,18 +548,7 @@ def rerun_entry(
         )
     params = rerun_config(path, next(iter(parts.values()))["config"], entry["system"])
     line: dict[str, Any] = {
-        "format": ledger_io.LINE_FORMAT,
-        "file": path.name,
-        "sha256": entry["sha256"],
-        "name": entry["name"],
-        "system": entry["system"],
-        "when": ledger_io.now(),
-        "cpu": cpu_identity(),
-        "kernels": kernels.active(),  # the learners' NumPy or compiled path re-ran it
-        "mkl_cbwr": os.environ.get("MKL_CBWR"),  # torch's MKL branch (docs/trust.md)
-        "versions": package_versions(),
-        "commit": git_commit(),
-        "source": source,
+        **_line_base(path, entry),
         "declared": _declared(entry["type"], params.system_params(entry["system"])),
         "rule": {"outcomes": "identical", "diagnostics_rtol": DIAGNOSTIC_RTOL},
         "seed_choice": _seed_choice(count, seeds, parts),
