@@ -176,6 +176,15 @@ def test_check_agent_names_the_track(system: str, track: str) -> None:
     assert not any(line.startswith("seeds:") for line in lines)
 
 
+def test_check_agent_says_an_outside_learner_needs_the_audit() -> None:
+    """An outside system that would be in learnt skills is told that the track is the
+    motor-remap audit's to grant; a built-in is not."""
+    (last,) = track_report("hgrail_bench.agents.baselines:RandomAgent")[-1:]
+    assert last.startswith("track: the leaderboard will put it in learnt skills (")
+    assert "once a listed verifier's motor-remap audit passes" in last
+    assert "motor-remap" not in track_report("random")[-1]
+
+
 def test_check_agent_command_prints_the_track(capsys: pytest.CaptureFixture[str]) -> None:
     main(["check-agent", "random_scripted"])
     out = capsys.readouterr().out

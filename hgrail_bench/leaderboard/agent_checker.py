@@ -42,6 +42,7 @@ from typing import Any
 
 import numpy as np
 
+from ..agents import registry
 from ..agents.base import (
     PRIVILEGES,
     Agent,
@@ -57,6 +58,7 @@ from ..harness.protocol import GoalOutOfRange, UnitRun, action_problem, build_ag
 from ..harness.state_io import StateFileError
 from ..harness.systems import resolve_system
 from .tracks import (
+    LEARNT,
     LEARNT_SKILL_BOUND,
     assign,
     deterministic_message,
@@ -520,6 +522,12 @@ def track_report(system: str | type[Agent], params: Mapping[str, Any] | None = N
         f"T = 70): {first:.2f} (learnt skills admit at most {LEARNT_SKILL_BOUND:.2f})",
         f"track: the leaderboard will put it in {track} ({reason(track, scripted, first)})",
     ]
+    if track == LEARNT and (":" in spec or spec not in registry.TARGETS):
+        # an outside system's learnt skills are the motor-remap audit's to grant (tracks.py)
+        lines[-1] += (
+            "; as an outside system, once a listed verifier's motor-remap audit passes "
+            "(given skills until then: docs/metrics.md, the motor-remap audit)"
+        )
     tiny = _config(spec, params or {})
     pair = identical_seeds([_records(UnitRun(tiny, NAME, i).run()) for i in (0, 1)])
     if pair is not None:
