@@ -393,3 +393,26 @@ def test_check_agent_isolated_runs_the_whole_check_in_the_sandbox(
         main(["check-agent", "hog:Hog", "--isolated", "--set", "nope=1"])
     assert ended.value.code == 2
     assert "nope" in capfd.readouterr().err
+
+
+def test_a_package_installed_as_links_binds_its_source(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A strict editable install puts a tree of links to the source on ``sys.path``: the
+    sandbox binds the source folder the links point into (the tree alone would leave them
+    dangling in the sandbox)."""
+    source = tmp_path / "src" / "linked_pkg"
+    source.mkdir(parents=True)
+    (source / "__init__.py").write_text("")
+    (source / "agent.py").write_text(HOG)
+    tree = tmp_path / "tree" / "linked_pkg"
+    tree.mkdir(parents=True)
+    for file in source.iterdir():
+        (tree / file.name).symlink_to(file)
+    monkeypatch.syspath_prepend(str(tmp_path / "tree"))
+    assert sandbox.outside_paths("linked_pkg.agent:Hog")[0] == source.resolve()
+    agent = IsolatedAgent(config_of("linked_pkg.agent:Filler"), "x", 0)
+    try:
+        assert agent.select_goal(np.zeros(6, dtype=bool)) == 0  # imported and ran there
+    finally:
+        agent.close()

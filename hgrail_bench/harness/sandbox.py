@@ -289,7 +289,12 @@ def _top_level_paths(top: str) -> list[Path]:
     if found is None:
         return []  # the child says it cannot import it, in one line
     if found.submodule_search_locations:
-        return [_real(p) for p in found.submodule_search_locations]
+        if found.origin and Path(found.origin).is_file():
+            # the folder that really holds its __init__.py: a strict editable install's
+            # package is a tree of links into the source, which a bind of the tree leaves
+            # dangling
+            return [_real(found.origin).parent]
+        return [_real(p) for p in found.submodule_search_locations]  # a namespace package
     return [_real(found.origin)] if found.origin and Path(found.origin).is_file() else []
 
 
