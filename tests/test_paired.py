@@ -101,3 +101,14 @@ def test_a_paired_block_compares_every_pair_of_its_systems() -> None:
     assert [(r[0], r[1]) for r in rows] == [("| a", "b"), ("| a", "c"), ("| b", "c")]
     assert [r[6] for r in rows] == ["a ahead", "a ahead", "tied"]
     assert rows[0][3] == "+0.500 [+0.500, +0.500]" and rows[0][7].startswith("1.00 [1.00, 1.00]")
+
+
+def test_the_probability_of_improvement_ignores_the_order_of_the_seeds() -> None:
+    """The same scores listed in another order (a run's records, figures.json) give the same
+    interval, not only the same point."""
+    from hgrail_bench.analysis.paired import probability_of_improvement
+
+    first = [0.9, 0.3, 0.7, 1.0, 0.5, 0.8]
+    second = [0.2, 0.6, 0.4, 0.9, 0.1, 0.3]
+    shuffled = probability_of_improvement(first[::-1], second[2:] + second[:2])
+    assert probability_of_improvement(first, second) == shuffled

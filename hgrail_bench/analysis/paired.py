@@ -132,8 +132,10 @@ def probability_of_improvement(
     """
     from rliable import metrics
 
-    x = np.asarray(first, dtype=np.float64)
-    y = np.asarray(second, dtype=np.float64)
+    # sorted: the interval then depends on the scores, not on the order they were read in
+    # (a run's records and figures.json list the seeds differently)
+    x = np.sort(np.asarray(first, dtype=np.float64))
+    y = np.sort(np.asarray(second, dtype=np.float64))
     point = float(metrics.probability_of_improvement(x[:, None], y[:, None]))
     wins = (x[:, None] > y[None, :]) + 0.5 * (x[:, None] == y[None, :])
     rng = np.random.default_rng(seed)
