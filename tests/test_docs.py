@@ -125,14 +125,16 @@ def _table_rows(text: str, heading: str) -> dict[str, list[str]]:
 
 
 def _reference_entries(board: str, protocol: str) -> dict[str, list[str]]:
-    """system -> cells of the leaderboard's `reference-<protocol>` rows (ranked or bounds)."""
+    """system -> cells of the leaderboard's `reference-<protocol>` rows (ranked or bounds),
+    the ranking table's and the details table's together."""
     section = board.split(f"\n## {protocol}\n", 1)[1].split("\n## ", 1)[0]
     rows = [[c.strip() for c in line.strip("|").split("|")] for line in section.split("\n")]
-    return {
-        cells[2].replace("\\", ""): cells  # names are Markdown-escaped (bandit\_mdb)
-        for cells in rows
-        if len(cells) > 2 and cells[1] == f"reference-{protocol}"
-    }
+    found: dict[str, list[str]] = {}
+    for cells in rows:
+        if len(cells) > 2 and cells[1] == f"reference-{protocol}":
+            # names are Markdown-escaped (bandit\_mdb)
+            found.setdefault(cells[2].replace("\\", ""), []).extend(cells)
+    return found
 
 
 def test_the_headline_table_copies_the_leaderboard_cells() -> None:
