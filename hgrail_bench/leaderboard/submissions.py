@@ -325,6 +325,17 @@ def _canonical(distribution: str) -> str:
     return distribution.lower().replace("_", "-").replace(".", "-")
 
 
+def _refuse_unrunnable(path: Path, entry: Mapping[str, Any]) -> None:
+    """A re-run or an audit runs only a built-in or an installed entry point."""
+    source = entry["source"]
+    if not source["rerunnable"]:
+        raise SubmissionError(
+            path,
+            f"system type {entry['type']!r} cannot be re-run here ({source['origin']}): only "
+            "built-in systems and installed entry points are run by a verifier",
+        )
+
+
 def _line_base(path: Path, entry: Mapping[str, Any]) -> dict[str, Any]:
     """What every ledger line says of its file and of the verifier that wrote it: the file,
     its SHA-256, name and system; when, on what CPU, kernels path and MKL branch, with which
@@ -374,10 +385,7 @@ def audit_entry(
     :raises SubmissionError: when the system cannot be re-run here.
     """
     source = entry["source"]
-    if not source["rerunnable"]:
-        raise SubmissionError(
-            path, f"system type {entry['type']!r} cannot be re-run here ({source['origin']})"
-        )
+    _refuse_unrunnable(path, entry)
     isolated = source["origin"] != "built-in"
     say = None if progress is None else (lambda line: progress(f"{path.name}: {line}"))
     tasks = _audit_parts(path, entry, parts)
@@ -539,13 +547,7 @@ def rerun_entry(
     :raises SubmissionError: on the first seed that does not replicate (after writing the
         failure to the ledger), or when the system cannot be re-run here.
     """
-    source = entry["source"]
-    if not source["rerunnable"]:
-        raise SubmissionError(
-            path,
-            f"system type {entry['type']!r} cannot be re-run here ({source['origin']}): only "
-            "built-in systems and installed entry points are run by a verifier",
-        )
+    _refuse_unrunnable(path, entry)
     params = rerun_config(path, next(iter(parts.values()))["config"], entry["system"])
     line: dict[str, Any] = {
         **_line_base(path, entry),
