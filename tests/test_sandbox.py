@@ -416,3 +416,28 @@ def test_a_package_installed_as_links_binds_its_source(
         assert agent.select_goal(np.zeros(6, dtype=bool)) == 0  # imported and ran there
     finally:
         agent.close()
+
+
+def test_a_package_that_links_into_a_secret_folder_is_refused(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A package found through a link it ships (its ``__init__.py``, or a namespace portion
+    planted beside the real one) never binds a folder of secrets such as the verifier's key."""
+    home = tmp_path / "home"
+    secret = home / ".config" / "hgrail-bench"
+    secret.mkdir(parents=True)
+    (secret / "key.py").write_text("")
+    monkeypatch.setenv("HOME", str(home))
+    linked = tmp_path / "one" / "linking_pkg"
+    linked.mkdir(parents=True)
+    (linked / "__init__.py").symlink_to(secret / "key.py")
+    portion, planted = tmp_path / "two" / "split_pkg", tmp_path / "three" / "split_pkg"
+    portion.mkdir(parents=True)
+    planted.parent.mkdir()
+    planted.symlink_to(secret, target_is_directory=True)
+    for folder in ("one", "two", "three"):
+        monkeypatch.syspath_prepend(str(tmp_path / folder))
+    with pytest.raises(UserError, match="where a verifier keeps secrets"):
+        sandbox.outside_paths("linking_pkg:Agent")
+    with pytest.raises(UserError, match="namespace package of 2 folders"):
+        sandbox.outside_paths("split_pkg.agent:Agent")

@@ -274,7 +274,36 @@ def outside_paths(spec: str) -> list[Path]:
     top = outside_top_level(spec)
     if top is None or top == "hgrail_bench":
         return []
-    return _top_level_paths(top) + _entry_point_metadata(spec)
+    paths = _top_level_paths(top) + _entry_point_metadata(spec)
+    for path in paths:
+        if (near := _secret_near(path)) is not None:
+            raise UserError(
+                f"{spec}: its package resolves to {path}, which would bind {near} (where a "
+                "verifier keeps secrets) into the sandbox: refused"
+            )
+    return paths
+
+
+#: folders of the home directory that hold a user's secrets (the verifier's key among them:
+#: ``~/.config/hgrail-bench``), which no bind may reach
+_SECRET_FOLDERS = (".config", ".ssh", ".gnupg", ".aws", ".netrc")
+#: the environment variable that may name the verifier's key file (``leaderboard/signing``)
+_KEY_ENV = "HGRAIL_BENCH_VERIFIER_KEY"
+
+
+def _secret_near(path: Path) -> Path | None:
+    """A secret's folder that binding ``path`` would expose (inside it, or holding it), or
+    ``None``. An outside package is found through links that it may ship itself (a link tree,
+    a namespace portion), so where it really lies is checked, not where it was found."""
+    home = Path.home()
+    secrets = [_real(home / name) for name in _SECRET_FOLDERS]
+    key = os.environ.get(_KEY_ENV, "")
+    if key and "\n" not in key and Path(key).exists():  # a path, not the PEM text
+        secrets.append(_real(key).parent)
+    for secret in secrets:
+        if path == secret or secret in path.parents or path in secret.parents:
+            return secret
+    return None
 
 
 def _top_level_paths(top: str) -> list[Path]:
@@ -294,7 +323,13 @@ def _top_level_paths(top: str) -> list[Path]:
             # package is a tree of links into the source, which a bind of the tree leaves
             # dangling
             return [_real(found.origin).parent]
-        return [_real(p) for p in found.submodule_search_locations]  # a namespace package
+        portions = list(found.submodule_search_locations)  # a namespace package
+        if len(portions) > 1:  # one may be a link planted beside the real one
+            raise UserError(
+                f"{top} is a namespace package of {len(portions)} folders: an isolated "
+                "agent's package is one folder (give it an __init__.py)"
+            )
+        return [_real(p) for p in portions]
     return [_real(found.origin)] if found.origin and Path(found.origin).is_file() else []
 
 
