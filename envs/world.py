@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
+from .layout import PALETTE
 from .task import ButtonTask, Graph, apply_presses
 
 if TYPE_CHECKING:
@@ -171,13 +172,5 @@ class World(ABC):
         """Release backend resources."""
 
 
-BUTTON_RGB: dict[str, tuple[int, int, int]] = {
-    "red": (230, 40, 40),
-    "green": (40, 200, 60),
-    "blue": (50, 80, 235),
-    "cyan": (40, 220, 220),
-    "yellow": (235, 220, 40),
-    "magenta": (220, 50, 220),
-    "orange": (245, 140, 30),
-    "purple": (130, 60, 200),
-}
+#: each button colour's RGB (0..255), by name: the palette of generated worlds
+BUTTON_RGB: dict[str, tuple[int, int, int]] = PALETTE

@@ -15,7 +15,9 @@ from .common import Subcommands, check_gl, positive
 def cmd_bench(args: argparse.Namespace) -> None:
     from ..harness.progress import Progress
 
-    other_bench = args.runs or args.learners or args.torchrl or args.sb3 or args.isolation
+    other_bench = (
+        args.runs or args.learners or args.torchrl or args.sb3 or args.isolation or args.scale
+    )
     if args.release_steps is not None and (other_bench or args.backend != "robosuite"):
         raise UserError("--release-steps is an option of the robot bench (--backend robosuite)")
     if args.runs:
@@ -37,6 +39,11 @@ def cmd_bench(args: argparse.Namespace) -> None:
             for name, timed in result["systems"].items()
         ]
         lines.append(f"goal: a sandboxed seed at most x{result['goal']['ratio_at_most']}")
+    elif args.scale:
+        from ..analysis.bench_scale import bench_scale
+
+        result = bench_scale(epochs=args.epochs)
+        lines = [_scale_line(name, timed) for name, timed in result["systems"].items()]
     elif args.learners:
         from ..analysis.bench_learners import bench_learners
 
@@ -119,6 +126,17 @@ def cmd_bench(args: argparse.Namespace) -> None:
         )
         lines = [f"{key}: {value}" for key, value in result.items()]
     print(json.dumps(result, indent=1) if args.json else "\n".join(lines))
+
+
+def _scale_line(name: str, timed: dict[str, Any]) -> str:
+    costs = ", ".join(
+        f"{where} {row['ms_per_epoch']:,.1f}" for where, row in timed["worlds"].items()
+    )
+    verdict = "meets" if timed["meets_goal"] else "misses"
+    return (
+        f"{name}: ms per epoch by world ({costs}); grows as n^{timed['exponent']} "
+        f"({verdict} the goal n^{timed['goal_exponent_at_most']:g})"
+    )
 
 
 def _camera_lines(result: dict[str, Any]) -> list[str]:
@@ -241,11 +259,17 @@ def add_bench(sub: Subcommands) -> None:
         "sandbox (run --isolated, verify --rerun): a scripted agent and examples/novelty_agent",
     )
     p.add_argument(
+        "--scale",
+        action="store_true",
+        help="the cost of an epoch of the world and of each built-in learner on generated "
+        "worlds of 6 to 12 buttons, beside the paper's six-button world",
+    )
+    p.add_argument(
         "--epochs",
         type=positive,
         default=20,
-        help="protocol epochs timed by --sb3 and --isolation, and by --learners per system "
-        "and path",
+        help="protocol epochs timed by --sb3 and --isolation, by --learners per system "
+        "and path, and by --scale per system and world",
     )
     p.add_argument(
         "--seeds",

@@ -20,10 +20,12 @@ from pydantic import (
     SerializerFunctionWrapHandler,
     ValidationError,
     model_serializer,
+    model_validator,
 )
 
 from ..agents.base import interface_problem, params_problem
 from ..envs.backends import BackendName
+from ..envs.layout import MAX_BUTTONS, generate_layout
 from ..envs.task import (
     DEFAULT_HOME,
     DEFAULT_POSITIONS,
@@ -96,12 +98,29 @@ class CameraSettings(StrictModel):
     )
 
 
+class LayoutSettings(StrictModel):
+    """A generated world (``envs/layout.py``): ``buttons`` colours and table cells drawn from
+    ``seed``."""
+
+    buttons: int = Field(ge=1, le=MAX_BUTTONS, description="how many buttons")
+    seed: int = Field(default=0, ge=0, description="draws the buttons' colours and cells")
+
+    def generate(self) -> dict[str, tuple[float, float, float]]:
+        return generate_layout(self.buttons, self.seed)
+
+
 class WorldConfig(StrictModel):
     """The button world, shared by both backends."""
 
     buttons: dict[str, Vec3] = Field(
         default_factory=lambda: dict(DEFAULT_POSITIONS),
-        description="button name -> cap centre (x, y, z) in metres, in observation order",
+        description="button name -> cap centre (x, y, z) in metres, in observation order "
+        "(left out with a layout: the layout's)",
+    )
+    layout: LayoutSettings | None = Field(
+        default=None,
+        description="a generated world of any size: {buttons: n, seed: s} (envs/layout.py); "
+        "left out, world.buttons (the paper's six by default)",
     )
     home: Vec3 = Field(default=DEFAULT_HOME, description="wrist position at every reset")
     workspace_low: Vec3 = Field(default=(-0.15, -0.50, 0.83), description="wrist box, low corner")
@@ -124,10 +143,26 @@ class WorldConfig(StrictModel):
         default_factory=CameraSettings, description="the ceiling camera of perception: camera"
     )
 
+    @model_validator(mode="after")
+    def _generated_buttons(self) -> WorldConfig:
+        if self.layout is None:
+            return self
+        generated = self.layout.generate()
+        if "buttons" not in self.model_fields_set:
+            self.__dict__["buttons"] = generated  # not an assignment: no validation loop
+        elif self.buttons != generated:
+            raise ValueError(
+                "world.buttons differs from the world world.layout generates: give one of them"
+            )
+        return self
+
     @model_serializer(mode="wrap")
     def _leave_out_defaults(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
-        # Without the camera a world resolves to the dict it always did: config hashes stay.
+        # Without the camera (or a layout) a world resolves to the dict it always did: config
+        # hashes stay.
         data = handler(self)
+        if data.get("layout") is None:
+            data.pop("layout", None)
         if data.get("perception") == "simulator":
             data.pop("perception")
             default = CameraSettings()
@@ -364,6 +399,12 @@ def _check_schedule(world: WorldConfig) -> None:
 def _check_world(world: WorldConfig) -> None:
     if not world.buttons:
         raise ConfigError("world.buttons", "at least one button is needed")
+    if world.layout is not None and "schedule" not in world.model_fields_set:
+        named = ", ".join(world.buttons)
+        raise ConfigError(
+            "world.schedule",
+            f"a generated world (world.layout) needs its graphs: its buttons are {named}",
+        )
     for axis in range(3):
         if world.workspace_low[axis] >= world.workspace_high[axis]:
             raise ConfigError("world.workspace_low", "must be below workspace_high on every axis")

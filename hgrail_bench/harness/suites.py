@@ -10,6 +10,13 @@ A suite file (YAML, ``configs/suites/<name>.yaml``) holds::
       split: development     #   development (tuning) or test (reporting only)
       depths: [1, 2, 3]
       per_depth: 2
+    generated_worlds:        # optional: generated worlds of graph families (envs/families.py)
+      split: test            #   development (tuning) or test (reporting only)
+      sizes: [8, 10, 12]     #   buttons
+      depths: [2, 4, 6, 8]
+      per_family: 2          #   tasks per (size, depth)
+      fan_in: 3              #   at most this many preconditions a button
+      changes: 3             #   changes of the world over the run: graph, move, graph, ...
 
 A suite's run directory holds ``suite.json`` (the suite's name, purpose and each task's
 config hash, checked on resume) and ``tasks/<task>/``, each a normal run directory, so
@@ -26,6 +33,7 @@ from typing import Any
 
 import yaml
 
+from ..envs.families import FamilyTask, family_tasks
 from ..envs.graphs import SPLITS, split_graphs
 from ..errors import UserError
 from .config import ConfigError, RunConfig, apply_override, parse_config
@@ -33,8 +41,9 @@ from .shipped import shipped_configs
 from .storage import atomic_write_json, load_json, make_output_dir, safe_filename
 from .validation import _deep_merge
 
-SUITE_KEYS = {"purpose", "defaults", "tasks", "random_graphs"}
+SUITE_KEYS = {"purpose", "defaults", "tasks", "random_graphs", "generated_worlds"}
 RANDOM_KEYS = {"split", "depths", "per_depth"}
+GENERATED_KEYS = {"split", "sizes", "depths", "per_family", "fan_in", "changes"}
 SHORT_SPLIT = {"development": "dev", "test": "test"}  # in task names
 # configs/suites/ of the checkout this module runs from (the strict editable install links
 # back to it); a suite name is looked up in ./configs/suites/ first.
@@ -105,6 +114,68 @@ def _random_tasks(spec: Any, where: str) -> dict[str, dict[str, Any]]:
     return tasks
 
 
+def _positive_ints(spec: dict[str, Any], key: str, default: list[int], where: str) -> list[int]:
+    values = spec.get(key, default)
+    if (
+        not isinstance(values, list)
+        or not values
+        or not all(type(v) is int and v > 0 for v in values)
+    ):
+        raise UserError(f"{where}.{key}: expected a list of positive integers, got {values!r}")
+    return values
+
+
+def _count(spec: dict[str, Any], key: str, default: int, low: int, where: str) -> int:
+    value = spec.get(key, default)
+    if type(value) is not int or value < low:
+        raise UserError(f"{where}.{key}: expected an integer from {low}, got {value!r}")
+    return value
+
+
+def _family_task_data(task: FamilyTask) -> dict[str, Any]:
+    """A generated task as config data: its layout and its schedule of graphs and moves."""
+    entries: dict[int, dict[str, Any]] = {}
+    for epoch, graph in task.graphs:
+        entries.setdefault(epoch, {"from_epoch": epoch})["graph"] = graph.to_mapping()
+    for epoch, moved in task.moves:
+        entries.setdefault(epoch, {"from_epoch": epoch})["buttons"] = {
+            name: list(position) for name, position in moved.items()
+        }
+    layout = {"buttons": len(task.buttons), "seed": task.layout_seed}
+    return {"world": {"layout": layout, "schedule": [entries[e] for e in sorted(entries)]}}
+
+
+def _generated_tasks(
+    spec: Any, defaults: Mapping[str, Any], where: str
+) -> dict[str, dict[str, Any]]:
+    """Task data of generated worlds: ``gen_<dev|test>_n<size>_d<depth>_<k>``."""
+    if not isinstance(spec, dict) or set(spec) - GENERATED_KEYS:
+        raise UserError(f"{where}: expected a mapping of {', '.join(sorted(GENERATED_KEYS))}")
+    split = spec.get("split")
+    if split not in SPLITS:
+        raise UserError(f"{where}.split: expected one of {', '.join(SPLITS)}, got {split!r}")
+    sizes = _positive_ints(spec, "sizes", [8], where)
+    depths = _positive_ints(spec, "depths", [3], where)
+    per_family = _count(spec, "per_family", 2, 1, where)
+    fan_in = _count(spec, "fan_in", 3, 1, where)
+    changes = _count(spec, "changes", 0, 0, where)
+    protocol = defaults.get("protocol") if isinstance(defaults, dict) else None
+    epochs = protocol.get("epochs", 500) if isinstance(protocol, dict) else 500
+    tasks: dict[str, dict[str, Any]] = {}
+    for size in sizes:
+        for depth in depths:
+            if depth >= size:  # a chain of depth d needs d + 1 buttons: not this size
+                continue
+            try:
+                found = family_tasks(split, size, depth, per_family, fan_in, changes, epochs)
+            except ValueError as error:
+                raise UserError(f"{where}: {error}") from None
+            for k, task in enumerate(found):
+                name = f"gen_{SHORT_SPLIT[split]}_n{size}_d{depth}_{k}"
+                tasks[name] = _family_task_data(task)
+    return tasks
+
+
 def _task_data(
     name: str, spec: Any, defaults: Mapping[str, Any], folder: Path, where: str
 ) -> dict[str, Any]:
@@ -127,11 +198,17 @@ def _task_specs(path: Path, data: Mapping[str, Any]) -> dict[str, Any]:
     if not isinstance(specs, dict):
         raise UserError(f"{path}: tasks: expected a mapping of task name -> config")
     specs = dict(specs)
+    generated: dict[str, dict[str, Any]] = {}
     if "random_graphs" in data:
-        for name, spec in _random_tasks(data["random_graphs"], f"{path}: random_graphs").items():
-            if name in specs:
-                raise UserError(f"{path}: task {name!r} is named twice")
-            specs[name] = spec
+        generated |= _random_tasks(data["random_graphs"], f"{path}: random_graphs")
+    if "generated_worlds" in data:
+        defaults = data.get("defaults") or {}
+        where = f"{path}: generated_worlds"
+        generated |= _generated_tasks(data["generated_worlds"], defaults, where)
+    for name, spec in generated.items():
+        if name in specs:
+            raise UserError(f"{path}: task {name!r} is named twice")
+        specs[name] = spec
     if not specs:
         raise UserError(f"{path}: no tasks")
     return specs
