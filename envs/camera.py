@@ -18,7 +18,8 @@ Only this module and the robot backend import OpenCV (``cv2``, which robosuite r
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import itertools
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -124,6 +125,27 @@ def _hsv(rgb: tuple[float, float, float]) -> np.ndarray:
     """OpenCV's HSV (H 0..179) of one RGB colour given in 0..255."""
     pixel = np.clip(np.array([[rgb]], dtype=np.float64), 0, 255).astype(np.uint8)
     return cv2.cvtColor(pixel, cv2.COLOR_RGB2HSV)[0, 0].astype(np.int64)
+
+
+def indistinct_colours(names: Sequence[str], dim: float) -> str | None:
+    """Why the camera cannot tell the buttons ``names`` apart, or ``None``: a colour too pale
+    to pass the saturation floor, or two colours (lit, or dim) whose hue bands overlap (a lit
+    one's with the hand's marker too). Unknown names are grey."""
+    rgb = {name: np.array(BUTTON_RGB.get(name, (200, 200, 200)), dtype=float) for name in names}
+    looks = {
+        "lit": {name: _hsv(tuple(c)) for name, c in rgb.items()},
+        "dim": {name: _hsv(tuple(dim * c + 0.05 * 255)) for name, c in rgb.items()},
+    }
+    for name, hsv in looks["lit"].items():
+        if hsv[1] < MIN_SATURATION or looks["dim"][name][1] < MIN_SATURATION:
+            return f"{name} is too pale for the camera (saturation under {MIN_SATURATION}/255)"
+    looks["lit"]["the hand's marker"] = _hsv(MARKER_RGB)
+    for state, hues in looks.items():
+        for (a, ha), (b, hb) in itertools.combinations(hues.items(), 2):
+            gap = abs(int(ha[0]) - int(hb[0]))
+            if min(gap, 180 - gap) <= 2 * HUE_TOLERANCE:
+                return f"{a} and {b} are too close in hue for the camera ({state})"
+    return None
 
 
 class CameraPipeline:

@@ -40,7 +40,8 @@ class ButtonsEnv(gym.Env[Any, np.ndarray]):
     of 8 trials of 70 steps when made through ``gymnasium.make``).
 
     :param backend: a name of ``backends.BACKENDS``: ``kinematic`` or ``robosuite``.
-    :param graph: a preset name (``G1``, ``G2``, ``independent``) or ``{button: [preconditions]}``.
+    :param graph: a preset name (``G1``, ``G2``, ``independent``) or ``{button: [preconditions]}``;
+        left out, ``task``'s own graphs, or ``G1`` without a task.
     :param schedule: ``[(from_epoch, graph), ...]``; overrides ``graph`` when given.
     :param obs_mode: ``paper`` (distances and lit states), ``vector`` (adds 3-D offsets) or
         ``rgbd`` (the robot's ceiling camera: a ``Dict`` of ``rgb`` ``(H, W, 3)`` uint8 and
@@ -60,7 +61,7 @@ class ButtonsEnv(gym.Env[Any, np.ndarray]):
     def __init__(
         self,
         backend: str = "kinematic",
-        graph: GraphSpec = "G1",
+        graph: GraphSpec | None = None,
         schedule: Sequence[tuple[int, GraphSpec]] | None = None,
         obs_mode: EnvObsMode = "paper",
         goal: str | None = None,
@@ -70,9 +71,12 @@ class ButtonsEnv(gym.Env[Any, np.ndarray]):
         perception: Literal["simulator", "camera"] | None = None,
     ) -> None:
         base = task if task is not None else ButtonTask.default()
-        entries = schedule if schedule is not None else [(0, graph)]
         names = base.names
-        schedule_entries = tuple((int(e), _graph(names, g)) for e, g in entries)
+        if schedule is None and graph is None and task is not None:
+            schedule_entries = base.schedule.entries  # a task's own graphs (a generated world's)
+        else:
+            entries = schedule if schedule is not None else [(0, "G1" if graph is None else graph)]
+            schedule_entries = tuple((int(e), _graph(names, g)) for e, g in entries)
         # The task's moves of buttons stay; its graphs are replaced by ``graph``/``schedule``.
         moves = base.schedule.moves
         self.task = dataclasses.replace(base, schedule=Schedule(schedule_entries, moves))

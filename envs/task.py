@@ -6,11 +6,14 @@ Both backends (the kinematic twin and the robosuite Baxter) decide *where* the h
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from .layout import generate_layout
 
 DEFAULT_BUTTONS: tuple[str, ...] = ("red", "green", "blue", "cyan", "yellow", "magenta")
 
@@ -248,6 +251,23 @@ class ButtonTask:
             step_size=0.05,
             press_radius=0.03,
             schedule=Schedule(((0, Graph.from_mapping(names, mapping)),)),
+        )
+
+    @classmethod
+    def generated(
+        cls, n: int, seed: int = 0, graph: Mapping[str, Sequence[str]] | None = None
+    ) -> ButtonTask:
+        """A generated world of ``n`` buttons (``layout.generate_layout(n, seed)``: a config's
+        ``world.layout``), the paper's workspace and home, under ``graph`` (over its buttons'
+        names; left out, no dependencies)."""
+        layout = generate_layout(n, seed)
+        default = cls.default("independent")
+        names = tuple(layout)
+        return dataclasses.replace(
+            default,
+            names=names,
+            positions=np.array([layout[name] for name in names]),
+            schedule=Schedule(((0, Graph.from_mapping(names, graph or {})),)),
         )
 
 

@@ -66,10 +66,15 @@ def goal_one_hot(goals: np.ndarray | None, shape: tuple[int, ...]) -> np.ndarray
     return one_hot
 
 
-def _task(task: ButtonTask | None, graph: GraphSpec, epoch: int) -> ButtonTask:
+def _task(task: ButtonTask | None, graph: GraphSpec | None, epoch: int) -> ButtonTask:
     base = task if task is not None else ButtonTask.default()
-    # The task's moves of buttons stay; its graphs are replaced by ``graph``.
-    schedule = Schedule(((0, _graph(base.names, graph)),), base.schedule.moves)
+    # The task's moves of buttons stay; its graphs are replaced by ``graph`` (left out: its
+    # graph in force at ``epoch``, or G1 without a task).
+    if graph is None and task is not None:
+        chosen = base.schedule.graph_at(epoch)
+    else:
+        chosen = _graph(base.names, "G1" if graph is None else graph)
+    schedule = Schedule(((0, chosen),), base.schedule.moves)
     task = dataclasses.replace(base, schedule=schedule)
     if epoch < 0:
         raise ValueError(f"epoch must be >= 0, not {epoch!r}")
@@ -103,7 +108,8 @@ class ButtonWorldEnv(EnvBase):
     non-stationary schedule is the protocol's business: :meth:`enter_epoch` changes it).
 
     :param batch_size: ``B``, worlds stepped together.
-    :param graph: a preset name (``G1``, ``G2``, ``independent``) or ``{button: [preconditions]}``.
+    :param graph: a preset name (``G1``, ``G2``, ``independent``) or ``{button: [preconditions]}``;
+        left out, ``task``'s graph in force at ``epoch``, or ``G1`` without a task.
     :param goal: a button name, ``"random"`` (each reset draws each world's goal uniformly,
         for goal-conditioned learning) or ``None``.
     :param obs_mode: ``paper`` or ``vector``, what ``observation`` holds.
@@ -121,7 +127,7 @@ class ButtonWorldEnv(EnvBase):
     def __init__(
         self,
         batch_size: int = 4096,
-        graph: GraphSpec = "G1",
+        graph: GraphSpec | None = None,
         goal: str | None = None,
         obs_mode: ObsMode = "paper",
         max_steps: int = 560,
@@ -295,7 +301,8 @@ class ButtonOptionsTorchEnv(EnvBase):
     :param reward: ``sum`` of the per-step rewards, or ``discounted`` (``sum_t gamma^t r_t``).
     :param gamma: the per-step discount.
     :param mask: ``all`` or ``unlit``.
-    :param graph: the dependency graph (preset name or mapping).
+    :param graph: the dependency graph (preset name or mapping); left out, ``task``'s (at
+        epoch 0), or G1 without a task.
     :param task: a full :class:`ButtonTask` instead of the default.
     :param device: where the tensordicts live.
     :param seed: unused by the scripted skills (the world is deterministic); kept for
@@ -312,7 +319,7 @@ class ButtonOptionsTorchEnv(EnvBase):
         reward: Literal["sum", "discounted"] = "sum",
         gamma: float = 0.99,
         mask: Literal["all", "unlit"] = "all",
-        graph: GraphSpec = "G1",
+        graph: GraphSpec | None = None,
         task: ButtonTask | None = None,
         device: torch.device | str = "cpu",
         seed: int | None = None,

@@ -324,3 +324,19 @@ def test_robot_runs_without_any_opengl(tmp_path) -> None:
     )
     assert done.returncode == 0, done.stderr[-2000:]
     assert done.stdout.strip().endswith("ok")
+
+
+def test_a_generated_world_of_twelve_buttons_is_built_and_pressed_on_the_robot() -> None:
+    """Every cap of a generated world stands on the table, coloured, where the robot reaches
+    it (``envs/layout.py``; all 20 table cells were pressed by the oracle on the robot)."""
+    task = ButtonTask.generated(12, 5, None)
+    robot = BaxterWorld(task)
+    try:
+        robot.reset()
+        assert len(robot.env._cap_geoms) == 12
+        np.testing.assert_allclose(cap_rgba(robot), dim_rgba(robot))
+        far = int(np.argmax(task.positions[:, 0] - task.positions[:, 1]))  # the farthest cell
+        achieved, _ = reach(robot, far)
+        assert achieved
+    finally:
+        robot.close()

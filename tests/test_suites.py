@@ -68,7 +68,16 @@ def test_splits_are_disjoint_and_defined_by_the_seed() -> None:
 
 def test_shipped_suites_load_and_the_paper_suite_is_the_papers_configs() -> None:
     names = sorted(p.stem for p in SHIPPED_SUITES.glob("*.yaml"))
-    assert names == ["nonstationary", "paper", "random-dev", "random-test", "structure"]
+    assert names == [
+        "hard-dev",
+        "hard-test",
+        "nonstationary",
+        "paper",
+        "random-dev",
+        "random-test",
+        "scale",
+        "structure",
+    ]
     paper = load_suite("paper")
     for task in ("exp1", "exp2"):
         config = load_config(SHIPPED_SUITES.parent / f"{task}.yaml")
@@ -111,7 +120,7 @@ def test_bad_suites_are_refused_in_one_line(
 
 
 def test_an_unknown_suite_name_lists_the_known_ones() -> None:
-    with pytest.raises(UserError, match="known: nonstationary, paper"):
+    with pytest.raises(UserError, match="known: hard-dev, hard-test, nonstationary, paper"):
         load_suite("nosuch")
 
 

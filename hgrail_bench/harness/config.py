@@ -479,6 +479,13 @@ def parse_config(
         raise ConfigError(
             "world.perception", "camera is the robot's (backend: robosuite), not the twin's"
         )
+    if config.world.perception == "camera":
+        # late: OpenCV and the robot's module (robosuite), which a camera run loads anyway
+        from ..envs.baxter import DIM
+        from ..envs.camera import indistinct_colours
+
+        if (problem := indistinct_colours(tuple(config.world.buttons), DIM)) is not None:
+            raise ConfigError("world.buttons", f"{problem}: choose other buttons")
     if resolve_systems:
         config.systems = _check_systems(config, sandboxed)
     return config
