@@ -190,7 +190,7 @@ def test_without_suite_entries_the_page_says_none_exists(
     ).text
     assert "Suite" not in text
     page = (tmp_path / "i.html").read_text()
-    assert "official suites (random-test); no suite submission exists yet" in page
+    assert "official suites (random-test, hard-test, scale); no suite submission exists yet" in page
 
 
 def _task(data: dict, index: int = 0) -> dict:

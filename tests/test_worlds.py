@@ -14,8 +14,8 @@ import pytest
 
 from hgrail_bench.analysis.bench_scale import bench_scale, growth_exponent
 from hgrail_bench.envs.families import family_graph, family_split, family_tasks, structure_key
-from hgrail_bench.envs.gym_env import ButtonsEnv
 from hgrail_bench.envs.graphs import graph_depth
+from hgrail_bench.envs.gym_env import ButtonsEnv
 from hgrail_bench.envs.layout import MAX_BUTTONS, PALETTE, TABLE_CELLS, generate_layout
 from hgrail_bench.envs.options import ButtonOptionsEnv
 from hgrail_bench.envs.task import DEFAULT_POSITIONS, ButtonTask, Graph
@@ -62,7 +62,7 @@ def test_a_config_layout_gives_the_generated_buttons_and_reads_back_the_same() -
     assert again.config_hash() == config.config_hash()
     moved = config.resolved()
     moved["world"]["buttons"][names[0]] = [0.3, 0.1, 0.83]
-    with pytest.raises(ConfigError, match="differs from the world world.layout generates"):
+    with pytest.raises(ConfigError, match=r"differs from the world world\.layout generates"):
         parse_config(moved)
     no_graph = _world(8, 3, {})
     del no_graph["world"]["schedule"]
@@ -92,7 +92,7 @@ def test_every_interface_takes_a_world_of_eight_buttons() -> None:
     env.step(env.action_space.sample())
     options = ButtonOptionsEnv(task=task)
     options.reset(seed=0)
-    _, _, _, _, info = options.step(3)
+    options.step(3)
     assert options.action_space.n == 8
     names = list(task.names)
     config = parse_config(_world(8, 2, {names[2]: [names[0], names[1]]}))
@@ -191,7 +191,7 @@ def test_the_camera_refuses_buttons_it_cannot_tell_apart() -> None:
     data = _world(12, 0, {})
     data["backend"], data["world"]["perception"] = "robosuite", "camera"
     data["systems"] = {"oracle": {}}
-    with pytest.raises(ConfigError, match="world.buttons: .*for the camera"):
+    with pytest.raises(ConfigError, match=r"world\.buttons: .*for the camera"):
         parse_config(data)
     data["world"] = {"perception": "camera"}  # the paper's six: apart in hue
     assert parse_config(data).world.perception == "camera"

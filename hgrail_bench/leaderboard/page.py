@@ -41,6 +41,7 @@ from .suites import (
     suite_columns,
     suite_depths,
     suite_level,
+    suite_sizes,
 )
 from .tables import (
     DETAILS_SENTENCE,
@@ -312,7 +313,7 @@ def _suite_section(suite: Suite, entries: Sequence[Mapping[str, Any]]) -> list[s
     out.append(f"<p>{html.escape(describe_suite(suite))}.</p>")
     rule = f"{SUITE_RANKING_RULE} Numbers: {SUITE_METHOD}"
     out.append(f"<p><strong>Ranking.</strong> {_cell(rule)}</p>")
-    columns = suite_columns(suite_depths(entries))
+    columns = suite_columns(suite_depths(entries), suite_sizes(entries))
     tables, every = _track_tables(
         f"suite-{suite.name}",
         entries,

@@ -168,6 +168,11 @@ def _figures_of(entry: Mapping[str, Any]) -> dict[str, Any]:
             depth: {"tasks": len(v["tasks"]), "mean": _interval(v.get("mean"))}
             for depth, v in entry["by_depth"].items()
         }
+        if "by_size" in entry:  # worlds of several sizes
+            out["by_size"] = {
+                size: {"tasks": len(v["tasks"]), "mean": _interval(v.get("mean"))}
+                for size, v in entry["by_size"].items()
+            }
         summaries = list(entry["task_summaries"].values())
         out["over_tasks"] = {
             curve: {

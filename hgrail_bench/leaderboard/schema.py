@@ -59,10 +59,12 @@ OFFICIAL = {
     "exp1_robot": "exp1_robot.yaml",  # experiment 1 trained on the robot (robosuite's Baxter)
 }
 # Suites reported on the leaderboard, each scored across its tasks (hgrail_bench.leaderboard.
-# suites). Not random-dev: the development split is for tuning, and a leaderboard on it would
-# turn it into a test set.
+# suites). Not random-dev or hard-dev: a development split is for tuning, and a leaderboard on
+# it would turn it into a test set.
 OFFICIAL_SUITES = {
     "random-test": "suites/random-test.yaml",  # held-out random graphs, depths 1 to 5
+    "hard-test": "suites/hard-test.yaml",  # generated worlds of 8-12 buttons, depth 2-8
+    "scale": "suites/scale.yaml",  # one graph family at 6, 8, 10 and 12 buttons
 }
 DEFAULT_OFFICIAL_DIR = shipped_configs()  # a checkout's configs/, or a wheel's package data
 

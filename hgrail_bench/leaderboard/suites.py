@@ -309,7 +309,20 @@ def suite_aggregates(
         for depth, s in depths.items()
         if s.matrices
     }
-    return {"scores": scores, "final": final, "by_depth": by_depth}
+    out = {"scores": scores, "final": final, "by_depth": by_depth}
+    sizes = {task: str(c.task().n) for task, c in configs.items()}
+    if len(set(sizes.values())) > 1:  # a suite of worlds of several sizes (scale, hard-*)
+        finals = final_scores(runs, "task_competence")
+        per_size = {
+            row: {task: {sizes[task]: seeds} for task, seeds in by_task.items()}
+            for row, by_task in finals.items()
+        }
+        out["by_size"] = {
+            size: {"tasks": s.tasks, **aggregate.interval_estimates(s.matrices, bootstrap)[system]}
+            for size, s in aggregate.depth_scores(per_size, run.tasks).items()
+            if s.matrices
+        }
+    return out
 
 
 # -- the table --------------------------------------------------------------------------------
@@ -323,8 +336,10 @@ def describe_suite(suite: Suite) -> str:
         return "/".join(str(v) for v in dict.fromkeys(values))
 
     depths = sorted({graph_depth(g) for c in configs for _, g in c.task().schedule.entries})
+    sizes = sorted({c.task().n for c in configs})
+    worlds = f", worlds of {joined(sizes)} buttons" if len(sizes) > 1 else ""
     return (
-        f"{suite.purpose}: {len(configs)} tasks (graphs of depth {joined(depths)}), "
+        f"{suite.purpose}: {len(configs)} tasks (graphs of depth {joined(depths)}{worlds}), "
         f"{joined([c.protocol.epochs for c in configs])} epochs, at least "
         f"{joined([c.seeds for c in configs])} seeds per task, "
         f"{joined([c.backend for c in configs])} backend"
@@ -337,6 +352,13 @@ def suite_depths(entries: Sequence[Mapping[str, Any]]) -> dict[str, int]:
     return {d: found[d] for d in sorted(found, key=int)}
 
 
+def suite_sizes(entries: Sequence[Mapping[str, Any]]) -> dict[str, int]:
+    """Every world size (buttons) of the entries' aggregates, with how many tasks have it
+    (none for a suite of one size)."""
+    found = {n: len(v["tasks"]) for e in entries for n, v in e.get("by_size", {}).items()}
+    return {n: found[n] for n in sorted(found, key=int)}
+
+
 def _estimate_header(metric: str, statistic: str) -> str:
     return f"{METRICS[metric]}: {statistic} of final [95% CI]"
 
@@ -344,7 +366,9 @@ def _estimate_header(metric: str, statistic: str) -> str:
 SUITE_AUC_HEADER = "task competence: AUC, mean over tasks"
 
 
-def suite_columns(depths: Mapping[str, int]) -> list[Column]:
+def suite_columns(
+    depths: Mapping[str, int], sizes: Mapping[str, int] | None = None
+) -> list[Column]:
     """The suite table's columns, each header naming its metric and statistic; the Markdown
     table and the HTML page show the same."""
 
@@ -360,6 +384,12 @@ def suite_columns(depths: Mapping[str, int]) -> list[Column]:
             lambda e: format_interval(e["by_depth"].get(depth, {}).get("mean")),
         )
 
+    def at_size(size: str, tasks: int) -> Column:
+        return (
+            f"task competence: final in worlds of {size} buttons ({tasks} tasks), mean [95% CI]",
+            lambda e: format_interval(e.get("by_size", {}).get(size, {}).get("mean")),
+        )
+
     return [
         ("name", lambda e: e["name"]),
         ("system", lambda e: e["system"]),
@@ -370,6 +400,7 @@ def suite_columns(depths: Mapping[str, int]) -> list[Column]:
         estimate("task_competence", "IQM"),
         estimate("task_competence", "mean"),
         *[at_depth(depth, tasks) for depth, tasks in depths.items()],
+        *[at_size(size, tasks) for size, tasks in (sizes or {}).items()],
         (SUITE_AUC_HEADER, lambda e: f"{mean_over_tasks(e, 'auc'):.2f}"),
         estimate("skill_competence", "IQM"),
         estimate("skill_competence", "mean"),
@@ -434,14 +465,19 @@ SUITE_RANKINGS: dict[Track, TrackRanking] = {
 
 
 def suite_best_by_depth(entries: Sequence[Mapping[str, Any]]) -> dict[str, tuple[float, str]]:
-    """For each goal depth, the best mean final task competence of ``entries`` over the tasks
-    that have it, and the entry that has it (``name / system``)."""
+    """For each goal depth (and world size, keyed ``"N buttons"``), the best mean final task
+    competence of ``entries`` over the tasks that have it, and the entry that has it
+    (``name / system``)."""
     best: dict[str, tuple[float, str]] = {}
     for entry in entries:
-        for depth, found in entry["by_depth"].items():
+        found_at = {
+            **entry["by_depth"],
+            **{f"{n} buttons": v for n, v in entry.get("by_size", {}).items()},
+        }
+        for key, found in found_at.items():
             value = float(found["mean"].point)
-            if depth not in best or value > best[depth][0]:
-                best[depth] = (value, f"{entry['name']} / {entry['system']}")
+            if key not in best or value > best[key][0]:
+                best[key] = (value, f"{entry['name']} / {entry['system']}")
     return best
 
 
@@ -454,7 +490,7 @@ def suite_section(suite: Suite, entries: Sequence[Mapping[str, Any]]) -> list[st
     """The Markdown section of one official suite with entries: one table per track."""
     lines = [f"## Suite {suite.name}", "", describe_suite(suite) + ".", ""]
     lines += [f"{SUITE_RANKING_RULE} Numbers: {SUITE_METHOD}", ""]
-    columns = suite_columns(suite_depths(entries))
+    columns = suite_columns(suite_depths(entries), suite_sizes(entries))
     return lines + markdown_tables(
         entries,
         columns,

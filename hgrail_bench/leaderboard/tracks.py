@@ -253,30 +253,42 @@ def refuse_identical_seeds(system: str, runs: Sequence[Mapping[str, Any]], where
         raise UserError(where + deterministic_message(system, pair))
 
 
+def _problem_order(key: str) -> tuple[int, int]:
+    """Goal depths (``"3"``) first, then world sizes (``"12 buttons"``), each in order."""
+    return (0, int(key)) if key.isdigit() else (1, int(key.split()[0]))
+
+
 def unsolved_depths(
     best: Mapping[str, tuple[float, str]], level: float
 ) -> list[tuple[str, float, str]]:
-    """The goal depths that no entry solves: ``(depth, best final, its entry)`` for each depth
-    whose best final task competence is below ``level``.
+    """The goal depths (and world sizes, keyed ``"N buttons"``) that no entry solves:
+    ``(key, best final, its entry)`` for each whose best final task competence is below
+    ``level``.
 
     :param best: depth -> (the best final task competence of any entry there, that entry).
     :param level: what counts as solved (the threshold of epochs to 90%).
     """
     return [
-        (d, v, who) for d, (v, who) in sorted(best.items(), key=lambda i: int(i[0])) if v < level
+        (d, v, who)
+        for d, (v, who) in sorted(best.items(), key=lambda i: _problem_order(i[0]))
+        if v < level
     ]
 
 
+def _problem_label(key: str) -> str:
+    return f"depth {key}" if key.isdigit() else f"the worlds of {key}"
+
+
 def open_problems_line(track: Track, best: Mapping[str, tuple[float, str]], level: float) -> str:
-    """One sentence: which goal depths no entry of ``track`` solves (final below ``level``)."""
+    """One sentence: which goal depths (and world sizes) no entry of ``track`` solves (final
+    below ``level``)."""
     if not best:
         return ""
     open_ = unsolved_depths(best, level)
     if not open_:
-        return (
-            f"Open problems ({track}): none, every goal depth has an entry at {level:.1f} or above."
-        )
-    listed = "; ".join(f"depth {d} (best: {who} {v:.2f})" for d, v, who in open_)
+        what = "goal depth" if all(k.isdigit() for k in best) else "goal depth and world size"
+        return f"Open problems ({track}): none, every {what} has an entry at {level:.1f} or above."
+    listed = "; ".join(f"{_problem_label(d)} (best: {who} {v:.2f})" for d, v, who in open_)
     return (
         f"Open problems ({track}): no entry reaches {level:.1f} final task competence on the "
         f"goals of {listed}."
