@@ -4,8 +4,11 @@ A backend is a :class:`~hgrail_bench.envs.world.World` (``world.py``: ``reset``,
 ``perceive``, ``render``) plus what the rest of the suite needs to know about it, here and
 nowhere else: how to build it (its module imported only then: the robot's imports robosuite
 and MuJoCo, seconds), whether it steps many worlds at once, the name of its calibration, what
-recording frames asks of it, whether it needs an OpenGL library, its Gymnasium id and its
-rough speed. Adding a backend is one entry in :data:`BACKENDS` (``docs/development.md``).
+recording frames asks of it, whether it needs an OpenGL library, its Gymnasium id, its
+rough speed, and its part in the benchmark: the kinematic twin (whose figures need no
+calibration stamp), the transfer target (where a twin's final agents are re-evaluated),
+whether it has the ceiling camera. Adding a backend is one entry in :data:`BACKENDS`
+(``docs/development.md``).
 """
 
 from __future__ import annotations
@@ -41,6 +44,14 @@ class Backend:
     :param gym_id: its Gymnasium environment, registered as ``hgrail_bench/<gym_id>``.
     :param steps_per_s: world steps per second of one worker, whole protocol (training and
         evaluation): a rough figure for the budget warning of ``run``.
+    :param twin: the fast kinematic twin of the robot: its figures need no calibration stamp
+        (a submission trained on it names none; one trained on any other backend names the
+        calibration it was trained under), and ``bench --backend`` times it as the twin.
+    :param transfer_target: where a twin's final agents are re-evaluated for a transfer score
+        (``leaderboard/transfer.py``; ``bench --backend`` measures the twin's fidelity to
+        it); exactly one backend is (:func:`transfer_backend`).
+    :param camera: it has the ceiling RGB-D camera, so a config may ask for
+        ``world.perception: camera``.
     """
 
     make: WorldFactory
@@ -51,6 +62,9 @@ class Backend:
     steps_per_s: float
     render_kwargs: Mapping[str, Any] = field(default_factory=dict)
     needs_gl: bool = False
+    twin: bool = False
+    transfer_target: bool = False
+    camera: bool = False
 
 
 def _kinematic(task: ButtonTask, batch_size: int, **kwargs: Any) -> World:
@@ -75,6 +89,7 @@ BACKENDS: dict[str, Backend] = {
         calibration_before_names="point-wrist-1",
         gym_id="Buttons-v0",
         steps_per_s=1300.0,
+        twin=True,
     ),
     # the robosuite Baxter (baxter.py): what presses (the stylus), the caps, the press window,
     # the press rule's release, the arm's posture and the controller's defaults; runs made
@@ -92,6 +107,8 @@ BACKENDS: dict[str, Backend] = {
         steps_per_s=158.0,
         render_kwargs={"render": True},
         needs_gl=True,
+        transfer_target=True,
+        camera=True,
     ),
 }
 
@@ -111,6 +128,24 @@ def backend(name: str) -> Backend:
     if name not in BACKENDS:
         raise ValueError(f"unknown backend {name!r} (known: {', '.join(BACKENDS)})")
     return BACKENDS[name]
+
+
+def transfer_backend() -> str:
+    """The name of the backend a twin's final agents are re-evaluated on for a transfer
+    score: the one entry of :data:`BACKENDS` with ``transfer_target``."""
+    (name,) = (name for name, spec in BACKENDS.items() if spec.transfer_target)
+    return name
+
+
+def twin_backend() -> str:
+    """The name of the kinematic twin: the one entry of :data:`BACKENDS` with ``twin``."""
+    (name,) = (name for name, spec in BACKENDS.items() if spec.twin)
+    return name
+
+
+def camera_backends() -> list[str]:
+    """The names of the backends that have the ceiling camera (``camera``)."""
+    return [name for name, spec in BACKENDS.items() if spec.camera]
 
 
 def make_world(task: ButtonTask, name: str, batch_size: int = 1, **kwargs: Any) -> World:

@@ -10,7 +10,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from .backends import make_world
+from .backends import camera_backends, make_world
 from .task import PRESET_GRAPHS, ButtonTask, Graph, Schedule
 from .world import Perception, observation_size
 
@@ -82,8 +82,9 @@ class ButtonsEnv(gym.Env[Any, np.ndarray]):
             perception = "camera" if obs_mode == "rgbd" else "simulator"
         if perception not in ("simulator", "camera"):
             raise ValueError(f"perception must be 'simulator' or 'camera', not {perception!r}")
-        if perception == "camera" and backend != "robosuite":
-            raise ValueError("perception='camera' is the robot's (backend='robosuite')")
+        if perception == "camera" and backend not in camera_backends():
+            robot = " or ".join(repr(name) for name in camera_backends())
+            raise ValueError(f"perception='camera' is the robot's (backend={robot})")
         if obs_mode == "rgbd" and perception != "camera":
             raise ValueError("obs_mode='rgbd' is the camera's pixels: perception='camera'")
         if goal is not None and goal not in names:

@@ -24,9 +24,8 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from .backends import make_world
+from .backends import camera_backends, make_world
 from .gym_env import GraphSpec, _graph
-from .kinematic import KinematicWorld
 from .task import ButtonTask, Schedule
 from .world import ObsMode, Perception, World, observation_size
 
@@ -153,13 +152,11 @@ class ButtonWorldEnv(EnvBase):
         self.max_steps = max_steps
         kwargs = dict(backend_kwargs or {})
         if perception == "camera":
-            if backend != "robosuite":
-                raise ValueError("perception='camera' is the robot's (backend='robosuite')")
+            if backend not in camera_backends():
+                robot = " or ".join(repr(name) for name in camera_backends())
+                raise ValueError(f"perception='camera' is the robot's (backend={robot})")
             kwargs["perception"] = "camera"
-        if backend == "kinematic" and not kwargs:
-            self.world: World = KinematicWorld(self.task, batch_size)
-        else:
-            self.world = make_world(self.task, backend, batch_size, **kwargs)
+        self.world: World = make_world(self.task, backend, batch_size, **kwargs)
         self.enter_epoch(epoch)
         fixed = -1 if goal in (None, RANDOM_GOAL) else names.index(goal)
         self.goals = np.full(batch_size, fixed, dtype=np.int64)

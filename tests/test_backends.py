@@ -11,7 +11,14 @@ import gymnasium as gym
 import pytest
 
 from hgrail_bench.cli.main import build_parser
-from hgrail_bench.envs.backends import BACKENDS, backend, make_world
+from hgrail_bench.envs.backends import (
+    BACKENDS,
+    backend,
+    camera_backends,
+    make_world,
+    transfer_backend,
+    twin_backend,
+)
 from hgrail_bench.envs.calibration import backend_calibration, stored_calibration
 from hgrail_bench.envs.task import ButtonTask
 from hgrail_bench.harness.config import ConfigError, RunConfig, parse_config
@@ -30,9 +37,10 @@ def test_every_backend_is_a_gymnasium_environment_and_a_command_line_choice() ->
     for name, spec in BACKENDS.items():
         registered = gym.spec(f"hgrail_bench/{spec.gym_id}")
         assert registered.kwargs == {"backend": name}
-    for command in (["run", "quickstart"], ["evaluate", "somewhere"]):
+    for command in (["run", "quickstart"], ["evaluate", "somewhere"], ["bench"]):
         args = build_parser().parse_args([*command, "--backend", "robosuite"])
         assert args.backend == "robosuite"
+    assert build_parser().parse_args(["bench"]).backend == "kinematic"  # the twin
     assert STATED_STEPS_PER_S == {"kinematic": 1300.0, "robosuite": 158.0}
 
 
@@ -42,6 +50,17 @@ def test_calibrations_come_from_the_entries() -> None:
     assert stored_calibration("robosuite", None) == "fingers-2026-12-13"
     assert stored_calibration("kinematic", None) == "point-wrist-1"
     assert stored_calibration("robosuite", "older") == "older"
+
+
+def test_the_twin_the_transfer_target_and_the_camera_are_the_entries_flags() -> None:
+    """Which backend is the twin (its figures need no calibration stamp), which one a twin's
+    agents are re-evaluated on, and which have the camera: read from the entries, once each."""
+    assert twin_backend() == "kinematic" and transfer_backend() == "robosuite"
+    assert camera_backends() == ["robosuite"]
+    with pytest.raises(
+        ConfigError, match=r"camera is the robot's \(backend: robosuite\), not the tw"
+    ):
+        parse_config({"world": {"perception": "camera"}, "systems": {"random": {}}})
 
 
 def test_worlds_are_built_by_name() -> None:

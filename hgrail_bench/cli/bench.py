@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from ..envs.backends import BACKENDS, transfer_backend, twin_backend
 from ..errors import UserError
 from .common import Subcommands, check_gl, positive
 
@@ -15,9 +16,10 @@ from .common import Subcommands, check_gl, positive
 def cmd_bench(args: argparse.Namespace) -> None:
     from ..harness.progress import Progress
 
+    robot = transfer_backend()  # the robot, whose bench also measures the twin's fidelity
     other_bench = args.runs or args.learners or args.torchrl or args.sb3 or args.isolation
-    if args.release_steps is not None and (other_bench or args.backend != "robosuite"):
-        raise UserError("--release-steps is an option of the robot bench (--backend robosuite)")
+    if args.release_steps is not None and (other_bench or args.backend != robot):
+        raise UserError(f"--release-steps is an option of the robot bench (--backend {robot})")
     if args.runs:
         from ..leaderboard.results_docs import matches_text
 
@@ -84,7 +86,7 @@ def cmd_bench(args: argparse.Namespace) -> None:
                 for name, timed in result["systems"].items()
             ),
         ]
-    elif args.backend == "kinematic":
+    elif BACKENDS[args.backend].twin:
         from ..analysis.bench import KINEMATIC_TIMINGS, bench_kinematic
 
         result = bench_kinematic(
@@ -97,10 +99,15 @@ def cmd_bench(args: argparse.Namespace) -> None:
             f"batched world (batch {result['batch']}): {result['batched_steps_per_s']:,} "
             "steps/s (target 2,000,000)",
         ]
+    elif args.backend != robot:
+        raise UserError(
+            f"bench --backend {args.backend}: there is no bench of this backend (the twin's and "
+            f"the robot's are, --backend {twin_backend()} and --backend {robot})"
+        )
     elif args.camera:
-        if args.backend != "robosuite" or args.release_steps is not None:
-            raise UserError("--camera is an option of the robot bench (--backend robosuite)")
-        check_gl(["robosuite"])
+        if args.release_steps is not None:
+            raise UserError(f"--camera is an option of the robot bench (--backend {robot})")
+        check_gl([robot])
         from ..analysis.bench_camera import bench_camera
 
         result = bench_camera(
@@ -109,12 +116,12 @@ def cmd_bench(args: argparse.Namespace) -> None:
         )
         lines = _camera_lines(result)
     else:
-        check_gl(["robosuite"])
+        check_gl([robot])
         from ..analysis.bench_robot import bench_robosuite
 
         result = bench_robosuite(
             steps=args.steps,
-            progress=Progress("bench --backend robosuite", 4, "timings"),
+            progress=Progress(f"bench --backend {robot}", 4, "timings"),
             release_steps=args.release_steps,
         )
         lines = [f"{key}: {value}" for key, value in result.items()]
@@ -202,8 +209,8 @@ def add_bench(sub: Subcommands) -> None:
     p = sub.add_parser("bench", help="speed of a backend")
     p.add_argument(
         "--backend",
-        choices=["kinematic", "robosuite"],
-        default="kinematic",
+        choices=list(BACKENDS),
+        default=twin_backend(),
         help="which backend to time (default: %(default)s)",
     )
     p.add_argument("--batch", type=positive, default=4096, help="batch of the batched world")

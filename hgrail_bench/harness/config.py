@@ -23,7 +23,7 @@ from pydantic import (
 )
 
 from ..agents.base import interface_problem, params_problem
-from ..envs.backends import BackendName
+from ..envs.backends import BACKENDS, BackendName, camera_backends
 from ..envs.task import (
     DEFAULT_HOME,
     DEFAULT_POSITIONS,
@@ -434,9 +434,11 @@ def parse_config(
     except ValidationError as error:
         raise _first_problem(error, model=RunConfig) from None
     _check_world(config.world)
-    if config.world.perception == "camera" and config.backend != "robosuite":
+    if config.world.perception == "camera" and config.backend not in camera_backends():
+        robot = " or ".join(camera_backends())
+        other = "the twin's" if BACKENDS[config.backend].twin else f"the {config.backend} backend's"
         raise ConfigError(
-            "world.perception", "camera is the robot's (backend: robosuite), not the twin's"
+            "world.perception", f"camera is the robot's (backend: {robot}), not {other}"
         )
     if resolve_systems:
         config.systems = _check_systems(config, sandboxed)

@@ -41,6 +41,7 @@ from ..analysis.report import (
     load_run_config,
 )
 from ..analysis.suite_report import is_suite_dir
+from ..envs.backends import BACKENDS
 from ..envs.calibration import backend_calibration, stored_calibration
 from ..errors import UserError
 from ..harness import untrusted
@@ -191,7 +192,7 @@ def submit(
         "runs": finished,
         "code": run_code(run_dir, config, system),
     }
-    if config.backend != "kinematic":  # a robot run's figures hold for its calibration only
+    if not BACKENDS[config.backend].twin:  # a robot run's figures hold for its calibration only
         submission["calibration"] = stored_calibration(config.backend, manifest.get("calibration"))
     # the final agents evaluated on the robot (hgrail-bench evaluate --backend robosuite)
     seeds = [run["seed_index"] for run in finished]
@@ -485,7 +486,7 @@ def _verify_protocol(
 def _calibration_problem(config: RunConfig, data: Mapping[str, Any]) -> str | None:
     """Why a robot entry's calibration (the robot's model and its settings) is not the one the
     official protocol is scored under, or ``None``; a twin entry names none."""
-    if config.backend == "kinematic":
+    if BACKENDS[config.backend].twin:
         return None if "calibration" not in data else "calibration: a twin entry names none"
     stated = data.get("calibration")
     official = backend_calibration(config.backend)

@@ -19,6 +19,7 @@ from typing import Any
 
 from pydantic import ValidationError
 
+from ..envs.backends import transfer_backend
 from ..envs.calibration import backend_calibration, stored_calibration
 from ..errors import UserError
 from ..harness.config import RunConfig
@@ -27,8 +28,6 @@ from ..harness.runner import RunDir, Unit
 from ..harness.storage import load_json
 from ..records import Problem, SeedEvaluation, TransferBlock, first_problem
 
-#: where a transfer score is measured
-TRANSFER_BACKEND = "robosuite"
 #: the keys of a submission's ``transfer`` block and of each of its seeds (the models')
 BLOCK_KEYS = frozenset(TransferBlock.model_fields)
 SEED_KEYS = frozenset(SeedEvaluation.model_fields)
@@ -36,7 +35,7 @@ SEED_KEYS = frozenset(SeedEvaluation.model_fields)
 
 def official_calibration() -> str:
     """The robot calibration a transfer score must have been measured under to be shown."""
-    return backend_calibration(TRANSFER_BACKEND)
+    return backend_calibration(transfer_backend())
 
 
 def block_from_run(root: Path, config: RunConfig, system: str, seeds: Sequence[int]) -> Any:
@@ -45,12 +44,13 @@ def block_from_run(root: Path, config: RunConfig, system: str, seeds: Sequence[i
 
     :raises UserError: when only some seeds are evaluated there, or under another calibration.
     """
-    if config.backend == TRANSFER_BACKEND:
+    robot = transfer_backend()
+    if config.backend == robot:
         return None
     run_dir = RunDir(root)
-    paths = [run_dir.evaluation(TRANSFER_BACKEND, Unit(system, k)) for k in seeds]
+    paths = [run_dir.evaluation(robot, Unit(system, k)) for k in seeds]
     present = [path for path in paths if path.exists()]
-    redo = f"hgrail-bench evaluate {root} --backend {TRANSFER_BACKEND} --systems {system}"
+    redo = f"hgrail-bench evaluate {root} --backend {robot} --systems {system}"
     if not present:
         return None
     if len(present) < len(paths):
@@ -69,7 +69,7 @@ def block_from_run(root: Path, config: RunConfig, system: str, seeds: Sequence[i
                 f"{official!r}: `{redo}` redoes it"
             )
         block_seeds.append({key: stored[key] for key in sorted(SEED_KEYS)})
-    return {"backend": TRANSFER_BACKEND, "calibration": official, "seeds": block_seeds}
+    return {"backend": robot, "calibration": official, "seeds": block_seeds}
 
 
 def check_block(block: Any, config: RunConfig, runs: Sequence[Mapping[str, Any]]) -> str | None:
@@ -78,15 +78,16 @@ def check_block(block: Any, config: RunConfig, runs: Sequence[Mapping[str, Any]]
     outcomes, ints and strings where it writes them), then one entry per submitted seed in
     the same order, at the last epoch, one outcome per goal, competences that are the
     outcomes' means."""
-    if config.backend == TRANSFER_BACKEND:
+    robot = transfer_backend()
+    if config.backend == robot:
         return "transfer: the entry was trained on the robot; a transfer score is for twin runs"
     goals = len(config.world.buttons)
     try:
         checked = TransferBlock.model_validate(block)
     except ValidationError as error:
         return _shape_problem(first_problem(error, TransferBlock, {"goals": goals}))
-    if checked.backend != TRANSFER_BACKEND:
-        return f"transfer.backend is {checked.backend!r}, not {TRANSFER_BACKEND!r}"
+    if checked.backend != robot:
+        return f"transfer.backend is {checked.backend!r}, not {robot!r}"
     if len(checked.seeds) != len(runs):
         return f"transfer.seeds does not hold one evaluation per submitted seed ({len(runs)})"
     for index, (seed, run) in enumerate(zip(checked.seeds, runs, strict=True)):
@@ -161,7 +162,7 @@ def reevaluate(
 ) -> dict[str, Any]:
     """A re-run seed's final agent evaluated on the robot: its transfer block entry."""
     epoch, result = evaluate_final(
-        config, system, seed_index, final_state, TRANSFER_BACKEND, isolated
+        config, system, seed_index, final_state, transfer_backend(), isolated
     )
     return seed_result(seed_index, epoch, result)
 
@@ -179,7 +180,7 @@ def has_scores(entries: Sequence[Mapping[str, Any]]) -> bool:
 def shows_robot(reference: RunConfig) -> bool:
     """Whether a protocol's section shows the robot's calibration, fidelity and picture: the
     protocol is trained on the robot (a twin protocol's transfer scores point there)."""
-    return reference.backend == TRANSFER_BACKEND
+    return reference.backend == transfer_backend()
 
 
 def robot_protocol(official: Mapping[str, RunConfig]) -> str | None:
