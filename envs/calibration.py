@@ -5,7 +5,13 @@ does with an action changes."""
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from typing import Any
+
 from .backends import backend
+
+#: the key of a run's ``manifest.json`` and of an evaluation's file that holds the calibration
+CALIBRATION_KEY = "calibration"
 
 
 def backend_calibration(name: str) -> str:
@@ -13,9 +19,15 @@ def backend_calibration(name: str) -> str:
     return backend(name).calibration
 
 
-def stored_calibration(name: str, stored: str | None) -> str:
-    """The calibration a result was made under: ``stored``, or for results that store none
-    (made before names were stored), the robot's fingers or the kinematic world as it is."""
-    if stored is not None:
-        return stored
-    return backend(name).calibration_before_names
+def calibration_of(stored: Mapping[str, Any], name: str) -> str:
+    """The calibration of backend ``name`` that a stored result was made under: what it holds
+    under :data:`CALIBRATION_KEY`, or for a result that holds none (made before names were
+    stored) the entry's ``calibration_before_names`` (the robot's fingers, the kinematic
+    world as it is).
+
+    :param stored: a run's ``manifest.json`` or an evaluation's file
+        (``evaluations/<backend>/<system>/seed_<k>.json``), as JSON read it.
+    :param name: the backend it was made on: the run's (its config's), the evaluation's own.
+    """
+    held: str | None = stored.get(CALIBRATION_KEY)
+    return backend(name).calibration_before_names if held is None else held

@@ -19,7 +19,7 @@ from hgrail_bench.envs.backends import (
     transfer_backend,
     twin_backend,
 )
-from hgrail_bench.envs.calibration import backend_calibration, stored_calibration
+from hgrail_bench.envs.calibration import backend_calibration, calibration_of
 from hgrail_bench.envs.task import ButtonTask
 from hgrail_bench.harness.config import ConfigError, RunConfig, parse_config
 from hgrail_bench.harness.protocol import make_eval_world
@@ -47,9 +47,10 @@ def test_every_backend_is_a_gymnasium_environment_and_a_command_line_choice() ->
 def test_calibrations_come_from_the_entries() -> None:
     assert backend_calibration("kinematic") == "point-wrist-1"
     assert backend_calibration("robosuite") == "stylus-2026-12-24"
-    assert stored_calibration("robosuite", None) == "fingers-2026-12-13"
-    assert stored_calibration("kinematic", None) == "point-wrist-1"
-    assert stored_calibration("robosuite", "older") == "older"
+    # a manifest or an evaluation made before names were stored holds none
+    assert calibration_of({}, "robosuite") == "fingers-2026-12-13"
+    assert calibration_of({"config_hash": "0"}, "kinematic") == "point-wrist-1"
+    assert calibration_of({"calibration": "older"}, "robosuite") == "older"
 
 
 def test_the_twin_the_transfer_target_and_the_camera_are_the_entries_flags() -> None:

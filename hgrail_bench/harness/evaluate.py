@@ -17,7 +17,7 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from ..envs.calibration import backend_calibration, stored_calibration
+from ..envs.calibration import backend_calibration, calibration_of
 from ..errors import UserError
 from ..records import SeedEvaluation, StoredEvaluation
 from .config import RunConfig, parse_config
@@ -223,7 +223,7 @@ def _current(path: Path, calibration: str) -> bool:
     if not path.exists():
         return False
     stored = load_json(path)
-    return stored_calibration(stored["backend"], stored.get("calibration")) == calibration
+    return calibration_of(stored, stored["backend"]) == calibration
 
 
 def retention_table(results: dict[str, list[dict[str, Any]]]) -> list[dict[str, Any]]:

@@ -47,7 +47,7 @@ import yaml
 from .. import kernels
 from ..agents.seed_batch import BATCHER
 from ..envs.backends import BACKENDS
-from ..envs.calibration import backend_calibration, stored_calibration
+from ..envs.calibration import CALIBRATION_KEY, backend_calibration, calibration_of
 from ..errors import UserError, one_line
 from ..records import RunRecord
 from .config import RunConfig, first_difference, parse_config
@@ -249,7 +249,7 @@ class RunDir:
                 "cpu": cpu_identity(),  # which SIMD kernels computed the floats
                 "kernels": kernels.active(),  # the learners' NumPy or compiled path
                 "mkl_cbwr": os.environ.get("MKL_CBWR"),  # torch's MKL branch (docs/trust.md)
-                "calibration": backend_calibration(config.backend),
+                CALIBRATION_KEY: backend_calibration(config.backend),
                 # what code each system is (an outside system's distribution and commit)
                 "systems": {
                     name: {"type": config.system_type(name), "code": config.system_code(name)}
@@ -317,7 +317,7 @@ class RunDir:
             return  # no manifest to say otherwise (a run directory older than manifests)
         except (OSError, ValueError) as error:  # before any work, not at its end
             raise damaged_manifest(self.root / "manifest.json", error) from None
-        held = stored_calibration(backend, manifest.get("calibration"))
+        held = calibration_of(manifest, backend)
         if held != backend_calibration(backend):
             raise UserError(
                 f"{self.root} was run under the {backend} calibration {held!r}, this code has "

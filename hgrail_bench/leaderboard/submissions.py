@@ -42,7 +42,7 @@ from ..analysis.report import (
 )
 from ..analysis.suite_report import is_suite_dir
 from ..envs.backends import BACKENDS
-from ..envs.calibration import backend_calibration, stored_calibration
+from ..envs.calibration import backend_calibration, calibration_of
 from ..errors import UserError
 from ..harness import untrusted
 from ..harness.config import RunConfig, parse_config
@@ -193,7 +193,7 @@ def submit(
         "code": run_code(run_dir, config, system),
     }
     if not BACKENDS[config.backend].twin:  # a robot run's figures hold for its calibration only
-        submission["calibration"] = stored_calibration(config.backend, manifest.get("calibration"))
+        submission["calibration"] = calibration_of(manifest, config.backend)
     # the final agents evaluated on the robot (hgrail-bench evaluate --backend robosuite)
     seeds = [run["seed_index"] for run in finished]
     if (transfer := block_from_run(run_dir, config, system, seeds)) is not None:

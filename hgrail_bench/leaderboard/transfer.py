@@ -20,7 +20,7 @@ from typing import Any
 from pydantic import ValidationError
 
 from ..envs.backends import transfer_backend
-from ..envs.calibration import backend_calibration, stored_calibration
+from ..envs.calibration import backend_calibration, calibration_of
 from ..errors import UserError
 from ..harness.config import RunConfig
 from ..harness.evaluate import evaluate_final, seed_result
@@ -62,7 +62,7 @@ def block_from_run(root: Path, config: RunConfig, system: str, seeds: Sequence[i
     block_seeds = []
     for path in paths:
         stored = load_json(path)
-        calibration = stored_calibration(stored["backend"], stored.get("calibration"))
+        calibration = calibration_of(stored, stored["backend"])
         if calibration != official:
             raise UserError(
                 f"{path} was evaluated under robot calibration {calibration!r}, not today's "
