@@ -6,12 +6,19 @@ from .backends import BACKENDS
 from .gym_env import ButtonsEnv, make_world
 from .kinematic import KinematicWorld
 from .robosuite_quiet import quiet_robosuite_startup
-from .task import PRESET_GRAPHS, ButtonTask, Graph, GraphError, Schedule, apply_presses
+from .task import (
+    EPOCH_STEPS,
+    PRESET_GRAPHS,
+    TRIALS_PER_EPOCH,
+    ButtonTask,
+    Graph,
+    GraphError,
+    Schedule,
+    apply_presses,
+)
 from .world import Perception, World, observation_size
 
 quiet_robosuite_startup()  # before any robosuite import (the robot backend, bench_robot)
-
-EPOCH_STEPS = 8 * 70  # K trials of T steps: one epoch of the protocol
 
 for _backend, _spec in BACKENDS.items():
     if f"hgrail_bench/{_spec.gym_id}" not in registry:
@@ -25,7 +32,7 @@ if "hgrail_bench/ButtonOptions-v0" not in registry:
     register(
         id="hgrail_bench/ButtonOptions-v0",
         entry_point="hgrail_bench.envs.options:ButtonOptionsEnv",
-        max_episode_steps=8,  # K trials: one epoch
+        max_episode_steps=TRIALS_PER_EPOCH,  # K trials: one epoch
     )
 
 __all__ = [

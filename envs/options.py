@@ -20,6 +20,7 @@ from gymnasium import spaces
 # "Layers"); envs/__init__.py registers it by name, so importing the world does not import it.
 from ..agents.option_skills import Skill, as_skill
 from .gym_env import ButtonsEnv
+from .task import TRIAL_STEPS
 from .world import Perception
 
 
@@ -67,7 +68,7 @@ class ButtonOptionsEnv(gym.Env[np.ndarray, np.int64]):
     def __init__(
         self,
         skills: Skill | Any | None = None,
-        trial_steps: int = 70,
+        trial_steps: int = TRIAL_STEPS,
         goal: str | None = None,
         reward: Literal["sum", "discounted"] = "sum",
         gamma: float = 0.99,

@@ -25,6 +25,15 @@ DEFAULT_POSITIONS: dict[str, tuple[float, float, float]] = {
 }
 DEFAULT_HOME: tuple[float, float, float] = (0.02, -0.22, 0.98)
 
+# The protocol's epoch, defined here once: the configs' defaults (``harness/config.py``,
+# ``ProtocolConfig``) and the episodes of the Gymnasium and TorchRL environments.
+#: K: the trials of an epoch
+TRIALS_PER_EPOCH = 8
+#: T: the control steps after which a trial times out
+TRIAL_STEPS = 70
+#: one epoch's control steps at most: K trials of T steps
+EPOCH_STEPS = TRIALS_PER_EPOCH * TRIAL_STEPS
+
 # The paper's figure is not available; these follow its text (DESIGN.md section 3).
 PRESET_GRAPHS: dict[str, dict[str, list[str]]] = {
     "G1": {

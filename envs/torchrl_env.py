@@ -26,7 +26,7 @@ from torchrl.envs import EnvBase
 
 from .backends import camera_backends, make_world
 from .gym_env import GraphSpec, _graph
-from .task import ButtonTask, Schedule
+from .task import EPOCH_STEPS, TRIAL_STEPS, TRIALS_PER_EPOCH, ButtonTask, Schedule
 from .world import ObsMode, Perception, World, observation_size
 
 #: a batched skill: (goals ``(B,)`` int, perception of the ``B`` worlds) -> actions ``(B, 3)``
@@ -123,7 +123,7 @@ class ButtonWorldEnv(EnvBase):
         graph: GraphSpec = "G1",
         goal: str | None = None,
         obs_mode: ObsMode = "paper",
-        max_steps: int = 560,
+        max_steps: int = EPOCH_STEPS,
         task: ButtonTask | None = None,
         epoch: int = 0,
         trials_per_reset: int = 1,
@@ -303,8 +303,8 @@ class ButtonOptionsTorchEnv(EnvBase):
         self,
         batch_size: int = 256,
         skills: BatchedSkill | None = None,
-        trial_steps: int = 70,
-        trials: int = 8,
+        trial_steps: int = TRIAL_STEPS,
+        trials: int = TRIALS_PER_EPOCH,
         goal: str | None = None,
         reward: Literal["sum", "discounted"] = "sum",
         gamma: float = 0.99,

@@ -28,6 +28,8 @@ from ..envs.task import (
     DEFAULT_HOME,
     DEFAULT_POSITIONS,
     PRESET_GRAPHS,
+    TRIAL_STEPS,
+    TRIALS_PER_EPOCH,
     ButtonTask,
     Graph,
     GraphError,
@@ -140,8 +142,12 @@ class ProtocolConfig(StrictModel):
     """The common protocol: identical budgets for every system."""
 
     epochs: int = Field(default=500, gt=0, description="training epochs per run")
-    trials_per_epoch: int = Field(default=8, gt=0, description="K: trials in an epoch")
-    trial_steps: int = Field(default=70, gt=0, description="T: steps before a trial times out")
+    trials_per_epoch: int = Field(
+        default=TRIALS_PER_EPOCH, gt=0, description="K: trials in an epoch"
+    )
+    trial_steps: int = Field(
+        default=TRIAL_STEPS, gt=0, description="T: steps before a trial times out"
+    )
     eval_every: int = Field(default=10, gt=0, description="epochs between evaluations")
     skill_context: Literal["ancestors", "preconditions"] = Field(
         default="ancestors",

@@ -51,7 +51,7 @@ from ..agents.base import (
     perceived,
 )
 from ..envs.kinematic import KinematicWorld
-from ..envs.task import ButtonTask, Graph, Schedule
+from ..envs.task import TRIAL_STEPS, TRIALS_PER_EPOCH, ButtonTask, Graph, Schedule
 from ..errors import UserError, one_line
 from ..harness.config import RunConfig, parse_config
 from ..harness.protocol import GoalOutOfRange, UnitRun, action_problem, build_agent
@@ -485,11 +485,11 @@ TRACK_SEEDS = 5
 
 
 def _track_config(spec: str, params: Mapping[str, Any]) -> RunConfig:
-    """The first evaluation as the official protocols run it: K = 8 trials of T = 70 steps."""
+    """The first evaluation as the official protocols run it: K = 8 trials of T = 70 steps
+    (the protocol's, ``envs/task.py``)."""
     config = _config(spec, params)
-    protocol = config.protocol.model_copy(
-        update={"epochs": 1, "trials_per_epoch": 8, "trial_steps": 70, "eval_every": 1}
-    )
+    epoch = {"trials_per_epoch": TRIALS_PER_EPOCH, "trial_steps": TRIAL_STEPS}
+    protocol = config.protocol.model_copy(update={"epochs": 1, **epoch, "eval_every": 1})
     return config.model_copy(update={"protocol": protocol, "seeds": TRACK_SEEDS})
 
 
@@ -519,7 +519,7 @@ def track_report(system: str | type[Agent], params: Mapping[str, Any] | None = N
         f"track: declares scripted motion: {format_scripted(scripted)}; perception: "
         f"{format_perception(cls.perception)}; privileged: {', '.join(cls.privileged) or 'no'}",
         f"track: skill competence at the first evaluation (epoch 0, {TRACK_SEEDS} seeds, "
-        f"T = 70): {first:.2f} (learnt skills admit at most {LEARNT_SKILL_BOUND:.2f})",
+        f"T = {TRIAL_STEPS}): {first:.2f} (learnt skills admit at most {LEARNT_SKILL_BOUND:.2f})",
         f"track: the leaderboard will put it in {track} ({reason(track, scripted, first)})",
     ]
     if track == LEARNT and (":" in spec or spec not in registry.TARGETS):
