@@ -10,6 +10,14 @@ multiply-adds; NumPy has its own ``exp`` and ``tanh``, and so do these kernels: 
 in plain arithmetic, :func:`_tanh`, that runs in SIMD lanes), not in what is computed.
 ``error_model="numpy"``: a float division by zero gives inf or NaN rather than raising,
 which is what lets the loops run in SIMD lanes (it changes no value).
+
+The compiled trial's hooks: ``harness/compiled_trial.py`` runs a utility-model system's
+training trial and an evaluation's trials as one numba loop over the kinematic world, and
+the agent's part of each step is this module's, through three public names: :func:`act_kernel`
+(the action choice of ``UtilitySkills.act``), :func:`observe_kernel` (a training
+transition's bookkeeping, ``UtilitySystem._observe_skill``) and :func:`act_arguments` (what
+:func:`act_kernel` reads of the agent). What the loop hands back to the agent goes through
+``UtilitySystem.observe_compiled_steps``.
 """
 
 from __future__ import annotations
@@ -172,7 +180,7 @@ def _logits(x, w1, bias, w2, b2, inverse_scale, scale_first, pre, out):  # type:
 
 
 @njit(cache=True, error_model="numpy")
-def _act(  # type: ignore[no-untyped-def]
+def act_kernel(  # type: ignore[no-untyped-def]
     distances, cands, lit, goals, traces, wm, skill, uniforms, skip, predicted, actions, chosen
 ):
     """``WorldModel.predict``, ``UtilitySkills._logits`` and the choice of
@@ -235,6 +243,19 @@ def _softmax_choice(logits, uniform, temperature):  # type: ignore[no-untyped-de
     return below
 
 
+def act_arguments(
+    skills: UtilitySkills, world_model: WorldModel
+) -> tuple[tuple[object, ...], tuple[object, ...], np.ndarray]:
+    """What :func:`act_kernel` reads of a utility-model system, as its ``wm``, ``skill`` and
+    ``traces`` arguments: the world model's network, distance scale and step size; the
+    skills' networks, inverse distance scale, context flag and temperature; the skills'
+    trace counts (the arrays are the agent's own, not copies)."""
+    p = skills.params
+    wm = (*world_model.net.params, world_model.params.distance_scale, world_model.step_size)
+    skill = (*skills.nets.params, 1.0 / p.distance_scale, skills.context, p.temperature)
+    return wm, skill, skills.pos_size
+
+
 def act(
     skills: UtilitySkills,
     goals: np.ndarray,
@@ -253,18 +274,18 @@ def act(
     batch = len(goals)
     cands = rng.uniform(-1.0, 1.0, size=(batch, p.candidates, 3))
     uniforms = rng.random(batch) if explore and p.selection == "softmax" else _NO_DRAWS
-    wm = (*world_model.net.params, world_model.params.distance_scale, world_model.step_size)
-    skill = (*skills.nets.params, 1.0 / p.distance_scale, skills.context, p.temperature)
+    wm, skill, traces = act_arguments(skills, world_model)
     predicted = np.empty((batch, p.candidates, skills.n))
     actions, chosen = np.zeros((batch, 3)), np.empty(batch, dtype=np.int64)
-    traces = skills.pos_size
     if idle is None:
         if (skip := _NO_SKIP.get(batch)) is None:
             skip = _NO_SKIP[batch] = np.zeros(batch, dtype=bool)
     else:
         skip = idle & (traces[goals] > 0) if explore else idle
     outputs = (predicted, actions, chosen)
-    fallbacks = _act(distances, cands, lit, goals, traces, wm, skill, uniforms, skip, *outputs)
+    fallbacks = act_kernel(
+        distances, cands, lit, goals, traces, wm, skill, uniforms, skip, *outputs
+    )
     if fallbacks:
         for b in np.flatnonzero(chosen < 0):
             if skip[b]:  # not exploring: a fallback is one uniform draw, whatever it computed
@@ -460,7 +481,7 @@ def add_transition(
 
 
 @njit(cache=True, error_model="numpy")
-def _observe(
+def observe_kernel(
     inputs,
     targets,
     row,
@@ -506,7 +527,7 @@ def observe(
     returns the skill's inputs for the next distances in the context ``lit``."""
     buffer = model.params.buffer
     features = np.empty(2 * skills.n if skills.context else skills.n)
-    _observe(
+    observe_kernel(
         model.inputs,
         model.targets,
         model.writes % buffer,

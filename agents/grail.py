@@ -192,10 +192,25 @@ class UtilitySystem(GrailSystem):
             self._inputs.append(self.skills.features(d_next, perception.lit[0]))
             self.skills.remember(goal, d_next)
         if self.params.skills.hindsight and activated.any():
-            others = activated.copy()
-            others[goal] = False  # the running skill learns at the end of its trial
-            for b in np.flatnonzero(others):
-                self.skills.learn(int(b), np.array(self._inputs), True, self.rng)
+            self._learn_in_hindsight(goal, activated)
+
+    def observe_compiled_steps(self, goal: int, inputs: np.ndarray, activated: np.ndarray) -> None:
+        """The compiled trial's hook (``harness/compiled_trial.py``): it ran steps of a
+        training trial of ``goal`` as :meth:`_observe_skill` would, the world model's and the
+        novelty memory's part already done (``agents/compiled.py``, ``observe_kernel``), and
+        hands back the rest: the steps' skill ``inputs`` (one row per step) join the trial's,
+        and the buttons their last step ``activated`` learn in hindsight."""
+        self._inputs.extend(inputs)
+        if self.params.skills.hindsight and len(inputs) and activated.any():
+            self._learn_in_hindsight(goal, activated)
+
+    def _learn_in_hindsight(self, goal: int, activated: np.ndarray) -> None:
+        """Every button but ``goal`` that ``activated`` lights: its skill learns the trial's
+        inputs so far as a success."""
+        others = activated.copy()
+        others[goal] = False  # the running skill learns at the end of its trial
+        for b in np.flatnonzero(others):
+            self.skills.learn(int(b), np.array(self._inputs), True, self.rng)
 
     def _train_skill(
         self, goal: int, success: bool, lit_before: np.ndarray, lit: np.ndarray

@@ -6,13 +6,16 @@ world as compiled loops.
 around 26 µs of arithmetic; ``_run_trials`` (an evaluation) as much per batched step. When
 the compiled path is selected and the agent is one these loops run exactly, the protocol
 hands them here instead: the same kernels (``agents/compiled.py``'s action choice and
-transition bookkeeping, ``envs/compiled.py``'s move and press rule) called step by step
+transition bookkeeping, its public hooks ``act_kernel``, ``observe_kernel`` and
+``act_arguments``; ``envs/compiled.py``'s move and press rule) called step by step
 inside one numba function, with the candidates, the softmax's uniforms and the fallbacks'
 picks drawn there from the run's own generator (numba's ``Generator`` is NumPy's
 algorithms on the same bit generator: the same stream). The records are the same bit for
 bit (``tests/test_compiled_trial.py``).
 
-The loops hand control back to Python for what the agent decides in Python: a hindsight
+What a training trial's steps leave for the agent (their skill inputs, the hindsight of
+their last step) goes back through ``UtilitySystem.observe_compiled_steps``. The loops hand
+control back to Python for what the agent decides in Python: a hindsight
 update (another button lit during a training trial: the skills learn, then the loop goes
 on), the next goal of an evaluation world whose trial ended (``next_subgoal``), and the
 novelty fallback of a skill without a trace yet (such a training trial runs in Python).
@@ -32,7 +35,7 @@ from .. import kernels
 from ..agents import compiled as agent_kernels
 from ..agents import mlp
 from ..agents.base import Agent
-from ..agents.compiled import _act, _observe
+from ..agents.compiled import act_arguments, act_kernel, observe_kernel
 from ..agents.grail import UtilitySystem
 from ..envs import compiled as world_kernels
 from ..envs.compiled import light, move
@@ -42,12 +45,12 @@ from ..envs.world import World
 
 @njit(cache=True, error_model="numpy")
 def _choose(rng, cands, uniforms, skip, goals, agent, world, predicted, actions, chosen):  # type: ignore[no-untyped-def]
-    """``UtilitySkills.act`` on drawn ``cands``: ``agents/compiled.py``'s ``_act`` (into
+    """``UtilitySkills.act`` on drawn ``cands``: ``agents/compiled.py``'s ``act_kernel`` (into
     ``actions``), then the random fallback's pick, one uniform draw per world whose skill
     has no trace (``UtilitySkills._fallback``), in world order; skipped worlds draw too."""
     wm, skill, traces = agent[0], agent[1], agent[2]
     distances, lit = world[6], world[9]
-    fallbacks = _act(
+    fallbacks = act_kernel(
         distances, cands, lit, goals, traces, wm, skill, uniforms, skip, predicted, actions, chosen
     )
     if fallbacks:
@@ -78,7 +81,7 @@ def _steps(  # type: ignore[no-untyped-def]
     learns in hindsight). Per step: the action (``UtilitySkills.act``, exploring), the
     world's step (``KinematicWorld.step``), and the transition (``UtilitySystem.observe``).
 
-    ``agent = (wm, skill, traces, hindsight)``: the arguments of ``_act`` and whether to
+    ``agent = (wm, skill, traces, hindsight)``: the arguments of ``act_kernel`` and whether to
     stop for hindsight; ``transitions = (inputs, targets, first_row, scale, step_size,
     inverse_scale, context, features)``: the world model's replay arrays, the row of the
     first transition, and the rows ``features`` receives the skill's inputs into;
@@ -112,7 +115,7 @@ def _steps(  # type: ignore[no-untyped-def]
             last[i] = now[0, i]
             others = others or (now[0, i] and i != goal)
         row = (first_row + taken) % capacity
-        _observe(
+        observe_kernel(
             inputs,
             targets,
             row,
@@ -154,7 +157,7 @@ def runs(agent: Agent, world: World, goal: int) -> bool:
     boundary), one kinematic world, and a skill with a trace or the random fallback (the
     novelty fallback's sums are NumPy's, in Python)."""
     return (
-        _built_in(agent, world, ("act", "observe", "_observe_skill"))
+        _built_in(agent, world, ("act", "observe", "_observe_skill", "observe_compiled_steps"))
         and world.batch_size == 1
         and (agent.skills.pos_size[goal] > 0 or agent.skills.params.fallback == "random")
     )
@@ -166,7 +169,7 @@ def trial(agent: UtilitySystem, world: KinematicWorld, goal: int, steps: int) ->
     the goal lit. Only when :func:`runs` says so."""
     skills, model = agent.skills, agent.world_model
     p = skills.params
-    compiled_agent = (*_agent_arrays(agent), p.hindsight)
+    compiled_agent = (*act_arguments(skills, model), p.hindsight)
     memory = (skills.seen, skills.seen_writes, skills.seen_size)
     softmax = p.selection == "softmax"
     width = 2 * skills.n if skills.context else skills.n
@@ -203,12 +206,7 @@ def trial(agent: UtilitySystem, world: KinematicWorld, goal: int, steps: int) ->
         world.steps_taken += taken
         model.writes += taken
         model.size = min(model.size + taken, model.params.buffer)
-        agent._inputs.extend(features[:taken])
-        if p.hindsight and taken:  # as UtilitySystem._observe_skill, after the last step
-            others = last.copy()
-            others[goal] = False  # the running skill learns at the end of its trial
-            for b in np.flatnonzero(others):
-                skills.learn(int(b), np.array(agent._inputs), True, agent.rng)
+        agent.observe_compiled_steps(goal, features[:taken], last)
     return t, bool(success)
 
 
@@ -228,16 +226,6 @@ def _world_arrays(world: KinematicWorld) -> tuple[object, ...]:
         world.lit,
         world.graph.preconditions,
     )
-
-
-def _agent_arrays(agent: UtilitySystem) -> tuple[object, ...]:
-    """What ``agents/compiled.py``'s ``_act`` reads of the agent: the world model's and the
-    skills' networks and scales, and the skills' trace counts."""
-    skills, model = agent.skills, agent.world_model
-    p = skills.params
-    wm = (*model.net.params, model.params.distance_scale, model.step_size)
-    skill = (*skills.nets.params, 1.0 / p.distance_scale, skills.context, p.temperature)
-    return wm, skill, skills.pos_size
 
 
 @njit(cache=True, error_model="numpy")
@@ -332,7 +320,7 @@ def evaluation_trials(
     trial, clock = np.zeros(batch, dtype=np.int64), np.zeros(batch, dtype=np.int64)
     ended = np.zeros(batch, dtype=bool)
     order, count = np.zeros((batch, n), dtype=np.int64), np.zeros(batch, dtype=np.int64)
-    compiled_agent = _agent_arrays(agent)
+    compiled_agent = act_arguments(agent.skills, agent.world_model)
     candidates = agent.skills.params.candidates
     while not done.all():
         taken = _evaluation_steps(
