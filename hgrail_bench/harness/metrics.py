@@ -13,9 +13,9 @@ from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, cast
+from typing import Any, NamedTuple, cast
 
 import numpy as np
 
@@ -34,12 +34,28 @@ _TOL = 1e-9
 DROP_WINDOW = 50
 
 
+class Curve(NamedTuple):
+    """One seed's learning curve, as a metric's ``compute`` reads it (:func:`curve_metrics`'s
+    arguments)."""
+
+    #: the evaluation epochs, increasing (int64)
+    epochs: np.ndarray
+    #: the curve at those epochs (float64: a competence or a success fraction in [0, 1])
+    values: np.ndarray
+    #: the run's length in epochs
+    total_epochs: int
+    #: the level of ``epochs_to_90`` and of recovery
+    threshold: float
+    #: the last fraction of the evaluations that ``final`` averages
+    final_fraction: float
+
+
 @dataclass(frozen=True)
 class Metric:
     """One metric of a curve, as every table shows it: the run report (``report``,
     ``compare``), the suite report, the leaderboard (Markdown and HTML) and the generated
-    results docs all read :data:`METRICS`, so that adding a metric is one entry here (and its
-    computation in :func:`curve_metrics`).
+    results docs all read :data:`METRICS`, so that adding a metric is one entry here, its
+    computation included (``compute``).
 
     :param key: its name in :func:`curve_metrics` and in ``summary.json``.
     :param label: the run report's column header (``to 90%: first hit``).
@@ -56,6 +72,10 @@ class Metric:
     :param arrival: for a time to an event, the per-seed flag that says the seed arrived (0: it
         is censored at its time); its entry then has the Kaplan-Meier ``survival`` figures
         (:func:`~hgrail_bench.harness.survival.time_to_event`) over every seed with a time.
+    :param compute: how one seed's value is computed from its :class:`Curve` (a number, or
+        ``None`` where it is undefined), for a metric of the whole curve; :func:`curve_metrics`
+        adds it under ``key`` after the built-in ones, which it computes together (they
+        share their steps) and which have none.
     """
 
     key: str
@@ -69,6 +89,7 @@ class Metric:
     report: bool = True
     across_seeds: bool = False
     arrival: str | None = None
+    compute: Callable[[Curve], float | None] | None = None
 
     def sort_key(self, value: float) -> float:
         """``value`` as a sort key that puts the better first (ascending)."""
@@ -250,6 +271,8 @@ def curve_metrics(
     The first change gives ``drop``, ``level_before``, ``fell``, ``recovery_epochs`` and
     ``recovered``; with several changes each change c also gives them suffixed ``@c``.
 
+    Then every metric of :data:`METRICS` with a ``compute``, computed from the curve.
+
     :param epochs: evaluation epochs, increasing.
     :param values: the curve at those epochs (competence or success fraction in [0, 1]).
     :param total_epochs: the run's length in epochs.
@@ -289,6 +312,8 @@ def curve_metrics(
         suffixes = [""] if len(changes) == 1 else [f"@{c}"] + ([""] if i == 0 else [])
         for suffix in suffixes:
             out.update({f"{key}{suffix}": value for key, value in found.items()})
+    curve = Curve(x, y, total_epochs, threshold, final_fraction)
+    out.update({m.key: m.compute(curve) for m in METRICS if m.compute is not None})
     return out
 
 
