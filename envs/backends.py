@@ -46,7 +46,8 @@ class Backend:
         evaluation): a rough figure for the budget warning of ``run``.
     :param twin: the fast kinematic twin of the robot: its figures need no calibration stamp
         (a submission trained on it names none; one trained on any other backend names the
-        calibration it was trained under), and ``bench --backend`` times it as the twin.
+        calibration it was trained under), and ``bench --backend`` times it as the twin;
+        exactly one backend is (:func:`twin_backend`).
     :param transfer_target: where a twin's final agents are re-evaluated for a transfer score
         (``leaderboard/transfer.py``; ``bench --backend`` measures the twin's fidelity to
         it); exactly one backend is (:func:`transfer_backend`).
