@@ -24,10 +24,9 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from .backends import make_world
+from .backends import camera_backends, make_world
 from .gym_env import GraphSpec, _graph
-from .kinematic import KinematicWorld
-from .task import ButtonTask, Schedule
+from .task import EPOCH_STEPS, TRIAL_STEPS, TRIALS_PER_EPOCH, ButtonTask, Schedule
 from .world import ObsMode, Perception, World, observation_size
 
 #: a batched skill: (goals ``(B,)`` int, perception of the ``B`` worlds) -> actions ``(B, 3)``
@@ -130,7 +129,7 @@ class ButtonWorldEnv(EnvBase):
         graph: GraphSpec | None = None,
         goal: str | None = None,
         obs_mode: ObsMode = "paper",
-        max_steps: int = 560,
+        max_steps: int = EPOCH_STEPS,
         task: ButtonTask | None = None,
         epoch: int = 0,
         trials_per_reset: int = 1,
@@ -159,13 +158,11 @@ class ButtonWorldEnv(EnvBase):
         self.max_steps = max_steps
         kwargs = dict(backend_kwargs or {})
         if perception == "camera":
-            if backend != "robosuite":
-                raise ValueError("perception='camera' is the robot's (backend='robosuite')")
+            if backend not in camera_backends():
+                robot = " or ".join(repr(name) for name in camera_backends())
+                raise ValueError(f"perception='camera' is the robot's (backend={robot})")
             kwargs["perception"] = "camera"
-        if backend == "kinematic" and not kwargs:
-            self.world: World = KinematicWorld(self.task, batch_size)
-        else:
-            self.world = make_world(self.task, backend, batch_size, **kwargs)
+        self.world: World = make_world(self.task, backend, batch_size, **kwargs)
         self.enter_epoch(epoch)
         fixed = -1 if goal in (None, RANDOM_GOAL) else names.index(goal)
         self.goals = np.full(batch_size, fixed, dtype=np.int64)
@@ -313,8 +310,8 @@ class ButtonOptionsTorchEnv(EnvBase):
         self,
         batch_size: int = 256,
         skills: BatchedSkill | None = None,
-        trial_steps: int = 70,
-        trials: int = 8,
+        trial_steps: int = TRIAL_STEPS,
+        trials: int = TRIALS_PER_EPOCH,
         goal: str | None = None,
         reward: Literal["sum", "discounted"] = "sum",
         gamma: float = 0.99,

@@ -24,12 +24,14 @@ from pydantic import (
 )
 
 from ..agents.base import interface_problem, params_problem
-from ..envs.backends import BackendName
+from ..envs.backends import BACKENDS, BackendName, camera_backends
 from ..envs.layout import MAX_BUTTONS, generate_layout
 from ..envs.task import (
     DEFAULT_HOME,
     DEFAULT_POSITIONS,
     PRESET_GRAPHS,
+    TRIAL_STEPS,
+    TRIALS_PER_EPOCH,
     ButtonTask,
     Graph,
     GraphError,
@@ -175,8 +177,12 @@ class ProtocolConfig(StrictModel):
     """The common protocol: identical budgets for every system."""
 
     epochs: int = Field(default=500, gt=0, description="training epochs per run")
-    trials_per_epoch: int = Field(default=8, gt=0, description="K: trials in an epoch")
-    trial_steps: int = Field(default=70, gt=0, description="T: steps before a trial times out")
+    trials_per_epoch: int = Field(
+        default=TRIALS_PER_EPOCH, gt=0, description="K: trials in an epoch"
+    )
+    trial_steps: int = Field(
+        default=TRIAL_STEPS, gt=0, description="T: steps before a trial times out"
+    )
     eval_every: int = Field(default=10, gt=0, description="epochs between evaluations")
     skill_context: Literal["ancestors", "preconditions"] = Field(
         default="ancestors",
@@ -475,9 +481,11 @@ def parse_config(
     except ValidationError as error:
         raise _first_problem(error, model=RunConfig) from None
     _check_world(config.world)
-    if config.world.perception == "camera" and config.backend != "robosuite":
+    if config.world.perception == "camera" and config.backend not in camera_backends():
+        robot = " or ".join(camera_backends())
+        other = "the twin's" if BACKENDS[config.backend].twin else f"the {config.backend} backend's"
         raise ConfigError(
-            "world.perception", "camera is the robot's (backend: robosuite), not the twin's"
+            "world.perception", f"camera is the robot's (backend: {robot}), not {other}"
         )
     if config.world.perception == "camera":
         # late: OpenCV and the robot's module (robosuite), which a camera run loads anyway
