@@ -13,6 +13,7 @@ log(cost) against log(n) over the generated sizes (1: linear, 2: quadratic).
 from __future__ import annotations
 
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -21,6 +22,7 @@ from .. import kernels
 from ..envs.families import family_tasks
 from ..harness.config import RunConfig, parse_config
 from ..harness.protocol import UnitRun
+from ..harness.storage import atomic_write_bytes
 from ..harness.suites import _family_task_data
 from .bench_learners import LEARNERS, warm_up_compiled
 
@@ -124,3 +126,43 @@ def bench_scale(
         "systems": results,
         "goals": GOALS,
     }
+
+
+def cost_figure(result: dict[str, Any]) -> Any:
+    """The cost of an epoch against the world's number of buttons, one line per system (log
+    scales: a slope of 1 is linear growth), the paper's world as a hollow marker at 6."""
+    from matplotlib.figure import Figure
+
+    from .styles import line_styles
+
+    figure = Figure(figsize=(8, 4), layout="constrained")
+    axes = figure.add_subplot()
+    sizes = result["sizes"]
+    styles = line_styles(result["systems"])
+    for system, timed in result["systems"].items():
+        style = styles[system].as_kwargs()
+        costs = [timed["worlds"][str(n)]["ms_per_epoch"] for n in sizes]
+        label = f"{system} (n^{timed['exponent']})"
+        axes.plot(sizes, costs, marker="o", label=label, **style)
+        paper = timed["worlds"]["paper"]["ms_per_epoch"]
+        axes.plot([6], [paper], marker="o", fillstyle="none", color=style["color"])
+    axes.set_xscale("log")
+    axes.set_yscale("log")
+    axes.set_xticks(sizes, [str(n) for n in sizes])
+    axes.set_xlabel("buttons in the world")
+    axes.set_ylabel("ms per epoch (CPU, evaluation amortised)")
+    axes.set_title("Cost of an epoch against the world's size (hollow: the paper's world)")
+    figure.legend(loc="outside right upper", fontsize="small")
+    return figure
+
+
+def write_cost_figure(result: dict[str, Any], path: Path) -> None:
+    import io
+
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    figure = cost_figure(result)
+    FigureCanvasAgg(figure)
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png", dpi=100)
+    atomic_write_bytes(path, buffer.getvalue())

@@ -182,6 +182,23 @@ def depth_final_scores(
     return out
 
 
+def task_sizes(runs: Mapping[str, SuiteRun]) -> dict[str, str]:
+    """Task -> its world's number of buttons (``"8"``), of the first suite of ``runs``."""
+    run = next(iter(runs.values()))
+    return {task: str(config.task().n) for task, config in run.suite.tasks.items()}
+
+
+def size_final_scores(
+    runs: Mapping[str, SuiteRun], metric: str
+) -> dict[str, dict[str, dict[str, list[float | None]]]]:
+    """Row label -> task -> its world's size -> per-seed final ``metric`` (every goal)."""
+    sizes = task_sizes(runs)
+    return {
+        row: {task: {sizes[task]: seeds} for task, seeds in by_task.items()}
+        for row, by_task in final_scores(runs, metric).items()
+    }
+
+
 def _rows(runs: Mapping[str, SuiteRun]) -> list[tuple[str, str, SuiteRun]]:
     """(row label, system, suite run): the systems of one suite, or ``dir/system`` of several."""
     single = len(runs) == 1
@@ -277,6 +294,30 @@ def depth_table(
     for row in rows:
         table.add_row(
             row, *[format_interval(estimates[d].get(row, {}).get("mean")) for d in scores]
+        )
+    return table
+
+
+def size_table(
+    estimates: Mapping[str, Mapping[str, dict[str, aggregate.Interval]]],
+    scores: Mapping[str, aggregate.Scores],
+) -> Table:
+    table = Table(
+        title="Final task competence by the world's number of buttons, across tasks",
+        title_justify="left",
+        caption="mean over every (seed, task) of the worlds of that size, 95% stratified "
+        "bootstrap CI (rliable)",
+        caption_justify="left",
+    )
+    table.add_column("system", style="bold", no_wrap=True)
+    for size, s in scores.items():
+        table.add_column(f"{size} buttons ({len(s.tasks)} tasks)", justify="right")
+    rows: list[str] = []
+    for by_row in estimates.values():
+        rows += [r for r in by_row if r not in rows]
+    for row in rows:
+        table.add_row(
+            row, *[format_interval(estimates[n].get(row, {}).get("mean")) for n in scores]
         )
     return table
 
@@ -377,6 +418,40 @@ def curve_figure(
     return figure
 
 
+def size_figure(
+    by_size: Mapping[str, Mapping[str, dict[str, aggregate.Interval]]], title: str
+) -> Any:
+    """The mean final task competence against the world's number of buttons, one line per
+    row with its 95% CI as error bars."""
+    figure, axes = _figure((8, 4))
+    sizes = list(by_size)
+    rows: list[str] = []
+    for by_row in by_size.values():
+        rows += [r for r in by_row if r not in rows]
+    styles = line_styles(rows)
+    for row in rows:
+        shown = [n for n in sizes if row in by_size[n]]
+        means = [by_size[n][row]["mean"] for n in shown]
+        points = np.array([m.point for m in means])
+        errors = np.array([[m.point - m.lo for m in means], [m.hi - m.point for m in means]])
+        axes.errorbar(
+            [int(n) for n in shown],
+            points,
+            yerr=errors,
+            label=row,
+            capsize=3,
+            marker="o",
+            **styles[row].as_kwargs(),
+        )
+    axes.set_xticks([int(n) for n in sizes])
+    axes.set_xlabel("buttons in the world")
+    axes.set_ylabel("final task competence (mean)")
+    axes.set_ylim(-0.02, 1.02)
+    axes.set_title(title)
+    _legend(figure)
+    return figure
+
+
 def improvement_figure(improvement: Mapping[tuple[str, str], aggregate.Interval]) -> Any:
     """rliable's probability-of-improvement plot on an Agg figure."""
     from rliable import plot_utils
@@ -413,19 +488,29 @@ def _aggregates(runs: Mapping[str, SuiteRun], bootstrap: int) -> dict[str, Any]:
     improvement = aggregate.probability_of_improvement(
         scores["task_competence"].matrices, order, improvement_reps
     )
-    return {
+    found = {
         "scores": scores,
         "estimates": estimates,
         "depth_scores": depths,
         "by_depth": by_depth,
         "improvement": improvement,
     }
+    if len(set(task_sizes(runs).values())) > 1:  # worlds of several sizes (scale, hard-*)
+        sizes = aggregate.depth_scores(size_final_scores(runs, "task_competence"), tasks)
+        found["size_scores"] = dict(sorted(sizes.items(), key=lambda item: int(item[0])))
+        found["by_size"] = {
+            n: aggregate.interval_estimates(s.matrices, bootstrap)
+            for n, s in found["size_scores"].items()
+        }
+    return found
 
 
 def _print(found: Mapping[str, Any], title: str, console: Console) -> None:
     console.print(aggregate_table(found["estimates"], found["scores"], title))
     if found["depth_scores"]:
         console.print(depth_table(found["by_depth"], found["depth_scores"]))
+    if found.get("size_scores"):
+        console.print(size_table(found["by_size"], found["size_scores"]))
     if found["improvement"]:
         console.print(improvement_table(found["improvement"], found["scores"]["task_competence"]))
 
@@ -434,7 +519,7 @@ def _as_json(found: Mapping[str, Any]) -> dict[str, Any]:
     def estimates(by_row: Mapping[str, Mapping[str, aggregate.Interval]]) -> dict[str, Any]:
         return {row: {k: v.as_dict() for k, v in stats.items()} for row, stats in by_row.items()}
 
-    return {
+    out = {
         "method": "rliable stratified bootstrap, 95% percentile intervals, global seed 0",
         "tasks": {m: s.tasks for m, s in found["scores"].items()},
         "seeds": {m: s.seeds for m, s in found["scores"].items()},
@@ -447,6 +532,12 @@ def _as_json(found: Mapping[str, Any]) -> dict[str, Any]:
             {"x": x, "y": y, **v.as_dict()} for (x, y), v in found["improvement"].items()
         ],
     }
+    if "by_size" in found:
+        out["final_task_competence_by_size"] = {
+            n: {"tasks": found["size_scores"][n].tasks, "systems": estimates(e)}
+            for n, e in found["by_size"].items()
+        }
+    return out
 
 
 def write_plots(runs: Mapping[str, SuiteRun], found: Mapping[str, Any], out: Path) -> list[Path]:
@@ -472,6 +563,11 @@ def write_plots(runs: Mapping[str, SuiteRun], found: Mapping[str, Any], out: Pat
         title = f"IQM task competence across {tasks} tasks x {seeds} seeds (95% stratified CI)"
         written.append(out / "aggregate_curve_task_competence.png")
         _save(curve_figure(epochs, iqm, bands, title), written[-1])
+    if found.get("by_size"):
+        tasks = len(found["scores"]["task_competence"].tasks)
+        title = f"Final task competence against the world's size ({tasks} tasks x {seeds} seeds)"
+        written.append(out / "final_task_competence_by_size.png")
+        _save(size_figure(found["by_size"], title), written[-1])
     if found["improvement"]:
         written.append(out / "probability_of_improvement.png")
         _save(improvement_figure(found["improvement"]), written[-1])

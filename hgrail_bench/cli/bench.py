@@ -13,15 +13,32 @@ from ..errors import UserError
 from .common import Subcommands, check_gl, positive
 
 
-def cmd_bench(args: argparse.Namespace) -> None:
-    from ..harness.progress import Progress
-
+def _refuse_misplaced_options(args: argparse.Namespace) -> None:
+    """A bench's own option given to another bench: one line."""
     robot = transfer_backend()  # the robot, whose bench also measures the twin's fidelity
     other_bench = (
         args.runs or args.learners or args.torchrl or args.sb3 or args.isolation or args.scale
     )
+    if args.plot is not None and not args.scale:
+        raise UserError("--plot is an option of bench --scale")
     if args.release_steps is not None and (other_bench or args.backend != robot):
         raise UserError(f"--release-steps is an option of the robot bench (--backend {robot})")
+
+
+def _bench_scale(args: argparse.Namespace) -> tuple[dict[str, Any], list[str]]:
+    from ..analysis.bench_scale import bench_scale, write_cost_figure
+
+    result = bench_scale(epochs=args.epochs)
+    if args.plot is not None:
+        write_cost_figure(result, args.plot)
+    return result, [_scale_line(name, timed) for name, timed in result["systems"].items()]
+
+
+def cmd_bench(args: argparse.Namespace) -> None:
+    from ..harness.progress import Progress
+
+    _refuse_misplaced_options(args)
+    robot = transfer_backend()
     if args.runs:
         from ..leaderboard.results_docs import matches_text
 
@@ -42,10 +59,7 @@ def cmd_bench(args: argparse.Namespace) -> None:
         ]
         lines.append(f"goal: a sandboxed seed at most x{result['goal']['ratio_at_most']}")
     elif args.scale:
-        from ..analysis.bench_scale import bench_scale
-
-        result = bench_scale(epochs=args.epochs)
-        lines = [_scale_line(name, timed) for name, timed in result["systems"].items()]
+        result, lines = _bench_scale(args)
     elif args.learners:
         from ..analysis.bench_learners import bench_learners
 
@@ -270,6 +284,9 @@ def add_bench(sub: Subcommands) -> None:
         action="store_true",
         help="the cost of an epoch of the world and of each built-in learner on generated "
         "worlds of 6 to 12 buttons, beside the paper's six-button world",
+    )
+    p.add_argument(
+        "--plot", type=Path, metavar="PNG", help="--scale: also draw the costs against n here"
     )
     p.add_argument(
         "--epochs",

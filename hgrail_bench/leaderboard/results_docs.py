@@ -870,6 +870,34 @@ def learners_block(block: Block, root: Path) -> list[str]:
     return lines
 
 
+def scale_bench_block(block: Block, root: Path) -> list[str]:
+    """The table of a ``results:scale-bench`` block: ``hgrail-bench bench --scale --json``
+    (``file=``), each system's cost of an epoch on the paper's world and at each size, its
+    growth with the number of buttons and the goal."""
+    data = _json_file(block, root)
+    sizes = [str(n) for n in data["sizes"]]
+    lines = _markdown(
+        [
+            "system",
+            "paper's world ms/epoch",
+            *(f"{n} buttons ms/epoch" for n in sizes),
+            "growth",
+            "goal",
+        ]
+    )
+    for system, s in data["systems"].items():
+        verdict = "met" if s["meets_goal"] else "missed"
+        cells = [
+            markdown_text(system),
+            f"{s['worlds']['paper']['ms_per_epoch']:,.1f}",
+            *(f"{s['worlds'][n]['ms_per_epoch']:,.1f}" for n in sizes),
+            f"n^{s['exponent']:.2f}",
+            f"n^{s['goal_exponent_at_most']:g} ({verdict})",
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
 def runs_block(block: Block, root: Path) -> list[str]:
     """The table of a ``results:runs`` block: ``hgrail-bench bench --runs ... --json``'s
     timed runs (``file=``, a list of benches or one), one row per benchmark: its command, the
@@ -958,6 +986,7 @@ FILE_KINDS: dict[str, Callable[[Block, Path], list[str]]] = {
     "robot-bench": robot_bench_block,
     "fidelity": fidelity_block,
     "learners": learners_block,
+    "scale-bench": scale_bench_block,
     "runs": runs_block,
     "audit": audit_block,
 }
