@@ -1,6 +1,7 @@
 """The front door and the docs: README.md's size, its set-up commands (the ones .ci/run runs),
-its headline table (the leaderboard's cells), and every relative link and image of the
-README, docs/*.md and the leaderboard's READMEs (files and #headings that exist)."""
+its headline table (the leaderboard's cells), every relative link and image of the README,
+docs/*.md and the leaderboard's READMEs (files and #headings that exist), and pages in the
+present tense (no date outside a generated block: dated history goes to CHANGELOG.md)."""
 
 import re
 import shlex
@@ -8,9 +9,20 @@ from pathlib import Path
 
 import pytest
 
+from hgrail_bench.leaderboard.results_docs import BLOCK
+
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
-MAX_README_BYTES = 15_000
+MAX_README_BYTES = 12_000
+#: pages that say what is: their dates (when a figure was measured, what it was before) live in
+#: their generated blocks or in CHANGELOG.md
+PRESENT_TENSE_PAGES = [README, ROOT / "docs" / "robot.md", ROOT / "docs" / "speed.md"]
+#: a date or a time of day, unless joined to a name by a hyphen or an underscore: calibration
+#: names (`stylus-2026-12-24`) and files named after them or their day
+#: (`bench_robosuite_2026-12-16.json`) are names, not history
+DATED = re.compile(
+    r"(?<![\w-])\d{4}-\d{2}-\d{2}(?![\w-])|(?<![\w:.])(?:[01]?\d|2[0-3]):[0-5]\d(?![\w:])"
+)
 DOCUMENTS = sorted(
     [
         README,
@@ -70,9 +82,28 @@ def _quickstart_commands() -> list[str]:
     return [block.strip() for block in _code_blocks(section, "bash")]
 
 
-def test_readme_is_a_front_door_of_at_most_15_kb() -> None:
+def test_readme_is_a_front_door_of_at_most_12_kb() -> None:
     size = len(README.read_bytes())
     assert size <= MAX_README_BYTES, f"README.md is {size} bytes; move sections to docs/"
+
+
+def _dated_history(text: str) -> list[str]:
+    """The lines that carry a date or a time of day outside the generated results blocks."""
+    outside = BLOCK.sub("", text)
+    return [line for line in outside.split("\n") if DATED.search(line)]
+
+
+@pytest.mark.parametrize("page", PRESENT_TENSE_PAGES, ids=lambda p: str(p.relative_to(ROOT)))
+def test_a_present_tense_page_holds_no_dated_history(page: Path) -> None:
+    dated = _dated_history(page.read_text())
+    assert not dated, f"{page.relative_to(ROOT)}: move to CHANGELOG.md: {dated}"
+
+
+def test_the_history_checker_sees_dates_outside_blocks_only() -> None:
+    block = "<!-- results:runs file=x_2026-12-24.json -->\n| run of 2026-12-24 at 19:45 |\n"
+    text = f"Measured on 2026-12-24.\nAt 13:45-13:47.\n{block}<!-- /results -->\n"
+    names = "Calibration `stylus-2026-12-14`, `bench_robosuite_2026-12-16.json`, 1e-6, 0:1.\n"
+    assert _dated_history(text + names) == ["Measured on 2026-12-24.", "At 13:45-13:47."]
 
 
 @pytest.mark.parametrize("document", DOCUMENTS, ids=lambda p: str(p.relative_to(ROOT)))
