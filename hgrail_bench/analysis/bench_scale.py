@@ -129,8 +129,8 @@ def bench_scale(
 
 
 def cost_figure(result: dict[str, Any]) -> Any:
-    """The cost of an epoch against the world's number of buttons, one line per system (log
-    scales: a slope of 1 is linear growth), the paper's world as a hollow marker at 6."""
+    """The cost of an epoch against the world's number of buttons, one line per system with its
+    growth exponent, the paper's world as a hollow marker at 6."""
     from matplotlib.figure import Figure
 
     from .styles import line_styles
@@ -146,12 +146,11 @@ def cost_figure(result: dict[str, Any]) -> Any:
         axes.plot(sizes, costs, marker="o", label=label, **style)
         paper = timed["worlds"]["paper"]["ms_per_epoch"]
         axes.plot([6], [paper], marker="o", fillstyle="none", color=style["color"])
-    axes.set_xscale("log")
-    axes.set_yscale("log")
+    axes.set_ylim(bottom=0)
     axes.set_xticks(sizes, [str(n) for n in sizes])
     axes.set_xlabel("buttons in the world")
     axes.set_ylabel("ms per epoch (CPU, evaluation amortised)")
-    axes.set_title("Cost of an epoch against the world's size (hollow: the paper's world)")
+    axes.set_title("Epoch cost against world size (hollow: the paper's six)")
     figure.legend(loc="outside right upper", fontsize="small")
     return figure
 

@@ -39,10 +39,11 @@ spaces):
 - ``results:suite``: entries of an official suite (``suite=random-test``), rows as above
   (``NAME/SYSTEM`` or ``track=``). ``columns=``: ``CURVE.IQM`` and ``CURVE.mean`` (of the final
   competence over every (seed, task) run, with the stratified-bootstrap CI), ``task.depths``
-  (one column per goal depth) and ``CURVE.METRIC`` (the mean over tasks of a metric's mean
+  (one column per goal depth), ``task.sizes`` (one per world size, for a suite of several)
+  and ``CURVE.METRIC`` (the mean over tasks of a metric's mean
   over seeds).
 
-Ten kinds of block read committed files instead (paths from the repository's root), each
+Eleven kinds of block read committed files instead (paths from the repository's root), each
 recomputed from its files every time (a second or two), so that ``--cached`` needs nothing
 stored for them:
 
@@ -66,6 +67,7 @@ stored for them:
   --json``'s runs (``file=``, a list of runs or one): speed and tracking, median (range);
   the twin's fidelity per family of action sequences (the runs must agree).
 - ``results:learners``: ``hgrail-bench bench --learners --json`` (``file=``).
+- ``results:scale-bench``: ``hgrail-bench bench --scale --json`` (``file=``).
 - ``results:runs``: ``hgrail-bench bench --runs NAMES --json``'s timed runs (``file=``, a list of
   benches or one): per benchmark, the wall and CPU time, median (range), with the
   references and the records' agreement with the reference entries.
@@ -518,11 +520,21 @@ def _suite_column(
             (f"{title}: final at goal depth {d} ({found[d]} tasks)", at_depth(d))
             for d in sorted(found, key=int)
         ]
+    if metric == "sizes" and curve == "task_competence":
+        sizes = {n: v["tasks"] for e in rows for n, v in e.get("by_size", {}).items()}
+
+        def at_size(size: str) -> Cell:
+            return lambda e: _format_interval(e.get("by_size", {}).get(size, {}).get("mean"))
+
+        return [
+            (f"{title}: final in worlds of {n} buttons ({sizes[n]} tasks)", at_size(n))
+            for n in sorted(sizes, key=int)
+        ]
     if metric in ("final", "auc", "epochs_to_90"):
         return [(f"{title}{METRIC[metric].leaderboard}, mean over tasks", over_tasks)]
     raise UserError(
-        f"{block.where()}: column {spec!r}: use CURVE.IQM, CURVE.mean, task.depths or "
-        "CURVE.final/auc/epochs_to_90"
+        f"{block.where()}: column {spec!r}: use CURVE.IQM, CURVE.mean, task.depths, "
+        "task.sizes or CURVE.final/auc/epochs_to_90"
     )
 
 
@@ -883,6 +895,8 @@ def scale_bench_block(block: Block, root: Path) -> list[str]:
             *(f"{n} buttons ms/epoch" for n in sizes),
             "growth",
             "goal",
+            f"training ms/epoch, {sizes[0]} / {sizes[-1]} buttons",
+            f"evaluation ms, {sizes[0]} / {sizes[-1]} buttons",
         ]
     )
     for system, s in data["systems"].items():
@@ -893,6 +907,10 @@ def scale_bench_block(block: Block, root: Path) -> list[str]:
             *(f"{s['worlds'][n]['ms_per_epoch']:,.1f}" for n in sizes),
             f"n^{s['exponent']:.2f}",
             f"n^{s['goal_exponent_at_most']:g} ({verdict})",
+            " / ".join(
+                f"{s['worlds'][n]['train_ms_per_epoch']:,.1f}" for n in (sizes[0], sizes[-1])
+            ),
+            " / ".join(f"{s['worlds'][n]['eval_ms']:,.1f}" for n in (sizes[0], sizes[-1])),
         ]
         lines.append("| " + " | ".join(cells) + " |")
     return lines
