@@ -140,12 +140,14 @@ def cost_figure(result: dict[str, Any]) -> Any:
     sizes = result["sizes"]
     styles = line_styles(result["systems"])
     for system, timed in result["systems"].items():
-        style = styles[system].as_kwargs()
+        style = styles[system]
         costs = [timed["worlds"][str(n)]["ms_per_epoch"] for n in sizes]
         label = f"{system} (n^{timed['exponent']})"
-        axes.plot(sizes, costs, marker="o", label=label, **style)
+        axes.plot(
+            sizes, costs, marker="o", label=label, color=style.color, linestyle=style.linestyle
+        )
         paper = timed["worlds"]["paper"]["ms_per_epoch"]
-        axes.plot([6], [paper], marker="o", fillstyle="none", color=style["color"])
+        axes.plot([6], [paper], marker="o", fillstyle="none", color=style.color)
     axes.set_ylim(bottom=0)
     axes.set_xticks(sizes, [str(n) for n in sizes])
     axes.set_xlabel("buttons in the world")

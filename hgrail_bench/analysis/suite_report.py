@@ -190,11 +190,14 @@ def task_sizes(runs: Mapping[str, SuiteRun]) -> dict[str, str]:
 
 def size_final_scores(
     runs: Mapping[str, SuiteRun], metric: str
-) -> dict[str, dict[str, dict[str, list[float | None]]]]:
-    """Row label -> task -> its world's size -> per-seed final ``metric`` (every goal)."""
+) -> dict[str, dict[str, dict[str, list[float]]]]:
+    """Row label -> task -> its world's size -> per-seed final ``metric`` (every goal; a final
+    competence is always a number)."""
     sizes = task_sizes(runs)
     return {
-        row: {task: {sizes[task]: seeds} for task, seeds in by_task.items()}
+        row: {
+            task: {sizes[task]: [float(v or 0.0) for v in seeds]} for task, seeds in by_task.items()
+        }
         for row, by_task in final_scores(runs, metric).items()
     }
 
@@ -488,7 +491,7 @@ def _aggregates(runs: Mapping[str, SuiteRun], bootstrap: int) -> dict[str, Any]:
     improvement = aggregate.probability_of_improvement(
         scores["task_competence"].matrices, order, improvement_reps
     )
-    found = {
+    found: dict[str, Any] = {
         "scores": scores,
         "estimates": estimates,
         "depth_scores": depths,

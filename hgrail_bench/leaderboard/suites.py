@@ -314,7 +314,10 @@ def suite_aggregates(
     if len(set(sizes.values())) > 1:  # a suite of worlds of several sizes (scale, hard-*)
         finals = final_scores(runs, "task_competence")
         per_size = {
-            row: {task: {sizes[task]: seeds} for task, seeds in by_task.items()}
+            row: {
+                task: {sizes[task]: [float(v or 0.0) for v in seeds]}
+                for task, seeds in by_task.items()
+            }
             for row, by_task in finals.items()
         }
         out["by_size"] = {
