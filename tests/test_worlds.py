@@ -195,3 +195,22 @@ def test_the_camera_refuses_buttons_it_cannot_tell_apart() -> None:
         parse_config(data)
     data["world"] = {"perception": "camera"}  # the paper's six: apart in hue
     assert parse_config(data).world.perception == "camera"
+
+
+def test_open_problems_name_the_world_sizes_no_entry_solves() -> None:
+    from hgrail_bench.leaderboard.tracks import LEARNT, open_problems_line
+
+    best = {
+        "0": (1.0, "a / hgrail"),
+        "3": (0.4, "a / hgrail"),
+        "12 buttons": (0.39, "a / hgrail"),
+        "6 buttons": (0.95, "b / mgrail"),
+    }
+    line = open_problems_line(LEARNT, best, 0.9)
+    assert line.endswith(
+        "goals of depth 3 (best: a / hgrail 0.40); the worlds of 12 buttons (best: a / hgrail "
+        "0.39)."
+    )
+    solved = {"0": (1.0, "a"), "8 buttons": (0.95, "a")}
+    assert "every goal depth and world size has an entry" in open_problems_line(LEARNT, solved, 0.9)
+    assert "every goal depth has" in open_problems_line(LEARNT, {"0": (1.0, "a")}, 0.9)
