@@ -23,7 +23,7 @@ from hgrail_bench.envs.calibration import backend_calibration, calibration_of
 from hgrail_bench.envs.task import ButtonTask
 from hgrail_bench.harness.config import ConfigError, RunConfig, parse_config
 from hgrail_bench.harness.protocol import make_eval_world
-from hgrail_bench.harness.runner import STATED_STEPS_PER_S
+from hgrail_bench.harness.scheduling import STATED_STEPS_PER_S
 
 
 def test_the_config_accepts_exactly_the_registry_s_names() -> None:

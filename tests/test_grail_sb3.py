@@ -219,7 +219,8 @@ def test_learns_a_two_button_chain(
 def test_the_number_of_workers_does_not_change_the_records(tmp_path: Path) -> None:
     """Units of different SB3 systems share a worker process one after another with one
     worker, not with two: no global generator or torch state may leak between them."""
-    from hgrail_bench.harness.runner import RunDir, run
+    from hgrail_bench.harness.run_dir import RunDir
+    from hgrail_bench.harness.runner import run
 
     systems = ["hgrail_sac", "hier_sb3", "flat_sac"]
     data = tiny("hgrail_sac").resolved()

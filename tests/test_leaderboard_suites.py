@@ -24,9 +24,10 @@ from hgrail_bench.analysis.suite_report import METRICS, format_interval, report_
 from hgrail_bench.cli.main import main
 from hgrail_bench.errors import UserError
 from hgrail_bench.harness.config import parse_config
-from hgrail_bench.harness.runner import RunDir, write_summary
+from hgrail_bench.harness.run_dir import RunDir
 from hgrail_bench.harness.runner import run as run_benchmark
 from hgrail_bench.harness.suites import load_suite, run_suite
+from hgrail_bench.harness.summary import write_summary
 from hgrail_bench.leaderboard import schema as leaderboard_schema
 from hgrail_bench.leaderboard.submissions import build, submit, verify
 from hgrail_bench.leaderboard.suites import SUITE_RANKING_RULE

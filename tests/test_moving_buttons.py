@@ -17,10 +17,11 @@ from rich.console import Console
 from hgrail_bench.analysis.report import describe_changes, report
 from hgrail_bench.analysis.trace import trace_run
 from hgrail_bench.envs import ButtonsEnv, KinematicWorld
-from hgrail_bench.harness import runner
+from hgrail_bench.harness import runner, scheduling
 from hgrail_bench.harness.config import ConfigError, parse_config
 from hgrail_bench.harness.metrics import summarize
-from hgrail_bench.harness.runner import RunDir, Unit, run
+from hgrail_bench.harness.run_dir import RunDir, Unit
+from hgrail_bench.harness.runner import run
 from hgrail_bench.harness.storage import read_json
 
 RED, GREEN = [0.00, -0.05, 0.83], [0.00, -0.20, 0.83]  # the default caps
@@ -214,14 +215,14 @@ def test_gymnasium_resets_put_the_buttons_of_the_epoch() -> None:
 
 def _interrupt_at(monkeypatch: pytest.MonkeyPatch, at: Unit, epoch: int) -> None:
     """Ctrl-C (SIGINT) to this process when ``at`` reports ``epoch`` (as in test_runner)."""
-    put = runner._LocalProgress.put
+    put = scheduling._LocalProgress.put
 
     def put_then_interrupt(self: Any, item: tuple[Unit, int]) -> None:
         put(self, item)
         if item == (at, epoch):
             os.kill(os.getpid(), signal.SIGINT)
 
-    monkeypatch.setattr(runner._LocalProgress, "put", put_then_interrupt)
+    monkeypatch.setattr(scheduling._LocalProgress, "put", put_then_interrupt)
 
 
 def _raw_bytes(root: Path, units: list[Unit]) -> dict[Unit, bytes]:

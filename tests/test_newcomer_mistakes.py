@@ -19,7 +19,7 @@ from hgrail_bench.analysis import report as report_module
 from hgrail_bench.analysis.report import format_agg
 from hgrail_bench.cli.main import main
 from hgrail_bench.harness import metrics
-from hgrail_bench.harness.runner import out_lock
+from hgrail_bench.harness.run_dir import out_lock
 from hgrail_bench.leaderboard.agent_checker import CONTRACTS
 
 ROOT = Path(__file__).resolve().parents[1]

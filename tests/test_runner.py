@@ -15,10 +15,12 @@ import pytest
 import yaml
 
 from hgrail_bench.errors import UserError
-from hgrail_bench.harness import runner
+from hgrail_bench.harness import jobs, runner, scheduling
 from hgrail_bench.harness.config import RunConfig, parse_config
+from hgrail_bench.harness.progress import RunProgress
 from hgrail_bench.harness.protocol import UnitStopped
-from hgrail_bench.harness.runner import RunDir, Unit, run
+from hgrail_bench.harness.run_dir import RunDir, Unit
+from hgrail_bench.harness.runner import run
 from hgrail_bench.harness.storage import read_json
 
 
@@ -230,7 +232,7 @@ def _interrupt_at(
 ) -> None:
     """Send Ctrl-C (SIGINT, or ``signum``) to this process ``times`` times when ``at`` reports
     ``epoch`` (a sequential run reports each epoch in the main process: deterministic)."""
-    put = runner._LocalProgress.put
+    put = scheduling._LocalProgress.put
 
     def put_then_interrupt(self: Any, item: tuple[Unit, int]) -> None:
         put(self, item)
@@ -238,7 +240,7 @@ def _interrupt_at(
             for _ in range(times):
                 os.kill(os.getpid(), signum)
 
-    monkeypatch.setattr(runner._LocalProgress, "put", put_then_interrupt)
+    monkeypatch.setattr(scheduling._LocalProgress, "put", put_then_interrupt)
 
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "kill"])
@@ -255,7 +257,7 @@ def test_first_interrupt_finishes_the_epoch_then_a_rerun_resumes(
     _interrupt_at(monkeypatch, Unit("random", 1), 2, signum=signum)
     with pytest.raises(runner.RunInterrupted, match=r"3 of 4 runs unfinished"):
         run(config, out, workers=1, show_progress=False)
-    assert runner.STOPPING in capsys.readouterr().err
+    assert scheduling.STOPPING in capsys.readouterr().err
     run_dir = RunDir(out)
     assert run_dir.finished(Unit("random", 0), config)
     assert runner._resumed_epochs(run_dir, Unit("random", 1)) == 2
@@ -303,16 +305,16 @@ def test_interrupt_stops_worker_processes_at_an_epoch_end(
     tiny_data["systems"] = {"random": {}}
     tiny_data["protocol"].update(epochs=400, eval_every=100, checkpoint_every=1000)
     config = parse_config(tiny_data)
-    advance = runner.RunProgress.advance
+    advance = RunProgress.advance
     sent: list[int] = []
 
-    def advance_then_interrupt(self: runner.RunProgress, epochs: int) -> None:
+    def advance_then_interrupt(self: RunProgress, epochs: int) -> None:
         advance(self, epochs)
         if not sent:  # at the first report from a worker
             sent.append(epochs)
             os.kill(os.getpid(), signal.SIGINT)
 
-    monkeypatch.setattr(runner.RunProgress, "advance", advance_then_interrupt)
+    monkeypatch.setattr(RunProgress, "advance", advance_then_interrupt)
     with pytest.raises(runner.RunInterrupted):
         run(config, tmp_path / "run", workers=2, show_progress=False)
     # The worker that reported got the stop and checkpointed at the end of an epoch (the
@@ -331,9 +333,9 @@ def test_a_worker_whose_driver_died_checkpoints_and_stops(
     out = tmp_path / "run"
     run_dir = RunDir(out)
     run_dir.prepare(config)
-    monkeypatch.setattr(runner, "_DRIVER_PID", os.getppid() + 1)  # not our parent: orphaned
+    monkeypatch.setattr(jobs, "_DRIVER_PID", os.getppid() + 1)  # not our parent: orphaned
     with pytest.raises(UnitStopped) as stopped:
-        runner.run_unit(config.resolved(), Unit("random", 0), str(out))
+        jobs.run_unit(config.resolved(), Unit("random", 0), str(out))
     assert stopped.value.args == (1,)  # after its first epoch, not at the end of the seed
     assert runner._resumed_epochs(run_dir, Unit("random", 0)) == 1
 
@@ -342,7 +344,7 @@ def test_a_worker_whose_driver_died_checkpoints_and_stops(
 
     monkeypatch.setattr(os, "_exit", exit_raises)  # the pool's worker exits, once stopped
     with pytest.raises(SystemExit):
-        runner._run_job_in_worker(config.resolved(), (Unit("random", 1),), str(out))
+        scheduling._run_job_in_worker(config.resolved(), (Unit("random", 1),), str(out))
     assert runner._resumed_epochs(run_dir, Unit("random", 1)) == 1
 
 
@@ -351,7 +353,7 @@ def test_progress_names_the_run_directory_its_unit_and_the_time_left() -> None:
 
     from rich.console import Console
 
-    progress = runner.RunProgress("runs/mine", 4, 1, 10, 15, show=True)
+    progress = RunProgress("runs/mine", 4, 1, 10, 15, show=True)
     console = Console(file=io.StringIO(), width=200)
     console.print(progress.bar.make_tasks_table(progress.bar.tasks))
     line = console.file.getvalue()
@@ -361,14 +363,14 @@ def test_progress_names_the_run_directory_its_unit_and_the_time_left() -> None:
 
 
 def test_progress_writes_plain_lines_to_a_log(capsys: pytest.CaptureFixture) -> None:
-    progress = runner.RunProgress("runs/mine", 4, 1, 10, 10, show=True, log_every_s=0.0)
+    progress = RunProgress("runs/mine", 4, 1, 10, 10, show=True, log_every_s=0.0)
     assert progress.log_lines  # pytest's captured stderr is not a terminal, as a log file
     progress.advance(5)
     progress.unit_finished()
     lines = capsys.readouterr().err.splitlines()
     assert lines[0].startswith("runs/mine: 15/40 epochs of all runs, 1/4 runs done, 0:00:")
     assert "2/4 runs done" in lines[1] and "ETA 0:" in lines[1]
-    quiet = runner.RunProgress("runs/mine", 4, 1, 10, 10, show=False, log_every_s=0.0)
+    quiet = RunProgress("runs/mine", 4, 1, 10, 10, show=False, log_every_s=0.0)
     quiet.advance(5)
     assert capsys.readouterr().err == ""
 
@@ -378,13 +380,13 @@ def test_a_huge_budget_is_warned_about_with_its_estimated_cost(
 ) -> None:
     from hgrail_bench.cli.main import main
 
-    assert runner.budget_warning([tiny_config], workers=2) is None
+    assert scheduling.budget_warning([tiny_config], workers=2) is None
     huge = tiny_config.model_copy(deep=True)
     huge.protocol.epochs = 100_000_000
-    warning = runner.budget_warning([huge], workers=2)
+    warning = scheduling.budget_warning([huge], workers=2)
     steps = 4 * 100_000_000 * 8 * 70  # runs x epochs x trials x steps
     assert warning is not None and f"up to {steps:,} world steps of training (4 runs" in warning
-    years = steps / runner.STATED_STEPS_PER_S["kinematic"] / 2 / 3600 / 24 / 365
+    years = steps / scheduling.STATED_STEPS_PER_S["kinematic"] / 2 / 3600 / 24 / 365
     assert f"roughly {years:,.0f} years" in warning
     config = tmp_path / "tiny.yaml"
     config.write_text(yaml.safe_dump(tiny_config.resolved()))

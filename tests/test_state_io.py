@@ -26,7 +26,8 @@ from hgrail_bench.errors import UserError
 from hgrail_bench.harness.config import RunConfig, parse_config
 from hgrail_bench.harness.evaluate import evaluate_run
 from hgrail_bench.harness.protocol import UnitRun
-from hgrail_bench.harness.runner import RunDir, Unit, _resumed_epochs
+from hgrail_bench.harness.run_dir import RunDir, Unit
+from hgrail_bench.harness.runner import _resumed_epochs
 from hgrail_bench.harness.state_io import (
     SKELETON,
     StateFileError,

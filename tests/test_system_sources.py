@@ -19,7 +19,7 @@ from hgrail_bench.cli.main import main
 from hgrail_bench.envs.world import Perception
 from hgrail_bench.harness.config import ConfigError, parse_config
 from hgrail_bench.harness.protocol import UnitRun, build_agent
-from hgrail_bench.harness.runner import RunDir
+from hgrail_bench.harness.run_dir import RunDir
 from hgrail_bench.harness.systems import available_systems, resolve_system
 from hgrail_bench.leaderboard.agent_checker import find_graph
 

@@ -11,8 +11,9 @@ from typing import Any
 import pytest
 
 from hgrail_bench.harness.config import RunConfig
+from hgrail_bench.harness.jobs import run_unit
 from hgrail_bench.harness.protocol import UnitStopped
-from hgrail_bench.harness.runner import RunDir, Unit, run_unit
+from hgrail_bench.harness.run_dir import RunDir, Unit
 
 UNIT = Unit("random", 0)
 

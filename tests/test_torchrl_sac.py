@@ -19,10 +19,11 @@ from hgrail_bench.agents import torchrl_sac
 from hgrail_bench.agents.grail_torchrl import HGrailTorchRL
 from hgrail_bench.agents.seed_batch import SeedBatcher
 from hgrail_bench.agents.torchrl_sac import SACNetworks, TorchRLSACParams, UpdateRequest, sac_step
-from hgrail_bench.harness import runner
+from hgrail_bench.harness import jobs, runner
 from hgrail_bench.harness.config import RunConfig, parse_config
 from hgrail_bench.harness.protocol import UnitRun, build_agent
-from hgrail_bench.harness.runner import RunDir, Unit, plan_jobs
+from hgrail_bench.harness.run_dir import RunDir, Unit
+from hgrail_bench.harness.scheduling import plan_jobs
 
 TINY_SKILLS: dict[str, Any] = {
     "learning_starts": 20,
@@ -109,7 +110,7 @@ def test_records_of_a_seed_are_the_same_alone_and_batched_by_the_runner(tmp_path
     runner.run(config, batched, workers=1, show_progress=False)  # one job: 3 seeds as threads
     RunDir(alone).prepare(config)
     for seed in range(3):  # each seed alone, one after the other, in this thread
-        runner.run_unit(config.resolved(), Unit("hgrail_torchrl", seed), str(alone))
+        jobs.run_unit(config.resolved(), Unit("hgrail_torchrl", seed), str(alone))
     for seed in range(3):
         name = Path("raw") / "hgrail_torchrl" / f"seed_{seed:03d}.json"
         assert (alone / name).read_bytes() == (batched / name).read_bytes()
@@ -232,7 +233,7 @@ def test_a_stopped_batch_checkpoints_every_seed_and_resumes_to_the_same_records(
     straight, stopped = tmp_path / "straight", tmp_path / "stopped"
     for root in (straight, stopped):
         RunDir(root).prepare(config)
-    assert runner.run_job(config.resolved(), units, str(straight)) == []
+    assert jobs.run_job(config.resolved(), units, str(straight)) == []
     stop = threading.Event()
 
     class StopAfterTwoEpochs:
@@ -240,10 +241,10 @@ def test_a_stopped_batch_checkpoints_every_seed_and_resumes_to_the_same_records(
             if item[1] >= 2:
                 stop.set()
 
-    left = runner.run_job(config.resolved(), units, str(stopped), StopAfterTwoEpochs(), stop)
+    left = jobs.run_job(config.resolved(), units, str(stopped), StopAfterTwoEpochs(), stop)
     assert sorted(left, key=lambda u: u.seed_index) == list(units)  # both checkpointed
     assert all(RunDir(stopped).checkpoint(u).exists() for u in units)
-    assert runner.run_job(config.resolved(), units, str(stopped)) == []  # resumed
+    assert jobs.run_job(config.resolved(), units, str(stopped)) == []  # resumed
     for unit in units:
         name = Path("raw") / unit.system / f"{unit.stem}.json"
         assert (stopped / name).read_bytes() == (straight / name).read_bytes()

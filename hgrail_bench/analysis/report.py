@@ -32,7 +32,7 @@ from ..harness.metrics import (
     summarize,
     train_success_curve,
 )
-from ..harness.runner import RunDir
+from ..harness.run_dir import RunDir
 from ..harness.storage import atomic_write_bytes, load_json, safe_filename
 
 #: each curve's table title (:data:`~hgrail_bench.harness.metrics.CURVES`)
@@ -85,7 +85,7 @@ def current_summary(
     summary = load_summary(run_dir)
     if all("by_depth" in s for s in summary["systems"].values()):
         return summary
-    from ..harness.runner import write_summary
+    from ..harness.summary import write_summary
 
     return write_summary(RunDir(run_dir), config)
 

@@ -19,7 +19,7 @@ import numpy as np
 
 from ..envs.world import BUTTON_RGB
 from ..errors import UserError
-from ..harness.runner import RunDir
+from ..harness.run_dir import RunDir
 from ..harness.storage import safe_filename
 from .report import _save, change_noun
 

@@ -36,7 +36,8 @@ def cmd_run(args: argparse.Namespace) -> None:
     config = config_from(args)  # before the heavy imports: a bad config fails at once
     check_gl([config.backend])
     from ..analysis.report import report
-    from ..harness.runner import budget_warning, run
+    from ..harness.runner import run
+    from ..harness.scheduling import budget_warning
 
     if warning := budget_warning([config], args.workers):
         print(warning, file=sys.stderr)
@@ -62,7 +63,8 @@ def _run_suite(args: argparse.Namespace) -> None:
             else "give a config, or --suite NAME_OR_FILE"
         )
     from ..analysis.suite_report import report_suite
-    from ..harness.runner import budget_warning, run
+    from ..harness.runner import run
+    from ..harness.scheduling import budget_warning
     from ..harness.suites import load_suite, run_suite, select_systems
 
     suite = load_suite(args.suite, config_overrides(args))  # every task checked before any runs
@@ -93,7 +95,7 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
     from ..harness.evaluate import evaluate_run, retention_table
 
     systems = [n.strip() for n in args.systems.split(",") if n.strip()] if args.systems else None
-    from ..harness.runner import RunDir
+    from ..harness.run_dir import RunDir
 
     check_gl([args.backend or RunDir(Path(args.dir)).load_config().backend])
     results = evaluate_run(

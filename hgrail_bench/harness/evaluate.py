@@ -22,7 +22,7 @@ from ..errors import UserError
 from ..records import SeedEvaluation, StoredEvaluation
 from .config import RunConfig, parse_config
 from .progress import Progress
-from .runner import RunDir, Unit
+from .run_dir import RunDir, Unit
 from .storage import atomic_write_json, load_json
 from .systems import resolve_system
 

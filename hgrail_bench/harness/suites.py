@@ -268,8 +268,8 @@ def _prepare(out: Path, suite: Suite) -> None:
 
 def _is_subset_run(out: Path, suite: Suite, held: Mapping[str, Any]) -> bool:
     """Whether ``suite`` is the suite ``out`` holds with fewer systems (``--systems``): the
-    same tasks, each task's config a subset of its run directory's (see ``runner.is_subset``)."""
-    from .runner import RunDir, is_subset
+    same tasks, each task's config a subset of its run directory's (see ``run_dir.is_subset``)."""
+    from .run_dir import RunDir, is_subset
 
     if held.get("suite") != suite.name or list(held.get("tasks", {})) != list(suite.tasks):
         return False

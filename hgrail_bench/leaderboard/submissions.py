@@ -48,7 +48,7 @@ from ..harness import untrusted
 from ..harness.config import RunConfig, parse_config
 from ..harness.machine import cpu_identity
 from ..harness.metrics import eval_curve, summarize
-from ..harness.runner import RunDir, git_commit, only_systems, package_versions
+from ..harness.run_dir import RunDir, git_commit, only_systems, package_versions
 from ..harness.shipped import DEFAULT_SUBMISSIONS_DIR as DEFAULT_SUBMISSIONS_DIR
 from ..harness.storage import atomic_write_text, load_json, safe_filename
 from ..harness.systems import resolve_system

@@ -24,7 +24,7 @@ from ..envs.calibration import backend_calibration, calibration_of
 from ..errors import UserError
 from ..harness.config import RunConfig
 from ..harness.evaluate import evaluate_final, seed_result
-from ..harness.runner import RunDir, Unit
+from ..harness.run_dir import RunDir, Unit
 from ..harness.storage import load_json
 from ..records import Problem, SeedEvaluation, TransferBlock, first_problem
 
