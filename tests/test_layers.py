@@ -39,7 +39,7 @@ LAYERS: list[tuple[str, list[str]]] = [
     ("world", ["", "envs", "envs.*"]),
     # the options environment's options are agents' skills (agents/option_skills.py)
     ("agents", ["agents", "agents.*", "envs.options"]),
-    # metrics (scoring) is here: every run stores its summary.json (runner.write_summary)
+    # metrics (scoring) is here: every run stores its summary.json (summary.write_summary)
     ("harness", ["harness", "harness.*"]),
     ("analysis", ["analysis", "analysis.*"]),
     ("leaderboard", ["leaderboard", "leaderboard.*"]),
