@@ -371,7 +371,7 @@ def _per_seed_table(
         found = seed_metrics(config, record)
         row = [str(record.get("seed_index", "?"))]
         for curve, metrics in shown.items():
-            row += [_seed_cell(found[curve], metric) for metric in metrics]
+            row += [seed_cell(found[curve], metric) for metric in metrics]
         success = record["train"]["success"]
         row.append(f"{sum(map(sum, success))} / {sum(map(len, success))}")
         if changes:
@@ -389,7 +389,7 @@ def _per_seed_table(
     return table
 
 
-def _seed_cell(found: Mapping[str, float | None], metric: Metric) -> str:
+def seed_cell(found: Mapping[str, float | None], metric: Metric) -> str:
     """One seed's value of ``metric``: ``never`` where it did not reach (hold) the level,
     ``-`` where it did not fall (a recovery), ``never back`` where it fell and did not
     recover."""

@@ -91,13 +91,13 @@ import numpy as np
 from ..analysis import paired
 from ..analysis.report import (
     Submitted,
-    _seed_cell,
     depth_header,
     depth_keys,
     format_agg,
     format_depths,
     load_records,
     load_run_config,
+    seed_cell,
 )
 from ..errors import UserError
 from ..harness import untrusted
@@ -766,7 +766,7 @@ def _seed_values(config: RunConfig, record: Mapping[str, Any], curve: str, key: 
     ``before`` / ``after``, the mean of the evaluations in the last ``final_fraction`` of the
     epochs before the first change and in as many epochs from it."""
     if key not in ("before", "after"):
-        return _seed_cell(seed_metrics(config, record)[curve], METRIC[key])
+        return seed_cell(seed_metrics(config, record)[curve], METRIC[key])
     change = config.task().schedule.change_epochs[0]
     window = config.metrics.final_fraction * change
     x = [int(e["epoch"]) for e in record["evals"]]
