@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from hgrail_bench.leaderboard.results_docs import BLOCK
+from hgrail_bench.leaderboard.blocks.parse import BLOCK
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"

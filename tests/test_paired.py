@@ -87,7 +87,8 @@ def test_the_rank_column_says_whether_the_entry_above_is_ahead() -> None:
 def test_a_paired_block_compares_every_pair_of_its_systems() -> None:
     from pathlib import Path
 
-    from hgrail_bench.leaderboard.results_docs import Block, paired_table
+    from hgrail_bench.leaderboard.blocks.entries import paired_table
+    from hgrail_bench.leaderboard.blocks.parse import Block
 
     def entry(system: str, finals: list[float]) -> dict[str, Any]:
         by_seed = {str(k): v for k, v in enumerate(finals)}

@@ -19,11 +19,10 @@ from hgrail_bench.analysis.report import load_records, per_seed, report
 from hgrail_bench.cli.main import main
 from hgrail_bench.errors import UserError
 from hgrail_bench.harness.metrics import METRICS, seed_metrics
+from hgrail_bench.leaderboard.blocks.parse import BLOCK, blocks
 from hgrail_bench.leaderboard.results_docs import (
-    BLOCK,
     FIGURES,
     FILE_KINDS,
-    blocks,
     collect,
     differences,
     doc_files,

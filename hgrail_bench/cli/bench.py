@@ -40,7 +40,7 @@ def cmd_bench(args: argparse.Namespace) -> None:
     _refuse_misplaced_options(args)
     robot = transfer_backend()
     if args.runs:
-        from ..leaderboard.results_docs import matches_text
+        from ..leaderboard.blocks.benches import matches_text
 
         result = _bench_runs(args)
         lines = [
