@@ -214,3 +214,14 @@ def test_open_problems_name_the_world_sizes_no_entry_solves() -> None:
     solved = {"0": (1.0, "a"), "8 buttons": (0.95, "a")}
     assert "every goal depth and world size has an entry" in open_problems_line(LEARNT, solved, 0.9)
     assert "every goal depth has" in open_problems_line(LEARNT, {"0": (1.0, "a")}, 0.9)
+
+
+@pytest.mark.parametrize("name", ["hard-dev", "hard-test"])
+def test_every_goal_of_a_hard_suite_is_in_the_oracles_reach(name: str) -> None:
+    """The oracle lights one button a trial: a goal and all its ancestors must fit in the K
+    trials of an epoch, or the privileged bound itself could not reach it (``scale`` keeps the
+    paper's K = 8, docs/suites.md)."""
+    for task, config in load_suite(name).tasks.items():
+        for _, graph in config.task().schedule.entries:
+            presses = int(graph.ancestors().sum(axis=1).max()) + 1
+            assert presses <= config.protocol.trials_per_epoch, (task, presses)
