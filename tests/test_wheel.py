@@ -89,3 +89,23 @@ def test_the_built_wheel_runs_the_quickstart_from_an_empty_folder(tmp_path: Path
         [venv / "bin" / "hgrail-bench", "--version"], capture_output=True, text=True, check=True
     )
     assert version.stdout.startswith("hgrail-bench 0.1.0")
+
+
+def test_every_subpackage_is_listed_for_the_wheel() -> None:
+    """setuptools installs only the packages pyproject.toml lists (the strict editable
+    install too): a new subpackage left out imports from a checkout and fails installed."""
+    import tomllib
+
+    root = Path(__file__).resolve().parents[1]
+    setuptools = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]
+    listed = set(setuptools["packages"])
+    folders = {"hgrail_bench": root / "hgrail_bench"}
+    folders |= {f"hgrail_bench.{name}": root / name for name in ("envs", "agents")}
+    found = set()
+    for package, folder in folders.items():
+        for init in folder.rglob("__init__.py"):
+            parts = init.parent.relative_to(folder).parts
+            if parts[:1] in (("envs",), ("agents",)) or "__pycache__" in parts:
+                continue  # the symlinked wings, walked as their own folders
+            found.add(".".join((package, *parts)))
+    assert found <= listed, sorted(found - listed)
