@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .graphs import EXTRA_PRECONDITION, SPLITS, Split
+from .graphs import EXTRA_PRECONDITION, SPLITS, Split, random_levels
 from .layout import generate_layout
 from .task import Graph
 
@@ -47,14 +47,9 @@ def family_graph(
     """A random acyclic graph over ``names`` of exactly ``depth`` with at most ``fan_in``
     preconditions a button."""
     n = len(names)
-    if not 0 <= depth < n:
-        raise ValueError(f"depth {depth} needs at least {depth + 1} buttons (have {n})")
     if fan_in < 1:
         raise ValueError(f"fan_in must be at least 1, not {fan_in}")
-    order = rng.permutation(n)
-    level = np.empty(n, dtype=int)
-    level[order[: depth + 1]] = np.arange(depth + 1)
-    level[order[depth + 1 :]] = rng.integers(0, depth + 1, n - depth - 1)
+    level = random_levels(n, depth, rng)
     mapping: dict[str, list[str]] = {}
     for b in range(n):
         below = [p for p in range(n) if level[p] == level[b] - 1]

@@ -64,6 +64,22 @@ def split_of(graph: Graph, seed: int = GENERATOR_SEED) -> Split:
     return SPLITS[digest[0] & 1]
 
 
+def random_levels(n: int, depth: int, rng: np.random.Generator) -> np.ndarray:
+    """``(n,)`` levels ``0..depth`` of ``n`` buttons, every level used: one button each, the
+    rest on random levels (a button's depth is its level once it needs one of the level
+    below).
+
+    :raises ValueError: fewer than ``depth + 1`` buttons.
+    """
+    if not 0 <= depth < n:
+        raise ValueError(f"depth {depth} needs at least {depth + 1} buttons (have {n})")
+    order = rng.permutation(n)
+    level = np.empty(n, dtype=int)
+    level[order[: depth + 1]] = np.arange(depth + 1)
+    level[order[depth + 1 :]] = rng.integers(0, depth + 1, n - depth - 1)
+    return level
+
+
 def random_graph(
     names: Sequence[str], depth: int, rng: np.random.Generator, extra: float = EXTRA_PRECONDITION
 ) -> Graph:
@@ -75,13 +91,7 @@ def random_graph(
     :param extra: probability of each extra precondition from a lower level.
     """
     n = len(names)
-    if not 0 <= depth < n:
-        raise ValueError(f"depth {depth} needs at least {depth + 1} buttons (have {n})")
-    # Every level gets one button, the rest go to random levels: depth + 1 levels all used.
-    order = rng.permutation(n)
-    level = np.empty(n, dtype=int)
-    level[order[: depth + 1]] = np.arange(depth + 1)
-    level[order[depth + 1 :]] = rng.integers(0, depth + 1, n - depth - 1)
+    level = random_levels(n, depth, rng)
     mapping: dict[str, list[str]] = {}
     for b in range(n):
         below = [p for p in range(n) if level[p] == level[b] - 1]

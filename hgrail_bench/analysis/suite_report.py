@@ -10,7 +10,7 @@ their systems side by side across the same tasks.
 from __future__ import annotations
 
 import io
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -277,52 +277,55 @@ def aggregate_table(
     return table
 
 
-def depth_table(
+def _breakdown_table(
     estimates: Mapping[str, Mapping[str, dict[str, aggregate.Interval]]],
     scores: Mapping[str, aggregate.Scores],
+    title: str,
+    caption: str,
+    column: Callable[[str], str],
 ) -> Table:
-    table = Table(
-        title="Final task competence by depth of the goal, across tasks",
-        title_justify="left",
-        caption="mean over every (seed, task) of the goals of that depth in the graph in force, "
-        "95% stratified bootstrap CI (rliable); a depth counts the tasks whose graph has it",
-        caption_justify="left",
-    )
+    """The mean final of each row per part (a goal depth, a world size), a column a part
+    headed ``column(part)`` with its number of tasks."""
+    table = Table(title=title, title_justify="left", caption=caption, caption_justify="left")
     table.add_column("system", style="bold", no_wrap=True)
-    for depth, s in scores.items():
-        table.add_column(f"depth {depth} ({len(s.tasks)} tasks)", justify="right")
+    for part, s in scores.items():
+        table.add_column(f"{column(part)} ({len(s.tasks)} tasks)", justify="right")
     rows: list[str] = []
     for by_row in estimates.values():
         rows += [r for r in by_row if r not in rows]
     for row in rows:
         table.add_row(
-            row, *[format_interval(estimates[d].get(row, {}).get("mean")) for d in scores]
+            row, *[format_interval(estimates[p].get(row, {}).get("mean")) for p in scores]
         )
     return table
+
+
+def depth_table(
+    estimates: Mapping[str, Mapping[str, dict[str, aggregate.Interval]]],
+    scores: Mapping[str, aggregate.Scores],
+) -> Table:
+    return _breakdown_table(
+        estimates,
+        scores,
+        "Final task competence by depth of the goal, across tasks",
+        "mean over every (seed, task) of the goals of that depth in the graph in force, "
+        "95% stratified bootstrap CI (rliable); a depth counts the tasks whose graph has it",
+        lambda depth: f"depth {depth}",
+    )
 
 
 def size_table(
     estimates: Mapping[str, Mapping[str, dict[str, aggregate.Interval]]],
     scores: Mapping[str, aggregate.Scores],
 ) -> Table:
-    table = Table(
-        title="Final task competence by the world's number of buttons, across tasks",
-        title_justify="left",
-        caption="mean over every (seed, task) of the worlds of that size, 95% stratified "
-        "bootstrap CI (rliable)",
-        caption_justify="left",
+    return _breakdown_table(
+        estimates,
+        scores,
+        "Final task competence by the world's number of buttons, across tasks",
+        "mean over every (seed, task) of the worlds of that size, 95% stratified bootstrap CI "
+        "(rliable)",
+        lambda size: f"{size} buttons",
     )
-    table.add_column("system", style="bold", no_wrap=True)
-    for size, s in scores.items():
-        table.add_column(f"{size} buttons ({len(s.tasks)} tasks)", justify="right")
-    rows: list[str] = []
-    for by_row in estimates.values():
-        rows += [r for r in by_row if r not in rows]
-    for row in rows:
-        table.add_row(
-            row, *[format_interval(estimates[n].get(row, {}).get("mean")) for n in scores]
-        )
-    return table
 
 
 def improvement_table(
