@@ -135,10 +135,15 @@ def test_every_reference_learner_lands_in_learnt_skills(
 def test_the_bound_is_randoms_reference_figure_plus_the_margin(
     figures: list[tuple[str, str, float, tracks.Track]],
 ) -> None:
-    randoms = [first for _, system, first, _ in figures if system == "random"]
-    assert len(randoms) >= 2
-    assert max(randoms) == pytest.approx(tracks.UNTRAINED_SKILL_COMPETENCE)
-    assert tracks.LEARNT_SKILL_BOUND == pytest.approx(max(randoms) + tracks.UNTRAINED_MARGIN)
+    """The bound was set on the six-button world's random references; random in the generated
+    worlds (the scale suite) stays within a tenth of the margin of that figure, far below the
+    bound."""
+    six = [f for name, system, f, _ in figures if system == "random" and "scale" not in name]
+    generated = [f for name, system, f, _ in figures if system == "random" and "scale" in name]
+    assert len(six) >= 2 and generated
+    assert max(six) == pytest.approx(tracks.UNTRAINED_SKILL_COMPETENCE)
+    assert tracks.LEARNT_SKILL_BOUND == pytest.approx(max(six) + tracks.UNTRAINED_MARGIN)
+    assert max(generated) <= tracks.UNTRAINED_SKILL_COMPETENCE + tracks.UNTRAINED_MARGIN / 10
 
 
 @pytest.mark.parametrize(

@@ -42,8 +42,9 @@ DESCRIPTIONS: dict[Track, str] = {
 }
 
 #: random's skill competence at epoch 0 on its reference records: the largest mean over seeds
-#: of its entries (exp1: 5 of 120 outcomes; random-test: 0 of 600). What an untrained system
-#: gets by chance; ``tests/test_tracks.py`` recomputes it from the records.
+#: of its entries in the six-button world (exp1: 5 of 120 outcomes; random-test: 0 of 600).
+#: What an untrained system gets by chance; ``tests/test_tracks.py`` recomputes it from the
+#: records, and checks that random in the generated worlds (scale) gets about as much.
 UNTRAINED_SKILL_COMPETENCE = 5 / 120
 #: the margin above it. Chance alone stays far below (an untrained rate of 0.05 over the 120
 #: outcomes of 20 seeds reaches 0.24 with probability below 1e-9; single seeds of untrained
