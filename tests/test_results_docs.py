@@ -148,10 +148,10 @@ FILE_BLOCKS = {
     "run": ("docs/robot.md", "0.87 [0.79, 0.94]"),
     "retention": ("docs/robot.md", "0.89 [0.82, 0.95]"),
     "tuning": ("docs/sb3.md", "0.642"),
-    "robot-bench": ("docs/robot.md", "112 (110-122)"),
+    "robot-bench": ("docs/robot.md", "127 | 15.5"),
     "fidelity": ("docs/robot.md", "147 / 141"),
     "learners": ("docs/speed.md", "238.0 / 19.2"),
-    "kinematic-bench": ("docs/speed.md", "41,355 (37,372-45,975)"),
+    "kinematic-bench": ("docs/speed.md", "59,927"),
     "seeds": ("docs/on_demand.md", "260, 140, 440"),
     "runs": ("docs/speed.md", "454 s"),
     "audit": ("docs/metrics.md", "0.98 (0.93 / 1.00 / 1.00)"),
@@ -225,6 +225,10 @@ def test_a_bad_file_block_is_one_line(tmp_path: Path, figures: dict[str, Any]) -
     with pytest.raises(UserError, match=r"doc\.md:1: give the path"):
         table("results:learners")
     runs = json.loads((ROOT / "docs/results/robot/bench_robosuite_runs.json").read_text())
+    if len(runs) < 2:  # a second run of the committed one, at another speed
+        runs.append(
+            {**copy.deepcopy(runs[0]), "ours_steps_per_s": runs[0]["ours_steps_per_s"] * 0.9}
+        )
     runs[1]["fidelity"]["robot_presses"] += 1
     (tmp_path / "runs.json").write_text(json.dumps(runs))
     with pytest.raises(UserError, match="differ in fidelity"):
