@@ -182,6 +182,7 @@ class RenderingUnavailable(RuntimeError):
 def _gl_for_rendering() -> None:
     """Give mujoco a GL context class if it has none (imported with GL disabled, or with
     GLFW and no display): OSMesa, offscreen on the CPU, else GLFW with a display."""
+    # mujoco's GL classes load a GL library: only when a picture is asked for
     from mujoco import gl_context
 
     current = getattr(gl_context, "GLContext", None)

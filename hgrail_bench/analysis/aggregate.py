@@ -114,6 +114,7 @@ def interval_estimates(
 
     :return: system -> ``{"IQM": Interval, "mean": Interval}``.
     """
+    # rliable (scipy, arch) is slow to import: only where intervals are computed
     from rliable import library
 
     out = {}
@@ -138,6 +139,7 @@ def probability_of_improvement(
 
     :return: (X, Y) -> Interval.
     """
+    # rliable (scipy, arch) is slow to import: only where intervals are computed
     from rliable import library, metrics
 
     pairs = [(x, y) for x, y in itertools.combinations(order, 2) if x in scores and y in scores]
@@ -164,6 +166,7 @@ def performance_profiles(
     :return: ``(profiles, bands)``: system -> array over the thresholds, and system ->
         ``(2, thresholds)`` lower and upper bounds.
     """
+    # rliable (scipy, arch) is slow to import: only where intervals are computed
     from rliable import library
 
     if not scores:
@@ -175,6 +178,7 @@ def performance_profiles(
 def _iqm_per_point(curves: np.ndarray) -> np.ndarray:
     """IQM over (seed, task) at each point of ``(seeds, tasks, points)`` curves (what
     ``rliable.metrics.aggregate_iqm`` computes, for all points in one call)."""
+    # scipy is slow to import: only here
     from scipy.stats import trim_mean
 
     return trim_mean(curves.reshape(-1, curves.shape[-1]), 0.25, axis=0)
@@ -189,6 +193,7 @@ def aggregate_curves(
     :param curves: system -> ``(seeds, tasks, points)`` array.
     :return: ``(iqm, bands)``: system -> array over the points, and ``(2, points)`` bounds.
     """
+    # rliable (scipy, arch) is slow to import: only where intervals are computed
     from rliable import library
 
     if not curves:

@@ -25,6 +25,7 @@ def _timed(step: Any, count: int) -> float:
 def bench_gym_env(steps: int = 100_000, seed: int = 0) -> float:
     """World steps/s of ``gymnasium.make("hgrail_bench/Buttons-v0")`` (all its wrappers),
     random actions, resets included."""
+    # gymnasium's registry is only needed by these benches
     import gymnasium as gym
 
     env = gym.make("hgrail_bench/Buttons-v0")
@@ -55,6 +56,7 @@ def bench_batched(batch: int = 4096, steps: int = 500, seed: int = 0) -> float:
 def cartpole_steps_per_s(steps: int = 20_000, seed: int = 0) -> float:
     """Steps/s of Gymnasium's ``CartPole-v1`` through ``gymnasium.make`` (all its wrappers),
     random actions, resets included: a reference that moves with the machine's load."""
+    # gymnasium's registry is only needed by these benches
     import gymnasium as gym
 
     env = gym.make("CartPole-v1")

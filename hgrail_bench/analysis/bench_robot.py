@@ -9,6 +9,7 @@ closely each right wrist follows the commanded displacements.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import time
 from collections.abc import Iterator
 from typing import Any
@@ -17,12 +18,14 @@ import numpy as np
 
 from ..envs.calibration import backend_calibration
 from ..harness.progress import Progress
+from .bench import reference_rates, relative_rates
 
 
 @contextlib.contextmanager
 def stock_nullspace_gain(gain: float) -> Iterator[None]:
     """robosuite's OSC calls ``nullspace_torques`` with its fixed posture gain (10); within
     this block it uses ``gain``, so that stock runs with the same settings as ours."""
+    # robosuite is slow to import: only on the robot's bench
     from robosuite.controllers.parts.arm import osc
 
     original = osc.nullspace_torques
@@ -106,8 +109,6 @@ def bench_robosuite(
         (bare ``mj_step`` of our scene, the ceiling), ``control``, ``timestep``, ``steps``,
         and ``fidelity``.
     """
-    import dataclasses
-
     progress = progress or Progress("bench", 3 + fidelity, "timings", show=False)
     # The robot backend first: it decides which GL library (none) mujoco loads.
     from hgrail_bench.envs.baxter import RELEASE_STEPS, BaxterWorld, osc_position_config  # isort: skip
@@ -210,7 +211,6 @@ def bench_robosuite(
         progress.advance("twin fidelity")
     world.close()
     stock.close()
-    from .bench import reference_rates, relative_rates
 
     results["reference"] = reference = reference_rates()  # so that runs on other days compare
     rates = {key: results[key] for key in ("ours_steps_per_s", "stock_steps_per_s")}

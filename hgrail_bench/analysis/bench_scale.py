@@ -12,6 +12,7 @@ log(cost) against log(n) over the generated sizes (1: linear, 2: quadratic).
 
 from __future__ import annotations
 
+import io
 import time
 from pathlib import Path
 from typing import Any
@@ -25,6 +26,7 @@ from ..harness.protocol import UnitRun
 from ..harness.storage import atomic_write_bytes
 from ..harness.suites import _family_task_data
 from .bench_learners import LEARNERS, warm_up_compiled
+from .styles import line_styles
 
 SIZES = (6, 8, 10, 12)
 #: the ``scale`` suite's family (configs/suites/scale.yaml): depth 3, fan-in up to 3
@@ -131,9 +133,8 @@ def bench_scale(
 def cost_figure(result: dict[str, Any]) -> Any:
     """The cost of an epoch against the world's number of buttons, one line per system with its
     growth exponent, the paper's world as a hollow marker at 6."""
+    # matplotlib is slow to import: only where a figure is drawn
     from matplotlib.figure import Figure
-
-    from .styles import line_styles
 
     figure = Figure(figsize=(8, 4), layout="constrained")
     axes = figure.add_subplot()
@@ -158,8 +159,7 @@ def cost_figure(result: dict[str, Any]) -> Any:
 
 
 def write_cost_figure(result: dict[str, Any], path: Path) -> None:
-    import io
-
+    # matplotlib is slow to import: only where a figure is drawn
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
     figure = cost_figure(result)

@@ -35,6 +35,7 @@ TORCHRL_TIMINGS = 5
 def gym_env() -> Any:
     """TorchRL's ``GymEnv`` over :data:`GYM_ID` (module-level, so that ``ParallelEnv``'s
     worker processes can unpickle it; importing this package registers the id)."""
+    # torchrl is slow to import (and an optional extra): only on its bench
     from torchrl.envs import GymEnv
 
     return GymEnv(GYM_ID)
@@ -44,6 +45,7 @@ def collected_steps_per_s(env: Any, frames_per_batch: int, batches: int) -> tupl
     """Frames that ``Collector(env, None)`` (TorchRL's random policy) yields per second of
     wall time, and per second of this process's CPU time (which a loaded machine slows less;
     a parallel env's workers are not in it), over ``batches`` batches after an untimed one."""
+    # torchrl is slow to import (and an optional extra): only on its bench
     from torchrl.collectors import Collector
 
     collector = Collector(
@@ -64,6 +66,7 @@ def gradient_step_ms(seeds: int, steps: int = 40) -> dict[str, float]:
     """``hgrail_torchrl``'s SAC gradient step for ``seeds`` seeds as one batch: ms per call
     and per seed, over ``steps`` calls after 5 untimed ones (random minibatches of its
     default shapes: 6 buttons, ``batch_size`` 128, ``net_arch`` [64, 64])."""
+    # torch and torchrl are slow to import (an optional extra): only on its bench
     import torch
 
     from ..agents.torchrl_sac import SACNetworks, TorchRLSACParams, UpdateRequest, sac_step
@@ -117,6 +120,7 @@ def bench_torchrl(
     :param wrapped_batches: their timed batches.
     :param batched_seeds: the batch of seeds whose gradient step is timed beside one seed's.
     """
+    # torch and torchrl are slow to import (an optional extra): only on its bench
     import torch
     from torchrl.envs import ParallelEnv, SerialEnv
 
@@ -180,6 +184,7 @@ def bench_torchrl(
 
 
 def _version(distribution: str) -> str:
+    # only the bench's JSON names the versions
     from importlib import metadata
 
     return metadata.version(distribution)

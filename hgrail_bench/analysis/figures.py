@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from ..envs.world import BUTTON_RGB
 from ..errors import UserError
 from ..harness.config import RunConfig
 from ..harness.metrics import eval_curve, train_success_curve
@@ -58,6 +59,7 @@ def _seed_curves(records: Sequence[Mapping[str, Any]], key: str) -> list[tuple[l
 
 
 def save_figure(figure: Any, path: Path) -> None:
+    # matplotlib is slow to import: only where a figure is drawn
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
     FigureCanvasAgg(figure)
@@ -107,8 +109,6 @@ GOAL_DASHES = ("-", "--", "-.", ":")
 def goal_style(index: int, button: str) -> dict[str, Any]:
     """Matplotlib line style of goal ``index``: the button's own colour (``BUTTON_RGB``; the
     default colour cycle for other names), a marker and a dash pattern."""
-    from ..envs.world import BUTTON_RGB
-
     style: dict[str, Any] = {
         "marker": GOAL_MARKERS[index % len(GOAL_MARKERS)],
         "linestyle": GOAL_DASHES[index % len(GOAL_DASHES)],

@@ -130,6 +130,7 @@ def probability_of_improvement(
 
     :return: ``(point, lo, hi)``.
     """
+    # rliable (scipy, arch) is slow to import: only where intervals are computed
     from rliable import metrics
 
     # sorted: the interval then depends on the scores, not on the order they were read in

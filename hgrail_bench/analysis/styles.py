@@ -36,6 +36,7 @@ class LineStyle:
 def line_styles(names: Iterable[str]) -> dict[str, LineStyle]:
     """A style per distinct name, assigned by the names' sorted order (deterministic: the
     order they are drawn in does not matter)."""
+    # matplotlib is slow to import: only where a figure is drawn
     from matplotlib import colormaps
 
     tab20 = colormaps["tab20"]  # 20 listed colours: dark, light, dark, light, ...

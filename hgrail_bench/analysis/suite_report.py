@@ -347,6 +347,7 @@ def improvement_table(
 
 def _figure(size: tuple[float, float] = (10, 4)) -> tuple[Any, Any]:
     """A figure with room right of the axes for the legend (:func:`_legend`)."""
+    # matplotlib is slow to import: only where a figure is drawn
     from matplotlib.figure import Figure
 
     figure = Figure(figsize=size, layout="constrained")
@@ -363,6 +364,7 @@ def profile_figure(
 ) -> Any:
     """rliable's performance profile plot on an Agg figure, each line styled by
     :func:`~hgrail_bench.analysis.styles.line_styles` (rliable's palette repeats after 10)."""
+    # rliable (scipy, arch) is slow to import: only where intervals are computed
     from rliable import plot_utils
 
     figure, axes = _figure((10, legend_height(len(profiles), 4)))
@@ -391,6 +393,7 @@ def curve_figure(
     title: str,
 ) -> Any:
     """rliable's sample-efficiency curve plot on an Agg figure."""
+    # rliable (scipy, arch) is slow to import: only where intervals are computed
     from rliable import plot_utils
 
     figure, axes = _figure()
@@ -447,6 +450,7 @@ def size_figure(
 
 def improvement_figure(improvement: Mapping[tuple[str, str], aggregate.Interval]) -> Any:
     """rliable's probability-of-improvement plot on an Agg figure."""
+    # rliable (scipy, arch) is slow to import: only where intervals are computed
     from rliable import plot_utils
 
     figure, axes = _figure((6, 0.6 + 0.45 * len(improvement)))

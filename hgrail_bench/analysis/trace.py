@@ -113,6 +113,7 @@ def button_colour(name: str, index: int) -> tuple[float, ...] | str:
 
 def plot_trace(trace: SelectionTrace, path: Path) -> None:
     """Draw ``trace``: one panel per key, one line per button at each window's midpoint."""
+    # matplotlib is slow to import: only where a figure is drawn
     from matplotlib.figure import Figure
 
     panels = list(trace.shares)

@@ -21,8 +21,19 @@ from ..envs.calibration import backend_calibration, calibration_of
 from ..errors import UserError
 from ..records import SeedEvaluation, StoredEvaluation
 from .config import RunConfig, parse_config
+from .isolation import IsolatedAgent, in_process_state
+from .metrics import aggregate
 from .progress import Progress
+from .protocol import (
+    evaluate,
+    make_eval_world,
+    set_torch_rng_state,
+    single_threaded_torch,
+    start_agent,
+    unit_seeds,
+)
 from .run_dir import RunDir, Unit
+from .state_io import load_state, system_modules
 from .storage import atomic_write_json, load_json
 from .systems import resolve_system
 
@@ -64,9 +75,6 @@ def _restored(
 ) -> Agent:
     """The final agent of ``system``'s seed ``seed_index`` rebuilt from its kept ``state`` (an
     isolated agent in its own process when ``isolated``)."""
-    from .isolation import in_process_state
-    from .protocol import start_agent, unit_seeds
-
     agent = start_agent(config, system, unit_seeds(config.seed, seed_index)[0], isolated)
     if not isolated:
         state = in_process_state(state, type(agent))  # that of an isolated run opens here too
@@ -76,8 +84,6 @@ def _restored(
 
 def _final_state(config: RunConfig, run_dir: RunDir, unit: Unit) -> dict[str, Any]:
     """What the run kept of ``unit``'s final agent (``agents/<system>/seed_<kkk>.npz``)."""
-    from .state_io import load_state, system_modules
-
     cls = resolve_system(config.system_type(unit.system))
     return load_state(run_dir.final_agent(unit), system_modules(cls))
 
@@ -111,9 +117,6 @@ def evaluate_final(
     :meth:`~hgrail_bench.harness.protocol.UnitRun.final_agent_state` keeps) in a fresh
     evaluation world of ``backend``: the epoch it was kept at and the result. ``isolated``: the
     state is an isolated agent's, which is rebuilt in its own process."""
-    from .isolation import IsolatedAgent
-    from .protocol import evaluate, make_eval_world, set_torch_rng_state
-
     agent = _restored(config, system, seed_index, final_state, isolated)
     try:
         set_torch_rng_state(final_state["torch_rng"])
@@ -152,8 +155,6 @@ def seed_result(seed_index: int, epoch: int, result: Evaluation) -> dict[str, An
 
 def evaluate_unit(config_data: dict[str, Any], unit: Unit, root: str, backend: str) -> Unit:
     """Evaluate one final agent on ``backend`` and store the result (a worker's whole job)."""
-    from .protocol import single_threaded_torch
-
     config = parse_config(config_data)
     single_threaded_torch(config, unit.system)
     run_dir = RunDir(Path(root))
@@ -230,8 +231,6 @@ def retention_table(results: dict[str, list[dict[str, Any]]]) -> list[dict[str, 
     """Per system: seeds, task and skill competence on the evaluation backend and on the
     training backend (the run's last evaluation), as :func:`~.metrics.aggregate` across
     seeds, and the share of task competence kept (ratio of the means)."""
-    from .metrics import aggregate
-
     rows = []
     for system, seeds in results.items():
         trained = aggregate([s["trained_backend_task_competence"] for s in seeds])

@@ -76,6 +76,7 @@ class RunProgress:
         show: bool,
         log_every_s: float = 600.0,
     ) -> None:
+        # rich is slow to import: only when progress is shown
         from rich.console import Console
         from rich.progress import (
             BarColumn,

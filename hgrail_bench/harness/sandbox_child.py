@@ -235,6 +235,7 @@ class _Child:
         )
         self.agent.load_state_dict(saved["agent"])
         if saved["torch_rng"] is not None:
+            # torch is slow to import: only when an agent has torch state
             import torch
 
             torch.set_rng_state(saved["torch_rng"])
@@ -284,6 +285,7 @@ def serve(conn: Connection) -> None:
         return
     try:
         if cls.uses_torch:
+            # torch is slow to import: only when an agent has torch state
             import torch
 
             torch.set_num_threads(torch_threads)
@@ -337,6 +339,7 @@ class _TorchGenerator:
     ``make_agent`` seeded it)."""
 
     def __init__(self) -> None:
+        # torch is slow to import: only when an agent has torch state
         import torch
 
         self.torch = torch
@@ -375,6 +378,7 @@ def _serve_batch(
     generator: _TorchGenerator | None = None
     try:
         if cls.uses_torch:
+            # torch is slow to import: only when an agent has torch state
             import torch
 
             torch.set_num_threads(torch_threads)

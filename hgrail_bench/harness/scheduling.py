@@ -241,6 +241,7 @@ def run_ray(
     isolated: bool = False,
 ) -> list[Unit]:
     try:
+        # ray is an optional extra and slow to import: only with --ray
         import ray
     except ImportError:
         raise UserError("--ray needs Ray: pip install 'hgrail-bench[ray]'") from None

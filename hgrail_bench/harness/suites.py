@@ -37,6 +37,7 @@ from ..envs.families import FamilyTask, family_tasks
 from ..envs.graphs import SPLITS, split_graphs
 from ..errors import UserError
 from .config import ConfigError, RunConfig, apply_override, parse_config
+from .run_dir import RunDir, is_subset
 from .shipped import shipped_configs
 from .storage import atomic_write_json, load_json, make_output_dir, safe_filename
 from .validation import _deep_merge
@@ -269,8 +270,6 @@ def _prepare(out: Path, suite: Suite) -> None:
 def _is_subset_run(out: Path, suite: Suite, held: Mapping[str, Any]) -> bool:
     """Whether ``suite`` is the suite ``out`` holds with fewer systems (``--systems``): the
     same tasks, each task's config a subset of its run directory's (see ``run_dir.is_subset``)."""
-    from .run_dir import RunDir, is_subset
-
     if held.get("suite") != suite.name or list(held.get("tasks", {})) != list(suite.tasks):
         return False
     for name, config in suite.tasks.items():

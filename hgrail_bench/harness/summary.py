@@ -6,6 +6,7 @@ from __future__ import annotations
 from typing import Any
 
 from .config import RunConfig
+from .metrics import summarize
 from .run_dir import RunDir, Unit, damaged_manifest, only_systems
 from .storage import atomic_write_json, read_json
 
@@ -14,8 +15,6 @@ def write_summary(run_dir: RunDir, config: RunConfig) -> dict[str, Any]:
     """Recompute every metric from the raw records and store ``summary.json``: every system of
     ``config`` whose seeds are all finished (a run of a subset of its systems leaves the others
     out until they are run)."""
-    from .metrics import summarize
-
     path = run_dir.root / "manifest.json"
     try:
         manifest = read_json(path)

@@ -21,6 +21,7 @@ def write_video(frames: list[np.ndarray], path: str, fps: int) -> None:
     :raises ValueError: no frames, mismatched frames or an unknown suffix.
     :raises RuntimeError: MP4 asked for without imageio-ffmpeg.
     """
+    # imageio is only needed to write a video
     import imageio.v2 as imageio
 
     if not frames:

@@ -32,6 +32,7 @@ from ..errors import UserError
 from ..harness.config import RunConfig
 from ..harness.metrics import seed_metrics
 from .replicate import draw_seeds, rerun_seed
+from .tables import markdown_text
 
 #: seeds re-run under a remap (each its own): with the tolerance below, enough to separate
 #: a learner from scripted motion (the delayed-scripting agent of ``tests/test_audit.py``
@@ -357,8 +358,6 @@ def audit_table(results: Mapping[str, Mapping[str, Any]]) -> list[str]:
     entry, highest submitted mean first: its seeds and their remaps, the final task
     competence submitted and under the remap (mean, then per seed), the tolerance and the
     verdict."""
-    from .tables import markdown_text
-
     lines = [
         "| entry | seeds (remap) | final task competence: submitted, all seeds "
         "| submitted, these seeds | under the remap | tolerance | verdict |",
