@@ -30,12 +30,13 @@ hides and what it cannot.
 
 from __future__ import annotations
 
+import contextlib
 import io
 import pickle
 import pickletools
 import sys
 import weakref
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from typing import TYPE_CHECKING, Any, get_args
 
 import numpy as np
@@ -65,6 +66,7 @@ __all__ = [
     "SandboxLimitError",
     "SandboxLimits",
     "checked_declarations",
+    "declarations_pinned",
     "in_process_state",
     "sandbox_declarations",
 ]
@@ -175,7 +177,52 @@ def checked_declarations(declared: Any, spec: str) -> dict[str, Any]:
         problem = f"unknown privileges {declared['privileged']!r}"
     if problem is not None:
         raise IsolatedAgentError(f"system {spec!r} sent {problem}")
+    _hold_to_pin(declared, spec)
     return declared
+
+
+#: what decides how the protocol treats a system (which calls it gets, what it perceives,
+#: which table it ranks in): a verification holds every sandbox of one system to its first
+#: answer on these (``params`` is left out: its validation depends on how it was asked)
+PINNED_KEYS = tuple(key for key in _DECLARED_TYPES if key != "params")
+#: the first declarations of each system type while :func:`declarations_pinned` is open
+_pins: list[dict[str, dict[str, Any]]] = []
+
+
+@contextlib.contextmanager
+def declarations_pinned() -> Iterator[dict[str, dict[str, Any]]]:
+    """Within this block, every sandbox of a system type must declare what its first one did.
+
+    A class answers ``declare`` each time a sandbox starts (the verifier's line, each
+    re-run, each batch, the audit), and its answers are computed by its own code: a class
+    whose ``privileged`` is a property can say ``()`` to the sandbox whose answer is signed
+    and ``("graph",)`` to the ones that run the seeds, and so be told the graph under a
+    declaration that ranks it among the learners. A verification opens this block, so the
+    declarations it signs are the ones every run of it used.
+
+    :return: the pinned declarations by system type (filled as sandboxes start).
+    """
+    pins: dict[str, dict[str, Any]] = {}
+    _pins.append(pins)
+    try:
+        yield pins
+    finally:
+        _pins.remove(pins)
+
+
+def _hold_to_pin(declared: Mapping[str, Any], spec: str) -> None:
+    """Pin ``declared`` as ``spec``'s first answer, or refuse it when it departs from it."""
+    if not _pins:
+        return
+    pins = _pins[-1]
+    answer = {key: declared[key] for key in PINNED_KEYS}
+    first = pins.setdefault(spec, answer)
+    if changed := [key for key in PINNED_KEYS if answer[key] != first[key]]:
+        key = changed[0]
+        raise IsolatedAgentError(
+            f"system {spec!r} declared {key} {answer[key]!r} after {first[key]!r} in the same "
+            "verification: a class whose declarations change cannot be verified"
+        )
 
 
 def sandbox_declarations(

@@ -185,6 +185,19 @@ def standing(
     return found
 
 
+def lines_about(
+    lines: Sequence[Mapping[str, Any]], digest: str, records: Collection[str] = ()
+) -> list[Mapping[str, Any]]:
+    """The lines (re-runs and audits, passed or failed) on the file whose SHA-256 is
+    ``digest`` or on any file carrying one of the records ``records``."""
+    carried = set(records)
+    return [
+        line
+        for line in lines
+        if line.get("sha256") == digest or (carried and carried & _record_digests(line))
+    ]
+
+
 def audit_verdict(
     lines: Sequence[Mapping[str, Any]], digest: str, records: Collection[str] = ()
 ) -> dict[str, Any] | None:

@@ -43,6 +43,7 @@ from ..envs.calibration import backend_calibration, calibration_of
 from ..errors import UserError
 from ..harness import untrusted
 from ..harness.config import RunConfig, parse_config
+from ..harness.isolation import declarations_pinned, sandbox_declarations
 from ..harness.machine import cpu_identity
 from ..harness.metrics import eval_curve, summarize
 from ..harness.run_dir import RunDir, git_commit, only_systems, package_versions
@@ -292,13 +293,16 @@ def verify(
     entry["records"] = seed_digests(parts)
     if rerun or seeds or audit or audit_seeds:
         _refuse_another_distribution(path, entry, data)
-    if rerun or seeds:
-        out = ledger if ledger is not None else ledger_path(path.parent)
-        entry["rerun"] = rerun_entry(path, entry, parts, rerun, seeds, out)
-    if audit or audit_seeds:
-        out = ledger if ledger is not None else ledger_path(path.parent)
-        found = audit_entry(path, entry, parts, audit, audit_seeds, out, progress)
-        entry["motor_audit"] = found.as_json()
+    # the line signs one set of declarations: every sandbox of this verification must make
+    # them (a class whose answers change could be told the graph under a learner's)
+    with declarations_pinned():
+        if rerun or seeds:
+            out = ledger if ledger is not None else ledger_path(path.parent)
+            entry["rerun"] = rerun_entry(path, entry, parts, rerun, seeds, out)
+        if audit or audit_seeds:
+            out = ledger if ledger is not None else ledger_path(path.parent)
+            found = audit_entry(path, entry, parts, audit, audit_seeds, out, progress)
+            entry["motor_audit"] = found.as_json()
     return entry
 
 
@@ -367,6 +371,13 @@ def _audit_parts(
     }
 
 
+def _audit_params(
+    tasks: Mapping[str, tuple[RunConfig, Sequence[Mapping[str, Any]]]], system: str
+) -> dict[str, Any]:
+    """The system's parameters in an audit's configs (every task's are the entry's)."""
+    return next(iter(tasks.values()))[0].system_params(system)
+
+
 def audit_entry(
     path: Path,
     entry: Mapping[str, Any],
@@ -397,6 +408,7 @@ def audit_entry(
         )
     line = {
         **_line_base(path, entry),
+        "declared": _declared(entry["type"], _audit_params(tasks, entry["system"])),
         "seed_choice": "chosen" if seeds else "drawn",
         "records": entry["records"],
         ledger_io.AUDIT_KEY: result.as_json(),
@@ -507,8 +519,6 @@ def _declared(system_type: str, params: Mapping[str, Any]) -> dict[str, Any]:
             "perception": found.perception,
             "scripted_motion": bool(found.scripted_motion),
         }
-    from ..harness.isolation import sandbox_declarations  # late: only outside systems start one
-
     claims = sandbox_declarations(system_type, params)
     return {
         "privileged": list(claims["privileged"]),
@@ -864,6 +874,9 @@ def apply_ledger(
     them when it has fewer) and no failed one; a verified entry shows what the verifier
     resolved when it re-ran it (the code, and whether the system is privileged)."""
     found = standing(lines, entry["sha256"], _all_digests(entry))
+    split = _split_declarations(lines, entry["sha256"], _all_digests(entry))
+    if split is not None and found.failure is None:
+        found.failure = {"sha256": entry["sha256"], "reason": split}
     parts = entry["tasks"] if entry.get("suite") else [entry["protocol"]]
     seeds = found.fewest_seeds(parts)
     if entry.get("suite"):
@@ -904,6 +917,26 @@ def apply_ledger(
         entry["source"] = found.latest.get("source", entry["source"])
         entry["code_label"] = code_label(entry["source"])
     return entry
+
+
+def _split_declarations(
+    lines: Sequence[Mapping[str, Any]], digest: str, records: Collection[str]
+) -> str | None:
+    """Why the signed lines on a file (its re-runs and audits) disagree on what its system
+    declared, or ``None``: each verification holds its own sandboxes to one answer
+    (:func:`~hgrail_bench.harness.isolation.declarations_pinned`), and this holds the
+    verifications to one another, so that a class cannot declare itself privileged to one
+    verifier and a learner to the next."""
+    seen = {
+        json.dumps(line["declared"], sort_keys=True)
+        for line in ledger_io.lines_about(lines, digest, records)
+        if isinstance(line.get("declared"), Mapping)
+    }
+    if len(seen) > 1:
+        return "its verifications signed different declarations of its system: " + " vs ".join(
+            sorted(seen)
+        )
+    return None
 
 
 def _unverified_table(entries: Sequence[Mapping[str, Any]]) -> list[str]:
