@@ -66,9 +66,10 @@ def test_a_sandboxed_agents_cpu_is_not_shown_as_measured(tmp_path: Path) -> None
     trust_test_verifier(folder)
     key = signing.load_private_key()
     assert key is not None
+    (folder / "outside.json").write_text("{}")  # the table reads only its SHA-256
     line = {
         "file": "outside.json",
-        "sha256": "0" * 64,
+        "sha256": ledger.file_digest(folder / "outside.json"),
         "name": "Outside",
         "system": "mine",
         "passed": True,
@@ -89,3 +90,27 @@ def test_a_cost_that_is_not_a_finite_count_is_a_malformed_line() -> None:
     assert line_problem({"compute": good}) is None
     for bad in ({"seeds": 0}, {"cpu_s": float("inf")}, {"wall_s": -1.0}, {"seeds": 1.5}):
         assert line_problem({"compute": {**good, **bad}}) is not None
+
+
+def test_a_row_follows_the_content_not_the_file_name(
+    real_submission: tuple[Path, Path],  # noqa: F811
+    tmp_path: Path,
+) -> None:
+    """The table keys a row by the SHA-256 its line signs: other content written under a
+    timed file's name shows none of its figures (before, the row was the file name's), and
+    the same content under another name keeps them."""
+    path, official_dir = real_submission
+    verify(path, official_dir, rerun=1)
+    trust_test_verifier(path.parent)
+    honest = path.read_bytes()
+    other = json.loads(honest)
+    other["name"] = "Impostor"  # any other bytes: e.g. fabricated records under the name
+    path.write_text(json.dumps(other))
+    table = _table(tmp_path, path.parent)
+    assert not [r for r in table[2:] if r.startswith("|")]
+    assert table[-1] == "0 of 0 verified files timed; 0 not re-run since."
+    path.unlink()
+    (path.parent / "renamed.json").write_bytes(honest)
+    table = _table(tmp_path, path.parent)
+    assert [r for r in table if r.startswith("| Real |")]
+    assert table[-1] == "1 of 1 verified files timed; 0 not re-run since."

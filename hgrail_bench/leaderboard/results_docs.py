@@ -86,8 +86,9 @@ stored for them:
 - ``results:audit``: ``hgrail-bench audit FILES --json``'s file (``file=``): the motor-remap
   audit of each entry, its seeds and remaps, its finals submitted and remapped, the verdict.
 - ``results:compute``: the ledger beside the submissions (``dir=``, default
-  ``leaderboard/submissions``): each entry's cost as its newest signed, passed re-run
-  measured it (CPU and wall seconds per seed, CPU-hours of every seed, the verifier's CPU).
+  ``leaderboard/submissions``): each file's cost as the newest signed, passed re-run of
+  its content (its SHA-256, never its name) measured it (CPU and wall seconds per seed,
+  CPU-hours of every seed, the verifier's CPU).
 
 The blocks are parsed and rendered by the modules of ``leaderboard/blocks/``, one per family
 (the submissions' tables, the committed results files', the benches', the audit's); this module

@@ -4,7 +4,9 @@ A signed ledger line of a passed re-run carries its cost (``compute``: wall and 
 the seeds it re-ran) and the verifier's CPU; the entry's seed count is the number of seeds
 its records carry. So the figures are measured by the maintainers on their machines, not
 reported by the submitter, and an entry no verifier has re-run since the costs were recorded
-says so rather than guess.
+says so rather than guess. A row belongs to a file of the folder by its content (the SHA-256
+the line signs), never by its name: a file renamed keeps its figures, and a file replaced
+under a verified file's name does not borrow them.
 """
 
 from __future__ import annotations
@@ -13,8 +15,8 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from ..ledger import trusted_lines
-from ..submissions import markdown_text
+from ..ledger import file_digest, trusted_lines
+from ..submissions import markdown_text, submission_files
 from .parse import Block, repo_path, table_header
 
 
@@ -30,18 +32,20 @@ def _seeds_in(line: Mapping[str, Any]) -> int:
 
 
 def compute_block(block: Block, root: Path) -> list[str]:
-    """The table of a ``results:compute`` block: the submissions folder's (``dir=``) entries
-    with a signed, passed re-run line that carries its cost, one row per entry (its newest
-    such line): the seeds it holds, the seeds the verifier re-ran, CPU and wall seconds per
-    seed, the CPU-hours of every seed at that rate, and the verifier's CPU; then how many
-    entries have no timed line yet."""
+    """The table of a ``results:compute`` block: the submissions folder's (``dir=``) files
+    with a signed, passed re-run line of their very content (its SHA-256) that carries its
+    cost, one row per file (its newest such line): the seeds it holds, the seeds the
+    verifier re-ran, CPU and wall seconds per seed, the CPU-hours of every seed at that rate,
+    and the verifier's CPU; then how many verified files have no timed line yet."""
     folder = repo_path(block, root, block.args.get("dir", "leaderboard/submissions"))
     lines = [ln for ln in trusted_lines(folder) if ln.get("passed") is True]
-    files = sorted({str(ln.get("file")) for ln in lines})
-    newest: dict[str, Mapping[str, Any]] = {}
+    newest: dict[str, Mapping[str, Any]] = {}  # by the SHA-256 the line signs
     for line in lines:
         if isinstance(line.get("compute"), Mapping) and line["compute"].get("seeds"):
-            newest[str(line["file"])] = line  # the ledger is in time order
+            newest[str(line["sha256"])] = line  # the ledger is in time order
+    passed = {str(line["sha256"]) for line in lines}
+    digests = {path.name: file_digest(path) for path in submission_files(folder)}
+    verified = sorted(name for name, digest in digests.items() if digest in passed)
     out = table_header(
         [
             "entry",
@@ -55,8 +59,9 @@ def compute_block(block: Block, root: Path) -> list[str]:
             "when",
         ]
     )
-    for file in sorted(newest):
-        found = newest[file]
+    timed = [name for name in verified if digests[name] in newest]
+    for name in timed:
+        found = newest[digests[name]]
         cost, seeds = found["compute"], _seeds_in(found)
         per_cpu, per_wall = cost["cpu_s"] / cost["seeds"], cost["wall_s"] / cost["seeds"]
         counted = cost.get("agent_cpu_counted", True)  # a sandboxed agent's CPU is not
@@ -72,6 +77,7 @@ def compute_block(block: Block, root: Path) -> list[str]:
             markdown_text(str(found.get("when", ""))[:10]),
         ]
         out.append("| " + " | ".join(row) + " |")
-    untimed = len(set(files) - set(newest))
-    out += ["", f"{len(newest)} of {len(files)} verified files timed; {untimed} not re-run since."]
+    untimed = len(verified) - len(timed)
+    count = f"{len(timed)} of {len(verified)} verified files timed"
+    out += ["", f"{count}; {untimed} not re-run since."]
     return out
