@@ -11,6 +11,7 @@ import gzip
 import io
 import json
 import os
+import re
 import zipfile
 from pathlib import Path
 from typing import Any
@@ -476,6 +477,87 @@ def test_controls_and_bidi_overrides_do_not_reach_a_table_or_a_terminal(
     run = fake_run(tmp_path / "run", tiny_config())
     path = submit(run, "random", tmp_path / "n.json", "x", official)
     _rewrite(path, lambda d: d.update(name=name))
-    assert main(["verify", str(path)]) == 0
-    out = capsys.readouterr().out
-    assert "\x1b" not in out and "\u202e" not in out and out.count("\n") == 1
+    # such a name is no entry's name: refused in one line, which shows no escape either
+    assert main(["verify", str(path)]) == 2
+    captured = capsys.readouterr()
+    err = captured.err
+    assert "name is not one line of printable characters" in err
+    assert "\x1b" not in err and "\u202e" not in err and err.count("\n") == 1
+    assert captured.out == ""
+
+
+#: GitHub's autolinks of bare text (GFM's extension), and where each would start
+AUTOLINKS = [
+    "http://evil.example/x",
+    "HTTPS://EVIL.EXAMPLE",
+    "ftp://evil.example",
+    "www.evil.example",
+    "(WWW.evil.example)",
+    "team@evil.example",
+    "mailto:team@evil.example",
+    "xmpp:team@evil.example/x",
+]
+#: an autolink's trigger left in Markdown: a scheme's ``://`` not escaped, a ``www.`` that
+#: starts a word, an ``@`` right after an address's local part
+AUTOLINK_TRIGGER = re.compile(r"(?<!\\)://|(?<![0-9A-Za-z\\])www\.|[0-9A-Za-z._+-]@", re.I)
+
+
+@pytest.mark.parametrize("name", AUTOLINKS)
+def test_a_bare_url_or_address_is_no_autolink(name: str) -> None:
+    """GitHub links a bare URL or address with no Markdown syntax at all; the escaped text
+    keeps none of their triggers and reads the same."""
+    from hgrail_bench.leaderboard.tables import markdown_text
+
+    shown = markdown_text(name)
+    assert AUTOLINK_TRIGGER.search(name) and not AUTOLINK_TRIGGER.search(shown)
+    # what a reader sees: CommonMark's escapes undone, the zero-width space invisible
+    unescaped = re.sub(r"\\(.)", r"\1", shown).replace("&#8203;", "").replace("&amp;", "&")
+    assert unescaped == name
+
+
+def test_an_entry_named_by_a_url_is_no_link_in_the_leaderboard(
+    tmp_path: Path,
+    official: Path,  # noqa: F811
+) -> None:
+    """A name (and a system) that is a bare URL, a www. address and an e-mail address: the
+    README's tables (ranked and not) and open-problems line carry no autolink trigger."""
+    evil = "http://evil.example www.evil.example a@evil.example"
+    config = tiny_config(systems={evil: {"type": "random"}})
+    run = fake_run(tmp_path / "run", config)
+    folder = tmp_path / "submissions"
+    folder.mkdir()
+    ranked = submit(run, evil, folder / "ranked.json", evil, official)
+    mark_verified(folder, ranked)
+    submit(run, evil, folder / "unverified.json", evil + " 2", official)
+    out = tmp_path / "board" / "README.md"
+    out.parent.mkdir()
+    build(folder, out, official, out_html=None)
+    text = out.read_text()
+    assert "Open problems" in text and "evil.example" in text
+    assert not AUTOLINK_TRIGGER.search(text), AUTOLINK_TRIGGER.search(text)
+
+
+@pytest.mark.parametrize(
+    ("name", "why"),
+    [
+        ("x" * 101, "is longer than 100 characters"),
+        ("tab\there", "is not one line of printable characters"),
+        ("zero\u200bwidth", "is not one line of printable characters"),
+        ("   ", "is blank"),
+    ],
+)
+def test_a_name_is_one_short_line_of_printable_text(
+    tmp_path: Path,
+    official: Path,  # noqa: F811
+    name: str,
+    why: str,
+) -> None:
+    """A name that submit refuses is refused in a file too (the model's rule): a fabricated
+    file cannot carry what the command would not write."""
+    run = fake_run(tmp_path / "run", tiny_config())
+    with pytest.raises(UserError, match=f"name {why}"):
+        submit(run, "random", tmp_path / "s.json", name, official)
+    path = submit(run, "random", tmp_path / "n.json", "fine", official)
+    _rewrite(path, lambda d: d.update(name=name))
+    with pytest.raises(SubmissionError, match=f"name {why}"):
+        verify(path, official)

@@ -51,9 +51,11 @@ from ..harness.shipped import DEFAULT_SUBMISSIONS_DIR as DEFAULT_SUBMISSIONS_DIR
 from ..harness.storage import atomic_write_text, load_json, safe_filename
 from ..harness.systems import resolve_system
 from ..records import ProtocolSubmission, SuiteSubmission
+from ..records.submission import name_problem
 from . import ledger as ledger_io
 from . import signing
 from .audit import AUDIT_SEEDS, AuditResult, motor_audit, rescore, suite_audit
+from .budget import OverBudget, seed_budget
 from .ledger import (
     DEFAULT_MIN_SEEDS,
     DEFAULT_MIN_SEEDS_PER_TASK,
@@ -161,8 +163,8 @@ def submit(
     if system not in config.systems:
         known = ", ".join(config.systems)
         raise UserError(f"{run_dir} has no system {system!r} (it has: {known})")
-    if not name.strip() or "\n" in name:
-        raise UserError("the submission name must be one non-empty line")
+    if (why := name_problem(name.strip())) is not None:  # the model's rule, before reading
+        raise UserError(f"the submission name {why} (one line of printable text)")
     protocol, why = match_protocol(config, official_configs(official_dir))
     if protocol is None:
         raise UserError(f"{run_dir} does not run an official protocol: {why}")

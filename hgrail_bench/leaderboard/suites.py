@@ -38,6 +38,7 @@ from ..harness.run_records import load_records, load_run_config
 from ..harness.storage import load_json, safe_filename
 from ..harness.suites import Suite
 from ..records import SuiteSubmission
+from ..records.submission import name_problem
 from .schema import (
     FORMAT,
     PREVIOUS_FORMATS,
@@ -118,8 +119,8 @@ def submit_suite(
     :return: the path written.
     :raises SubmissionError: naming the suite directory, the task and what is wrong.
     """
-    if not name.strip() or "\n" in name:
-        raise UserError("the submission name must be one non-empty line")
+    if (why := name_problem(name.strip())) is not None:  # the model's rule, before reading
+        raise UserError(f"the submission name {why} (one line of printable text)")
     manifest = load_json(suite_dir / "suite.json")
     if not isinstance(manifest, dict) or not isinstance(manifest.get("tasks"), dict):
         raise SubmissionError(suite_dir, "suite.json is corrupt: no 'tasks' mapping")

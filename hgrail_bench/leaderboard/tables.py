@@ -53,6 +53,15 @@ _MARKDOWN_SPECIAL = re.compile(r"([\\`*_{}\[\]|~])")  # no link without [ ], no 
 _HTML_SPECIAL = {"&": "&amp;", "<": "&lt;", ">": "&gt;"}  # entities: literal in Markdown and HTML
 # control characters, and the bidirectional overrides that would reorder what is shown
 _CONTROL = re.compile(r"[\x00-\x1f\x7f-\x9f\u200e\u200f\u202a-\u202e\u2066-\u2069]")
+# GitHub's autolinks of bare text (GFM's "autolinks (extension)"): a URL starts at a scheme's
+# ``://`` (http, https, ftp) or at ``www.``, an e-mail address (``mailto:``, ``xmpp:``) at an
+# ``@`` that follows its local part. The colon and the dot are escaped (``\:``, ``\.``:
+# CommonMark's escapes of ASCII punctuation, shown as the character); such an ``@`` gets a
+# zero-width space before it, as GitHub joins the text around an escape before it looks for
+# addresses (an ``@`` after a space, ``pkg 0.1.0 @ 1a2b3c4``, starts none)
+_SCHEME = re.compile(r"://")
+_WWW = re.compile(r"(?<![0-9A-Za-z])(www)\.", re.IGNORECASE)
+_ADDRESS_AT = re.compile(r"(?<=\S)@")
 
 
 def is_submitted(title: str) -> bool:
@@ -61,12 +70,15 @@ def is_submitted(title: str) -> bool:
 
 
 def markdown_text(text: str) -> str:
-    """``text`` shown literally in Markdown, in a table cell or a line of prose: no link,
+    """``text`` shown literally in Markdown, in a table cell or a line of prose: no link
+    (``[x](y)``, nor GitHub's autolink of a bare ``http://``, ``www.`` or e-mail address),
     emphasis, code, HTML tag or entity, and one line. Every field of a submission or the
     ledger that the leaderboard's Markdown prints goes through here."""
     one_line = " ".join(_CONTROL.sub(" ", str(text)).split())
     html_safe = re.sub(r"[&<>]", lambda m: _HTML_SPECIAL[m.group()], one_line)
-    return _MARKDOWN_SPECIAL.sub(r"\\\1", html_safe)
+    escaped = _MARKDOWN_SPECIAL.sub(r"\\\1", html_safe)
+    no_scheme = _SCHEME.sub(r"\\://", escaped)
+    return _ADDRESS_AT.sub("&#8203;@", _WWW.sub(r"\1\\.", no_scheme))
 
 
 def describe_protocol(config: RunConfig) -> str:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from pydantic import Field, StrictInt, StrictStr, model_validator
+from pydantic import Field, StrictInt, StrictStr, field_validator, model_validator
 
 from .base import RecordModel
 from .seed import RunRecord
@@ -17,6 +17,23 @@ from .seed import RunRecord
 SUBMISSION_FORMAT = 3
 PREVIOUS_FORMATS = (2,)  # before submissions carried the CPU
 LEGACY_FORMATS = (1,)  # before submissions carried versions and commit
+#: the longest entry name, in characters (a name is a label on a table, not a text)
+MAX_NAME_CHARS = 100
+
+
+def name_problem(name: str) -> str | None:
+    """Why ``name`` is not an entry's name, or ``None``: a name is one line of at most
+    :data:`MAX_NAME_CHARS` printable characters, not blank (no newline, tab, control,
+    format or bidirectional character, and no space but the ASCII one). What it shows is
+    escaped wherever it is printed all the same (``leaderboard/tables.py``,
+    ``markdown_text``)."""
+    if not name.strip():
+        return "is blank"
+    if len(name) > MAX_NAME_CHARS:
+        return f"is longer than {MAX_NAME_CHARS} characters"
+    if not name.isprintable():
+        return "is not one line of printable characters"
+    return None
 
 
 class Code(RecordModel):
@@ -78,6 +95,11 @@ class ProtocolSubmission(TaskResults):
     def legacy(self) -> bool:
         return self.format in LEGACY_FORMATS
 
+    @field_validator("name")
+    @classmethod
+    def _name(cls, name: str) -> str:
+        return _checked_name(name)
+
 
 class SuiteSubmission(RecordModel):
     """An entry on an official suite: one config's results per task."""
@@ -88,6 +110,17 @@ class SuiteSubmission(RecordModel):
     suite: StrictStr = Field(description="is not a string")
     tasks: dict[str, TaskResults] = Field(description="is not a mapping of task -> results")
     cpu: Cpu | None = None
+
+    @field_validator("name")
+    @classmethod
+    def _name(cls, name: str) -> str:
+        return _checked_name(name)
+
+
+def _checked_name(name: str) -> str:
+    if (why := name_problem(name)) is not None:
+        raise ValueError(f"name {why} ({name[:40]!r})")
+    return name
 
 
 def submission_model(data: dict[str, Any]) -> type[ProtocolSubmission] | type[SuiteSubmission]:
