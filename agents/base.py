@@ -96,6 +96,11 @@ def with_goal_onehot(observation: np.ndarray, goals: np.ndarray, n: int) -> np.n
 #: holds its default: a field added after runs were recorded (an ablation switch) then
 #: changes no recorded config nor its hash, and a config that sets it shows it.
 LEFT_OUT_AT_DEFAULT: dict[str, Any] = {"left_out_at_default": True}
+#: the largest value of a parameter that a step's or a trial's cost grows with (a width, a
+#: batch, gradient steps, candidates, a window): 10x and more above every default and
+#: committed config (at most 1,000 there), so that a config cannot make one trial cost without
+#: bound; a re-run's wall-clock budget bounds the rest (``hgrail_bench/leaderboard/budget.py``)
+MAX_SIZE = 10_000
 
 
 class Params(BaseModel):

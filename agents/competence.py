@@ -7,6 +7,8 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from .base import MAX_SIZE
+
 
 class CompetenceParams(BaseModel):
     """How competence is tracked and how it becomes intrinsic motivation."""
@@ -17,7 +19,10 @@ class CompetenceParams(BaseModel):
         default=0.1, gt=0, le=1, description="competence step: C_g <- C_g + beta (success - C_g)"
     )
     window: int = Field(
-        default=10, gt=0, description="attempts between the two competences whose change is IM"
+        default=10,
+        gt=0,
+        le=MAX_SIZE,
+        description="attempts between the two competences whose change is IM",
     )
     motivation: Literal["absolute", "positive"] = Field(
         default="absolute",

@@ -24,7 +24,7 @@ from stable_baselines3.common.type_aliases import ReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
 
 from ..envs.world import ObsMode, Perception
-from .base import Agent, Params, TaskView
+from .base import MAX_SIZE, Agent, Params, TaskView
 from .sb3 import REPLAY_ARRAYS, SB3Generators, SpacesEnv, buffer_state, load_buffer
 from .sb3_skills import SACSkillParams, SB3SkillParams, SB3Skills
 
@@ -75,7 +75,9 @@ class DQNParams(Params):
         default=100, ge=0, description="uniform random options, no updates, for this many"
     )
     batch_size: int = Field(default=32, gt=0, description="minibatch size of a gradient step")
-    gradient_steps: int = Field(default=1, gt=0, description="gradient steps per option step")
+    gradient_steps: int = Field(
+        default=1, gt=0, le=MAX_SIZE, description="gradient steps per option step"
+    )
     target_update_interval: int = Field(
         default=100, gt=0, description="option steps between target-network copies"
     )

@@ -27,7 +27,7 @@ from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.logger import Logger
 
 from ..envs.world import Perception
-from .base import Agent, Params, TaskView, vector_observation, with_goal_onehot
+from .base import MAX_SIZE, Agent, Params, TaskView, vector_observation, with_goal_onehot
 from .sb3_actor import NumpySACActor
 
 #: SB3 array attributes of the buffers, saved and restored verbatim.
@@ -66,7 +66,9 @@ class PPOParams(SB3Params):
 
     n_steps: int = Field(default=512, gt=1, description="steps collected between updates")
     batch_size: int = Field(default=64, gt=1, description="minibatch size of an update")
-    n_epochs: int = Field(default=10, gt=0, description="passes over the rollout per update")
+    n_epochs: int = Field(
+        default=10, gt=0, le=MAX_SIZE, description="passes over the rollout per update"
+    )
     gae_lambda: float = Field(default=0.95, ge=0, le=1, description="GAE lambda")
     clip_range: float = Field(default=0.2, gt=0, description="PPO clipping parameter")
     ent_coef: float = Field(default=0.0, ge=0, description="entropy bonus coefficient")
@@ -82,7 +84,9 @@ class SACParams(SB3Params):
     )
     batch_size: int = Field(default=256, gt=0, description="minibatch size of a gradient step")
     train_freq: int = Field(default=1, gt=0, description="environment steps between updates")
-    gradient_steps: int = Field(default=1, gt=0, description="gradient steps per update")
+    gradient_steps: int = Field(
+        default=1, gt=0, le=MAX_SIZE, description="gradient steps per update"
+    )
     tau: float = Field(default=0.005, gt=0, le=1, description="target network Polyak rate")
     ent_coef: str | float = Field(
         default=0.001,

@@ -15,6 +15,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from . import kernels
+from .base import MAX_SIZE
 from .mlp import MLP
 from .world_model import WorldModel
 
@@ -25,10 +26,15 @@ class UtilityParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     hidden: int = Field(
-        default=32, gt=0, description="hidden tanh units (e-MDB: 128; 32 here for speed)"
+        default=32,
+        gt=0,
+        le=MAX_SIZE,
+        description="hidden tanh units (e-MDB: 128; 32 here for speed)",
     )
     lr: float = Field(default=3e-3, gt=0, description="Adam learning rate (e-MDB: 1e-3)")
-    trace_length: int = Field(default=20, gt=0, description="L: perceptions per trace (e-MDB)")
+    trace_length: int = Field(
+        default=20, gt=0, le=MAX_SIZE, description="L: perceptions per trace (e-MDB)"
+    )
     trace_floor: float = Field(
         default=0.01,
         gt=0,
@@ -41,11 +47,15 @@ class UtilityParams(BaseModel):
         gt=0,
         description="labelled perceptions kept per skill, traces and anti-traces each",
     )
-    batch: int = Field(default=32, gt=0, description="perceptions per gradient step (e-MDB)")
-    train_steps: int = Field(
-        default=8, ge=0, description="gradient steps after every trial of the skill"
+    batch: int = Field(
+        default=32, gt=0, le=MAX_SIZE, description="perceptions per gradient step (e-MDB)"
     )
-    candidates: int = Field(default=32, gt=0, description="candidate displacements per step")
+    train_steps: int = Field(
+        default=8, ge=0, le=MAX_SIZE, description="gradient steps after every trial of the skill"
+    )
+    candidates: int = Field(
+        default=32, gt=0, le=MAX_SIZE, description="candidate displacements per step"
+    )
     selection: Literal["softmax", "argmax"] = Field(
         default="softmax",
         description="choice among candidates while learning (argmax when evaluated)",
@@ -64,7 +74,10 @@ class UtilityParams(BaseModel):
         "perceptions seen (e-MDB novelty) or a random one",
     )
     novelty_memory: int = Field(
-        default=128, gt=0, description="recent perceptions the novelty fallback compares with"
+        default=128,
+        gt=0,
+        le=MAX_SIZE,
+        description="recent perceptions the novelty fallback compares with",
     )
     distance_scale: float = Field(
         default=0.2, gt=0, description="metres per input unit (distances are divided by it)"

@@ -6,6 +6,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from . import kernels
+from .base import MAX_SIZE
 from .mlp import MLP
 
 
@@ -14,12 +15,17 @@ class WorldModelParams(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    hidden: int = Field(default=32, gt=0, description="hidden tanh units (our choice, speed)")
+    hidden: int = Field(
+        default=32, gt=0, le=MAX_SIZE, description="hidden tanh units (our choice, speed)"
+    )
     lr: float = Field(default=3e-3, gt=0, description="Adam learning rate")
     buffer: int = Field(default=20000, gt=0, description="transitions kept for replay")
-    batch: int = Field(default=64, gt=0, description="transitions per gradient step")
+    batch: int = Field(default=64, gt=0, le=MAX_SIZE, description="transitions per gradient step")
     train_steps: int = Field(
-        default=4, ge=0, description="gradient steps at the end of every training trial"
+        default=4,
+        ge=0,
+        le=MAX_SIZE,
+        description="gradient steps at the end of every training trial",
     )
     distance_scale: float = Field(
         default=0.5, gt=0, description="metres per input unit (distances are divided by it)"
