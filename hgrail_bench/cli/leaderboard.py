@@ -88,7 +88,11 @@ def cmd_verify(args: argparse.Namespace) -> None:
 
     ledger = Path(args.ledger) if args.ledger else None
     result = verify(
-        Path(args.submission), rerun=_rerun_count(args.rerun), seeds=args.seeds, ledger=ledger
+        Path(args.submission),
+        rerun=_rerun_count(args.rerun),
+        seeds=args.seeds,
+        ledger=ledger,
+        seed_budget_s=args.seed_budget,
     )
     reran = sum(len(seeds) for seeds in result["rerun"].values())
     replicated = (
@@ -135,6 +139,7 @@ def cmd_verify_pr(args: argparse.Namespace) -> None:
         args.head,
         ledger=Path(args.ledger) if args.ledger else None,
         progress=lambda line: print(line, file=sys.stderr, flush=True),
+        seed_budget_s=args.seed_budget,
     )
     for line in review.refused:
         print(f"refused: {line}")
@@ -203,7 +208,12 @@ def cmd_audit(args: argparse.Namespace) -> None:
             ledger = Path(args.ledger) if args.ledger else None
             say = lambda s: print(s, flush=True)  # noqa: E731
             entry = verify(
-                path, audit=args.count, audit_seeds=args.seeds, ledger=ledger, progress=say
+                path,
+                audit=args.count,
+                audit_seeds=args.seeds,
+                ledger=ledger,
+                progress=say,
+                seed_budget_s=args.seed_budget,
             )
             found = entry["motor_audit"]
         print(f"{path.name}: {'passes' if found['passed'] else 'fails'}: {found['reason']}")
@@ -272,6 +282,18 @@ def add_leaderboard(sub: Subcommands) -> None:
     p.set_defaults(func=cmd_leaderboard)
 
 
+def _add_seed_budget(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--seed-budget",
+        type=positive,
+        default=None,
+        metavar="S",
+        help="wall seconds a built-in seed's re-run may take before it fails (default: its "
+        "protocol's training steps at 0.025 s a step on the twin, 0.125 s on the robot, at "
+        "least 600; docs/trust.md)",
+    )
+
+
 def add_verify(sub: Subcommands) -> None:
     p = sub.add_parser(
         "verify",
@@ -291,6 +313,7 @@ def add_verify(sub: Subcommands) -> None:
     p.add_argument(
         "--ledger", default=None, help="the ledger to write (default: ledger.jsonl beside the file)"
     )
+    _add_seed_budget(p)
     p.set_defaults(func=cmd_verify)
 
 
@@ -306,6 +329,7 @@ def add_verify_pr(sub: Subcommands) -> None:
     p.add_argument(
         "--ledger", default=None, help="the ledger to append to (default: the repository's)"
     )
+    _add_seed_budget(p)
     p.set_defaults(func=cmd_verify_pr)
 
 
@@ -361,4 +385,5 @@ def add_audit(sub: Subcommands) -> None:
     p.add_argument(
         "--ledger", default=None, help="the ledger to write (default: ledger.jsonl beside the file)"
     )
+    _add_seed_budget(p)
     p.set_defaults(func=cmd_audit)

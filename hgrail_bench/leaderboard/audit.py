@@ -31,6 +31,7 @@ from ..envs.remap import Remap
 from ..errors import UserError
 from ..harness.config import RunConfig
 from ..harness.metrics import seed_metrics
+from .budget import seed_budget
 from .replicate import draw_seeds, rerun_seed
 
 #: seeds re-run under a remap (each its own): with the tolerance below, enough to separate
@@ -240,6 +241,7 @@ def motor_audit(
     seeds: Sequence[int] | None = None,
     remaps: Sequence[Remap] | None = None,
     progress: Callable[[str], None] | None = None,
+    seed_budget_s: float | None = None,
 ) -> AuditResult:
     """Re-run ``count`` seeds of an entry from scratch, each under its own hidden motor remap,
     and compare their final task competence with the entry's own records of the same seeds.
@@ -258,6 +260,9 @@ def motor_audit(
     :param seeds: these seeds instead of drawn ones (tests, or redoing an audit).
     :param remaps: these remaps instead of drawn ones, one per seed (tests).
     :param progress: called with one line per seed re-run.
+    :param seed_budget_s: a built-in seed's wall-clock budget (``budget.py``; its protocol's
+        when ``None``).
+    :raises OverBudget: when a seed passes it.
     """
     by_index = {int(run["seed_index"]): run for run in runs}
     chosen = sorted(set(seeds)) if seeds else draw_seeds(runs, count)
@@ -269,7 +274,8 @@ def motor_audit(
     finals = [final_task_competence(config, run) for run in runs]
     remapped, own = [], []
     for index, remap in zip(chosen, drawn, strict=True):
-        records, _ = rerun_seed(config, system, index, "", isolated, action_remap=remap)
+        budget = seed_budget(config, seed_budget_s)
+        records, _ = rerun_seed(config, system, index, "", isolated, remap, budget)
         remapped.append(final_task_competence(config, records))
         own.append(final_task_competence(config, by_index[index]))
         if progress is not None:
@@ -289,6 +295,7 @@ def suite_audit(
     pairs: Sequence[tuple[str, int]] | None = None,
     remaps: Sequence[Remap] | None = None,
     progress: Callable[[str], None] | None = None,
+    seed_budget_s: float | None = None,
 ) -> AuditResult:
     """:func:`motor_audit` of a suite entry: ``count`` (task, seed) runs drawn among all of
     its tasks' (with :mod:`secrets`), each re-run under its own remap with its task's config,
@@ -312,7 +319,8 @@ def suite_audit(
     remapped, own = [], []
     for (task, index), remap in zip(chosen, drawn, strict=True):
         config, runs = tasks[task]
-        records, _ = rerun_seed(config, system, index, "", isolated, action_remap=remap)
+        budget = seed_budget(config, seed_budget_s)
+        records, _ = rerun_seed(config, system, index, "", isolated, remap, budget)
         remapped.append(final_task_competence(config, records))
         mine = next(run for run in runs if int(run["seed_index"]) == index)
         own.append(final_task_competence(config, mine))

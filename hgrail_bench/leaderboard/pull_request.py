@@ -153,13 +153,15 @@ def verify_pr(
     head: str,
     ledger: Path | None = None,
     progress: Callable[[str], None] | None = None,
+    seed_budget_s: float | None = None,
 ) -> Review:
     """Review the pull request ``base...head`` of ``repo``: refuse what it may not change,
     then re-run every seed of every submission it adds, and audit it under motor remaps
     (``leaderboard/audit.py``), into ``ledger`` (default: the
     repository's ``leaderboard/submissions/ledger.jsonl``), each line signed by this
     verifier's key (:func:`hgrail_bench.leaderboard.submissions.verify`), under the official
-    configs of the base's ``configs/``.
+    configs of the base's ``configs/``; a built-in seed gets ``seed_budget_s`` wall seconds
+    (its protocol's budget when ``None``: ``leaderboard/budget.py``).
     """
     review = Review()
     if load_private_key() is None:  # lines it cannot sign would rank nothing
@@ -183,7 +185,14 @@ def verify_pr(
             try:
                 # every seed re-run, then the motor-remap audit on drawn seeds (its verdict
                 # signed too: an outside system ranks in learnt skills only after a pass)
-                verify(local, repo / "configs", rerun=EVERY_SEED, ledger=out, audit=AUDIT_SEEDS)
+                verify(
+                    local,
+                    repo / "configs",
+                    rerun=EVERY_SEED,
+                    ledger=out,
+                    audit=AUDIT_SEEDS,
+                    seed_budget_s=seed_budget_s,
+                )
             except SubmissionError as error:
                 review.failed.append(f"{name}: {str(error).removeprefix(f'{local}: ')}")
                 continue

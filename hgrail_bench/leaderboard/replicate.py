@@ -21,6 +21,7 @@ from typing import Any
 from ..envs.remap import Remap
 from ..harness.config import RunConfig
 from ..harness.storage import raw_bytes as raw_bytes
+from .budget import SeedBudget, wall_clock
 
 #: relative tolerance on a logged float diagnostic between a record and its re-run
 DIAGNOSTIC_RTOL = 1e-6
@@ -181,6 +182,7 @@ def rerun_seed(
     config_hash: str,
     isolated: bool = False,
     action_remap: Remap | None = None,
+    budget: SeedBudget | None = None,
 ) -> tuple[dict[str, Any], dict[str, Any] | None]:
     """One seed run from scratch in this process, as a worker runs it, with the config hash
     the runner adds: the submission's, which is the hash of its config as recorded (a
@@ -191,14 +193,25 @@ def rerun_seed(
         systems that are not built in.
     :param action_remap: the motor-remap audit's hidden remap (``leaderboard/audit.py``): the
         same run with the world's action axes remapped; ``None`` for a replication.
+    :param budget: the wall seconds the seed may take in this process (``budget.py``; an
+        isolated agent's limits are its sandbox's); ``None``: none.
     :return: the records, and the final agent's state (what a transfer evaluation needs).
+    :raises OverBudget: when the seed passes ``budget``.
     """
-    from ..harness.protocol import UnitRun, single_threaded_torch
+    from ..harness.protocol import UnitRun, UnitStopped, single_threaded_torch
 
     if not isolated:  # an outside class is the sandbox's: never resolved in this process
         single_threaded_torch(config, system)  # as run_unit: one torch thread for torch
     unit_run = UnitRun(config, system, seed_index, isolated=isolated, action_remap=action_remap)
-    records = unit_run.run()
+    if budget is None or isolated:
+        records = unit_run.run()
+    else:
+        with wall_clock(budget, lambda: unit_run.at) as spent:
+            try:
+                records = unit_run.run(should_stop=spent)
+            except UnitStopped as stopped:
+                epochs = f"{stopped.epochs_done} of {config.protocol.epochs}"
+                raise budget.exceeded(f"the end of training epoch {epochs}") from None
     records["config_hash"] = config_hash
     return records, unit_run.final_state
 
@@ -255,6 +268,7 @@ def replication_problem(
     isolated: bool = False,
     transfer: Mapping[str, Any] | None = None,
     rerun: Rerun | None = None,
+    budget: SeedBudget | None = None,
 ) -> tuple[Divergence | None, Comparison]:
     """Re-run one submitted seed and compare it under the replication rule.
 
@@ -267,13 +281,16 @@ def replication_problem(
     :param transfer: that seed's submitted robot evaluation (a transfer block's entry), to
         redo with the re-run's final agent; ``None``: none submitted.
     :param rerun: the seed already re-run (:func:`rerun_seeds`), else ``None``: re-run it here.
+    :param budget: the wall seconds a seed re-run here may take (:func:`rerun_seed`).
     :return: the divergence that fails it (``None`` when it replicates) and the comparison.
     :raises BaseException: what ended the re-run (``rerun``'s, when it is an exception).
     """
     seed_index = int(submitted["seed_index"])
     if isinstance(rerun, BaseException):
         raise rerun
-    records, final_state = rerun or rerun_seed(config, system, seed_index, config_hash, isolated)
+    records, final_state = rerun or rerun_seed(
+        config, system, seed_index, config_hash, isolated, budget=budget
+    )
     if legacy:
         records = like(records, submitted)
     comparison = compare_records(json.loads(raw_bytes(records)), submitted)

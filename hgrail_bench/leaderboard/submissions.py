@@ -245,6 +245,7 @@ def verify(
     audit: int = 0,
     audit_seeds: Sequence[int] | None = None,
     progress: Callable[[str], None] | None = None,
+    seed_budget_s: float | None = None,
 ) -> dict[str, Any]:
     """Check a submission and score it from its raw records; with ``rerun`` or ``seeds``,
     re-run seeds of it and write the result to the verification ledger; with ``audit`` or
@@ -274,6 +275,9 @@ def verify(
     :param rerun: how many seeds to re-run (0: none).
     :param seeds: which seeds to re-run (instead of a draw).
     :param ledger: the ledger to write re-runs to.
+    :param seed_budget_s: the wall seconds a built-in seed's re-run (or audit) may take;
+        ``None``: its protocol's budget (:mod:`~hgrail_bench.leaderboard.budget`). A seed
+        that passes it fails the re-run.
     :return: ``{"file", "sha256", "name", "system", "type", "privileged", "legacy",
         "git_commit", "protocol", "config_hash", "source", "code_label", "seeds", "rerun",
         "summary", "curves"}``, where ``source`` is :func:`system_source`, ``rerun`` lists the
@@ -296,10 +300,10 @@ def verify(
         _refuse_another_distribution(path, entry, data)
     if rerun or seeds:
         out = ledger if ledger is not None else ledger_path(path.parent)
-        entry["rerun"] = rerun_entry(path, entry, parts, rerun, seeds, out)
+        entry["rerun"] = rerun_entry(path, entry, parts, rerun, seeds, out, seed_budget_s)
     if audit or audit_seeds:
         out = ledger if ledger is not None else ledger_path(path.parent)
-        found = audit_entry(path, entry, parts, audit, audit_seeds, out, progress)
+        found = audit_entry(path, entry, parts, audit, audit_seeds, out, progress, seed_budget_s)
         entry["motor_audit"] = found.as_json()
     return entry
 
@@ -377,6 +381,7 @@ def audit_entry(
     seeds: Sequence[int] | None,
     ledger: Path,
     progress: Callable[[str], None] | None = None,
+    seed_budget_s: float | None = None,
 ) -> AuditResult:
     """The motor-remap audit of a checked submission (``leaderboard/audit.py``): ``count``
     seeds drawn by the verifier (``seeds``: those, which then rank nothing) re-run under
@@ -390,13 +395,26 @@ def audit_entry(
     isolated = source["origin"] != "built-in"
     say = None if progress is None else (lambda line: progress(f"{path.name}: {line}"))
     tasks = _audit_parts(path, entry, parts)
-    if entry.get("suite"):
-        result = suite_audit(tasks, entry["system"], count or AUDIT_SEEDS, isolated, progress=say)
-    else:
-        config, runs = next(iter(tasks.values()))
-        result = motor_audit(
-            config, entry["system"], runs, count or AUDIT_SEEDS, isolated, seeds=seeds, progress=say
-        )
+    system, count = entry["system"], count or AUDIT_SEEDS
+    try:  # a seed over its budget: no verdict, so no passed audit (the entry is not learnt)
+        if entry.get("suite"):
+            result = suite_audit(
+                tasks, system, count, isolated, progress=say, seed_budget_s=seed_budget_s
+            )
+        else:
+            config, runs = next(iter(tasks.values()))
+            result = motor_audit(
+                config,
+                system,
+                runs,
+                count,
+                isolated,
+                seeds=seeds,
+                progress=say,
+                seed_budget_s=seed_budget_s,
+            )
+    except OverBudget as over:
+        raise SubmissionError(path, f"motor-remap audit: {over}") from None
     line = {
         **_line_base(path, entry),
         "seed_choice": "chosen" if seeds else "drawn",
@@ -562,6 +580,7 @@ def rerun_entry(
     count: int,
     seeds: Sequence[int] | None,
     ledger: Path,
+    seed_budget_s: float | None = None,
 ) -> dict[str, list[int]]:
     """Re-run seeds of every part of a submission (the protocol's results, or each task of a
     suite: ``{part: results}``), write one ledger line, and return the seeds re-run by part.
@@ -594,7 +613,7 @@ def rerun_entry(
             where = f"task {part}: " if entry.get("suite") else ""
             done = before.get(part, set())  # drawn last: a new re-run covers new seeds
             reran, w, big = replicate(
-                path, results, entry["system"], count, seeds, where, done, str(part)
+                path, results, entry["system"], count, seeds, where, done, str(part), seed_budget_s
             )
             line["seeds"][part] = reran
             within, largest = within + w, max(largest, big)
@@ -640,6 +659,7 @@ def replicate(
     where: str = "",
     done: Collection[int] = (),
     part: str = "",
+    seed_budget_s: float | None = None,
 ) -> tuple[list[int], int, float]:
     """Re-run ``seeds`` (else ``count`` drawn ones) of the results ``data`` (``config``,
     ``config_hash``, ``runs``, ``versions``, ``git_commit``), an outside system in the sandbox.
@@ -649,6 +669,8 @@ def replicate(
     resolved, validated and run only in the sandbox's child.
 
     :param part: the protocol, or the suite's task, these results are (for a failure).
+    :param seed_budget_s: a built-in seed's wall-clock budget (:func:`seed_budget`'s default
+        when ``None``); a seed that passes it fails.
     :return: the indices re-run, how many diagnostics differed within the tolerance, and the
         largest relative difference among them.
     :raises SubmissionError: when the system cannot be run here (no line is written).
@@ -685,6 +707,7 @@ def replicate(
             flush=True,
         )
     together = rerun_seeds(config, system, drawn, data["config_hash"], isolated)
+    budget = seed_budget(config, seed_budget_s)
     for number, index in enumerate(drawn, start=1):
         started = time.perf_counter()
         try:
@@ -697,7 +720,11 @@ def replicate(
                 isolated,
                 transfer.get(index),
                 together.get(index),
+                budget,
             )
+        except OverBudget as over:  # the records' cost passed what the protocol allows
+            failure = SubmissionError(path, f"{where}seed {index}: {over}")
+            raise SeedFailure(part, index, failure) from None
         except UserError:
             raise  # the verifier's side (a missing extra, a refused config): no verdict
         except Exception as error:  # the agent's failure is the entry's: a failed line
