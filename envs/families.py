@@ -8,6 +8,14 @@ graphs whose longest precondition chain is exactly ``depth`` (up to ``n - 1``) w
 below and, with probability ``extra``, each further button of a lower level, the extras cut
 to ``fan_in`` in all.
 
+**Decoys.** ``decoys`` of the ``n`` buttons (drawn once a task) are *decoys*: they light as any
+button does, with preconditions of their own drawn as any button's (a level ``0..depth`` and a
+precondition of the level just below, so they look like the real tasks), but no button's
+preconditions ever name one, in any graph of the task's schedule. Lighting a decoy is never a
+step towards another button: a distraction for a system that sequences its tasks. The levels
+``0..depth`` are filled by the other ``n - decoys`` buttons, so the depth needs
+``depth + decoys < n``. With no decoys a family draws exactly what it drew before they existed.
+
 **Split.** A task belongs to the development or the test split by a keyed hash of its first
 graph's *structure* (:func:`structure_key`: a Weisfeiler-Lehman colour refinement, the same
 for every relabelling of the buttons), and every later graph of its schedule is drawn from the
@@ -15,13 +23,14 @@ same split: isomorphic graphs always land in the same split, so no graph of one 
 relabelled graph of the other.
 
 **Schedule.** ``changes`` changes at even spacing over the run, alternating a new graph of the
-family (the same depth) and a move (two buttons swap their caps' cells), starting with a graph.
+family (the same depth, the same decoys: a decoy stays a decoy) and a move (two buttons swap
+their caps' cells, a decoy's as any other's), starting with a graph.
 """
 
 from __future__ import annotations
 
 import hashlib
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -43,17 +52,24 @@ def family_graph(
     fan_in: int,
     rng: np.random.Generator,
     extra: float = EXTRA_PRECONDITION,
+    decoys: Collection[int] = (),
 ) -> Graph:
     """A random acyclic graph over ``names`` of exactly ``depth`` with at most ``fan_in``
-    preconditions a button."""
+    preconditions a button, in which the buttons of index ``decoys`` are nobody's
+    precondition (their levels drawn after the others', which use every level)."""
     n = len(names)
     if fan_in < 1:
         raise ValueError(f"fan_in must be at least 1, not {fan_in}")
-    level = random_levels(n, depth, rng)
+    decoy = sorted(set(decoys))
+    real = [b for b in range(n) if b not in decoy]
+    level = np.empty(n, dtype=int)
+    level[real] = random_levels(len(real), depth, rng)
+    if decoy:  # no draw without decoys: the graphs drawn before decoys existed
+        level[decoy] = rng.integers(0, depth + 1, len(decoy))
     mapping: dict[str, list[str]] = {}
     for b in range(n):
-        below = [p for p in range(n) if level[p] == level[b] - 1]
-        lower = [p for p in range(n) if level[p] < level[b] - 1]
+        below = [p for p in real if level[p] == level[b] - 1]
+        lower = [p for p in real if level[p] < level[b] - 1]
         pres: list[int] = []
         if below:
             chain = int(rng.choice(below))
@@ -102,33 +118,50 @@ class FamilyTask:
     :param buttons: the world's buttons (name -> cap centre), in observation order.
     :param graphs: ``[(from_epoch, graph), ...]``, the first from epoch 0.
     :param moves: ``[(from_epoch, {button: new cap centre}), ...]``.
+    :param decoys: the buttons no graph of ``graphs`` makes a precondition, in observation
+        order.
     """
 
     layout_seed: int
     buttons: dict[str, Position]
     graphs: tuple[tuple[int, Graph], ...]
     moves: tuple[tuple[int, dict[str, Position]], ...]
+    decoys: tuple[str, ...] = ()
 
 
 def _draw_in_split(
-    names: Sequence[str], depth: int, fan_in: int, split: Split, rng: np.random.Generator
+    names: Sequence[str],
+    depth: int,
+    fan_in: int,
+    split: Split,
+    rng: np.random.Generator,
+    decoys: Collection[int],
 ) -> Graph:
     for _ in range(MAX_CANDIDATES):
-        graph = family_graph(names, depth, fan_in, rng)
+        graph = family_graph(names, depth, fan_in, rng, decoys=decoys)
         if family_split(graph) == split:
             return graph
     raise ValueError(f"no {split} graph of depth {depth} in {MAX_CANDIDATES} draws")
 
 
 def _candidate(
-    n: int, depth: int, fan_in: int, changes: int, epochs: int, index: int, split: Split
+    n: int,
+    depth: int,
+    fan_in: int,
+    changes: int,
+    epochs: int,
+    index: int,
+    split: Split,
+    decoys: int = 0,
 ) -> FamilyTask | None:
     """Candidate ``index`` of the family: ``None`` when its first graph is the other split's."""
     rng = np.random.default_rng(np.random.SeedSequence([FAMILY_SEED, n, depth, fan_in, index]))
     layout_seed = int(rng.integers(2**31))
     buttons = generate_layout(n, layout_seed)
     names = list(buttons)
-    first = family_graph(names, depth, fan_in, rng)
+    # Drawn only when there are decoys: without them the stream is the one it always was.
+    decoy = sorted(rng.choice(n, decoys, replace=False).tolist()) if decoys else []
+    first = family_graph(names, depth, fan_in, rng, decoys=decoy)
     if family_split(first) != split:
         return None
     graphs: list[tuple[int, Graph]] = [(0, first)]
@@ -137,13 +170,14 @@ def _candidate(
     for i in range(changes):
         epoch = epochs * (i + 1) // (changes + 1)
         if i % 2 == 0:
-            graphs.append((epoch, _draw_in_split(names, depth, fan_in, split, rng)))
+            graphs.append((epoch, _draw_in_split(names, depth, fan_in, split, rng, decoy)))
         else:
             a, b = (names[j] for j in rng.choice(n, 2, replace=False))
             moved = {a: current[b], b: current[a]}
             current.update(moved)
             moves.append((epoch, moved))
-    return FamilyTask(layout_seed, buttons, tuple(graphs), tuple(moves))
+    decoy_names = tuple(names[b] for b in decoy)
+    return FamilyTask(layout_seed, buttons, tuple(graphs), tuple(moves), decoy_names)
 
 
 def family_tasks(
@@ -154,15 +188,22 @@ def family_tasks(
     fan_in: int = 3,
     changes: int = 0,
     epochs: int = 1,
+    decoys: int = 0,
 ) -> list[FamilyTask]:
     """The first ``count`` tasks of ``split`` in the family ``(n, depth, fan_in)``, no two of
-    the same structure, each with ``changes`` changes over ``epochs`` epochs.
+    the same structure, each with ``changes`` changes over ``epochs`` epochs and ``decoys``
+    decoy buttons.
 
     The candidates of a family form one stream, each drawn from its own seed, so the k-th task
     of a split is the same whatever else is asked for.
     """
     if split not in SPLITS:
         raise ValueError(f"unknown split {split!r} (known: {', '.join(SPLITS)})")
+    if not 0 <= decoys < n - depth:
+        needed = decoys + depth + 1
+        raise ValueError(
+            f"{decoys} decoys and depth {depth} need at least {needed} buttons (have {n})"
+        )
     if changes and epochs <= changes:
         raise ValueError(f"{changes} changes need more than {changes} epochs (have {epochs})")
     found: list[FamilyTask] = []
@@ -170,7 +211,7 @@ def family_tasks(
     for index in range(MAX_CANDIDATES):
         if len(found) == count:
             break
-        task = _candidate(n, depth, fan_in, changes, epochs, index, split)
+        task = _candidate(n, depth, fan_in, changes, epochs, index, split, decoys)
         if task is None:
             continue
         key = structure_key(task.graphs[0][1])

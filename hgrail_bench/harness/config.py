@@ -137,6 +137,11 @@ class WorldConfig(StrictModel):
         description="graphs in force and moves of buttons from the given epochs (a "
         "non-stationary world)",
     )
+    decoys: list[str] = Field(
+        default_factory=list,
+        description="buttons that are nobody's precondition in every graph of the schedule "
+        "(distractions, envs/families.py); each is a goal, scored as every button",
+    )
     perception: Literal["simulator", "camera"] = Field(
         default="simulator",
         description="simulator: exact distances; camera: the robot's ceiling RGB-D camera's "
@@ -166,6 +171,8 @@ class WorldConfig(StrictModel):
         data = handler(self)
         if data.get("layout") is None:
             data.pop("layout", None)
+        if not data.get("decoys"):
+            data.pop("decoys", None)
         if data.get("perception") == "simulator":
             data.pop("perception")
             default = CameraSettings()
@@ -411,6 +418,32 @@ def _check_schedule(world: WorldConfig) -> None:
             )
 
 
+def _check_decoys(world: WorldConfig) -> None:
+    """Refuse a decoy that is no button, is named twice, or is some button's precondition in
+    some graph of the schedule (a decoy stays one across every change)."""
+    names = tuple(world.buttons)
+    if not world.decoys:
+        return
+    for i, decoy in enumerate(world.decoys):
+        if decoy not in names:
+            known = ", ".join(names)
+            raise ConfigError(f"world.decoys.{i}", f"unknown button {decoy!r} (known: {known})")
+        if decoy in world.decoys[:i]:
+            raise ConfigError(f"world.decoys.{i}", f"{decoy!r} is named twice")
+    columns = [names.index(decoy) for decoy in world.decoys]
+    for i, entry in enumerate(world.schedule):
+        if entry.graph is None:
+            continue
+        graph = Graph.from_mapping(names, resolve_graph(entry.graph))
+        for column in columns:
+            if needs := np.flatnonzero(graph.preconditions[:, column]).tolist():
+                raise ConfigError(
+                    f"world.schedule.{i}.graph",
+                    f"{names[column]!r} is a decoy (world.decoys) but a precondition of "
+                    f"{names[needs[0]]!r}: a decoy is nobody's precondition",
+                )
+
+
 def _check_world(world: WorldConfig) -> None:
     if not world.buttons:
         raise ConfigError("world.buttons", "at least one button is needed")
@@ -425,6 +458,7 @@ def _check_world(world: WorldConfig) -> None:
             raise ConfigError("world.workspace_low", "must be below workspace_high on every axis")
     _check_layout(world, world.buttons, lambda name: f"world.buttons.{name}")
     _check_schedule(world)
+    _check_decoys(world)
 
 
 def _sandboxed_system(kind: str, raw: dict[str, Any], name: str, field: str) -> dict[str, Any]:

@@ -17,6 +17,7 @@ A suite file (YAML, ``configs/suites/<name>.yaml``) holds::
       per_family: 2          #   tasks per (size, depth)
       fan_in: 3              #   at most this many preconditions a button
       changes: 3             #   changes of the world over the run: graph, move, graph, ...
+      decoys: 1              #   buttons a world that are nobody's precondition (default 0)
 
 A suite's run directory holds ``suite.json`` (the suite's name, purpose and each task's
 config hash, checked on resume) and ``tasks/<task>/``, each a normal run directory, so
@@ -43,7 +44,7 @@ from .validation import _deep_merge
 
 SUITE_KEYS = {"purpose", "defaults", "tasks", "random_graphs", "generated_worlds"}
 RANDOM_KEYS = {"split", "depths", "per_depth"}
-GENERATED_KEYS = {"split", "sizes", "depths", "per_family", "fan_in", "changes"}
+GENERATED_KEYS = {"split", "sizes", "depths", "per_family", "fan_in", "changes", "decoys"}
 SHORT_SPLIT = {"development": "dev", "test": "test"}  # in task names
 # configs/suites/ of the checkout this module runs from (the strict editable install links
 # back to it); a suite name is looked up in ./configs/suites/ first.
@@ -133,7 +134,8 @@ def _count(spec: dict[str, Any], key: str, default: int, low: int, where: str) -
 
 
 def _family_task_data(task: FamilyTask) -> dict[str, Any]:
-    """A generated task as config data: its layout and its schedule of graphs and moves."""
+    """A generated task as config data: its layout, its schedule of graphs and moves, and its
+    decoys."""
     entries: dict[int, dict[str, Any]] = {}
     for epoch, graph in task.graphs:
         entries.setdefault(epoch, {"from_epoch": epoch})["graph"] = graph.to_mapping()
@@ -142,7 +144,10 @@ def _family_task_data(task: FamilyTask) -> dict[str, Any]:
             name: list(position) for name, position in moved.items()
         }
     layout = {"buttons": len(task.buttons), "seed": task.layout_seed}
-    return {"world": {"layout": layout, "schedule": [entries[e] for e in sorted(entries)]}}
+    world: dict[str, Any] = {"layout": layout, "schedule": [entries[e] for e in sorted(entries)]}
+    if task.decoys:  # left out without decoys: the config (and its hash) it always was
+        world["decoys"] = list(task.decoys)
+    return {"world": world}
 
 
 def _generated_tasks(
@@ -159,15 +164,18 @@ def _generated_tasks(
     per_family = _count(spec, "per_family", 2, 1, where)
     fan_in = _count(spec, "fan_in", 3, 1, where)
     changes = _count(spec, "changes", 0, 0, where)
+    decoys = _count(spec, "decoys", 0, 0, where)
     protocol = defaults.get("protocol") if isinstance(defaults, dict) else None
     epochs = protocol.get("epochs", 500) if isinstance(protocol, dict) else 500
     tasks: dict[str, dict[str, Any]] = {}
     for size in sizes:
         for depth in depths:
-            if depth >= size:  # a chain of depth d needs d + 1 buttons: not this size
+            if depth + decoys >= size:  # a chain of depth d needs d + 1 buttons, no decoy
                 continue
             try:
-                found = family_tasks(split, size, depth, per_family, fan_in, changes, epochs)
+                found = family_tasks(
+                    split, size, depth, per_family, fan_in, changes, epochs, decoys
+                )
             except ValueError as error:
                 raise UserError(f"{where}: {error}") from None
             for k, task in enumerate(found):
