@@ -18,9 +18,14 @@ from hgrail_bench.envs.layout import PALETTE
 from hgrail_bench.errors import ConfigError, UserError
 from hgrail_bench.harness.config import load_config, parse_config
 from hgrail_bench.harness.protocol import UnitRun
-from hgrail_bench.harness.suites import load_suite
+from hgrail_bench.harness.suites import SHIPPED_SUITES, load_suite
 
 ROOT = Path(__file__).resolve().parents[1]
+#: config hashes of hard suite tasks before decoys existed (a suite without decoys keeps them)
+BEFORE_DECOYS = {
+    "hard-dev": {"gen_dev_n8_d2_0": "7d342990425391eb", "gen_dev_n12_d8_1": "bb2550fcada7cb20"},
+    "hard-test": {"gen_test_n10_d6_0": "5c335996f9b76432"},
+}
 
 
 def _decoys_hold(names: list[str], decoys: list[str], graphs: list[Any]) -> bool:
@@ -98,6 +103,29 @@ def test_suites_with_reference_entries_keep_their_configs(suite: str) -> None:
             mine = official.tasks[task].resolved()
             assert mine["world"] == held["config"]["world"], task
             assert "decoys" not in mine["world"]
+
+
+@pytest.mark.parametrize("name", ["hard-dev", "hard-test"])
+def test_a_hard_suite_without_decoys_is_the_suite_it_was(name: str, tmp_path: Path) -> None:
+    data = yaml.safe_load((SHIPPED_SUITES / f"{name}.yaml").read_text())
+    assert data["generated_worlds"].pop("decoys") == 1
+    path = tmp_path / f"{name}.yaml"
+    path.write_text(yaml.safe_dump(data))
+    tasks = load_suite(str(path)).tasks
+    assert len(tasks) == 22
+    for task, config_hash in BEFORE_DECOYS[name].items():
+        assert tasks[task].config_hash() == config_hash
+
+
+@pytest.mark.parametrize("name", ["hard-dev", "hard-test"])
+def test_every_world_of_a_hard_suite_has_a_decoy_that_stays_one(name: str) -> None:
+    suite = load_suite(name)
+    assert len(suite.tasks) >= 20
+    for config in suite.tasks.values():
+        task = config.task()
+        assert len(config.world.decoys) == 1
+        graphs = [graph for _, graph in task.schedule.entries]
+        assert _decoys_hold(list(task.names), config.world.decoys, graphs)
 
 
 def test_the_oracle_lights_every_goal_of_a_world_with_decoys() -> None:
