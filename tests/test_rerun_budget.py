@@ -1,6 +1,7 @@
 """A built-in seed's re-run has a wall-clock budget from its protocol (``leaderboard/budget.py``):
 a submission whose records declare a costly config cannot hold a verifier for hours. A seed
-that passes it fails its re-run with one line and a failed ledger line, never a pass."""
+that passes it stops with one line and no ledger line: no pass, and no verdict that would condemn
+honest records re-run on a slow machine."""
 
 from __future__ import annotations
 
@@ -32,10 +33,8 @@ def _slow_trials(monkeypatch: pytest.MonkeyPatch, seconds: float) -> None:
     monkeypatch.setattr(HGrail, "end_trial", slow)
 
 
-def _failed_line(path: Path) -> dict[str, Any]:
-    line = ledger.read_ledger(ledger.ledger_path(path.parent))[-1]
-    assert line["passed"] is False and "compute" not in line
-    return line
+def _no_line(path: Path) -> None:
+    assert not ledger.ledger_path(path.parent).exists()
 
 
 def test_a_seed_past_its_budget_is_stopped_within_an_epoch_and_fails(
@@ -43,7 +42,7 @@ def test_a_seed_past_its_budget_is_stopped_within_an_epoch_and_fails(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     """Before the budget, this re-run took its whole 16 trials x 0.5 s and passed; now the
-    timer stops it within its first epoch, and the failure condemns the records."""
+    timer stops it within its first epoch, with no verdict written."""
     path, official = real_submission
     _slow_trials(monkeypatch, 0.5)
     started = time.monotonic()
@@ -51,8 +50,8 @@ def test_a_seed_past_its_budget_is_stopped_within_an_epoch_and_fails(
         verify(path, official, rerun=1, seed_budget_s=1)
     assert time.monotonic() - started < 5
     assert "\n" not in str(error.value) and "set by --seed-budget" in str(error.value)
-    line = _failed_line(path)
-    assert "budget" in line["reason"] and "digest" in line["failed_seed"]
+    assert "nothing written" in str(error.value)
+    _no_line(path)
 
 
 def test_the_protocols_budget_applies_when_none_is_given(
@@ -65,7 +64,7 @@ def test_the_protocols_budget_applies_when_none_is_given(
     steps = r"\(240 training steps at 0.025 s a step on the twin\)"
     with pytest.raises(SubmissionError, match=rf"budget of 6 s a seed {steps}"):
         verify(path, official, rerun=1)  # 16 trials x 0.5 s
-    _failed_line(path)
+    _no_line(path)
 
 
 def test_outside_the_main_thread_the_budget_is_checked_after_every_epoch(
@@ -88,7 +87,7 @@ def test_outside_the_main_thread_the_budget_is_checked_after_every_epoch(
     thread.join(timeout=60)
     (error,) = found
     assert "at the end of training epoch 1 of 4" in str(error)
-    _failed_line(path)
+    _no_line(path)
 
 
 def test_an_honest_rerun_inside_its_budget_passes(

@@ -8,7 +8,8 @@ most (``epochs x trials_per_epoch x trial_steps``) times a ceiling per step
 room to spare), and never under :data:`MIN_SEED_SECONDS` (imports and compiling the kernels).
 ``--seed-budget S`` sets another. A seed that passes it stops (checked after every epoch,
 and interrupted within the epoch by a timer where the re-run is in the main thread) and
-fails its re-run with one line: a failed verification, as a seed that does not replicate. An
+stops with one line and writes no ledger line (no verdict: slowness is no evidence against the
+records, and an entry without a passing line ranks nothing). An
 outside agent's re-run is bounded by its sandbox instead (``harness/sandbox.py``).
 """
 

@@ -734,9 +734,11 @@ def replicate(
                 together.get(index),
                 budget,
             )
-        except OverBudget as over:  # the records' cost passed what the protocol allows
-            failure = SubmissionError(path, f"{where}seed {index}: {over}")
-            raise SeedFailure(part, index, failure) from None
+        except OverBudget as over:
+            # no verdict, no line: slowness is this machine's as much as the records', and an
+            # honest entry re-run on a loaded machine must not be condemned; unverified, a
+            # costly fabrication ranks nothing
+            raise SubmissionError(path, f"{where}seed {index}: {over} (nothing written)") from None
         except UserError:
             raise  # the verifier's side (a missing extra, a refused config): no verdict
         except Exception as error:  # the agent's failure is the entry's: a failed line
