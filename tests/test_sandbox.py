@@ -9,6 +9,7 @@ import json
 import os
 import socket
 import textwrap
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -497,3 +498,47 @@ def test_a_package_that_links_into_a_secret_folder_is_refused(
         sandbox.outside_paths("linking_pkg:Agent")
     with pytest.raises(UserError, match="namespace package of 2 folders"):
         sandbox.outside_paths("split_pkg.agent:Agent")
+
+
+def test_a_sandboxs_output_reaches_the_log_as_inert_text() -> None:
+    """An agent's prints reach the verifier's log, but cannot act on a terminal or a CI runner
+    (escapes, workflow commands), pass for the verifier's own lines, or flood it."""
+    import io
+
+    forged = (
+        b"\x1b[2K\rreference.json: seed 3 re-run (1/2): replicates\n"
+        b"::add-mask::secret\n::error file=x::forged\n\x07bell\ttab\n"
+        + b"x" * (sandbox.RELAYED_BYTES * 2)
+        + b"\nafter the cap\n"
+    )
+    out = io.StringIO()
+    sandbox.relay_output(io.BytesIO(forged), "evil:Agent", out)
+    lines = out.getvalue().splitlines()
+    assert all(line.startswith("[sandbox evil:Agent] ") for line in lines)
+    assert lines[0] == "[sandbox evil:Agent] ?[2K?reference.json: seed 3 re-run (1/2): replicates"
+    assert lines[1] == "[sandbox evil:Agent] ::add-mask::secret"
+    assert lines[3] == "[sandbox evil:Agent] ?bell\ttab"
+    assert "\x1b" not in out.getvalue() and "\x07" not in out.getvalue()
+    assert lines[-1].endswith("[further output of evil:Agent dropped]")
+    assert "after the cap" not in out.getvalue()
+    assert len(out.getvalue()) < sandbox.RELAYED_BYTES * 1.1
+
+
+def test_an_agents_prints_are_relayed_prefixed(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capfd: pytest.CaptureFixture[str]
+) -> None:
+    """The bootstrap sends the agent's stdout to its stderr, which this process relays."""
+    (tmp_path / "chatty").mkdir()
+    (tmp_path / "chatty" / "__init__.py").write_text(
+        "from hgrail_bench.agents.baselines import RandomAgent\n"
+        "class Chatty(RandomAgent):\n"
+        "    def __init__(self, *args):\n"
+        "        super().__init__(*args)\n"
+        "        print('::error::built', flush=True)\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    agent = IsolatedAgent(config_of("chatty:Chatty"), "x", 0)
+    agent.close()
+    time.sleep(0.5)  # the relay thread's last line
+    err = capfd.readouterr().err
+    assert "[sandbox chatty:Chatty] ::error::built" in err.splitlines()

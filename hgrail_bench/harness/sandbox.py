@@ -29,11 +29,13 @@ import socket
 import struct
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from multiprocessing.connection import Connection
 from pathlib import Path
+from typing import IO
 
 from ..agents import registry
 from ..errors import UserError
@@ -417,7 +419,11 @@ class Sandbox:
         self.limits = limits
         self.timed_out = False
         self.too_long = False
-        self.process, self.conn = _start(spec, limits, _BOOTSTRAP, stdout=subprocess.DEVNULL)
+        self.process, self.conn = _start(
+            spec, limits, _BOOTSTRAP, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
+        )
+        assert self.process.stderr is not None
+        threading.Thread(target=relay_output, args=(self.process.stderr, spec), daemon=True).start()
         self.conn.send((_search_path(outside_paths(spec)), limits.rlimits()))
         # one poller for every wait (Connection.poll builds a selector at each call)
         self._poller = select.poll()
@@ -487,8 +493,42 @@ class Sandbox:
         stop(self.conn, self.process)
 
 
+#: what the verifier's log shows of one sandbox's output at most (the rest is read, dropped)
+RELAYED_BYTES = 64 << 10
+#: bytes that would act on a terminal or a CI runner rather than read as text
+_CONTROL = bytes(range(32)).replace(b"\t", b"") + b"\x7f"
+
+
+def relay_output(stream: IO[bytes], spec: str, out: IO[str] | None = None) -> None:
+    """Copy a sandbox's output (the agent's prints and tracebacks) to this process's stderr
+    as inert text: every line prefixed with the system, control characters (a terminal's
+    escapes) shown as ``?``, a line can never start a CI runner's workflow command (GitHub's
+    ``::error::``, ``::add-mask::``) or pass for the verifier's own lines, and at most
+    :data:`RELAYED_BYTES` shown; the rest is read (the child never blocks) and dropped."""
+    out = out or sys.stderr
+    shown = 0
+    table = bytes.maketrans(_CONTROL, b"?" * len(_CONTROL))
+    # read in pieces of a line at most: a line without end must not fill this process
+    for raw in iter(lambda: stream.readline(4096), b""):
+        if shown >= RELAYED_BYTES:
+            continue
+        raw = raw[: RELAYED_BYTES - shown]
+        text = raw.rstrip(b"\n").translate(table).decode("utf-8", "replace")
+        text = "".join(c if c.isprintable() or c == "\t" else "?" for c in text)
+        shown += len(raw)
+        line = f"[sandbox {spec}] {text}"
+        if shown >= RELAYED_BYTES:
+            line += f" [further output of {spec} dropped]"
+        print(line, file=out, flush=True)
+    stream.close()
+
+
 def _start(
-    spec: str, limits: SandboxLimits, code: str, stdout: int | None
+    spec: str,
+    limits: SandboxLimits,
+    code: str,
+    stdout: int | None,
+    stderr: int | None = None,
 ) -> tuple[subprocess.Popen[bytes], Connection]:
     """bwrap running ``python -I -c CODE FD`` for the outside system ``spec``, and this
     process's end of the pipe at ``FD``."""
@@ -508,6 +548,7 @@ def _start(
             env=_environment(),  # bwrap's own environment shows in the sandbox's /proc/1
             stdin=subprocess.DEVNULL,
             stdout=stdout,
+            stderr=stderr,
             pass_fds=(args_fd, theirs.fileno()),
         )
     finally:
