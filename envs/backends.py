@@ -53,6 +53,8 @@ class Backend:
         it); exactly one backend is (:func:`transfer_backend`).
     :param camera: it has the ceiling RGB-D camera, so a config may ask for
         ``world.perception: camera``.
+    :param camera_model: it has the model of the robot's camera fitted to it
+        (``camera_model.py``), so a config may ask for ``world.perception: camera_model``.
     """
 
     make: WorldFactory
@@ -66,9 +68,28 @@ class Backend:
     twin: bool = False
     transfer_target: bool = False
     camera: bool = False
+    camera_model: bool = False
 
 
-def _kinematic(task: ButtonTask, batch_size: int, **kwargs: Any) -> World:
+def _kinematic(
+    task: ButtonTask,
+    batch_size: int,
+    perception: str = "simulator",
+    ceiling: Any = None,
+    seed: int | None = None,
+    **kwargs: Any,
+) -> World:
+    if perception == "camera_model":  # the model of the robot's camera (camera_model.py)
+        from .camera_model import CameraModelWorld
+
+        return CameraModelWorld(task, batch_size, ceiling=ceiling, seed=seed)
+    if perception != "simulator":
+        raise ValueError(
+            f"the twin's perception is 'simulator' or 'camera_model', not {perception!r}"
+            + (" (the robot's camera: backend='robosuite')" if perception == "camera" else "")
+        )
+    if ceiling is not None or seed is not None:
+        raise ValueError("ceiling and seed are options of the twin's perception='camera_model'")
     return KinematicWorld(task, batch_size)
 
 
@@ -91,6 +112,7 @@ BACKENDS: dict[str, Backend] = {
         gym_id="Buttons-v0",
         steps_per_s=1300.0,
         twin=True,
+        camera_model=True,
     ),
     # the robosuite Baxter (baxter.py): what presses (the stylus), the caps, the press window,
     # the press rule's release, the arm's posture and the controller's defaults; runs made
@@ -147,6 +169,30 @@ def twin_backend() -> str:
 def camera_backends() -> list[str]:
     """The names of the backends that have the ceiling camera (``camera``)."""
     return [name for name, spec in BACKENDS.items() if spec.camera]
+
+
+def camera_model_backends() -> list[str]:
+    """The names of the backends with the model of the robot's camera (``camera_model``)."""
+    return [name for name, spec in BACKENDS.items() if spec.camera_model]
+
+
+#: what a world perceives: the simulator's positions, the robot's ceiling camera, or the twin's
+#: model of that camera
+PERCEPTIONS = ("simulator", "camera", "camera_model")
+
+
+def perception_problem(name: str, perception: str) -> str | None:
+    """Why backend ``name`` cannot perceive as ``perception`` asks, or ``None``."""
+    if perception not in PERCEPTIONS:
+        known = ", ".join(repr(p) for p in PERCEPTIONS)
+        return f"perception must be one of {known}, not {perception!r}"
+    if perception == "camera" and name not in camera_backends():
+        robot = " or ".join(repr(b) for b in camera_backends())
+        return f"perception='camera' is the robot's (backend={robot})"
+    if perception == "camera_model" and name not in camera_model_backends():
+        twin = " or ".join(repr(b) for b in camera_model_backends())
+        return f"perception='camera_model' is the twin's model of the robot camera (backend={twin})"
+    return None
 
 
 def make_world(task: ButtonTask, name: str, batch_size: int = 1, **kwargs: Any) -> World:

@@ -10,7 +10,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from .backends import camera_backends, make_world
+from .backends import make_world, perception_problem
 from .task import PRESET_GRAPHS, ButtonTask, Graph, Schedule
 from .world import Perception, observation_size
 
@@ -46,9 +46,10 @@ class ButtonsEnv(gym.Env[Any, np.ndarray]):
     :param obs_mode: ``paper`` (distances and lit states), ``vector`` (adds 3-D offsets) or
         ``rgbd`` (the robot's ceiling camera: a ``Dict`` of ``rgb`` ``(H, W, 3)`` uint8 and
         ``depth`` ``(H, W, 1)`` float32 metres; implies ``perception="camera"``).
-    :param perception: ``simulator`` (exact distances) or ``camera`` (the robot's ceiling
+    :param perception: ``simulator`` (exact distances), ``camera`` (the robot's ceiling
         RGB-D camera's detections, ``envs/camera.py``; the camera's settings go in
-        ``backend_kwargs={"ceiling": {...}}``).
+        ``backend_kwargs={"ceiling": {...}}``) or ``camera_model`` (the twin's model of that
+        camera, ``envs/camera_model.py``, seeded by ``reset(seed=...)``).
     :param goal: a button name to make the episode goal-directed, or ``None``.
     :param task: a full :class:`ButtonTask` (positions and their moves, workspace...) instead
         of the default; its graphs are replaced by ``graph`` or ``schedule``.
@@ -68,7 +69,7 @@ class ButtonsEnv(gym.Env[Any, np.ndarray]):
         task: ButtonTask | None = None,
         render_mode: str | None = None,
         backend_kwargs: Mapping[str, Any] | None = None,
-        perception: Literal["simulator", "camera"] | None = None,
+        perception: Literal["simulator", "camera", "camera_model"] | None = None,
     ) -> None:
         base = task if task is not None else ButtonTask.default()
         names = base.names
@@ -84,11 +85,8 @@ class ButtonsEnv(gym.Env[Any, np.ndarray]):
             raise ValueError(f"obs_mode must be 'paper', 'vector' or 'rgbd', not {obs_mode!r}")
         if perception is None:
             perception = "camera" if obs_mode == "rgbd" else "simulator"
-        if perception not in ("simulator", "camera"):
-            raise ValueError(f"perception must be 'simulator' or 'camera', not {perception!r}")
-        if perception == "camera" and backend not in camera_backends():
-            robot = " or ".join(repr(name) for name in camera_backends())
-            raise ValueError(f"perception='camera' is the robot's (backend={robot})")
+        if (problem := perception_problem(backend, perception)) is not None:
+            raise ValueError(problem)
         if obs_mode == "rgbd" and perception != "camera":
             raise ValueError("obs_mode='rgbd' is the camera's pixels: perception='camera'")
         if goal is not None and goal not in names:
@@ -101,8 +99,8 @@ class ButtonsEnv(gym.Env[Any, np.ndarray]):
         kwargs = dict(backend_kwargs or {})
         if render_mode is not None:
             kwargs["render"] = True
-        if perception == "camera":
-            kwargs["perception"] = "camera"
+        if perception != "simulator":
+            kwargs["perception"] = perception
         self.world = make_world(self.task, backend, 1, **kwargs)
         self.epoch = -1
         if obs_mode == "rgbd":
@@ -138,6 +136,8 @@ class ButtonsEnv(gym.Env[Any, np.ndarray]):
         """Start the next epoch. ``options``: ``epoch`` (jump the schedule to it),
         ``lit`` (names or bool array of buttons lit at the start), ``goal`` (a button name)."""
         super().reset(seed=seed)
+        if seed is not None and self.perception == "camera_model":
+            self.world.seed(seed)  # type: ignore[attr-defined]
         options = options or {}
         self.epoch = int(options.get("epoch", self.epoch + 1))
         if "goal" in options:

@@ -24,7 +24,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from .backends import camera_backends, make_world
+from .backends import make_world, perception_problem
 from .gym_env import GraphSpec, _graph
 from .task import EPOCH_STEPS, TRIAL_STEPS, TRIALS_PER_EPOCH, ButtonTask, Schedule
 from .world import ObsMode, Perception, World, observation_size
@@ -117,9 +117,10 @@ class ButtonWorldEnv(EnvBase):
     :param epoch: the epoch whose world (graph, button positions) is in force.
     :param trials_per_reset: K, the episodes of a world between two resets of it.
     :param device: where the tensordicts live (the world steps on the CPU).
-    :param seed: seeds the goal draws (``set_seed`` again later).
+    :param seed: seeds the goal draws and the camera model's (``set_seed`` again later).
     :param backend: ``kinematic`` (the batch in NumPy) or ``robosuite`` (``batch_size`` 1).
-    :param perception: ``simulator`` or ``camera`` (the robot's ceiling camera).
+    :param perception: ``simulator``, ``camera`` (the robot's ceiling camera) or
+        ``camera_model`` (the twin's model of it).
     :param backend_kwargs: passed to the backend (e.g. ``ceiling``, the camera's settings).
     """
 
@@ -136,7 +137,7 @@ class ButtonWorldEnv(EnvBase):
         device: torch.device | str = "cpu",
         seed: int | None = None,
         backend: str = "kinematic",
-        perception: Literal["simulator", "camera"] = "simulator",
+        perception: Literal["simulator", "camera", "camera_model"] = "simulator",
         backend_kwargs: dict[str, Any] | None = None,
     ) -> None:
         if trials_per_reset < 1:
@@ -157,11 +158,13 @@ class ButtonWorldEnv(EnvBase):
         self.obs_mode: ObsMode = obs_mode
         self.max_steps = max_steps
         kwargs = dict(backend_kwargs or {})
-        if perception == "camera":
-            if backend not in camera_backends():
-                robot = " or ".join(repr(name) for name in camera_backends())
-                raise ValueError(f"perception='camera' is the robot's (backend={robot})")
-            kwargs["perception"] = "camera"
+        if (problem := perception_problem(backend, perception)) is not None:
+            raise ValueError(problem)
+        if perception != "simulator":
+            kwargs["perception"] = perception
+        if perception == "camera_model":
+            kwargs["seed"] = seed
+        self.perception = perception
         self.world: World = make_world(self.task, backend, batch_size, **kwargs)
         self.enter_epoch(epoch)
         fixed = -1 if goal in (None, RANDOM_GOAL) else names.index(goal)
@@ -262,6 +265,8 @@ class ButtonWorldEnv(EnvBase):
 
     def _set_seed(self, seed: int | None) -> None:
         self.rng = np.random.default_rng(seed)
+        if getattr(self, "perception", None) == "camera_model":
+            self.world.seed(seed)  # type: ignore[attr-defined]
 
 
 def reach_skill(step_size: float) -> BatchedSkill:

@@ -25,7 +25,7 @@ from pydantic import (
 )
 
 from ..agents.base import interface_problem, params_problem
-from ..envs.backends import BACKENDS, BackendName, camera_backends
+from ..envs.backends import BACKENDS, BackendName, camera_backends, camera_model_backends
 from ..envs.layout import MAX_BUTTONS, generate_layout
 from ..envs.task import (
     DEFAULT_HOME,
@@ -137,13 +137,15 @@ class WorldConfig(StrictModel):
         description="graphs in force and moves of buttons from the given epochs (a "
         "non-stationary world)",
     )
-    perception: Literal["simulator", "camera"] = Field(
+    perception: Literal["simulator", "camera", "camera_model"] = Field(
         default="simulator",
         description="simulator: exact distances; camera: the robot's ceiling RGB-D camera's "
-        "detections (backend robosuite)",
+        "detections (backend robosuite); camera_model: the twin's model of that camera, "
+        "fitted to it (backend kinematic)",
     )
     camera: CameraSettings = Field(
-        default_factory=CameraSettings, description="the ceiling camera of perception: camera"
+        default_factory=CameraSettings,
+        description="the ceiling camera of perception: camera (and of its model)",
     )
 
     @model_validator(mode="after")
@@ -249,7 +251,7 @@ class RunConfig(StrictModel):
         """The backend options of ``world.perception`` (none for ``simulator``)."""
         if self.world.perception == "simulator":
             return {}
-        return {"perception": "camera", "ceiling": self.world.camera.model_dump()}
+        return {"perception": self.world.perception, "ceiling": self.world.camera.model_dump()}
 
     def system_type(self, name: str) -> str:
         return str(self.systems[name].get("type", name))
@@ -512,6 +514,8 @@ def parse_config(
         raise ConfigError(
             "world.perception", f"camera is the robot's (backend: {robot}), not {other}"
         )
+    if config.world.perception == "camera_model":
+        _check_camera_model(config)
     if config.world.perception == "camera":
         # late: OpenCV and the robot's module (robosuite), which a camera run loads anyway
         from ..envs.baxter import DIM
@@ -522,6 +526,23 @@ def parse_config(
     if resolve_systems:
         config.systems = _check_systems(config, sandboxed)
     return config
+
+
+def _check_camera_model(config: RunConfig) -> None:
+    """``world.perception: camera_model`` on a backend with the model, at its frame rate."""
+    if config.backend not in camera_model_backends():
+        twin = " or ".join(camera_model_backends())
+        raise ConfigError(
+            "world.perception",
+            f"camera_model is the twin's model of the robot's camera (backend: {twin}), "
+            f"not the {config.backend} backend's (the robot's own: camera)",
+        )
+    if config.world.camera.rate_hz != CameraSettings().rate_hz:
+        raise ConfigError(
+            "world.camera.rate_hz",
+            f"the camera model draws a frame every control step ({CameraSettings().rate_hz:g} "
+            f"Hz), not {config.world.camera.rate_hz:g}",
+        )
 
 
 class DuplicateKeyError(yaml.YAMLError):

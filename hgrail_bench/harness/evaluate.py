@@ -112,7 +112,7 @@ def evaluate_final(
     evaluation world of ``backend``: the epoch it was kept at and the result. ``isolated``: the
     state is an isolated agent's, which is rebuilt in its own process."""
     from .isolation import IsolatedAgent
-    from .protocol import evaluate, make_eval_world, set_torch_rng_state
+    from .protocol import evaluate, make_eval_world, set_torch_rng_state, set_world_noise_state
 
     agent = _restored(config, system, seed_index, final_state, isolated)
     try:
@@ -125,6 +125,8 @@ def evaluate_final(
         # world.perception's options are the config's backend's (the robot's camera)
         options = config.world_options() if backend == config.backend else {}
         world = make_eval_world(task, backend, **options)
+        if options:  # the draws of a twin's camera model where the run's final evaluation was
+            set_world_noise_state(world, final_state.get("eval_world_noise"))
         try:
             result = evaluate(
                 agent, world, graph, config, final_state["eval_rng"], task.positions_at(epoch)

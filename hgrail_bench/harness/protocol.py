@@ -111,6 +111,37 @@ def unit_seeds(base_seed: int, seed_index: int) -> tuple[int, int]:
     return int(agent_seq.generate_state(1)[0]), int(eval_seq.generate_state(1)[0])
 
 
+def world_seeds(base_seed: int, seed_index: int) -> tuple[int, int]:
+    """(training world's seed, evaluation world's seed) of run ``seed_index``: the draws of a
+    world that perceives with noise (``world.perception: camera_model``). The third and
+    fourth children of the sequence :func:`unit_seeds` spawns two of, so those stay."""
+    *_, train_seq, eval_seq = np.random.SeedSequence([base_seed, seed_index]).spawn(4)
+    return int(train_seq.generate_state(1)[0]), int(eval_seq.generate_state(1)[0])
+
+
+def world_options(config: RunConfig, seed_index: int) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The backend options of the training world and of the evaluation world of run
+    ``seed_index``: ``world.perception``'s, and the seeds of a world that draws."""
+    options = config.world_options()
+    if config.world.perception != "camera_model":
+        return options, options
+    train_seed, eval_seed = world_seeds(config.seed, seed_index)
+    return {**options, "seed": train_seed}, {**options, "seed": eval_seed}
+
+
+def world_noise_state(world: World) -> Any:
+    """What the perceptions of ``world`` (one that perceives with noise: ``camera_model``)
+    depend on beside its geometry, or ``None``."""
+    state = getattr(world, "noise_state", None)
+    return None if state is None else state()
+
+
+def set_world_noise_state(world: World, state: Any) -> None:
+    """Put back what :func:`world_noise_state` gave (``None``: nothing)."""
+    if state is not None:
+        world.set_noise_state(state)  # type: ignore[attr-defined]
+
+
 def build_agent(config: RunConfig, system: str, seed: int) -> Agent:
     """System ``system`` of ``config``, told only its :class:`TaskView` of the task."""
     cls = resolve_system(config.system_type(system), f"systems.{system}.type")
@@ -384,14 +415,21 @@ class UnitRun:
             set_torch_rng_state(state["torch_rng"])
             # wall time and steps of the sessions before this one (absent in older checkpoints)
             self.earlier: dict[str, float] = dict(state.get("elapsed", _NOTHING_ELAPSED))
+            worlds_noise = state.get("world_noise")  # the worlds' draws (camera_model)
         else:
+            worlds_noise = None
             self.agent = start_agent(config, system, agent_seed, isolated, batch)
             self.eval_rng = np.random.default_rng(eval_seed)
             self.records = _empty_records(config, system, seed_index)
             self.earlier = dict(_NOTHING_ELAPSED)
-        options = config.world_options()  # world.perception's
-        self.world = make_world(self.task, config.backend, 1, **options, **(world_kwargs or {}))
-        self.eval_world = make_eval_world(self.task, config.backend, **options)
+        train_options, eval_options = world_options(config, seed_index)  # world.perception's
+        self.world = make_world(
+            self.task, config.backend, 1, **train_options, **(world_kwargs or {})
+        )
+        self.eval_world = make_eval_world(self.task, config.backend, **eval_options)
+        if worlds_noise is not None:
+            set_world_noise_state(self.world, worlds_noise["train"])
+            set_world_noise_state(self.eval_world, worlds_noise["eval"])
         # set on the worlds, which only this side holds (an isolated agent is another process)
         self.world.action_remap = self.eval_world.action_remap = action_remap
         self.resumed_from = int(self.records["epochs_done"])
@@ -427,6 +465,8 @@ class UnitRun:
             "torch_rng": torch_rng_state(self.agent),
             "elapsed": self.elapsed(),
         }
+        if (train := world_noise_state(self.world)) is not None:
+            state["world_noise"] = {"train": train, "eval": world_noise_state(self.eval_world)}
         save_state(self.checkpoint, state, self.state_modules)
 
     def final_agent_state(self) -> dict[str, Any]:
@@ -439,6 +479,11 @@ class UnitRun:
                 "torch_rng": torch_rng_state(self.agent),
                 "epoch": self.records["epochs_done"],
             }
+            | (
+                {}
+                if (drawn := world_noise_state(self.eval_world)) is None
+                else {"eval_world_noise": drawn}
+            )
         )
 
     def _evaluate(self, epoch: int) -> None:
