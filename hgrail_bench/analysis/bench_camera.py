@@ -6,31 +6,25 @@ at every control step, compares the camera pipeline's detections (``envs/camera.
 the simulator's positions: the error of each detected distance ``d_j`` (mean, 95th
 percentile, by true distance), the wrist's error, and the share of steps each button is not
 detected, by why (hidden by the arm, out of the image). Then it times, in the same process,
-the robot's control steps without the camera and with it, and the frames alone.
+the robot's control steps without the camera and with it, and the frames alone. Last, the
+twin's model of the camera (``camera_fit.py``; fitted to this run's detections with
+``fit_twin``) replays the same sequences and is set beside the robot's camera.
 """
 
 from __future__ import annotations
 
-import itertools
 import time
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
+from ..envs.backends import backend
+from ..envs.task import ButtonTask
 from ..harness.progress import Progress
-
-#: the distance bins of the error table, metres (the last is open)
-DISTANCE_BINS = (0.0, 0.05, 0.10, 0.20, 0.30)
-
-
-def _stats(errors: np.ndarray) -> dict[str, Any]:
-    if not len(errors):
-        return {"count": 0}
-    return {
-        "mean_m": round(float(errors.mean()), 5),
-        "p95_m": round(float(np.percentile(errors, 95)), 5),
-        "count": len(errors),
-    }
+from .camera_fit import camera_model_fidelity, fit_camera_model
+from .camera_record import camera_figures, record_camera, scored_errors
+from .fidelity import _press_task, reach_like_actions, sequences
 
 
 def bench_camera(
@@ -41,8 +35,10 @@ def bench_camera(
     width: int = 160,
     height: int = 160,
     progress: Progress | None = None,
+    fit_twin: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Detection error and misses of the camera perception, and its cost.
+    """Detection error and misses of the camera perception, and its cost; the twin's camera
+    model against it.
 
     :param speed_steps: control steps timed with the camera off and on (reach-like actions).
     :param random_trials: sequences of the random and sweep families (``reach``: one per cap).
@@ -50,80 +46,49 @@ def bench_camera(
     :param trial_steps: steps per sequence.
     :param width: the camera's image width, pixels.
     :param height: its height.
+    :param fit_twin: fit the twin's camera model to this run's detections
+        (``camera_fit.py``), ``source`` being this mapping (how it was made); left out, the
+        committed model (``envs/camera_model.json``) is measured.
     :return: ``distance_error`` (``mean_m``, ``p95_m``, ``count``, ``by_distance``),
         ``wrist_error``, ``goal_error_under_1cm``, ``missed`` (per button: ``share``,
         ``occluded``, ``out_of_view``; the wrist's marker under ``wrist``), ``families``
         (each family's distance error and miss share), ``speed`` (control steps/s without and
         with the camera, their ratio, frames/s of the renderer alone, the pipeline's ms per
-        frame), ``camera`` (its settings) and ``steps``.
+        frame), ``camera`` (its settings), ``steps``, and ``twin_model``: ``model`` (the
+        fitted figures, or the committed ones) and ``fidelity``
+        (``camera_fit.camera_model_fidelity``: the twin with the model on the same sequences).
     """
     import dataclasses
 
-    from ..envs.baxter import BaxterWorld
-    from ..envs.camera import OCCLUDED, OUT_OF_VIEW, CameraConfig
-    from ..envs.task import ButtonTask
-    from .fidelity import _press_task, reach_like_actions, sequences
+    from ..envs.baxter import MARKER_HEIGHT, BaxterWorld  # late: robosuite, MuJoCo (seconds)
+    from ..envs.camera import CameraConfig
+    from ..envs.camera_model import CameraModel
 
     progress = progress or Progress("bench --camera", 3, "timings", show=False)
     task = ButtonTask.default()
     config = CameraConfig(width=width, height=height)
     world = BaxterWorld(_press_task(task), perception="camera", ceiling=config)
-    errors, truths, wrist_errors = [], [], []
-    status_rows = []
-    families: dict[str, Any] = {}
-    for family, runs in sequences(task, trial_steps, random_trials, 0, wide_trials).items():
-        fam_errors, fam_missed = [], []
-        for actions in runs:
-            world.reset()
-            for action in actions:
-                world.step(action[None])
-                found = world.camera_detections()
-                true = world.simulator_perception()
-                status_rows.append(found.status)
-                fam_missed.append(found.status != 0)
-                if np.isnan(found.wrist[0]):
-                    wrist_errors.append(np.nan)
-                    continue
-                wrist_errors.append(float(np.linalg.norm(found.wrist - true.wrist[0])))
-                seen = ~np.isnan(found.buttons[:, 0])
-                estimated = np.linalg.norm(found.buttons[seen] - found.wrist, axis=1)
-                error = np.abs(estimated - true.distances[0, seen])
-                errors.append(error)
-                truths.append(true.distances[0, seen])
-                fam_errors.append(error)
-        pooled = np.concatenate(fam_errors) if fam_errors else np.zeros(0)
-        families[family] = {**_stats(pooled), "missed": round(float(np.mean(fam_missed)), 4)}
+    runs = sequences(task, trial_steps, random_trials, 0, wide_trials)
+    record = record_camera(world, runs)
     progress.advance("detections")
-    error = np.concatenate(errors) if errors else np.zeros(0)
-    truth = np.concatenate(truths) if truths else np.zeros(0)
-    by_distance = {}
-    edges = (*DISTANCE_BINS, np.inf)
-    for low, high in itertools.pairwise(edges):
-        label = f"{low:.2f}-{high:.2f} m" if np.isfinite(high) else f"over {low:.2f} m"
-        by_distance[label] = _stats(error[(truth >= low) & (truth < high)])
-    status = np.array(status_rows)
-    wrist = np.array(wrist_errors)
-    missed = {
-        name: {
-            "share": round(float((status[:, b] != 0).mean()), 4),
-            "occluded": round(float((status[:, b] == OCCLUDED).mean()), 4),
-            "out_of_view": round(float((status[:, b] == OUT_OF_VIEW).mean()), 4),
-        }
-        for b, name in enumerate(task.names)
-    }
-    missed["wrist"] = {"share": round(float(np.isnan(wrist).mean()), 4)}
-    results: dict[str, Any] = {
-        "distance_error": {**_stats(error), "by_distance": by_distance},
-        "wrist_error": _stats(wrist[~np.isnan(wrist)]),
-        "missed": missed,
-        "families": families,
-    }
+    results: dict[str, Any] = camera_figures(record, task.names)
+    error = scored_errors(record)[0]
     results["goal_error_under_1cm"] = bool(len(error) and error.mean() < 0.01)
     results["speed"] = _speed(task, world, speed_steps, reach_like_actions, BaxterWorld)
     results["speed"]["goal_camera_at_least_half"] = results["speed"]["ratio"] >= 0.5
     progress.advance("speed")
     results["camera"] = dataclasses.asdict(config)
-    results["steps"] = len(status)
+    results["steps"] = len(record.status)
+    if fit_twin is not None:
+        calibration = backend("robosuite").calibration
+        source = {**fit_twin, "steps": len(record.status), "calibration": calibration}
+        model = fit_camera_model(
+            record, task.names, config, world.env.probe_depth, MARKER_HEIGHT, source
+        )
+    else:
+        model = CameraModel.load()
+    fidelity = camera_model_fidelity(task, runs, record, model, config)
+    results["twin_model"] = {"model": model.to_json(), "fidelity": fidelity}
     world.close()
     return results
 

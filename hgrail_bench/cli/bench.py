@@ -10,6 +10,7 @@ from typing import Any
 
 from ..envs.backends import BACKENDS, transfer_backend, twin_backend
 from ..errors import UserError
+from ..harness.storage import atomic_write_json
 from .common import Subcommands, check_gl, positive
 
 
@@ -23,6 +24,8 @@ def _refuse_misplaced_options(args: argparse.Namespace) -> None:
         raise UserError("--plot is an option of bench --scale")
     if args.release_steps is not None and (other_bench or args.backend != robot):
         raise UserError(f"--release-steps is an option of the robot bench (--backend {robot})")
+    if args.fit_twin is not None and not args.camera:
+        raise UserError(f"--fit-twin is an option of the camera bench (--backend {robot} --camera)")
 
 
 def _bench_scale(args: argparse.Namespace) -> tuple[dict[str, Any], list[str]]:
@@ -131,10 +134,17 @@ def cmd_bench(args: argparse.Namespace) -> None:
         check_gl([robot])
         from ..analysis.bench_camera import bench_camera
 
+        command = f"hgrail-bench bench --backend {robot} --camera --steps {args.steps}"
+        fit = (
+            None if args.fit_twin is None else {"command": f"{command} --fit-twin {args.fit_twin}"}
+        )
         result = bench_camera(
             speed_steps=args.steps,
             progress=Progress("bench --camera", 2, "timings"),
+            fit_twin=fit,
         )
+        if args.fit_twin is not None:
+            atomic_write_json(args.fit_twin, result["twin_model"]["model"])
         lines = _camera_lines(result)
     else:
         check_gl([robot])
@@ -186,6 +196,23 @@ def _camera_lines(result: dict[str, Any]) -> list[str]:
         f"{speed['steps_per_s_camera_on']:,} (x{speed['ratio']}; goal at least x0.5: "
         f"{speed['goal_camera_at_least_half']}); renderer {speed['render_frames_per_s']} "
         f"frames/s, pipeline {speed['pipeline_ms_per_frame']} ms a frame",
+    ]
+    fidelity = result["twin_model"]["fidelity"]
+    twin, robot = fidelity["twin"], fidelity["robot"]
+    lines += [
+        "the twin's camera model against the robot's camera (same sequences): distance error "
+        f"mean {100 * twin['distance_error']['mean_m']:.2f} cm (robot "
+        f"{100 * robot['distance_error']['mean_m']:.2f}), p95 "
+        f"{100 * twin['distance_error']['p95_m']:.2f} cm (robot "
+        f"{100 * robot['distance_error']['p95_m']:.2f}); largest gap between the error "
+        f"distributions {fidelity['error_ks']}",
+        "  missed, twin (robot): "
+        + ", ".join(
+            f"{name} {100 * miss['share']:.1f}% ({100 * robot['missed'][name]['share']:.1f}%)"
+            for name, miss in twin["missed"].items()
+        ),
+        f"  misses agree at {100 * fidelity['miss_agreement']:.1f}% of button-steps; the twin "
+        f"misses {100 * fidelity['robot_misses_caught']:.1f}% of the robot's misses",
     ]
     return lines
 
@@ -320,6 +347,14 @@ def add_bench(sub: Subcommands) -> None:
         action="store_true",
         help="with --backend robosuite: the ceiling camera's distances against the "
         "simulator's, its misses, and the robot's speed with the camera on and off",
+    )
+    p.add_argument(
+        "--fit-twin",
+        type=Path,
+        metavar="PATH",
+        help="with --camera: fit the twin's camera model (world.perception: camera_model) to "
+        "this run's detections and write it to PATH (the committed one: "
+        "envs/camera_model.json)",
     )
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=cmd_bench)
