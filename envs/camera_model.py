@@ -29,6 +29,7 @@ the same numbers whatever the batch's size), so the same seed gives the same per
 
 from __future__ import annotations
 
+import functools
 import json
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass
@@ -134,14 +135,21 @@ def segment_gaps(a0: np.ndarray, a1: np.ndarray, b0: np.ndarray, b1: np.ndarray)
     return np.asarray(np.sqrt((gap * gap).sum(-1)))
 
 
+@functools.lru_cache(maxsize=64)
+def _camera_axes(config: CameraConfig) -> np.ndarray:
+    """``(3, 3)`` the camera's x, y and z axes in the world, as columns (computed once)."""
+    axes = config.xyaxes()
+    x, y = axes[:3], axes[3:]
+    matrix = np.column_stack([x, y, np.cross(x, y)])
+    matrix.flags.writeable = False
+    return matrix
+
+
 def project(config: CameraConfig, points: np.ndarray) -> np.ndarray:
     """``(..., 2)`` pixel coordinates ``(u, v)`` of world ``points`` ``(..., 3)`` in the image
     of ``config``'s camera (NaN behind it), as ``CameraPipeline.project`` computes them."""
-    x, y = np.split(config.xyaxes(), 2)
-    z = np.cross(x, y)
-    local = (np.asarray(points, dtype=np.float64) - np.asarray(config.position)) @ np.stack(
-        [x, y, z], axis=1
-    )
+    offsets = np.asarray(points, dtype=np.float64) - np.asarray(config.position)
+    local = offsets @ _camera_axes(config)
     depth = -local[..., 2]
     f, h, w = config.focal(), config.height, config.width
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -233,6 +241,7 @@ class CameraModelWorld(KinematicWorld):
         self._found_caps = np.full((batch_size, n, 3), np.nan)
         self._found_wrist = np.full((batch_size, 3), np.nan)
         self._view: Perception | None = None
+        self._caps_in_view: np.ndarray | None = None
         self.seed(seed)
         super().__init__(task, batch_size)
 
@@ -277,6 +286,7 @@ class CameraModelWorld(KinematicWorld):
     def _on_positions_changed(self) -> None:
         super()._on_positions_changed()
         self._seen_caps[:] = np.nan  # what was seen of the caps is no longer where it was
+        self._caps_in_view = None
         self._frame(np.zeros(self.batch_size, dtype=bool))  # the same draws, the new caps
 
     # --- the model --------------------------------------------------------------------------
@@ -287,9 +297,11 @@ class CameraModelWorld(KinematicWorld):
         for b in np.flatnonzero(draw):
             self._uniforms[b] = self._rngs[b].random(self._uniforms.shape[1])
         n, model, config = self.task.n, self.model, self.ceiling
-        u_hide, u_error, u_marker = np.split(self._uniforms, [n, 2 * n], axis=1)
+        u_hide, u_error = self._uniforms[:, :n], self._uniforms[:, n : 2 * n]
         caps = self.positions - model.cap_depth * np.array([0.0, 0.0, 1.0])
-        visible = np.broadcast_to(in_view(config, caps), (self.batch_size, n))
+        if self._caps_in_view is None:  # the caps' pixels change only when the caps move
+            self._caps_in_view = in_view(config, caps)
+        visible = np.broadcast_to(self._caps_in_view, (self.batch_size, n))
         gaps = arm_gaps(config.position, self.wrist, caps, model.arm_length, model.cap_depth)
         hidden = u_hide < occlusion_chance(gaps, model.occlusion_radius, model.occlusion_width)
         self._status = np.where(visible, np.where(hidden, OCCLUDED, SEEN), OUT_OF_VIEW)
@@ -304,7 +316,7 @@ class CameraModelWorld(KinematicWorld):
         found = self.positions[None] + error[..., None] * along
         self._found_caps = np.where(seen[..., None], found, np.nan)
         marker_point = self.wrist + model.marker_height * np.array([0.0, 0.0, 1.0])
-        marker = in_view(config, marker_point) & (u_marker[:, 0] >= model.marker_miss)
+        marker = in_view(config, marker_point) & (self._uniforms[:, 2 * n] >= model.marker_miss)
         self._found_wrist = np.where(marker[:, None], self.wrist, np.nan)
         if config.missing == "last":
             self._seen_caps[seen] = found[seen]
