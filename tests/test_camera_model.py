@@ -5,6 +5,7 @@ checkpoints that resume exactly, one-line config errors, and the twin's interfac
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -21,7 +22,7 @@ from hgrail_bench.envs.camera_model import (
 )
 from hgrail_bench.envs.ceiling import OCCLUDED, OUT_OF_VIEW, SEEN, CameraConfig
 from hgrail_bench.errors import ConfigError
-from hgrail_bench.harness.config import parse_config
+from hgrail_bench.harness.config import load_config, parse_config
 from hgrail_bench.harness.protocol import UnitRun, UnitStopped, world_seeds
 
 CAMERA = CameraConfig()
@@ -220,3 +221,12 @@ def test_the_twin_s_interfaces_take_camera_model() -> None:
     np.testing.assert_array_equal(
         a.reset()["observation"].numpy(), b.reset()["observation"].numpy()
     )
+
+
+def test_exp1_camera_is_exp1_on_the_twin_with_the_camera_model() -> None:
+    root = Path(__file__).resolve().parents[1]
+    config = load_config(root / "configs" / "exp1_camera.yaml")
+    exp1 = load_config(root / "configs" / "exp1.yaml")
+    assert config.backend == "kinematic" and config.world.perception == "camera_model"
+    assert config.protocol == exp1.protocol and config.seeds == 20
+    assert set(config.systems) == {"hgrail", "mgrail", "bandit_mdb", "random", "oracle"}

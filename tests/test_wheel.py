@@ -50,7 +50,8 @@ def test_the_built_wheel_runs_the_quickstart_from_an_empty_folder(tmp_path: Path
     )
     (wheel,) = dist.glob("hgrail_bench-*.whl")
     names = set(zipfile.ZipFile(wheel).namelist())
-    for packaged in ("py.typed", "configs/quickstart.yaml", "configs/suites/random-test.yaml"):
+    packages = ("py.typed", "configs/quickstart.yaml", "configs/suites/random-test.yaml")
+    for packaged in (*packages, "envs/camera_model.json"):  # the twin's fitted camera model
         assert f"hgrail_bench/{packaged}" in names
     venv = tmp_path / "venv"
     subprocess.run([sys._base_executable, "-m", "venv", "--without-pip", str(venv)], check=True)
