@@ -12,6 +12,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
+from hgrail_bench.cli.main import main
 from hgrail_bench.envs import ButtonTask, KinematicWorld
 from hgrail_bench.envs.backends import make_world
 from hgrail_bench.envs.camera_model import (
@@ -23,6 +24,7 @@ from hgrail_bench.envs.camera_model import (
 from hgrail_bench.envs.ceiling import OCCLUDED, OUT_OF_VIEW, SEEN, CameraConfig
 from hgrail_bench.errors import ConfigError
 from hgrail_bench.harness.config import load_config, parse_config
+from hgrail_bench.harness.evaluate import evaluate_final
 from hgrail_bench.harness.protocol import UnitRun, UnitStopped, world_seeds
 
 CAMERA = CameraConfig()
@@ -230,3 +232,19 @@ def test_exp1_camera_is_exp1_on_the_twin_with_the_camera_model() -> None:
     assert config.backend == "kinematic" and config.world.perception == "camera_model"
     assert config.protocol == exp1.protocol and config.seeds == 20
     assert set(config.systems) == {"hgrail", "mgrail", "bandit_mdb", "random", "oracle"}
+
+
+def test_fit_twin_is_an_option_of_the_camera_bench(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["bench", "--backend", "robosuite", "--fit-twin", "model.json"]) == 2
+    assert "--fit-twin is an option of the camera bench" in capsys.readouterr().err
+
+
+def test_evaluating_a_final_agent_again_repeats_its_last_evaluation() -> None:
+    config = parse_config(_config())
+    unit = UnitRun(config, "hgrail", 0)
+    records = unit.run()
+    assert unit.final_state is not None and "eval_world_noise" in unit.final_state
+    epoch, result = evaluate_final(config, "hgrail", 0, unit.final_state, "kinematic")
+    last = records["evals"][-1]
+    assert epoch == last["epoch"]
+    assert list(result.task) == last["task"] and list(result.skill) == last["skill"]

@@ -112,7 +112,13 @@ def evaluate_final(
     evaluation world of ``backend``: the epoch it was kept at and the result. ``isolated``: the
     state is an isolated agent's, which is rebuilt in its own process."""
     from .isolation import IsolatedAgent
-    from .protocol import evaluate, make_eval_world, set_torch_rng_state, set_world_noise_state
+    from .protocol import (
+        evaluate,
+        make_eval_world,
+        set_torch_rng_state,
+        set_world_noise_state,
+        world_options,
+    )
 
     agent = _restored(config, system, seed_index, final_state, isolated)
     try:
@@ -123,7 +129,7 @@ def evaluate_final(
         if agent.privileged:
             agent.observe_graph(graph)
         # world.perception's options are the config's backend's (the robot's camera)
-        options = config.world_options() if backend == config.backend else {}
+        options = world_options(config, seed_index)[1] if backend == config.backend else {}
         world = make_eval_world(task, backend, **options)
         if options:  # the draws of a twin's camera model where the run's final evaluation was
             set_world_noise_state(world, final_state.get("eval_world_noise"))
