@@ -28,9 +28,11 @@ from .protocol import (
     evaluate,
     make_eval_world,
     set_torch_rng_state,
+    set_world_noise_state,
     single_threaded_torch,
     start_agent,
     unit_seeds,
+    world_options,
 )
 from .run_dir import RunDir, Unit
 from .state_io import load_state, system_modules
@@ -126,8 +128,10 @@ def evaluate_final(
         if agent.privileged:
             agent.observe_graph(graph)
         # world.perception's options are the config's backend's (the robot's camera)
-        options = config.world_options() if backend == config.backend else {}
+        options = world_options(config, seed_index)[1] if backend == config.backend else {}
         world = make_eval_world(task, backend, **options)
+        if options:  # the draws of a twin's camera model where the run's final evaluation was
+            set_world_noise_state(world, final_state.get("eval_world_noise"))
         try:
             result = evaluate(
                 agent, world, graph, config, final_state["eval_rng"], task.positions_at(epoch)
