@@ -30,6 +30,7 @@ the same numbers whatever the batch's size), so the same seed gives the same per
 from __future__ import annotations
 
 import functools
+import hashlib
 import json
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass
@@ -46,6 +47,13 @@ from .world import Perception
 #: the fitted model the twin loads by default (``hgrail-bench bench --backend robosuite
 #: --camera --fit-twin``)
 DEFAULT_MODEL = Path(__file__).with_name("camera_model.json")
+
+
+def model_digest(path: str | Path | None = None) -> str:
+    """The fitted model's identity: the SHA-256 (16 hex digits) of its file (default: the
+    committed fit). A config with ``perception: camera_model`` hashes it, so that a refit is
+    a new experiment."""
+    return hashlib.sha256(Path(path or DEFAULT_MODEL).read_bytes()).hexdigest()[:16]
 
 
 @dataclass(frozen=True)

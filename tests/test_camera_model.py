@@ -248,3 +248,18 @@ def test_evaluating_a_final_agent_again_repeats_its_last_evaluation() -> None:
     last = records["evals"][-1]
     assert epoch == last["epoch"]
     assert list(result.task) == last["task"] and list(result.skill) == last["skill"]
+
+
+def test_a_refit_is_a_new_experiment(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The fitted figures are part of the world: a config of ``perception: camera_model``
+    hashes them, so records made under one fit never verify under another."""
+    from hgrail_bench.envs import camera_model as module
+
+    config = load_config(Path(__file__).resolve().parents[1] / "configs" / "exp1_camera.yaml")
+    before = config.config_hash()
+    refit = tmp_path / "camera_model.json"
+    refit.write_bytes(module.DEFAULT_MODEL.read_bytes().replace(b"0.", b"0.0", 1))
+    monkeypatch.setattr(module, "DEFAULT_MODEL", refit)
+    assert config.config_hash() != before
+    plain = load_config(Path(__file__).resolve().parents[1] / "configs" / "exp1.yaml")
+    assert "camera_model_fit" not in plain.identity()["world"]

@@ -26,6 +26,7 @@ from pydantic import (
 
 from ..agents.base import interface_problem, params_problem
 from ..envs.backends import BACKENDS, BackendName, camera_backends, camera_model_backends
+from ..envs.camera_model import model_digest
 from ..envs.layout import MAX_BUTTONS, generate_layout
 from ..envs.task import (
     DEFAULT_HOME,
@@ -281,6 +282,8 @@ class RunConfig(StrictModel):
         data = self.resolved()
         for system in data["systems"].values():
             system.pop(CODE_KEY, None)
+        if self.world.perception == "camera_model":  # the fitted figures are the world's
+            data["world"]["camera_model_fit"] = model_digest()
         return data
 
     def config_hash(self) -> str:
