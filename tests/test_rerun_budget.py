@@ -106,3 +106,17 @@ def test_the_budget_is_the_protocols_steps_at_the_backends_ceiling() -> None:
     tiny = parse_config({"protocol": {"epochs": 2}, "systems": {"random": {}}})
     assert budget.seed_budget(tiny).seconds == budget.MIN_SEED_SECONDS
     assert budget.seed_budget(tiny, 42).seconds == 42
+
+
+def test_an_entry_runs_at_most_five_times_its_protocols_seeds() -> None:
+    """Every seed of a new entry is re-run: an entry of 10,000 seeds (what a config allows)
+    would hold the maintainers' CI for days, so more than 5x the official count is refused."""
+    from hgrail_bench.leaderboard.schema import MAX_SEEDS_FACTOR, mismatch
+
+    reference = load_config(REPO / "configs" / "exp1.yaml")
+    data = reference.resolved()
+    for seeds, refused in ((reference.seeds * MAX_SEEDS_FACTOR, False), (101, True)):
+        config = parse_config({**data, "seeds": seeds})
+        problem = mismatch(config, reference, "exp1")
+        assert (problem is not None) == refused
+    assert "at most 100 seeds (5x its 20), not 101" in str(problem)

@@ -92,6 +92,11 @@ def official_suites(official_dir: Path | None = None) -> dict[str, Suite]:
     }
 
 
+#: an entry may run more seeds than its protocol's (more power), up to this factor: every seed
+#: of a new entry is re-run by the maintainers, so its size is their cost
+MAX_SEEDS_FACTOR = 5
+
+
 def mismatch(config: RunConfig, reference: RunConfig, name: str) -> str | None:
     """Why ``config`` does not run the official ``reference`` (named ``name``): the first field
     of the backend, world or protocol that differs, or too few seeds; ``None`` if it does."""
@@ -100,6 +105,12 @@ def mismatch(config: RunConfig, reference: RunConfig, name: str) -> str | None:
         return f"differs from {name} at {where}"
     if config.seeds < reference.seeds:
         return f"{name} needs at least {reference.seeds} seeds, not {config.seeds}"
+    if config.seeds > MAX_SEEDS_FACTOR * reference.seeds:
+        most = MAX_SEEDS_FACTOR * reference.seeds
+        return (
+            f"{name} takes at most {most} seeds ({MAX_SEEDS_FACTOR}x its {reference.seeds}), not "
+            f"{config.seeds}: every seed of a new entry is re-run"
+        )
     return None
 
 
