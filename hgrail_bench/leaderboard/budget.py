@@ -9,7 +9,8 @@ room to spare), and never under :data:`MIN_SEED_SECONDS` (imports and compiling 
 ``--seed-budget S`` sets another. A seed that passes it stops (checked after every epoch,
 and interrupted within the epoch by a timer where the re-run is in the main thread) with one
 line and writes no ledger line (no verdict: slowness is no evidence against the records, and
-an entry without a passing line ranks nothing). An outside agent's re-run is bounded by its sandbox instead (``harness/sandbox.py``).
+an entry without a passing line ranks nothing). An outside agent's re-run is bounded by its
+sandbox instead (``harness/sandbox.py``).
 """
 
 from __future__ import annotations
