@@ -15,6 +15,7 @@ import pytest
 
 from hgrail_bench.agents.base import Agent, TaskView, press
 from hgrail_bench.envs.gym_env import make_world
+from hgrail_bench.envs.relabel import Relabel
 from hgrail_bench.envs.remap import IDENTITY, Remap
 from hgrail_bench.envs.world import Perception
 from hgrail_bench.harness.config import RunConfig, parse_config
@@ -248,7 +249,11 @@ def test_a_learner_of_its_motor_map_passes() -> None:
     cannot tell this one, which learns 9 numbers and then scripts, from a learner)."""
     config = _tiny("mapper", "test_audit:MotorMapLearner")
     runs = _runs(config, "mapper")
-    result = audit.motor_audit(config, "mapper", runs, 3, remaps=FIXED)
+    # the remap alone (the graph relabelled by the identity): at 6 epochs the relabelling
+    # moves G1's chains to buttons its random first epoch reaches less often
+    # (tests/test_relabel_audit.py)
+    same = [Relabel(tuple(range(6)))] * 3
+    result = audit.motor_audit(config, "mapper", runs, 3, remaps=FIXED, relabels=same)
     assert result.passed, result.reason
     assert result.remapped_mean >= 0.8
 

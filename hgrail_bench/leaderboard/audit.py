@@ -12,9 +12,18 @@ an axis or a sign, while scripted motion moves the wrist the wrong way. The entr
 its final task competence under the remap, mean over the drawn seeds, is not below its own
 submitted finals of the same seeds by more than :func:`tolerance`.
 
+Each re-run is also under a hidden relabelling of the graph
+(:class:`~hgrail_bench.envs.relabel.Relabel`, a fresh one per seed, drawn with :mod:`secrets`):
+the buttons permuted in every graph of the schedule, the world unchanged, so that an agent
+that looks its graph up in a table keyed by what it sees (the suites' graphs are public)
+pursues the wrong preconditions, while a learner faces a graph of the same structure. One
+re-run, one verdict for both: the relabelling costs no re-run of its own, and an entry that
+fails it is out of learnt skills as scripted motion is. An audit stored before the
+relabelling existed (no ``relabels``) reads and rescores as it was.
+
 It cannot see an agent that identifies the remap in a few moves (it observes the offsets
 change) and then scripts: that agent learns 9 numbers of motor map, and the audit treats it
-as a learner.
+as a learner; nor one that tells a relabelled graph from its table's in a few presses.
 """
 
 from __future__ import annotations
@@ -27,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from ..envs.relabel import Relabel
 from ..envs.remap import Remap
 from ..errors import UserError
 from ..harness.config import RunConfig
@@ -123,6 +133,8 @@ class AuditResult:
     :param passed: the remapped mean is at least ``reference`` minus the tolerance.
     :param reason: one line saying why.
     :param tasks: a suite entry's task of each seed (``None`` for a protocol's entry).
+    :param relabels: each seed's relabelling of the graph (drawn per seed, shown after the
+        fact); ``None``: an audit stored before the relabelling existed (remap alone).
     """
 
     system: str
@@ -137,6 +149,7 @@ class AuditResult:
     passed: bool
     reason: str
     tasks: list[str] | None = None
+    relabels: list[Relabel] | None = None
 
     @property
     def remapped_mean(self) -> float:
@@ -151,11 +164,12 @@ class AuditResult:
     def as_json(self) -> dict[str, Any]:
         """A ledger line's ``motor_audit`` block (plain JSON)."""
         return {
-            "test": "motor remap",
+            "test": "motor remap" if self.relabels is None else "motor remap and graph relabel",
             "system": self.system,
             "seeds": list(self.seeds),
             **({} if self.tasks is None else {"tasks": list(self.tasks)}),
             "remaps": [r.as_json() for r in self.remaps],
+            **({} if self.relabels is None else {"relabels": [r.as_json() for r in self.relabels]}),
             "remapped_final": [round(v, 6) for v in self.remapped],
             "own_final": [round(v, 6) for v in self.own],
             "remapped_mean": round(self.remapped_mean, 6),
@@ -184,6 +198,7 @@ def verdict(
     own: Sequence[float],
     finals: Sequence[float] | Mapping[str, Sequence[float]],
     tasks: Sequence[str] | None = None,
+    relabels: Sequence[Relabel] | None = None,
 ) -> AuditResult:
     """The audit's test on measured finals (:func:`motor_audit` without the re-runs).
 
@@ -191,6 +206,8 @@ def verdict(
     :param finals: the entry's submitted final of every seed; a suite's by task (every task
         of ``tasks`` at least).
     :param tasks: a suite entry's task of each audited seed.
+    :param relabels: each seed's relabelling of the graph (``None``: a remap alone, as audits
+        stored before the relabelling were).
     """
     if isinstance(finals, Mapping):
         if tasks is None:
@@ -210,12 +227,18 @@ def verdict(
         if tasks is None
         else [f"{t}/{s}" for t, s in zip(tasks, seeds, strict=True)]
     )
+    hidden = "a hidden motor remap" + ("" if relabels is None else " and graph relabelling")
     reason = (
-        f"final task competence under a hidden motor remap {low:.2f} {sign} submitted "
+        f"final task competence under {hidden} {low:.2f} {sign} submitted "
         f"{reference:.2f} - tolerance {tol:.2f} (seeds {', '.join(where)})"
     )
-    if not passed:
+    if not passed and relabels is None:
         reason += ": its motion does not survive remapping the action axes (scripted motion?)"
+    elif not passed:
+        reason += (
+            ": its motion does not survive remapping the action axes, or its goals "
+            "relabelling the graph (scripted motion? a graph looked up?)"
+        )
     return AuditResult(
         system=system,
         seeds=list(seeds),
@@ -229,6 +252,7 @@ def verdict(
         passed=passed,
         reason=reason,
         tasks=None if tasks is None else list(tasks),
+        relabels=None if relabels is None else list(relabels),
     )
 
 
@@ -241,15 +265,18 @@ def motor_audit(
     *,
     seeds: Sequence[int] | None = None,
     remaps: Sequence[Remap] | None = None,
+    relabels: Sequence[Relabel] | None = None,
     progress: Callable[[str], None] | None = None,
     seed_budget_s: float | None = None,
 ) -> AuditResult:
-    """Re-run ``count`` seeds of an entry from scratch, each under its own hidden motor remap,
-    and compare their final task competence with the entry's own records of the same seeds.
+    """Re-run ``count`` seeds of an entry from scratch, each under its own hidden motor remap
+    and graph relabelling, and compare their final task competence with the entry's own
+    records of the same seeds.
 
-    Every re-run is the original run (same config, seed index, backend, isolation) with the
-    world's action axes remapped in training and evaluation alike; nothing the agent, the
-    config or the records hold tells the remap.
+    Every re-run is the original run (same world, seed index, backend, isolation) with the
+    world's action axes remapped in training and evaluation alike and every graph of the
+    schedule relabelled; nothing the agent, the records or the entry's config hold tells
+    either.
 
     :param config: the entry's config (as recorded, defaults filled in; its ``metrics``
         decide the final, so pass the official ones to score as the leaderboard does).
@@ -260,6 +287,7 @@ def motor_audit(
     :param isolated: run the agent in its own process (systems that are not built in).
     :param seeds: these seeds instead of drawn ones (tests, or redoing an audit).
     :param remaps: these remaps instead of drawn ones, one per seed (tests).
+    :param relabels: these relabellings instead of drawn ones, one per seed (tests).
     :param progress: called with one line per seed re-run.
     :param seed_budget_s: a built-in seed's wall-clock budget (``budget.py``; its protocol's
         when ``None``).
@@ -270,21 +298,29 @@ def motor_audit(
     if unknown := sorted(set(chosen) - set(by_index)):
         raise UserError(f"{system}: no submitted seed {unknown[0]} to audit")
     drawn = list(remaps) if remaps is not None else [Remap.draw() for _ in chosen]
-    if len(drawn) != len(chosen):
-        raise ValueError(f"{len(drawn)} remaps for {len(chosen)} seeds")
+    labels = _relabels(relabels, [config] * len(chosen))
+    if len(drawn) != len(chosen) or len(labels) != len(chosen):
+        raise ValueError(f"{len(drawn)} remaps, {len(labels)} relabels for {len(chosen)} seeds")
     finals = [final_task_competence(config, run) for run in runs]
     remapped, own = [], []
-    for index, remap in zip(chosen, drawn, strict=True):
+    for index, remap, relabel in zip(chosen, drawn, labels, strict=True):
         budget = seed_budget(config, seed_budget_s)
-        records, _ = rerun_seed(config, system, index, "", isolated, remap, budget)
+        records, _ = rerun_seed(config, system, index, "", isolated, remap, budget, relabel)
         remapped.append(final_task_competence(config, records))
         own.append(final_task_competence(config, by_index[index]))
         if progress is not None:
             progress(
-                f"{system}: seed {index} under remap {remap}: final task competence "
-                f"{remapped[-1]:.2f} (own {own[-1]:.2f})"
+                f"{system}: seed {index} under remap {remap}, relabel {relabel}: final task "
+                f"competence {remapped[-1]:.2f} (own {own[-1]:.2f})"
             )
-    return verdict(system, chosen, drawn, remapped, own, finals)
+    return verdict(system, chosen, drawn, remapped, own, finals, relabels=labels)
+
+
+def _relabels(given: Sequence[Relabel] | None, configs: Sequence[RunConfig]) -> list[Relabel]:
+    """``given``, else a relabelling drawn for each config's graphs (with :mod:`secrets`)."""
+    if given is not None:
+        return list(given)
+    return [Relabel.draw([g for _, g in c.task().schedule.entries]) for c in configs]
 
 
 def suite_audit(
@@ -295,11 +331,13 @@ def suite_audit(
     *,
     pairs: Sequence[tuple[str, int]] | None = None,
     remaps: Sequence[Remap] | None = None,
+    relabels: Sequence[Relabel] | None = None,
     progress: Callable[[str], None] | None = None,
     seed_budget_s: float | None = None,
 ) -> AuditResult:
     """:func:`motor_audit` of a suite entry: ``count`` (task, seed) runs drawn among all of
-    its tasks' (with :mod:`secrets`), each re-run under its own remap with its task's config,
+    its tasks' (with :mod:`secrets`), each re-run under its own remap and relabelling (of its
+    task's graphs) with its task's config,
     against the same run's submitted final; the spread is pooled within tasks
     (:func:`pooled_spread`).
 
@@ -311,27 +349,29 @@ def suite_audit(
     if unknown := [pair for pair in chosen if pair not in every]:
         raise UserError(f"{system}: no submitted run {unknown[0]} to audit")
     drawn = list(remaps) if remaps is not None else [Remap.draw() for _ in chosen]
-    if len(drawn) != len(chosen):
-        raise ValueError(f"{len(drawn)} remaps for {len(chosen)} runs")
+    labels = _relabels(relabels, [tasks[task][0] for task, _ in chosen])
+    if len(drawn) != len(chosen) or len(labels) != len(chosen):
+        raise ValueError(f"{len(drawn)} remaps, {len(labels)} relabels for {len(chosen)} runs")
     finals = {
         task: [final_task_competence(config, run) for run in runs]
         for task, (config, runs) in tasks.items()
     }
     remapped, own = [], []
-    for (task, index), remap in zip(chosen, drawn, strict=True):
+    for (task, index), remap, relabel in zip(chosen, drawn, labels, strict=True):
         config, runs = tasks[task]
         budget = seed_budget(config, seed_budget_s)
-        records, _ = rerun_seed(config, system, index, "", isolated, remap, budget)
+        records, _ = rerun_seed(config, system, index, "", isolated, remap, budget, relabel)
         remapped.append(final_task_competence(config, records))
         mine = next(run for run in runs if int(run["seed_index"]) == index)
         own.append(final_task_competence(config, mine))
         if progress is not None:
             progress(
-                f"{system}: task {task} seed {index} under remap {remap}: final task "
-                f"competence {remapped[-1]:.2f} (own {own[-1]:.2f})"
+                f"{system}: task {task} seed {index} under remap {remap}, relabel {relabel}: "
+                f"final task competence {remapped[-1]:.2f} (own {own[-1]:.2f})"
             )
     names = [task for task, _ in chosen]
-    return verdict(system, [i for _, i in chosen], drawn, remapped, own, finals, names)
+    seeds = [i for _, i in chosen]
+    return verdict(system, seeds, drawn, remapped, own, finals, names, labels)
 
 
 def rescore(
@@ -342,19 +382,23 @@ def rescore(
 ) -> AuditResult:
     """A stored audit (:meth:`AuditResult.as_json`) judged again under today's rule, from its
     re-runs' finals and the entry's parts (``{part: (config, runs)}``: a protocol entry's one,
-    a suite's tasks), re-running nothing."""
+    a suite's tasks), re-running nothing. An audit stored before the relabelling (no
+    ``relabels``) is judged as the remap alone it was."""
     seeds = [int(s) for s in stored["seeds"]]
     remaps = [_remap(r) for r in stored["remaps"]]
+    relabels = None
+    if stored.get("relabels") is not None:
+        relabels = [Relabel.from_json(r) for r in stored["relabels"]]
     remapped = [float(v) for v in stored["remapped_final"]]
     by_part = {name: _finals_by_seed(config, runs) for name, (config, runs) in parts.items()}
     if suite:
         names = [str(t) for t in stored["tasks"]]
         own = [by_part[t][s] for t, s in zip(names, seeds, strict=True)]
         finals = {t: list(f.values()) for t, f in by_part.items()}
-        return verdict(system, seeds, remaps, remapped, own, finals, names)
+        return verdict(system, seeds, remaps, remapped, own, finals, names, relabels)
     by_seed = next(iter(by_part.values()))
     own = [by_seed[s] for s in seeds]
-    return verdict(system, seeds, remaps, remapped, own, list(by_seed.values()))
+    return verdict(system, seeds, remaps, remapped, own, list(by_seed.values()), None, relabels)
 
 
 def _finals_by_seed(config: RunConfig, runs: Sequence[Mapping[str, Any]]) -> dict[int, float]:
@@ -363,20 +407,28 @@ def _finals_by_seed(config: RunConfig, runs: Sequence[Mapping[str, Any]]) -> dic
 
 def audit_table(results: Mapping[str, Mapping[str, Any]]) -> list[str]:
     """A Markdown table of audit results (``{file: AuditResult.as_json()}``), one row per
-    entry, highest submitted mean first: its seeds and their remaps, the final task
-    competence submitted and under the remap (mean, then per seed), the tolerance and the
-    verdict."""
+    entry, highest submitted mean first: its seeds and their remaps (and relabellings, where
+    the audits have them), the final task competence submitted and under the remap (mean,
+    then per seed), the tolerance and the verdict."""
+    relabelled = any(result.get("relabels") is not None for result in results.values())
     lines = [
-        "| entry | seeds (remap) | final task competence: submitted, all seeds "
-        "| submitted, these seeds | under the remap | tolerance | verdict |",
+        f"| entry | seeds ({'remap; relabel' if relabelled else 'remap'}) | final task "
+        "competence: submitted, all seeds | submitted, these seeds | under the remap "
+        f"{'and relabel ' if relabelled else ''}| tolerance | verdict |",
         "|---|---|---|---|---|---|---|",
     ]
     ordered = sorted(results.items(), key=lambda i: (-i[1]["reference_mean"], i[0]))
     for name, result in ordered:
         names = result.get("tasks") or [None] * len(result["seeds"])
+        labels = [
+            "" if r is None else f"; {Relabel.from_json(r)}"
+            for r in result.get("relabels") or [None] * len(result["seeds"])
+        ]
         drawn = ", ".join(
-            f"{seed if task is None else f'{task}/{seed}'} {_remap(r)}"
-            for task, seed, r in zip(names, result["seeds"], result["remaps"], strict=True)
+            f"{seed if task is None else f'{task}/{seed}'} {_remap(r)}{label}"
+            for task, seed, r, label in zip(
+                names, result["seeds"], result["remaps"], labels, strict=True
+            )
         )
         own = " / ".join(f"{v:.2f}" for v in result["own_final"])
         remapped = " / ".join(f"{v:.2f}" for v in result["remapped_final"])

@@ -18,8 +18,9 @@ from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from ..envs.relabel import Relabel
 from ..envs.remap import Remap
-from ..harness.config import RunConfig
+from ..harness.config import RunConfig, parse_config, resolve_graph
 from ..harness.storage import raw_bytes as raw_bytes
 from .budget import SeedBudget, wall_clock
 
@@ -175,6 +176,22 @@ def _diagnostic(a: Any, b: Any, where: str, found: Comparison) -> None:
         found.diagnostic = Divergence(where, "diagnostic", a, b)
 
 
+def relabelled_config(config: RunConfig, relabel: Relabel) -> RunConfig:
+    """``config`` with every graph of its schedule (changes included) and its decoys
+    relabelled (:class:`~hgrail_bench.envs.relabel.Relabel`), as explicit mappings; the world
+    itself (buttons, layout, moves, perception), the protocol and the systems as they are.
+    Validated as a run directory's config is (its systems resolved already)."""
+    names = tuple(config.world.buttons)
+    data = config.resolved()
+    world = data["world"]
+    for entry in world["schedule"]:
+        if entry.get("graph") is not None:
+            entry["graph"] = relabel.mapping(names, resolve_graph(entry["graph"]))
+    if world.get("decoys"):
+        world["decoys"] = relabel.buttons(names, world["decoys"])
+    return parse_config(data, resolve_systems=False)
+
+
 def rerun_seed(
     config: RunConfig,
     system: str,
@@ -183,6 +200,7 @@ def rerun_seed(
     isolated: bool = False,
     action_remap: Remap | None = None,
     budget: SeedBudget | None = None,
+    graph_relabel: Relabel | None = None,
 ) -> tuple[dict[str, Any], dict[str, Any] | None]:
     """One seed run from scratch in this process, as a worker runs it, with the config hash
     the runner adds: the submission's, which is the hash of its config as recorded (a
@@ -193,6 +211,9 @@ def rerun_seed(
         systems that are not built in.
     :param action_remap: the motor-remap audit's hidden remap (``leaderboard/audit.py``): the
         same run with the world's action axes remapped; ``None`` for a replication.
+    :param graph_relabel: the audit's hidden relabelling of the graphs: the same run in the
+        same world with every graph of the schedule relabelled (:func:`relabelled_config`);
+        ``None`` for a replication.
     :param budget: the wall seconds the seed may take in this process (``budget.py``; an
         isolated agent's limits are its sandbox's); ``None``: none.
     :return: the records, and the final agent's state (what a transfer evaluation needs).
@@ -200,6 +221,8 @@ def rerun_seed(
     """
     from ..harness.protocol import UnitRun, UnitStopped, single_threaded_torch
 
+    if graph_relabel is not None:
+        config = relabelled_config(config, graph_relabel)
     if not isolated:  # an outside class is the sandbox's: never resolved in this process
         single_threaded_torch(config, system)  # as run_unit: one torch thread for torch
     unit_run = UnitRun(config, system, seed_index, isolated=isolated, action_remap=action_remap)
