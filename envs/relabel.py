@@ -43,7 +43,8 @@ class Relabel:
 
     def __post_init__(self) -> None:
         if sorted(self.perm) != list(range(len(self.perm))):
-            raise ValueError(f"perm must be a permutation of 0..{len(self.perm) - 1}, not {self.perm}")
+            last = len(self.perm) - 1
+            raise ValueError(f"perm must be a permutation of 0..{last}, not {self.perm}")
 
     @property
     def identity(self) -> bool:
