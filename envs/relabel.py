@@ -71,9 +71,7 @@ class Relabel:
 
     def changes(self, graphs: Sequence[Graph]) -> bool:
         """Whether it changes at least one of ``graphs`` (it is not an automorphism of all)."""
-        return any(
-            not np.array_equal(self.graph(g).preconditions, g.preconditions) for g in graphs
-        )
+        return any(not np.array_equal(self.graph(g).preconditions, g.preconditions) for g in graphs)
 
     @classmethod
     def draw(cls, graphs: Sequence[Graph]) -> Relabel:
