@@ -182,11 +182,26 @@ def test_a_graph_lookup_passes_the_remap_and_fails_the_relabel(
 
 
 def test_a_graph_lookup_fails_under_drawn_relabels(lookup: tuple[RunConfig, list[dict]]) -> None:
-    """As the verifier runs it: seeds, remaps and relabellings drawn with secrets."""
+    """As ``audit --relabel`` runs it: seeds, remaps and relabellings drawn with secrets. The
+    track's audit (no relabelling: an honest learner can fail one) does not see the lookup."""
     config, runs = lookup
-    result = audit.motor_audit(config, "lookup", runs, 3)
+    result = audit.motor_audit(config, "lookup", runs, 3, relabel=True)
     assert result.relabels is not None and len(result.relabels) == 3
     assert not result.passed, result.reason
+    plain = audit.motor_audit(config, "lookup", runs, 3)
+    assert plain.relabels is None and plain.passed
+
+
+def test_a_relabelling_audit_never_decides_a_track() -> None:
+    """An honest learner can fail the relabelling (Bandit-MDB on exp1 did: docs/metrics.md),
+    so a line carrying one, however signed, is no motor-audit verdict."""
+    from hgrail_bench.leaderboard import ledger
+
+    diagnostic = {"passed": False, "reason": "x", "remapped_mean": 0.1, "relabels": []}
+    line = {"sha256": "f" * 64, ledger.AUDIT_KEY: diagnostic, "seed_choice": "drawn"}
+    assert ledger.audit_verdict([line], "f" * 64) is None
+    track = {**line, ledger.AUDIT_KEY: {k: v for k, v in diagnostic.items() if k != "relabels"}}
+    assert ledger.audit_verdict([track], "f" * 64) is not None
 
 
 def test_an_agent_told_the_graph_passes() -> None:

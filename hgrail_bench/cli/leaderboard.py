@@ -214,6 +214,7 @@ def cmd_audit(args: argparse.Namespace) -> None:
                 ledger=ledger,
                 progress=say,
                 seed_budget_s=args.seed_budget,
+                audit_relabel=args.relabel,
             )
             found = entry["motor_audit"]
         print(f"{path.name}: {'passes' if found['passed'] else 'fails'}: {found['reason']}")
@@ -384,6 +385,12 @@ def add_audit(sub: Subcommands) -> None:
     p.add_argument("--table", action="store_true", help="print the Markdown table of --json")
     p.add_argument(
         "--ledger", default=None, help="the ledger to write (default: ledger.jsonl beside the file)"
+    )
+    p.add_argument(
+        "--relabel",
+        action="store_true",
+        help="relabel the graph too (a diagnostic of looked-up graphs: written to no ledger, "
+        "an honest learner can fail it; docs/metrics.md)",
     )
     _add_seed_budget(p)
     p.set_defaults(func=cmd_audit)

@@ -266,12 +266,13 @@ def motor_audit(
     seeds: Sequence[int] | None = None,
     remaps: Sequence[Remap] | None = None,
     relabels: Sequence[Relabel] | None = None,
+    relabel: bool = False,
     progress: Callable[[str], None] | None = None,
     seed_budget_s: float | None = None,
 ) -> AuditResult:
     """Re-run ``count`` seeds of an entry from scratch, each under its own hidden motor remap
-    and graph relabelling, and compare their final task competence with the entry's own
-    records of the same seeds.
+    (and graph relabelling, with ``relabel``), and compare their final task competence with
+    the entry's own records of the same seeds.
 
     Every re-run is the original run (same world, seed index, backend, isolation) with the
     world's action axes remapped in training and evaluation alike and every graph of the
@@ -288,6 +289,8 @@ def motor_audit(
     :param seeds: these seeds instead of drawn ones (tests, or redoing an audit).
     :param remaps: these remaps instead of drawn ones, one per seed (tests).
     :param relabels: these relabellings instead of drawn ones, one per seed (tests).
+    :param relabel: draw a relabelling per seed too (``audit --relabel``: a diagnostic, not
+        the track's test; ``docs/metrics.md``).
     :param progress: called with one line per seed re-run.
     :param seed_budget_s: a built-in seed's wall-clock budget (``budget.py``; its protocol's
         when ``None``).
@@ -298,28 +301,41 @@ def motor_audit(
     if unknown := sorted(set(chosen) - set(by_index)):
         raise UserError(f"{system}: no submitted seed {unknown[0]} to audit")
     drawn = list(remaps) if remaps is not None else [Remap.draw() for _ in chosen]
-    labels = _relabels(relabels, [config] * len(chosen))
-    if len(drawn) != len(chosen) or len(labels) != len(chosen):
-        raise ValueError(f"{len(drawn)} remaps, {len(labels)} relabels for {len(chosen)} seeds")
+    labels = _relabels(relabels, [config] * len(chosen), relabel)
+    if len(drawn) != len(chosen) or len(labels or chosen) != len(chosen):
+        raise ValueError(
+            f"{len(drawn)} remaps, {len(labels or ())} relabels for {len(chosen)} seeds"
+        )
     finals = [final_task_competence(config, run) for run in runs]
     remapped, own = [], []
-    for index, remap, relabel in zip(chosen, drawn, labels, strict=True):
+    for index, remap, label in zip(chosen, drawn, _each(labels, len(chosen)), strict=True):
         budget = seed_budget(config, seed_budget_s)
-        records, _ = rerun_seed(config, system, index, "", isolated, remap, budget, relabel)
+        records, _ = rerun_seed(config, system, index, "", isolated, remap, budget, label)
         remapped.append(final_task_competence(config, records))
         own.append(final_task_competence(config, by_index[index]))
         if progress is not None:
+            under = f"remap {remap}" + ("" if label is None else f", relabel {label}")
             progress(
-                f"{system}: seed {index} under remap {remap}, relabel {relabel}: final task "
+                f"{system}: seed {index} under {under}: final task "
                 f"competence {remapped[-1]:.2f} (own {own[-1]:.2f})"
             )
     return verdict(system, chosen, drawn, remapped, own, finals, relabels=labels)
 
 
-def _relabels(given: Sequence[Relabel] | None, configs: Sequence[RunConfig]) -> list[Relabel]:
-    """``given``, else a relabelling drawn for each config's graphs (with :mod:`secrets`)."""
+def _each(labels: list[Relabel] | None, count: int) -> list[Relabel | None]:
+    """One relabelling (or none) per audited run."""
+    return list(labels) if labels is not None else [None] * count
+
+
+def _relabels(
+    given: Sequence[Relabel] | None, configs: Sequence[RunConfig], draw: bool
+) -> list[Relabel] | None:
+    """``given``, else with ``draw`` a relabelling drawn for each config's graphs (with
+    :mod:`secrets`), else none (the remap alone)."""
     if given is not None:
         return list(given)
+    if not draw:
+        return None
     return [Relabel.draw([g for _, g in c.task().schedule.entries]) for c in configs]
 
 
@@ -332,12 +348,13 @@ def suite_audit(
     pairs: Sequence[tuple[str, int]] | None = None,
     remaps: Sequence[Remap] | None = None,
     relabels: Sequence[Relabel] | None = None,
+    relabel: bool = False,
     progress: Callable[[str], None] | None = None,
     seed_budget_s: float | None = None,
 ) -> AuditResult:
     """:func:`motor_audit` of a suite entry: ``count`` (task, seed) runs drawn among all of
-    its tasks' (with :mod:`secrets`), each re-run under its own remap and relabelling (of its
-    task's graphs) with its task's config,
+    its tasks' (with :mod:`secrets`), each re-run under its own remap (and relabelling of its
+    task's graphs, with ``relabel``) with its task's config,
     against the same run's submitted final; the spread is pooled within tasks
     (:func:`pooled_spread`).
 
@@ -349,24 +366,28 @@ def suite_audit(
     if unknown := [pair for pair in chosen if pair not in every]:
         raise UserError(f"{system}: no submitted run {unknown[0]} to audit")
     drawn = list(remaps) if remaps is not None else [Remap.draw() for _ in chosen]
-    labels = _relabels(relabels, [tasks[task][0] for task, _ in chosen])
-    if len(drawn) != len(chosen) or len(labels) != len(chosen):
-        raise ValueError(f"{len(drawn)} remaps, {len(labels)} relabels for {len(chosen)} runs")
+    labels = _relabels(relabels, [tasks[task][0] for task, _ in chosen], relabel)
+    if len(drawn) != len(chosen) or len(labels or chosen) != len(chosen):
+        raise ValueError(
+            f"{len(drawn)} remaps, {len(labels or ())} relabels for {len(chosen)} runs"
+        )
     finals = {
         task: [final_task_competence(config, run) for run in runs]
         for task, (config, runs) in tasks.items()
     }
     remapped, own = [], []
-    for (task, index), remap, relabel in zip(chosen, drawn, labels, strict=True):
+    for (task, index), remap, label in zip(chosen, drawn, _each(labels, len(chosen)), strict=True):
         config, runs = tasks[task]
         budget = seed_budget(config, seed_budget_s)
-        records, _ = rerun_seed(config, system, index, "", isolated, remap, budget, relabel)
+        records, _ = rerun_seed(config, system, index, "", isolated, remap, budget, label)
         remapped.append(final_task_competence(config, records))
         mine = next(run for run in runs if int(run["seed_index"]) == index)
         own.append(final_task_competence(config, mine))
         if progress is not None:
             progress(
-                f"{system}: task {task} seed {index} under remap {remap}, relabel {relabel}: "
+                f"{system}: task {task} seed {index} under remap {remap}"
+                + ("" if label is None else f", relabel {label}")
+                + ": "
                 f"final task competence {remapped[-1]:.2f} (own {own[-1]:.2f})"
             )
     names = [task for task, _ in chosen]

@@ -207,10 +207,15 @@ def audit_verdict(
     its first failed audit, on whatever seeds (a failure is conclusive, as a failed re-run
     is), else its latest passed audit on seeds the verifier drew; ``None`` when it has none."""
     carried = set(records)
+    # a relabelling audit is a diagnostic (an honest learner can fail it: docs/metrics.md),
+    # never the track's verdict, whatever line carries one
     audits = [
         line
         for line in lines
-        if AUDIT_KEY in line and (line.get("sha256") == digest or carried & _record_digests(line))
+        if AUDIT_KEY in line
+        and isinstance(line[AUDIT_KEY], Mapping)
+        and "relabels" not in line[AUDIT_KEY]
+        and (line.get("sha256") == digest or carried & _record_digests(line))
     ]
     failed = [line[AUDIT_KEY] for line in audits if not line[AUDIT_KEY]["passed"]]
     passed = [

@@ -247,11 +247,13 @@ def verify(
     audit_seeds: Sequence[int] | None = None,
     progress: Callable[[str], None] | None = None,
     seed_budget_s: float | None = None,
+    audit_relabel: bool = False,
 ) -> dict[str, Any]:
     """Check a submission and score it from its raw records; with ``rerun`` or ``seeds``,
     re-run seeds of it and write the result to the verification ledger; with ``audit`` or
     ``audit_seeds``, then run the motor-remap audit on that many drawn seeds (or those) and
-    write its verdict there too (:func:`audit_entry`).
+    write its verdict there too (:func:`audit_entry`; ``audit_relabel``: with the graph
+    relabelled as well, a diagnostic written nowhere).
 
     Checks: the format (format 1, without versions and commit, is accepted as legacy) and no
     unknown key in the file or its records; the config hashes to ``config_hash``; its
@@ -308,7 +310,7 @@ def verify(
         if audit or audit_seeds:
             out = ledger if ledger is not None else ledger_path(path.parent)
             found = audit_entry(
-                path, entry, parts, audit, audit_seeds, out, progress, seed_budget_s
+                path, entry, parts, audit, audit_seeds, out, progress, seed_budget_s, audit_relabel
             )
             entry["motor_audit"] = found.as_json()
     return entry
@@ -395,11 +397,14 @@ def audit_entry(
     ledger: Path,
     progress: Callable[[str], None] | None = None,
     seed_budget_s: float | None = None,
+    relabel: bool = False,
 ) -> AuditResult:
     """The motor-remap audit of a checked submission (``leaderboard/audit.py``): ``count``
     seeds drawn by the verifier (``seeds``: those, which then rank nothing) re-run under
     hidden remaps, an outside system in its sandbox; the verdict is appended to ``ledger`` as
-    a signed line of its own (``ledger.AUDIT_KEY``), whatever it is.
+    a signed line of its own (``ledger.AUDIT_KEY``), whatever it is. With ``relabel`` the
+    graph is relabelled too, a diagnostic whose verdict is returned and written nowhere: an
+    honest learner can fail it (``docs/metrics.md``), so it must not decide a track.
 
     :raises SubmissionError: when the system cannot be re-run here.
     """
@@ -412,7 +417,13 @@ def audit_entry(
     try:  # a seed over its budget: no verdict, so no passed audit (the entry is not learnt)
         if entry.get("suite"):
             result = suite_audit(
-                tasks, system, count, isolated, progress=say, seed_budget_s=seed_budget_s
+                tasks,
+                system,
+                count,
+                isolated,
+                relabel=relabel,
+                progress=say,
+                seed_budget_s=seed_budget_s,
             )
         else:
             config, runs = next(iter(tasks.values()))
@@ -423,6 +434,7 @@ def audit_entry(
                 count,
                 isolated,
                 seeds=seeds,
+                relabel=relabel,
                 progress=say,
                 seed_budget_s=seed_budget_s,
             )
@@ -435,7 +447,8 @@ def audit_entry(
         "records": entry["records"],
         ledger_io.AUDIT_KEY: result.as_json(),
     }
-    _finish_line(line, ledger)
+    if not relabel:
+        _finish_line(line, ledger)
     return result
 
 
