@@ -216,7 +216,7 @@ def test_names_render_as_plain_text(
     """Guards the tables against markup in a submitted name (links, emphasis, HTML)."""
     name = "[win](http://evil.example) **bold** <img src=x onerror=alert(1)>"
     assert markdown_text(name) == (
-        "\\[win\\](http://evil.example) \\*\\*bold\\*\\* &lt;img src=x onerror=alert(1)&gt;"
+        "\\[win\\](http\\://evil.example) \\*\\*bold\\*\\* &lt;img src=x onerror=alert(1)&gt;"
     )
     run = fake_run(tmp_path / "run", tiny_config())
     folder = tmp_path / "subs"
